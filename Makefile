@@ -1,0 +1,80 @@
+# swarmfly: the two commands of the README are `make demo` and `make test`.
+# Both work on a fresh Debian/Ubuntu machine: they install the Debian packages the
+# C++ core needs (apt-get when root, otherwise they print the command and stop),
+# create a virtual environment, install the package with its test extras, and run.
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+DEBIAN_PACKAGES := libeigen3-dev libceres-dev libgtest-dev libbenchmark-dev clang-format
+# Warnings are errors in CI (CI=true is set there), plain warnings elsewhere.
+WERROR := $(if $(filter true 1 yes,$(CI)),ON,OFF)
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+export CMAKE_BUILD_PARALLEL_LEVEL ?= $(JOBS)
+CPP_BUILD := build/cpp
+PYTEST_ARGS ?=
+
+.PHONY: demo test deps venv install test-cpp test-py lint format stubs bench clean
+
+demo: install
+	$(PY) experiments/flagship.py
+
+test: install lint test-cpp test-py
+
+deps:
+	@missing=""; for p in $(DEBIAN_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing Debian packages:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	  else \
+	    echo "swarmfly needs Debian packages that are missing. Run:"; \
+	    echo "  sudo apt-get update && sudo apt-get install -y$$missing"; \
+	    exit 1; \
+	  fi; \
+	fi
+
+$(VENV)/.created:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q "scikit-build-core>=0.10" "pybind11>=2.12" "cmake>=3.18" ninja setuptools wheel
+	touch $@
+
+venv: $(VENV)/.created
+
+install: deps venv
+	$(PIP) install -q --no-build-isolation -Ccmake.define.SWARMFLY_WERROR=$(WERROR) -e ".[test,bench]"
+
+test-cpp: deps venv
+	$(VENV)/bin/cmake -S . -B $(CPP_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release \
+	  -DSWARMFLY_BUILD_PYTHON=OFF -DSWARMFLY_BUILD_TESTS=ON -DSWARMFLY_BUILD_BENCHMARKS=ON \
+	  -DSWARMFLY_WERROR=$(WERROR)
+	$(VENV)/bin/cmake --build $(CPP_BUILD)
+	cd $(CPP_BUILD) && $(CURDIR)/$(VENV)/bin/ctest --output-on-failure
+
+test-py: install
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	clang-format --dry-run --Werror $$(git ls-files 'cpp/*.hpp' 'cpp/*.cpp' 'bindings/*.cpp' 'tests/cpp/*.cpp' 'benchmarks/cpp/*.cpp')
+
+format: venv
+	$(VENV)/bin/ruff check --fix .
+	$(VENV)/bin/ruff format .
+	clang-format -i $$(git ls-files 'cpp/*.hpp' 'cpp/*.cpp' 'bindings/*.cpp' 'tests/cpp/*.cpp' 'benchmarks/cpp/*.cpp')
+
+# Regenerate the committed stubs from the built module (tests fail when they drift).
+stubs: install
+	$(PY) scripts/gen_stubs.py
+
+bench: install test-cpp
+	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2s
+	$(PY) benchmarks/bench_filters.py
+
+clean:
+	rm -rf build $(VENV)

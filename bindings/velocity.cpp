@@ -1,0 +1,7 @@
+#include "bindings.hpp"
+
+namespace swarmfly::py_bindings {
+
+void bind_velocity(py::module_& /*m*/) {}
+
+}  // namespace swarmfly::py_bindings

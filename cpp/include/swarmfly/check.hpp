@@ -1,0 +1,76 @@
+// Input checks shared by the whole core. Every failure throws std::invalid_argument whose
+// message starts with the field's name, so that a caller (or the Python bindings, which
+// turn it into ValueError) can tell the user exactly what was wrong.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+namespace swarmfly {
+
+[[noreturn]] inline void fail(const std::string& field, const std::string& what) {
+  throw std::invalid_argument(field + ": " + what);
+}
+
+inline std::string fmt(double v) {
+  std::ostringstream s;
+  s.precision(17);
+  s << v;
+  return s.str();
+}
+
+inline void check_finite(const char* field, double v) {
+  if (!std::isfinite(v)) fail(field, "must be finite, got " + fmt(v));
+}
+
+inline void check_positive(const char* field, double v) {
+  if (!(v > 0.0) || !std::isfinite(v)) fail(field, "must be finite and > 0, got " + fmt(v));
+}
+
+inline void check_nonnegative(const char* field, double v) {
+  if (!(v >= 0.0) || !std::isfinite(v)) fail(field, "must be finite and >= 0, got " + fmt(v));
+}
+
+inline void check_range(const char* field, double v, double lo, double hi) {
+  if (!(v >= lo && v <= hi)) fail(field, "must lie in [" + fmt(lo) + ", " + fmt(hi) + "], got " + fmt(v));
+}
+
+template <typename Derived>
+void check_finite(const char* field, const Eigen::MatrixBase<Derived>& m) {
+  if (!m.allFinite()) fail(field, "must be finite (contains NaN or inf)");
+}
+
+template <typename Derived>
+void check_positive(const char* field, const Eigen::MatrixBase<Derived>& m) {
+  for (Eigen::Index i = 0; i < m.size(); ++i) {
+    const double v = m.derived().data()[i];
+    if (!(v > 0.0) || !std::isfinite(v))
+      fail(field, "entries must be finite and > 0, entry " + std::to_string(i) + " is " + fmt(v));
+  }
+}
+
+template <typename Derived>
+void check_nonnegative(const char* field, const Eigen::MatrixBase<Derived>& m) {
+  for (Eigen::Index i = 0; i < m.size(); ++i) {
+    const double v = m.derived().data()[i];
+    if (!(v >= 0.0) || !std::isfinite(v))
+      fail(field, "entries must be finite and >= 0, entry " + std::to_string(i) + " is " + fmt(v));
+  }
+}
+
+/// A 2x2 covariance must be finite, symmetric (to a relative 1e-9) and positive definite.
+inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
+  if (!R.allFinite()) fail(field, "must be finite (contains NaN or inf)");
+  const double scale = std::max(1.0, R.cwiseAbs().maxCoeff());
+  if (std::abs(R(0, 1) - R(1, 0)) > 1e-9 * scale)
+    fail(field, "must be symmetric, got off-diagonal " + fmt(R(0, 1)) + " and " + fmt(R(1, 0)));
+  const double det = R(0, 0) * R(1, 1) - R(0, 1) * R(1, 0);
+  if (!(R(0, 0) > 0.0) || !(det > 0.0))
+    fail(field, "must be positive definite, got diagonal (" + fmt(R(0, 0)) + ", " + fmt(R(1, 1)) +
+                    ") and determinant " + fmt(det));
+}
+
+}  // namespace swarmfly

@@ -1,0 +1,116 @@
+// The bank of neighbour Kalman filters: the paper's "Data collector" (eq:model .. eq:pred).
+// One linear Kalman filter per observed UAV, keyed by an integer id.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <vector>
+
+#include "swarmfly/kalman.hpp"
+
+namespace swarmfly {
+
+/// Parameters of every filter of a bank.
+struct NeighbourFilterParams {
+  /// Diagonal of Q as a rate (units^2 per second) for [x, y, vx, vy, ax, ay]; eq:pred adds
+  /// diag(process_noise) * dt.
+  Vec6 process_noise = (Vec6() << 0.01, 0.01, 0.1, 0.1, 2.0, 2.0).finished();
+  /// Diagonal of P when a track is created (position entries are replaced by the first
+  /// measurement's R).
+  Vec6 initial_covariance = (Vec6() << 1.0, 1.0, 9.0, 9.0, 4.0, 4.0).finished();
+  /// A track without a position update for longer than this (s) is dropped.
+  double timeout = 2.0;
+  /// Mahalanobis gate: an update whose NIS exceeds the chi-square(2) quantile of this
+  /// probability is rejected and counted. No value: no gate.
+  std::optional<double> gate_probability = 0.9999;
+
+  /// Throws std::invalid_argument naming the first bad field.
+  void validate() const;
+};
+
+/// What happened to one measurement.
+enum class UpdateStatus : std::int8_t {
+  Applied = 0,     ///< predicted to its stamp and corrected
+  Created = 1,     ///< first position measurement of an id: a track was created
+  Gated = 2,       ///< NIS beyond the gate: rejected, state unchanged (except prediction)
+  OutOfOrder = 3,  ///< older than the track's stamp: rejected, state unchanged
+  NoTrack = 4,     ///< velocity measurement of an id without a track: ignored
+};
+
+struct UpdateResult {
+  UpdateStatus status;
+  double nis;  ///< normalized innovation squared; NaN when not computed
+};
+
+struct BankStats {
+  std::uint64_t updates = 0;   ///< applied corrections
+  std::uint64_t created = 0;   ///< tracks created
+  std::uint64_t gated = 0;     ///< measurements rejected by the gate
+  std::uint64_t rejected = 0;  ///< out-of-order measurements rejected
+  std::uint64_t dropped = 0;   ///< tracks dropped after the timeout
+  std::uint64_t no_track = 0;  ///< velocity measurements without a track
+};
+
+struct Track {
+  std::int64_t id;
+  double t;                ///< stamp of the state
+  double t_last_position;  ///< stamp of the last applied position measurement
+  Vec6 x;
+  Mat6 P;
+};
+
+class NeighbourBank {
+ public:
+  explicit NeighbourBank(const NeighbourFilterParams& params = {});
+
+  /// Predict every track to time t and drop the tracks that timed out by t.
+  /// Throws if t is not finite or earlier than a previous predict().
+  void predict(double t);
+
+  /// Relative position measurement (h_p = 1 of eq:meas_matrix). Creates the track of a
+  /// new id. z in metres, R its 2x2 covariance.
+  UpdateResult update_position(std::int64_t id, double t, const Vec2& z, const Mat2& R);
+  /// Velocity measurement (h_v = 1), communicated or estimated.
+  UpdateResult update_velocity(std::int64_t id, double t, const Vec2& z, const Mat2& R);
+  /// Either of the two, by the observed rows.
+  UpdateResult update(std::int64_t id, double t, Observed rows, const Vec2& z, const Mat2& R);
+
+  std::vector<std::int64_t> ids() const;
+  bool contains(std::int64_t id) const { return find(id) != nullptr; }
+  /// The track of id; throws std::out_of_range when there is none.
+  const Track& track(std::int64_t id) const;
+  const std::vector<Track>& tracks() const { return tracks_; }
+  std::size_t size() const { return tracks_.size(); }
+  const BankStats& stats() const { return stats_; }
+  const NeighbourFilterParams& params() const { return params_; }
+  void reset();
+
+ private:
+  const Track* find(std::int64_t id) const;
+  Track* find(std::int64_t id);
+
+  NeighbourFilterParams params_;
+  double gate_ = 0.0;  ///< NIS threshold; <= 0 means no gate
+  double time_ = -std::numeric_limits<double>::infinity();
+  std::vector<Track> tracks_;  ///< sorted by id (few tracks: contiguous beats a map)
+  BankStats stats_;
+};
+
+/// A whole time-ordered measurement log run through one bank (structure of arrays).
+/// Row i of the result is the state and covariance of track uav_id[i] just after
+/// measurement i (NaN when that id has no track).
+struct ReplayResult {
+  std::vector<double> state;       ///< n x 6, row-major
+  std::vector<double> covariance;  ///< n x 6 x 6, row-major
+  std::vector<double> nis;         ///< n
+  std::vector<std::int8_t> status; ///< n, UpdateStatus
+  BankStats stats;
+};
+
+/// kind[i]: 0 position, 1 velocity. z: n x 2 row-major, R: n x 2 x 2 row-major.
+ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
+                    const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
+                    const double* R);
+
+}  // namespace swarmfly

@@ -1,0 +1,164 @@
+#include "swarmfly/neighbour_bank.hpp"
+
+#include <algorithm>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+#include "swarmfly/check.hpp"
+
+namespace swarmfly {
+
+void NeighbourFilterParams::validate() const {
+  check_nonnegative("process_noise", process_noise);
+  check_positive("initial_covariance", initial_covariance);
+  check_positive("timeout", timeout);
+  if (gate_probability) {
+    const double p = *gate_probability;
+    if (!(p > 0.0 && p < 1.0)) fail("gate_probability", "must lie in (0, 1) or be None, got " + fmt(p));
+  }
+}
+
+NeighbourBank::NeighbourBank(const NeighbourFilterParams& params) : params_(params) {
+  params_.validate();
+  gate_ = params_.gate_probability ? chi2_2dof_quantile(*params_.gate_probability) : 0.0;
+}
+
+const Track* NeighbourBank::find(std::int64_t id) const {
+  auto it = std::lower_bound(tracks_.begin(), tracks_.end(), id,
+                             [](const Track& a, std::int64_t b) { return a.id < b; });
+  return (it != tracks_.end() && it->id == id) ? &*it : nullptr;
+}
+
+Track* NeighbourBank::find(std::int64_t id) {
+  return const_cast<Track*>(static_cast<const NeighbourBank*>(this)->find(id));
+}
+
+void NeighbourBank::predict(double t) {
+  check_finite("t", t);
+  if (t < time_) fail("t", "must not decrease between predict() calls: " + fmt(t) + " < " + fmt(time_));
+  time_ = t;
+  const std::size_t before = tracks_.size();
+  tracks_.erase(std::remove_if(tracks_.begin(), tracks_.end(),
+                               [&](const Track& tr) {
+                                 return t - tr.t_last_position > params_.timeout;
+                               }),
+                tracks_.end());
+  stats_.dropped += before - tracks_.size();
+  for (Track& tr : tracks_) {
+    if (t > tr.t) {
+      swarmfly::predict(tr.x, tr.P, params_.process_noise, t - tr.t);
+      tr.t = t;
+    }
+  }
+}
+
+UpdateResult NeighbourBank::update_position(std::int64_t id, double t, const Vec2& z, const Mat2& R) {
+  return update(id, t, Observed::Position, z, R);
+}
+
+UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec2& z, const Mat2& R) {
+  return update(id, t, Observed::Velocity, z, R);
+}
+
+UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, const Vec2& z,
+                                   const Mat2& R) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  check_finite("t", t);
+  check_finite("z", z);
+  check_covariance2("R", R);
+  if (rows == Observed::Acceleration) fail("rows", "the neighbour model observes position or velocity");
+
+  Track* tr = find(id);
+  if (tr != nullptr && t - tr->t_last_position > params_.timeout) {
+    // Timed out before this measurement: the old estimate is no longer trusted.
+    tracks_.erase(tracks_.begin() + (tr - tracks_.data()));
+    ++stats_.dropped;
+    tr = nullptr;
+  }
+  if (tr == nullptr) {
+    if (rows != Observed::Position) {
+      ++stats_.no_track;
+      return {UpdateStatus::NoTrack, kNaN};
+    }
+    Track fresh{id, t, t, Vec6::Zero(), params_.initial_covariance.asDiagonal()};
+    fresh.x.head<2>() = z;
+    fresh.P.topLeftCorner<2, 2>() = R;
+    auto it = std::lower_bound(tracks_.begin(), tracks_.end(), id,
+                               [](const Track& a, std::int64_t b) { return a.id < b; });
+    tracks_.insert(it, fresh);
+    ++stats_.created;
+    return {UpdateStatus::Created, kNaN};
+  }
+  if (t < tr->t) {
+    ++stats_.rejected;
+    return {UpdateStatus::OutOfOrder, kNaN};
+  }
+  if (t > tr->t) {
+    swarmfly::predict(tr->x, tr->P, params_.process_noise, t - tr->t);
+    tr->t = t;
+  }
+  const Innovation<double> in = innovation(tr->x, tr->P, rows, z, R);
+  if (gate_ > 0.0 && in.nis > gate_) {
+    ++stats_.gated;
+    return {UpdateStatus::Gated, in.nis};
+  }
+  correct(tr->x, tr->P, rows, in);
+  if (rows == Observed::Position) tr->t_last_position = t;
+  ++stats_.updates;
+  return {UpdateStatus::Applied, in.nis};
+}
+
+std::vector<std::int64_t> NeighbourBank::ids() const {
+  std::vector<std::int64_t> out;
+  out.reserve(tracks_.size());
+  for (const Track& tr : tracks_) out.push_back(tr.id);
+  return out;
+}
+
+const Track& NeighbourBank::track(std::int64_t id) const {
+  const Track* tr = find(id);
+  if (tr == nullptr) throw std::out_of_range("uav_id: no track for id " + std::to_string(id));
+  return *tr;
+}
+
+void NeighbourBank::reset() {
+  tracks_.clear();
+  stats_ = {};
+  time_ = -std::numeric_limits<double>::infinity();
+}
+
+ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
+                    const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
+                    const double* R) {
+  NeighbourBank bank(params);
+  ReplayResult out;
+  out.state.assign(n * 6, std::numeric_limits<double>::quiet_NaN());
+  out.covariance.assign(n * 36, std::numeric_limits<double>::quiet_NaN());
+  out.nis.resize(n);
+  out.status.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (kind[i] != 0 && kind[i] != 1)
+      fail("kind", "must be 0 (position) or 1 (velocity), got " + std::to_string(kind[i]) +
+                       " at row " + std::to_string(i));
+    const Vec2 zi(z[2 * i], z[2 * i + 1]);
+    Mat2 Ri;
+    Ri << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
+    UpdateResult r;
+    try {
+      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity, zi, Ri);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string(e.what()) + " (at row " + std::to_string(i) + ")");
+    }
+    out.nis[i] = r.nis;
+    out.status[i] = static_cast<std::int8_t>(r.status);
+    if (const Track* tr = bank.contains(uav_id[i]) ? &bank.track(uav_id[i]) : nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 1, 6>>(out.state.data() + 6 * i) = tr->x.transpose();
+      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(out.covariance.data() + 36 * i) = tr->P;
+    }
+  }
+  out.stats = bank.stats();
+  return out;
+}
+
+}  // namespace swarmfly

@@ -1,0 +1,309 @@
+"""The bank of neighbour Kalman filters: the paper's *Data collector* (eq:model .. eq:pred).
+
+Each observed UAV (oUAV) gets one linear Kalman filter with state
+``[x, y, vx, vy, ax, ay]`` in the focal UAV's frame L, the constant-acceleration
+transition ``A(dt)`` of eq:model_info and the adaptive measurement matrix of
+eq:meas_matrix: relative position (``h_p = 1``) from mutual perception, or velocity
+(``h_v = 1``) communicated or estimated by :class:`swarmfly.VelocityEstimator`.
+
+Examples
+--------
+>>> import numpy as np, swarmfly
+>>> bank = swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams())
+>>> bank.update_position(7, t=0.0, z=[10.0, 2.0], R=np.eye(2) * 0.5).status.name
+'CREATED'
+>>> bank.ids
+[7]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from ._validate import as_array, as_covariances, as_int_array, check_scalar
+
+__all__ = [
+    "BankStats",
+    "MeasurementKind",
+    "MeasurementLog",
+    "NeighbourBank",
+    "NeighbourFilterParams",
+    "ReplayResult",
+    "UpdateResult",
+    "UpdateStatus",
+    "replay",
+]
+
+
+class MeasurementKind(enum.IntEnum):
+    """Which rows of eq:meas_matrix a measurement observes."""
+
+    POSITION = 0  #: h_p = 1: relative position (UVDAR)
+    VELOCITY = 1  #: h_v = 1: velocity (communicated or estimated)
+
+
+class UpdateStatus(enum.IntEnum):
+    """What the bank did with one measurement."""
+
+    APPLIED = 0  #: predicted to the stamp, then corrected (eq:corr1 .. eq:corr3)
+    CREATED = 1  #: first position of an id: a track was created from it
+    GATED = 2  #: NIS beyond the Mahalanobis gate: rejected
+    OUT_OF_ORDER = 3  #: older than its track's stamp: rejected, state unchanged
+    NO_TRACK = 4  #: velocity for an id without a track: ignored
+
+
+class UpdateResult(NamedTuple):
+    """Outcome of one update: its :class:`UpdateStatus` and NIS (NaN if not computed)."""
+
+    status: UpdateStatus
+    nis: float
+
+
+class BankStats(NamedTuple):
+    """Counters of a bank (or of one replay)."""
+
+    updates: int  #: corrections applied
+    created: int  #: tracks created
+    gated: int  #: measurements rejected by the gate
+    rejected: int  #: out-of-order measurements rejected
+    dropped: int  #: tracks dropped after ``timeout`` without a position
+    no_track: int  #: velocity measurements of unknown ids
+
+
+def _vec6(name: str, value: Any) -> NDArray[np.float64]:
+    return as_array(name, value, (6,), nonnegative=True)
+
+
+@dataclass
+class NeighbourFilterParams:
+    """Parameters shared by every filter of a :class:`NeighbourBank`.
+
+    Parameters
+    ----------
+    process_noise : array (6,)
+        Diagonal of Q as a *rate* for ``[x, y, vx, vy, ax, ay]`` (m^2/s, (m/s)^2/s,
+        (m/s^2)^2/s); the prediction adds ``diag(process_noise) * dt`` (eq:pred), so the
+        result does not depend on how often ``predict`` is called. Entries >= 0.
+    initial_covariance : array (6,)
+        Diagonal of P of a new track. Its position block is replaced by the first
+        measurement's R; velocity and acceleration start at zero with these variances.
+    timeout : float
+        Seconds without a position update after which a track is dropped.
+    gate_probability : float or None
+        Mahalanobis gate: an update whose NIS exceeds the chi-square (2 dof) quantile of
+        this probability is rejected and counted. ``None`` disables the gate.
+    """
+
+    process_noise: NDArray[np.float64] = field(
+        default_factory=lambda: np.array([0.01, 0.01, 0.1, 0.1, 2.0, 2.0])
+    )
+    initial_covariance: NDArray[np.float64] = field(
+        default_factory=lambda: np.array([1.0, 1.0, 9.0, 9.0, 4.0, 4.0])
+    )
+    timeout: float = 2.0
+    gate_probability: float | None = 0.9999
+
+    def __post_init__(self) -> None:
+        self.process_noise = _vec6("process_noise", self.process_noise)
+        self.initial_covariance = as_array("initial_covariance", self.initial_covariance, (6,), positive=True)
+        self.timeout = check_scalar("timeout", self.timeout, positive=True)
+        if self.gate_probability is not None:
+            p = check_scalar("gate_probability", self.gate_probability)
+            if not 0.0 < p < 1.0:
+                raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
+            self.gate_probability = p
+
+    def to_core(self) -> _core.NeighbourFilterParams:
+        """The C++ options struct (validated once more on the C++ side)."""
+        p = _core.NeighbourFilterParams()
+        p.process_noise = self.process_noise
+        p.initial_covariance = self.initial_covariance
+        p.timeout = self.timeout
+        p.gate_probability = self.gate_probability
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> NeighbourFilterParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _time(name: str, t: Any) -> float:
+    return check_scalar(name, t, nonnegative=True)
+
+
+class NeighbourBank:
+    """A bank of neighbour Kalman filters keyed by integer UAV id (eq:model .. eq:pred).
+
+    A track is created on an id's first position measurement and dropped after
+    ``params.timeout`` seconds without one. Every update predicts the track to the
+    measurement's stamp and corrects it; two measurements with the same stamp are
+    applied one after the other (the paper's ``h_p != h_v``). Measurements older than
+    their track's stamp are rejected and counted, never applied out of order.
+
+    Parameters
+    ----------
+    params : NeighbourFilterParams, optional
+        Filter parameters; defaults to ``NeighbourFilterParams()``.
+    """
+
+    def __init__(self, params: NeighbourFilterParams | None = None) -> None:
+        self.params = params if params is not None else NeighbourFilterParams()
+        if not isinstance(self.params, NeighbourFilterParams):
+            raise ValueError(f"params: must be a NeighbourFilterParams, got {type(self.params).__name__}")
+        self._bank = _core.NeighbourBank(self.params.to_core())
+
+    def predict(self, t: float) -> None:
+        """Predict every track to time ``t`` (eq:pred) and drop the timed-out ones.
+
+        ``t`` must be finite, >= 0 and not earlier than the previous ``predict``.
+        """
+        self._bank.predict(_time("t", t))
+
+    def _update(self, kind: MeasurementKind, uav_id: int, t: float, z: ArrayLike, R: ArrayLike) -> UpdateResult:
+        uid = int(as_int_array("uav_id", uav_id, ()))
+        status, nis = self._bank.update(
+            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariances("R", R)
+        )
+        return UpdateResult(UpdateStatus(status), float(nis))
+
+    def update_position(self, uav_id: int, t: float, z: ArrayLike, R: ArrayLike) -> UpdateResult:
+        """Correct with a relative position ``z`` (2,) [m] with covariance ``R`` (2, 2).
+
+        Rows ``h_p = 1`` of eq:meas_matrix; creates the track of a new id.
+        """
+        return self._update(MeasurementKind.POSITION, uav_id, t, z, R)
+
+    def update_velocity(self, uav_id: int, t: float, z: ArrayLike, R: ArrayLike) -> UpdateResult:
+        """Correct with a velocity ``z`` (2,) [m/s] with covariance ``R`` (2, 2).
+
+        Rows ``h_v = 1`` of eq:meas_matrix. An id without a track is ignored
+        (status ``NO_TRACK``): velocities alone never create a track.
+        """
+        return self._update(MeasurementKind.VELOCITY, uav_id, t, z, R)
+
+    @property
+    def ids(self) -> list[int]:
+        """Ids of the current tracks, ascending."""
+        return list(self._bank.ids())
+
+    def __contains__(self, uav_id: object) -> bool:
+        return isinstance(uav_id, (int, np.integer)) and self._bank.contains(int(uav_id))
+
+    def __len__(self) -> int:
+        return int(self._bank.size())
+
+    def _require(self, uav_id: int) -> int:
+        uid = int(as_int_array("uav_id", uav_id, ()))
+        if not self._bank.contains(uid):
+            raise KeyError(f"uav_id: no track for id {uid}; tracks are {self.ids}")
+        return uid
+
+    def state(self, uav_id: int) -> NDArray[np.float64]:
+        """State estimate ``[x, y, vx, vy, ax, ay]`` (6,) of a track. KeyError if unknown."""
+        return np.asarray(self._bank.state(self._require(uav_id)))
+
+    def covariance(self, uav_id: int) -> NDArray[np.float64]:
+        """State covariance (6, 6) of a track. KeyError if unknown."""
+        return np.asarray(self._bank.covariance(self._require(uav_id)))
+
+    def stamp(self, uav_id: int) -> float:
+        """Time to which a track's state refers. KeyError if unknown."""
+        return float(self._bank.stamp(self._require(uav_id)))
+
+    @property
+    def stats(self) -> BankStats:
+        """Counters: updates, created, gated, rejected, dropped, no_track."""
+        return BankStats(**self._bank.stats())
+
+    def reset(self) -> None:
+        """Forget every track and counter."""
+        self._bank.reset()
+
+    def __repr__(self) -> str:
+        return f"NeighbourBank(tracks={self.ids}, stats={tuple(self.stats)})"
+
+
+@dataclass
+class MeasurementLog:
+    """A time-ordered measurement log in structure-of-arrays form.
+
+    Attributes
+    ----------
+    t : array (n,)
+        Stamps [s], finite, >= 0, non-decreasing.
+    uav_id : int array (n,)
+        Observed UAV of each row.
+    kind : int array (n,)
+        :class:`MeasurementKind` of each row (0 position, 1 velocity).
+    z : array (n, 2)
+        Measured relative position [m] or velocity [m/s] in frame L.
+    R : array (n, 2, 2)
+        Covariance of each row, symmetric positive definite.
+    """
+
+    t: NDArray[np.float64]
+    uav_id: NDArray[np.int64]
+    kind: NDArray[np.int8]
+    z: NDArray[np.float64]
+    R: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        self.t = as_array("t", self.t, (None,), nonnegative=True)
+        n = self.t.shape[0]
+        self.uav_id = as_int_array("uav_id", self.uav_id, (n,))
+        kind = as_int_array("kind", self.kind, (n,))
+        if np.any((kind != 0) & (kind != 1)):
+            raise ValueError(f"kind: must be 0 (position) or 1 (velocity), got {kind[(kind != 0) & (kind != 1)][0]}")
+        self.kind = kind.astype(np.int8)
+        self.z = as_array("z", self.z, (n, 2))
+        self.R = as_covariances("R", self.R, n)
+        if n > 1 and np.any(np.diff(self.t) < 0):
+            i = int(np.argmax(np.diff(self.t) < 0)) + 1
+            raise ValueError(f"t: must be non-decreasing, t[{i}] = {self.t[i]} < t[{i - 1}] = {self.t[i - 1]}")
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+class ReplayResult(NamedTuple):
+    """History of a :func:`replay`: row i is the track of ``log.uav_id[i]`` after row i."""
+
+    state: NDArray[np.float64]  #: (n, 6), NaN where the id had no track
+    covariance: NDArray[np.float64]  #: (n, 6, 6)
+    nis: NDArray[np.float64]  #: (n,), NaN where not computed
+    status: NDArray[np.int8]  #: (n,), :class:`UpdateStatus`
+    stats: BankStats
+
+
+def replay(params: NeighbourFilterParams, log: MeasurementLog | dict[str, Any]) -> ReplayResult:
+    """Run a whole measurement log through a fresh bank in one C++ call (GIL released).
+
+    Parameters
+    ----------
+    params : NeighbourFilterParams
+    log : MeasurementLog or mapping with keys t, uav_id, kind, z, R
+
+    Returns
+    -------
+    ReplayResult
+        State, covariance, NIS and status after every row, and the bank's counters.
+    """
+    if not isinstance(params, NeighbourFilterParams):
+        raise ValueError(f"params: must be a NeighbourFilterParams, got {type(params).__name__}")
+    if not isinstance(log, MeasurementLog):
+        if not isinstance(log, dict):
+            raise ValueError(f"log: must be a MeasurementLog or a dict, got {type(log).__name__}")
+        unknown = set(log) - {"t", "uav_id", "kind", "z", "R"}
+        if unknown:
+            raise KeyError(f"log: unknown keys {sorted(unknown)}")
+        log = MeasurementLog(**log)
+    out = _core.replay(params.to_core(), log.t, log.uav_id, log.kind, log.z, log.R)
+    return ReplayResult(out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"]))
