@@ -14,6 +14,7 @@ JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 export CMAKE_BUILD_PARALLEL_LEVEL ?= $(JOBS)
 CPP_BUILD := build/cpp
 PYTEST_ARGS ?=
+CPP_SOURCES = $(wildcard cpp/include/swarmfly/*.hpp cpp/src/*.cpp bindings/*.hpp bindings/*.cpp tests/cpp/*.cpp benchmarks/cpp/*.cpp)
 
 .PHONY: demo test deps venv install test-cpp test-py lint format stubs bench clean
 
@@ -61,12 +62,12 @@ test-py: install
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	clang-format --dry-run --Werror $$(git ls-files 'cpp/*.hpp' 'cpp/*.cpp' 'bindings/*.cpp' 'tests/cpp/*.cpp' 'benchmarks/cpp/*.cpp')
+	clang-format --dry-run --Werror $(CPP_SOURCES)
 
 format: venv
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
-	clang-format -i $$(git ls-files 'cpp/*.hpp' 'cpp/*.cpp' 'bindings/*.cpp' 'tests/cpp/*.cpp' 'benchmarks/cpp/*.cpp')
+	clang-format -i $(CPP_SOURCES)
 
 # Regenerate the committed stubs from the built module (tests fail when they drift).
 stubs: install

@@ -44,13 +44,15 @@ void bind_filters(py::module_& m) {
           py::arg("uav_id"), py::arg("t"), py::arg("kind"), py::arg("z"), py::arg("R"))
       .def("ids", &NeighbourBank::ids)
       .def("contains", &NeighbourBank::contains, py::arg("uav_id"))
-      .def("state", [](const NeighbourBank& b, std::int64_t id) { return Vec6(b.track(id).x); },
-           py::arg("uav_id"))
-      .def("covariance",
-           [](const NeighbourBank& b, std::int64_t id) { return Mat6(b.track(id).P); },
-           py::arg("uav_id"))
-      .def("stamp", [](const NeighbourBank& b, std::int64_t id) { return b.track(id).t; },
-           py::arg("uav_id"))
+      .def(
+          "state", [](const NeighbourBank& b, std::int64_t id) { return Vec6(b.track(id).x); },
+          py::arg("uav_id"))
+      .def(
+          "covariance", [](const NeighbourBank& b, std::int64_t id) { return Mat6(b.track(id).P); },
+          py::arg("uav_id"))
+      .def(
+          "stamp", [](const NeighbourBank& b, std::int64_t id) { return b.track(id).t; },
+          py::arg("uav_id"))
       .def("stats", [](const NeighbourBank& b) { return stats_dict(b.stats()); })
       .def("size", &NeighbourBank::size)
       .def("reset", &NeighbourBank::reset);
@@ -64,7 +66,8 @@ void bind_filters(py::module_& m) {
             static_cast<std::size_t>(kind.size()) != n ||
             static_cast<std::size_t>(z.size()) != 2 * n ||
             static_cast<std::size_t>(R.size()) != 4 * n)
-          throw std::invalid_argument("log: t, uav_id, kind, z and R must have n, n, n, 2n, 4n entries");
+          throw std::invalid_argument(
+              "log: t, uav_id, kind, z and R must have n, n, n, 2n, 4n entries");
         const double* tp = t.data();
         const std::int64_t* ip = uav_id.data();
         const std::int8_t* kp = kind.data();

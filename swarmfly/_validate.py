@@ -28,7 +28,12 @@ T = TypeVar("T")
 
 
 def _shape_str(shape: Sequence[int | None]) -> str:
-    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    return (
+        "("
+        + ", ".join("n" if s is None else str(s) for s in shape)
+        + ("," if len(shape) == 1 else "")
+        + ")"
+    )
 
 
 def _first_bad(a: NDArray[Any]) -> str:
@@ -54,7 +59,9 @@ def as_array(
     except Exception as exc:  # ragged lists and the like
         raise ValueError(f"{name}: cannot be read as an array ({exc})") from None
     if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool
+        np.issubdtype(arr.dtype, np.floating)
+        or np.issubdtype(arr.dtype, np.integer)
+        or arr.dtype == bool
     ):
         raise ValueError(f"{name}: must be a real numeric array, got dtype {arr.dtype}")
     arr = np.asarray(arr, dtype=np.float64, order="C")
@@ -71,10 +78,14 @@ def as_array(
     return arr
 
 
-def as_int_array(name: str, value: ArrayLike, shape: Sequence[int | None] | None = None) -> NDArray[np.int64]:
+def as_int_array(
+    name: str, value: ArrayLike, shape: Sequence[int | None] | None = None
+) -> NDArray[np.int64]:
     """Convert ``value`` to a C-contiguous int64 array; floats must be whole numbers."""
     arr = np.asarray(value)
-    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    ):
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
     if np.issubdtype(arr.dtype, np.floating):
         if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):

@@ -112,7 +112,9 @@ class NeighbourFilterParams:
 
     def __post_init__(self) -> None:
         self.process_noise = _vec6("process_noise", self.process_noise)
-        self.initial_covariance = as_array("initial_covariance", self.initial_covariance, (6,), positive=True)
+        self.initial_covariance = as_array(
+            "initial_covariance", self.initial_covariance, (6,), positive=True
+        )
         self.timeout = check_scalar("timeout", self.timeout, positive=True)
         if self.gate_probability is not None:
             p = check_scalar("gate_probability", self.gate_probability)
@@ -157,7 +159,9 @@ class NeighbourBank:
     def __init__(self, params: NeighbourFilterParams | None = None) -> None:
         self.params = params if params is not None else NeighbourFilterParams()
         if not isinstance(self.params, NeighbourFilterParams):
-            raise ValueError(f"params: must be a NeighbourFilterParams, got {type(self.params).__name__}")
+            raise ValueError(
+                f"params: must be a NeighbourFilterParams, got {type(self.params).__name__}"
+            )
         self._bank = _core.NeighbourBank(self.params.to_core())
 
     def predict(self, t: float) -> None:
@@ -167,7 +171,9 @@ class NeighbourBank:
         """
         self._bank.predict(_time("t", t))
 
-    def _update(self, kind: MeasurementKind, uav_id: int, t: float, z: ArrayLike, R: ArrayLike) -> UpdateResult:
+    def _update(
+        self, kind: MeasurementKind, uav_id: int, t: float, z: ArrayLike, R: ArrayLike
+    ) -> UpdateResult:
         uid = int(as_int_array("uav_id", uav_id, ()))
         status, nis = self._bank.update(
             uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariances("R", R)
@@ -261,13 +267,17 @@ class MeasurementLog:
         self.uav_id = as_int_array("uav_id", self.uav_id, (n,))
         kind = as_int_array("kind", self.kind, (n,))
         if np.any((kind != 0) & (kind != 1)):
-            raise ValueError(f"kind: must be 0 (position) or 1 (velocity), got {kind[(kind != 0) & (kind != 1)][0]}")
+            raise ValueError(
+                f"kind: must be 0 (position) or 1 (velocity), got {kind[(kind != 0) & (kind != 1)][0]}"
+            )
         self.kind = kind.astype(np.int8)
         self.z = as_array("z", self.z, (n, 2))
         self.R = as_covariances("R", self.R, n)
         if n > 1 and np.any(np.diff(self.t) < 0):
             i = int(np.argmax(np.diff(self.t) < 0)) + 1
-            raise ValueError(f"t: must be non-decreasing, t[{i}] = {self.t[i]} < t[{i - 1}] = {self.t[i - 1]}")
+            raise ValueError(
+                f"t: must be non-decreasing, t[{i}] = {self.t[i]} < t[{i - 1}] = {self.t[i - 1]}"
+            )
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -306,4 +316,6 @@ def replay(params: NeighbourFilterParams, log: MeasurementLog | dict[str, Any]) 
             raise KeyError(f"log: unknown keys {sorted(unknown)}")
         log = MeasurementLog(**log)
     out = _core.replay(params.to_core(), log.t, log.uav_id, log.kind, log.z, log.R)
-    return ReplayResult(out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"]))
+    return ReplayResult(
+        out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"])
+    )

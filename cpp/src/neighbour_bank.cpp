@@ -15,7 +15,8 @@ void NeighbourFilterParams::validate() const {
   check_positive("timeout", timeout);
   if (gate_probability) {
     const double p = *gate_probability;
-    if (!(p > 0.0 && p < 1.0)) fail("gate_probability", "must lie in (0, 1) or be None, got " + fmt(p));
+    if (!(p > 0.0 && p < 1.0))
+      fail("gate_probability", "must lie in (0, 1) or be None, got " + fmt(p));
   }
 }
 
@@ -36,14 +37,14 @@ Track* NeighbourBank::find(std::int64_t id) {
 
 void NeighbourBank::predict(double t) {
   check_finite("t", t);
-  if (t < time_) fail("t", "must not decrease between predict() calls: " + fmt(t) + " < " + fmt(time_));
+  if (t < time_)
+    fail("t", "must not decrease between predict() calls: " + fmt(t) + " < " + fmt(time_));
   time_ = t;
   const std::size_t before = tracks_.size();
-  tracks_.erase(std::remove_if(tracks_.begin(), tracks_.end(),
-                               [&](const Track& tr) {
-                                 return t - tr.t_last_position > params_.timeout;
-                               }),
-                tracks_.end());
+  tracks_.erase(
+      std::remove_if(tracks_.begin(), tracks_.end(),
+                     [&](const Track& tr) { return t - tr.t_last_position > params_.timeout; }),
+      tracks_.end());
   stats_.dropped += before - tracks_.size();
   for (Track& tr : tracks_) {
     if (t > tr.t) {
@@ -53,11 +54,13 @@ void NeighbourBank::predict(double t) {
   }
 }
 
-UpdateResult NeighbourBank::update_position(std::int64_t id, double t, const Vec2& z, const Mat2& R) {
+UpdateResult NeighbourBank::update_position(std::int64_t id, double t, const Vec2& z,
+                                            const Mat2& R) {
   return update(id, t, Observed::Position, z, R);
 }
 
-UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec2& z, const Mat2& R) {
+UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec2& z,
+                                            const Mat2& R) {
   return update(id, t, Observed::Velocity, z, R);
 }
 
@@ -67,7 +70,8 @@ UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, con
   check_finite("t", t);
   check_finite("z", z);
   check_covariance2("R", R);
-  if (rows == Observed::Acceleration) fail("rows", "the neighbour model observes position or velocity");
+  if (rows == Observed::Acceleration)
+    fail("rows", "the neighbour model observes position or velocity");
 
   Track* tr = find(id);
   if (tr != nullptr && t - tr->t_last_position > params_.timeout) {
@@ -146,7 +150,8 @@ ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const do
     Ri << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
     UpdateResult r;
     try {
-      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity, zi, Ri);
+      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity, zi,
+                      Ri);
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string(e.what()) + " (at row " + std::to_string(i) + ")");
     }
@@ -154,7 +159,8 @@ ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const do
     out.status[i] = static_cast<std::int8_t>(r.status);
     if (const Track* tr = bank.contains(uav_id[i]) ? &bank.track(uav_id[i]) : nullptr) {
       Eigen::Map<Eigen::Matrix<double, 1, 6>>(out.state.data() + 6 * i) = tr->x.transpose();
-      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(out.covariance.data() + 36 * i) = tr->P;
+      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(out.covariance.data() + 36 * i) =
+          tr->P;
     }
   }
   out.stats = bank.stats();

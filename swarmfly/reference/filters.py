@@ -29,7 +29,9 @@ def H_matrix(h_p: int, h_v: int) -> NDArray[np.float64]:
 
 
 class ReferenceTrack:
-    def __init__(self, t: float, z: NDArray[np.float64], R: NDArray[np.float64], P0: NDArray[np.float64]):
+    def __init__(
+        self, t: float, z: NDArray[np.float64], R: NDArray[np.float64], P0: NDArray[np.float64]
+    ):
         self.t = t
         self.t_last_position = t
         self.x = np.zeros(6)

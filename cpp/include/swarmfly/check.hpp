@@ -35,7 +35,8 @@ inline void check_nonnegative(const char* field, double v) {
 }
 
 inline void check_range(const char* field, double v, double lo, double hi) {
-  if (!(v >= lo && v <= hi)) fail(field, "must lie in [" + fmt(lo) + ", " + fmt(hi) + "], got " + fmt(v));
+  if (!(v >= lo && v <= hi))
+    fail(field, "must lie in [" + fmt(lo) + ", " + fmt(hi) + "], got " + fmt(v));
 }
 
 template <typename Derived>

@@ -81,8 +81,8 @@ struct Innovation {
 };
 
 template <typename T, typename Tz, typename TR>
-Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows,
-                         const Vec2T<Tz>& z, const Mat2T<TR>& R) {
+Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows, const Vec2T<Tz>& z,
+                         const Mat2T<TR>& R) {
   const int o = static_cast<int>(rows);
   Innovation<T> in;
   in.nu = z.template cast<T>() - x.template segment<2>(o);
@@ -111,6 +111,8 @@ void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
-inline double chi2_2dof_quantile(double p) { return -2.0 * std::log1p(-p); }
+inline double chi2_2dof_quantile(double p) {
+  return -2.0 * std::log1p(-p);
+}
 
 }  // namespace swarmfly

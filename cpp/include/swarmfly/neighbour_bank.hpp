@@ -101,10 +101,10 @@ class NeighbourBank {
 /// Row i of the result is the state and covariance of track uav_id[i] just after
 /// measurement i (NaN when that id has no track).
 struct ReplayResult {
-  std::vector<double> state;       ///< n x 6, row-major
-  std::vector<double> covariance;  ///< n x 6 x 6, row-major
-  std::vector<double> nis;         ///< n
-  std::vector<std::int8_t> status; ///< n, UpdateStatus
+  std::vector<double> state;        ///< n x 6, row-major
+  std::vector<double> covariance;   ///< n x 6 x 6, row-major
+  std::vector<double> nis;          ///< n
+  std::vector<std::int8_t> status;  ///< n, UpdateStatus
   BankStats stats;
 };
 
