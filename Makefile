@@ -19,7 +19,7 @@ CPP_SOURCES = $(wildcard cpp/include/swarmfly/*.hpp cpp/src/*.cpp bindings/*.hpp
 .PHONY: demo test deps venv install test-cpp test-py lint format stubs bench clean
 
 demo: install
-	$(PY) experiments/flagship.py
+	$(PY) experiments/filter_bank_demo.py
 
 test: install lint test-cpp test-py
 
@@ -74,7 +74,7 @@ stubs: install
 	$(PY) scripts/gen_stubs.py
 
 bench: install test-cpp
-	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2s
+	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2
 	$(PY) benchmarks/bench_filters.py
 
 clean:

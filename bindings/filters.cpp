@@ -60,7 +60,7 @@ void bind_filters(py::module_& m) {
   m.def(
       "replay",
       [](const NeighbourFilterParams& params, CArray t, py::array_t<std::int64_t> uav_id,
-         py::array_t<std::int8_t> kind, CArray z, CArray R) {
+         py::array_t<std::int8_t> kind, CArray z, CArray R, bool store_covariance) {
         const std::size_t n = static_cast<std::size_t>(t.size());
         if (static_cast<std::size_t>(uav_id.size()) != n ||
             static_cast<std::size_t>(kind.size()) != n ||
@@ -68,35 +68,35 @@ void bind_filters(py::module_& m) {
             static_cast<std::size_t>(R.size()) != 4 * n)
           throw std::invalid_argument(
               "log: t, uav_id, kind, z and R must have n, n, n, 2n, 4n entries");
+        const auto sn = static_cast<py::ssize_t>(n);
+        py::array_t<double> state({sn, py::ssize_t{6}});
+        py::array_t<double> cov = store_covariance
+                                      ? py::array_t<double>({sn, py::ssize_t{6}, py::ssize_t{6}})
+                                      : py::array_t<double>({py::ssize_t{0}, py::ssize_t{6}, py::ssize_t{6}});
+        py::array_t<double> nis(sn);
+        py::array_t<std::int8_t> status(sn);
+        ReplayOutput out{state.mutable_data(), store_covariance ? cov.mutable_data() : nullptr,
+                         nis.mutable_data(), status.mutable_data()};
         const double* tp = t.data();
         const std::int64_t* ip = uav_id.data();
         const std::int8_t* kp = kind.data();
         const double* zp = z.data();
         const double* rp = R.data();
-        ReplayResult r;
+        BankStats stats;
         {
           py::gil_scoped_release release;
-          r = replay(params, n, tp, ip, kp, zp, rp);
+          stats = replay(params, n, tp, ip, kp, zp, rp, out);
         }
-        const auto sn = static_cast<py::ssize_t>(n);
-        py::array_t<double> state({sn, py::ssize_t{6}});
-        std::copy(r.state.begin(), r.state.end(), state.mutable_data());
-        py::array_t<double> cov({sn, py::ssize_t{6}, py::ssize_t{6}});
-        std::copy(r.covariance.begin(), r.covariance.end(), cov.mutable_data());
-        py::array_t<double> nis(sn);
-        std::copy(r.nis.begin(), r.nis.end(), nis.mutable_data());
-        py::array_t<std::int8_t> status(sn);
-        std::copy(r.status.begin(), r.status.end(), status.mutable_data());
-        py::dict out;
-        out["state"] = state;
-        out["covariance"] = cov;
-        out["nis"] = nis;
-        out["status"] = status;
-        out["stats"] = stats_dict(r.stats);
-        return out;
+        py::dict d;
+        d["state"] = state;
+        d["covariance"] = cov;
+        d["nis"] = nis;
+        d["status"] = status;
+        d["stats"] = stats_dict(stats);
+        return d;
       },
       py::arg("params"), py::arg("t"), py::arg("uav_id"), py::arg("kind"), py::arg("z"),
-      py::arg("R"));
+      py::arg("R"), py::arg("store_covariance") = true);
 }
 
 }  // namespace swarmfly::py_bindings

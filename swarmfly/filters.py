@@ -293,13 +293,21 @@ class ReplayResult(NamedTuple):
     stats: BankStats
 
 
-def replay(params: NeighbourFilterParams, log: MeasurementLog | dict[str, Any]) -> ReplayResult:
+def replay(
+    params: NeighbourFilterParams,
+    log: MeasurementLog | dict[str, Any],
+    *,
+    store_covariance: bool = True,
+) -> ReplayResult:
     """Run a whole measurement log through a fresh bank in one C++ call (GIL released).
 
     Parameters
     ----------
     params : NeighbourFilterParams
     log : MeasurementLog or mapping with keys t, uav_id, kind, z, R
+    store_covariance : bool
+        Keep the (n, 6, 6) covariance history; ``False`` returns an empty (0, 6, 6)
+        array and saves memory and time on long logs.
 
     Returns
     -------
@@ -315,7 +323,9 @@ def replay(params: NeighbourFilterParams, log: MeasurementLog | dict[str, Any]) 
         if unknown:
             raise KeyError(f"log: unknown keys {sorted(unknown)}")
         log = MeasurementLog(**log)
-    out = _core.replay(params.to_core(), log.t, log.uav_id, log.kind, log.z, log.R)
+    out = _core.replay(
+        params.to_core(), log.t, log.uav_id, log.kind, log.z, log.R, store_covariance=bool(store_covariance)
+    )
     return ReplayResult(
         out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"])
     )

@@ -132,15 +132,11 @@ void NeighbourBank::reset() {
   time_ = -std::numeric_limits<double>::infinity();
 }
 
-ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
-                    const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
-                    const double* R) {
+BankStats replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
+                 const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
+                 const double* R, const ReplayOutput& out) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   NeighbourBank bank(params);
-  ReplayResult out;
-  out.state.assign(n * 6, std::numeric_limits<double>::quiet_NaN());
-  out.covariance.assign(n * 36, std::numeric_limits<double>::quiet_NaN());
-  out.nis.resize(n);
-  out.status.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     if (kind[i] != 0 && kind[i] != 1)
       fail("kind", "must be 0 (position) or 1 (velocity), got " + std::to_string(kind[i]) +
@@ -150,21 +146,29 @@ ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const do
     Ri << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
     UpdateResult r;
     try {
-      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity, zi,
-                      Ri);
+      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity,
+                      zi, Ri);
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string(e.what()) + " (at row " + std::to_string(i) + ")");
     }
-    out.nis[i] = r.nis;
-    out.status[i] = static_cast<std::int8_t>(r.status);
-    if (const Track* tr = bank.contains(uav_id[i]) ? &bank.track(uav_id[i]) : nullptr) {
-      Eigen::Map<Eigen::Matrix<double, 1, 6>>(out.state.data() + 6 * i) = tr->x.transpose();
-      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(out.covariance.data() + 36 * i) =
-          tr->P;
+    if (out.nis) out.nis[i] = r.nis;
+    if (out.status) out.status[i] = static_cast<std::int8_t>(r.status);
+    const Track* tr = r.status == UpdateStatus::NoTrack ? nullptr : &bank.track(uav_id[i]);
+    if (out.state) {
+      double* row = out.state + 6 * i;
+      for (int j = 0; j < 6; ++j) row[j] = tr ? tr->x(j) : kNaN;
+    }
+    if (out.covariance) {
+      double* row = out.covariance + 36 * i;
+      if (tr) {
+        Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> P(row);
+        P = tr->P;
+      } else {
+        std::fill(row, row + 36, kNaN);
+      }
     }
   }
-  out.stats = bank.stats();
-  return out;
+  return bank.stats();
 }
 
 }  // namespace swarmfly

@@ -97,20 +97,20 @@ class NeighbourBank {
   BankStats stats_;
 };
 
-/// A whole time-ordered measurement log run through one bank (structure of arrays).
-/// Row i of the result is the state and covariance of track uav_id[i] just after
-/// measurement i (NaN when that id has no track).
-struct ReplayResult {
-  std::vector<double> state;        ///< n x 6, row-major
-  std::vector<double> covariance;   ///< n x 6 x 6, row-major
-  std::vector<double> nis;          ///< n
-  std::vector<std::int8_t> status;  ///< n, UpdateStatus
-  BankStats stats;
+/// Where replay() writes its history; row i is the track of uav_id[i] just after
+/// measurement i (NaN when that id has no track). Any pointer may be null to skip it.
+struct ReplayOutput {
+  double* state = nullptr;       ///< n x 6, row-major
+  double* covariance = nullptr;  ///< n x 6 x 6, row-major
+  double* nis = nullptr;         ///< n
+  std::int8_t* status = nullptr; ///< n, UpdateStatus
 };
 
+/// A whole time-ordered measurement log run through one fresh bank (structure of arrays).
 /// kind[i]: 0 position, 1 velocity. z: n x 2 row-major, R: n x 2 x 2 row-major.
-ReplayResult replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
-                    const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
-                    const double* R);
+/// Returns the bank's counters.
+BankStats replay(const NeighbourFilterParams& params, std::size_t n, const double* t,
+                 const std::int64_t* uav_id, const std::int8_t* kind, const double* z,
+                 const double* R, const ReplayOutput& out);
 
 }  // namespace swarmfly

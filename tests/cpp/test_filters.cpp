@@ -1,0 +1,237 @@
+// Behaviour of the neighbour filter bank (eq:model .. eq:pred), mirrored in
+// tests/python/test_filters.py.
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+#include <cmath>
+#include <random>
+
+#include "swarmfly/neighbour_bank.hpp"
+
+using namespace swarmfly;
+
+namespace {
+Mat2 iso(double var) { return Mat2::Identity() * var; }
+
+bool spd(const Mat6& P) {
+  if ((P - P.transpose()).cwiseAbs().maxCoeff() > 1e-12) return false;
+  Eigen::SelfAdjointEigenSolver<Mat6> es(P);
+  return es.eigenvalues().minCoeff() > 0.0;
+}
+}  // namespace
+
+TEST(Kalman, TransitionMatchesPaper) {
+  const double dt = 0.3;
+  const Mat6 A = transition(dt);
+  EXPECT_DOUBLE_EQ(A(0, 2), dt);
+  EXPECT_DOUBLE_EQ(A(0, 4), dt * dt / 2);
+  EXPECT_DOUBLE_EQ(A(2, 4), dt);
+  EXPECT_DOUBLE_EQ(A(1, 3), dt);
+  EXPECT_DOUBLE_EQ(A(0, 1), 0.0);
+  EXPECT_DOUBLE_EQ(A.trace(), 6.0);
+}
+
+TEST(Kalman, StructuredPredictEqualsDenseFormula) {
+  std::mt19937 gen(3);
+  std::normal_distribution<double> n01;
+  Mat6 M;
+  for (int i = 0; i < 36; ++i) M.data()[i] = n01(gen);
+  Mat6 P = M * M.transpose() + Mat6::Identity();
+  Vec6 x;
+  for (int i = 0; i < 6; ++i) x(i) = n01(gen);
+  const Vec6 q = (Vec6() << 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).finished();
+  const double dt = 0.137;
+  const Mat6 A = transition(dt);
+  const Vec6 x_ref = A * x;
+  const Mat6 P_ref = A * P * A.transpose() + Mat6(q.asDiagonal()) * dt;
+  predict(x, P, q, dt);
+  EXPECT_LT((x - x_ref).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((P - P_ref).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+TEST(Kalman, QIsARateSoSplittingTheIntervalDoesNotMatterForPureProcessNoise) {
+  // With P = 0 and zero velocity/acceleration noise, the position variance after dt is
+  // q_x dt however the interval is split.
+  Vec6 q = Vec6::Zero();
+  q(0) = 0.5;
+  Vec6 x1 = Vec6::Zero(), x2 = Vec6::Zero();
+  Mat6 P1 = Mat6::Zero(), P2 = Mat6::Zero();
+  predict(x1, P1, q, 1.0);
+  for (int i = 0; i < 10; ++i) predict(x2, P2, q, 0.1);
+  EXPECT_NEAR(P1(0, 0), 0.5, 1e-12);
+  EXPECT_NEAR(P2(0, 0), 0.5, 1e-12);
+}
+
+TEST(Bank, TrackCreatedOnFirstPositionNotOnVelocity) {
+  NeighbourBank bank;
+  EXPECT_EQ(bank.update_velocity(4, 0.0, Vec2(1, 0), iso(0.1)).status, UpdateStatus::NoTrack);
+  EXPECT_EQ(bank.size(), 0u);
+  EXPECT_EQ(bank.update_position(4, 0.0, Vec2(3, 4), iso(0.5)).status, UpdateStatus::Created);
+  ASSERT_TRUE(bank.contains(4));
+  EXPECT_EQ(bank.track(4).x.head<2>(), Vec2(3, 4));
+  EXPECT_EQ(bank.track(4).x.tail<4>(), Eigen::Vector4d::Zero());
+  EXPECT_DOUBLE_EQ(bank.track(4).P(0, 0), 0.5);
+  EXPECT_EQ(bank.stats().no_track, 1u);
+  EXPECT_THROW(bank.track(5), std::out_of_range);
+}
+
+TEST(Bank, ConvergesToConstantVelocityTruth) {
+  NeighbourFilterParams p;  // process noise matched to a constant-velocity truth
+  p.process_noise << 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-3;
+  NeighbourBank bank(p);
+  std::mt19937 gen(11);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  const Vec2 v(4.0, -1.5), p0(10.0, 5.0);
+  for (int k = 0; k <= 300; ++k) {
+    const double t = 0.1 * k;
+    const Vec2 truth = p0 + v * t;
+    bank.update_position(1, t, truth + Vec2(noise(gen), noise(gen)), iso(0.09));
+  }
+  const Track& tr = bank.track(1);
+  // Within 3 sigma of the filter's own covariance, and that sigma is small.
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_LT(std::sqrt(tr.P(2 + i, 2 + i)), 0.15);
+    EXPECT_NEAR(tr.x(2 + i), v(i), 3 * std::sqrt(tr.P(2 + i, 2 + i)));
+    EXPECT_NEAR(tr.x(i), p0(i) + v(i) * 30.0, 3 * std::sqrt(tr.P(i, i)));
+  }
+  EXPECT_TRUE(spd(tr.P));
+}
+
+TEST(Bank, VelocityUpdatesKeepTrackDuringPositionDropoutThenTimeout) {
+  NeighbourFilterParams p;
+  p.timeout = 1.0;
+  NeighbourBank bank(p);
+  bank.update_position(2, 0.0, Vec2(0, 0), iso(0.1));
+  for (int k = 1; k <= 9; ++k) {
+    EXPECT_EQ(bank.update_velocity(2, 0.1 * k, Vec2(5, 0), iso(0.01)).status,
+              UpdateStatus::Applied);
+  }
+  bank.predict(0.95);
+  ASSERT_TRUE(bank.contains(2));
+  EXPECT_GT(bank.track(2).x(0), 1.0);  // velocity updates moved the track forward
+  EXPECT_NEAR(bank.track(2).x(2), 5.0, 0.2);
+  bank.predict(1.05);  // > timeout since the last position
+  EXPECT_FALSE(bank.contains(2));
+  EXPECT_EQ(bank.stats().dropped, 1u);
+}
+
+TEST(Bank, TenSigmaOutlierIsGated) {
+  NeighbourBank bank;
+  for (int k = 0; k < 20; ++k) bank.update_position(3, 0.1 * k, Vec2(1, 1), iso(0.04));
+  const Vec6 before = bank.track(3).x;
+  const UpdateResult r = bank.update_position(3, 2.0, Vec2(1 + 10 * 0.2 * 3, 1), iso(0.04));
+  EXPECT_EQ(r.status, UpdateStatus::Gated);
+  EXPECT_GT(r.nis, chi2_2dof_quantile(0.9999));
+  EXPECT_EQ(bank.stats().gated, 1u);
+  EXPECT_LT((bank.track(3).x.head<2>() - before.head<2>()).norm(), 1e-3);
+}
+
+TEST(Bank, OutOfOrderMeasurementIsRejectedAndStateUnchanged) {
+  NeighbourBank bank;
+  bank.update_position(5, 0.0, Vec2(0, 0), iso(0.1));
+  bank.update_position(5, 1.0, Vec2(1, 0), iso(0.1));
+  const Vec6 x = bank.track(5).x;
+  const Mat6 P = bank.track(5).P;
+  EXPECT_EQ(bank.update_position(5, 0.5, Vec2(100, 100), iso(0.1)).status,
+            UpdateStatus::OutOfOrder);
+  EXPECT_EQ(bank.track(5).x, x);
+  EXPECT_EQ(bank.track(5).P, P);
+  EXPECT_EQ(bank.stats().rejected, 1u);
+}
+
+TEST(Bank, SameStampMeasurementsAreAppliedSequentially) {
+  NeighbourBank a, b;
+  for (NeighbourBank* bank : {&a, &b}) bank->update_position(1, 0.0, Vec2(0, 0), iso(1.0));
+  a.update_position(1, 0.5, Vec2(1, 0), iso(0.2));
+  a.update_velocity(1, 0.5, Vec2(2, 0), iso(0.3));
+  b.update_velocity(1, 0.5, Vec2(2, 0), iso(0.3));
+  b.update_position(1, 0.5, Vec2(1, 0), iso(0.2));
+  // Sequential linear updates with independent noise commute (information adds up).
+  EXPECT_LT((a.track(1).x - b.track(1).x).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_EQ(a.stats().updates, 2u);
+}
+
+TEST(Bank, CovarianceStaysSymmetricPositiveDefinite) {
+  NeighbourFilterParams p;
+  p.gate_probability.reset();
+  p.timeout = 1e9;
+  NeighbourBank bank(p);
+  std::mt19937 gen(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  double t = 0.0;
+  bank.update_position(9, t, Vec2(0, 0), iso(1e-6));
+  for (int k = 0; k < 5000; ++k) {
+    t += u(gen) < 0.1 ? 0.0 : 0.5 * u(gen);
+    const double var = std::pow(10.0, -6.0 + 8.0 * u(gen));
+    Mat2 R;
+    R << var, 0.3 * var, 0.3 * var, 2 * var;
+    if (u(gen) < 0.5)
+      bank.update_position(9, t, Vec2(u(gen), u(gen)), R);
+    else
+      bank.update_velocity(9, t, Vec2(u(gen), u(gen)), R);
+    ASSERT_TRUE(spd(bank.track(9).P)) << "step " << k;
+  }
+}
+
+TEST(Bank, BadInputThrowsNamingTheField) {
+  NeighbourBank bank;
+  auto msg = [](auto&& fn) {
+    try {
+      fn();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no throw");
+  };
+  EXPECT_EQ(msg([&] { bank.update_position(1, NAN, Vec2(0, 0), iso(1)); }).rfind("t:", 0), 0u);
+  EXPECT_EQ(msg([&] { bank.update_position(1, 0, Vec2(NAN, 0), iso(1)); }).rfind("z:", 0), 0u);
+  Mat2 nonsym;
+  nonsym << 1, 0.5, 0.2, 1;
+  EXPECT_EQ(msg([&] { bank.update_position(1, 0, Vec2(0, 0), nonsym); }).rfind("R:", 0), 0u);
+  EXPECT_EQ(msg([&] { bank.update_position(1, 0, Vec2(0, 0), -iso(1)); }).rfind("R:", 0), 0u);
+  bank.predict(2.0);
+  EXPECT_EQ(msg([&] { bank.predict(1.0); }).rfind("t:", 0), 0u);
+  NeighbourFilterParams p;
+  p.timeout = -1;
+  EXPECT_EQ(msg([&] { NeighbourBank b(p); }).rfind("timeout:", 0), 0u);
+  p = {};
+  p.gate_probability = 1.0;
+  EXPECT_EQ(msg([&] { NeighbourBank b(p); }).rfind("gate_probability:", 0), 0u);
+}
+
+TEST(Replay, EqualsStepByStepBank) {
+  std::mt19937 gen(8);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const std::size_t n = 400;
+  std::vector<double> t(n), z(2 * n), R(4 * n);
+  std::vector<std::int64_t> id(n);
+  std::vector<std::int8_t> kind(n);
+  double tt = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    tt += 0.05 * u(gen);
+    t[i] = tt;
+    id[i] = static_cast<std::int64_t>(u(gen) * 3);
+    kind[i] = u(gen) < 0.3 ? 1 : 0;
+    z[2 * i] = u(gen);
+    z[2 * i + 1] = u(gen);
+    R[4 * i] = R[4 * i + 3] = 0.1 + u(gen);
+    R[4 * i + 1] = R[4 * i + 2] = 0.01;
+  }
+  std::vector<double> state(6 * n);
+  const BankStats stats =
+      replay({}, n, t.data(), id.data(), kind.data(), z.data(), R.data(), {state.data()});
+  NeighbourBank bank;
+  for (std::size_t i = 0; i < n; ++i) {
+    Mat2 Ri;
+    Ri << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
+    bank.update(id[i], t[i], kind[i] ? Observed::Velocity : Observed::Position,
+                Vec2(z[2 * i], z[2 * i + 1]), Ri);
+    if (bank.contains(id[i])) {
+      for (int j = 0; j < 6; ++j) EXPECT_EQ(state[6 * i + j], bank.track(id[i]).x(j));
+    }
+  }
+  EXPECT_EQ(stats.updates, bank.stats().updates);
+  kind[7] = 3;
+  EXPECT_THROW(replay({}, n, t.data(), id.data(), kind.data(), z.data(), R.data(), {}),
+               std::invalid_argument);
+}

@@ -1,0 +1,258 @@
+"""Neighbour filter bank (eq:model .. eq:pred): C++ against the NumPy reference,
+statistical consistency, track management and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.stats import chi2
+
+import swarmfly
+from swarmfly import MeasurementKind, NeighbourBank, NeighbourFilterParams, UpdateStatus
+from swarmfly.reference.filters import A_matrix, replay_reference
+
+
+def random_log(rng: np.random.Generator, n: int, n_ids: int = 3) -> dict[str, np.ndarray]:
+    """An asynchronous stream: random gaps (some zero), ids, kinds and full 2x2 covariances."""
+    gaps = np.where(rng.random(n) < 0.15, 0.0, rng.exponential(0.05, n))
+    t = np.cumsum(gaps)
+    kind = (rng.random(n) < 0.35).astype(np.int8)
+    sd = rng.uniform(0.1, 2.0, (n, 2))
+    rho = rng.uniform(-0.8, 0.8, n)
+    R = np.empty((n, 2, 2))
+    R[:, 0, 0], R[:, 1, 1] = sd[:, 0] ** 2, sd[:, 1] ** 2
+    R[:, 0, 1] = R[:, 1, 0] = rho * sd[:, 0] * sd[:, 1]
+    return dict(
+        t=t,
+        uav_id=rng.integers(0, n_ids, n),
+        kind=kind,
+        z=rng.normal(0, 5, (n, 2)),
+        R=R,
+    )
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    gate=st.sampled_from([None, 0.99, 0.9999]),
+    timeout=st.sampled_from([0.2, 2.0]),
+)
+def test_cpp_equals_numpy_reference_on_async_streams(seed: int, gate: float | None, timeout: float):
+    rng = np.random.default_rng(seed)
+    params = NeighbourFilterParams(
+        process_noise=rng.uniform(0.0, 3.0, 6), gate_probability=gate, timeout=timeout
+    )
+    log = random_log(rng, 300)
+    out = swarmfly.replay(params, log)
+    state, cov, nis, status = replay_reference(params, **log)
+    np.testing.assert_array_equal(out.status, status)
+    np.testing.assert_allclose(out.state, state, rtol=0, atol=1e-9 * max(1.0, np.nanmax(np.abs(state))))
+    np.testing.assert_allclose(out.covariance, cov, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(out.nis, nis, rtol=1e-9, atol=1e-12)
+    assert out.stats.updates == int(np.sum(status == UpdateStatus.APPLIED))
+
+
+def test_replay_equals_step_by_step_python_api():
+    rng = np.random.default_rng(7)
+    log = random_log(rng, 200)
+    params = NeighbourFilterParams()
+    out = swarmfly.replay(params, log)
+    bank = NeighbourBank(params)
+    for i in range(200):
+        update = bank.update_position if log["kind"][i] == 0 else bank.update_velocity
+        r = update(int(log["uav_id"][i]), log["t"][i], log["z"][i], log["R"][i])
+        assert r.status == out.status[i]
+        if int(log["uav_id"][i]) in bank:
+            np.testing.assert_array_equal(bank.state(int(log["uav_id"][i])), out.state[i])
+    assert bank.stats == out.stats
+
+
+def simulate_tracks(rng, q, runs, steps, dt, r_pos, r_vel, p0):
+    """Truth from the filter's own model x_k = A x_{k-1} + w, w ~ N(0, diag(q) dt),
+    measured alternately in position (variance r_pos) and velocity (r_vel)."""
+    A = A_matrix(dt)
+    x = np.zeros((runs, steps, 6))
+    x0 = rng.normal(0, np.sqrt(p0), (runs, 6))
+    x0[:, :2] = rng.normal(0, 20, (runs, 2))
+    x[:, 0] = x0
+    for k in range(1, steps):
+        x[:, k] = x[:, k - 1] @ A.T + rng.normal(0, np.sqrt(q * dt), (runs, 6))
+    kind = np.zeros(steps, np.int8)
+    kind[1::3] = MeasurementKind.VELOCITY
+    z = np.where(
+        (kind == 0)[None, :, None],
+        x[:, :, :2] + rng.normal(0, np.sqrt(r_pos), (runs, steps, 2)),
+        x[:, :, 2:4] + rng.normal(0, np.sqrt(r_vel), (runs, steps, 2)),
+    )
+    R = np.where((kind == 0)[:, None, None], np.eye(2) * r_pos, np.eye(2) * r_vel)
+    return x, kind, z, R
+
+
+@pytest.mark.parametrize(
+    "name,q",
+    [
+        ("constant-acceleration", np.array([1e-3, 1e-3, 1e-3, 1e-3, 1e-2, 1e-2])),
+        ("manoeuvring", np.array([0.01, 0.01, 0.1, 0.1, 4.0, 4.0])),
+    ],
+)
+def test_average_nees_inside_chi2_interval(name, q):
+    rng = np.random.default_rng(2024)
+    runs, steps, dt, burn_in = 60, 300, 0.1, 30
+    p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0])
+    x, kind, z, R = simulate_tracks(rng, q, runs, steps, dt, r_pos=0.25, r_vel=0.04, p0=p0)
+    params = NeighbourFilterParams(process_noise=q, initial_covariance=p0, gate_probability=None)
+    t = np.arange(steps) * dt
+    nees = np.empty((runs, steps))
+    for r in range(runs):
+        # a velocity row at t=0 would have no track yet; the first row is a position
+        out = swarmfly.replay(
+            params, dict(t=t, uav_id=np.zeros(steps, int), kind=kind, z=z[r], R=R)
+        )
+        err = x[r] - out.state
+        nees[r] = np.einsum("ki,kij,kj->k", err, np.linalg.inv(out.covariance), err)
+    avg = nees[:, burn_in:].mean(axis=0)
+    lo, hi = chi2.ppf([0.025, 0.975], df=6 * runs) / runs
+    inside = np.mean((avg >= lo) & (avg <= hi))
+    print(f"{name}: average NEES {avg.mean():.2f} (expect 6), inside [{lo:.2f}, {hi:.2f}] at {inside:.1%}")
+    assert inside >= 0.90
+
+
+def test_velocity_updates_keep_track_in_dropout_then_timeout_drops_it():
+    bank = NeighbourBank(NeighbourFilterParams(timeout=1.0))
+    bank.update_position(2, 0.0, [0.0, 0.0], np.eye(2) * 0.1)
+    for k in range(1, 10):
+        assert bank.update_velocity(2, 0.1 * k, [5.0, 0.0], np.eye(2) * 0.01).status == UpdateStatus.APPLIED
+    bank.predict(0.95)
+    assert 2 in bank
+    assert bank.state(2)[0] > 1.0 and abs(bank.state(2)[2] - 5.0) < 0.2
+    bank.predict(1.05)
+    assert 2 not in bank
+    assert bank.stats.dropped == 1
+    with pytest.raises(KeyError, match="uav_id"):
+        bank.state(2)
+
+
+def test_ten_sigma_outlier_is_gated_and_counted():
+    bank = NeighbourBank()
+    for k in range(20):
+        bank.update_position(3, 0.1 * k, [1.0, 1.0], np.eye(2) * 0.04)
+    before = bank.state(3)
+    sigma = np.sqrt(bank.covariance(3)[0, 0] + 0.04)
+    r = bank.update_position(3, 2.0, [1.0 + 10 * sigma, 1.0], np.eye(2) * 0.04)
+    assert r.status == UpdateStatus.GATED
+    assert r.nis > chi2.ppf(0.9999, 2)
+    assert bank.stats.gated == 1
+    np.testing.assert_allclose(bank.state(3)[:2], before[:2], atol=1e-3)
+
+
+def test_out_of_order_measurement_rejected_state_unchanged():
+    bank = NeighbourBank()
+    bank.update_position(5, 0.0, [0.0, 0.0], np.eye(2) * 0.1)
+    bank.update_position(5, 1.0, [1.0, 0.0], np.eye(2) * 0.1)
+    x, P = bank.state(5), bank.covariance(5)
+    assert bank.update_position(5, 0.5, [100.0, 100.0], np.eye(2) * 0.1).status == UpdateStatus.OUT_OF_ORDER
+    np.testing.assert_array_equal(bank.state(5), x)
+    np.testing.assert_array_equal(bank.covariance(5), P)
+    assert bank.stats.rejected == 1
+
+
+def test_covariance_stays_spd_over_long_random_stream():
+    rng = np.random.default_rng(4)
+    log = random_log(rng, 3000, n_ids=1)
+    log["R"] *= 10.0 ** rng.uniform(-6, 2, 3000)[:, None, None]
+    out = swarmfly.replay(NeighbourFilterParams(gate_probability=None, timeout=1e9), log)
+    P = out.covariance[np.isfinite(out.covariance[:, 0, 0])]
+    np.testing.assert_allclose(P, np.swapaxes(P, 1, 2), atol=0)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+# ---- bad input -----------------------------------------------------------------------
+
+
+@pytest.fixture
+def bank():
+    b = NeighbourBank()
+    b.update_position(1, 0.0, [0.0, 0.0], np.eye(2))
+    return b
+
+
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(z=[np.nan, 0.0]), "z"),
+        (dict(z=[np.inf, 0.0]), "z"),
+        (dict(z=[0.0, 0.0, 0.0]), "z"),
+        (dict(z=["a", "b"]), "z"),
+        (dict(z=[1 + 1j, 0]), "z"),
+        (dict(t=np.nan), "t"),
+        (dict(t=-1.0), "t"),
+        (dict(t=np.inf), "t"),
+        (dict(t="now"), "t"),
+        (dict(R=[[1.0, 0.5], [0.2, 1.0]]), "R"),
+        (dict(R=[[1.0, 2.0], [2.0, 1.0]]), "R"),
+        (dict(R=-np.eye(2)), "R"),
+        (dict(R=np.eye(3)), "R"),
+        (dict(R=[[np.nan, 0], [0, 1]]), "R"),
+        (dict(uav_id=1.5), "uav_id"),
+        (dict(uav_id="x"), "uav_id"),
+    ],
+)
+def test_bad_update_input_raises_naming_the_field(bank, kwargs, field):
+    args = dict(uav_id=1, t=1.0, z=[0.0, 0.0], R=np.eye(2)) | kwargs
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        bank.update_position(**args)
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        bank.update_velocity(**args)
+
+
+def test_bad_predict_and_lookup(bank):
+    bank.predict(3.0)
+    with pytest.raises(ValueError, match=r"^t:"):
+        bank.predict(2.0)
+    with pytest.raises(KeyError, match="uav_id"):
+        bank.covariance(99)
+
+
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(process_noise=np.ones(5)), "process_noise"),
+        (dict(process_noise=-np.ones(6)), "process_noise"),
+        (dict(initial_covariance=np.zeros(6)), "initial_covariance"),
+        (dict(initial_covariance=[np.nan] * 6), "initial_covariance"),
+        (dict(timeout=0.0), "timeout"),
+        (dict(timeout=np.nan), "timeout"),
+        (dict(gate_probability=1.0), "gate_probability"),
+        (dict(gate_probability=-0.1), "gate_probability"),
+    ],
+)
+def test_bad_params_raise(kwargs, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        NeighbourFilterParams(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "change,field",
+    [
+        (lambda log: log.update(t=log["t"][::-1].copy()), "t"),
+        (lambda log: log.update(t=log["t"][:-1]), "uav_id"),
+        (lambda log: log.update(kind=np.full(len(log["t"]), 3)), "kind"),
+        (lambda log: log.update(z=log["z"][:, :1]), "z"),
+        (lambda log: log.__setitem__("R", np.zeros_like(log["R"])), "R"),
+        (lambda log: log["z"].__setitem__((3, 0), np.nan), "z"),
+    ],
+)
+def test_bad_replay_log_raises(change, field):
+    log = random_log(np.random.default_rng(0), 20)
+    log["t"] = log["t"] + 0.01 * np.arange(20)  # strictly increasing, so reversing breaks order
+    change(log)
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        swarmfly.replay(NeighbourFilterParams(), log)
+
+
+def test_replay_rejects_unknown_log_keys():
+    log = random_log(np.random.default_rng(0), 5) | {"extra": 1}
+    with pytest.raises(KeyError, match="extra"):
+        swarmfly.replay(NeighbourFilterParams(), log)

@@ -1,0 +1,45 @@
+"""Package-level properties: committed stubs match the module; the public API is documented."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+from pathlib import Path
+
+import swarmfly
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_committed_stubs_match_the_built_module():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "gen_stubs.py"), "--check"], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_every_public_name_and_method_has_a_docstring():
+    missing = []
+    for name in swarmfly.__all__:
+        obj = getattr(swarmfly, name)
+        if not (inspect.getdoc(obj) or "").strip():
+            missing.append(name)
+        if inspect.isclass(obj):
+            for attr, member in vars(obj).items():
+                if attr.startswith("_") or not (inspect.isfunction(member) or isinstance(member, property)):
+                    continue
+                if not (inspect.getdoc(member) or "").strip():
+                    missing.append(f"{name}.{attr}")
+    assert not missing, f"undocumented public names: {missing}"
+
+
+def test_py_typed_marker_is_shipped():
+    assert (Path(swarmfly.__file__).parent / "py.typed").exists()
+
+
+def test_model_doc_is_assembled_from_its_sections():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "build_model_doc.py"), "--check"], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stdout
