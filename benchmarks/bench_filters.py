@@ -75,13 +75,20 @@ def main() -> None:
     t_fpy = best_of(lambda: run_filterpy(params, small), 2) / n_small
     t_ref = best_of(lambda: replay_reference(params, **small), 2) / n_small
     t_nocov = best_of(lambda: swarmfly.replay(params, log, store_covariance=False), 5) / args.n
-    rows = [("swarmfly.replay", t_replay), ("swarmfly.replay (no covariance)", t_nocov), ("FilterPy KalmanFilter", t_fpy), ("NumPy reference", t_ref)]
+    rows = [
+        ("swarmfly.replay", t_replay),
+        ("swarmfly.replay (no covariance)", t_nocov),
+        ("FilterPy KalmanFilter", t_fpy),
+        ("NumPy reference", t_ref),
+    ]
 
     cpp = ROOT / "build" / "cpp" / "bench_filters"
     if cpp.exists():
         out = subprocess.run(
             [str(cpp), "--benchmark_format=json", "--benchmark_min_time=0.2"],
-            capture_output=True, text=True, check=True,
+            capture_output=True,
+            text=True,
+            check=True,
         )
         for b in json.loads(out.stdout)["benchmarks"]:
             rows.insert(0, (f"C++ {b['name']}", b["cpu_time"] * 1e-9))

@@ -70,9 +70,10 @@ void bind_filters(py::module_& m) {
               "log: t, uav_id, kind, z and R must have n, n, n, 2n, 4n entries");
         const auto sn = static_cast<py::ssize_t>(n);
         py::array_t<double> state({sn, py::ssize_t{6}});
-        py::array_t<double> cov = store_covariance
-                                      ? py::array_t<double>({sn, py::ssize_t{6}, py::ssize_t{6}})
-                                      : py::array_t<double>({py::ssize_t{0}, py::ssize_t{6}, py::ssize_t{6}});
+        py::array_t<double> cov =
+            store_covariance
+                ? py::array_t<double>({sn, py::ssize_t{6}, py::ssize_t{6}})
+                : py::array_t<double>({py::ssize_t{0}, py::ssize_t{6}, py::ssize_t{6}});
         py::array_t<double> nis(sn);
         py::array_t<std::int8_t> status(sn);
         ReplayOutput out{state.mutable_data(), store_covariance ? cov.mutable_data() : nullptr,

@@ -42,9 +42,9 @@ def uvdar_like(rng: np.random.Generator, rel: np.ndarray) -> tuple[np.ndarray, n
     d = np.linalg.norm(rel, axis=1)
     u = rel / d[:, None]
     n = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    R = (0.10 * d)[:, None, None] ** 2 * np.einsum("ki,kj->kij", u, u) + (0.012 * d)[:, None, None] ** 2 * np.einsum(
-        "ki,kj->kij", n, n
-    )
+    R = (0.10 * d)[:, None, None] ** 2 * np.einsum("ki,kj->kij", u, u) + (0.012 * d)[
+        :, None, None
+    ] ** 2 * np.einsum("ki,kj->kij", n, n)
     L = np.linalg.cholesky(R)
     return rel + np.einsum("kij,kj->ki", L, rng.standard_normal(rel.shape)), R
 
@@ -61,7 +61,9 @@ def run(rng, params, with_velocity, steps=600, dt=0.1, n_nb=5):
     if with_velocity:
         kv, iv = k[k > 0], i[k > 0]
         zv = truth[kv, iv, 2:4] + rng.normal(0, 0.05, (kv.size, 2))
-        parts.append((kv, iv, np.ones(kv.size, np.int8), zv, np.tile(np.eye(2) * 0.05**2, (kv.size, 1, 1))))
+        parts.append(
+            (kv, iv, np.ones(kv.size, np.int8), zv, np.tile(np.eye(2) * 0.05**2, (kv.size, 1, 1)))
+        )
     kk, ii, kind, z, R = (np.concatenate(c) for c in zip(*parts))
     order = np.lexsort((kind, kk))  # by time; position before velocity at the same stamp
     kk, ii = kk[order], ii[order]
@@ -78,10 +80,16 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    params = swarmfly.NeighbourFilterParams(process_noise=np.array([1e-3, 1e-3, 1e-3, 1e-3, 0.1, 0.1]))
+    params = swarmfly.NeighbourFilterParams(
+        process_noise=np.array([1e-3, 1e-3, 1e-3, 1e-3, 0.1, 0.1])
+    )
     lo, hi = chi2.ppf([0.025, 0.975], df=6)
-    print(f"Neighbour filter bank, {args.runs} runs x 5 neighbours x 60 s, UVDAR-like noise at 10 Hz")
-    print(f"{'scenario':18s} {'RMS pos [m]':>11s} {'RMS vel [m/s]':>13s} {'mean NEES':>9s} {'NEES in 95%':>11s} {'gated':>6s}")
+    print(
+        f"Neighbour filter bank, {args.runs} runs x 5 neighbours x 60 s, UVDAR-like noise at 10 Hz"
+    )
+    print(
+        f"{'scenario':18s} {'RMS pos [m]':>11s} {'RMS vel [m/s]':>13s} {'mean NEES':>9s} {'NEES in 95%':>11s} {'gated':>6s}"
+    )
     for name, with_v in (("positions only", False), ("with velocities", True)):
         rng = np.random.default_rng(args.seed)
         errs, neess, gated = [], [], 0

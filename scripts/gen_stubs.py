@@ -19,7 +19,15 @@ TARGET = ROOT / "swarmfly" / "_core.pyi"
 def generate() -> str:
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run(
-            [sys.executable, "-m", "pybind11_stubgen", "swarmfly._core", "-o", tmp, "--numpy-array-use-type-var"],
+            [
+                sys.executable,
+                "-m",
+                "pybind11_stubgen",
+                "swarmfly._core",
+                "-o",
+                tmp,
+                "--numpy-array-use-type-var",
+            ],
             check=True,
             capture_output=True,
             text=True,
@@ -32,7 +40,11 @@ def main() -> int:
     if "--check" in sys.argv:
         old = TARGET.read_text() if TARGET.exists() else ""
         if old != text:
-            sys.stdout.writelines(difflib.unified_diff(old.splitlines(True), text.splitlines(True), "committed", "module"))
+            sys.stdout.writelines(
+                difflib.unified_diff(
+                    old.splitlines(True), text.splitlines(True), "committed", "module"
+                )
+            )
             print("\nswarmfly/_core.pyi is out of date: run `make stubs`")
             return 1
         return 0

@@ -324,7 +324,13 @@ def replay(
             raise KeyError(f"log: unknown keys {sorted(unknown)}")
         log = MeasurementLog(**log)
     out = _core.replay(
-        params.to_core(), log.t, log.uav_id, log.kind, log.z, log.R, store_covariance=bool(store_covariance)
+        params.to_core(),
+        log.t,
+        log.uav_id,
+        log.kind,
+        log.z,
+        log.R,
+        store_covariance=bool(store_covariance),
     )
     return ReplayResult(
         out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"])

@@ -146,8 +146,8 @@ BankStats replay(const NeighbourFilterParams& params, std::size_t n, const doubl
     Ri << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
     UpdateResult r;
     try {
-      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity,
-                      zi, Ri);
+      r = bank.update(uav_id[i], t[i], kind[i] == 0 ? Observed::Position : Observed::Velocity, zi,
+                      Ri);
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string(e.what()) + " (at row " + std::to_string(i) + ")");
     }

@@ -11,7 +11,9 @@
 using namespace swarmfly;
 
 namespace {
-Mat2 iso(double var) { return Mat2::Identity() * var; }
+Mat2 iso(double var) {
+  return Mat2::Identity() * var;
+}
 
 bool spd(const Mat6& P) {
   if ((P - P.transpose()).cwiseAbs().maxCoeff() > 1e-12) return false;

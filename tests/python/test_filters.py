@@ -48,7 +48,9 @@ def test_cpp_equals_numpy_reference_on_async_streams(seed: int, gate: float | No
     out = swarmfly.replay(params, log)
     state, cov, nis, status = replay_reference(params, **log)
     np.testing.assert_array_equal(out.status, status)
-    np.testing.assert_allclose(out.state, state, rtol=0, atol=1e-9 * max(1.0, np.nanmax(np.abs(state))))
+    np.testing.assert_allclose(
+        out.state, state, rtol=0, atol=1e-9 * max(1.0, np.nanmax(np.abs(state)))
+    )
     np.testing.assert_allclose(out.covariance, cov, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(out.nis, nis, rtol=1e-9, atol=1e-12)
     assert out.stats.updates == int(np.sum(status == UpdateStatus.APPLIED))
@@ -115,7 +117,9 @@ def test_average_nees_inside_chi2_interval(name, q):
     avg = nees[:, burn_in:].mean(axis=0)
     lo, hi = chi2.ppf([0.025, 0.975], df=6 * runs) / runs
     inside = np.mean((avg >= lo) & (avg <= hi))
-    print(f"{name}: average NEES {avg.mean():.2f} (expect 6), inside [{lo:.2f}, {hi:.2f}] at {inside:.1%}")
+    print(
+        f"{name}: average NEES {avg.mean():.2f} (expect 6), inside [{lo:.2f}, {hi:.2f}] at {inside:.1%}"
+    )
     assert inside >= 0.90
 
 
@@ -123,7 +127,10 @@ def test_velocity_updates_keep_track_in_dropout_then_timeout_drops_it():
     bank = NeighbourBank(NeighbourFilterParams(timeout=1.0))
     bank.update_position(2, 0.0, [0.0, 0.0], np.eye(2) * 0.1)
     for k in range(1, 10):
-        assert bank.update_velocity(2, 0.1 * k, [5.0, 0.0], np.eye(2) * 0.01).status == UpdateStatus.APPLIED
+        assert (
+            bank.update_velocity(2, 0.1 * k, [5.0, 0.0], np.eye(2) * 0.01).status
+            == UpdateStatus.APPLIED
+        )
     bank.predict(0.95)
     assert 2 in bank
     assert bank.state(2)[0] > 1.0 and abs(bank.state(2)[2] - 5.0) < 0.2
@@ -152,7 +159,10 @@ def test_out_of_order_measurement_rejected_state_unchanged():
     bank.update_position(5, 0.0, [0.0, 0.0], np.eye(2) * 0.1)
     bank.update_position(5, 1.0, [1.0, 0.0], np.eye(2) * 0.1)
     x, P = bank.state(5), bank.covariance(5)
-    assert bank.update_position(5, 0.5, [100.0, 100.0], np.eye(2) * 0.1).status == UpdateStatus.OUT_OF_ORDER
+    assert (
+        bank.update_position(5, 0.5, [100.0, 100.0], np.eye(2) * 0.1).status
+        == UpdateStatus.OUT_OF_ORDER
+    )
     np.testing.assert_array_equal(bank.state(5), x)
     np.testing.assert_array_equal(bank.covariance(5), P)
     assert bank.stats.rejected == 1

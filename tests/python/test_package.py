@@ -14,7 +14,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_committed_stubs_match_the_built_module():
     r = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "gen_stubs.py"), "--check"], capture_output=True, text=True
+        [sys.executable, str(ROOT / "scripts" / "gen_stubs.py"), "--check"],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stdout + r.stderr
 
@@ -27,7 +29,9 @@ def test_every_public_name_and_method_has_a_docstring():
             missing.append(name)
         if inspect.isclass(obj):
             for attr, member in vars(obj).items():
-                if attr.startswith("_") or not (inspect.isfunction(member) or isinstance(member, property)):
+                if attr.startswith("_") or not (
+                    inspect.isfunction(member) or isinstance(member, property)
+                ):
                     continue
                 if not (inspect.getdoc(member) or "").strip():
                     missing.append(f"{name}.{attr}")
@@ -40,6 +44,8 @@ def test_py_typed_marker_is_shipped():
 
 def test_model_doc_is_assembled_from_its_sections():
     r = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "build_model_doc.py"), "--check"], capture_output=True, text=True
+        [sys.executable, str(ROOT / "scripts" / "build_model_doc.py"), "--check"],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stdout

@@ -100,10 +100,10 @@ class NeighbourBank {
 /// Where replay() writes its history; row i is the track of uav_id[i] just after
 /// measurement i (NaN when that id has no track). Any pointer may be null to skip it.
 struct ReplayOutput {
-  double* state = nullptr;       ///< n x 6, row-major
-  double* covariance = nullptr;  ///< n x 6 x 6, row-major
-  double* nis = nullptr;         ///< n
-  std::int8_t* status = nullptr; ///< n, UpdateStatus
+  double* state = nullptr;        ///< n x 6, row-major
+  double* covariance = nullptr;   ///< n x 6 x 6, row-major
+  double* nis = nullptr;          ///< n
+  std::int8_t* status = nullptr;  ///< n, UpdateStatus
 };
 
 /// A whole time-ordered measurement log run through one fresh bank (structure of arrays).
