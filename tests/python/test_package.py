@@ -49,3 +49,13 @@ def test_model_doc_is_assembled_from_its_sections():
         text=True,
     )
     assert r.returncode == 0, r.stdout
+
+
+def test_readme_quickstart_runs_and_estimates_the_velocity(capsys):
+    text = (ROOT / "README.md").read_text()
+    code = text.split("## Quickstart", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out.replace("[", " ").replace("]", " ").split()
+    vx, vy, sx, sy = (float(v) for v in printed)
+    assert abs(vx - 5.0) < 3 * sx and abs(vy) < 3 * sy
+    assert max(sx, sy) < 1.0
