@@ -1,0 +1,34 @@
+"""Every walkthrough in notebooks/ executes top to bottom (its cells hold their own asserts)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_executes(path, monkeypatch, tmp_path):
+    monkeypatch.setenv(
+        "JUPYTER_PLATFORM_DIRS", "1"
+    )  # silences jupyter_core's path-migration warning
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    ).execute()
+    errors = [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.output_type == "error"
+    ]
+    assert not errors
+    assert os.environ.get("JUPYTER_PLATFORM_DIRS") == "1"
