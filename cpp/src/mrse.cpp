@@ -1,0 +1,375 @@
+#include "swarmfly/mrse.hpp"
+
+#include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <type_traits>
+
+#include "swarmfly/check.hpp"
+
+namespace swarmfly {
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+void check_gate(const std::optional<double>& gate_probability) {
+  if (gate_probability) {
+    const double p = *gate_probability;
+    if (!(p > 0.0 && p < 1.0))
+      fail("gate_probability", "must lie in (0, 1) or be None, got " + fmt(p));
+  }
+}
+
+double gate_threshold(const std::optional<double>& gate_probability) {
+  return gate_probability ? chi2_2dof_quantile(*gate_probability) : 0.0;
+}
+
+void check_time(double t, double stamp) {
+  check_finite("t", t);
+  if (t < stamp)
+    fail("t", "must not go back in time: " + fmt(t) + " < the filter's stamp " + fmt(stamp) +
+                  " (negative dt)");
+}
+
+// A covariance that may be singular (zero for an exactly known neighbour): finite,
+// symmetric, positive semi-definite.
+void check_psd2(const char* field, const Mat2& P) {
+  if (!P.allFinite()) fail(field, "must be finite (contains NaN or inf)");
+  const double scale = std::max(1.0, P.cwiseAbs().maxCoeff());
+  if (std::abs(P(0, 1) - P(1, 0)) > 1e-9 * scale) fail(field, "must be symmetric");
+  const double det = P(0, 0) * P(1, 1) - P(0, 1) * P(1, 0);
+  if (P(0, 0) < 0.0 || P(1, 1) < 0.0 || det < -1e-12 * scale * scale)
+    fail(field, "must be positive semi-definite");
+}
+
+void check_observation(const NeighbourObservation& o) {
+  check_finite("obs.p", o.p);
+  check_finite("obs.v", o.v);
+  check_finite("obs.z", o.z);
+  check_psd2("obs.p_cov", o.p_cov);
+  check_psd2("obs.v_cov", o.v_cov);
+  check_covariance2("obs.R", o.R);
+}
+
+// Information-weighted combination of per-neighbour estimates x_i with covariances C_i.
+struct InfoSum {
+  Mat2 info = Mat2::Zero();
+  Vec2 vec = Vec2::Zero();
+  int n = 0;
+  void add(const Vec2& x, const Mat2& C) {
+    const Mat2 Ci = C.inverse();
+    info += Ci;
+    vec += Ci * x;
+    ++n;
+  }
+  std::optional<DerivedMeasurement> result() const {
+    if (n == 0) return std::nullopt;
+    Mat2 R = info.inverse();
+    R = 0.5 * (R + R.transpose());
+    return DerivedMeasurement{R * vec, R, n};
+  }
+};
+
+// Shared update: predict to t (done by the caller), gate, correct.
+MrseUpdate kalman_update(Vec6& x, Mat6& P, Observed rows, const Vec2& z, const Mat2& R,
+                         double gate) {
+  const Innovation<double> in = innovation(x, P, rows, z, R);
+  if (gate > 0.0 && in.nis > gate) return {MrseStatus::Gated, in.nis};
+  correct(x, P, rows, in);
+  return {MrseStatus::Applied, in.nis};
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- self-position x^U
+
+std::optional<DerivedMeasurement> self_position_from_neighbours(
+    const std::vector<NeighbourObservation>& obs) {
+  InfoSum sum;
+  for (const NeighbourObservation& o : obs) {
+    check_observation(o);
+    const Mat2 C = o.p_cov + o.R;
+    check_covariance2("obs.p_cov + obs.R", C);
+    sum.add(o.p - o.z, C);
+  }
+  return sum.result();
+}
+
+// ---------------------------------------------------------------- focal model
+
+Mat6 focal_transition(double dt, double tau) {
+  const double ed = std::exp(-dt / tau);
+  Mat6 A = transition<double>(dt);
+  A(2, 2) = ed;
+  A(3, 3) = ed;
+  return A;
+}
+
+Eigen::Matrix<double, 6, 2> focal_input(double dt, double tau) {
+  const double ed = std::exp(-dt / tau);
+  Eigen::Matrix<double, 6, 2> B = Eigen::Matrix<double, 6, 2>::Zero();
+  B(2, 0) = 1.0 - ed;
+  B(3, 1) = 1.0 - ed;
+  return B;
+}
+
+void EnhancedMrseParams::validate() const {
+  check_positive("tau", tau);
+  check_nonnegative("process_noise", process_noise);
+  check_positive("initial_covariance", initial_covariance);
+  check_gate(gate_probability);
+}
+
+EnhancedMrse::EnhancedMrse(const EnhancedMrseParams& params, double t0, const Vec6& x0)
+    : params_(params) {
+  params_.validate();
+  gate_ = gate_threshold(params_.gate_probability);
+  reset(t0, x0, params_.initial_covariance.asDiagonal());
+}
+
+void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
+  check_finite("t0", t0);
+  check_finite("x0", x0);
+  check_finite("P0", P0);
+  t_ = t0;
+  x_ = x0;
+  P_ = 0.5 * (P0 + P0.transpose());
+  u_.setZero();
+}
+
+void EnhancedMrse::set_input(const Vec2& v_d) {
+  check_finite("v_d", v_d);
+  u_ = v_d;
+}
+
+void EnhancedMrse::predict(double t) {
+  check_time(t, t_);
+  const double dt = t - t_;
+  if (dt <= 0.0) return;
+  // eq:focal_model prediction: x = A x + B u, P = A P A^T + Q (Q = diag(q) dt).
+  const Mat6 A = focal_transition(dt, params_.tau);
+  x_ = A * x_ + focal_input(dt, params_.tau) * u_;
+  P_ = A * P_ * A.transpose();
+  P_.diagonal() += params_.process_noise * dt;
+  P_ = 0.5 * (P_ + P_.transpose());
+  t_ = t;
+}
+
+void EnhancedMrse::predict(double t, const Vec2& v_d) {
+  check_time(t, t_);
+  set_input(v_d);
+  predict(t);
+}
+
+MrseUpdate EnhancedMrse::update_position(double t, const Vec2& z, const Mat2& R) {
+  check_time(t, t_);
+  check_finite("z", z);
+  check_covariance2("R", R);
+  predict(t);
+  return kalman_update(x_, P_, Observed::Position, z, R, gate_);
+}
+
+MrseUpdate EnhancedMrse::update_acceleration(double t, const Vec2& a, const Mat2& R) {
+  check_time(t, t_);
+  check_finite("a", a);
+  check_covariance2("R", R);
+  predict(t);
+  return kalman_update(x_, P_, Observed::Acceleration, a, R, 0.0);
+}
+
+MrseUpdate EnhancedMrse::update_neighbours(double t, const std::vector<NeighbourObservation>& obs) {
+  check_time(t, t_);
+  const std::optional<DerivedMeasurement> m = self_position_from_neighbours(obs);
+  if (!m) {
+    predict(t);
+    return {MrseStatus::Skipped, kNaN};
+  }
+  return update_position(t, m->z, m->R);
+}
+
+// ---------------------------------------------------------------- velocity-only MRSE
+
+void VelocityMrseParams::validate() const {
+  check_nonnegative("process_noise", process_noise);
+  check_positive("initial_covariance", initial_covariance);
+  check_positive("baseline", baseline);
+  check_positive("max_baseline", max_baseline);
+  if (max_baseline < baseline)
+    fail("max_baseline", "must be >= baseline (" + fmt(baseline) + "), got " + fmt(max_baseline));
+  check_gate(gate_probability);
+}
+
+VelocityMrse::VelocityMrse(const VelocityMrseParams& params, double t0, const Vec6& x0)
+    : params_(params) {
+  params_.validate();
+  gate_ = gate_threshold(params_.gate_probability);
+  reset(t0, x0, params_.initial_covariance.asDiagonal());
+}
+
+void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
+  check_finite("t0", t0);
+  check_finite("x0", x0);
+  check_finite("P0", P0);
+  t_ = t0;
+  x_ = x0;
+  P_ = 0.5 * (P0 + P0.transpose());
+  anchors_.clear();
+}
+
+void VelocityMrse::set_input(const Vec2& v_d) {
+  check_finite("v_d", v_d);
+}
+
+void VelocityMrse::predict(double t) {
+  check_time(t, t_);
+  const double dt = t - t_;
+  if (dt <= 0.0) return;
+  swarmfly::predict(x_, P_, params_.process_noise, dt);
+  t_ = t;
+}
+
+void VelocityMrse::predict(double t, const Vec2& v_d) {
+  check_time(t, t_);
+  set_input(v_d);
+  predict(t);
+}
+
+MrseUpdate VelocityMrse::update_velocity(double t, const Vec2& v, const Mat2& R) {
+  check_time(t, t_);
+  check_finite("v", v);
+  check_covariance2("R", R);
+  predict(t);
+  return kalman_update(x_, P_, Observed::Velocity, v, R, gate_);
+}
+
+MrseUpdate VelocityMrse::update_acceleration(double t, const Vec2& a, const Mat2& R) {
+  check_time(t, t_);
+  check_finite("a", a);
+  check_covariance2("R", R);
+  predict(t);
+  return kalman_update(x_, P_, Observed::Acceleration, a, R, 0.0);
+}
+
+MrseUpdate VelocityMrse::update_neighbours(double t, const std::vector<NeighbourObservation>& obs) {
+  check_time(t, t_);
+  for (const NeighbourObservation& o : obs) check_observation(o);
+  // Forget anchors too old to difference against.
+  anchors_.erase(std::remove_if(anchors_.begin(), anchors_.end(),
+                                [&](const Anchor& a) { return t - a.t > params_.max_baseline; }),
+                 anchors_.end());
+  InfoSum sum;
+  for (const NeighbourObservation& o : obs) {
+    auto it = std::lower_bound(anchors_.begin(), anchors_.end(), o.id,
+                               [](const Anchor& a, std::int64_t id) { return a.id < id; });
+    if (it == anchors_.end() || it->id != o.id) {
+      anchors_.insert(it, Anchor{o.id, t, o.z, o.R});
+      continue;
+    }
+    const double T = t - it->t;
+    if (T < params_.baseline) continue;
+    // Self-velocity = neighbour velocity - relative velocity over the window; the window's
+    // two relative positions are independent, so Var(dz / T) = (R_now + R_anchor) / T^2.
+    const Vec2 v_self = o.v - (o.z - it->z) / T;
+    const Mat2 C = o.v_cov + (o.R + it->R) / (T * T);
+    sum.add(v_self, C);
+    *it = Anchor{o.id, t, o.z, o.R};
+  }
+  const std::optional<DerivedMeasurement> m = sum.result();
+  if (!m) {
+    predict(t);
+    return {MrseStatus::Skipped, kNaN};
+  }
+  return update_velocity(t, m->z, m->R);
+}
+
+// ---------------------------------------------------------------- replay
+
+namespace {
+
+template <typename Filter>
+MrseReplayResult replay_impl(Filter& f, const MrseEventLog& log, bool velocity_rows) {
+  const std::size_t n = log.n;
+  MrseReplayResult r;
+  r.state.assign(6 * n, kNaN);
+  r.covariance.assign(36 * n, kNaN);
+  r.nis.assign(n, kNaN);
+  r.status.assign(n, static_cast<std::int8_t>(MrseStatus::Skipped));
+  auto vec2 = [](const double* p, std::size_t i) { return Vec2(p[2 * i], p[2 * i + 1]); };
+  auto mat2 = [](const double* p, std::size_t i) {
+    Mat2 m;
+    m << p[4 * i], p[4 * i + 1], p[4 * i + 2], p[4 * i + 3];
+    return m;
+  };
+  auto store = [&](std::size_t i) {
+    Eigen::Map<Vec6>(r.state.data() + 6 * i) = f.state();
+    Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(r.covariance.data() + 36 * i) =
+        f.covariance();
+  };
+  std::vector<NeighbourObservation> group;
+  std::size_t i = 0;
+  while (i < n) {
+    const int kind = log.kind[i];
+    const double t = log.t[i];
+    MrseUpdate u;
+    std::size_t last = i;
+    if (kind == 0) {
+      f.predict(t, vec2(log.z, i));
+    } else if (kind == 2) {
+      u = f.update_acceleration(t, vec2(log.z, i), mat2(log.R, i));
+    } else if (kind == 1 || kind == 3) {
+      if ((kind == 3) != velocity_rows)
+        fail("kind", "row " + std::to_string(i) + ": kind " + std::to_string(kind) +
+                         " is not a measurement of this filter");
+      if constexpr (std::is_same_v<Filter, EnhancedMrse>) {
+        u = f.update_position(t, vec2(log.z, i), mat2(log.R, i));
+      } else {
+        u = f.update_velocity(t, vec2(log.z, i), mat2(log.R, i));
+      }
+    } else if (kind == 4) {
+      if (!log.nb_p || !log.nb_p_cov || !log.nb_v || !log.nb_v_cov)
+        fail("nb_p", "neighbour rows need nb_p, nb_p_cov, nb_v and nb_v_cov");
+      group.clear();
+      std::size_t j = i;
+      while (j < n && log.kind[j] == 4 && log.t[j] == t) {
+        NeighbourObservation o;
+        o.id = log.id[j];
+        o.p = vec2(log.nb_p, j);
+        o.p_cov = mat2(log.nb_p_cov, j);
+        o.v = vec2(log.nb_v, j);
+        o.v_cov = mat2(log.nb_v_cov, j);
+        o.z = vec2(log.z, j);
+        o.R = mat2(log.R, j);
+        group.push_back(o);
+        ++j;
+      }
+      u = f.update_neighbours(t, group);
+      last = j - 1;
+      for (std::size_t k = i; k < last; ++k) store(k);
+    } else {
+      fail("kind", "row " + std::to_string(i) + ": must be 0..4, got " + std::to_string(kind));
+    }
+    r.nis[last] = u.nis;
+    r.status[last] = static_cast<std::int8_t>(u.status);
+    store(last);
+    i = last + 1;
+  }
+  return r;
+}
+
+}  // namespace
+
+MrseReplayResult replay_enhanced(const EnhancedMrseParams& params, double t0, const Vec6& x0,
+                                 const MrseEventLog& log) {
+  EnhancedMrse f(params, t0, x0);
+  return replay_impl(f, log, false);
+}
+
+MrseReplayResult replay_velocity(const VelocityMrseParams& params, double t0, const Vec6& x0,
+                                 const MrseEventLog& log) {
+  VelocityMrse f(params, t0, x0);
+  return replay_impl(f, log, true);
+}
+
+}  // namespace swarmfly
