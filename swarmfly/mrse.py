@@ -1,5 +1,799 @@
-"""(placeholder: filled by the issue that implements this subsystem)"""
+"""The focal UAV's own state estimate: the Enhanced MRSE and its adaptive fusion with VIO.
+
+* :class:`EnhancedMrse` -- the focal-UAV linear Kalman filter of eq:focal_model (state
+  ``[x, y, vx, vy, ax, ay]`` in frame L, input ``u = v_d`` through a first-order velocity
+  response with ``e_d = exp(-dt / tau)``), corrected by the unsynchronized measurements of
+  H^f: the self-position x^U derived from mutual perception
+  (:func:`self_position_from_neighbours`) and the IMU's lateral acceleration.
+* :class:`AdaptiveFusion` -- eq:lambdat (lambda_e from the VIO feature count and ages),
+  eq:lambda (lambda follows lambda_e at rate q) and eq:fusion (fused p, v, a).
+* :class:`VelocityMrse` -- the earlier, velocity-only MRSE (horyna2022estimation) behind
+  the same interface: the Table IV baseline.
+
+Every class holds the state of one agent. Stamps are absolute times [s] and must not
+decrease; each update first predicts the filter to its stamp.
+
+Examples
+--------
+>>> import numpy as np, swarmfly
+>>> f = swarmfly.EnhancedMrse(swarmfly.EnhancedMrseParams(tau=0.5))
+>>> f.predict(0.1, v_d=[5.0, 0.0])
+>>> f.update_position(0.1, z=[0.05, 0.0], R=np.eye(2) * 0.04).status.name
+'APPLIED'
+"""
 
 from __future__ import annotations
 
-__all__: list[str] = []
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from ._validate import as_array, as_covariances, as_int_array, check_scalar
+
+__all__ = [
+    "AdaptiveFusion",
+    "AdaptiveFusionParams",
+    "DerivedMeasurement",
+    "EnhancedMrse",
+    "EnhancedMrseParams",
+    "FusedState",
+    "FusionResult",
+    "MrseEventKind",
+    "MrseEventLog",
+    "MrseReplayResult",
+    "MrseStatus",
+    "MrseUpdate",
+    "VelocityMrse",
+    "VelocityMrseParams",
+    "fuse_replay",
+    "lambda_estimate",
+    "lambda_step",
+    "replay_mrse",
+    "self_position_from_neighbours",
+]
+
+Array = NDArray[np.float64]
+
+
+class MrseStatus(enum.IntEnum):
+    """What an MRSE update did."""
+
+    APPLIED = 0  #: predicted to the stamp and corrected (eq:corr1 .. eq:corr3)
+    GATED = 1  #: NIS beyond the Mahalanobis gate: rejected
+    SKIPPED = 2  #: nothing to apply (no usable neighbour; an input row of a replay)
+
+
+class MrseUpdate(NamedTuple):
+    """Outcome of one update: its :class:`MrseStatus` and NIS (NaN if not computed)."""
+
+    status: MrseStatus
+    nis: float
+
+
+class DerivedMeasurement(NamedTuple):
+    """A pseudo-measurement combined from several neighbours."""
+
+    z: Array  #: (2,) the estimate
+    R: Array  #: (2, 2) its covariance
+    used: int  #: neighbours combined
+
+
+def _gate(p: float | None) -> float | None:
+    if p is None:
+        return None
+    v = check_scalar("gate_probability", p)
+    if not 0.0 < v < 1.0:
+        raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
+    return v
+
+
+@dataclass
+class EnhancedMrseParams:
+    """Parameters of :class:`EnhancedMrse` (eq:focal_model).
+
+    Parameters
+    ----------
+    tau : float
+        Time constant [s] of the first-order velocity response: ``e_d = exp(-dt / tau)``.
+        It should match the UAV's velocity controller (the simulation's ``tau``).
+    velocity_from_acceleration : bool
+        ``True`` (default): A[2, 4] = A[3, 5] = dt exactly as eq:focal_model writes A.
+        That A counts a commanded acceleration twice (through e_d and through the
+        acceleration state), so on a true first-order response the velocity lags the
+        truth during manoeuvres; ``False`` zeroes those entries, the consistent
+        discretisation of a first-order response (see docs/model.md for measured NEES).
+    process_noise : array (6,)
+        Diagonal of Q as a rate for ``[x, y, vx, vy, ax, ay]``; the prediction adds
+        ``diag(process_noise) * dt``. Entries >= 0.
+    initial_covariance : array (6,)
+        Diagonal of P at the start (the UAV starts at the origin of its frame L, at rest).
+    gate_probability : float or None
+        Mahalanobis gate on the self-position updates (chi-square, 2 dof). ``None``: off.
+    """
+
+    tau: float = 0.5
+    velocity_from_acceleration: bool = True
+    process_noise: Array = field(
+        default_factory=lambda: np.array([0.01, 0.01, 0.05, 0.05, 1.0, 1.0])
+    )
+    initial_covariance: Array = field(
+        default_factory=lambda: np.array([0.01, 0.01, 0.01, 0.01, 0.1, 0.1])
+    )
+    gate_probability: float | None = 0.9999
+
+    def __post_init__(self) -> None:
+        self.tau = check_scalar("tau", self.tau, positive=True)
+        if not isinstance(self.velocity_from_acceleration, (bool, np.bool_)):
+            raise ValueError(
+                "velocity_from_acceleration: must be a bool, got "
+                f"{self.velocity_from_acceleration!r}"
+            )
+        self.velocity_from_acceleration = bool(self.velocity_from_acceleration)
+        self.process_noise = as_array("process_noise", self.process_noise, (6,), nonnegative=True)
+        self.initial_covariance = as_array(
+            "initial_covariance", self.initial_covariance, (6,), positive=True
+        )
+        self.gate_probability = _gate(self.gate_probability)
+
+    def to_core(self) -> _core.EnhancedMrseParams:
+        """The C++ options struct (validated once more on the C++ side)."""
+        p = _core.EnhancedMrseParams()
+        p.tau = self.tau
+        p.velocity_from_acceleration = self.velocity_from_acceleration
+        p.process_noise = self.process_noise
+        p.initial_covariance = self.initial_covariance
+        p.gate_probability = self.gate_probability
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> EnhancedMrseParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass
+class VelocityMrseParams:
+    """Parameters of :class:`VelocityMrse` (the velocity-only MRSE baseline).
+
+    Parameters
+    ----------
+    process_noise : array (6,)
+        Diagonal of Q as a rate of the constant-acceleration model (eq:model_info).
+    initial_covariance : array (6,)
+        Diagonal of P at the start.
+    baseline : float
+        Shortest span [s] between the two relative positions of one neighbour that are
+        differenced into its relative velocity.
+    max_baseline : float
+        A neighbour's anchor older than this [s] is discarded (>= ``baseline``).
+    gate_probability : float or None
+        Mahalanobis gate on the self-velocity updates. ``None``: off.
+    """
+
+    process_noise: Array = field(default_factory=lambda: np.array([0.0, 0.0, 0.05, 0.05, 1.0, 1.0]))
+    initial_covariance: Array = field(
+        default_factory=lambda: np.array([0.01, 0.01, 0.01, 0.01, 0.1, 0.1])
+    )
+    baseline: float = 0.5
+    max_baseline: float = 2.0
+    gate_probability: float | None = 0.9999
+
+    def __post_init__(self) -> None:
+        self.process_noise = as_array("process_noise", self.process_noise, (6,), nonnegative=True)
+        self.initial_covariance = as_array(
+            "initial_covariance", self.initial_covariance, (6,), positive=True
+        )
+        self.baseline = check_scalar("baseline", self.baseline, positive=True)
+        self.max_baseline = check_scalar("max_baseline", self.max_baseline, positive=True)
+        if self.max_baseline < self.baseline:
+            raise ValueError(
+                f"max_baseline: must be >= baseline ({self.baseline}), got {self.max_baseline}"
+            )
+        self.gate_probability = _gate(self.gate_probability)
+
+    def to_core(self) -> _core.VelocityMrseParams:
+        """The C++ options struct."""
+        p = _core.VelocityMrseParams()
+        p.process_noise = self.process_noise
+        p.initial_covariance = self.initial_covariance
+        p.baseline = self.baseline
+        p.max_baseline = self.max_baseline
+        p.gate_probability = self.gate_probability
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> VelocityMrseParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _time(t: Any) -> float:
+    return check_scalar("t", t, nonnegative=True)
+
+
+def _neighbour_arrays(
+    z: ArrayLike,
+    R: ArrayLike,
+    p: ArrayLike | None,
+    p_cov: ArrayLike | None,
+    v: ArrayLike | None,
+    v_cov: ArrayLike | None,
+    ids: ArrayLike | None,
+) -> tuple[Any, ...]:
+    z_ = as_array("z", z, (None, 2))
+    k = z_.shape[0]
+    R_ = as_covariances("R", R, k) if k else np.zeros((0, 2, 2))
+    p_ = as_array("p", p, (k, 2)) if p is not None else np.zeros((k, 2))
+    v_ = as_array("v", v, (k, 2)) if v is not None else np.zeros((k, 2))
+
+    def psd(name: str, c: ArrayLike | None) -> Array:
+        if c is None:
+            return np.zeros((k, 2, 2))
+        arr = as_array(name, c, (k, 2, 2))
+        if np.any(np.abs(arr[:, 0, 1] - arr[:, 1, 0]) > 1e-9 * np.maximum(1, np.abs(arr).max())):
+            raise ValueError(f"{name}: must be symmetric")
+        det = arr[:, 0, 0] * arr[:, 1, 1] - arr[:, 0, 1] ** 2
+        if np.any(arr[:, 0, 0] < 0) or np.any(arr[:, 1, 1] < 0) or np.any(det < -1e-12):
+            raise ValueError(f"{name}: must be positive semi-definite")
+        return arr
+
+    ids_ = as_int_array("ids", ids, (k,)) if ids is not None else np.arange(k, dtype=np.int64)
+    return ids_, p_, psd("p_cov", p_cov), v_, psd("v_cov", v_cov), z_, R_
+
+
+def self_position_from_neighbours(
+    p: ArrayLike, z: ArrayLike, R: ArrayLike, p_cov: ArrayLike | None = None
+) -> DerivedMeasurement | None:
+    """Self-position x^U of the focal UAV from mutual perception.
+
+    Every observed neighbour i gives ``x_i = p_i - z_i`` (its modelled position in L minus
+    the measured relative position) with covariance ``C_i = p_cov_i + R_i``; they are
+    combined by information: ``R_U = (sum C_i^-1)^-1``, ``x^U = R_U sum C_i^-1 x_i``.
+
+    Parameters
+    ----------
+    p : array (k, 2)
+        Neighbours' modelled positions in L [m] at the measurement time (the prior of their
+        track, i.e. before this measurement is fed to the neighbour bank).
+    z : array (k, 2)
+        Measured relative positions, neighbour minus self [m].
+    R : array (k, 2, 2)
+        Covariances of z (SPD).
+    p_cov : array (k, 2, 2), optional
+        Covariances of p (positive semi-definite; zeros = exactly known neighbours).
+
+    Returns
+    -------
+    DerivedMeasurement or None
+        None when k = 0.
+    """
+    ids, p_, pc, v_, vc, z_, R_ = _neighbour_arrays(z, R, p, p_cov, None, None, None)
+    out = _core.self_position_from_neighbours(ids, p_, pc, v_, vc, z_, R_)
+    if out is None:
+        return None
+    return DerivedMeasurement(np.asarray(out[0]), np.asarray(out[1]), int(out[2]))
+
+
+class _FilterBase:
+    _f: Any
+
+    def set_input(self, v_d: ArrayLike) -> None:
+        """Hold the input ``u = v_d`` (2,) [m/s] from now on (zero-order hold)."""
+        self._f.set_input(as_array("v_d", v_d, (2,)))
+
+    def predict(self, t: float, v_d: ArrayLike | None = None) -> None:
+        """Predict to ``t`` (>= :attr:`stamp`). With ``v_d`` it is held over the interval."""
+        if v_d is None:
+            self._f.predict(_time(t))
+        else:
+            self._f.predict(_time(t), as_array("v_d", v_d, (2,)))
+
+    def update_acceleration(self, t: float, a: ArrayLike, R: ArrayLike) -> MrseUpdate:
+        """IMU lateral acceleration ``a`` (2,) [m/s^2] with covariance ``R`` (h_a = 1)."""
+        s, nis = self._f.update_acceleration(
+            _time(t), as_array("a", a, (2,)), as_covariances("R", R)
+        )
+        return MrseUpdate(MrseStatus(s), float(nis))
+
+    def update_neighbours(
+        self,
+        t: float,
+        z: ArrayLike,
+        R: ArrayLike,
+        p: ArrayLike | None = None,
+        p_cov: ArrayLike | None = None,
+        v: ArrayLike | None = None,
+        v_cov: ArrayLike | None = None,
+        ids: ArrayLike | None = None,
+    ) -> MrseUpdate:
+        """Update from the neighbours observed at ``t`` (k rows).
+
+        ``z`` (k, 2) relative positions (neighbour minus self) with covariances ``R``
+        (k, 2, 2); ``p``/``p_cov`` the neighbours' modelled positions in L and their
+        covariances, ``v``/``v_cov`` their velocities (the velocity MRSE needs them),
+        ``ids`` (k,) their ids (default 0..k-1). Missing covariances are zero.
+        """
+        args = _neighbour_arrays(z, R, p, p_cov, v, v_cov, ids)
+        s, nis = self._f.update_neighbours(_time(t), *args)
+        return MrseUpdate(MrseStatus(s), float(nis))
+
+    @property
+    def state(self) -> Array:
+        """State estimate ``[x, y, vx, vy, ax, ay]`` (6,) in L."""
+        return np.asarray(self._f.state())
+
+    @property
+    def covariance(self) -> Array:
+        """State covariance (6, 6)."""
+        return np.asarray(self._f.covariance())
+
+    @property
+    def stamp(self) -> float:
+        """Time [s] the state refers to."""
+        return float(self._f.stamp())
+
+    def reset(self, t0: float, x0: ArrayLike, P0: ArrayLike) -> None:
+        """Restart at stamp ``t0`` with state ``x0`` (6,) and covariance ``P0`` (6, 6)."""
+        self._f.reset(_time(t0), as_array("x0", x0, (6,)), as_array("P0", P0, (6, 6)))
+
+    def __repr__(self) -> str:
+        x = np.array2string(self.state, precision=3)
+        return f"{type(self).__name__}(t={self.stamp:.3f}, x={x})"
+
+
+class EnhancedMrse(_FilterBase):
+    """The Enhanced MRSE: focal-UAV LKF of eq:focal_model.
+
+    ``x_k = A x_{k-1} + B u_k + w_k`` with ``u_k = v_d``, ``e_d = exp(-dt / tau)``, A and B
+    as in the paper; measurements by H^f: self-position x^U (h_p = 1) and IMU lateral
+    acceleration (h_a = 1); correction eq:corr1 .. eq:corr3.
+
+    Parameters
+    ----------
+    params : EnhancedMrseParams, optional
+    t0 : float
+        Stamp of the initial state [s].
+    x0 : array (6,), optional
+        Initial state (default: at rest at the origin of L).
+    """
+
+    def __init__(
+        self, params: EnhancedMrseParams | None = None, t0: float = 0.0, x0: ArrayLike | None = None
+    ) -> None:
+        self.params = params if params is not None else EnhancedMrseParams()
+        if not isinstance(self.params, EnhancedMrseParams):
+            raise ValueError(
+                f"params: must be an EnhancedMrseParams, got {type(self.params).__name__}"
+            )
+        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+        self._f = _core.EnhancedMrse(self.params.to_core(), _time(t0), x)
+
+    def update_position(self, t: float, z: ArrayLike, R: ArrayLike) -> MrseUpdate:
+        """Self-position measurement x^U ``z`` (2,) [m] with covariance ``R`` (h_p = 1)."""
+        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariances("R", R))
+        return MrseUpdate(MrseStatus(s), float(nis))
+
+    @property
+    def input(self) -> Array:
+        """The held input v_d (2,)."""
+        return np.asarray(self._f.input())
+
+
+class VelocityMrse(_FilterBase):
+    """The earlier, velocity-only MRSE (horyna2022estimation, as taken here).
+
+    Each observed neighbour i gives a self-velocity
+    ``v_i - (z_i(t) - z_i(t - T)) / T`` (its velocity minus the relative velocity over a
+    window ``T >= baseline``), combined by information and fused with the IMU acceleration
+    in a constant-acceleration LKF. No input model, no position measurement: the position
+    is the integral of the velocity estimate. ``v_d`` is accepted and ignored.
+    """
+
+    def __init__(
+        self, params: VelocityMrseParams | None = None, t0: float = 0.0, x0: ArrayLike | None = None
+    ) -> None:
+        self.params = params if params is not None else VelocityMrseParams()
+        if not isinstance(self.params, VelocityMrseParams):
+            raise ValueError(
+                f"params: must be a VelocityMrseParams, got {type(self.params).__name__}"
+            )
+        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+        self._f = _core.VelocityMrse(self.params.to_core(), _time(t0), x)
+
+    def update_velocity(self, t: float, v: ArrayLike, R: ArrayLike) -> MrseUpdate:
+        """Self-velocity measurement ``v`` (2,) [m/s] with covariance ``R`` (h_v = 1)."""
+        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariances("R", R))
+        return MrseUpdate(MrseStatus(s), float(nis))
+
+
+# ------------------------------------------------------------------ batched replay
+
+
+class MrseEventKind(enum.IntEnum):
+    """Row kinds of an :class:`MrseEventLog`."""
+
+    INPUT = 0  #: z = v_d: predict to t, then hold v_d
+    POSITION = 1  #: self-position x^U (z, R); EnhancedMrse only
+    ACCELERATION = 2  #: IMU acceleration (z, R)
+    VELOCITY = 3  #: self-velocity (z, R); VelocityMrse only
+    NEIGHBOUR = 4  #: one observed neighbour; rows with equal t form one update
+
+
+@dataclass
+class MrseEventLog:
+    """A time-ordered event log in structure-of-arrays form (n rows).
+
+    Attributes
+    ----------
+    t : array (n,)
+        Stamps [s], finite, >= 0, non-decreasing.
+    kind : int array (n,)
+        :class:`MrseEventKind` of each row.
+    z : array (n, 2)
+        v_d, measurement, or relative position (neighbour rows).
+    R : array (n, 2, 2)
+        Covariance of z (SPD); ignored for input rows (give any SPD matrix, e.g. identity).
+    ids, nb_p, nb_p_cov, nb_v, nb_v_cov : arrays (n,), (n, 2), (n, 2, 2), (n, 2), (n, 2, 2)
+        Neighbour rows only: id, modelled position and covariance, velocity and covariance.
+        Default zeros.
+    """
+
+    t: Array
+    kind: NDArray[np.int8]
+    z: Array
+    R: Array
+    ids: NDArray[np.int64] | None = None
+    nb_p: Array | None = None
+    nb_p_cov: Array | None = None
+    nb_v: Array | None = None
+    nb_v_cov: Array | None = None
+
+    def __post_init__(self) -> None:
+        self.t = as_array("t", self.t, (None,), nonnegative=True)
+        n = self.t.shape[0]
+        kind = as_int_array("kind", self.kind, (n,))
+        if np.any((kind < 0) | (kind > 4)):
+            raise ValueError(f"kind: must be 0..4, got {kind[(kind < 0) | (kind > 4)][0]}")
+        self.kind = kind.astype(np.int8)
+        self.z = as_array("z", self.z, (n, 2))
+        R = as_array("R", self.R, (n, 2, 2))
+        meas = self.kind != 0
+        if np.any(meas):
+            as_covariances("R", R[meas])
+        self.R = R
+        self.ids = (
+            as_int_array("ids", self.ids, (n,)) if self.ids is not None else np.zeros(n, np.int64)
+        )
+        zeros2, zeros22 = np.zeros((n, 2)), np.zeros((n, 2, 2))
+        self.nb_p = as_array("nb_p", self.nb_p, (n, 2)) if self.nb_p is not None else zeros2
+        self.nb_v = as_array("nb_v", self.nb_v, (n, 2)) if self.nb_v is not None else zeros2.copy()
+        self.nb_p_cov = (
+            as_array("nb_p_cov", self.nb_p_cov, (n, 2, 2)) if self.nb_p_cov is not None else zeros22
+        )
+        self.nb_v_cov = (
+            as_array("nb_v_cov", self.nb_v_cov, (n, 2, 2))
+            if self.nb_v_cov is not None
+            else zeros22.copy()
+        )
+        if n > 1 and np.any(np.diff(self.t) < 0):
+            i = int(np.argmax(np.diff(self.t) < 0)) + 1
+            raise ValueError(
+                f"t: must be non-decreasing, t[{i}] = {self.t[i]} < t[{i - 1}] = {self.t[i - 1]}"
+            )
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+class MrseReplayResult(NamedTuple):
+    """History of a :func:`replay_mrse`: row i is the filter just after log row i."""
+
+    state: Array  #: (n, 6)
+    covariance: Array  #: (n, 6, 6)
+    nis: Array  #: (n,), NaN where no update was computed
+    status: NDArray[np.int8]  #: (n,), :class:`MrseStatus`
+
+
+def replay_mrse(
+    params: EnhancedMrseParams | VelocityMrseParams,
+    log: MrseEventLog,
+    t0: float = 0.0,
+    x0: ArrayLike | None = None,
+) -> MrseReplayResult:
+    """Run an event log through a fresh filter in one C++ call (GIL released).
+
+    The filter is :class:`EnhancedMrse` for :class:`EnhancedMrseParams` and
+    :class:`VelocityMrse` for :class:`VelocityMrseParams`.
+    """
+    if not isinstance(log, MrseEventLog):
+        raise ValueError(f"log: must be an MrseEventLog, got {type(log).__name__}")
+    x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+    t0 = _time(t0)
+    if len(log) and log.t[0] < t0:
+        raise ValueError(f"t: first stamp {log.t[0]} is before t0 = {t0}")
+    if isinstance(params, EnhancedMrseParams):
+        fn = _core.replay_enhanced
+        if np.any(log.kind == MrseEventKind.VELOCITY):
+            raise ValueError("kind: VELOCITY rows are not measurements of the EnhancedMrse")
+    elif isinstance(params, VelocityMrseParams):
+        fn = _core.replay_velocity
+        if np.any(log.kind == MrseEventKind.POSITION):
+            raise ValueError("kind: POSITION rows are not measurements of the VelocityMrse")
+    else:
+        raise ValueError(
+            f"params: must be EnhancedMrseParams or VelocityMrseParams, got {type(params).__name__}"
+        )
+    out = fn(
+        params.to_core(),
+        t0,
+        x,
+        log.t,
+        log.kind,
+        log.ids,
+        log.z,
+        log.R,
+        log.nb_p,
+        log.nb_p_cov,
+        log.nb_v,
+        log.nb_v_cov,
+    )
+    return MrseReplayResult(out["state"], out["covariance"], out["nis"], out["status"])
+
+
+# ------------------------------------------------------------------ adaptive fusion
+
+
+def lambda_estimate(c_f: float, C_f: float, age_sum: float, t_A: float) -> float:
+    """eq:lambdat: ``lambda_e = (c_f / C_f) * (sum_i t_i / (t_A C_f))``, not clipped.
+
+    Parameters
+    ----------
+    c_f : float
+        Current number of tracked features (>= 0).
+    C_f : float
+        Maximum number of features (> 0).
+    age_sum : float
+        ``sum_i t_i``: total time the current features have been tracked [s] (>= 0).
+    t_A : float
+        Average track age [s] (> 0).
+    """
+    return float(
+        _core.lambda_estimate(
+            check_scalar("c_f", c_f, nonnegative=True),
+            check_scalar("C_f", C_f, positive=True),
+            check_scalar("age_sum", age_sum, nonnegative=True),
+            check_scalar("t_A", t_A, positive=True),
+        )
+    )
+
+
+def lambda_step(lambda_prev: float, lambda_e: float, q: float, dt: float) -> float:
+    """eq:lambda: move ``lambda_prev`` by ``q dt`` towards ``lambda_e``, stopping at it.
+
+    The result is clipped to [0, 1]. ``q > 0``, ``dt >= 0``.
+    """
+    return float(
+        _core.lambda_step(
+            check_scalar("lambda_prev", lambda_prev),
+            check_scalar("lambda_e", lambda_e),
+            check_scalar("q", q, positive=True),
+            check_scalar("dt", dt, nonnegative=True),
+        )
+    )
+
+
+@dataclass
+class AdaptiveFusionParams:
+    """Parameters of :class:`AdaptiveFusion` (eq:lambda, eq:lambdat, eq:fusion).
+
+    Parameters
+    ----------
+    rate : float
+        q of eq:lambda [1/s] (> 0).
+    max_features : float
+        C_f of eq:lambdat (> 0): VINS-Mono's maximum feature count.
+    age_average_time : float
+        t_A is an exponential running average of the mean track age with this time
+        constant [s]; ``math.inf`` gives the plain mean of all frames.
+    initial_age_average : float
+        Prior of t_A [s] (> 0).
+    initial_lambda : float
+        lambda at the first step, in [0, 1].
+    """
+
+    rate: float = 0.5
+    max_features: float = 200.0
+    age_average_time: float = 30.0
+    initial_age_average: float = 1.0
+    initial_lambda: float = 1.0
+
+    def __post_init__(self) -> None:
+        self.rate = check_scalar("rate", self.rate, positive=True)
+        self.max_features = check_scalar("max_features", self.max_features, positive=True)
+        a = self.age_average_time
+        if isinstance(a, (int, float)) and not isinstance(a, bool) and math.isinf(a) and a > 0:
+            self.age_average_time = math.inf
+        else:
+            self.age_average_time = check_scalar("age_average_time", a, positive=True)
+        self.initial_age_average = check_scalar(
+            "initial_age_average", self.initial_age_average, positive=True
+        )
+        self.initial_lambda = check_scalar("initial_lambda", self.initial_lambda, lo=0.0, hi=1.0)
+
+    def to_core(self) -> _core.AdaptiveFusionParams:
+        """The C++ options struct."""
+        p = _core.AdaptiveFusionParams()
+        p.rate = self.rate
+        p.max_features = self.max_features
+        p.age_average_time = self.age_average_time
+        p.initial_age_average = self.initial_age_average
+        p.initial_lambda = self.initial_lambda
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> AdaptiveFusionParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+class FusedState(NamedTuple):
+    """Output of one :meth:`AdaptiveFusion.step` (eq:fusion)."""
+
+    p: Array  #: (2,) fused position in L [m]
+    v: Array  #: (2,) fused velocity [m/s]
+    a: Array  #: (2,) fused acceleration [m/s^2]
+    lam: float  #: lambda_k of eq:lambda
+    lam_e: float  #: lambda_e of eq:lambdat, clipped to [0, 1]
+    t_A: float  #: running average track age [s]
+
+
+def _fused(d: dict[str, Any]) -> FusedState:
+    return FusedState(
+        np.asarray(d["p"]),
+        np.asarray(d["v"]),
+        np.asarray(d["a"]),
+        float(d["lambda"]),
+        float(d["lambda_e"]),
+        float(d["t_A"]),
+    )
+
+
+def _vio_vec(name: str, value: ArrayLike, ok: bool, shape: tuple[int | None, ...]) -> Array:
+    return as_array(name, value, shape, finite=ok)
+
+
+class AdaptiveFusion:
+    """Adaptive fusion of VIO with the Enhanced MRSE for one agent.
+
+    Each :meth:`step` updates the running average track age t_A, computes lambda_e by
+    eq:lambdat (clipped to [0, 1]; 0 while VIO is declared failed), moves lambda towards it
+    at rate q (eq:lambda, stopping at it) and returns the fused state of eq:fusion.
+
+    Parameters
+    ----------
+    params : AdaptiveFusionParams, optional
+    """
+
+    def __init__(self, params: AdaptiveFusionParams | None = None) -> None:
+        self.params = params if params is not None else AdaptiveFusionParams()
+        if not isinstance(self.params, AdaptiveFusionParams):
+            raise ValueError(
+                f"params: must be an AdaptiveFusionParams, got {type(self.params).__name__}"
+            )
+        self._f = _core.AdaptiveFusion(self.params.to_core())
+
+    def step(
+        self,
+        dt: float,
+        vio_p: ArrayLike,
+        vio_v: ArrayLike,
+        vio_a: ArrayLike,
+        count: int,
+        age_sum: float,
+        mrse_state: ArrayLike,
+        ok: bool = True,
+    ) -> FusedState:
+        """One fusion step ``dt`` [s] after the previous one (ignored at the first).
+
+        Parameters
+        ----------
+        dt : float
+            >= 0.
+        vio_p, vio_v, vio_a : array (2,)
+            VIO position, velocity, acceleration in L (may be NaN when ``ok`` is False).
+        count : int
+            c_f, tracked features (0 <= count <= C_f).
+        age_sum : float
+            Sum of the tracked features' ages t_i [s] (>= 0).
+        mrse_state : array (6,)
+            The Enhanced MRSE state at the same instant.
+        ok : bool
+            False when VIO is declared failed: its output is not used.
+        """
+        ok = bool(ok)
+        out = self._f.step(
+            check_scalar("dt", dt, nonnegative=True),
+            _vio_vec("vio_p", vio_p, ok, (2,)),
+            _vio_vec("vio_v", vio_v, ok, (2,)),
+            _vio_vec("vio_a", vio_a, ok, (2,)),
+            int(check_scalar("count", count, nonnegative=True, integer=True)),
+            check_scalar("age_sum", age_sum, nonnegative=True),
+            ok,
+            as_array("mrse_state", mrse_state, (6,)),
+        )
+        return _fused(out)
+
+    @property
+    def last(self) -> FusedState:
+        """The output of the last step (initial values before the first)."""
+        return _fused(self._f.last())
+
+    def reset(self) -> None:
+        """Back to the initial lambda and t_A; the next step starts afresh."""
+        self._f.reset()
+
+    def __repr__(self) -> str:
+        s = self.last
+        return f"AdaptiveFusion(lambda={s.lam:.3f}, lambda_e={s.lam_e:.3f}, t_A={s.t_A:.3f})"
+
+
+class FusionResult(NamedTuple):
+    """History of a :func:`fuse_replay` (n steps)."""
+
+    p: Array  #: (n, 2)
+    v: Array  #: (n, 2)
+    a: Array  #: (n, 2)
+    lam: Array  #: (n,)
+    lam_e: Array  #: (n,)
+    t_A: Array  #: (n,)
+
+
+def fuse_replay(
+    params: AdaptiveFusionParams,
+    dt: ArrayLike,
+    vio_p: ArrayLike,
+    vio_v: ArrayLike,
+    vio_a: ArrayLike,
+    count: ArrayLike,
+    age_sum: ArrayLike,
+    mrse_state: ArrayLike,
+    ok: ArrayLike | None = None,
+) -> FusionResult:
+    """Run n fusion steps of one agent in one C++ call (GIL released).
+
+    Arrays: ``dt`` (n,), ``vio_p``/``vio_v``/``vio_a`` (n, 2), ``count`` (n,) int,
+    ``age_sum`` (n,), ``mrse_state`` (n, 6), ``ok`` (n,) bool (default all True). Rows
+    where ``ok`` is False may hold NaN VIO values.
+    """
+    if not isinstance(params, AdaptiveFusionParams):
+        raise ValueError(f"params: must be an AdaptiveFusionParams, got {type(params).__name__}")
+    dt_ = as_array("dt", dt, (None,), nonnegative=True)
+    n = dt_.shape[0]
+    ok_ = np.ones(n, bool) if ok is None else np.asarray(ok)
+    if ok_.shape != (n,) or ok_.dtype != bool:
+        raise ValueError(f"ok: must be a bool array of shape ({n},), got {ok_.dtype} {ok_.shape}")
+    vios = []
+    for name, val in (("vio_p", vio_p), ("vio_v", vio_v), ("vio_a", vio_a)):
+        arr = as_array(name, val, (n, 2), finite=False)
+        if not np.all(np.isfinite(arr[ok_])):
+            raise ValueError(f"{name}: must be finite where ok is True")
+        vios.append(np.where(ok_[:, None], arr, 0.0))
+    cnt = as_int_array("count", count, (n,))
+    if np.any(cnt < 0):
+        raise ValueError(f"count: must be >= 0, got {cnt[cnt < 0][0]}")
+    out = _core.fuse_replay(
+        params.to_core(),
+        dt_,
+        *vios,
+        cnt.astype(np.int32),
+        as_array("age_sum", age_sum, (n,), nonnegative=True),
+        np.ascontiguousarray(ok_),
+        as_array("mrse_state", mrse_state, (n, 6)),
+    )
+    return FusionResult(out["p"], out["v"], out["a"], out["lambda"], out["lambda_e"], out["t_A"])

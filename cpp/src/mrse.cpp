@@ -99,11 +99,15 @@ std::optional<DerivedMeasurement> self_position_from_neighbours(
 
 // ---------------------------------------------------------------- focal model
 
-Mat6 focal_transition(double dt, double tau) {
+Mat6 focal_transition(double dt, double tau, bool velocity_from_acceleration) {
   const double ed = std::exp(-dt / tau);
   Mat6 A = transition<double>(dt);
   A(2, 2) = ed;
   A(3, 3) = ed;
+  if (!velocity_from_acceleration) {
+    A(2, 4) = 0.0;
+    A(3, 5) = 0.0;
+  }
   return A;
 }
 
@@ -149,7 +153,7 @@ void EnhancedMrse::predict(double t) {
   const double dt = t - t_;
   if (dt <= 0.0) return;
   // eq:focal_model prediction: x = A x + B u, P = A P A^T + Q (Q = diag(q) dt).
-  const Mat6 A = focal_transition(dt, params_.tau);
+  const Mat6 A = focal_transition(dt, params_.tau, params_.velocity_from_acceleration);
   x_ = A * x_ + focal_input(dt, params_.tau) * u_;
   P_ = A * P_ * A.transpose();
   P_.diagonal() += params_.process_noise * dt;

@@ -61,6 +61,11 @@ struct MrseUpdate {
 struct EnhancedMrseParams {
   /// Time constant tau [s] of the first-order velocity response, e_d = exp(-dt / tau).
   double tau = 0.5;
+  /// A(2,4) = A(3,5) = dt as eq:focal_model writes it (true, the default). That A counts a
+  /// commanded acceleration twice (once through e_d, once through the acceleration state);
+  /// false sets those two entries to 0, which is the consistent discretisation of a
+  /// first-order velocity response (docs/model.md has the measured difference).
+  bool velocity_from_acceleration = true;
   /// Diagonal of Q as a rate for [x, y, vx, vy, ax, ay]; the prediction adds diag(q) * dt.
   Vec6 process_noise = (Vec6() << 0.01, 0.01, 0.05, 0.05, 1.0, 1.0).finished();
   /// Diagonal of the initial P.
@@ -113,7 +118,7 @@ class EnhancedMrse {
 };
 
 /// A and B of eq:focal_model for a step dt (exposed for tests and the NumPy reference).
-Mat6 focal_transition(double dt, double tau);
+Mat6 focal_transition(double dt, double tau, bool velocity_from_acceleration = true);
 Eigen::Matrix<double, 6, 2> focal_input(double dt, double tau);
 
 /// Parameters of the velocity-only MRSE (horyna2022estimation, as taken here; docs/model.md).

@@ -1,0 +1,192 @@
+// Enhanced MRSE, velocity-only MRSE and adaptive fusion: properties that break if the code
+// is wrong (model matrices, exact recoveries, rate limits, input checks, copy semantics).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
+#include "swarmfly/fusion.hpp"
+#include "swarmfly/mrse.hpp"
+
+namespace swarmfly {
+namespace {
+
+TEST(FocalModel, MatricesAreThoseOfTheFocalModel) {
+  const double dt = 0.1, tau = 0.4, ed = std::exp(-dt / tau);
+  const Mat6 A = focal_transition(dt, tau);
+  const auto B = focal_input(dt, tau);
+  EXPECT_DOUBLE_EQ(A(2, 2), ed);
+  EXPECT_DOUBLE_EQ(A(3, 3), ed);
+  EXPECT_DOUBLE_EQ(A(0, 2), dt);
+  EXPECT_DOUBLE_EQ(A(0, 4), dt * dt / 2);
+  EXPECT_DOUBLE_EQ(A(2, 4), dt);
+  EXPECT_DOUBLE_EQ(A(4, 4), 1.0);
+  EXPECT_DOUBLE_EQ(B(2, 0), 1.0 - ed);
+  EXPECT_DOUBLE_EQ(B(3, 1), 1.0 - ed);
+  EXPECT_DOUBLE_EQ(B.row(0).norm() + B.row(4).norm() + B(2, 1) + B(3, 0), 0.0);
+}
+
+TEST(FocalModel, VelocityFollowsTheFirstOrderResponseForAnyStepSplit) {
+  // With zero acceleration the velocity is v_d (1 - exp(-t / tau)) however dt is split.
+  EnhancedMrseParams p;
+  p.tau = 0.5;
+  EnhancedMrse coarse(p), fine(p);
+  const Vec2 vd(5.0, -2.0);
+  coarse.predict(1.0, vd);
+  double t = 0.0;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> step(0.001, 0.05);
+  fine.set_input(vd);
+  while (t < 1.0) {
+    t = std::min(1.0, t + step(rng));
+    fine.predict(t);
+  }
+  const Vec2 expect = vd * (1.0 - std::exp(-1.0 / p.tau));
+  EXPECT_NEAR((coarse.state().segment<2>(2) - expect).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((fine.state().segment<2>(2) - expect).norm(), 0.0, 1e-12);
+}
+
+TEST(SelfPosition, RecoversTheFocalPositionAndCombinesByInformation) {
+  const Vec2 self(3.0, -4.0);
+  std::vector<NeighbourObservation> obs(2);
+  obs[0].p = Vec2(16.0, -4.0);
+  obs[0].z = obs[0].p - self;
+  obs[0].R = Vec2(1.0, 0.01).asDiagonal();
+  obs[1].p = Vec2(3.0, 9.0);
+  obs[1].z = obs[1].p - self;
+  obs[1].R = Vec2(0.01, 1.0).asDiagonal();
+  obs[1].p_cov = Vec2(0.01, 0.0).asDiagonal();
+  const auto m = self_position_from_neighbours(obs);
+  ASSERT_TRUE(m.has_value());
+  EXPECT_EQ(m->used, 2);
+  EXPECT_NEAR((m->z - self).norm(), 0.0, 1e-12);
+  // x: 1/(1/1 + 1/0.02) ; y: 1/(1/0.01 + 1/1)
+  EXPECT_NEAR(m->R(0, 0), 1.0 / (1.0 + 50.0), 1e-12);
+  EXPECT_NEAR(m->R(1, 1), 1.0 / (100.0 + 1.0), 1e-12);
+  EXPECT_NEAR(m->R(0, 1), 0.0, 1e-15);
+  EXPECT_FALSE(self_position_from_neighbours({}).has_value());
+}
+
+TEST(EnhancedMrse, ConvergesToAStaticPositionFromNoisyNeighbours) {
+  EnhancedMrseParams p;
+  EnhancedMrse f(p);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const Vec2 self(0.0, 0.0);
+  const Vec2 nb[3] = {Vec2(13, 0), Vec2(-6, 11), Vec2(-6, -11)};
+  for (int k = 1; k <= 300; ++k) {
+    const double t = 0.1 * k;
+    f.predict(t, Vec2::Zero());
+    f.update_acceleration(t, Vec2(0.05 * n01(rng), 0.05 * n01(rng)), Mat2::Identity() * 0.0025);
+    std::vector<NeighbourObservation> obs;
+    for (const Vec2& q : nb) {
+      NeighbourObservation o;
+      o.p = q;
+      o.R = Mat2::Identity() * 0.25;
+      o.z = q - self + Vec2(0.5 * n01(rng), 0.5 * n01(rng));
+      obs.push_back(o);
+    }
+    EXPECT_EQ(f.update_neighbours(t, obs).status, MrseStatus::Applied);
+  }
+  EXPECT_LT((f.state().head<2>() - self).norm(), 0.3);
+  EXPECT_LT(f.covariance()(0, 0), 0.05);
+}
+
+TEST(EnhancedMrse, IsCopyableWithIndependentState) {
+  EnhancedMrse a;
+  a.predict(0.1, Vec2(1, 0));
+  EnhancedMrse b = a;
+  b.update_position(0.2, Vec2(5, 5), Mat2::Identity());
+  EXPECT_DOUBLE_EQ(a.stamp(), 0.1);
+  EXPECT_NE(a.state()(0), b.state()(0));
+}
+
+TEST(EnhancedMrse, RejectsBadInput) {
+  EnhancedMrse f;
+  f.predict(1.0, Vec2::Zero());
+  EXPECT_THROW(f.predict(0.5), std::invalid_argument);  // negative dt
+  EXPECT_THROW(f.update_position(2.0, Vec2(NAN, 0), Mat2::Identity()), std::invalid_argument);
+  EXPECT_THROW(f.update_acceleration(2.0, Vec2(0, 0), -Mat2::Identity()), std::invalid_argument);
+  EXPECT_THROW(f.set_input(Vec2(0, INFINITY)), std::invalid_argument);
+  EnhancedMrseParams p;
+  p.tau = 0.0;
+  EXPECT_THROW(EnhancedMrse{p}, std::invalid_argument);
+}
+
+TEST(VelocityMrse, RecoversAConstantVelocityFromNeighbourDifferences) {
+  VelocityMrseParams p;
+  VelocityMrse f(p);
+  const Vec2 v_self(4.0, 1.0), v_nb(3.0, 0.0);
+  for (int k = 1; k <= 100; ++k) {
+    const double t = 0.1 * k;
+    const Vec2 self = v_self * t, nb = Vec2(10, 0) + v_nb * t;
+    NeighbourObservation o;
+    o.id = 7;
+    o.p = nb;
+    o.v = v_nb;
+    o.z = nb - self;
+    o.R = Mat2::Identity() * 1e-4;
+    f.update_neighbours(t, {o});
+  }
+  EXPECT_NEAR((f.state().segment<2>(2) - v_self).norm(), 0.0, 0.05);
+}
+
+TEST(Fusion, LambdaEstimateHandComputed) {
+  // (100/200) * (150 / (1.5 * 200)) = 0.5 * 0.5
+  EXPECT_DOUBLE_EQ(lambda_estimate(100, 200, 150, 1.5), 0.25);
+  EXPECT_DOUBLE_EQ(lambda_estimate(200, 200, 400, 2.0), 1.0);
+  EXPECT_DOUBLE_EQ(lambda_estimate(0, 200, 0, 2.0), 0.0);
+  EXPECT_THROW(lambda_estimate(10, 0, 1, 1), std::invalid_argument);
+  EXPECT_THROW(lambda_estimate(10, 200, -1, 1), std::invalid_argument);
+  EXPECT_THROW(lambda_estimate(NAN, 200, 1, 1), std::invalid_argument);
+}
+
+TEST(Fusion, LambdaMovesAtRateQAndStopsAtLambdaE) {
+  EXPECT_DOUBLE_EQ(lambda_step(1.0, 0.2, 0.5, 0.1), 0.95);
+  EXPECT_DOUBLE_EQ(lambda_step(0.22, 0.2, 0.5, 0.1), 0.2);  // stops, no overshoot
+  EXPECT_DOUBLE_EQ(lambda_step(0.2, 0.9, 0.5, 0.1), 0.25);
+  EXPECT_DOUBLE_EQ(lambda_step(0.5, 0.5, 0.5, 0.1), 0.5);
+  EXPECT_DOUBLE_EQ(lambda_step(0.98, 3.0, 0.5, 0.1), 1.0);  // clipped to [0, 1]
+  EXPECT_THROW(lambda_step(0.5, 0.5, 0.5, -0.1), std::invalid_argument);
+  EXPECT_THROW(lambda_step(0.5, 0.5, 0.0, 0.1), std::invalid_argument);
+}
+
+TEST(Fusion, FollowsVioIncrementsAtFullConfidenceAndMrseWhenVioFails) {
+  AdaptiveFusionParams p;
+  p.initial_age_average = 2.0;
+  p.age_average_time = 1e9;
+  AdaptiveFusion f(p);
+  Vec6 mrse = Vec6::Zero();
+  VioFrame vio;
+  vio.count = 200;
+  vio.age_sum = 400.0;  // mean age 2 s = t_A: lambda_e = 1
+  FusedState s = f.step(0.0, vio, mrse);
+  for (int k = 1; k <= 10; ++k) {
+    vio.p = Vec2(0.5 * k, 0.0);
+    mrse(0) = 0.4 * k;
+    s = f.step(0.1, vio, mrse);
+  }
+  EXPECT_DOUBLE_EQ(s.lambda, 1.0);
+  EXPECT_NEAR(s.p(0), 5.0, 1e-12);
+  vio.ok = false;
+  vio.p = Vec2(NAN, NAN);
+  for (int k = 11; k <= 20; ++k) {
+    mrse(0) = 0.4 * k;
+    s = f.step(0.1, vio, mrse);
+  }
+  EXPECT_NEAR(s.lambda, 0.5, 1e-12);  // fell at q = 0.5 / s for 1 s
+  EXPECT_DOUBLE_EQ(s.lambda_e, 0.0);
+  EXPECT_NEAR(s.p(0), 5.0 + 4.0, 1e-12);  // MRSE increments while VIO is failed
+  EXPECT_THROW(f.step(-0.1, vio, mrse), std::invalid_argument);
+  vio.ok = true;
+  vio.p = Vec2::Zero();
+  vio.count = 201;
+  EXPECT_THROW(f.step(0.1, vio, mrse), std::invalid_argument);
+  AdaptiveFusionParams bad;
+  bad.max_features = 0.0;
+  EXPECT_THROW(AdaptiveFusion{bad}, std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace swarmfly
