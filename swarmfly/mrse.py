@@ -374,6 +374,27 @@ class EnhancedMrse(_FilterBase):
         x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
         self._f = _core.EnhancedMrse(self.params.to_core(), _time(t0), x)
 
+    def update_neighbours(
+        self,
+        t: float,
+        z: ArrayLike,
+        R: ArrayLike,
+        p: ArrayLike | None = None,
+        p_cov: ArrayLike | None = None,
+        v: ArrayLike | None = None,
+        v_cov: ArrayLike | None = None,
+        ids: ArrayLike | None = None,
+    ) -> MrseUpdate:
+        """x^U from :func:`self_position_from_neighbours` (``p`` required), then h_p = 1.
+
+        ``z`` (k, 2), ``R`` (k, 2, 2): relative positions and covariances; ``p`` (k, 2),
+        ``p_cov`` (k, 2, 2): the neighbours' modelled (prior) positions in L. ``v``,
+        ``v_cov`` and ``ids`` are accepted for the common interface and not used.
+        """
+        if p is None:
+            raise ValueError("p: the EnhancedMrse needs the neighbours' modelled positions")
+        return super().update_neighbours(t, z, R, p, p_cov, v, v_cov, ids)
+
     def update_position(self, t: float, z: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-position measurement x^U ``z`` (2,) [m] with covariance ``R`` (h_p = 1)."""
         s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariances("R", R))
@@ -405,6 +426,27 @@ class VelocityMrse(_FilterBase):
             )
         x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
         self._f = _core.VelocityMrse(self.params.to_core(), _time(t0), x)
+
+    def update_neighbours(
+        self,
+        t: float,
+        z: ArrayLike,
+        R: ArrayLike,
+        p: ArrayLike | None = None,
+        p_cov: ArrayLike | None = None,
+        v: ArrayLike | None = None,
+        v_cov: ArrayLike | None = None,
+        ids: ArrayLike | None = None,
+    ) -> MrseUpdate:
+        """Self-velocity from the neighbours' velocities ``v`` (required) and ids.
+
+        Each id's relative position ``z`` is differenced against its anchor (at least
+        ``baseline`` old); the self-velocities are combined by information and applied.
+        ``ids`` (k,) must identify the neighbours across calls (default 0..k-1).
+        """
+        if v is None:
+            raise ValueError("v: the VelocityMrse needs the neighbours' velocities")
+        return super().update_neighbours(t, z, R, p, p_cov, v, v_cov, ids)
 
     def update_velocity(self, t: float, v: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-velocity measurement ``v`` (2,) [m/s] with covariance ``R`` (h_v = 1)."""

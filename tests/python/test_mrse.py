@@ -583,8 +583,51 @@ def test_bad_input_raises_value_error_naming_the_field():
             FUSION_PARAMS, [0.0], [[0, 0]], [[0, 0]], [[0, 0]], [-1], [0.0], np.zeros((1, 6))
         )
     with pytest.raises(ValueError, match=r"^z: must have shape"):
-        f.update_neighbours(2.0, np.zeros((2, 3)), np.tile(np.eye(2), (2, 1, 1)))
+        f.update_neighbours(
+            2.0, np.zeros((2, 3)), np.tile(np.eye(2), (2, 1, 1)), p=np.zeros((2, 2))
+        )
     with pytest.raises(ValueError, match=r"^t: must be non-decreasing"):
         swarmfly.MrseEventLog(t=[1.0, 0.5], kind=[0, 0], z=np.zeros((2, 2)), R=np.zeros((2, 2, 2)))
     with pytest.raises(KeyError, match="tau_x"):
         swarmfly._validate.dataclass_from_dict(swarmfly.EnhancedMrseParams, {"tau_x": 1.0})
+
+
+def test_consistent_first_order_variant_beats_the_papers_A_on_a_first_order_truth():
+    """eq:focal_model's A adds dt * a to the velocity on top of the first-order response,
+    so a true first-order response is tracked with a lag in velocity; zeroing A[2, 4] and
+    A[3, 5] (velocity_from_acceleration=False) removes it. Figures printed for docs."""
+    rows = []
+    for seed in range(3):
+        fl = simulate(30 + seed)
+        tru = truth_states(fl)
+        row = []
+        for vfa in (True, False):
+            X, P = run_enhanced(fl, MRSE_PARAMS.replace(velocity_from_acceleration=vfa))
+            e = (X - tru)[20:]
+            Pk = P[20:]
+            row += [
+                np.linalg.norm(e[:, 2:4], axis=1).mean(),
+                np.einsum("ki,kij,kj->k", e[:, :2], np.linalg.inv(Pk[:, :2, :2]), e[:, :2]).mean(),
+                np.einsum("ki,kij,kj->k", e, np.linalg.inv(Pk), e).mean(),
+            ]
+        rows.append(row)
+    r = np.array(rows).mean(axis=0)
+    print(
+        f"\nfirst-order truth, 3 seeds: paper A: velocity error {r[0]:.3f} m/s, NEES pos "
+        f"{r[1]:.2f} (2 dof), full {r[2]:.2f} (6 dof); consistent variant: {r[3]:.3f} m/s, "
+        f"{r[4]:.2f}, {r[5]:.2f}"
+    )
+    assert r[3] < 0.5 * r[0]
+
+
+def test_update_neighbours_requires_what_each_filter_uses():
+    z, R = np.array([[13.0, 0.0]]), np.eye(2)[None]
+    with pytest.raises(ValueError, match=r"^p: "):
+        swarmfly.EnhancedMrse().update_neighbours(0.1, z, R)
+    with pytest.raises(ValueError, match=r"^v: "):
+        swarmfly.VelocityMrse().update_neighbours(0.1, z, R)
+    u = swarmfly.EnhancedMrse().update_neighbours(0.1, z, R, p=[[13.0, 0.0]])
+    assert u.status == swarmfly.MrseStatus.APPLIED
+    m = swarmfly.self_position_from_neighbours([[13.0, 1.0]], z, R)
+    np.testing.assert_allclose(m.z, [0.0, 1.0])
+    assert swarmfly.self_position_from_neighbours(np.zeros((0, 2)), np.zeros((0, 2)), []) is None
