@@ -230,7 +230,8 @@ FUSION_PARAMS = swarmfly.AdaptiveFusionParams(rate=0.5, max_features=C_F, initia
 # The bound on the self-position error asserted over the 200 m flights [m]. With the
 # neighbours exactly known, x^U's error is the relative-measurement noise alone: at 13 m
 # the UVDAR lateral sigma is 0.012 * 13 = 0.16 m, and the four neighbours' lateral
-# directions cover both axes, so one epoch's x^U has sigma <= 0.16 m per axis; 1.0 m is
+# directions cover both axes, so one epoch's x^U has sigma <= 0.16 m per axis (0.11 m
+# measured, test_self_position_sigma_is_set_by_the_lateral_uvdar_noise); 1.0 m is
 # > 6 of those sigmas. An estimator that stays below it for 40 s does not drift; the
 # VIO alone (10 s without features, 0.25 m/s^2 bias growth: 12.5 m) and a pure velocity
 # integration do.
@@ -631,3 +632,18 @@ def test_update_neighbours_requires_what_each_filter_uses():
     m = swarmfly.self_position_from_neighbours([[13.0, 1.0]], z, R)
     np.testing.assert_allclose(m.z, [0.0, 1.0])
     assert swarmfly.self_position_from_neighbours(np.zeros((0, 2)), np.zeros((0, 2)), []) is None
+
+
+def test_self_position_sigma_is_set_by_the_lateral_uvdar_noise():
+    """The bound's premise: x^U's per-axis sigma <= the 13 m lateral sigma 0.156 m, and
+    its error over the flight is consistent with its covariance (2-dof NEES ~ 2)."""
+    fl = simulate(11)
+    sig, nees = [], []
+    for k in range(1, len(fl.v_d)):
+        m = swarmfly.self_position_from_neighbours(fl.nb_p[k], fl.z[k], fl.R[k])
+        e = m.z - fl.p[fl.frame_idx[k]]
+        sig.append(np.sqrt(np.diag(m.R)).max())
+        nees.append(e @ np.linalg.solve(m.R, e))
+    print(f"\nx^U: per-axis sigma max {max(sig):.3f} m, NEES mean {np.mean(nees):.2f}")
+    assert max(sig) < 0.012 * 13.0 + 1e-3
+    assert 1.7 < np.mean(nees) < 2.3
