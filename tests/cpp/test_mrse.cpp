@@ -93,6 +93,20 @@ TEST(EnhancedMrse, ConvergesToAStaticPositionFromNoisyNeighbours) {
   EXPECT_LT(f.covariance()(0, 0), 0.05);
 }
 
+TEST(SelfPosition, ObservationFromABankTrackUsesItsPrior) {
+  NeighbourBank bank;
+  bank.update_position(4, 0.0, Vec2(10.0, 0.0), Mat2::Identity() * 0.01);
+  bank.update_velocity(4, 0.0, Vec2(1.0, 0.0), Mat2::Identity() * 0.01);
+  bank.predict(1.0);
+  const Track& tr = bank.track(4);
+  const NeighbourObservation o = observation_from_track(tr, Vec2(10.5, 0.0), Mat2::Identity());
+  EXPECT_EQ(o.id, 4);
+  EXPECT_TRUE(o.p == tr.x.head<2>());
+  EXPECT_TRUE((o.p_cov == tr.P.topLeftCorner<2, 2>()));
+  EXPECT_TRUE(o.v == tr.x.segment<2>(2));
+  EXPECT_GT(o.p(0), 10.0);  // predicted forward by its velocity
+}
+
 TEST(EnhancedMrse, IsCopyableWithIndependentState) {
   EnhancedMrse a;
   a.predict(0.1, Vec2(1, 0));

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "swarmfly/kalman.hpp"
+#include "swarmfly/neighbour_bank.hpp"
 
 namespace swarmfly {
 
@@ -28,6 +29,22 @@ struct NeighbourObservation {
   Vec2 z = Vec2::Zero();      ///< measured relative position, neighbour minus self [m]
   Mat2 R = Mat2::Identity();  ///< covariance of z (SPD)
 };
+
+/// The observation of a neighbour from its bank track: pass the track PREDICTED to the
+/// measurement time and not yet updated with z (bank.predict(t), then this, then
+/// bank.update_position(...)), so that z is not used twice.
+inline NeighbourObservation observation_from_track(const Track& prior, const Vec2& z,
+                                                   const Mat2& R) {
+  NeighbourObservation o;
+  o.id = prior.id;
+  o.p = prior.x.segment<2>(0);
+  o.p_cov = prior.P.block<2, 2>(0, 0);
+  o.v = prior.x.segment<2>(2);
+  o.v_cov = prior.P.block<2, 2>(2, 2);
+  o.z = z;
+  o.R = R;
+  return o;
+}
 
 /// A 2-D pseudo-measurement derived from several neighbours.
 struct DerivedMeasurement {
