@@ -1,0 +1,137 @@
+// The paper's high-level flocking controller (eq:control, eq:position_error, eq:weight, eq:vg),
+// the neighbour selection N from O, and the heading command that keeps neighbours out of the
+// rear blind spot of the mutual-perception sensor (contract C1 of the project).
+//
+// Everything here is a pure function of its arguments (no hidden state), so that Algorithm 1
+// (velocity estimation) can re-run the law from another UAV's point of view.
+//
+// Conventions: 2-D, SI units, axes of the focal UAV's frame L (ENU, parallel for all UAVs).
+// Every input is RELATIVE to the focal UAV: neighbour minus self (position, velocity). A
+// bearing phi is atan2(y, x) of a relative position, in (-pi, pi].
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "swarmfly/kalman.hpp"
+
+namespace swarmfly {
+
+/// One observable UAV (an element of O), relative to the focal UAV, in the axes of L.
+struct NeighbourEstimate {
+  std::int64_t id = 0;
+  Vec2 p = Vec2::Zero();      ///< relative position (neighbour - self) [m]
+  Vec2 v = Vec2::Zero();      ///< relative velocity (neighbour - self) [m/s]
+  Mat2 p_cov = Mat2::Zero();  ///< covariance of p [m^2] (symmetric, PSD; zero = exact)
+};
+
+/// The form of the weight w(phi_i, Psi) of eq:position_error. Every form gives a raw weight
+/// that falls strictly with theta = |wrap(phi - Psi)| in [0, pi]; the raw weights are then
+/// normalised to sum to 1, which is eq:weight.
+enum class WeightForm : int {
+  VonMises = 0,  ///< raw = exp(kappa * (cos(theta) - 1))   (default, smooth in phi)
+  Linear = 1,    ///< raw = 1 - (1 - rear_ratio) * theta / pi  (piecewise-linear alternative)
+};
+
+/// A user-supplied raw weight as a function of theta in [0, pi] (C++ only). It must be
+/// positive and strictly decreasing on [0, pi]; it is normalised like the built-in forms.
+using WeightFunction = std::function<double(double theta)>;
+
+/// Every parameter of the flocking law, with the defaults documented in docs/model.md.
+struct FlockingParams {
+  // --- formation and group velocity (eq:control, eq:vg) ---
+  double d_des = 13.0;  ///< desired distance to a neighbour / triangle leg [m] (paper: 13 m)
+  double v_D = 5.0;     ///< desired maximal group speed of eq:vg [m/s] (paper: 5 m/s)
+  double kp = 0.4;      ///< position gain of eq:control [1/s]
+  double kv = 0.5;      ///< velocity gain of eq:control [-]
+  double d_min = 8.0;   ///< eq:vg: v_G = 0 within d_min of the goal/target [m]
+  double d_max = 30.0;  ///< eq:vg: v_G = v_D beyond d_max [m]
+  // --- neighbour selection N from O ---
+  int k_neighbours = 6;                      ///< at most k nearest candidates form N
+  double perception_radius = 30.0;           ///< candidates farther than this are ignored [m]
+  double min_angular_separation_deg = 15.0;  ///< a farther candidate closer in bearing is dropped
+  double max_position_sigma = 4.0;  ///< tracks with sqrt(max eig p_cov) above this are ignored [m]
+  bool gabriel = true;              ///< drop j when another candidate lies in the disc on 0..p_j
+  // --- geometric rules g ---
+  double triangle_angle_deg =
+      90.0;  ///< triangle with a bearing-adjacent neighbour up to this angle
+  // --- weights w ---
+  WeightForm weight_form = WeightForm::VonMises;
+  double weight_kappa = 1.0;       ///< concentration of the VonMises form [-]
+  double weight_rear_ratio = 0.2;  ///< raw weight at theta = pi of the Linear form, in (0, 1)
+  WeightFunction weight_function;  ///< if set, replaces weight_form (C++ only)
+  // --- command limits ---
+  double v_max = 8.0;  ///< speed limit applied to v_d [m/s]
+  double a_max = 3.0;  ///< acceleration limit used by limit_acceleration [m/s^2]
+  // --- heading ---
+  double fov_deg = 320.0;         ///< horizontal FOV of mutual perception; blind spot = 360 - fov
+  double blind_margin_deg = 5.0;  ///< extra clearance kept on each side of the blind spot [deg]
+  double heading_radius = 30.0;   ///< tracks within this distance are kept out of the blind spot
+
+  /// Throws std::invalid_argument naming the first bad field.
+  void validate() const;
+};
+
+/// Which geometric rule g produced a neighbour's contribution.
+enum class Rule : int {
+  Distance = 0,  ///< keep d_des to the single neighbour
+  Triangle = 1,  ///< apex of the triangle with a bearing-adjacent neighbour (legs d_des)
+  Target = 2,    ///< the target inside d_min: keep d_min from it
+};
+
+struct FlockingOutput {
+  Vec2 v_d = Vec2::Zero();      ///< desired velocity of eq:control, speed-limited [m/s]
+  double heading = 0.0;         ///< heading command [rad], keeps neighbours out of the blind spot
+  std::vector<int> selected;    ///< N as indices into the input obs, in increasing distance
+  double psi = 0.0;             ///< group heading Psi [rad]
+  Vec2 r_d = Vec2::Zero();      ///< eq:position_error: desired position relative to self [m]
+  Vec2 r_d_dot = Vec2::Zero();  ///< time derivative of r_d from the relative velocities [m/s]
+  std::vector<double> weights;  ///< w of each selected neighbour (aligned with `selected`)
+  std::vector<int> rules;       ///< Rule of each selected neighbour (aligned with `selected`)
+  double target_weight = 0.0;   ///< w of the target when it joined N (else 0)
+  double v_g = 0.0;             ///< |v_G| of eq:vg [m/s]
+  bool target_in_n = false;     ///< the target joined N (goal_is_target and inside d_min)
+  bool speed_limited = false;   ///< the speed limit v_max was active
+};
+
+/// Wrap an angle to (-pi, pi].
+double wrap_angle(double a);
+
+/// |v_G| of eq:vg for a distance r to the goal/target.
+double group_speed(const FlockingParams& params, double r);
+
+/// Normalised weights of eq:weight for bearings phi and group heading psi (sum 1; strictly
+/// decreasing in theta = |wrap(phi - psi)|). Empty input gives an empty output.
+std::vector<double> neighbour_weights(const FlockingParams& params, const std::vector<double>& phi,
+                                      double psi);
+
+/// Neighbour selection N from O (also Algorithm 1's get_nbhd): indices into `obs`, sorted by
+/// increasing distance. Rule: drop tracks with position sigma > max_position_sigma, farther than
+/// perception_radius, or at (numerically) zero distance; with `gabriel`, drop j when another
+/// candidate k lies strictly inside the disc whose diameter is the segment self..p_j (k is
+/// "between"); walk the rest by increasing distance, skipping any candidate within
+/// min_angular_separation of one already taken, until k_neighbours are taken.
+std::vector<int> select_neighbours(const FlockingParams& params,
+                                   const std::vector<NeighbourEstimate>& obs);
+
+/// eq:control with eq:position_error, eq:weight and eq:vg. goal_rel = goal (or target) minus
+/// self. goal_is_target: the goal is a (moving) target UAV that joins N inside d_min, and the
+/// command then never has a component toward it. The speed limit v_max is applied; the
+/// acceleration limit is NOT (see limit_acceleration).
+FlockingOutput flocking_command(const FlockingParams& params,
+                                const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
+                                bool goal_is_target);
+
+/// Acceleration limit as a separate step: v_prev + clamp(v_new - v_prev, |.| <= a_max * dt).
+Vec2 limit_acceleration(const FlockingParams& params, const Vec2& v_prev, const Vec2& v_new,
+                        double dt);
+
+/// Heading closest to `preferred` that keeps every bearing at least half the blind spot
+/// (360 - fov_deg)/2 + margin_deg away from the direction behind the UAV; when no heading
+/// does, the one that maximises the smallest such clearance. All angles in radians except the
+/// two in degrees.
+double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
+                          double margin_deg);
+
+}  // namespace swarmfly
