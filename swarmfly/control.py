@@ -1,5 +1,501 @@
-"""(placeholder: filled by the issue that implements this subsystem)"""
+"""The paper's flocking controller and the Vásárhelyi et al. 2018 reactive baseline.
+
+:class:`FlockingController` evaluates the high-level law of Horyna et al. 2024,
+
+    v_d = -kp e_p - kv e_v + v_G,  e_p = -r_d,  e_v = -d/dt r_d           (eq:control)
+    r_d = sum_i w(phi_i, Psi) g(phi_i, d_i)                               (eq:position_error)
+    sum_i w = 1, w falls strictly with theta_i = |phi_i - Psi|            (eq:weight)
+    |v_G| = 0 / linear / v_D for ||r_T|| <= d_min / between / > d_max     (eq:vg)
+
+on the neighbourhood N selected from the observable UAVs O, and returns a heading that keeps
+the tracked UAVs out of the rear blind spot of the mutual-perception sensor.
+:class:`VasarhelyiController` is the reactive flocking model the paper argues against, behind
+the same call. Both evaluate many agents in one call (C++, GIL released).
+
+The batched call
+----------------
+All inputs are relative to each focal agent (neighbour minus self, axes of its frame L).
+Observations are a flat list of ``m`` rows, each belonging to one focal agent:
+
+===================  ===========  ====================================================
+``obs_agent``        (m,) int     focal agent of the row, in ``[0, n)``
+``obs_p``            (m, 2)       relative position of the observed UAV [m]
+``obs_v``            (m, 2)       relative velocity [m/s] (default zeros)
+``obs_cov``          (m, 2, 2)    position covariance [m^2] (default zeros = exact)
+``obs_id``           (m,) int     id of the observed UAV (default the row index)
+``goal_rel``         (n, 2)       goal or target minus self [m]; ``n`` = number of agents
+``goal_is_target``   (n,) bool    the goal is a target UAV (joins N inside d_min)
+===================  ===========  ====================================================
+
+The result is a :class:`ControlOutput` of per-agent arrays ``(n, ...)`` and per-row arrays
+``(m,)`` (whether the row was selected into N, its weight and geometric rule).
+
+Examples
+--------
+>>> import numpy as np, swarmfly
+>>> ctl = swarmfly.FlockingController(swarmfly.FlockingParams())
+>>> out = ctl.command(obs_agent=[], obs_p=np.zeros((0, 2)), goal_rel=[[100.0, 0.0]])
+>>> out.v_d.round(6).tolist()  # empty neighbourhood: pure v_G toward the goal
+[[5.0, 0.0]]
+"""
 
 from __future__ import annotations
 
-__all__: list[str] = []
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from ._validate import as_array, as_int_array, check_scalar
+
+__all__ = [
+    "ControlOutput",
+    "FlockingController",
+    "FlockingParams",
+    "VasarhelyiController",
+    "VasarhelyiParams",
+    "blind_spot_heading",
+    "braking_curve",
+    "group_speed",
+    "limit_acceleration",
+    "neighbour_weights",
+    "select_neighbours",
+]
+
+_WEIGHT_FORMS = {"von_mises": 0, "linear": 1}
+
+
+@dataclass
+class FlockingParams:
+    """Parameters of the paper's flocking law (defaults and reasons: docs/model.md).
+
+    Parameters
+    ----------
+    d_des : float
+        Desired distance to a neighbour and leg of the triangle sub-formation [m] (paper: 13).
+    v_D : float
+        Desired maximal group speed of eq:vg [m/s] (paper: 5).
+    kp, kv : float
+        Position gain [1/s] and velocity gain [-] of eq:control, >= 0.
+    d_min, d_max : float
+        eq:vg: v_G = 0 within ``d_min`` of the goal, v_D beyond ``d_max``, linear between;
+        ``0 <= d_min < d_max``. A target joins N inside ``d_min``.
+    k_neighbours : int
+        At most this many UAVs form N (6: the valence of a triangular lattice).
+    perception_radius : float
+        Observations farther than this are not candidates for N [m].
+    min_angular_separation_deg : float
+        A candidate within this angle of a nearer selected neighbour is skipped [deg].
+    max_position_sigma : float
+        Tracks whose largest position standard deviation exceeds this are ignored [m].
+    gabriel : bool
+        Drop a candidate j when another candidate lies inside the disc with diameter
+        self..j (the Gabriel-graph rule: j is "behind" that UAV).
+    triangle_angle_deg : float
+        Two bearing-adjacent neighbours form a triangle sub-formation when the angle between
+        their bearings is at most this [deg]; otherwise the distance rule applies.
+    weight_form : {"von_mises", "linear"}
+        Raw weight ``exp(kappa (cos theta - 1))`` or ``1 - (1 - rear_ratio) theta / pi``,
+        normalised to sum 1 (eq:weight).
+    weight_kappa : float
+        Concentration of the von Mises form (> 0).
+    weight_rear_ratio : float
+        Raw weight at theta = pi of the linear form, in (0, 1).
+    v_max : float
+        Speed limit of v_d [m/s].
+    a_max : float
+        Acceleration limit used by :meth:`FlockingController.limit_acceleration` [m/s^2].
+    fov_deg : float
+        Horizontal field of view of mutual perception (paper: 320; blind spot 360 - fov).
+    blind_margin_deg : float
+        Clearance kept on each side of the blind spot by the heading command [deg].
+    heading_radius : float
+        Tracked UAVs within this distance are kept out of the blind spot [m].
+    """
+
+    d_des: float = 13.0
+    v_D: float = 5.0
+    kp: float = 0.4
+    kv: float = 0.5
+    d_min: float = 8.0
+    d_max: float = 30.0
+    k_neighbours: int = 6
+    perception_radius: float = 30.0
+    min_angular_separation_deg: float = 15.0
+    max_position_sigma: float = 4.0
+    gabriel: bool = True
+    triangle_angle_deg: float = 90.0
+    weight_form: str = "von_mises"
+    weight_kappa: float = 1.0
+    weight_rear_ratio: float = 0.2
+    v_max: float = 8.0
+    a_max: float = 3.0
+    fov_deg: float = 320.0
+    blind_margin_deg: float = 5.0
+    heading_radius: float = 30.0
+
+    def __post_init__(self) -> None:
+        self.d_des = check_scalar("d_des", self.d_des, positive=True)
+        self.v_D = check_scalar("v_D", self.v_D, nonnegative=True)
+        self.kp = check_scalar("kp", self.kp, nonnegative=True)
+        self.kv = check_scalar("kv", self.kv, nonnegative=True)
+        self.d_min = check_scalar("d_min", self.d_min, nonnegative=True)
+        self.d_max = check_scalar("d_max", self.d_max, positive=True)
+        if not self.d_min < self.d_max:
+            raise ValueError(f"d_min: must be < d_max, got d_min={self.d_min}, d_max={self.d_max}")
+        self.k_neighbours = int(check_scalar("k_neighbours", self.k_neighbours, integer=True, lo=1))
+        self.perception_radius = check_scalar(
+            "perception_radius", self.perception_radius, positive=True
+        )
+        self.min_angular_separation_deg = check_scalar(
+            "min_angular_separation_deg", self.min_angular_separation_deg, lo=0.0, hi=179.0
+        )
+        self.max_position_sigma = check_scalar(
+            "max_position_sigma", self.max_position_sigma, positive=True
+        )
+        if not isinstance(self.gabriel, (bool, np.bool_)):
+            raise ValueError(f"gabriel: must be a bool, got {self.gabriel!r}")
+        self.gabriel = bool(self.gabriel)
+        self.triangle_angle_deg = check_scalar(
+            "triangle_angle_deg", self.triangle_angle_deg, lo=0.0, hi=180.0
+        )
+        if self.weight_form not in _WEIGHT_FORMS:
+            raise ValueError(
+                f"weight_form: must be one of {sorted(_WEIGHT_FORMS)}, got {self.weight_form!r}"
+            )
+        self.weight_kappa = check_scalar("weight_kappa", self.weight_kappa, positive=True)
+        r = check_scalar("weight_rear_ratio", self.weight_rear_ratio, positive=True)
+        if not r < 1.0:
+            raise ValueError(f"weight_rear_ratio: must be < 1, got {r!r}")
+        self.weight_rear_ratio = r
+        self.v_max = check_scalar("v_max", self.v_max, positive=True)
+        self.a_max = check_scalar("a_max", self.a_max, positive=True)
+        fov = check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
+        self.fov_deg = fov
+        self.blind_margin_deg = check_scalar(
+            "blind_margin_deg", self.blind_margin_deg, nonnegative=True
+        )
+        self.heading_radius = check_scalar("heading_radius", self.heading_radius, nonnegative=True)
+
+    def to_core(self) -> _core.FlockingParams:
+        """The C++ options struct (validated once more on the C++ side)."""
+        p = _core.FlockingParams()
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "weight_form":
+                value = _WEIGHT_FORMS[value]
+            setattr(p, f.name, value)
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> FlockingParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass
+class VasarhelyiParams:
+    """Parameters of the Vásárhelyi et al. 2018 baseline (Science Robotics 3:eaat3536).
+
+    The defaults of ``v_flock`` .. ``a_frict`` are the paper's optimised set (its Table 1,
+    optimised at v_flock = 6 m/s, v_max = 8 m/s); the rest are ours (docs/model.md).
+
+    Parameters
+    ----------
+    v_flock : float
+        Self-propelled speed [m/s].
+    v_max : float
+        Speed cut-off of the total command [m/s].
+    r0_rep, p_rep : float
+        Repulsion range [m] and gain [1/s]: ``p_rep (r0_rep - r)`` away from closer agents.
+    r0_frict, C_frict, v_frict, p_frict, a_frict : float
+        Alignment: the velocity difference beyond ``max(v_frict, D(r - r0_frict, a_frict,
+        p_frict))`` (braking curve D) is reduced with coefficient ``C_frict``.
+    goal_weight : float
+        Direction of self-propulsion: 0 = own velocity (published model), 1 = toward the goal.
+    d_min, d_max : float
+        Self-propulsion speed scheduled by the goal distance exactly like eq:vg.
+    interaction_radius : float
+        Agents farther than this are ignored [m].
+    fov_deg, blind_margin_deg : float
+        As in :class:`FlockingParams` (heading command).
+    """
+
+    v_flock: float = 6.0
+    v_max: float = 8.0
+    r0_rep: float = 25.0
+    p_rep: float = 0.13
+    r0_frict: float = 85.3
+    C_frict: float = 0.05
+    v_frict: float = 0.63
+    p_frict: float = 3.2
+    a_frict: float = 4.16
+    goal_weight: float = 1.0
+    d_min: float = 8.0
+    d_max: float = 30.0
+    interaction_radius: float = 30.0
+    fov_deg: float = 320.0
+    blind_margin_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        nonneg = ("v_flock", "p_rep", "C_frict", "v_frict", "d_min", "blind_margin_deg")
+        pos = ("v_max", "r0_rep", "p_frict", "a_frict", "d_max", "interaction_radius")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            setattr(
+                self,
+                f.name,
+                check_scalar(f.name, v, nonnegative=f.name in nonneg, positive=f.name in pos),
+            )
+        check_scalar("goal_weight", self.goal_weight, lo=0.0, hi=1.0)
+        check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
+        if not self.d_min < self.d_max:
+            raise ValueError(f"d_min: must be < d_max, got d_min={self.d_min}, d_max={self.d_max}")
+
+    def to_core(self) -> _core.VasarhelyiParams:
+        """The C++ options struct (validated once more on the C++ side)."""
+        p = _core.VasarhelyiParams()
+        for f in dataclasses.fields(self):
+            setattr(p, f.name, getattr(self, f.name))
+        p.validate()
+        return p
+
+    def replace(self, **changes: Any) -> VasarhelyiParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+class ControlOutput(NamedTuple):
+    """Result of a batched controller call: ``n`` agents, ``m`` observation rows."""
+
+    v_d: NDArray[np.float64]  #: (n, 2) desired velocity (eq:control), speed-limited [m/s]
+    heading: NDArray[np.float64]  #: (n,) heading command [rad]
+    psi: NDArray[np.float64]  #: (n,) group heading Psi [rad] (baseline: propulsion direction)
+    r_d: NDArray[np.float64]  #: (n, 2) eq:position_error (baseline: sum of repulsion terms)
+    r_d_dot: NDArray[np.float64]  #: (n, 2) d/dt r_d (baseline: sum of alignment terms)
+    v_g: NDArray[np.float64]  #: (n,) |v_G| of eq:vg [m/s]
+    target_in_n: NDArray[np.bool_]  #: (n,) the target joined N (inside d_min)
+    target_weight: NDArray[np.float64]  #: (n,) weight of the target in N (else 0)
+    speed_limited: NDArray[np.bool_]  #: (n,) the speed limit was active
+    n_selected: NDArray[np.int32]  #: (n,) |N|
+    selected: NDArray[np.bool_]  #: (m,) the row is in its agent's N
+    weight: NDArray[np.float64]  #: (m,) weight w of the row (0 if not selected)
+    rule: NDArray[np.int8]  #: (m,) 0 distance, 1 triangle, -1 not selected (or baseline)
+
+
+def _batch_inputs(
+    obs_agent: ArrayLike,
+    obs_p: ArrayLike,
+    obs_v: ArrayLike | None,
+    obs_cov: ArrayLike | None,
+    obs_id: ArrayLike | None,
+    goal_rel: ArrayLike,
+    goal_is_target: ArrayLike | bool,
+) -> tuple[Any, ...]:
+    goal = as_array("goal_rel", goal_rel, (None, 2))
+    n = goal.shape[0]
+    p = as_array("obs_p", obs_p, (None, 2))
+    m = p.shape[0]
+    agent = as_int_array("obs_agent", obs_agent, (m,))
+    if m and (agent.min() < 0 or agent.max() >= n):
+        raise ValueError(
+            f"obs_agent: entries must lie in [0, {n}), got {agent.min()}..{agent.max()}"
+        )
+    v = np.zeros((m, 2)) if obs_v is None else as_array("obs_v", obs_v, (m, 2))
+    if obs_cov is None:
+        cov = np.zeros((m, 2, 2))
+    else:
+        cov = as_array("obs_cov", obs_cov, (m, 2, 2))
+        asym = np.abs(cov[:, 0, 1] - cov[:, 1, 0]) > 1e-9 * np.maximum(
+            1.0, np.abs(cov).max(axis=(1, 2)) if m else 1.0
+        )
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        bad = asym | (cov[:, 0, 0] < 0) | (cov[:, 1, 1] < 0) | (det < -1e-12)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ValueError(
+                f"obs_cov: must be symmetric positive semi-definite, row {i} is {cov[i].tolist()}"
+            )
+    ids = np.arange(m, dtype=np.int64) if obs_id is None else as_int_array("obs_id", obs_id, (m,))
+    tgt = np.asarray(goal_is_target)
+    if tgt.dtype != bool:
+        raise ValueError(f"goal_is_target: must be bool, got dtype {tgt.dtype}")
+    tgt = np.ascontiguousarray(np.broadcast_to(tgt, (n,))) if tgt.ndim == 0 else tgt
+    if tgt.shape != (n,):
+        raise ValueError(f"goal_is_target: must be a bool or have shape ({n},), got {tgt.shape}")
+    return agent, ids, p, v, cov, goal, np.ascontiguousarray(tgt)
+
+
+def _output(d: dict[str, Any]) -> ControlOutput:
+    return ControlOutput(**{k: d[k] for k in ControlOutput._fields})
+
+
+class FlockingController:
+    """The paper's flocking law, evaluated for many agents at once.
+
+    Parameters
+    ----------
+    params : FlockingParams, optional
+        Defaults to ``FlockingParams()``.
+    """
+
+    def __init__(self, params: FlockingParams | None = None) -> None:
+        self.params = FlockingParams() if params is None else params
+        if not isinstance(self.params, FlockingParams):
+            raise ValueError(f"params: must be a FlockingParams, got {type(self.params).__name__}")
+        self._core = self.params.to_core()
+
+    def __repr__(self) -> str:
+        return f"FlockingController({self.params!r})"
+
+    def command(
+        self,
+        obs_agent: ArrayLike,
+        obs_p: ArrayLike,
+        obs_v: ArrayLike | None = None,
+        obs_cov: ArrayLike | None = None,
+        *,
+        goal_rel: ArrayLike,
+        goal_is_target: ArrayLike | bool = False,
+        obs_id: ArrayLike | None = None,
+    ) -> ControlOutput:
+        """eq:control for every agent (see the module docstring for the array layout).
+
+        Returns
+        -------
+        ControlOutput
+            v_d is speed-limited (``v_max``) but not acceleration-limited; apply
+            :meth:`limit_acceleration` with the previous command for that.
+        """
+        args = _batch_inputs(obs_agent, obs_p, obs_v, obs_cov, obs_id, goal_rel, goal_is_target)
+        return _output(_core.flocking_batch(self._core, *args))
+
+    __call__ = command
+
+    def limit_acceleration(
+        self, v_prev: ArrayLike, v_new: ArrayLike, dt: float
+    ) -> NDArray[np.float64]:
+        """Clamp ``v_new - v_prev`` (rows of (n, 2) arrays) to ``a_max * dt`` in norm."""
+        return limit_acceleration(self.params, v_prev, v_new, dt)
+
+
+class VasarhelyiController:
+    """The Vásárhelyi et al. 2018 reactive flocking baseline behind the same batched call.
+
+    Parameters
+    ----------
+    params : VasarhelyiParams, optional
+        Defaults to ``VasarhelyiParams()`` (the published optimised set).
+    """
+
+    def __init__(self, params: VasarhelyiParams | None = None) -> None:
+        self.params = VasarhelyiParams() if params is None else params
+        if not isinstance(self.params, VasarhelyiParams):
+            raise ValueError(
+                f"params: must be a VasarhelyiParams, got {type(self.params).__name__}"
+            )
+        self._core = self.params.to_core()
+
+    def __repr__(self) -> str:
+        return f"VasarhelyiController({self.params!r})"
+
+    def command(
+        self,
+        obs_agent: ArrayLike,
+        obs_p: ArrayLike,
+        obs_v: ArrayLike | None = None,
+        obs_cov: ArrayLike | None = None,
+        *,
+        goal_rel: ArrayLike,
+        own_velocity: ArrayLike | None = None,
+        goal_is_target: ArrayLike | bool = False,
+        obs_id: ArrayLike | None = None,
+    ) -> ControlOutput:
+        """Repulsion + alignment + self-propulsion for every agent.
+
+        ``own_velocity`` (n, 2) is each agent's velocity estimate (default zeros); it sets the
+        direction of self-propulsion when ``goal_weight < 1``. ``obs_cov`` is accepted for
+        interface parity and ignored.
+        """
+        agent, ids, p, v, cov, goal, tgt = _batch_inputs(
+            obs_agent, obs_p, obs_v, obs_cov, obs_id, goal_rel, goal_is_target
+        )
+        n = goal.shape[0]
+        own = (
+            np.zeros((n, 2))
+            if own_velocity is None
+            else as_array("own_velocity", own_velocity, (n, 2))
+        )
+        return _output(_core.vasarhelyi_batch(self._core, agent, ids, p, v, cov, goal, tgt, own))
+
+    __call__ = command
+
+
+def group_speed(params: FlockingParams, r: float) -> float:
+    """|v_G| of eq:vg at distance ``r`` to the goal or target."""
+    return float(_core.group_speed(params.to_core(), check_scalar("r", r, nonnegative=True)))
+
+
+def neighbour_weights(params: FlockingParams, phi: ArrayLike, psi: float) -> NDArray[np.float64]:
+    """Weights of eq:weight for bearings ``phi`` (k,) and group heading ``psi`` [rad]."""
+    ph = as_array("phi", phi, (None,))
+    return np.asarray(
+        _core.neighbour_weights(params.to_core(), ph.tolist(), check_scalar("psi", psi))
+    )
+
+
+def select_neighbours(
+    params: FlockingParams, obs_p: ArrayLike, obs_cov: ArrayLike | None = None
+) -> NDArray[np.int64]:
+    """Indices of N among the rows of one agent's observations ``obs_p`` (m, 2)."""
+    p = as_array("obs_p", obs_p, (None, 2))
+    cov = (
+        np.zeros((p.shape[0], 2, 2))
+        if obs_cov is None
+        else as_array("obs_cov", obs_cov, (p.shape[0], 2, 2))
+    )
+    return np.asarray(
+        _core.select_neighbours(params.to_core(), p, np.zeros_like(p), cov), dtype=np.int64
+    )
+
+
+def blind_spot_heading(
+    preferred: float, bearings: ArrayLike, fov_deg: float = 320.0, margin_deg: float = 5.0
+) -> float:
+    """Heading closest to ``preferred`` keeping every bearing out of the rear blind spot."""
+    b = as_array("bearings", bearings, (None,))
+    return float(
+        _core.blind_spot_heading(
+            check_scalar("preferred", preferred),
+            b.tolist(),
+            check_scalar("fov_deg", fov_deg, positive=True, hi=360.0),
+            check_scalar("margin_deg", margin_deg, nonnegative=True),
+        )
+    )
+
+
+def braking_curve(r: float, a: float, p: float) -> float:
+    """The braking curve D(r, a, p) of Vásárhelyi et al. 2018."""
+    return float(
+        _core.braking_curve(
+            check_scalar("r", r),
+            check_scalar("a", a, positive=True),
+            check_scalar("p", p, positive=True),
+        )
+    )
+
+
+def limit_acceleration(
+    params: FlockingParams, v_prev: ArrayLike, v_new: ArrayLike, dt: float
+) -> NDArray[np.float64]:
+    """Rows of ``v_new`` with ``v_new - v_prev`` clamped to ``params.a_max * dt`` in norm."""
+    a = as_array("v_prev", v_prev, (None, 2))
+    b = as_array("v_new", v_new, (a.shape[0], 2))
+    lim = params.a_max * check_scalar("dt", dt, nonnegative=True)
+    dv = b - a
+    norm = np.linalg.norm(dv, axis=1, keepdims=True)
+    scale = np.where(norm > lim, lim / np.where(norm > 0, norm, 1.0), 1.0)
+    return a + dv * scale

@@ -184,18 +184,30 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
   }
   std::stable_sort(cand.begin(), cand.end(),
                    [&](int a, int b) { return obs[a].p.norm() < obs[b].p.norm(); });
+  // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
+  // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
+  // exceed k on a tie at the k-th distance). So the result never depends on the input order,
+  // and a mirror-symmetric neighbourhood gives a mirror-symmetric N.
   const double min_sep = prm.min_angular_separation_deg * kDeg;
   std::vector<int> sel;
-  for (int j : cand) {
-    if (static_cast<int>(sel.size()) >= prm.k_neighbours) break;
-    const double phij = bearing(obs[j].p);
-    bool close = false;
-    for (int s : sel)
-      if (std::abs(wrap_angle(bearing(obs[s].p) - phij)) < min_sep) {
-        close = true;
-        break;
-      }
-    if (!close) sel.push_back(j);
+  std::size_t g0 = 0;
+  while (g0 < cand.size() && static_cast<int>(sel.size()) < prm.k_neighbours) {
+    const double d0 = obs[cand[g0]].p.norm();
+    std::size_t g1 = g0;
+    while (g1 < cand.size() && obs[cand[g1]].p.norm() - d0 <= 1e-9 * std::max(1.0, d0)) ++g1;
+    const std::size_t taken = sel.size();
+    for (std::size_t c = g0; c < g1; ++c) {
+      const int j = cand[c];
+      const double phij = bearing(obs[j].p);
+      bool close = false;
+      for (std::size_t s = 0; s < taken; ++s)
+        if (std::abs(wrap_angle(bearing(obs[sel[s]].p) - phij)) < min_sep) {
+          close = true;
+          break;
+        }
+      if (!close) sel.push_back(j);
+    }
+    g0 = g1;
   }
   return sel;
 }

@@ -48,8 +48,8 @@ struct FlockingParams {
   double d_min = 8.0;   ///< eq:vg: v_G = 0 within d_min of the goal/target [m]
   double d_max = 30.0;  ///< eq:vg: v_G = v_D beyond d_max [m]
   // --- neighbour selection N from O ---
-  int k_neighbours = 6;                      ///< at most k nearest candidates form N
-  double perception_radius = 30.0;           ///< candidates farther than this are ignored [m]
+  int k_neighbours = 6;             ///< the k nearest candidates form N (more on a distance tie)
+  double perception_radius = 30.0;  ///< candidates farther than this are ignored [m]
   double min_angular_separation_deg = 15.0;  ///< a farther candidate closer in bearing is dropped
   double max_position_sigma = 4.0;  ///< tracks with sqrt(max eig p_cov) above this are ignored [m]
   bool gabriel = true;              ///< drop j when another candidate lies in the disc on 0..p_j
@@ -111,7 +111,9 @@ std::vector<double> neighbour_weights(const FlockingParams& params, const std::v
 /// perception_radius, or at (numerically) zero distance; with `gabriel`, drop j when another
 /// candidate k lies strictly inside the disc whose diameter is the segment self..p_j (k is
 /// "between"); walk the rest by increasing distance, skipping any candidate within
-/// min_angular_separation of one already taken, until k_neighbours are taken.
+/// min_angular_separation of one already taken, until k_neighbours are taken. Candidates at
+/// equal distance (relative 1e-9) are judged together against the nearer ones only and taken
+/// together, so N never depends on the order of `obs` (and may exceed k on such a tie).
 std::vector<int> select_neighbours(const FlockingParams& params,
                                    const std::vector<NeighbourEstimate>& obs);
 

@@ -1,0 +1,567 @@
+"""Tests of the flocking controller (eq:control, eq:position_error, eq:weight, eq:vg), the
+neighbour selection, the blind-spot heading and the Vásárhelyi baseline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import swarmfly
+from swarmfly._validate import dataclass_from_dict
+from swarmfly.reference import control as ref
+
+PRM = swarmfly.FlockingParams()
+CTL = swarmfly.FlockingController(PRM)
+SAFETY_DISTANCE = 5.0  # [m] closed loop: no pair closer (documented in docs/model/controller.md)
+
+
+def all_pairs(x: np.ndarray, v: np.ndarray | None = None):
+    """Every agent observes every other one: rows (agent, rel p, rel v)."""
+    n = len(x)
+    ii, jj = np.where(~np.eye(n, dtype=bool))
+    v = np.zeros_like(x) if v is None else v
+    return ii, x[jj] - x[ii], v[jj] - v[ii], jj
+
+
+def lattice(rows: int, cols: int, d: float) -> np.ndarray:
+    """Triangular lattice with spacing d (a rows x cols parallelogram patch)."""
+    return np.array(
+        [[d * (c + 0.5 * r), d * r * math.sqrt(3) / 2] for r in range(rows) for c in range(cols)]
+    )
+
+
+def one(p, v=None, cov=None, goal=(100.0, 0.0), target=False, ctl=CTL):
+    p = np.asarray(p, float).reshape(-1, 2)
+    m = len(p)
+    v = np.zeros((m, 2)) if v is None else np.asarray(v, float).reshape(-1, 2)
+    return ctl.command(
+        np.zeros(m, int), p, v, cov, goal_rel=np.asarray(goal, float)[None], goal_is_target=target
+    )
+
+
+# --- eq:position_error: a perfect lattice is an equilibrium --------------------------------
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.7, 2.0])
+def test_triangular_lattice_is_equilibrium(angle: float) -> None:
+    c, s = math.cos(angle), math.sin(angle)
+    x = lattice(6, 7, PRM.d_des) @ np.array([[c, s], [-s, c]])
+    ii, rel, relv, _ = all_pairs(x)
+    goal = x.mean(0) + 500.0 * np.array([math.cos(angle + 0.3), math.sin(angle + 0.3)])
+    out = CTL.command(ii, rel, relv, goal_rel=goal - x)
+    interior = out.n_selected == 6
+    assert interior.sum() >= 20
+    # Every agent -- interior (6 neighbours) and edge ones -- sits where the rules want it.
+    assert np.abs(out.r_d).max() < 1e-9
+    assert np.abs(out.r_d_dot).max() < 1e-9
+    # N of an interior agent is its first ring: all at d_des (Gabriel drops the second ring).
+    d = np.linalg.norm(rel[out.selected], axis=1)
+    np.testing.assert_allclose(d, PRM.d_des, rtol=1e-12)
+    # Then v_d is the pure group velocity along Psi.
+    vg = np.stack([np.cos(out.psi), np.sin(out.psi)], 1) * PRM.v_D
+    np.testing.assert_allclose(out.v_d, vg, atol=1e-9)
+
+
+def test_lattice_perturbation_is_corrected() -> None:
+    x = lattice(5, 5, PRM.d_des)
+    k = 12  # an interior agent
+    for delta in ([1.5, 0.0], [0.0, -2.0], [-1.0, 1.0]):
+        y = x.copy()
+        y[k] += delta
+        ii, rel, relv, _ = all_pairs(y)
+        out = CTL.command(ii, rel, relv, goal_rel=np.tile([0.0, 1e4], (len(y), 1)) - y)
+        # r_d of the displaced agent points back to its lattice site
+        assert out.r_d[k] @ -np.asarray(delta) > 0.5 * np.linalg.norm(delta)
+
+
+# --- eq:weight -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("form", ["von_mises", "linear"])
+def test_weights_property(form: str) -> None:
+    rng = np.random.default_rng(3)
+    prm = PRM.replace(weight_form=form, weight_kappa=float(rng.uniform(0.3, 3.0)))
+    for _ in range(300):
+        k = int(rng.integers(1, 9))
+        phi = rng.uniform(-3 * np.pi, 3 * np.pi, k)  # deliberately unwrapped
+        psi = float(rng.uniform(-3 * np.pi, 3 * np.pi))
+        w = swarmfly.neighbour_weights(prm, phi, psi)
+        assert w.shape == (k,)
+        assert abs(w.sum() - 1.0) < 1e-12
+        assert np.all(w > 0)
+        theta = np.abs(np.angle(np.exp(1j * (phi - psi))))
+        o = np.argsort(theta)
+        gaps = np.diff(theta[o])
+        falls = np.diff(w[o])
+        assert np.all(falls[gaps > 1e-9] < 0)  # strictly lower for a larger theta
+        np.testing.assert_allclose(w, ref.weights(prm, phi, psi), atol=1e-12)
+
+
+def test_weights_wrap_across_pi() -> None:
+    # Bearings just either side of the +-pi cut, Psi = pi: equal angles, equal weights,
+    # both heavier than a bearing at 90 degrees from Psi.
+    w = swarmfly.neighbour_weights(PRM, [np.pi - 0.1, -np.pi + 0.1, np.pi / 2 + np.pi], np.pi)
+    assert abs(w[0] - w[1]) < 1e-12 and w[0] > w[2]
+
+
+# --- eq:vg -----------------------------------------------------------------------------------
+
+
+def test_group_speed_exact_values() -> None:
+    p = swarmfly.FlockingParams(v_D=5.0, d_min=8.0, d_max=30.0)
+    assert swarmfly.group_speed(p, 0.0) == 0.0
+    assert swarmfly.group_speed(p, 8.0) == 0.0
+    assert swarmfly.group_speed(p, 19.0) == pytest.approx(2.5, abs=1e-15)
+    assert swarmfly.group_speed(p, 13.5) == pytest.approx(1.25, abs=1e-15)
+    assert swarmfly.group_speed(p, 30.0) == pytest.approx(5.0, abs=1e-15)
+    assert swarmfly.group_speed(p, 30.0 + 1e-9) == 5.0
+    assert swarmfly.group_speed(p, 1e6) == 5.0
+    # The command with an empty neighbourhood carries exactly |v_G| toward the goal.
+    ctl = swarmfly.FlockingController(p)
+    for r, want in [(0.0, 0.0), (5.0, 0.0), (8.0, 0.0), (19.0, 2.5), (30.0, 5.0), (500.0, 5.0)]:
+        g = r * np.array([[0.6, -0.8]])
+        out = ctl.command(np.zeros(0, int), np.zeros((0, 2)), goal_rel=g)
+        assert out.v_g[0] == pytest.approx(want, abs=1e-12)
+        np.testing.assert_allclose(out.v_d[0], want * np.array([0.6, -0.8]), atol=1e-12)
+
+
+# --- symmetry ----------------------------------------------------------------------------------
+
+
+def test_mirror_symmetric_neighbourhood_gives_symmetric_command() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        half = rng.uniform([-25, 2], [25, 25], (int(rng.integers(1, 4)), 2))
+        p = np.vstack([half, half * [1, -1]])
+        if rng.random() < 0.5:  # one on the axis
+            p = np.vstack([p, [rng.uniform(-25, 25), 0.0]])
+        vh = rng.normal(0, 2, (len(half), 2))
+        v = np.vstack(
+            [vh, vh * [1, -1]] + ([[[rng.normal(), 0.0]]] if len(p) > 2 * len(half) else [])
+        )
+        v = v.reshape(-1, 2)
+        out = one(p, v, goal=(rng.uniform(-200, 200), 0.0))
+        assert abs(out.v_d[0, 1]) < 1e-9
+        assert abs(out.r_d[0, 1]) < 1e-9
+
+
+def test_mirror_and_rotation_equivariance() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        m = int(rng.integers(0, 8))
+        p = rng.uniform(-28, 28, (m, 2))
+        v = rng.normal(0, 2, (m, 2))
+        goal = rng.uniform(-150, 150, 2)
+        a = one(p, v, goal=goal)
+        F = np.diag([1.0, -1.0])
+        b = one(p @ F, v @ F, goal=goal @ F)
+        np.testing.assert_allclose(b.v_d[0], a.v_d[0] @ F, atol=1e-9)
+        assert abs(ref.wrap(b.heading[0] + a.heading[0])) < 1e-9
+        t = rng.uniform(-np.pi, np.pi)
+        Rt = np.array([[np.cos(t), np.sin(t)], [-np.sin(t), np.cos(t)]])  # row-vector rotation
+        c = one(p @ Rt, v @ Rt, goal=goal @ Rt)
+        np.testing.assert_allclose(c.v_d[0], a.v_d[0] @ Rt, atol=1e-9)
+        assert abs(ref.wrap(c.psi[0] - a.psi[0] - t)) < 1e-9
+
+
+# --- special neighbourhoods ---------------------------------------------------------------------
+
+
+def test_empty_neighbourhood_is_pure_group_velocity() -> None:
+    rng = np.random.default_rng(7)
+    # Only untrusted or out-of-range tracks: N is empty.
+    p = np.array([[5.0, 1.0], [PRM.perception_radius + 1.0, 0.0]])
+    cov = np.array([np.eye(2) * (PRM.max_position_sigma + 0.5) ** 2, np.eye(2)])
+    for _ in range(50):
+        goal = rng.uniform(-300, 300, 2)
+        out = one(p, rng.normal(0, 3, (2, 2)), cov, goal=goal)
+        assert out.n_selected[0] == 0
+        r = np.linalg.norm(goal)
+        np.testing.assert_allclose(out.v_d[0], swarmfly.group_speed(PRM, r) * goal / r, atol=1e-12)
+        assert abs(out.psi[0] - math.atan2(goal[1], goal[0])) < 1e-12
+
+
+def test_target_inside_d_min_is_never_approached() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        m = int(rng.integers(0, 6))
+        p = rng.uniform(-30, 30, (m, 2))
+        v = rng.normal(0, 4, (m, 2))
+        r = rng.uniform(0.5, PRM.d_min)
+        a = rng.uniform(-np.pi, np.pi)
+        u = np.array([np.cos(a), np.sin(a)])
+        out = one(p, v, goal=r * u, target=True)
+        assert out.target_in_n[0]
+        assert out.v_g[0] == 0.0
+        assert out.v_d[0] @ u <= 1e-12
+        assert out.target_weight[0] > 0
+        assert abs(out.weight.sum() + out.target_weight[0] - 1.0) < 1e-12
+    # A static goal inside d_min does not join N (only v_G = 0).
+    out = one([[13.0, 0.0]], goal=(3.0, 0.0), target=False)
+    assert not out.target_in_n[0] and out.v_g[0] == 0.0
+
+
+def test_command_limits() -> None:
+    rng = np.random.default_rng(9)
+    prm = PRM.replace(kp=3.0, kv=2.0, v_max=6.0, a_max=2.0)
+    ctl = swarmfly.FlockingController(prm)
+    hit = 0
+    for _ in range(300):
+        m = int(rng.integers(1, 7))
+        p = rng.uniform(-30, 30, (m, 2))
+        out = one(p, rng.normal(0, 8, (m, 2)), goal=rng.uniform(-300, 300, 2), ctl=ctl)
+        speed = np.linalg.norm(out.v_d[0])
+        assert speed <= prm.v_max * (1 + 1e-12)
+        hit += bool(out.speed_limited[0])
+        assert out.speed_limited[0] == (abs(speed - prm.v_max) < 1e-9)
+    assert hit > 20  # the limit was exercised
+    v_prev = rng.normal(0, 4, (500, 2))
+    v_new = rng.normal(0, 4, (500, 2))
+    dt = 0.1
+    lim = ctl.limit_acceleration(v_prev, v_new, dt)
+    step = np.linalg.norm(lim - v_prev, axis=1)
+    assert np.all(step <= prm.a_max * dt * (1 + 1e-12))
+    small = np.linalg.norm(v_new - v_prev, axis=1) <= prm.a_max * dt
+    np.testing.assert_array_equal(lim[small], v_new[small])
+    # the clamped step keeps the direction of the requested change
+    d = v_new - v_prev
+    cross = d[:, 0] * (lim - v_prev)[:, 1] - d[:, 1] * (lim - v_prev)[:, 0]
+    assert np.abs(cross).max() < 1e-9
+
+
+# --- neighbour selection and geometric rules --------------------------------------------------
+
+
+def test_selection_rules() -> None:
+    # A UAV straight behind a nearer one is shadowed (Gabriel); an uncertain one is ignored;
+    # k caps |N|; the order is by distance.
+    p = np.array([[12.0, 0.0], [25.0, 0.5], [0.0, 13.0], [-14.0, 0.0], [0.0, -11.0]])
+    cov = np.zeros((5, 2, 2))
+    cov[3] = np.eye(2) * 25.0  # sigma 5 m > 4 m
+    sel = swarmfly.select_neighbours(PRM, p, cov)
+    assert sel.tolist() == [4, 0, 2]
+    assert swarmfly.select_neighbours(PRM.replace(k_neighbours=2), p, cov).tolist() == [4, 0]
+    # Without the Gabriel rule the shadowed one is still dropped by the angular separation.
+    assert 1 not in swarmfly.select_neighbours(PRM.replace(gabriel=False), p, cov).tolist()
+    # Random: C++ selection == reference selection.
+    rng = np.random.default_rng(10)
+    for _ in range(200):
+        m = int(rng.integers(0, 10))
+        q = rng.uniform(-35, 35, (m, 2))
+        c = np.array([np.eye(2) * s**2 for s in rng.uniform(0.1, 5, m)]).reshape(m, 2, 2)
+        assert swarmfly.select_neighbours(PRM, q, c).tolist() == ref.select(PRM, q, c)
+
+
+def test_triangle_apex_construction() -> None:
+    rng = np.random.default_rng(11)
+    d = PRM.d_des
+    for _ in range(200):
+        pi = rng.uniform(-20, 20, 2)
+        pj = pi + rng.uniform(1, 1.9 * d) * np.array(
+            [np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)]
+        )
+        q, _ = ref.g_triangle(d, pi, np.zeros(2), pj, np.zeros(2))
+        # legs of length d_des, apex on the focal UAV's (origin's) side of the base
+        assert abs(np.linalg.norm(q - pi) - d) < 1e-9 and abs(np.linalg.norm(q - pj) - d) < 1e-9
+        b = pj - pi
+        side_q = b[0] * (q - pi)[1] - b[1] * (q - pi)[0]
+        side_0 = b[0] * (-pi)[1] - b[1] * (-pi)[0]
+        assert side_q * side_0 >= 0
+    assert (
+        ref.g_triangle(
+            d, np.array([0.0, 10.0]), np.zeros(2), np.array([2.1 * d, 10.0]), np.zeros(2)
+        )
+        is None
+    )
+
+
+def test_rule_derivatives_match_finite_differences() -> None:
+    rng = np.random.default_rng(12)
+    h = 1e-6
+    for _ in range(100):
+        pi, pj = rng.uniform(-15, 15, (2, 2))
+        vi, vj = rng.normal(0, 2, (2, 2))
+        if (
+            not 1.0 < np.linalg.norm(pj - pi) < 1.9 * PRM.d_des
+            or min(np.linalg.norm(pi), np.linalg.norm(pj)) < 1
+        ):
+            continue
+        _, qd = ref.g_triangle(PRM.d_des, pi, vi, pj, vj)
+        qp, _ = ref.g_triangle(PRM.d_des, pi + h * vi, vi, pj + h * vj, vj)
+        qm, _ = ref.g_triangle(PRM.d_des, pi - h * vi, vi, pj - h * vj, vj)
+        np.testing.assert_allclose(qd, (qp - qm) / (2 * h), atol=1e-5)
+        _, gd = ref.g_distance(PRM.d_des, pi, vi)
+        gp, _ = ref.g_distance(PRM.d_des, pi + h * vi, vi)
+        gm, _ = ref.g_distance(PRM.d_des, pi - h * vi, vi)
+        np.testing.assert_allclose(gd, (gp - gm) / (2 * h), atol=1e-5)
+
+
+# --- C++ == NumPy reference -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("form", ["von_mises", "linear"])
+def test_cpp_matches_reference(form: str) -> None:
+    rng = np.random.default_rng(13)
+    prm = PRM.replace(weight_form=form)
+    n = 300
+    ms = rng.integers(0, 9, n)
+    agent = np.repeat(np.arange(n), ms)
+    m = len(agent)
+    p = rng.uniform(-32, 32, (m, 2))
+    v = rng.normal(0, 2, (m, 2))
+    cov = np.array([np.eye(2) * s**2 for s in rng.uniform(0.01, 5, m)])
+    goal = rng.uniform(-80, 80, (n, 2))
+    near = rng.random(n) < 0.3
+    goal[near] *= (rng.uniform(0, prm.d_min, near.sum()) / np.linalg.norm(goal[near], axis=1))[
+        :, None
+    ]
+    tgt = rng.random(n) < 0.5
+    out = swarmfly.FlockingController(prm).command(
+        agent, p, v, cov, goal_rel=goal, goal_is_target=tgt
+    )
+    for i in range(n):
+        rows = np.flatnonzero(agent == i)
+        r = ref.flocking_command(prm, p[rows], v[rows], cov[rows], goal[i], bool(tgt[i]))
+        np.testing.assert_allclose(out.v_d[i], r.v_d, atol=1e-9)
+        np.testing.assert_allclose(out.r_d[i], r.r_d, atol=1e-9)
+        np.testing.assert_allclose(out.r_d_dot[i], r.r_d_dot, atol=1e-9)
+        assert abs(ref.wrap(out.heading[i] - r.heading)) < 1e-9
+        assert abs(ref.wrap(out.psi[i] - r.psi)) < 1e-9
+        assert out.v_g[i] == pytest.approx(r.v_g, abs=1e-12)
+        assert bool(out.target_in_n[i]) == r.target_in_n
+        sel = rows[r.selected]
+        assert sorted(np.flatnonzero(out.selected[rows]).tolist()) == sorted(r.selected)
+        np.testing.assert_allclose(out.weight[sel], r.weights, atol=1e-12)
+        np.testing.assert_array_equal(out.rule[sel], r.rules)
+
+
+def test_vasarhelyi_matches_reference() -> None:
+    rng = np.random.default_rng(14)
+    prm = swarmfly.VasarhelyiParams(goal_weight=0.6, r0_frict=10.0)
+    n = 200
+    ms = rng.integers(0, 7, n)
+    agent = np.repeat(np.arange(n), ms)
+    m = len(agent)
+    p = rng.uniform(-35, 35, (m, 2))
+    v = rng.normal(0, 4, (m, 2))
+    goal = rng.uniform(-60, 60, (n, 2))
+    own = rng.normal(0, 3, (n, 2))
+    tgt = rng.random(n) < 0.5
+    out = swarmfly.VasarhelyiController(prm).command(
+        agent, p, v, goal_rel=goal, own_velocity=own, goal_is_target=tgt
+    )
+    for i in range(n):
+        rows = np.flatnonzero(agent == i)
+        r = ref.vasarhelyi_command(prm, p[rows], v[rows], goal[i], own[i], bool(tgt[i]))
+        np.testing.assert_allclose(out.v_d[i], r.v_d, atol=1e-9)
+        np.testing.assert_allclose(out.r_d[i], r.r_d, atol=1e-9)
+        np.testing.assert_allclose(out.r_d_dot[i], r.r_d_dot, atol=1e-9)
+        assert abs(ref.wrap(out.heading[i] - r.heading)) < 1e-9
+    assert np.all(np.linalg.norm(out.v_d, axis=1) <= prm.v_max * (1 + 1e-12))
+
+
+def test_braking_curve_values() -> None:
+    a, p = 4.16, 3.2
+    assert swarmfly.braking_curve(-1.0, a, p) == 0.0
+    assert swarmfly.braking_curve(0.1, a, p) == pytest.approx(0.32)  # linear part: r p
+    r = 2.0  # r p = 6.4 > a / p = 1.3: square-root part
+    assert swarmfly.braking_curve(r, a, p) == pytest.approx(math.sqrt(2 * a * r - a * a / p**2))
+    rb = a / p**2  # the two parts meet continuously at r p = a / p
+    assert swarmfly.braking_curve(rb * (1 - 1e-12), a, p) == pytest.approx(
+        swarmfly.braking_curve(rb * (1 + 1e-12), a, p), rel=1e-9
+    )
+
+
+# --- heading: keep neighbours out of the blind spot -------------------------------------------
+
+
+def test_heading_keeps_neighbours_out_of_blind_spot() -> None:
+    rng = np.random.default_rng(15)
+    half = math.radians((360.0 - PRM.fov_deg) / 2 + PRM.blind_margin_deg)
+    moved = 0
+    for _ in range(300):
+        m = int(rng.integers(1, 6))  # <= 5 neighbours: an admissible heading always exists
+        a = rng.uniform(-np.pi, np.pi, m)
+        p = rng.uniform(3, PRM.heading_radius, m)[:, None] * np.stack([np.cos(a), np.sin(a)], 1)
+        out = one(p, goal=rng.uniform(-200, 200, 2))
+        h = out.heading[0]
+        rear = [abs(ref.wrap(math.atan2(q[1], q[0]) - h - math.pi)) for q in p]
+        assert min(rear) >= half - 1e-9
+        # it stays on Psi whenever Psi is already fine, and turns as little as needed
+        rear_psi = [abs(ref.wrap(math.atan2(q[1], q[0]) - out.psi[0] - math.pi)) for q in p]
+        if min(rear_psi) >= half:
+            assert abs(ref.wrap(h - out.psi[0])) < 1e-12
+        else:
+            moved += 1
+            for dh in np.linspace(-1, 1, 41) * abs(ref.wrap(h - out.psi[0])) * 0.999:
+                hh = out.psi[0] + dh
+                assert min(abs(ref.wrap(math.atan2(q[1], q[0]) - hh - math.pi)) for q in p) < half
+    assert moved > 10
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("kp", -1.0),
+        ("kv", -0.1),
+        ("d_des", 0.0),
+        ("d_min", -1.0),
+        ("d_min", 30.0),
+        ("d_max", 5.0),
+        ("v_max", float("nan")),
+        ("k_neighbours", 0),
+        ("k_neighbours", 2.5),
+        ("weight_form", "gauss"),
+        ("weight_rear_ratio", 1.0),
+        ("fov_deg", 400.0),
+        ("perception_radius", -3.0),
+        ("gabriel", "yes"),
+    ],
+)
+def test_bad_params(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        swarmfly.FlockingParams(**{field: value})
+
+
+def test_bad_params_cpp_side_and_unknown_keys() -> None:
+    core = PRM.to_core()
+    core.d_min = 40.0
+    with pytest.raises(ValueError, match="d_min"):
+        core.validate()
+    with pytest.raises(KeyError, match="k_nearest"):
+        dataclass_from_dict(swarmfly.FlockingParams, {"k_nearest": 3})
+    with pytest.raises(ValueError, match="p_rep"):
+        swarmfly.VasarhelyiParams(p_rep=-1.0)
+    with pytest.raises(ValueError, match="d_min"):
+        swarmfly.VasarhelyiParams(d_min=50.0)
+    with pytest.raises(ValueError, match="params"):
+        swarmfly.FlockingController(swarmfly.VasarhelyiParams())  # type: ignore[arg-type]
+
+
+def test_bad_inputs() -> None:
+    p = np.array([[10.0, 0.0], [0.0, 12.0]])
+    g = np.array([[50.0, 0.0]])
+    z = np.zeros(2, int)
+    with pytest.raises(ValueError, match="obs_p"):
+        CTL.command(z, [[np.nan, 0.0], [1.0, 2.0]], goal_rel=g)
+    with pytest.raises(ValueError, match="obs_p"):
+        CTL.command(z, np.zeros((2, 3)), goal_rel=g)
+    with pytest.raises(ValueError, match="obs_v"):
+        CTL.command(z, p, np.zeros((3, 2)), goal_rel=g)
+    with pytest.raises(ValueError, match="obs_v"):
+        CTL.command(z, p, [[0.0, np.inf], [0.0, 0.0]], goal_rel=g)
+    with pytest.raises(ValueError, match="obs_cov"):
+        CTL.command(z, p, None, np.array([[[1.0, 0.0], [0.0, -1.0]]] * 2), goal_rel=g)
+    with pytest.raises(ValueError, match="obs_cov"):
+        CTL.command(z, p, None, np.array([[[1.0, 0.5], [0.0, 1.0]]] * 2), goal_rel=g)
+    with pytest.raises(ValueError, match="obs_agent"):
+        CTL.command([0, 1], p, goal_rel=g)
+    with pytest.raises(ValueError, match="obs_agent"):
+        CTL.command([0], p, goal_rel=g)
+    with pytest.raises(ValueError, match="goal_rel"):
+        CTL.command(z, p, goal_rel=[[np.nan, 0.0]])
+    with pytest.raises(ValueError, match="goal_rel"):
+        CTL.command(z, p, goal_rel=[50.0, 0.0])
+    with pytest.raises(ValueError, match="goal_is_target"):
+        CTL.command(z, p, goal_rel=g, goal_is_target=[True, False])
+    with pytest.raises(ValueError, match="goal_is_target"):
+        CTL.command(z, p, goal_rel=g, goal_is_target=1)
+    with pytest.raises(ValueError, match="dt"):
+        CTL.limit_acceleration(np.zeros((1, 2)), np.ones((1, 2)), -0.1)
+    with pytest.raises(ValueError, match="own_velocity"):
+        swarmfly.VasarhelyiController().command(z, p, goal_rel=g, own_velocity=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="phi"):
+        swarmfly.neighbour_weights(PRM, [np.nan], 0.0)
+
+
+# --- closed loop ---------------------------------------------------------------------------------
+
+
+def random_start(rng: np.random.Generator, n: int, radius: float = 20.0, min_sep: float = 8.0):
+    pts: list[np.ndarray] = []
+    while len(pts) < n:
+        q = rng.uniform(-radius, radius, 2)
+        if np.linalg.norm(q) <= radius and all(np.linalg.norm(q - s) >= min_sep for s in pts):
+            pts.append(q)
+    return np.array(pts)
+
+
+def gabriel_pairs(x: np.ndarray) -> np.ndarray:
+    """Distances of the Gabriel-graph pairs of the true positions (the 'neighbour' pairs)."""
+    n = len(x)
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            c, r2 = (x[i] + x[j]) / 2, np.sum((x[i] - x[j]) ** 2) / 4
+            if not any(k not in (i, j) and np.sum((x[k] - c) ** 2) < r2 for k in range(n)):
+                out.append(np.linalg.norm(x[i] - x[j]))
+    return np.array(out)
+
+
+def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, baseline: bool = False):
+    """Perfect sensing, first-order velocity response (tau) with the acceleration limit, 10 Hz.
+
+    The goal lies dist + d_max ahead of the start centroid; the run ends when the centroid
+    has covered `dist`. Returns mean CVR (eq:cvr), mean/std neighbour distance over the second
+    half, and the smallest pair distance over the whole run.
+    """
+    rng = np.random.default_rng(seed)
+    dt, tau, a_max = 0.1, 0.3, 3.0
+    x = random_start(rng, n)
+    v = np.zeros((n, 2))
+    v_cmd = np.zeros((n, 2))
+    c0 = x.mean(0)
+    goal = c0 + np.array([dist + 30.0, 0.0]) @ np.array(
+        [[np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)], [-np.sin(a), np.cos(a)]]
+    )
+    ii, jj = np.where(~np.eye(n, dtype=bool))
+    cvr, dn, dmin, t, c_prev = [], [], np.inf, 0.0, c0
+    while np.linalg.norm(x.mean(0) - c0) < dist and t < 3 * dist / v_D:
+        rel, relv = x[jj] - x[ii], v[jj] - v[ii]
+        if baseline:
+            out = ctl.command(ii, rel, relv, goal_rel=goal - x, own_velocity=v)
+        else:
+            out = ctl.command(ii, rel, relv, goal_rel=goal - x)
+        step = out.v_d - v_cmd
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        v_cmd = v_cmd + step * np.minimum(1.0, a_max * dt / np.maximum(norm, 1e-12))
+        v = v + (1.0 - np.exp(-dt / tau)) * (v_cmd - v)
+        x = x + v * dt
+        t += dt
+        c = x.mean(0)
+        cvr.append(np.linalg.norm(c - c_prev) / dt / v_D)
+        c_prev = c
+        dn.append(gabriel_pairs(x))
+        dmin = min(dmin, np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(n, 1)].min())
+    second = np.concatenate(dn[len(dn) // 2 :])
+    return {
+        "t": t,
+        "cvr": float(np.mean(cvr)),
+        "d_mean": float(second.mean()),
+        "d_std": float(second.std()),
+        "d_min": float(dmin),
+    }
+
+
+def test_closed_loop_six_uavs_200m() -> None:
+    rows = []
+    for seed in range(3):
+        r = fly(swarmfly.FlockingController(PRM), seed)
+        rows.append(("paper", seed, r))
+        assert abs(r["d_mean"] - PRM.d_des) <= 0.1 * PRM.d_des, r
+        assert r["cvr"] >= 0.9, r
+        assert r["d_min"] >= SAFETY_DISTANCE, r
+    base = swarmfly.VasarhelyiController(swarmfly.VasarhelyiParams(v_flock=PRM.v_D))
+    for seed in range(3):
+        rows.append(("vasarhelyi", seed, fly(base, seed, baseline=True)))
+    print("\ncontroller   seed  time[s]  CVR    d_n[m]  sd[m]  d_min[m]")
+    for name, seed, r in rows:
+        print(
+            f"{name:<12} {seed:>4}  {r['t']:7.1f}  {r['cvr']:.3f}  {r['d_mean']:6.2f}  "
+            f"{r['d_std']:5.2f}  {r['d_min']:6.2f}"
+        )
