@@ -120,8 +120,8 @@ class FlockingParams:
     v_D: float = 5.0
     kp: float = 0.4
     kv: float = 0.5
-    d_min: float = 8.0
-    d_max: float = 30.0
+    d_min: float = 13.0
+    d_max: float = 33.0
     k_neighbours: int = 6
     perception_radius: float = 30.0
     min_angular_separation_deg: float = 15.0
@@ -234,8 +234,8 @@ class VasarhelyiParams:
     p_frict: float = 3.2
     a_frict: float = 4.16
     goal_weight: float = 1.0
-    d_min: float = 8.0
-    d_max: float = 30.0
+    d_min: float = 13.0
+    d_max: float = 33.0
     interaction_radius: float = 30.0
     fov_deg: float = 320.0
     blind_margin_deg: float = 5.0

@@ -110,7 +110,7 @@ def test_weights_wrap_across_pi() -> None:
 
 
 def test_group_speed_exact_values() -> None:
-    p = swarmfly.FlockingParams(v_D=5.0, d_min=8.0, d_max=30.0)
+    p = swarmfly.FlockingParams(v_D=5.0, d_min=8.0, d_max=30.0)  # not the defaults
     assert swarmfly.group_speed(p, 0.0) == 0.0
     assert swarmfly.group_speed(p, 8.0) == 0.0
     assert swarmfly.group_speed(p, 19.0) == pytest.approx(2.5, abs=1e-15)
@@ -411,7 +411,7 @@ def test_heading_keeps_neighbours_out_of_blind_spot() -> None:
         ("kv", -0.1),
         ("d_des", 0.0),
         ("d_min", -1.0),
-        ("d_min", 30.0),
+        ("d_min", 33.0),
         ("d_max", 5.0),
         ("v_max", float("nan")),
         ("k_neighbours", 0),
@@ -492,15 +492,15 @@ def random_start(rng: np.random.Generator, n: int, radius: float = 20.0, min_sep
 
 
 def gabriel_pairs(x: np.ndarray) -> np.ndarray:
-    """Distances of the Gabriel-graph pairs of the true positions (the 'neighbour' pairs)."""
+    """Distances of the Gabriel-graph pairs of the true positions (the 'neighbour' pairs):
+    i-j is a pair when no third UAV lies inside the disc with diameter i-j."""
     n = len(x)
-    out = []
-    for i in range(n):
-        for j in range(i + 1, n):
-            c, r2 = (x[i] + x[j]) / 2, np.sum((x[i] - x[j]) ** 2) / 4
-            if not any(k not in (i, j) and np.sum((x[k] - c) ** 2) < r2 for k in range(n)):
-                out.append(np.linalg.norm(x[i] - x[j]))
-    return np.array(out)
+    i, j = np.triu_indices(n, 1)
+    c = (x[i] + x[j]) / 2
+    r2 = np.sum((x[i] - x[j]) ** 2, axis=1) / 4
+    inside = np.sum((x[None, :, :] - c[:, None, :]) ** 2, axis=2) < r2[:, None] * (1 - 1e-12)
+    inside[np.arange(len(i)), i] = inside[np.arange(len(i)), j] = False
+    return np.sqrt(4 * r2[~inside.any(axis=1)])
 
 
 def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, baseline: bool = False):
@@ -516,7 +516,7 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
     v = np.zeros((n, 2))
     v_cmd = np.zeros((n, 2))
     c0 = x.mean(0)
-    goal = c0 + np.array([dist + 30.0, 0.0]) @ np.array(
+    goal = c0 + np.array([dist + PRM.d_max, 0.0]) @ np.array(
         [[np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)], [-np.sin(a), np.cos(a)]]
     )
     ii, jj = np.where(~np.eye(n, dtype=bool))
@@ -556,12 +556,34 @@ def test_closed_loop_six_uavs_200m() -> None:
         assert abs(r["d_mean"] - PRM.d_des) <= 0.1 * PRM.d_des, r
         assert r["cvr"] >= 0.9, r
         assert r["d_min"] >= SAFETY_DISTANCE, r
-    base = swarmfly.VasarhelyiController(swarmfly.VasarhelyiParams(v_flock=PRM.v_D))
-    for seed in range(3):
-        rows.append(("vasarhelyi", seed, fly(base, seed, baseline=True)))
+    # The baseline, not asserted: published parameters (r0_rep = 25 m), and with its repulsion
+    # range set to d_des so that both aim at the same spacing.
+    for name, vp in [
+        ("vasarhelyi", swarmfly.VasarhelyiParams(v_flock=PRM.v_D)),
+        ("vas r0=d_des", swarmfly.VasarhelyiParams(v_flock=PRM.v_D, r0_rep=PRM.d_des)),
+    ]:
+        for seed in range(3):
+            rows.append((name, seed, fly(swarmfly.VasarhelyiController(vp), seed, baseline=True)))
     print("\ncontroller   seed  time[s]  CVR    d_n[m]  sd[m]  d_min[m]")
     for name, seed, r in rows:
         print(
             f"{name:<12} {seed:>4}  {r['t']:7.1f}  {r['cvr']:.3f}  {r['d_mean']:6.2f}  "
             f"{r['d_std']:5.2f}  {r['d_min']:6.2f}"
         )
+
+
+def main() -> None:
+    """Gain sweep of the closed loop (perfect sensing), printed: `python tests/python/test_control.py`."""
+    print("kp   kv   CVR    d_n[m]  sd[m]  d_min[m]   (mean of seeds 0-2)")
+    for kp in (0.2, 0.4, 0.8):
+        for kv in (0.0, 0.5, 1.0):
+            rs = [fly(swarmfly.FlockingController(PRM.replace(kp=kp, kv=kv)), s) for s in range(3)]
+            m = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
+            print(
+                f"{kp:.1f}  {kv:.1f}  {m['cvr']:.3f}  {m['d_mean']:6.2f}  {m['d_std']:5.2f}  "
+                f"{m['d_min']:6.2f}"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -45,8 +45,8 @@ struct FlockingParams {
   double v_D = 5.0;     ///< desired maximal group speed of eq:vg [m/s] (paper: 5 m/s)
   double kp = 0.4;      ///< position gain of eq:control [1/s]
   double kv = 0.5;      ///< velocity gain of eq:control [-]
-  double d_min = 8.0;   ///< eq:vg: v_G = 0 within d_min of the goal/target [m]
-  double d_max = 30.0;  ///< eq:vg: v_G = v_D beyond d_max [m]
+  double d_min = 13.0;  ///< eq:vg: v_G = 0 within d_min of the goal/target [m]
+  double d_max = 33.0;  ///< eq:vg: v_G = v_D beyond d_max [m]
   // --- neighbour selection N from O ---
   int k_neighbours = 6;             ///< the k nearest candidates form N (more on a distance tie)
   double perception_radius = 30.0;  ///< candidates farther than this are ignored [m]

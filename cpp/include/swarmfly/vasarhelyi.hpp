@@ -27,8 +27,8 @@ struct VasarhelyiParams {
   double a_frict = 4.16;   ///< acceleration of the braking curve [m/s^2]
   // --- ours: goal term, interaction range, heading ---
   double goal_weight = 1.0;  ///< 0: propel along own velocity (published); 1: toward the goal
-  double d_min = 8.0;        ///< self-propulsion speed 0 within d_min of the goal [m] (eq:vg)
-  double d_max = 30.0;       ///< full v_flock beyond d_max; linear in between [m]
+  double d_min = 13.0;       ///< self-propulsion speed 0 within d_min of the goal [m] (eq:vg)
+  double d_max = 33.0;       ///< full v_flock beyond d_max; linear in between [m]
   double interaction_radius = 30.0;  ///< agents farther than this are ignored [m]
   double fov_deg = 320.0;            ///< as FlockingParams::fov_deg
   double blind_margin_deg = 5.0;     ///< as FlockingParams::blind_margin_deg
