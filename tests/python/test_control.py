@@ -572,6 +572,43 @@ def test_closed_loop_six_uavs_200m() -> None:
         )
 
 
+def test_closed_loop_follows_and_stops_at_target() -> None:
+    """Interception (the paper's Fig. 7 task): 5 UAVs follow a target UAV moving at 3.2 m/s for
+    40 s, then it stops. Nobody closes on it inside the safety band, the swarm keeps up, and
+    it comes to rest around d_min."""
+    for seed in range(2):
+        rng = np.random.default_rng(seed)
+        n, dt, tau, a_max = 5, 0.1, 0.3, 3.0
+        x = random_start(rng, n)
+        v = np.zeros((n, 2))
+        v_cmd = np.zeros((n, 2))
+        target, target_v = np.array([60.0, 0.0]), np.array([3.0, 1.0])
+        ii, jj = np.where(~np.eye(n, dtype=bool))
+        d_target, d_pair, lag = np.inf, np.inf, 0.0
+        for k in range(800):
+            if k == 400:
+                target_v = np.zeros(2)
+            out = CTL.command(
+                ii, x[jj] - x[ii], v[jj] - v[ii], goal_rel=target - x, goal_is_target=True
+            )
+            step = out.v_d - v_cmd
+            norm = np.linalg.norm(step, axis=1, keepdims=True)
+            v_cmd = v_cmd + step * np.minimum(1.0, a_max * dt / np.maximum(norm, 1e-12))
+            v = v + (1.0 - np.exp(-dt / tau)) * (v_cmd - v)
+            x = x + v * dt
+            target = target + target_v * dt
+            d_target = min(d_target, np.linalg.norm(x - target, axis=1).min())
+            d_pair = min(
+                d_pair, np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(n, 1)].min()
+            )
+            if k > 200:
+                lag = max(lag, np.linalg.norm(x.mean(0) - target))
+        assert d_target >= 0.8 * PRM.d_min, d_target
+        assert d_pair >= SAFETY_DISTANCE, d_pair
+        assert lag <= PRM.d_max + PRM.d_des, lag  # cohesive and keeping up
+        assert np.linalg.norm(v, axis=1).max() < 0.5  # at rest around the stopped target
+
+
 def main() -> None:
     """Gain sweep of the closed loop (perfect sensing), printed: `python tests/python/test_control.py`."""
     print("kp   kv   CVR    d_n[m]  sd[m]  d_min[m]   (mean of seeds 0-2)")
