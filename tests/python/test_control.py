@@ -603,6 +603,11 @@ def test_closed_loop_follows_and_stops_at_target() -> None:
             )
             if k > 200:
                 lag = max(lag, np.linalg.norm(x.mean(0) - target))
+        rest = np.linalg.norm(x - target, axis=1)
+        print(
+            f"\ninterception seed {seed}: closest to target {d_target:.2f} m, closest pair "
+            f"{d_pair:.2f} m, max centroid lag {lag:.2f} m, at rest {rest.min():.1f}-{rest.max():.1f} m"
+        )
         assert d_target >= 0.8 * PRM.d_min, d_target
         assert d_pair >= SAFETY_DISTANCE, d_pair
         assert lag <= PRM.d_max + PRM.d_des, lag  # cohesive and keeping up
