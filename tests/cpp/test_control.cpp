@@ -42,7 +42,9 @@ TEST(Flocking, LatticeIsEquilibrium) {
     EXPECT_LT(out.r_d_dot.norm(), 1e-9) << "agent " << k;
     for (int s : out.selected) EXPECT_NEAR(obs[s].p.norm(), prm.d_des, 1e-9);
     const int r = k / cols, c = k % cols;
-    if (r > 0 && r < rows - 1 && c > 0 && c < cols - 1) EXPECT_EQ(out.selected.size(), 6u);
+    if (r > 0 && r < rows - 1 && c > 0 && c < cols - 1) {
+      EXPECT_EQ(out.selected.size(), 6u);
+    }
   }
 }
 
@@ -77,7 +79,9 @@ TEST(Flocking, WeightsSumToOneAndFallWithAngle) {
         for (std::size_t j = 0; j < phi.size(); ++j) {
           const double ti = std::abs(wrap_angle(phi[i] - psi));
           const double tj = std::abs(wrap_angle(phi[j] - psi));
-          if (ti > tj + 1e-9) EXPECT_LT(w[i], w[j]);
+          if (ti > tj + 1e-9) {
+            EXPECT_LT(w[i], w[j]);
+          }
         }
     }
   }

@@ -223,6 +223,10 @@ def test_command_limits() -> None:
     lim = ctl.limit_acceleration(v_prev, v_new, dt)
     step = np.linalg.norm(lim - v_prev, axis=1)
     assert np.all(step <= prm.a_max * dt * (1 + 1e-12))
+    core = prm.to_core()
+    for k in range(20):  # the NumPy-vectorised clamp equals the C++ limit_acceleration
+        want = swarmfly._core.limit_acceleration(core, v_prev[k], v_new[k], dt)
+        np.testing.assert_allclose(lim[k], want, atol=1e-12)
     small = np.linalg.norm(v_new - v_prev, axis=1) <= prm.a_max * dt
     np.testing.assert_array_equal(lim[small], v_new[small])
     # the clamped step keeps the direction of the requested change
