@@ -524,7 +524,8 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         [[np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)], [-np.sin(a), np.cos(a)]]
     )
     ii, jj = np.where(~np.eye(n, dtype=bool))
-    cvr, dn, dmin, t, c_prev = [], [], np.inf, 0.0, c0
+    cvr, dn, dmin, t, c_prev, blind, turned = [], [], np.inf, 0.0, c0, [], []
+    half_blind = math.radians((360.0 - PRM.fov_deg) / 2)
     while np.linalg.norm(x.mean(0) - c0) < dist and t < 3 * dist / v_D:
         rel, relv = x[jj] - x[ii], v[jj] - v[ii]
         if baseline:
@@ -541,6 +542,13 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         cvr.append(np.linalg.norm(c - c_prev) / dt / v_D)
         c_prev = c
         dn.append(gabriel_pairs(x))
+        # a UAV within 30 m inside the 40 deg blind spot of the commanded heading
+        near = np.linalg.norm(rel, axis=1) <= 30.0
+        behind = np.abs(
+            np.angle(np.exp(1j * (np.arctan2(rel[:, 1], rel[:, 0]) - out.heading[ii] - np.pi)))
+        )
+        blind.append(np.bincount(ii, weights=near & (behind < half_blind), minlength=n) > 0)
+        turned.append(np.abs(np.angle(np.exp(1j * (out.heading - out.psi)))) > 1e-6)
         dmin = min(dmin, np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(n, 1)].min())
     second = np.concatenate(dn[len(dn) // 2 :])
     return {
@@ -549,6 +557,8 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         "d_mean": float(second.mean()),
         "d_std": float(second.std()),
         "d_min": float(dmin),
+        "blind": float(np.mean(blind)),
+        "turned": float(np.mean(turned)),
     }
 
 
@@ -560,6 +570,7 @@ def test_closed_loop_six_uavs_200m() -> None:
         assert abs(r["d_mean"] - PRM.d_des) <= 0.1 * PRM.d_des, r
         assert r["cvr"] >= 0.9, r
         assert r["d_min"] >= SAFETY_DISTANCE, r
+        assert r["blind"] == 0.0, r  # the heading command kept every UAV in view
     # The baseline, not asserted: published parameters (r0_rep = 25 m), and with its repulsion
     # range set to d_des so that both aim at the same spacing.
     for name, vp in [
@@ -568,11 +579,11 @@ def test_closed_loop_six_uavs_200m() -> None:
     ]:
         for seed in range(3):
             rows.append((name, seed, fly(swarmfly.VasarhelyiController(vp), seed, baseline=True)))
-    print("\ncontroller   seed  time[s]  CVR    d_n[m]  sd[m]  d_min[m]")
+    print("\ncontroller   seed  time[s]  CVR    d_n[m]  sd[m]  d_min[m]  blind  turned")
     for name, seed, r in rows:
         print(
             f"{name:<12} {seed:>4}  {r['t']:7.1f}  {r['cvr']:.3f}  {r['d_mean']:6.2f}  "
-            f"{r['d_std']:5.2f}  {r['d_min']:6.2f}"
+            f"{r['d_std']:5.2f}  {r['d_min']:6.2f}  {r['blind']:.3f}  {r['turned']:.3f}"
         )
 
 
