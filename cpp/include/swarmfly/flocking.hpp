@@ -117,10 +117,12 @@ std::vector<double> neighbour_weights(const FlockingParams& params, const std::v
 std::vector<int> select_neighbours(const FlockingParams& params,
                                    const std::vector<NeighbourEstimate>& obs);
 
-/// eq:control with eq:position_error, eq:weight and eq:vg. goal_rel = goal (or target) minus
-/// self. goal_is_target: the goal is a (moving) target UAV that joins N inside d_min, and the
-/// command then never has a component toward it. The speed limit v_max is applied; the
-/// acceleration limit is NOT (see limit_acceleration).
+/// eq:control with eq:position_error, eq:weight and eq:vg. `obs` is the surroundings O (every
+/// tracked UAV, relative to the focal one); N is selected from it inside, with
+/// select_neighbours, and reported in `selected`. goal_rel = goal (or target) minus self.
+/// goal_is_target: the goal is a (moving) target UAV that joins N inside d_min, and the command
+/// then never has a component toward it. The speed limit v_max is applied; the acceleration limit
+/// is NOT (see limit_acceleration).
 FlockingOutput flocking_command(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target);
