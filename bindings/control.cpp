@@ -94,7 +94,7 @@ py::dict run_batch(const Batch& b, Law law) {
   py::array_t<double> v_d({sn, py::ssize_t{2}}), r_d({sn, py::ssize_t{2}}),
       r_d_dot({sn, py::ssize_t{2}});
   py::array_t<double> heading(sn), psi(sn), v_g(sn), target_weight(sn);
-  py::array_t<bool> target_in_n(sn), speed_limited(sn), selected(sm);
+  py::array_t<bool> target_in_n(sn), speed_limited(sn), safety_active(sn), selected(sm);
   py::array_t<std::int32_t> n_selected(sn);
   py::array_t<double> weight(sm);
   py::array_t<std::int8_t> rule(sm);
@@ -107,6 +107,7 @@ py::dict run_batch(const Batch& b, Law law) {
   auto tw = target_weight.mutable_unchecked<1>();
   auto tin = target_in_n.mutable_unchecked<1>();
   auto sl = speed_limited.mutable_unchecked<1>();
+  auto sa = safety_active.mutable_unchecked<1>();
   auto ns = n_selected.mutable_unchecked<1>();
   auto se = selected.mutable_unchecked<1>();
   auto we = weight.mutable_unchecked<1>();
@@ -131,6 +132,7 @@ py::dict run_batch(const Batch& b, Law law) {
     tw(si) = o.target_weight;
     tin(si) = o.target_in_n;
     sl(si) = o.speed_limited;
+    sa(si) = o.safety_active;
     ns(si) = static_cast<std::int32_t>(o.selected.size());
     for (std::size_t k = 0; k < o.selected.size(); ++k) {
       const auto row = static_cast<py::ssize_t>(b.rows[i][static_cast<std::size_t>(o.selected[k])]);
@@ -149,6 +151,7 @@ py::dict run_batch(const Batch& b, Law law) {
   d["target_in_n"] = target_in_n;
   d["target_weight"] = target_weight;
   d["speed_limited"] = speed_limited;
+  d["safety_active"] = safety_active;
   d["n_selected"] = n_selected;
   d["selected"] = selected;
   d["weight"] = weight;
@@ -194,6 +197,8 @@ void bind_control(py::module_& m) {
           [](FlockingParams& p, int f) { p.weight_form = static_cast<WeightForm>(f); })
       .def_readwrite("weight_kappa", &FlockingParams::weight_kappa)
       .def_readwrite("weight_rear_ratio", &FlockingParams::weight_rear_ratio)
+      .def_readwrite("safety_distance", &FlockingParams::safety_distance)
+      .def_readwrite("safety_gain", &FlockingParams::safety_gain)
       .def_readwrite("v_max", &FlockingParams::v_max)
       .def_readwrite("a_max", &FlockingParams::a_max)
       .def_readwrite("fov_deg", &FlockingParams::fov_deg)

@@ -104,6 +104,12 @@ class FlockingParams:
         Concentration of the von Mises form (> 0).
     weight_rear_ratio : float
         Raw weight at theta = pi of the linear form, in (0, 1).
+    safety_distance : float
+        Emergency separation (not in the paper): every tracked UAV closer than this adds
+        ``safety_gain * (safety_distance - d)`` away from it [m]; 0 disables it. The default
+        (0.5 d_des) lies below the distances of normal formation flight.
+    safety_gain : float
+        Gain of the emergency separation [1/s], >= 0.
     v_max : float
         Speed limit of v_d [m/s].
     a_max : float
@@ -131,6 +137,8 @@ class FlockingParams:
     weight_form: str = "von_mises"
     weight_kappa: float = 1.0
     weight_rear_ratio: float = 0.2
+    safety_distance: float = 6.5
+    safety_gain: float = 1.0
     v_max: float = 8.0
     a_max: float = 3.0
     fov_deg: float = 320.0
@@ -171,6 +179,10 @@ class FlockingParams:
         if not r < 1.0:
             raise ValueError(f"weight_rear_ratio: must be < 1, got {r!r}")
         self.weight_rear_ratio = r
+        self.safety_distance = check_scalar(
+            "safety_distance", self.safety_distance, nonnegative=True
+        )
+        self.safety_gain = check_scalar("safety_gain", self.safety_gain, nonnegative=True)
         self.v_max = check_scalar("v_max", self.v_max, positive=True)
         self.a_max = check_scalar("a_max", self.a_max, positive=True)
         fov = check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
@@ -280,6 +292,7 @@ class ControlOutput(NamedTuple):
     target_in_n: NDArray[np.bool_]  #: (n,) the target joined N (inside d_min)
     target_weight: NDArray[np.float64]  #: (n,) weight of the target in N (else 0)
     speed_limited: NDArray[np.bool_]  #: (n,) the speed limit was active
+    safety_active: NDArray[np.bool_]  #: (n,) the emergency separation acted (baseline: never)
     n_selected: NDArray[np.int32]  #: (n,) |N|
     selected: NDArray[np.bool_]  #: (m,) the row is in its agent's N
     weight: NDArray[np.float64]  #: (m,) weight w of the row (0 if not selected)

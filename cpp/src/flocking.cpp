@@ -120,6 +120,8 @@ void FlockingParams::validate() const {
   if (!(weight_rear_ratio < 1.0))
     fail("weight_rear_ratio",
          "must be < 1 (strictly falling weights), got " + fmt(weight_rear_ratio));
+  check_nonnegative("safety_distance", safety_distance);
+  check_nonnegative("safety_gain", safety_gain);
   check_positive("v_max", v_max);
   check_positive("a_max", a_max);
   check_finite("fov_deg", fov_deg);
@@ -355,6 +357,14 @@ FlockingOutput flocking_command(const FlockingParams& prm,
 
   // eq:control: v_d = -kp e_p - kv e_v + v_G with e_p = -r_d, e_v = -r_d_dot.
   Vec2 v = prm.kp * r_d + prm.kv * r_d_dot + out.v_g * Vec2(std::cos(out.psi), std::sin(out.psi));
+  // Emergency separation from any tracked UAV (trusted or not) closer than safety_distance.
+  for (const auto& o : obs) {
+    const double d = o.p.norm();
+    if (d > kTinyDistance && d < prm.safety_distance) {
+      v -= prm.safety_gain * (prm.safety_distance - d) * o.p / d;
+      out.safety_active = true;
+    }
+  }
   if (out.target_in_n) {
     const double toward = v.dot(u_t);
     if (toward > 0.0) v -= toward * u_t;  // never close on a target inside d_min

@@ -212,6 +212,10 @@ def flocking_command(
         tw = float(w_all[-1])
         r_d = r_d + tw * (r_T - prm.d_min) * goal / r_T
     v_d = prm.kp * r_d + prm.kv * r_d_dot + vg * np.array([np.cos(psi), np.sin(psi)])
+    for q in p:  # emergency separation (not in the paper)
+        d = np.linalg.norm(q)
+        if TINY < d < prm.safety_distance:
+            v_d = v_d - prm.safety_gain * (prm.safety_distance - d) * q / d
     if target_in:
         u = goal / r_T
         v_d = v_d - max(0.0, v_d @ u) * u

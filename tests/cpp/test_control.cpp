@@ -155,6 +155,18 @@ TEST(Flocking, LimitsHold) {
   }
 }
 
+TEST(Flocking, EmergencySeparationPushesAway) {
+  FlockingParams on, off;
+  off.safety_distance = 0.0;
+  const std::vector<NeighbourEstimate> obs{est(3.0, 4.0), est(-13.0, 0.0)};
+  const FlockingOutput a = flocking_command(on, obs, Vec2(20.0, 0.0), false);
+  const FlockingOutput b = flocking_command(off, obs, Vec2(20.0, 0.0), false);
+  EXPECT_TRUE(a.safety_active);
+  EXPECT_FALSE(b.safety_active);
+  const Vec2 push = -on.safety_gain * (on.safety_distance - 5.0) * Vec2(0.6, 0.8);
+  EXPECT_LT((a.v_d - b.v_d - push).norm(), 1e-12);
+}
+
 TEST(Flocking, SelectionDropsShadowedUncertainAndFar) {
   FlockingParams prm;
   std::vector<NeighbourEstimate> obs{est(12, 0),  est(25, 0.5), est(0, 13),

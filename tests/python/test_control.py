@@ -172,7 +172,7 @@ def test_mirror_and_rotation_equivariance() -> None:
 def test_empty_neighbourhood_is_pure_group_velocity() -> None:
     rng = np.random.default_rng(7)
     # Only untrusted or out-of-range tracks: N is empty.
-    p = np.array([[5.0, 1.0], [PRM.perception_radius + 1.0, 0.0]])
+    p = np.array([[8.0, 1.0], [PRM.perception_radius + 1.0, 0.0]])
     cov = np.array([np.eye(2) * (PRM.max_position_sigma + 0.5) ** 2, np.eye(2)])
     for _ in range(50):
         goal = rng.uniform(-300, 300, 2)
@@ -233,6 +233,29 @@ def test_command_limits() -> None:
     d = v_new - v_prev
     cross = d[:, 0] * (lim - v_prev)[:, 1] - d[:, 1] * (lim - v_prev)[:, 0]
     assert np.abs(cross).max() < 1e-9
+
+
+def test_emergency_separation() -> None:
+    rng = np.random.default_rng(16)
+    off = swarmfly.FlockingController(PRM.replace(safety_distance=0.0))
+    for _ in range(100):
+        m = int(rng.integers(1, 5))
+        p = rng.uniform(-20, 20, (m, 2))
+        a = rng.uniform(-np.pi, np.pi)
+        close = rng.uniform(0.5, PRM.safety_distance) * np.array([np.cos(a), np.sin(a)])
+        p = np.vstack([p[np.linalg.norm(p, axis=1) > PRM.safety_distance], close])
+        goal = rng.uniform(-40, 40, 2)
+        on_, off_ = one(p, goal=goal), one(p, goal=goal, ctl=off)
+        if on_.speed_limited[0] or off_.speed_limited[0]:
+            continue
+        d = np.linalg.norm(close)
+        push = -PRM.safety_gain * (PRM.safety_distance - d) * close / d
+        np.testing.assert_allclose(on_.v_d[0] - off_.v_d[0], push, atol=1e-12)
+        assert on_.safety_active[0] and not off_.safety_active[0]
+    # inactive in the lattice (every distance >= d_des)
+    x = lattice(4, 4, PRM.d_des)
+    ii, rel, relv, _ = all_pairs(x)
+    assert not CTL.command(ii, rel, relv, goal_rel=np.tile([1e3, 0.0], (16, 1))).safety_active.any()
 
 
 # --- neighbour selection and geometric rules --------------------------------------------------
@@ -425,6 +448,8 @@ def test_heading_keeps_neighbours_out_of_blind_spot() -> None:
         ("fov_deg", 400.0),
         ("perception_radius", -3.0),
         ("gabriel", "yes"),
+        ("safety_distance", -1.0),
+        ("safety_gain", -0.5),
     ],
 )
 def test_bad_params(field: str, value: object) -> None:
@@ -507,7 +532,15 @@ def gabriel_pairs(x: np.ndarray) -> np.ndarray:
     return np.sqrt(4 * r2[~inside.any(axis=1)])
 
 
-def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, baseline: bool = False):
+def fly(
+    ctl,
+    seed: int,
+    v_D: float = 5.0,
+    dist: float = 200.0,
+    n: int = 6,
+    baseline: bool = False,
+    start_radius: float = 20.0,
+):
     """Perfect sensing, first-order velocity response (tau) with the acceleration limit, 10 Hz.
 
     The goal lies dist + d_max ahead of the start centroid; the run ends when the centroid
@@ -516,7 +549,7 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
     """
     rng = np.random.default_rng(seed)
     dt, tau, a_max = 0.1, 0.3, 3.0
-    x = random_start(rng, n)
+    x = random_start(rng, n, start_radius)
     v = np.zeros((n, 2))
     v_cmd = np.zeros((n, 2))
     c0 = x.mean(0)
@@ -524,7 +557,7 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         [[np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)], [-np.sin(a), np.cos(a)]]
     )
     ii, jj = np.where(~np.eye(n, dtype=bool))
-    cvr, dn, dmin, t, c_prev, blind, turned = [], [], np.inf, 0.0, c0, [], []
+    cvr, dn, dmin, t, c_prev, blind, turned, safety = [], [], np.inf, 0.0, c0, [], [], False
     half_blind = math.radians((360.0 - PRM.fov_deg) / 2)
     while np.linalg.norm(x.mean(0) - c0) < dist and t < 3 * dist / v_D:
         rel, relv = x[jj] - x[ii], v[jj] - v[ii]
@@ -549,6 +582,7 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         )
         blind.append(np.bincount(ii, weights=near & (behind < half_blind), minlength=n) > 0)
         turned.append(np.abs(np.angle(np.exp(1j * (out.heading - out.psi)))) > 1e-6)
+        safety = safety or bool(out.safety_active.any())
         dmin = min(dmin, np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(n, 1)].min())
     second = np.concatenate(dn[len(dn) // 2 :])
     return {
@@ -559,6 +593,7 @@ def fly(ctl, seed: int, v_D: float = 5.0, dist: float = 200.0, n: int = 6, basel
         "d_min": float(dmin),
         "blind": float(np.mean(blind)),
         "turned": float(np.mean(turned)),
+        "safety": safety,
     }
 
 
@@ -571,6 +606,7 @@ def test_closed_loop_six_uavs_200m() -> None:
         assert r["cvr"] >= 0.9, r
         assert r["d_min"] >= SAFETY_DISTANCE, r
         assert r["blind"] == 0.0, r  # the heading command kept every UAV in view
+        assert not r["safety"], r  # the figures are the paper's law alone (no emergency push)
     # The baseline, not asserted: published parameters (r0_rep = 25 m), and with its repulsion
     # range set to d_des so that both aim at the same spacing.
     for name, vp in [
@@ -640,6 +676,16 @@ def main() -> None:
                 f"{kp:.1f}  {kv:.1f}  {m['cvr']:.3f}  {m['d_mean']:6.2f}  {m['d_std']:5.2f}  "
                 f"{m['d_min']:6.2f}"
             )
+    print("20 UAVs (start disc 40 m): closest pair [m] with / without the emergency separation")
+    for seed in range(2):
+        on = fly(swarmfly.FlockingController(PRM), seed, n=20, start_radius=40.0)
+        off = fly(
+            swarmfly.FlockingController(PRM.replace(safety_distance=0.0)),
+            seed,
+            n=20,
+            start_radius=40.0,
+        )
+        print(f"seed {seed}: {on['d_min']:.2f} / {off['d_min']:.2f}  (CVR {on['cvr']:.3f})")
 
 
 if __name__ == "__main__":

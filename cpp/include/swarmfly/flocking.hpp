@@ -61,6 +61,9 @@ struct FlockingParams {
   double weight_kappa = 1.0;       ///< concentration of the VonMises form [-]
   double weight_rear_ratio = 0.2;  ///< raw weight at theta = pi of the Linear form, in (0, 1)
   WeightFunction weight_function;  ///< if set, replaces weight_form (C++ only)
+  // --- emergency separation (not in the paper; inactive in normal formation flight) ---
+  double safety_distance = 6.5;  ///< tracked UAVs closer than this push the UAV away [m]; 0 = off
+  double safety_gain = 1.0;      ///< push = safety_gain * (safety_distance - d) [1/s]
   // --- command limits ---
   double v_max = 8.0;  ///< speed limit applied to v_d [m/s]
   double a_max = 3.0;  ///< acceleration limit used by limit_acceleration [m/s^2]
@@ -93,6 +96,7 @@ struct FlockingOutput {
   double v_g = 0.0;             ///< |v_G| of eq:vg [m/s]
   bool target_in_n = false;     ///< the target joined N (goal_is_target and inside d_min)
   bool speed_limited = false;   ///< the speed limit v_max was active
+  bool safety_active = false;   ///< a UAV closer than safety_distance added a push
 };
 
 /// Wrap an angle to (-pi, pi].
@@ -121,8 +125,10 @@ std::vector<int> select_neighbours(const FlockingParams& params,
 /// tracked UAV, relative to the focal one); N is selected from it inside, with
 /// select_neighbours, and reported in `selected`. goal_rel = goal (or target) minus self.
 /// goal_is_target: the goal is a (moving) target UAV that joins N inside d_min, and the command
-/// then never has a component toward it. The speed limit v_max is applied; the acceleration limit
-/// is NOT (see limit_acceleration).
+/// then never has a component toward it. Any tracked UAV closer than safety_distance adds
+/// safety_gain * (safety_distance - d) away from it (after eq:control, before the target rule and
+/// the speed limit). The speed limit v_max is applied; the acceleration limit is NOT (see
+/// limit_acceleration).
 FlockingOutput flocking_command(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target);
