@@ -1,0 +1,162 @@
+// Communication-less velocity estimation of observable UAVs: the paper's Algorithm 1 with
+// the first-order model eq:ve.
+//
+// For each oUAV i of the focal UAV f (all vectors in the axes of f's frame L):
+//   get_nbhd:  the controller's select_neighbours, applied from i's estimated position over
+//              f's surroundings model O^f without i (every entry re-expressed relative to i);
+//   tf_to_nb:  a translation by -p_i (frames are parallel): f's own position [0 0] becomes
+//              -p_i, the goal/target relative position r^f_t becomes r^f_t - p_i;
+//   if i is in f's own neighbourhood N^f, f joins N^i;
+//   v_d^i = flocking_command(N^i, r^i_t) (the same control law: homogeneity assumption);
+//   v_e^i(k+1) = q1 v_e^i(k) + q2 v_d^i(k+1)  (eq:ve), one state per oUAV kept between steps;
+//              v_d^i(k+1), the command in force during (k, k+1], is the one estimated at
+//              step k, so the output at step k+1 is i's velocity at that step's time.
+// Only f's own estimates enter (its neighbour bank, its own velocity, its goal): no other
+// UAV's true state.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "swarmfly/flocking.hpp"
+#include "swarmfly/kalman.hpp"
+
+namespace swarmfly {
+
+/// How f enters the estimated neighbourhood N^i of an oUAV i.
+enum class FocalRule : int {
+  /// The paper's Algorithm 1: N^i = select_neighbours(O^f \ {i} seen from i), then f is
+  /// appended iff i is in N^f (mutual neighbourhood assumed).
+  Paper = 0,
+  /// f is one more candidate of i's selection: N^i = select_neighbours((O^f \ {i}) u {f}
+  /// seen from i). Exact whenever i's surroundings are contained in O^f u {f}.
+  Candidate = 1,
+};
+
+struct VelocityEstimatorParams {
+  /// The swarm's control law, assumed identical on every UAV (homogeneity).
+  FlockingParams flocking;
+  /// eq:ve parameters, identified at the period dt_model (fit_first_order). Defaults: the
+  /// fit of experiments/identify_velocity_model.py (see docs/model/velocity.md).
+  double q1 = 0.8187;
+  double q2 = 0.1813;
+  /// Sampling period at which q1, q2 hold [s]. A step of another length dt uses the same
+  /// continuous model: q1' = q1^(dt/dt_model), q2' = g (1 - q1'), g = q2 / (1 - q1).
+  double dt_model = 0.1;
+  FocalRule focal_rule = FocalRule::Paper;
+  /// Apply the controller's limit_acceleration to v_d^i (as every UAV's stack does to its
+  /// own command), keeping the previous v_d^i per oUAV.
+  bool limit_acceleration = true;
+  /// Standard deviation per axis of the error of the homogeneity assumption itself (hidden
+  /// neighbours of i, its own estimation errors) [m/s]; added to the covariance of v_d^i.
+  double model_sigma = 0.3;
+  /// Propagate the oUAVs' position covariances through the control law (first-order
+  /// divided differences, 4 extra control-law evaluations per involved UAV). Off: the
+  /// covariance of v_d^i is model_sigma^2 I only.
+  bool spread_covariance = true;
+  /// A new oUAV starts eq:ve from the bank's velocity estimate (v_rel + v_self) with this
+  /// standard deviation per axis [m/s] unless a velocity covariance is given.
+  double initial_sigma = 1.0;
+  /// An oUAV absent for longer than this [s] (or a gap between steps longer than this)
+  /// restarts eq:ve from the bank's estimate.
+  double max_gap = 0.5;
+  /// The id f uses for itself inside N^i (must not collide with the oUAVs' ids).
+  std::int64_t self_id = -1;
+
+  /// Throws std::invalid_argument naming the first bad field.
+  void validate() const;
+};
+
+/// One estimated velocity, ready for NeighbourBank::update_velocity (h_v = 1).
+struct VelocityMeasurement {
+  std::int64_t id;
+  Vec2 v;               ///< estimated velocity of the oUAV at t, in L (absolute) [m/s]
+  Mat2 R;               ///< its covariance
+  Vec2 v_d;             ///< v_d^i estimated now (absolute, after the limits): i's command from t on
+  int n_neighbourhood;  ///< |N^i| used (including f when it was added)
+  bool focal_added;     ///< f was in N^i
+  bool restarted;       ///< eq:ve (re)started this step from the bank's estimate
+};
+
+/// Algorithm 1 of one focal UAV, with the eq:ve state of every oUAV between steps.
+class VelocityEstimator {
+ public:
+  explicit VelocityEstimator(const VelocityEstimatorParams& params = {});
+
+  /// One control period ending at time t.
+  /// obs: f's surroundings O^f, RELATIVE to f (the same list the controller gets; ids
+  ///      unique and != self_id); v_self: f's own estimated velocity in L;
+  /// goal_rel: goal or target minus f's position; goal_is_target as for flocking_command;
+  /// v_cov: optional velocity covariance per obs entry (same order), else initial_sigma.
+  /// Returns one measurement per obs entry, in the order of obs.
+  std::vector<VelocityMeasurement> step(double t, const std::vector<NeighbourEstimate>& obs,
+                                        const Vec2& v_self, const Vec2& goal_rel,
+                                        bool goal_is_target,
+                                        const std::vector<Mat2>* v_cov = nullptr);
+
+  /// The control-law part of Algorithm 1 for one oUAV (index i into obs), without eq:ve,
+  /// without the acceleration limit and without state: v_d^i in L (absolute). `focal_added`
+  /// and `n_neighbourhood` are reported through the pointers when given.
+  static Vec2 desired_velocity(const VelocityEstimatorParams& params,
+                               const std::vector<NeighbourEstimate>& obs,
+                               const std::vector<int>& focal_neighbourhood, std::size_t i,
+                               const Vec2& v_self, const Vec2& goal_rel, bool goal_is_target,
+                               bool* focal_added = nullptr, int* n_neighbourhood = nullptr);
+
+  /// The estimated neighbourhood N^i (get_nbhd + tf_to_nb), relative to i, in the order
+  /// flocking_command receives it; f (when added) has id self_id.
+  static std::vector<NeighbourEstimate> neighbourhood_of(
+      const VelocityEstimatorParams& params, const std::vector<NeighbourEstimate>& obs,
+      const std::vector<int>& focal_neighbourhood, std::size_t i, const Vec2& v_self);
+
+  /// The checks step() makes before changing any state (throws std::invalid_argument).
+  void check_inputs(double t, const std::vector<NeighbourEstimate>& obs, const Vec2& v_self,
+                    const Vec2& goal_rel, const std::vector<Mat2>* v_cov) const;
+
+  const VelocityEstimatorParams& params() const { return params_; }
+  /// ids with eq:ve state.
+  std::vector<std::int64_t> ids() const;
+  std::size_t size() const { return states_.size(); }
+  void reset();
+
+ private:
+  struct State {
+    std::int64_t id;
+    double t;  ///< stamp of v_e
+    Vec2 v_e;  ///< eq:ve state (absolute, L)
+    Mat2 P;    ///< its covariance
+    Vec2 v_d;  ///< last v_d^i: the command i applies until the next step
+    Mat2 Pd;   ///< its covariance
+  };
+  VelocityEstimatorParams params_;
+  double time_;
+  std::vector<State> states_;  ///< sorted by id
+};
+
+/// Algorithm 1 for many focal UAVs at once (one VelocityEstimator each), structure of arrays.
+/// Rows of the observation arrays belong to agents by `agent` (any order); outputs are
+/// aligned with the input rows. Every agent is stepped, also those without rows (their
+/// absent oUAVs age out).
+class VelocityEstimatorBatch {
+ public:
+  VelocityEstimatorBatch(const VelocityEstimatorParams& params, std::size_t n_agents);
+
+  /// m rows: agent[m] in [0, n_agents), id[m], p[m x 2], v[m x 2], p_cov[m x 2 x 2],
+  /// v_cov[m x 2 x 2] or nullptr; per agent: v_self[n x 2], goal_rel[n x 2],
+  /// goal_is_target[n]. Outputs (resized): v[m x 2], R[m x 2 x 2], v_d[m x 2],
+  /// n_neighbourhood[m], flags[m] (bit 0 focal_added, bit 1 restarted). All row-major.
+  void step(double t, std::size_t m, const std::int64_t* agent, const std::int64_t* id,
+            const double* p, const double* v, const double* p_cov, const double* v_cov,
+            const double* v_self, const double* goal_rel, const std::uint8_t* goal_is_target,
+            std::vector<double>& v_out, std::vector<double>& R_out, std::vector<double>& vd_out,
+            std::vector<std::int32_t>& n_out, std::vector<std::uint8_t>& flags_out);
+
+  std::size_t n_agents() const { return agents_.size(); }
+  const VelocityEstimator& agent(std::size_t a) const { return agents_.at(a); }
+  void reset();
+
+ private:
+  std::vector<VelocityEstimator> agents_;
+};
+
+}  // namespace swarmfly

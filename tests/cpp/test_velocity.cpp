@@ -1,0 +1,259 @@
+// Tests of the first-order fit of eq:ve (and, below, of Algorithm 1).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
+#include "swarmfly/first_order_fit.hpp"
+#include "swarmfly/flocking.hpp"
+#include "swarmfly/velocity.hpp"
+
+namespace swarmfly {
+namespace {
+
+// Simulate eq:ve with equation noise w ~ N(0, sigma^2) on both axes, input a random
+// piecewise-constant profile.
+void simulate(double q1, double q2, double sigma, int n, unsigned seed, VelocitySeries& ve,
+              VelocitySeries& vd) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::uniform_real_distribution<double> level(-5.0, 5.0);
+  ve.resize(n, 2);
+  vd.resize(n, 2);
+  Eigen::RowVector2d u(level(rng), level(rng));
+  ve.row(0).setZero();
+  vd.row(0) = u;
+  for (int k = 1; k < n; ++k) {
+    if (k % 15 == 0) u = Eigen::RowVector2d(level(rng), level(rng));
+    vd.row(k) = u;
+    for (int a = 0; a < 2; ++a) ve(k, a) = q1 * ve(k - 1, a) + q2 * u(a) + sigma * noise(rng);
+  }
+}
+
+TEST(FirstOrderFit, RecoversKnownParametersWithinNoiseDerivedTolerance) {
+  const double q1 = 0.82, q2 = 0.18, sigma = 0.05;
+  std::vector<VelocitySeries> ve(3), vd(3);
+  for (int j = 0; j < 3; ++j)
+    simulate(q1, q2, sigma, 200, 11u + static_cast<unsigned>(j), ve[j], vd[j]);
+  const FirstOrderFit f = fit_first_order(ve, vd);
+  EXPECT_EQ(f.n_equations, 3 * 2 * 199);
+  // The standard error sigma sqrt(diag (X^T X)^-1) is computed by the fit from its
+  // residuals; the truth lies within 5 of them (probability of failing < 1e-6 per q).
+  EXPECT_NEAR(f.q1, q1, 5.0 * f.q1_std);
+  EXPECT_NEAR(f.q2, q2, 5.0 * f.q2_std);
+  // The residual spread is the equation noise (chi-square with ~1190 dof: +-10 % is > 4 sd).
+  EXPECT_NEAR(f.residual_sigma, sigma, 0.1 * sigma);
+  EXPECT_NEAR(f.q1, f.q1_closed_form, 1e-6);
+  EXPECT_NEAR(f.q2, f.q2_closed_form, 1e-6);
+  EXPECT_NEAR(f.residual_mean, 0.0, 5.0 * sigma / std::sqrt(f.n_equations));
+}
+
+TEST(FirstOrderFit, NoiselessDataIsExact) {
+  VelocitySeries ve, vd;
+  simulate(0.7, 0.25, 0.0, 60, 3u, ve, vd);
+  const FirstOrderFit f = fit_first_order({ve}, {vd});
+  EXPECT_NEAR(f.q1, 0.7, 1e-9);
+  EXPECT_NEAR(f.q2, 0.25, 1e-9);
+  EXPECT_LT(f.residual_max_abs, 1e-9);
+  EXPECT_NEAR(f.dc_gain, 0.25 / 0.3, 1e-8);
+}
+
+TEST(FirstOrderFit, BadInputThrows) {
+  VelocitySeries ve, vd;
+  simulate(0.8, 0.2, 0.01, 40, 5u, ve, vd);
+  // too short
+  EXPECT_THROW(fit_first_order({ve.topRows(1)}, {vd.topRows(1)}), std::invalid_argument);
+  EXPECT_THROW(fit_first_order({ve.topRows(2)}, {vd.topRows(2)}), std::invalid_argument);
+  // mismatched
+  EXPECT_THROW(fit_first_order({ve}, {vd.topRows(30)}), std::invalid_argument);
+  EXPECT_THROW(fit_first_order({ve, ve}, {vd}), std::invalid_argument);
+  EXPECT_THROW(fit_first_order({}, {}), std::invalid_argument);
+  // NaN, inf
+  VelocitySeries bad = ve;
+  bad(7, 1) = std::nan("");
+  EXPECT_THROW(fit_first_order({bad}, {vd}), std::invalid_argument);
+  bad = vd;
+  bad(3, 0) = INFINITY;
+  EXPECT_THROW(fit_first_order({ve}, {bad}), std::invalid_argument);
+  // constant input
+  VelocitySeries c = vd;
+  c.setConstant(2.0);
+  try {
+    fit_first_order({ve}, {c});
+    FAIL() << "constant input accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("constant input"), std::string::npos) << e.what();
+  }
+  // v_e proportional to v_d (steady state everywhere): rank deficient
+  VelocitySeries prop = 0.9 * vd;
+  prop.topRows(prop.rows() - 1) = 0.9 * vd.bottomRows(vd.rows() - 1);  // v_e(k) = 0.9 v_d(k+1)
+  EXPECT_THROW(fit_first_order({prop}, {vd}), std::invalid_argument);
+  // options
+  FirstOrderFitOptions o;
+  o.min_equations = 2;
+  EXPECT_THROW(fit_first_order({ve}, {vd}, o), std::invalid_argument);
+}
+
+// ------------------------------------------------------------------ Algorithm 1
+
+// A perturbed triangular lattice of n UAVs with spacing ~d (world frame), random velocities.
+void formation(int n, double d, double jitter, unsigned seed, std::vector<Vec2>& x,
+               std::vector<Vec2>& v) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  x.clear();
+  v.clear();
+  const int cols = 3;
+  for (int k = 0; k < n; ++k) {
+    const int r = k / cols, c = k % cols;
+    x.emplace_back(d * (c + 0.5 * (r % 2)) + jitter * g(rng), d * 0.866 * r + jitter * g(rng));
+    v.emplace_back(4.0 + g(rng), g(rng));
+  }
+}
+
+// UAV a's surroundings: every other UAV, relative to a, exact (p_cov = 0).
+std::vector<NeighbourEstimate> seen_by(int a, const std::vector<Vec2>& x,
+                                       const std::vector<Vec2>& v) {
+  std::vector<NeighbourEstimate> obs;
+  for (int j = 0; j < static_cast<int>(x.size()); ++j) {
+    if (j == a) continue;
+    NeighbourEstimate e;
+    e.id = j;
+    e.p = x[j] - x[a];
+    e.v = v[j] - v[a];
+    obs.push_back(e);
+  }
+  return obs;
+}
+
+TEST(VelocityEstimator, CandidateRuleReproducesCommandExactlyWhenFullyObservable) {
+  VelocityEstimatorParams prm;
+  prm.focal_rule = FocalRule::Candidate;
+  prm.self_id = 100;
+  const Vec2 goal(400.0, 150.0);
+  int compared = 0;
+  for (unsigned seed = 1; seed <= 20; ++seed) {
+    std::vector<Vec2> x, v;
+    formation(7, 11.0, 2.5, seed, x, v);
+    const int f = 3;
+    const std::vector<NeighbourEstimate> of = seen_by(f, x, v);
+    const std::vector<int> nf = select_neighbours(prm.flocking, of);
+    for (std::size_t i = 0; i < of.size(); ++i) {
+      const int ui = static_cast<int>(of[i].id);
+      const Vec2 truth = flocking_command(prm.flocking, seen_by(ui, x, v), goal - x[ui], false).v_d;
+      const Vec2 est =
+          VelocityEstimator::desired_velocity(prm, of, nf, i, v[f], goal - x[f], false);
+      EXPECT_LT((est - truth).norm(), 1e-9) << "seed " << seed << " oUAV " << ui;
+      ++compared;
+    }
+  }
+  EXPECT_EQ(compared, 20 * 6);
+}
+
+TEST(VelocityEstimator, PaperRuleIsExactWhenNeighbourhoodsAreMutual) {
+  VelocityEstimatorParams prm;  // FocalRule::Paper
+  prm.self_id = 100;
+  const Vec2 goal(-300.0, 250.0);
+  int mutual = 0, total = 0;
+  for (unsigned seed = 1; seed <= 20; ++seed) {
+    std::vector<Vec2> x, v;
+    formation(7, 11.0, 2.5, seed, x, v);
+    const int f = 4;
+    const std::vector<NeighbourEstimate> of = seen_by(f, x, v);
+    const std::vector<int> nf = select_neighbours(prm.flocking, of);
+    for (std::size_t i = 0; i < of.size(); ++i) {
+      const int ui = static_cast<int>(of[i].id);
+      const std::vector<NeighbourEstimate> oi = seen_by(ui, x, v);
+      const FlockingOutput truth = flocking_command(prm.flocking, oi, goal - x[ui], false);
+      bool f_in_ni = false;
+      for (int s : truth.selected) f_in_ni |= oi[static_cast<std::size_t>(s)].id == f;
+      const bool i_in_nf = std::find(nf.begin(), nf.end(), static_cast<int>(i)) != nf.end();
+      ++total;
+      if (f_in_ni != i_in_nf) continue;  // the paper's mutuality assumption fails here
+      ++mutual;
+      const Vec2 est =
+          VelocityEstimator::desired_velocity(prm, of, nf, i, v[f], goal - x[f], false);
+      EXPECT_LT((est - truth.v_d).norm(), 1e-9) << "seed " << seed << " oUAV " << ui;
+    }
+  }
+  // Gabriel selection is symmetric, so mutuality fails only through the k / angular rules.
+  EXPECT_GT(mutual, total * 3 / 4);
+}
+
+// Closed loop, exact states, every UAV sees every other, the plant is eq:ve itself (a
+// zero-order-hold first-order response) after the controller's acceleration limit: the
+// estimator must reproduce every neighbour's velocity at every step.
+TEST(VelocityEstimator, ClosedLoopWithExactStatesTracksTrueVelocitiesExactly) {
+  VelocityEstimatorParams prm;
+  prm.focal_rule = FocalRule::Candidate;
+  prm.self_id = 100;
+  prm.spread_covariance = false;
+  const double dt = prm.dt_model;
+  std::vector<Vec2> x, v;
+  formation(6, 12.0, 2.0, 9u, x, v);
+  const Vec2 goal(600.0, 100.0);
+  const int f = 2;
+  VelocityEstimator est(prm);
+  std::vector<Vec2> cmd(x.size());
+  double worst = 0.0;
+  int limited = 0;
+  for (int k = 0; k <= 80; ++k) {
+    // Sense (exact bank of f), estimate.
+    const std::vector<NeighbourEstimate> of = seen_by(f, x, v);
+    const std::vector<VelocityMeasurement> out = est.step(k * dt, of, v[f], goal - x[f], false);
+    ASSERT_EQ(out.size(), of.size());
+    for (std::size_t i = 0; i < of.size(); ++i) {
+      const Vec2 truth = v[static_cast<std::size_t>(of[i].id)];
+      worst = std::max(worst, (out[i].v - truth).norm());
+      EXPECT_EQ(out[i].restarted, k == 0);
+    }
+    // Every UAV commands (its first command unlimited, like a restarted estimate), moves.
+    for (std::size_t a = 0; a < x.size(); ++a) {
+      const Vec2 raw =
+          flocking_command(prm.flocking, seen_by(static_cast<int>(a), x, v), goal - x[a], false)
+              .v_d;
+      const Vec2 c = k == 0 ? raw : limit_acceleration(prm.flocking, cmd[a], raw, dt);
+      limited += (c - raw).norm() > 1e-6;
+      cmd[a] = c;
+    }
+    for (std::size_t a = 0; a < x.size(); ++a) {
+      x[a] += dt * v[a];
+      v[a] = prm.q1 * v[a] + prm.q2 * cmd[a];
+    }
+  }
+  EXPECT_LT(worst, 1e-9);
+  EXPECT_GT(limited, 0);  // the acceleration limit was exercised
+}
+
+TEST(VelocityEstimator, BadInputThrows) {
+  VelocityEstimatorParams prm;
+  prm.q1 = 1.0;
+  EXPECT_THROW(prm.validate(), std::invalid_argument);
+  prm = VelocityEstimatorParams();
+  prm.q2 = 0.0;
+  EXPECT_THROW(VelocityEstimator{prm}, std::invalid_argument);
+  prm = VelocityEstimatorParams();
+  VelocityEstimator est(prm);
+  std::vector<NeighbourEstimate> obs(2);
+  obs[0].id = 1;
+  obs[0].p = Vec2(10.0, 0.0);
+  obs[1].id = 1;
+  obs[1].p = Vec2(0.0, 10.0);
+  EXPECT_THROW(est.step(0.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  obs[1].id = prm.self_id;
+  EXPECT_THROW(est.step(0.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  obs[1].id = 2;
+  obs[1].p(0) = std::nan("");
+  EXPECT_THROW(est.step(0.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  obs[1].p(0) = 0.0;
+  obs[1].p_cov << 1.0, 0.5, 0.4, 1.0;  // not symmetric
+  EXPECT_THROW(est.step(0.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  obs[1].p_cov.setZero();
+  EXPECT_NO_THROW(est.step(1.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false));
+  EXPECT_THROW(est.step(0.5, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  EXPECT_EQ(est.size(), 2u);  // the failed calls changed nothing
+}
+
+}  // namespace
+}  // namespace swarmfly

@@ -1,0 +1,440 @@
+"""Tests of the first-order fit of eq:ve and of Algorithm 1 (VelocityEstimator)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarmfly
+
+
+def simulate_first_order(
+    q1: float, q2: float, sigma: float, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """eq:ve with equation noise N(0, sigma^2) per axis and a piecewise-constant input."""
+    v_d = np.repeat(rng.uniform(-5, 5, size=(n // 10 + 1, 2)), 10, axis=0)[:n]
+    v_e = np.zeros((n, 2))
+    w = rng.normal(0.0, sigma, size=(n, 2))
+    for k in range(1, n):
+        v_e[k] = q1 * v_e[k - 1] + q2 * v_d[k] + w[k]
+    return v_e, v_d
+
+
+def design(v_e: list[np.ndarray], v_d: list[np.ndarray]) -> np.ndarray:
+    """The stacked regressor [v_e(k), v_d(k+1)] of the system after eq:ve (both axes)."""
+    rows = [np.stack([e[:-1].ravel(), d[1:].ravel()], axis=1) for e, d in zip(v_e, v_d)]
+    return np.concatenate(rows)
+
+
+# ---------------------------------------------------------------- fit_first_order
+
+
+def test_fit_recovers_known_parameters_within_noise_derived_tolerance() -> None:
+    rng = np.random.default_rng(1)
+    q1, q2, sigma = 0.85, 0.15, 0.04
+    series = [simulate_first_order(q1, q2, sigma, 150, rng) for _ in range(4)]
+    v_e = [s[0] for s in series]
+    v_d = [s[1] for s in series]
+    fit = swarmfly.fit_first_order(v_e, v_d)
+    # Tolerance from the noise: OLS covariance sigma^2 (X^T X)^-1 with the TRUE sigma
+    # (not the fit's own estimate); 4.5 standard deviations fail with probability < 1e-5.
+    X = design(v_e, v_d)
+    sd = sigma * np.sqrt(np.diag(np.linalg.inv(X.T @ X)))
+    assert abs(fit.q1 - q1) < 4.5 * sd[0]
+    assert abs(fit.q2 - q2) < 4.5 * sd[1]
+    # The fit's own standard errors estimate those (residual sigma within 10 %, n = 1192).
+    assert fit.q1_std == pytest.approx(sd[0], rel=0.1)
+    assert fit.q2_std == pytest.approx(sd[1], rel=0.1)
+    assert fit.residual_sigma == pytest.approx(sigma, rel=0.1)
+    assert fit.n_equations == 4 * 2 * 149
+    assert fit.n_series == 4
+    # Ceres == closed form, and the closed form == NumPy's lstsq.
+    assert fit.q1 == pytest.approx(fit.q1_closed_form, abs=1e-6)
+    assert fit.q2 == pytest.approx(fit.q2_closed_form, abs=1e-6)
+    y = np.concatenate([e[1:].ravel() for e in v_e])
+    q_np = np.linalg.lstsq(X, y, rcond=None)[0]
+    assert fit.q1_closed_form == pytest.approx(q_np[0], abs=1e-9)
+    assert fit.q2_closed_form == pytest.approx(q_np[1], abs=1e-9)
+    np.testing.assert_allclose(fit.residuals, y - X @ [fit.q1, fit.q2], atol=1e-9)
+    assert fit.residual_rms == pytest.approx(np.sqrt(np.mean(fit.residuals**2)))
+    assert fit.dc_gain == pytest.approx(fit.q2 / (1 - fit.q1))
+
+
+def test_fit_standard_errors_are_calibrated_over_seeds() -> None:
+    # Across 200 independent data sets the z-score (q_hat - q) / q_std is ~N(0, 1): the
+    # fraction inside +-1.96 is 0.95 (binomial sd 0.015; the band is > 3 sd wide).
+    rng = np.random.default_rng(7)
+    q1, q2, sigma = 0.7, 0.3, 0.1
+    z = []
+    for _ in range(200):
+        v_e, v_d = simulate_first_order(q1, q2, sigma, 80, rng)
+        fit = swarmfly.fit_first_order(v_e, v_d)
+        z.append([(fit.q1 - q1) / fit.q1_std, (fit.q2 - q2) / fit.q2_std])
+    inside = np.mean(np.abs(np.asarray(z)) < 1.96, axis=0)
+    assert np.all((inside > 0.90) & (inside < 0.99)), inside
+
+
+def test_fit_noiseless_is_exact_and_ceres_matches_closed_form() -> None:
+    rng = np.random.default_rng(3)
+    v_e, v_d = simulate_first_order(0.6, 0.38, 0.0, 50, rng)
+    fit = swarmfly.fit_first_order(v_e, v_d)
+    assert fit.q1 == pytest.approx(0.6, abs=1e-9)
+    assert fit.q2 == pytest.approx(0.38, abs=1e-9)
+    assert fit.residual_max_abs < 1e-9
+    assert fit.r_squared == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("v_e", "v_d", "match"),
+    [
+        (np.zeros((1, 2)), np.zeros((1, 2)), r"v_e\[0\]: too short"),
+        (np.array([[0.0, 1.0], [2.0, 3.0]]), np.ones((2, 2)), "too short"),
+        (np.zeros((10, 2)), np.zeros((9, 2)), r"v_d\[0\]: must have as many samples"),
+        (np.zeros((10, 3)), np.zeros((10, 3)), r"v_e: must have shape \(n, 2\)"),
+        (np.full((10, 2), np.nan), np.ones((10, 2)), "v_e: must be finite"),
+        (np.arange(20.0).reshape(10, 2), np.full((10, 2), 3.0), "constant input"),
+        # v_e(k) = 0.5 v_d(k+1) on every row: the two regressors are proportional
+        (0.5 * (np.arange(20.0).reshape(10, 2) + 2), np.arange(20.0).reshape(10, 2), "rank"),
+        ([], [], "non-empty"),
+        ("abc", "abc", "v_e"),
+    ],
+)
+def test_fit_bad_input_raises(v_e: object, v_d: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        swarmfly.fit_first_order(v_e, v_d)  # type: ignore[arg-type]
+
+
+def test_fit_bad_series_lists_and_options_raise() -> None:
+    rng = np.random.default_rng(0)
+    v_e, v_d = simulate_first_order(0.8, 0.2, 0.01, 30, rng)
+    with pytest.raises(ValueError, match="as many series"):
+        swarmfly.fit_first_order([v_e, v_e], [v_d])
+    bad = v_d.copy()
+    bad[4, 1] = np.inf
+    with pytest.raises(ValueError, match=r"v_d\[1\]: must be finite"):
+        swarmfly.fit_first_order([v_e, v_e], [v_d, bad])
+    with pytest.raises(ValueError, match="min_equations"):
+        swarmfly.fit_first_order(v_e, v_d, min_equations=2)
+    with pytest.raises(ValueError, match="min_reciprocal_condition"):
+        swarmfly.fit_first_order(v_e, v_d, min_reciprocal_condition=-1.0)
+
+
+# ---------------------------------------------------------------- Algorithm 1
+
+
+def lattice(n: int, d: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
+    """A jittered triangular lattice of n UAVs (world frame)."""
+    cols = int(np.ceil(np.sqrt(n)))
+    k = np.arange(n)
+    r, c = k // cols, k % cols
+    x = np.stack([d * (c + 0.5 * (r % 2)), d * 0.866 * r], axis=1)
+    return x + rng.normal(0.0, jitter, size=(n, 2))
+
+
+def true_commands(
+    fp: object, x: np.ndarray, v: np.ndarray, goal: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Every UAV's own eq:control output from the exact relative states of all others."""
+    n = x.shape[0]
+    ii, jj = np.nonzero(~np.eye(n, dtype=bool))
+    return swarmfly._core.flocking_batch(
+        fp,
+        ii,
+        jj,
+        x[jj] - x[ii],
+        v[jj] - v[ii],
+        np.zeros((ii.size, 2, 2)),
+        goal[None, :] - x,
+        np.zeros(n, dtype=bool),
+    )
+
+
+def command_of(fp: object, p: np.ndarray, v: np.ndarray, goal_rel: np.ndarray) -> dict:
+    """One UAV's eq:control output for relative neighbours p, v (exact)."""
+    m = p.shape[0]
+    return swarmfly._core.flocking_batch(
+        fp,
+        np.zeros(m, dtype=np.int64),
+        np.arange(m),
+        p,
+        v,
+        np.zeros((m, 2, 2)),
+        goal_rel[None, :],
+        np.zeros(1, dtype=bool),
+    )
+
+
+def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
+    # The homogeneity assumption made exact: f sees every UAV i sees, states exact.
+    rng = np.random.default_rng(11)
+    params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
+    core = params.to_core()
+    worst = 0.0
+    for _ in range(10):
+        x = lattice(7, 11.0, 2.0, rng)
+        v = rng.normal([4.0, 1.0], 1.0, size=(7, 2))
+        goal = np.array([500.0, -200.0])
+        truth = np.asarray(true_commands(core.flocking, x, v, goal)["v_d"])
+        f = 3
+        others = np.array([j for j in range(7) if j != f])
+        for i, uid in enumerate(others):
+            vd, _, _ = swarmfly._core.velocity_desired(
+                core,
+                others,
+                x[others] - x[f],
+                v[others] - v[f],
+                np.zeros((6, 2, 2)),
+                i,
+                v[f],
+                goal - x[f],
+                False,
+            )
+            worst = max(worst, float(np.linalg.norm(np.asarray(vd) - truth[uid])))
+    print(f"\nfully observable, exact states: max |v_d^i estimate - command| = {worst:.2e} m/s")
+    assert worst < 1e-9
+
+
+def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> None:
+    # f hides h of i's true neighbours (other than f itself) from its surroundings model.
+    # Before the speed limit v_d = kp r_d + kv r_d_dot + v_G (eq:control), and the speed
+    # limit is a projection onto a disc (1-Lipschitz), so the error of v_d^i obeys
+    #   |dv_d| <= kp |d r_d| + kv |d r_d_dot| + |d v_G|  and  |dv_d| <= 2 v_max,
+    # where d is estimate minus truth of the controller's own intermediate outputs.
+    rng = np.random.default_rng(5)
+    params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
+    core = params.to_core()
+    fp = core.flocking
+    errs: dict[int, list[float]] = {0: [], 1: [], 2: [], 3: []}
+    for _ in range(60):
+        n = 12
+        x = lattice(n, 12.0, 2.5, rng)
+        v = rng.normal([4.0, 0.0], 0.7, size=(n, 2))
+        goal = np.array([800.0, 300.0])
+        f = int(np.argmin(np.linalg.norm(x - x.mean(axis=0), axis=1)))
+        out = true_commands(fp, x, v, goal)
+        sel = np.asarray(out["selected"]).reshape(n, n - 1)
+        for i in range(n):
+            if i == f or np.linalg.norm(x[i] - x[f]) > fp.perception_radius:
+                continue
+            others_i = np.array([j for j in range(n) if j != i])
+            true_nb = [int(j) for j in others_i[sel[i]] if j != f]
+            for h in errs:
+                if h > len(true_nb):
+                    continue
+                hidden = set(rng.choice(true_nb, size=h, replace=False).tolist())
+                seen = np.array([j for j in range(n) if j != f and j not in hidden])
+                ii = int(np.nonzero(seen == i)[0][0])
+                vd, nb_ids, _ = swarmfly._core.velocity_desired(
+                    core,
+                    seen,
+                    x[seen] - x[f],
+                    v[seen] - v[f],
+                    np.zeros((seen.size, 2, 2)),
+                    ii,
+                    v[f],
+                    goal - x[f],
+                    False,
+                )
+                err = float(np.linalg.norm(np.asarray(vd) - np.asarray(out["v_d"])[i]))
+                # The controller's intermediate outputs for the estimated N^i.
+                ids = [f if k == 99 else k for k in nb_ids]
+                est = command_of(fp, x[ids] - x[i], v[ids] - v[i], goal - x[i])
+
+                def vg(o: dict, a: int) -> np.ndarray:
+                    return o["v_g"][a] * np.array([np.cos(o["psi"][a]), np.sin(o["psi"][a])])
+
+                bound = (
+                    fp.kp * np.linalg.norm(est["r_d"][0] - out["r_d"][i])
+                    + fp.kv * np.linalg.norm(est["r_d_dot"][0] - out["r_d_dot"][i])
+                    + np.linalg.norm(vg(est, 0) - vg(out, i))
+                )
+                assert err <= bound + 1e-9
+                assert err <= 2 * fp.v_max + 1e-9
+                assert np.linalg.norm(np.asarray(vd) - est["v_d"][0]) < 1e-12
+                errs[h].append(err)
+    print("\nhidden neighbours of i | cases | mean |dv_d| | p95 | max  [m/s]")
+    means = []
+    for h, e in errs.items():
+        a = np.asarray(e)
+        means.append(a.mean())
+        print(f"  {h} | {a.size:4d} | {a.mean():.3f} | {np.quantile(a, 0.95):.3f} | {a.max():.3f}")
+    assert max(errs[0]) < 1e-9
+    assert all(len(errs[h]) >= 30 for h in errs)
+    assert means[0] < means[1] < means[2] < means[3]
+    assert max(max(e) for e in errs.values()) <= 2 * fp.v_max
+
+
+def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[float, float, float]:
+    """Fly 5 UAVs without communication; return RMS errors [m/s] against the true velocities.
+
+    Every UAV: noisy relative positions of all others (sigma 0.3 m + 2 % of the distance,
+    isotropic, claimed honestly) into its own NeighbourBank (own position and velocity
+    known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks, whose
+    estimates go back into the bank as velocity measurements (h_v = 1). Plant: first-order
+    response tau = 0.5 s after the acceleration limit. Returns (RMS of Algorithm 1's v_e,
+    RMS of the bank's fused velocity, mean speed) after a 5 s warm-up.
+    """
+    rng = np.random.default_rng(seed)
+    n, dt, tau = 5, 0.1, 0.5
+    ed = np.exp(-dt / tau)
+    params = swarmfly.VelocityEstimatorParams(q1=ed, q2=1 - ed, dt_model=dt)
+    core = params.to_core()
+    fp = core.flocking
+    est = swarmfly.VelocityEstimator(params, n_agents=n)
+    banks = [swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams()) for _ in range(n)]
+    x = lattice(n, 13.0, 1.0, rng)
+    v = np.zeros((n, 2))
+    goal = np.array([2000.0, 500.0])
+    cmd_prev = np.zeros((n, 2))
+    e_est, e_bank, speed = [], [], []
+    steps = round(seconds / dt)
+    for k in range(steps):
+        t = k * dt
+        # Sense: relative positions into each UAV's bank (frame L = world axes; own x known).
+        for a in range(n):
+            for j in range(n):
+                if j == a:
+                    continue
+                rel = x[j] - x[a]
+                s = 0.3 + 0.02 * np.linalg.norm(rel)
+                z = x[a] + rel + rng.normal(0.0, s, 2)
+                banks[a].update_position(j, t, z, np.eye(2) * s * s)
+            banks[a].predict(t)
+        # Each UAV's surroundings model, relative to itself.
+        rows = [(a, j) for a in range(n) for j in banks[a].ids]
+        agent = np.array([r[0] for r in rows])
+        ids = np.array([r[1] for r in rows])
+        st = np.array([banks[a].state(j) for a, j in rows])
+        cov = np.array([banks[a].covariance(j) for a, j in rows])
+        p_rel = st[:, :2] - x[agent]
+        v_rel = st[:, 2:4] - v[agent]
+        out = swarmfly._core.flocking_batch(
+            fp,
+            agent,
+            ids,
+            p_rel,
+            v_rel,
+            cov[:, :2, :2],
+            goal[None, :] - x,
+            np.zeros(n, dtype=bool),
+        )
+        if use_estimator:
+            ve = est.step(t, agent, ids, p_rel, v_rel, cov[:, :2, :2], v, goal[None, :] - x)
+            for r, (a, j) in enumerate(rows):
+                banks[a].update_velocity(j, t, ve.v[r], ve.R[r])
+            if t >= 5.0:
+                e_est.append(ve.v - v[ids])
+        if t >= 5.0:
+            e_bank.append(np.array([banks[a].state(j)[2:4] for a, j in rows]) - v[ids])
+            speed.append(np.linalg.norm(v, axis=1).mean())
+        raw = np.asarray(out["v_d"])
+        cmd = np.array(
+            [swarmfly._core.limit_acceleration(fp, cmd_prev[a], raw[a], dt) for a in range(n)]
+        )
+        if k == 0:
+            cmd = raw
+        x += dt * v
+        v = ed * v + (1 - ed) * cmd + rng.normal(0.0, 0.02, size=v.shape)
+        cmd_prev = cmd
+    rms = lambda e: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else float("nan")  # noqa: E731
+    return rms(e_est), rms(e_bank), float(np.mean(speed))
+
+
+def test_closed_loop_without_communication_tracks_true_velocities() -> None:
+    rms_est, rms_bank, speed = closed_loop_rms(30.0, seed=2, use_estimator=True)
+    _, rms_pos_only, _ = closed_loop_rms(30.0, seed=2, use_estimator=False)
+    print(
+        f"\nclosed loop, no communication, mean speed {speed:.2f} m/s: RMS per axis of "
+        f"Algorithm 1's v_e {rms_est:.3f} m/s, of the bank fused with it {rms_bank:.3f} m/s, "
+        f"of a position-only bank {rms_pos_only:.3f} m/s"
+    )
+    assert speed > 3.0
+    assert rms_est < 0.5
+    assert rms_bank < rms_pos_only
+
+
+def test_estimator_keeps_state_and_handles_appearing_and_disappearing_uavs() -> None:
+    params = swarmfly.VelocityEstimatorParams(max_gap=0.25)
+    est = swarmfly.VelocityEstimator(params, n_agents=2)
+    p = np.array([[13.0, 0.0], [6.5, 11.3], [-12.0, 3.0]])
+    args = dict(
+        obs_v=np.zeros((3, 2)),
+        obs_p_cov=np.tile(np.eye(2) * 0.2, (3, 1, 1)),
+        v_self=[[5.0, 0.0], [4.0, 1.0]],
+        goal_rel=[[900.0, 0.0], [900.0, 50.0]],
+    )
+    out = est.step(0.0, [0, 0, 1], [1, 2, 7], p, **args)
+    assert out.restarted.all()
+    # A restart takes the bank's velocity (relative + own): here the observer's own velocity.
+    np.testing.assert_allclose(out.v, [[5.0, 0.0], [5.0, 0.0], [4.0, 1.0]])
+    assert est.ids(0) == [1, 2] and est.ids(1) == [7]
+    out = est.step(0.1, [0, 0, 1], [1, 2, 7], p, **args)
+    assert not out.restarted.any()
+    # eq:ve with the command estimated at the previous step.
+    assert np.all(np.linalg.eigvalsh(out.R) > 0)
+    # id 2 disappears: kept for max_gap, then forgotten; reappearing restarts it.
+    out = est.step(
+        0.2,
+        [0, 1],
+        [1, 7],
+        p[[0, 2]],
+        **{**args, "obs_v": np.zeros((2, 2)), "obs_p_cov": np.tile(np.eye(2) * 0.2, (2, 1, 1))},
+    )
+    assert est.ids(0) == [1, 2]
+    # A gap of 0.3 s > max_gap: 1 and 7 restart, 2 (last seen at 0.1 s) is forgotten.
+    out = est.step(
+        0.5,
+        [0, 1],
+        [1, 7],
+        p[[0, 2]],
+        **{**args, "obs_v": np.zeros((2, 2)), "obs_p_cov": np.tile(np.eye(2) * 0.2, (2, 1, 1))},
+    )
+    assert out.restarted.all()
+    assert est.ids(0) == [1]
+    out = est.step(0.6, [0, 0, 1], [1, 2, 7], p, **args)
+    assert out.restarted.tolist() == [False, True, False]
+
+
+def test_estimator_bad_input_raises() -> None:
+    with pytest.raises(ValueError, match="q1"):
+        swarmfly.VelocityEstimatorParams(q1=1.0)
+    with pytest.raises(ValueError, match="q2"):
+        swarmfly.VelocityEstimatorParams(q2=-0.1)
+    with pytest.raises(ValueError, match="focal_rule"):
+        swarmfly.VelocityEstimatorParams(focal_rule="nearest")
+    with pytest.raises(ValueError, match="model_sigma"):
+        swarmfly.VelocityEstimatorParams(model_sigma=float("nan"))
+    with pytest.raises(ValueError, match="n_agents"):
+        swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=0)
+    est = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=2)
+    good = dict(
+        obs_agent=[0, 1],
+        obs_id=[1, 2],
+        obs_p=[[10.0, 0.0], [0.0, 10.0]],
+        obs_v=np.zeros((2, 2)),
+        obs_p_cov=np.tile(np.eye(2), (2, 1, 1)),
+        v_self=np.zeros((2, 2)),
+        goal_rel=np.ones((2, 2)) * 100,
+    )
+    cases = [
+        ({"obs_agent": [0, 2]}, "obs_agent"),
+        ({"obs_id": [1]}, "obs_id"),
+        ({"obs_p": [[np.nan, 0.0], [0.0, 10.0]]}, "obs_p"),
+        ({"obs_v": np.zeros((2, 3))}, "obs_v"),
+        ({"obs_p_cov": np.tile([[1.0, 0.5], [0.2, 1.0]], (2, 1, 1))}, "p_cov"),
+        ({"v_self": np.zeros((3, 2))}, "v_self"),
+        ({"goal_rel": [[np.inf, 0.0], [0.0, 0.0]]}, "goal_rel"),
+        ({"goal_is_target": [1, 0]}, "goal_is_target"),
+        ({"obs_agent": [0, 0], "obs_id": [1, 1]}, "duplicate id"),
+        ({"obs_id": [1, -1]}, "self_id"),
+        ({"obs_v_cov": np.zeros((2, 2, 2))}, "obs_v_cov"),
+    ]
+    for change, match in cases:
+        with pytest.raises(ValueError, match=match):
+            est.step(1.0, **{**good, **change})  # type: ignore[arg-type]
+    assert est.ids(0) == [] and est.ids(1) == []  # nothing was stepped
+    est.step(1.0, **good)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="t: must not decrease"):
+        est.step(0.5, **good)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="t"):
+        est.step(float("nan"), **good)  # type: ignore[arg-type]
