@@ -281,6 +281,7 @@ class VelocityEstimator:
         p = as_array("obs_p", obs_p, (m, 2))
         v = as_array("obs_v", obs_v, (m, 2))
         p_cov = as_array("obs_p_cov", obs_p_cov, (m, 2, 2))
+        _check_psd("obs_p_cov", p_cov)
         v_cov = None if obs_v_cov is None else as_covariances("obs_v_cov", obs_v_cov, m)
         if v_cov is not None and v_cov.ndim == 2:
             v_cov = v_cov[None]
@@ -373,6 +374,25 @@ class FirstOrderFit:
             f"FirstOrderFit(q1={self.q1:.6g} +- {self.q1_std:.2g}, q2={self.q2:.6g} +- "
             f"{self.q2_std:.2g}, residual_rms={self.residual_rms:.3g} m/s, "
             f"n_equations={self.n_equations}, n_series={self.n_series})"
+        )
+
+
+def _check_psd(name: str, c: NDArray[np.float64]) -> None:
+    """Every (2, 2) matrix symmetric (1e-9 relative) and positive semi-definite."""
+    if c.shape[0] == 0:
+        return
+    scale = np.maximum(1.0, np.abs(c).max(axis=(1, 2)))
+    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
+    bad = (
+        (np.abs(c[:, 0, 1] - c[:, 1, 0]) > 1e-9 * scale)
+        | (c[:, 0, 0] < 0)
+        | (c[:, 1, 1] < 0)
+        | (det < -1e-12 * scale**2)
+    )
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"{name}: must be symmetric positive semi-definite, row {i} is {c[i].tolist()}"
         )
 
 

@@ -1,7 +1,9 @@
 // Tests of the first-order fit of eq:ve (and, below, of Algorithm 1).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <stdexcept>
 
@@ -151,11 +153,13 @@ TEST(VelocityEstimator, CandidateRuleReproducesCommandExactlyWhenFullyObservable
   EXPECT_EQ(compared, 20 * 6);
 }
 
-TEST(VelocityEstimator, PaperRuleIsExactWhenNeighbourhoodsAreMutual) {
+TEST(VelocityEstimator, PaperRuleIsExactWhenItsNeighbourhoodIsTheTrueOne) {
+  // The paper's rule selects N^i without f and adds f iff i is in N^f, so it is exact when
+  // the resulting N^i is i's true one: f mutual, and f not blocking any of i's others.
   VelocityEstimatorParams prm;  // FocalRule::Paper
   prm.self_id = 100;
   const Vec2 goal(-300.0, 250.0);
-  int mutual = 0, total = 0;
+  int same = 0, total = 0;
   for (unsigned seed = 1; seed <= 20; ++seed) {
     std::vector<Vec2> x, v;
     formation(7, 11.0, 2.5, seed, x, v);
@@ -166,19 +170,28 @@ TEST(VelocityEstimator, PaperRuleIsExactWhenNeighbourhoodsAreMutual) {
       const int ui = static_cast<int>(of[i].id);
       const std::vector<NeighbourEstimate> oi = seen_by(ui, x, v);
       const FlockingOutput truth = flocking_command(prm.flocking, oi, goal - x[ui], false);
-      bool f_in_ni = false;
-      for (int s : truth.selected) f_in_ni |= oi[static_cast<std::size_t>(s)].id == f;
-      const bool i_in_nf = std::find(nf.begin(), nf.end(), static_cast<int>(i)) != nf.end();
+      std::vector<std::int64_t> true_ids, est_ids;
+      for (int s : truth.selected) true_ids.push_back(oi[static_cast<std::size_t>(s)].id);
+      const std::vector<NeighbourEstimate> nb =
+          VelocityEstimator::neighbourhood_of(prm, of, nf, i, v[f]);
+      for (int s : select_neighbours(prm.flocking, nb)) {
+        const std::int64_t id = nb[static_cast<std::size_t>(s)].id;
+        est_ids.push_back(id == prm.self_id ? f : id);
+      }
+      std::sort(true_ids.begin(), true_ids.end());
+      std::sort(est_ids.begin(), est_ids.end());
       ++total;
-      if (f_in_ni != i_in_nf) continue;  // the paper's mutuality assumption fails here
-      ++mutual;
+      if (true_ids != est_ids) continue;
+      ++same;
       const Vec2 est =
           VelocityEstimator::desired_velocity(prm, of, nf, i, v[f], goal - x[f], false);
       EXPECT_LT((est - truth.v_d).norm(), 1e-9) << "seed " << seed << " oUAV " << ui;
     }
   }
-  // Gabriel selection is symmetric, so mutuality fails only through the k / angular rules.
-  EXPECT_GT(mutual, total * 3 / 4);
+  // Gabriel selection is symmetric, so the rule fails only through f blocking one of i's
+  // others or the k / angular-separation rules.
+  EXPECT_GT(same, total / 2);
+  std::printf("paper rule: N^i exact in %d of %d fully observable cases\n", same, total);
 }
 
 // Closed loop, exact states, every UAV sees every other, the plant is eq:ve itself (a

@@ -264,15 +264,16 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     assert max(max(e) for e in errs.values()) <= 2 * fp.v_max
 
 
-def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[float, float, float]:
-    """Fly 5 UAVs without communication; return RMS errors [m/s] against the true velocities.
+def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str, float]:
+    """Fly 5 UAVs without communication; RMS errors [m/s] against the true velocities.
 
     Every UAV: noisy relative positions of all others (sigma 0.3 m + 2 % of the distance,
-    isotropic, claimed honestly) into its own NeighbourBank (own position and velocity
-    known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks, whose
-    estimates go back into the bank as velocity measurements (h_v = 1). Plant: first-order
-    response tau = 0.5 s after the acceleration limit. Returns (RMS of Algorithm 1's v_e,
-    RMS of the bank's fused velocity, mean speed) after a 5 s warm-up.
+    isotropic, claimed honestly) at 10 Hz into its own NeighbourBank (own position and
+    velocity known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks,
+    whose estimates go back into the bank as velocity measurements (h_v = 1). Plant:
+    first-order response tau = 0.5 s after the acceleration limit, with a velocity
+    disturbance. The goal turns by ~90 deg at half time (acceleration phases). Errors are
+    collected after a 5 s warm-up.
     """
     rng = np.random.default_rng(seed)
     n, dt, tau = 5, 0.1, 0.5
@@ -284,12 +285,12 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[flo
     banks = [swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams()) for _ in range(n)]
     x = lattice(n, 13.0, 1.0, rng)
     v = np.zeros((n, 2))
-    goal = np.array([2000.0, 500.0])
     cmd_prev = np.zeros((n, 2))
-    e_est, e_bank, speed = [], [], []
+    e_est, e_bank, speed, sig = [], [], [], []
     steps = round(seconds / dt)
     for k in range(steps):
         t = k * dt
+        goal = np.array([2000.0, 500.0]) if t < seconds / 2 else np.array([600.0, 2000.0])
         # Sense: relative positions into each UAV's bank (frame L = world axes; own x known).
         for a in range(n):
             for j in range(n):
@@ -297,6 +298,7 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[flo
                     continue
                 rel = x[j] - x[a]
                 s = 0.3 + 0.02 * np.linalg.norm(rel)
+                sig.append(s)
                 z = x[a] + rel + rng.normal(0.0, s, 2)
                 banks[a].update_position(j, t, z, np.eye(2) * s * s)
             banks[a].predict(t)
@@ -336,21 +338,44 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[flo
         x += dt * v
         v = ed * v + (1 - ed) * cmd + rng.normal(0.0, 0.02, size=v.shape)
         cmd_prev = cmd
-    rms = lambda e: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else float("nan")  # noqa: E731
-    return rms(e_est), rms(e_bank), float(np.mean(speed))
+
+    def rms(e: list[np.ndarray]) -> float:
+        return float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else float("nan")
+
+    return {
+        "estimate": rms(e_est),
+        "bank": rms(e_bank),
+        "speed": float(np.mean(speed)),
+        "sensor_sigma": float(np.sqrt(np.mean(np.square(sig)))),
+        "kp": fp.kp,
+        "kv": fp.kv,
+        "q1": ed,
+        "disturbance_floor": 0.02 / np.sqrt(1 - ed**2),
+    }
 
 
 def test_closed_loop_without_communication_tracks_true_velocities() -> None:
-    rms_est, rms_bank, speed = closed_loop_rms(30.0, seed=2, use_estimator=True)
-    _, rms_pos_only, _ = closed_loop_rms(30.0, seed=2, use_estimator=False)
+    r = closed_loop_rms(30.0, seed=2, use_estimator=True)
+    pos_only = closed_loop_rms(30.0, seed=2, use_estimator=False)
+    # The bound, from the loop's own noise levels (no truth of the estimator's errors):
+    # v_d^i differs from i's command by kp (error of r_d) + kv (error of r_d_dot). Each is
+    # at most the difference of two UAVs' estimates of the same relative quantity, each
+    # estimate no worse than the raw sensor (sigma_s) for positions and no worse than a
+    # position-only bank (sigma_v, measured) for velocities: per axis
+    #   sigma_vd <= 2 (kp sigma_s + kv sigma_v),
+    # independent errors combined linearly (worst case). eq:ve averages white errors by
+    # sqrt((1 - q1) / (1 + q1)); the plant disturbance is invisible to any command and adds
+    # its stationary std in quadrature.
+    sigma_vd = 2.0 * (r["kp"] * r["sensor_sigma"] + r["kv"] * pos_only["bank"])
+    bound = np.hypot(sigma_vd * np.sqrt((1 - r["q1"]) / (1 + r["q1"])), r["disturbance_floor"])
     print(
-        f"\nclosed loop, no communication, mean speed {speed:.2f} m/s: RMS per axis of "
-        f"Algorithm 1's v_e {rms_est:.3f} m/s, of the bank fused with it {rms_bank:.3f} m/s, "
-        f"of a position-only bank {rms_pos_only:.3f} m/s"
+        f"\nclosed loop, no communication, mean speed {r['speed']:.2f} m/s: RMS per axis of "
+        f"Algorithm 1's v_e {r['estimate']:.3f} m/s (bound {bound:.3f}), of the bank fused "
+        f"with it {r['bank']:.3f} m/s, of a position-only bank {pos_only['bank']:.3f} m/s"
     )
-    assert speed > 3.0
-    assert rms_est < 0.5
-    assert rms_bank < rms_pos_only
+    assert r["speed"] > 3.0
+    assert r["estimate"] < bound
+    assert r["bank"] < pos_only["bank"]
 
 
 def test_estimator_keeps_state_and_handles_appearing_and_disappearing_uavs() -> None:
@@ -438,3 +463,33 @@ def test_estimator_bad_input_raises() -> None:
         est.step(0.5, **good)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="t"):
         est.step(float("nan"), **good)  # type: ignore[arg-type]
+
+
+def test_covariance_converges_to_model_error_plus_position_spread() -> None:
+    # Fixed surroundings: eq:ve's covariance recursion P <- a P + (1 - a) g^2 P_d converges
+    # to g^2 P_d; with exact positions P_d = model_sigma^2 I, with uncertain ones it is larger.
+    p = np.array([[13.0, 0.0], [6.5, 11.3], [-6.5, 11.3]])
+
+    def final_R(p_var: float) -> np.ndarray:
+        params = swarmfly.VelocityEstimatorParams(model_sigma=0.2, limit_acceleration=False)
+        est = swarmfly.VelocityEstimator(params, n_agents=1)
+        for k in range(200):
+            out = est.step(
+                0.1 * k,
+                np.zeros(3, dtype=int),
+                [1, 2, 3],
+                p,
+                np.zeros((3, 2)),
+                np.tile(np.eye(2) * p_var, (3, 1, 1)),
+                [[5.0, 0.0]],
+                [[900.0, 40.0]],
+            )
+        return out.R
+
+    gain = 0.1813 / (1 - 0.8187)
+    np.testing.assert_allclose(
+        final_R(0.0), np.tile(np.eye(2) * gain**2 * 0.04, (3, 1, 1)), atol=1e-9
+    )
+    R1 = final_R(1.0)
+    assert np.all(np.linalg.eigvalsh(R1 - final_R(0.0)) > 1e-4)
+    assert np.all(np.linalg.eigvalsh(R1) < 4 * 8.0**2)  # bounded by the speed limit's spread
