@@ -493,3 +493,26 @@ def test_covariance_converges_to_model_error_plus_position_spread() -> None:
     R1 = final_R(1.0)
     assert np.all(np.linalg.eigvalsh(R1 - final_R(0.0)) > 1e-4)
     assert np.all(np.linalg.eigvalsh(R1) < 4 * 8.0**2)  # bounded by the speed limit's spread
+
+
+def test_identification_experiment_recovers_the_plant_time_constant(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # The paper's offline procedure on a first-order plant: q1 = exp(-dt / tau), q2 = 1 - q1
+    # up to the fit's own standard errors (5 of them), and a unit DC gain.
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "experiments" / "identify_velocity_model.py"
+    spec = importlib.util.spec_from_file_location("identify_velocity_model", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    fit = mod.main(["--short", "--tau", "0.4", "--seed", "3"])
+    q1 = np.exp(-0.1 / 0.4)
+    assert abs(fit.q1 - q1) < 5 * fit.q1_std
+    assert abs(fit.q2 - (1 - q1)) < 5 * fit.q2_std
+    assert fit.dc_gain == pytest.approx(1.0, abs=0.01)
+    assert "q1 = " in capsys.readouterr().out
