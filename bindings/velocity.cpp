@@ -160,6 +160,7 @@ void bind_velocity(py::module_& m) {
          std::size_t i, const Vec2& v_self, const Vec2& goal_rel, bool goal_is_target) {
         prm.validate();
         const std::vector<NeighbourEstimate> obs = single_obs(ids, p, v, cov);
+        VelocityEstimator(prm).check_inputs(0.0, obs, v_self, goal_rel, nullptr);
         need(i < obs.size(), "i", "must index obs (" + std::to_string(obs.size()) + " rows)");
         const std::vector<int> nf = select_neighbours(prm.flocking, obs);
         bool added = false;

@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 import swarmfly
-from swarmfly import _core
 
 
 @dataclass
@@ -49,7 +48,7 @@ def initial_positions(n: int, spacing: float, rng: np.random.Generator) -> NDArr
 
 
 def commands(
-    params: _core.FlockingParams,
+    controller: swarmfly.FlockingController,
     x: NDArray[np.float64],
     v: NDArray[np.float64],
     goal: NDArray[np.float64],
@@ -57,17 +56,10 @@ def commands(
     """Every UAV's eq:control command from the exact relative states of all others."""
     n = x.shape[0]
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-    out = _core.flocking_batch(
-        params,
-        ii.astype(np.int64),
-        jj.astype(np.int64),
-        x[jj] - x[ii],
-        v[jj] - v[ii],
-        np.zeros((ii.size, 2, 2)),
-        goal[None, :] - x,
-        np.zeros(n, dtype=bool),
+    out = controller.command(
+        ii, x[jj] - x[ii], v[jj] - v[ii], goal_rel=goal[None, :] - x, obs_id=jj
     )
-    return np.asarray(out["v_d"])
+    return out.v_d
 
 
 def plant_step(
@@ -97,9 +89,8 @@ def fly_profile(
 
     Returns per UAV the (v_e, v_d) series, each (K, 2).
     """
-    fp = _core.FlockingParams()
-    fp.v_D = v_D
-    fp.validate()
+    fp = swarmfly.FlockingParams(v_D=v_D)
+    controller = swarmfly.FlockingController(fp)
     n = cfg.n_uavs
     x = initial_positions(n, cfg.spacing, rng)
     v = np.zeros((n, 2))
@@ -113,10 +104,8 @@ def fly_profile(
         leg = min(k // per_leg, len(headings_deg) - 1)
         th = math.radians(headings_deg[leg])
         goal = x.mean(axis=0) + 1000.0 * np.array([math.cos(th), math.sin(th)])
-        raw = commands(fp, x, v, goal)
-        cmd = np.array(
-            [_core.limit_acceleration(fp, cmd_prev[a], raw[a], cfg.dt) for a in range(n)]
-        )
+        raw = commands(controller, x, v, goal)
+        cmd = swarmfly.limit_acceleration(fp, cmd_prev, raw, cfg.dt)
         plant_step(v, x, cmd, cfg, rng)
         cmd_prev = cmd
         ve_log[k + 1] = v

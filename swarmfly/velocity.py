@@ -34,12 +34,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from ._validate import as_array, as_covariances, as_int_array, check_scalar
+from .control import FlockingParams
 
 __all__ = [
     "FirstOrderFit",
     "VelocityEstimates",
     "VelocityEstimator",
     "VelocityEstimatorParams",
+    "estimate_desired_velocity",
     "fit_first_order",
 ]
 
@@ -52,10 +54,9 @@ class VelocityEstimatorParams:
 
     Parameters
     ----------
-    flocking : FlockingParams or None
+    flocking : FlockingParams
         The swarm's control law (eq:control ...), assumed identical on every UAV (the
-        homogeneity assumption of Algorithm 1). ``None``: the controller's defaults. Any
-        object with a ``to_core()`` method returning the C++ options struct is accepted.
+        homogeneity assumption of Algorithm 1).
     q1, q2 : float
         Parameters of eq:ve, ``v_e(k+1) = q1 v_e(k) + q2 v_d(k+1)``, identified at the
         period ``dt_model`` (see :func:`fit_first_order` and
@@ -86,7 +87,7 @@ class VelocityEstimatorParams:
         Id the focal UAV uses for itself inside ``N^i``; must differ from every oUAV id.
     """
 
-    flocking: Any = None
+    flocking: FlockingParams = field(default_factory=FlockingParams)
     q1: float = 0.8187
     q2: float = 0.1813
     dt_model: float = 0.1
@@ -115,20 +116,13 @@ class VelocityEstimatorParams:
         self.initial_sigma = check_scalar("initial_sigma", self.initial_sigma, positive=True)
         self.max_gap = check_scalar("max_gap", self.max_gap, positive=True)
         self.self_id = int(check_scalar("self_id", self.self_id, integer=True))
-        if self.flocking is not None and not (
-            hasattr(self.flocking, "to_core") or isinstance(self.flocking, _core.FlockingParams)
-        ):
-            raise ValueError(
-                f"flocking: must be FlockingParams (with to_core()) or None, got {self.flocking!r}"
-            )
+        if not isinstance(self.flocking, FlockingParams):
+            raise ValueError(f"flocking: must be a FlockingParams, got {self.flocking!r}")
 
     def to_core(self) -> Any:
         """The C++ options struct (validated once more on the C++ side)."""
         p = _core.VelocityEstimatorParams()
-        if self.flocking is not None:
-            p.flocking = (
-                self.flocking.to_core() if hasattr(self.flocking, "to_core") else self.flocking
-            )
+        p.flocking = self.flocking.to_core()
         p.q1 = self.q1
         p.q2 = self.q2
         p.dt_model = self.dt_model
@@ -375,6 +369,69 @@ class FirstOrderFit:
             f"{self.q2_std:.2g}, residual_rms={self.residual_rms:.3g} m/s, "
             f"n_equations={self.n_equations}, n_series={self.n_series})"
         )
+
+
+def estimate_desired_velocity(
+    params: VelocityEstimatorParams,
+    obs_id: ArrayLike,
+    obs_p: ArrayLike,
+    obs_v: ArrayLike,
+    obs_p_cov: ArrayLike,
+    i: int,
+    v_self: ArrayLike,
+    goal_rel: ArrayLike,
+    goal_is_target: bool = False,
+) -> tuple[NDArray[np.float64], list[int], bool]:
+    """Algorithm 1's control-law part for one focal UAV and one of its oUAVs (stateless).
+
+    get_nbhd (the controller's neighbour selection from oUAV ``i``'s position over the
+    focal UAV's surroundings model without ``i``), tf_to_nb, the focal UAV added by
+    ``params.focal_rule``, then eq:control (speed-limited, no acceleration limit, no eq:ve).
+
+    Parameters
+    ----------
+    params : VelocityEstimatorParams
+    obs_id : array (m,) int
+        Ids of the focal UAV's oUAVs (unique, not ``params.self_id``).
+    obs_p, obs_v : arrays (m, 2)
+        Their positions and velocities RELATIVE to the focal UAV [m, m/s].
+    obs_p_cov : array (m, 2, 2)
+        Covariances of ``obs_p``.
+    i : int
+        Row of the oUAV whose command is estimated.
+    v_self : array (2,)
+        The focal UAV's own velocity (unused by the law itself; kept for symmetry).
+    goal_rel : array (2,)
+        Goal or target minus the focal UAV's position [m].
+    goal_is_target : bool
+
+    Returns
+    -------
+    v_d : ndarray (2,)
+        Estimated desired velocity of oUAV ``i`` in L (absolute) [m/s].
+    neighbourhood : list of int
+        Ids of the estimated ``N^i`` handed to the control law (``params.self_id`` is the
+        focal UAV).
+    focal_added : bool
+        The focal UAV was in the ``N^i`` the law used.
+    """
+    ids = as_int_array("obs_id", obs_id, (None,))
+    m = ids.shape[0]
+    p = as_array("obs_p", obs_p, (m, 2))
+    v = as_array("obs_v", obs_v, (m, 2))
+    c = as_array("obs_p_cov", obs_p_cov, (m, 2, 2))
+    _check_psd("obs_p_cov", c)
+    ii = int(check_scalar("i", i, integer=True, lo=0, hi=max(m - 1, 0)))
+    if m == 0:
+        raise ValueError("obs_id: needs at least one oUAV")
+    vs = as_array("v_self", v_self, (2,))
+    g = as_array("goal_rel", goal_rel, (2,))
+    if not isinstance(goal_is_target, (bool, np.bool_)):
+        raise ValueError(f"goal_is_target: must be a bool, got {goal_is_target!r}")
+    vd, nb, added = _core.velocity_desired(
+        params.to_core(), ids, p, v, c, ii, vs, g, bool(goal_is_target)
+    )
+    return np.asarray(vd), [int(k) for k in nb], bool(added)
 
 
 def _check_psd(name: str, c: NDArray[np.float64]) -> None:

@@ -132,35 +132,23 @@ def lattice(n: int, d: float, jitter: float, rng: np.random.Generator) -> np.nda
 
 
 def true_commands(
-    fp: object, x: np.ndarray, v: np.ndarray, goal: np.ndarray
-) -> dict[str, np.ndarray]:
+    fp: swarmfly.FlockingParams, x: np.ndarray, v: np.ndarray, goal: np.ndarray
+) -> swarmfly.ControlOutput:
     """Every UAV's own eq:control output from the exact relative states of all others."""
     n = x.shape[0]
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-    return swarmfly._core.flocking_batch(
-        fp,
-        ii,
-        jj,
-        x[jj] - x[ii],
-        v[jj] - v[ii],
-        np.zeros((ii.size, 2, 2)),
-        goal[None, :] - x,
-        np.zeros(n, dtype=bool),
+    return swarmfly.FlockingController(fp).command(
+        ii, x[jj] - x[ii], v[jj] - v[ii], goal_rel=goal[None, :] - x, obs_id=jj
     )
 
 
-def command_of(fp: object, p: np.ndarray, v: np.ndarray, goal_rel: np.ndarray) -> dict:
+def command_of(
+    fp: swarmfly.FlockingParams, p: np.ndarray, v: np.ndarray, goal_rel: np.ndarray
+) -> swarmfly.ControlOutput:
     """One UAV's eq:control output for relative neighbours p, v (exact)."""
     m = p.shape[0]
-    return swarmfly._core.flocking_batch(
-        fp,
-        np.zeros(m, dtype=np.int64),
-        np.arange(m),
-        p,
-        v,
-        np.zeros((m, 2, 2)),
-        goal_rel[None, :],
-        np.zeros(1, dtype=bool),
+    return swarmfly.FlockingController(fp).command(
+        np.zeros(m, dtype=np.int64), p, v, goal_rel=goal_rel[None, :]
     )
 
 
@@ -168,18 +156,17 @@ def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
     # The homogeneity assumption made exact: f sees every UAV i sees, states exact.
     rng = np.random.default_rng(11)
     params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
-    core = params.to_core()
     worst = 0.0
     for _ in range(10):
         x = lattice(7, 11.0, 2.0, rng)
         v = rng.normal([4.0, 1.0], 1.0, size=(7, 2))
         goal = np.array([500.0, -200.0])
-        truth = np.asarray(true_commands(core.flocking, x, v, goal)["v_d"])
+        truth = true_commands(params.flocking, x, v, goal).v_d
         f = 3
         others = np.array([j for j in range(7) if j != f])
         for i, uid in enumerate(others):
-            vd, _, _ = swarmfly._core.velocity_desired(
-                core,
+            vd, _, _ = swarmfly.estimate_desired_velocity(
+                params,
                 others,
                 x[others] - x[f],
                 v[others] - v[f],
@@ -202,8 +189,7 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     # where d is estimate minus truth of the controller's own intermediate outputs.
     rng = np.random.default_rng(5)
     params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
-    core = params.to_core()
-    fp = core.flocking
+    fp = params.flocking
     errs: dict[int, list[float]] = {0: [], 1: [], 2: [], 3: []}
     for _ in range(60):
         n = 12
@@ -212,7 +198,7 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
         goal = np.array([800.0, 300.0])
         f = int(np.argmin(np.linalg.norm(x - x.mean(axis=0), axis=1)))
         out = true_commands(fp, x, v, goal)
-        sel = np.asarray(out["selected"]).reshape(n, n - 1)
+        sel = out.selected.reshape(n, n - 1)
         for i in range(n):
             if i == f or np.linalg.norm(x[i] - x[f]) > fp.perception_radius:
                 continue
@@ -224,8 +210,8 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
                 hidden = set(rng.choice(true_nb, size=h, replace=False).tolist())
                 seen = np.array([j for j in range(n) if j != f and j not in hidden])
                 ii = int(np.nonzero(seen == i)[0][0])
-                vd, nb_ids, _ = swarmfly._core.velocity_desired(
-                    core,
+                vd, nb_ids, _ = swarmfly.estimate_desired_velocity(
+                    params,
                     seen,
                     x[seen] - x[f],
                     v[seen] - v[f],
@@ -235,22 +221,22 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
                     goal - x[f],
                     False,
                 )
-                err = float(np.linalg.norm(np.asarray(vd) - np.asarray(out["v_d"])[i]))
+                err = float(np.linalg.norm(np.asarray(vd) - out.v_d[i]))
                 # The controller's intermediate outputs for the estimated N^i.
                 ids = [f if k == 99 else k for k in nb_ids]
                 est = command_of(fp, x[ids] - x[i], v[ids] - v[i], goal - x[i])
 
-                def vg(o: dict, a: int) -> np.ndarray:
-                    return o["v_g"][a] * np.array([np.cos(o["psi"][a]), np.sin(o["psi"][a])])
+                def vg(o: swarmfly.ControlOutput, a: int) -> np.ndarray:
+                    return o.v_g[a] * np.array([np.cos(o.psi[a]), np.sin(o.psi[a])])
 
                 bound = (
-                    fp.kp * np.linalg.norm(est["r_d"][0] - out["r_d"][i])
-                    + fp.kv * np.linalg.norm(est["r_d_dot"][0] - out["r_d_dot"][i])
+                    fp.kp * np.linalg.norm(est.r_d[0] - out.r_d[i])
+                    + fp.kv * np.linalg.norm(est.r_d_dot[0] - out.r_d_dot[i])
                     + np.linalg.norm(vg(est, 0) - vg(out, i))
                 )
                 assert err <= bound + 1e-9
                 assert err <= 2 * fp.v_max + 1e-9
-                assert np.linalg.norm(np.asarray(vd) - est["v_d"][0]) < 1e-12
+                assert np.linalg.norm(np.asarray(vd) - est.v_d[0]) < 1e-12
                 errs[h].append(err)
     print("\nhidden neighbours of i | cases | mean |dv_d| | p95 | max  [m/s]")
     means = []
@@ -279,8 +265,8 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
     n, dt, tau = 5, 0.1, 0.5
     ed = np.exp(-dt / tau)
     params = swarmfly.VelocityEstimatorParams(q1=ed, q2=1 - ed, dt_model=dt)
-    core = params.to_core()
-    fp = core.flocking
+    fp = params.flocking
+    controller = swarmfly.FlockingController(fp)
     est = swarmfly.VelocityEstimator(params, n_agents=n)
     banks = [swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams()) for _ in range(n)]
     x = lattice(n, 13.0, 1.0, rng)
@@ -310,15 +296,8 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
         cov = np.array([banks[a].covariance(j) for a, j in rows])
         p_rel = st[:, :2] - x[agent]
         v_rel = st[:, 2:4] - v[agent]
-        out = swarmfly._core.flocking_batch(
-            fp,
-            agent,
-            ids,
-            p_rel,
-            v_rel,
-            cov[:, :2, :2],
-            goal[None, :] - x,
-            np.zeros(n, dtype=bool),
+        out = controller.command(
+            agent, p_rel, v_rel, cov[:, :2, :2], goal_rel=goal[None, :] - x, obs_id=ids
         )
         if use_estimator:
             ve = est.step(t, agent, ids, p_rel, v_rel, cov[:, :2, :2], v, goal[None, :] - x)
@@ -329,12 +308,8 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
         if t >= 5.0:
             e_bank.append(np.array([banks[a].state(j)[2:4] for a, j in rows]) - v[ids])
             speed.append(np.linalg.norm(v, axis=1).mean())
-        raw = np.asarray(out["v_d"])
-        cmd = np.array(
-            [swarmfly._core.limit_acceleration(fp, cmd_prev[a], raw[a], dt) for a in range(n)]
-        )
-        if k == 0:
-            cmd = raw
+        raw = out.v_d
+        cmd = raw if k == 0 else swarmfly.limit_acceleration(fp, cmd_prev, raw, dt)
         x += dt * v
         v = ed * v + (1 - ed) * cmd + rng.normal(0.0, 0.02, size=v.shape)
         cmd_prev = cmd
@@ -516,3 +491,30 @@ def test_identification_experiment_recovers_the_plant_time_constant(
     assert abs(fit.q2 - (1 - q1)) < 5 * fit.q2_std
     assert fit.dc_gain == pytest.approx(1.0, abs=0.01)
     assert "q1 = " in capsys.readouterr().out
+
+
+def test_estimate_desired_velocity_bad_input_raises() -> None:
+    params = swarmfly.VelocityEstimatorParams()
+    good = dict(
+        obs_id=[1, 2],
+        obs_p=[[10.0, 0.0], [0.0, 10.0]],
+        obs_v=np.zeros((2, 2)),
+        obs_p_cov=np.zeros((2, 2, 2)),
+        i=0,
+        v_self=[1.0, 0.0],
+        goal_rel=[100.0, 0.0],
+    )
+    vd, nb, _ = swarmfly.estimate_desired_velocity(params, **good)  # type: ignore[arg-type]
+    assert vd.shape == (2,) and 2 in nb
+    for change, match in [
+        ({"i": 2}, "i"),
+        ({"i": -1}, "i"),
+        ({"obs_p": [[10.0, 0.0]]}, "obs_p"),
+        ({"goal_rel": [np.nan, 0.0]}, "goal_rel"),
+        ({"obs_id": [1, 1]}, "duplicate"),
+        ({"obs_p_cov": -np.ones((2, 2, 2))}, "obs_p_cov"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            swarmfly.estimate_desired_velocity(params, **{**good, **change})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="flocking"):
+        swarmfly.VelocityEstimatorParams(flocking="fast")  # type: ignore[arg-type]
