@@ -175,29 +175,44 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
   for (std::size_t i = 0; i < obs.size(); ++i) {
     VelocityMeasurement m;
     m.id = obs[i].id;
-    Vec2 vd = desired_velocity(params_, obs, nf, i, v_self, goal_rel, goal_is_target,
-                               &m.focal_added, &m.n_neighbourhood);
+    // get_nbhd + tf_to_nb once; estimate_desired_velocity on it.
+    const std::vector<NeighbourEstimate> nb = neighbourhood_of(params_, obs, nf, i, v_self);
+    const Vec2 goal_i = goal_rel - obs[i].p;  // tf_to_nb(r^f_t, i)
+    const FlockingOutput fo = flocking_command(params_.flocking, nb, goal_i, goal_is_target);
+    Vec2 vd = fo.v_d;
+    m.focal_added = false;
+    for (int sidx : fo.selected)
+      if (nb[static_cast<std::size_t>(sidx)].id == params_.self_id) m.focal_added = true;
+    m.n_neighbourhood = static_cast<int>(fo.selected.size());
 
     // Covariance of v_d^i: first-order divided differences over the position uncertainty
-    // of i and of every UAV in N^i (f's own position is the origin: exact).
+    // of i (which moves every entry of N^i and the goal, seen from i) and of every other
+    // UAV of N^i, linearised around the estimated N^i (f's own position is the origin:
+    // exact; its entry moves with p_i).
     Mat2 Pd = model_cov;
     if (params_.spread_covariance) {
-      std::vector<NeighbourEstimate> pert = obs;
-      const std::vector<NeighbourEstimate> nb = neighbourhood_of(params_, obs, nf, i, v_self);
-      std::vector<std::size_t> involved{i};
-      for (const NeighbourEstimate& e : nb)
-        for (std::size_t j = 0; j < obs.size(); ++j)
-          if (obs[j].id == e.id && j != i) involved.push_back(j);
-      for (std::size_t j : involved) {
-        const Mat2 S = sqrt_cov(obs[j].p_cov);
+      std::vector<NeighbourEstimate> pert = nb;
+      auto spread = [&](const Vec2& dp_all, std::size_t j, const Vec2& dp_j) {
+        for (std::size_t k = 0; k < nb.size(); ++k) pert[k].p = nb[k].p + dp_all;
+        if (j < nb.size()) pert[j].p += dp_j;
+        return flocking_command(params_.flocking, pert, goal_i + dp_all, goal_is_target).v_d;
+      };
+      const Mat2 Si = sqrt_cov(obs[i].p_cov);
+      const std::size_t none = nb.size();
+      for (int c = 0; c < 2; ++c) {
+        if (Si.col(c).isZero()) continue;
+        // i displaced by +s: everything seen from i moves by -s.
+        const Vec2 d =
+            0.5 * (spread(-Si.col(c), none, Vec2::Zero()) - spread(Si.col(c), none, Vec2::Zero()));
+        Pd += d * d.transpose();
+      }
+      for (std::size_t j = 0; j < nb.size(); ++j) {
+        if (nb[j].id == params_.self_id) continue;
+        const Mat2 Sj = sqrt_cov(nb[j].p_cov);
         for (int c = 0; c < 2; ++c) {
-          if (S.col(c).isZero()) continue;
-          pert[j].p = obs[j].p + S.col(c);
-          const Vec2 vp = desired_velocity(params_, pert, nf, i, v_self, goal_rel, goal_is_target);
-          pert[j].p = obs[j].p - S.col(c);
-          const Vec2 vm = desired_velocity(params_, pert, nf, i, v_self, goal_rel, goal_is_target);
-          pert[j].p = obs[j].p;
-          const Vec2 d = 0.5 * (vp - vm);
+          if (Sj.col(c).isZero()) continue;
+          const Vec2 d =
+              0.5 * (spread(Vec2::Zero(), j, Sj.col(c)) - spread(Vec2::Zero(), j, -Sj.col(c)));
           Pd += d * d.transpose();
         }
       }
