@@ -454,7 +454,9 @@ def _check_psd(name: str, c: NDArray[np.float64]) -> None:
 
 
 def _series(name: str, value: Any) -> list[NDArray[np.float64]]:
-    """One (n, 2) array, or a sequence of them, as a list of validated float64 arrays."""
+    """One (n, 2) array, a (k, n, 2) stack, or a sequence of (n_j, 2) arrays, as a list."""
+    if isinstance(value, np.ndarray) and value.ndim == 3:
+        return [as_array(f"{name}[{j}]", s, (None, 2)) for j, s in enumerate(value)]
     if isinstance(value, np.ndarray) or (
         isinstance(value, Sequence) and len(value) > 0 and np.ndim(value[0]) == 1
     ):
@@ -482,7 +484,7 @@ def fit_first_order(
 
     Parameters
     ----------
-    v_e : array (n, 2) or sequence of arrays (n_j, 2)
+    v_e : array (n, 2), array (k, n, 2) or sequence of arrays (n_j, 2)
         Velocity actually flown [m/s], sampled at the control period.
     v_d : same shapes as ``v_e``
         Desired (commanded) velocity [m/s]; ``v_d[k]`` is the command in force between

@@ -58,6 +58,10 @@ def test_fit_recovers_known_parameters_within_noise_derived_tolerance() -> None:
     np.testing.assert_allclose(fit.residuals, y - X @ [fit.q1, fit.q2], atol=1e-9)
     assert fit.residual_rms == pytest.approx(np.sqrt(np.mean(fit.residuals**2)))
     assert fit.dc_gain == pytest.approx(fit.q2 / (1 - fit.q1))
+    # The same series as a (k, n, 2) stack give the same fit.
+    stacked = swarmfly.fit_first_order(np.stack(v_e), np.stack(v_d))
+    assert stacked.q1 == pytest.approx(fit.q1, abs=1e-12)
+    assert stacked.n_series == 4
 
 
 def test_fit_standard_errors_are_calibrated_over_seeds() -> None:
@@ -518,3 +522,25 @@ def test_estimate_desired_velocity_bad_input_raises() -> None:
             swarmfly.estimate_desired_velocity(params, **{**good, **change})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="flocking"):
         swarmfly.VelocityEstimatorParams(flocking="fast")  # type: ignore[arg-type]
+
+
+def test_variable_period_uses_the_same_continuous_model() -> None:
+    # A static scene gives a constant v_d; one step of 0.2 s must equal two of 0.1 s:
+    # q1^2 v + q2 (1 + q1) v_d  ==  q1' v + g (1 - q1') v_d  with q1' = q1^2, g = q2 / (1 - q1).
+    p = np.array([[13.0, 0.0], [6.5, 11.3]])
+    common = dict(
+        obs_v=np.array([[1.0, -2.0], [0.5, 0.0]]),
+        obs_p_cov=np.tile(np.eye(2) * 0.1, (2, 1, 1)),
+        v_self=[[5.0, 0.0]],
+        goal_rel=[[900.0, 40.0]],
+    )
+    params = swarmfly.VelocityEstimatorParams(q1=0.7, q2=0.25, limit_acceleration=False)
+    fine = swarmfly.VelocityEstimator(params, 1)
+    coarse = swarmfly.VelocityEstimator(params, 1)
+    for t in (0.0, 0.1, 0.2):
+        a = fine.step(t, [0, 0], [1, 2], p, **common)
+    coarse.step(0.0, [0, 0], [1, 2], p, **common)
+    b = coarse.step(0.2, [0, 0], [1, 2], p, **common)
+    np.testing.assert_allclose(a.v, b.v, atol=1e-12)
+    v0 = common["obs_v"] + [5.0, 0.0]
+    np.testing.assert_allclose(a.v, 0.49 * v0 + 0.25 * 1.7 * a.v_d, atol=1e-12)
