@@ -136,13 +136,22 @@ def lattice(n: int, d: float, jitter: float, rng: np.random.Generator) -> np.nda
 
 
 def true_commands(
-    fp: swarmfly.FlockingParams, x: np.ndarray, v: np.ndarray, goal: np.ndarray
+    fp: swarmfly.FlockingParams,
+    x: np.ndarray,
+    v: np.ndarray,
+    goal: np.ndarray,
+    is_target: bool = False,
 ) -> swarmfly.ControlOutput:
     """Every UAV's own eq:control output from the exact relative states of all others."""
     n = x.shape[0]
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
     return swarmfly.FlockingController(fp).command(
-        ii, x[jj] - x[ii], v[jj] - v[ii], goal_rel=goal[None, :] - x, obs_id=jj
+        ii,
+        x[jj] - x[ii],
+        v[jj] - v[ii],
+        goal_rel=goal[None, :] - x,
+        goal_is_target=is_target,
+        obs_id=jj,
     )
 
 
@@ -157,15 +166,18 @@ def command_of(
 
 
 def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
-    # The homogeneity assumption made exact: f sees every UAV i sees, states exact.
+    # The homogeneity assumption made exact: f sees every UAV i sees, states exact. Also
+    # with a moving target close to the swarm (it joins N inside d_min).
     rng = np.random.default_rng(11)
     params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
-    worst = 0.0
-    for _ in range(10):
+    worst, target_joined = 0.0, 0
+    for trial in range(20):
         x = lattice(7, 11.0, 2.0, rng)
         v = rng.normal([4.0, 1.0], 1.0, size=(7, 2))
-        goal = np.array([500.0, -200.0])
-        truth = true_commands(params.flocking, x, v, goal).v_d
+        is_target = trial % 2 == 1
+        goal = x[5] + [6.0, 3.0] if is_target else np.array([500.0, -200.0])
+        out = true_commands(params.flocking, x, v, goal, is_target)
+        target_joined += int(out.target_in_n.sum())
         f = 3
         others = np.array([j for j in range(7) if j != f])
         for i, uid in enumerate(others):
@@ -178,11 +190,12 @@ def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
                 i,
                 v[f],
                 goal - x[f],
-                False,
+                is_target,
             )
-            worst = max(worst, float(np.linalg.norm(np.asarray(vd) - truth[uid])))
+            worst = max(worst, float(np.linalg.norm(vd - out.v_d[uid])))
     print(f"\nfully observable, exact states: max |v_d^i estimate - command| = {worst:.2e} m/s")
     assert worst < 1e-9
+    assert target_joined > 0  # the target branch of eq:vg was exercised
 
 
 def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> None:
