@@ -267,8 +267,12 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     assert max(max(e) for e in errs.values()) <= 2 * fp.v_max
 
 
-def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str, float]:
-    """Fly 5 UAVs without communication; RMS errors [m/s] against the true velocities.
+def closed_loop_rms(
+    seconds: float, seed: int, use_estimator: bool, n: int = 5, sensor_range: float = np.inf
+) -> dict[str, float]:
+    """Fly n UAVs without communication; RMS errors [m/s] against the true velocities.
+
+    ``sensor_range``: a UAV observes only those within it (hidden neighbours-of-neighbours).
 
     Every UAV: noisy relative positions of all others (sigma 0.3 m + 2 % of the distance,
     isotropic, claimed honestly) at 10 Hz into its own NeighbourBank (own position and
@@ -279,7 +283,7 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
     collected after a 5 s warm-up.
     """
     rng = np.random.default_rng(seed)
-    n, dt, tau = 5, 0.1, 0.5
+    dt, tau = 0.1, 0.5
     ed = np.exp(-dt / tau)
     params = swarmfly.VelocityEstimatorParams(q1=ed, q2=1 - ed, dt_model=dt)
     fp = params.flocking
@@ -287,6 +291,7 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
     est = swarmfly.VelocityEstimator(params, n_agents=n)
     banks = [swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams()) for _ in range(n)]
     x = lattice(n, 13.0, 1.0, rng)
+    x[:, 1] *= 1.0 if n <= 5 else 0.6  # a flatter block for larger swarms
     v = np.zeros((n, 2))
     cmd_prev = np.zeros((n, 2))
     e_est, e_bank, speed, sig = [], [], [], []
@@ -300,6 +305,8 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> dict[str,
                 if j == a:
                     continue
                 rel = x[j] - x[a]
+                if np.linalg.norm(rel) > sensor_range:
+                    continue
                 s = 0.3 + 0.02 * np.linalg.norm(rel)
                 sig.append(s)
                 z = x[a] + rel + rng.normal(0.0, s, 2)
@@ -368,6 +375,17 @@ def test_closed_loop_without_communication_tracks_true_velocities() -> None:
     assert r["speed"] > 3.0
     assert r["estimate"] < bound
     assert r["bank"] < pos_only["bank"]
+    # Part of the neighbourhoods unobservable: 9 UAVs, each sees only those within 20 m, so
+    # f misses some of its neighbours' neighbours. The error grows, the estimate still beats
+    # differentiating positions.
+    part = closed_loop_rms(30.0, seed=2, use_estimator=True, n=9, sensor_range=20.0)
+    part_pos = closed_loop_rms(30.0, seed=2, use_estimator=False, n=9, sensor_range=20.0)
+    print(
+        f"9 UAVs, 20 m sensor range: RMS of v_e {part['estimate']:.3f} m/s, of the fused bank "
+        f"{part['bank']:.3f} m/s, of a position-only bank {part_pos['bank']:.3f} m/s"
+    )
+    assert r["estimate"] < part["estimate"] < part_pos["bank"]
+    assert part["bank"] < part_pos["bank"]
 
 
 def test_estimator_keeps_state_and_handles_appearing_and_disappearing_uavs() -> None:
