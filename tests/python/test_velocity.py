@@ -575,3 +575,17 @@ def test_variable_period_uses_the_same_continuous_model() -> None:
     np.testing.assert_allclose(a.v, b.v, atol=1e-12)
     v0 = common["obs_v"] + [5.0, 0.0]
     np.testing.assert_allclose(a.v, 0.49 * v0 + 0.25 * 1.7 * a.v_d, atol=1e-12)
+
+
+def test_params_from_a_config_table() -> None:
+    from swarmfly._validate import dataclass_from_dict
+
+    p = dataclass_from_dict(
+        swarmfly.VelocityEstimatorParams,
+        {"q1": 0.7, "q2": 0.3, "flocking": {"v_D": 3.0}, "focal_rule": "candidate"},
+    )
+    assert p.flocking.v_D == 3.0 and p.to_core().focal_rule == swarmfly._core.FocalRule.Candidate
+    with pytest.raises(KeyError, match="q3"):
+        dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q3": 1.0})
+    with pytest.raises(ValueError, match="q1"):
+        dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q1": 1.5})
