@@ -203,9 +203,13 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     # Before the speed limit v_d = kp r_d + kv r_d_dot + v_G (eq:control), and the speed
     # limit is a projection onto a disc (1-Lipschitz), so the error of v_d^i obeys
     #   |dv_d| <= kp |d r_d| + kv |d r_d_dot| + |d v_G|  and  |dv_d| <= 2 v_max,
-    # where d is estimate minus truth of the controller's own intermediate outputs.
+    # where d is estimate minus truth of the controller's own intermediate outputs. The
+    # controller's emergency separation push (outside eq:control, not reported) is switched
+    # off here so that the bound is checked exactly.
     rng = np.random.default_rng(5)
-    params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
+    params = swarmfly.VelocityEstimatorParams(
+        flocking=swarmfly.FlockingParams(safety_distance=0.0), focal_rule="candidate", self_id=99
+    )
     fp = params.flocking
     errs: dict[int, list[float]] = {0: [], 1: [], 2: [], 3: []}
     for _ in range(60):
