@@ -30,18 +30,21 @@ double max_sigma(const Mat2& c) {
 }
 
 void check_obs(const std::vector<NeighbourEstimate>& obs) {
+  // The field name is built only on failure: this runs on every call of the law.
+  auto field = [](std::size_t i, const char* what) {
+    return "obs[" + std::to_string(i) + "]." + what;
+  };
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const auto& o = obs[i];
-    const std::string idx = "[" + std::to_string(i) + "]";
-    if (!o.p.allFinite()) fail("obs" + idx + ".p", "must be finite (contains NaN or inf)");
-    if (!o.v.allFinite()) fail("obs" + idx + ".v", "must be finite (contains NaN or inf)");
-    if (!o.p_cov.allFinite()) fail("obs" + idx + ".p_cov", "must be finite (contains NaN or inf)");
+    if (!o.p.allFinite()) fail(field(i, "p"), "must be finite (contains NaN or inf)");
+    if (!o.v.allFinite()) fail(field(i, "v"), "must be finite (contains NaN or inf)");
+    if (!o.p_cov.allFinite()) fail(field(i, "p_cov"), "must be finite (contains NaN or inf)");
     const double scale = std::max(1.0, o.p_cov.cwiseAbs().maxCoeff());
     if (std::abs(o.p_cov(0, 1) - o.p_cov(1, 0)) > 1e-9 * scale)
-      fail("obs" + idx + ".p_cov", "must be symmetric");
+      fail(field(i, "p_cov"), "must be symmetric");
     const double det = o.p_cov(0, 0) * o.p_cov(1, 1) - o.p_cov(0, 1) * o.p_cov(1, 0);
     if (o.p_cov(0, 0) < 0.0 || o.p_cov(1, 1) < 0.0 || det < -1e-12 * scale * scale)
-      fail("obs" + idx + ".p_cov", "must be positive semi-definite");
+      fail(field(i, "p_cov"), "must be positive semi-definite");
   }
 }
 
@@ -132,6 +135,11 @@ void FlockingParams::validate() const {
 }
 
 double wrap_angle(double a) {
+  // Fast paths for the common inputs (wrapped angles and their differences); exact, so equal
+  // to the general branch: a -/+ 2 pi has no rounding error for |a| in [pi, 4 pi] (Sterbenz).
+  if (a > -kPi && a <= kPi) return a;
+  if (a > kPi && a <= 3.0 * kPi) return a - 2.0 * kPi;
+  if (a <= -kPi && a > -3.0 * kPi) return a + 2.0 * kPi;
   double r = std::remainder(a, 2.0 * kPi);  // in [-pi, pi]
   if (r <= -kPi) r += 2.0 * kPi;
   return r;
@@ -160,6 +168,7 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
   prm.validate();
   check_obs(obs);
   std::vector<int> cand;
+  cand.reserve(obs.size());
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const double d = obs[i].p.norm();
     if (d <= kTinyDistance || d > prm.perception_radius) continue;
@@ -184,26 +193,31 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
     }
     cand.swap(kept);
   }
-  std::stable_sort(cand.begin(), cand.end(),
-                   [&](int a, int b) { return obs[a].p.norm() < obs[b].p.norm(); });
+  // Distances and bearings once per candidate (atan2 dominated the cost of the walk below).
+  std::vector<double> dist(obs.size()), phi(obs.size());
+  for (int j : cand) {
+    dist[j] = obs[j].p.norm();
+    phi[j] = bearing(obs[j].p);
+  }
+  std::stable_sort(cand.begin(), cand.end(), [&](int a, int b) { return dist[a] < dist[b]; });
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
   // and a mirror-symmetric neighbourhood gives a mirror-symmetric N.
   const double min_sep = prm.min_angular_separation_deg * kDeg;
   std::vector<int> sel;
+  sel.reserve(cand.size());
   std::size_t g0 = 0;
   while (g0 < cand.size() && static_cast<int>(sel.size()) < prm.k_neighbours) {
-    const double d0 = obs[cand[g0]].p.norm();
+    const double d0 = dist[cand[g0]];
     std::size_t g1 = g0;
-    while (g1 < cand.size() && obs[cand[g1]].p.norm() - d0 <= 1e-9 * std::max(1.0, d0)) ++g1;
+    while (g1 < cand.size() && dist[cand[g1]] - d0 <= 1e-9 * std::max(1.0, d0)) ++g1;
     const std::size_t taken = sel.size();
     for (std::size_t c = g0; c < g1; ++c) {
       const int j = cand[c];
-      const double phij = bearing(obs[j].p);
       bool close = false;
       for (std::size_t s = 0; s < taken; ++s)
-        if (std::abs(wrap_angle(bearing(obs[sel[s]].p) - phij)) < min_sep) {
+        if (std::abs(wrap_angle(phi[sel[s]] - phi[j])) < min_sep) {
           close = true;
           break;
         }
@@ -227,6 +241,9 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
     for (double b : bearings) c = std::min(c, std::abs(wrap_angle(b - h - kPi)));
     return c;
   };
+  // The common case: nobody behind. The preferred heading deviates by 0, so no candidate can
+  // beat it (up to the 1e-9 tie tolerance below); skip the O(B^2) search.
+  if (clearance(pref) >= half + 1e-6) return pref;
   std::vector<double> cands{pref};
   std::vector<double> rear;
   for (double b : bearings) {
