@@ -446,6 +446,60 @@ class VasarhelyiController:
 
     __call__ = command
 
+    def rollout(
+        self,
+        p0: ArrayLike,
+        v0: ArrayLike,
+        goal: ArrayLike,
+        steps: int,
+        dt: float = 0.1,
+        tau: float = 0.5,
+        record_every: int = 1,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Closed loop of the baseline with perfect sensing, entirely in C++ (GIL released).
+
+        Every agent interacts with all agents within ``interaction_radius`` (a uniform grid
+        finds them, so the cost grows with N, not N^2); the velocity follows the command
+        with a first-order response of time constant ``tau``; positions integrate it.
+        This is the loop that csviragh/robotsim simulates, used as a speed reference.
+
+        Parameters
+        ----------
+        p0, v0 : array (B, N, 2)
+            Initial positions [m] and velocities [m/s] of B worlds of N agents.
+        goal : array (B, 2)
+            Goal position of each world [m].
+        steps : int
+            Control periods to simulate.
+        dt, tau : float
+            Control period and velocity time constant [s].
+        record_every : int
+            Keep every ``record_every``-th position.
+
+        Returns
+        -------
+        positions : array (steps // record_every + 1, B, N, 2)
+        velocity : array (B, N, 2)
+            Final velocities.
+        """
+        p = as_array("p0", p0, (None, None, 2))
+        v = as_array("v0", v0, p.shape)
+        g = as_array("goal", goal, (p.shape[0], 2))
+        if p.shape[0] < 1 or p.shape[1] < 1:
+            raise ValueError(f"p0: needs at least one world and one agent, got shape {p.shape}")
+        n_steps = int(check_scalar("steps", steps, nonnegative=True, integer=True))
+        every = int(check_scalar("record_every", record_every, positive=True, integer=True))
+        return _core.vasarhelyi_rollout(
+            self._core,
+            p,
+            v,
+            g,
+            n_steps,
+            check_scalar("dt", dt, positive=True),
+            check_scalar("tau", tau, positive=True),
+            every,
+        )
+
 
 def group_speed(params: FlockingParams, r: float) -> float:
     """|v_G| of eq:vg at distance ``r`` to the goal or target."""

@@ -37,67 +37,81 @@ double braking_curve(double r, double a, double p) {
   return std::sqrt(2.0 * a * r - a * a / (p * p));
 }
 
+namespace {
+constexpr double kTiny = 1e-9;
+}  // namespace
+
+void vasarhelyi_pair_terms(const VasarhelyiParams& prm, const Vec2& p, const Vec2& v, double d,
+                           Vec2& v_rep, Vec2& v_frict) {
+  if (d < prm.r0_rep) v_rep += prm.p_rep * (prm.r0_rep - d) * (-p / d);
+  // Alignment: v_ij = |v_i - v_j| beyond the allowed slack (braking curve of the distance).
+  const double v_ij = v.norm();
+  const double v_allowed =
+      std::max(prm.v_frict, braking_curve(d - prm.r0_frict, prm.a_frict, prm.p_frict));
+  if (v_ij > v_allowed) v_frict += prm.C_frict * (v_ij - v_allowed) * v / v_ij;
+}
+
+double vasarhelyi_self_propulsion(const VasarhelyiParams& prm, const Vec2& goal_rel,
+                                  const Vec2& own_velocity, Vec2& dir) {
+  // Speed v_flock scheduled like eq:vg by the goal distance, direction blended between the own
+  // velocity (published model) and the goal (goal_weight).
+  const double r_t = goal_rel.norm();
+  dir = Vec2::Zero();
+  const double own = own_velocity.norm();
+  if (own > kTiny) dir += (1.0 - prm.goal_weight) * own_velocity / own;
+  if (r_t > kTiny) dir += prm.goal_weight * goal_rel / r_t;
+  if (dir.norm() <= kTiny) dir = r_t > kTiny ? Vec2(goal_rel / r_t) : Vec2(1.0, 0.0);
+  dir.normalize();
+  double speed = prm.v_flock;
+  if (r_t > kTiny || prm.goal_weight > 0.0) {
+    if (r_t <= prm.d_min)
+      speed = 0.0;
+    else if (r_t <= prm.d_max)
+      speed = prm.v_flock * (r_t - prm.d_min) / (prm.d_max - prm.d_min);
+  }
+  return speed;
+}
+
+Vec2 vasarhelyi_limit(const VasarhelyiParams& prm, Vec2 v) {
+  const double n = v.norm();
+  return n > prm.v_max ? Vec2(v * (prm.v_max / n)) : v;
+}
+
 FlockingOutput vasarhelyi_command(const VasarhelyiParams& prm,
                                   const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                   const Vec2& own_velocity, bool goal_is_target) {
   prm.validate();
   check_finite("goal_rel", goal_rel);
   check_finite("own_velocity", own_velocity);
-  constexpr double tiny = 1e-9;
   FlockingOutput out;
   Vec2 v_rep = Vec2::Zero(), v_frict = Vec2::Zero();
   std::vector<double> bearings;
-  auto repel = [&](const Vec2& p) {
-    const double d = p.norm();
-    if (d < prm.r0_rep) v_rep += prm.p_rep * (prm.r0_rep - d) * (-p / d);
-  };
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const auto& o = obs[i];
     if (!o.p.allFinite()) fail("obs[" + std::to_string(i) + "].p", "must be finite");
     if (!o.v.allFinite()) fail("obs[" + std::to_string(i) + "].v", "must be finite");
     const double d = o.p.norm();
-    if (d <= tiny || d > prm.interaction_radius) continue;
+    if (d <= kTiny || d > prm.interaction_radius) continue;
     out.selected.push_back(static_cast<int>(i));
     bearings.push_back(std::atan2(o.p.y(), o.p.x()));
-    repel(o.p);
-    // Alignment: v_ij = |v_i - v_j| beyond the allowed slack (braking curve of the distance).
-    const double v_ij = o.v.norm();
-    const double v_allowed =
-        std::max(prm.v_frict, braking_curve(d - prm.r0_frict, prm.a_frict, prm.p_frict));
-    if (v_ij > v_allowed) v_frict += prm.C_frict * (v_ij - v_allowed) * o.v / v_ij;
+    vasarhelyi_pair_terms(prm, o.p, o.v, d, v_rep, v_frict);
   }
   const double r_t = goal_rel.norm();
-  if (goal_is_target && r_t > tiny) {
-    repel(goal_rel);
+  if (goal_is_target && r_t > kTiny) {
+    // The target is repelled, not aligned with: only the repulsion part of the pair terms.
+    if (r_t < prm.r0_rep) v_rep += prm.p_rep * (prm.r0_rep - r_t) * (-goal_rel / r_t);
     if (r_t <= prm.interaction_radius) bearings.push_back(std::atan2(goal_rel.y(), goal_rel.x()));
   }
-  // Self-propulsion: speed v_flock scheduled like eq:vg by the goal distance, direction blended
-  // between the own velocity (published model) and the goal (goal_weight).
-  Vec2 dir = Vec2::Zero();
-  const double own = own_velocity.norm();
-  if (own > tiny) dir += (1.0 - prm.goal_weight) * own_velocity / own;
-  if (r_t > tiny) dir += prm.goal_weight * goal_rel / r_t;
-  if (dir.norm() <= tiny) dir = r_t > tiny ? Vec2(goal_rel / r_t) : Vec2(1.0, 0.0);
-  dir.normalize();
-  double speed = prm.v_flock;
-  if (r_t > tiny || prm.goal_weight > 0.0) {
-    if (r_t <= prm.d_min)
-      speed = 0.0;
-    else if (r_t <= prm.d_max)
-      speed = prm.v_flock * (r_t - prm.d_min) / (prm.d_max - prm.d_min);
-  }
+  Vec2 dir;
+  const double speed = vasarhelyi_self_propulsion(prm, goal_rel, own_velocity, dir);
   out.psi = std::atan2(dir.y(), dir.x());
   out.v_g = speed;
   out.r_d = v_rep;
   out.r_d_dot = v_frict;
-  Vec2 v = speed * dir + v_rep + v_frict;
-  const double n = v.norm();
-  if (n > prm.v_max) {
-    v *= prm.v_max / n;
-    out.speed_limited = true;
-  }
-  out.v_d = v;
-  out.target_in_n = goal_is_target && r_t > tiny && r_t < prm.r0_rep;
+  const Vec2 v = speed * dir + v_rep + v_frict;
+  out.v_d = vasarhelyi_limit(prm, v);
+  out.speed_limited = out.v_d != v;
+  out.target_in_n = goal_is_target && r_t > kTiny && r_t < prm.r0_rep;
   out.heading = blind_spot_heading(out.psi, bearings, prm.fov_deg, prm.blind_margin_deg);
   return out;
 }

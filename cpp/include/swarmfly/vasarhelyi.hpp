@@ -41,6 +41,30 @@ struct VasarhelyiParams {
 /// 0 < r p < a / p, sqrt(2 a r - a^2 / p^2) otherwise.
 double braking_curve(double r, double a, double p);
 
+/// The two pair terms of one interacting agent at relative position p (distance d > 0) and
+/// relative velocity v, added to v_rep (repulsion within r0_rep) and v_frict (alignment beyond
+/// the braking-curve slack). Shared by vasarhelyi_command and vasarhelyi_rollout.
+void vasarhelyi_pair_terms(const VasarhelyiParams& params, const Vec2& p, const Vec2& v, double d,
+                           Vec2& v_rep, Vec2& v_frict);
+
+/// Self-propulsion: returns its speed (v_flock scheduled like eq:vg by the goal distance) and
+/// sets its unit direction `dir` (own velocity blended with the goal by goal_weight).
+double vasarhelyi_self_propulsion(const VasarhelyiParams& params, const Vec2& goal_rel,
+                                  const Vec2& own_velocity, Vec2& dir);
+
+/// The speed cut-off v_max of the total command.
+Vec2 vasarhelyi_limit(const VasarhelyiParams& params, Vec2 v);
+
+/// Closed-loop rollout of the baseline with perfect sensing (the loop robotsim simulates), for
+/// B worlds of N agents: every agent interacts with all others within interaction_radius
+/// (found by a uniform grid when N > brute_force_max, so the cost grows with N, not N^2);
+/// velocity follows the command with a first-order response (time constant tau), positions
+/// integrate the velocity. p, v: B*N*2 row-major, updated in place; goal: B*2 (absolute).
+/// p_hist: optional ((steps / record_every) + 1) * B * N * 2 record of positions.
+void vasarhelyi_rollout(const VasarhelyiParams& params, int n_worlds, int n_agents, double* p,
+                        double* v, const double* goal, int steps, double dt, double tau,
+                        double* p_hist = nullptr, int record_every = 1, int brute_force_max = 32);
+
 /// One command of the baseline. own_velocity: the focal UAV's velocity estimate (direction of
 /// self-propulsion when goal_weight < 1). goal_is_target: a target UAV is also repelled. The
 /// output reuses FlockingOutput: selected = interacting agents, psi = direction of
