@@ -1,5 +1,286 @@
-"""(placeholder: filled by the issue that implements this subsystem)"""
+"""Metrics the paper reports, computed from ground truth (sec. IV), vectorized over worlds.
+
+Array conventions: positions and velocities are ``(B, T, N, 2)`` (worlds, time samples,
+agents, xy), scalars per agent ``(B, T, N)``; every metric returns one value per world
+``(B,)`` (or a time series ``(B, T)``), so many seeds are evaluated at once.
+
+* CVR (eq:cvr): ``|d/dt p_c| / v_D`` with ``p_c`` the swarm centroid.
+* d_n and sigma_d: mean and standard deviation of the distance over *neighbour pairs*.
+  The paper defines d_n as "an average distance between all pairs of UAVs considered as
+  neighbors" without saying how neighbours are decided. Here a pair is a neighbour pair
+  at an instant when it is an edge of the Gabriel graph of the true positions (no third
+  UAV inside the circle whose diameter is the pair): in the paper's triangle lattice
+  (eq:position_error's triangle sub-formations) these are exactly the lattice edges,
+  the pairs the controller spaces at d_des, while second neighbours (13 sqrt(3) m
+  across a lattice cell) are excluded. Distances are pooled over pairs and time.
+* Collisions: onsets of a pair's distance dropping below ``collision_distance``.
+* NEES: ``e^T P^-1 e`` of a filter's error against truth.
+"""
 
 from __future__ import annotations
 
-__all__: list[str] = []
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._validate import as_array, check_scalar
+
+__all__ = [
+    "collision_count",
+    "cvr",
+    "cvr_from_positions",
+    "cvr_mean",
+    "final_position_error",
+    "gabriel_pairs",
+    "lambda_stats",
+    "min_pair_distance",
+    "nearest_neighbour_distance",
+    "nees",
+    "neighbour_distance_stats",
+    "pair_distances",
+    "trajectory_length",
+    "velocity_error",
+]
+
+
+def _pos(name: str, p: ArrayLike) -> NDArray[np.float64]:
+    arr = as_array(name, p, finite=False)
+    if arr.ndim == 3:
+        arr = arr[None]
+    if arr.ndim != 4 or arr.shape[-1] != 2:
+        raise ValueError(f"{name}: must have shape (B, T, N, 2), got {arr.shape}")
+    return arr
+
+
+def cvr(v: ArrayLike, v_desired: float) -> NDArray[np.float64]:
+    """Cluster Velocity Ratio over time (eq:cvr) from true velocities.
+
+    ``d/dt p_c`` of the centroid ``p_c = mean_i p_i`` is exactly ``mean_i v_i``.
+
+    Parameters
+    ----------
+    v : (B, T, N, 2)
+        True velocities [m/s].
+    v_desired : float
+        v_D, the desired maximal group velocity [m/s] (> 0).
+
+    Returns
+    -------
+    (B, T) float64
+    """
+    v = _pos("v", v)
+    vd = check_scalar("v_desired", v_desired, positive=True)
+    vc = v.mean(axis=2)
+    return np.hypot(vc[..., 0], vc[..., 1]) / vd
+
+
+def cvr_from_positions(p: ArrayLike, t: ArrayLike, v_desired: float) -> NDArray[np.float64]:
+    """CVR from centroid positions by finite differences, ``(B, T - 1)`` (for logged GNSS-like data)."""
+    p = _pos("p", p)
+    t = as_array("t", t, (p.shape[1],))
+    vd = check_scalar("v_desired", v_desired, positive=True)
+    pc = p.mean(axis=2)
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        raise ValueError("t: must be strictly increasing")
+    vel = np.diff(pc, axis=1) / dt[None, :, None]
+    return np.hypot(vel[..., 0], vel[..., 1]) / vd
+
+
+def cvr_mean(c: ArrayLike, mask: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Mean CVR per world over the samples where ``mask`` (``(B, T)`` or ``(T,)`` bool) is true."""
+    c = as_array("cvr", c)
+    if c.ndim == 1:
+        c = c[None]
+    if mask is None:
+        return c.mean(axis=1)
+    m = np.broadcast_to(np.asarray(mask, dtype=bool), c.shape)
+    n = m.sum(axis=1)
+    if np.any(n == 0):
+        raise ValueError("mask: selects no sample in some world")
+    return np.where(m, c, 0.0).sum(axis=1) / n
+
+
+def pair_distances(p: ArrayLike) -> NDArray[np.float64]:
+    """Distances between all pairs, ``(B, T, N, N)`` (zero diagonal)."""
+    p = _pos("p", p)
+    d = p[..., None, :, :] - p[..., :, None, :]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool_]:
+    """Neighbour pairs: the Gabriel graph of the positions at each instant, ``(B, T, N, N)`` bool.
+
+    ``(i, j)`` is an edge iff ``|p_i - p_k|^2 + |p_j - p_k|^2 >= |p_i - p_j|^2`` for every
+    other ``k`` (no UAV inside the circle on diameter ``ij``) and ``|p_i - p_j| <=
+    max_distance``. Symmetric, false on the diagonal. Computed in time chunks (``O(N^3)``).
+    """
+    p = _pos("p", p)
+    B, T, N, _ = p.shape
+    out = np.zeros((B, T, N, N), dtype=bool)
+    chunk = max(1, int(4_000_000 // max(1, B * N**3)))
+    eye = np.eye(N, dtype=bool)
+    for s in range(0, T, chunk):
+        q = p[:, s : s + chunk]
+        d = q[..., None, :, :] - q[..., :, None, :]
+        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (B, t, N, N)
+        # blocked[i, j] = any_k d2[i, k] + d2[j, k] < d2[i, j]
+        s2 = d2[..., :, None, :] + d2[..., None, :, :]  # (B, t, i, j, k)
+        blocked = (s2 < d2[..., None] * (1.0 - 1e-12)).any(axis=-1)
+        edge = ~blocked & ~eye & (d2 <= max_distance**2)
+        out[:, s : s + chunk] = edge
+    return out
+
+
+def neighbour_distance_stats(
+    p: ArrayLike, pairs: ArrayLike | None = None, mask: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """d_n and sigma_d per world: mean and std of the distance over neighbour pairs.
+
+    Parameters
+    ----------
+    p : (B, T, N, 2)
+        True positions.
+    pairs : (B, T, N, N) bool, optional
+        Which pairs are neighbours; default :func:`gabriel_pairs`. Each unordered pair
+        counts once (upper triangle).
+    mask : (B, T) or (T,) bool, optional
+        Time samples to include (default all).
+
+    Returns
+    -------
+    d_n, sigma_d : (B,) float64
+        Pooled over pairs and samples (NaN for a world without any pair).
+    """
+    p = _pos("p", p)
+    B, T, N, _ = p.shape
+    prs = gabriel_pairs(p) if pairs is None else np.asarray(pairs, dtype=bool)
+    if prs.shape != (B, T, N, N):
+        raise ValueError(f"pairs: must have shape {(B, T, N, N)}, got {prs.shape}")
+    sel = prs & np.triu(np.ones((N, N), dtype=bool), 1)
+    if mask is not None:
+        m = np.broadcast_to(np.asarray(mask, dtype=bool), (B, T))
+        sel = sel & m[:, :, None, None]
+    d = pair_distances(p)
+    n = sel.sum(axis=(1, 2, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(sel, d, 0.0).sum(axis=(1, 2, 3)) / n
+        var = np.where(sel, (d - mean[:, None, None, None]) ** 2, 0.0).sum(axis=(1, 2, 3)) / n
+    return np.where(n > 0, mean, np.nan), np.where(n > 0, np.sqrt(var), np.nan)
+
+
+def _upper_distances(p: NDArray[np.float64]) -> NDArray[np.float64]:
+    N = p.shape[2]
+    i, j = np.triu_indices(N, 1)
+    d = p[:, :, j] - p[:, :, i]
+    return np.hypot(d[..., 0], d[..., 1])  # (B, T, P)
+
+
+def min_pair_distance(p: ArrayLike) -> NDArray[np.float64]:
+    """Smallest distance between any two UAVs over the whole run, ``(B,)`` (inf if N < 2)."""
+    p = _pos("p", p)
+    if p.shape[2] < 2:
+        return np.full(p.shape[0], np.inf)
+    return _upper_distances(p).min(axis=(1, 2))
+
+
+def nearest_neighbour_distance(p: ArrayLike) -> NDArray[np.float64]:
+    """Distance of each UAV to its nearest other UAV, ``(B, T, N)``."""
+    d = pair_distances(p)
+    N = d.shape[-1]
+    d[..., np.arange(N), np.arange(N)] = np.inf
+    return d.min(axis=-1)
+
+
+def collision_count(p: ArrayLike, collision_distance: float = 1.0) -> NDArray[np.int64]:
+    """Number of collisions per world, ``(B,)``.
+
+    A collision is an onset: a pair whose distance is below ``collision_distance`` [m] at
+    a sample and was not at the previous one (or at the first sample). Default 1 m: the
+    X500's span with propellers is about 0.65 m, so below 1 m two UAVs touch.
+    """
+    p = _pos("p", p)
+    r = check_scalar("collision_distance", collision_distance, positive=True)
+    if p.shape[2] < 2:
+        return np.zeros(p.shape[0], dtype=np.int64)
+    close = _upper_distances(p) < r
+    prev = np.concatenate([np.zeros_like(close[:, :1]), close[:, :-1]], axis=1)
+    return (close & ~prev).sum(axis=(1, 2)).astype(np.int64)
+
+
+def lambda_stats(
+    lam: ArrayLike, mask: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean and minimum fusion coefficient lambda (eq:lambda) per world over agents and time.
+
+    ``lam`` is ``(B, T, N)``; ``mask`` selects time samples ``(B, T)`` or ``(T,)``.
+    """
+    lam = as_array("lam", lam, finite=False)
+    if lam.ndim == 2:
+        lam = lam[None]
+    if mask is not None:
+        m = np.broadcast_to(np.asarray(mask, dtype=bool), lam.shape[:2])[..., None]
+        m = np.broadcast_to(m, lam.shape)
+        lam = np.where(m, lam, np.nan)
+    return np.nanmean(lam, axis=(1, 2)), np.nanmin(lam, axis=(1, 2))
+
+
+def velocity_error(v_est: ArrayLike, v_true: ArrayLike) -> NDArray[np.float64]:
+    """Mean self-estimate velocity error ``|v_est - v_true|`` per world (Table IV's v_e), ``(B,)``."""
+    a, b = _pos("v_est", v_est), _pos("v_true", v_true)
+    if a.shape != b.shape:
+        raise ValueError(f"v_est: shape {a.shape} differs from v_true {b.shape}")
+    e = a - b
+    return np.hypot(e[..., 0], e[..., 1]).mean(axis=(1, 2))
+
+
+def final_position_error(p_est: ArrayLike, p_true: ArrayLike) -> NDArray[np.float64]:
+    """Final self-position error (Table IV's p_e) per world, mean over agents, ``(B,)``.
+
+    Both in each agent's frame L (so ``p_true`` is world position minus start position).
+    """
+    a, b = _pos("p_est", p_est), _pos("p_true", p_true)
+    if a.shape != b.shape:
+        raise ValueError(f"p_est: shape {a.shape} differs from p_true {b.shape}")
+    e = a[:, -1] - b[:, -1]
+    return np.hypot(e[..., 0], e[..., 1]).mean(axis=1)
+
+
+def trajectory_length(p: ArrayLike) -> NDArray[np.float64]:
+    """Length of each UAV's path, ``(B, N)`` (Table IV's l_t is its mean over agents)."""
+    p = _pos("p", p)
+    d = np.diff(p, axis=1)
+    return np.hypot(d[..., 0], d[..., 1]).sum(axis=1)
+
+
+def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
+    """Normalized Estimation Error Squared ``e^T P^-1 e`` over any leading shape.
+
+    Parameters
+    ----------
+    err : (..., d)
+        Estimate minus truth (e.g. a neighbour filter's position minus the true relative position).
+    P : (..., d, d)
+        The filter's covariance for that estimate.
+
+    Returns
+    -------
+    (...) float64
+        For a consistent filter its mean is ``d`` (chi-square with d degrees of freedom).
+    """
+    e = as_array("err", err, finite=False)
+    P_ = as_array("P", P, finite=False)
+    if P_.shape != (*e.shape, e.shape[-1]):
+        raise ValueError(f"P: must have shape {(*e.shape, e.shape[-1])}, got {P_.shape}")
+    x = np.linalg.solve(P_, e[..., None])[..., 0]
+    return np.einsum("...i,...i->...", e, x)
+
+
+def summary(metrics: dict[str, Any]) -> str:
+    """Format a dict of per-world metric arrays as ``name: mean +- std`` lines."""
+    lines = []
+    for k, v in metrics.items():
+        a = np.asarray(v, dtype=float)
+        lines.append(f"{k:>22s}: {np.nanmean(a):9.3f} +- {np.nanstd(a):7.3f}")
+    return "\n".join(lines)

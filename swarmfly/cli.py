@@ -1,0 +1,138 @@
+"""The ``swarmfly`` command line.
+
+Examples
+--------
+::
+
+    swarmfly presets                                  # list the packaged scenarios
+    swarmfly show paper-static-goal                   # print a preset with every default
+    swarmfly run paper-static-goal --seeds 0-4 --out results/static
+    swarmfly run my.toml --seeds 0,3 --set comm.enabled=true --set n_agents=10
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+__all__ = ["main", "parse_seeds"]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"``; ``"5"``. Raises ValueError naming ``--seeds``."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise ValueError(f"--seeds: expected e.g. 0-4 or 0,3,7, got {text!r}") from None
+    if any(s < 0 for s in out):
+        raise ValueError(f"--seeds: seeds must be >= 0, got {text!r}")
+    return out
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set: expected KEY=VALUE, got {item!r}")
+        key, val = item.split("=", 1)
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {val}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = val  # a bare string
+    return out
+
+
+def _cmd_presets(_: argparse.Namespace) -> int:
+    from .sim.config import list_presets, preset_path
+
+    for name, desc in list_presets().items():
+        print(f"{name:24s} {desc}")
+        print(f"{'':24s} {preset_path(name)}")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from .sim.config import load_config
+
+    cfg = load_config(args.scenario, _parse_set(args.set))
+    print(cfg.to_toml(), end="")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .metrics import summary
+    from .sim.config import load_config
+    from .sim.runner import Simulation
+
+    cfg = load_config(args.scenario, _parse_set(args.set))
+    seeds = parse_seeds(args.seeds)
+    out = Path(args.out) if args.out else None
+    rows: dict[str, list[Any]] = {}
+    for seed in seeds:
+        log = Simulation(cfg, seed=seed).run(
+            progress=not args.quiet, desc=f"{cfg.name} seed {seed}"
+        )
+        m = log.metrics()
+        for k, v in m.items():
+            rows.setdefault(k, []).append(np.asarray(v))
+        line = ", ".join(f"{k}={float(np.mean(v)):.3g}" for k, v in m.items())
+        print(f"seed {seed}: {line}  [{log.real_time_factor:.0f}x real time]")
+        if out is not None:
+            for p in log.save(out):
+                print(f"  wrote {p}")
+    if len(seeds) > 1:
+        print(f"over seeds {args.seeds} (mean +- std over seeds and worlds):")
+        print(summary({k: np.concatenate([np.ravel(x) for x in v]) for k, v in rows.items()}))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``swarmfly`` command (``[project.scripts]``)."""
+    ap = argparse.ArgumentParser(prog="swarmfly", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("presets", help="list the packaged scenario presets")
+    p.set_defaults(func=_cmd_presets)
+    p = sub.add_parser("show", help="print a scenario with every default filled in")
+    p.add_argument("scenario", help="preset name or path to a TOML file")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=_cmd_show)
+    p = sub.add_parser("run", help="run a scenario over seeds, print metrics, save logs")
+    p.add_argument("scenario", help="preset name or path to a TOML file")
+    p.add_argument("--seeds", default="0", help="e.g. 0-4 or 0,3,7 (default 0)")
+    p.add_argument("--out", default=None, help="directory for .npz/.toml(/.parquet) logs")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a dotted key, TOML value syntax (e.g. comm.enabled=true)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ValueError, KeyError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"swarmfly: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Packaged scenario presets (TOML files); list them with ``swarmfly presets``."""

@@ -1,0 +1,455 @@
+"""Closed-loop runner: world truth -> sensors -> onboard stack -> commands -> world.
+
+Order of events in control period k (``t_k = k dt``), Python side:
+
+1. **Sense** over ``(t_k - dt, t_k]`` from the truth: UVDAR samples at each observer's
+   own 10 Hz instants (random phase per UAV) with positions and headings interpolated
+   inside the period, stamped with the sample time; IMU mean acceleration over the period;
+   one VIO tracker frame; communication messages sent in the period (payload: the
+   sender's own velocity estimate from the stack's previous output) that have arrived
+   by ``t_k``; the static goal in each frame L, or the target's measured relative position.
+2. **Stack**: one :class:`~swarmfly.sim.frames.SensorFrame` stamped ``t_k`` for all B x N
+   agents -> ``stack.step`` -> :class:`~swarmfly.sim.frames.StackOutput`.
+3. **Log** truth at ``t_k`` beside the stack's estimates and commands at ``t_k``.
+4. **Act**: the world integrates ``(t_k, t_{k+1}]`` under the commanded velocity and heading.
+
+At ``k = 0`` the swarm hovers at its start (the "previous" state equals the current one).
+Randomness: one :class:`numpy.random.SeedSequence` per run seed, spawned into independent
+streams for the world, UVDAR, IMU, VIO, comm and target sensor, so the same seed gives
+bit-identical logs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import metrics as M
+from .._validate import dataclass_from_dict
+from ._common import pair_search, wrap_angle
+from .config import SimConfig, load_config
+from .frames import SensorFrame, StackLike
+from .sensors import Comm, Imu, TargetSensor, Uvdar, Vio
+from .world import World
+
+__all__ = ["SimLog", "Simulation", "make_stack", "run"]
+
+_LOG_AGENT = {
+    "p": 2,
+    "v": 2,
+    "heading": 0,
+    "p_est": 2,
+    "v_est": 2,
+    "v_cmd": 2,
+    "heading_cmd": 0,
+    "lam": 0,
+    "n_neighbours": 0,
+    "vio_count": 0,
+    "vio_ok": 0,
+}
+
+
+def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
+    """The stack the configuration asks for.
+
+    ``mode = "stack"``: :class:`swarmfly.stack.OnboardStack` with ``StackParams`` built
+    from the ``[stack]`` table. ``mode = "perfect"``: :class:`swarmfly.sim.perfect.PerfectSensing`
+    on ``world`` (the controller reads true relative states).
+    """
+    if config.mode == "perfect":
+        if world is None:
+            raise ValueError("mode: 'perfect' needs the world")
+        from .perfect import PerfectSensing
+
+        return PerfectSensing(world, config)
+    try:
+        from ..stack import OnboardStack, StackParams  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise RuntimeError(
+            "mode = 'stack' needs swarmfly.stack.OnboardStack, which is not available in "
+            f"this build ({exc}); pass stack= or use mode = 'perfect'"
+        ) from None
+    params = dataclass_from_dict(StackParams, config.stack, "stack")
+    return OnboardStack(
+        config.n_worlds, config.n_agents, params, comm=config.comm.enabled, threads=config.threads
+    )
+
+
+class Simulation:
+    """B worlds x N UAVs with their sensors and a stack, stepped in closed loop.
+
+    Parameters
+    ----------
+    config : SimConfig
+        The scenario.
+    seed : int, optional
+        Run seed (default ``config.seed``).
+    stack : object with ``step(frame) -> StackOutput``, optional
+        Default :func:`make_stack`.
+    """
+
+    def __init__(
+        self, config: SimConfig, seed: int | None = None, stack: StackLike | None = None
+    ) -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
+        self.config = config
+        self.seed = config.seed if seed is None else int(seed)
+        if self.seed < 0:
+            raise ValueError(f"seed: must be >= 0, got {seed!r}")
+        ss = np.random.SeedSequence(self.seed)
+        r_world, r_uvdar, r_imu, r_vio, r_comm, r_target, r_phase = (
+            np.random.default_rng(s) for s in ss.spawn(7)
+        )
+        B, N = config.n_worlds, config.n_agents
+        self.world = World(B, N, config.dynamics, config.formation, config.goal, r_world)
+        self.uvdar = Uvdar(config.uvdar, r_uvdar)
+        self.uvdar_phase = r_phase.uniform(0.0, 1.0 / config.uvdar.rate_hz, (B, N))
+        self.imu = Imu(config.imu, B, N, r_imu)
+        self.vio = Vio(config.vio, B, N, r_vio)
+        self.comm = Comm(config.comm, B, N, r_comm)
+        self.target_sensor = TargetSensor(config.target_sensor, r_target)
+        self.stack = make_stack(config, self.world) if stack is None else stack
+        self.k = 0
+        self._v_est = np.zeros((B, N, 2))
+        self.last_output: Any = None
+        self.n_obs_total = 0
+
+    # ------------------------------------------------------------------ sensing
+    def _uvdar_rows(self, t_prev: float, t: float) -> dict[str, NDArray[Any]]:
+        w_ = self.world
+        prm = self.uvdar.params
+        dt = t - t_prev
+        margin = 2.0 * self.config.dynamics.v_max * dt
+        w, i, j = pair_search(w_.p, prm.max_range + margin)
+        rate = prm.rate_hz
+        ph = self.uvdar_phase
+        k_lo = np.floor((t_prev - ph) * rate)
+        n_samp = (np.floor((t - ph) * rate) - k_lo).astype(np.int64)
+        dp = w_.p - w_.p_prev
+        dpsi = wrap_angle(w_.heading - w_.heading_prev)
+        parts = []
+        for slot in range(int(n_samp.max(initial=0))):
+            has = n_samp[w, i] > slot
+            ws, is_, js = w[has], i[has], j[has]
+            s = ph[ws, is_] + (k_lo[ws, is_] + 1 + slot) / rate
+            f = ((s - t_prev) / dt)[:, None]
+            rel = (w_.p_prev[ws, js] - w_.p_prev[ws, is_]) + f * (dp[ws, js] - dp[ws, is_])
+            psi = w_.heading_prev[ws, is_] + f[:, 0] * dpsi[ws, is_]
+            parts.append((ws, is_, js, s, rel, psi))
+        if not parts:
+            ws = is_ = js = np.zeros(0, dtype=np.intp)
+            s = np.zeros(0)
+            rel = np.zeros((0, 2))
+            psi = np.zeros(0)
+        else:
+            ws, is_, js, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
+        vis, z, R = self.uvdar.measure(rel, psi)
+        ws, is_, js, s, z, R = ws[vis], is_[vis], js[vis], s[vis], z[vis], R[vis]
+        order = np.lexsort((js, s, is_, ws))
+        return {
+            "obs_world": ws[order].astype(np.int32),
+            "obs_observer": is_[order].astype(np.int32),
+            "obs_observed": js[order].astype(np.int32),
+            "obs_t": s[order],
+            "obs_z": np.ascontiguousarray(z[order]),
+            "obs_R": np.ascontiguousarray(R[order]),
+        }
+
+    def sense(self) -> Any:
+        """Build the :class:`SensorFrame` of the current period (ending at ``world.t``)."""
+        w_ = self.world
+        dt = self.config.dt
+        t = w_.t
+        t_prev = t - dt
+        obs = self._uvdar_rows(t_prev, t)
+        self.n_obs_total += obs["obs_world"].shape[0]
+        imu = self.imu.measure(w_.acc_mean, dt)
+        vio = self.vio.step(w_.p - w_.p_prev, w_.v, w_.acc_mean, dt)
+        msg = self.comm.step(t_prev, t, w_.p, self._v_est)
+        rel_t = w_.target_p[:, None, :] - w_.p
+        tz, tR, tseen = self.target_sensor.measure(rel_t)
+        return SensorFrame(
+            t=float(t),
+            **obs,
+            imu_acc=imu,
+            vio_p=vio.p,
+            vio_v=vio.v,
+            vio_a=vio.a,
+            vio_count=vio.count,
+            vio_age_sum=vio.age_sum,
+            vio_ok=vio.ok,
+            comm_world=msg.world,
+            comm_receiver=msg.receiver,
+            comm_sender=msg.sender,
+            comm_t=msg.t,
+            comm_v=msg.v,
+            goal_L=w_.goal_local(),
+            target_z=tz,
+            target_R=tR,
+            target_seen=tseen,
+        )
+
+    def _check_output(self, out: Any) -> None:
+        B, N = self.config.n_worlds, self.config.n_agents
+        for name, shape in (
+            ("v_cmd", (B, N, 2)),
+            ("heading_cmd", (B, N)),
+            ("p_est", (B, N, 2)),
+            ("v_est", (B, N, 2)),
+            ("lam", (B, N)),
+            ("n_neighbours", (B, N)),
+        ):
+            a = getattr(out, name, None)
+            if a is None or np.shape(a) != shape:
+                raise ValueError(
+                    f"stack output {name}: must have shape {shape}, got "
+                    f"{None if a is None else np.shape(a)}"
+                )
+        bad = ~np.isfinite(np.asarray(out.v_cmd))
+        if np.any(bad):
+            b, n, _ = np.argwhere(bad)[0]
+            raise ValueError(
+                f"stack output v_cmd: not finite for world {b} agent {n} at t = {self.world.t:.2f} s"
+            )
+
+    def step(self) -> Any:
+        """One control period: sense, stack step, act. Returns ``(frame, output)``."""
+        frame = self.sense()
+        out = self.stack.step(frame)
+        self._check_output(out)
+        self.last_output = out
+        self._v_est = np.asarray(out.v_est, dtype=float)
+        self.world.step(out.v_cmd, out.heading_cmd, self.config.dt)
+        self.k += 1
+        return frame, out
+
+    # ------------------------------------------------------------------ running
+    def run(self, progress: bool = False, desc: str | None = None) -> SimLog:
+        """Run ``config.n_steps`` periods; return the log (empty arrays when logging is off)."""
+        from tqdm.auto import tqdm
+
+        cfg = self.config
+        B, N = cfg.n_worlds, cfg.n_agents
+        T = cfg.n_steps
+        every = cfg.log.every
+        n_log = (T + every - 1) // every if cfg.log.enabled else 0
+        arrays: dict[str, NDArray[Any]] = {"t": np.zeros(n_log)}
+        for name, d in _LOG_AGENT.items():
+            shape = (B, n_log, N) + ((d,) if d else ())
+            dtype = (
+                np.int32
+                if name in ("n_neighbours", "vio_count")
+                else (bool if name == "vio_ok" else np.float64)
+            )
+            arrays[name] = np.zeros(shape, dtype=dtype)
+        arrays["target_p"] = np.zeros((B, n_log, 2))
+        arrays["n_obs"] = np.zeros(n_log, dtype=np.int64)
+        t0 = time.perf_counter()
+        bar = tqdm(
+            range(T),
+            desc=desc or cfg.name,
+            disable=not progress,
+            unit="period",
+            leave=False,
+            mininterval=0.5,
+        )
+        for k in bar:
+            w_ = self.world
+            if cfg.log.enabled and k % every == 0:
+                r = k // every
+                arrays["t"][r] = w_.t
+                arrays["p"][:, r] = w_.p
+                arrays["v"][:, r] = w_.v
+                arrays["heading"][:, r] = w_.heading
+                arrays["target_p"][:, r] = w_.target_p
+            frame, out = self.step()
+            if cfg.log.enabled and k % every == 0:
+                r = k // every
+                for name in ("p_est", "v_est", "v_cmd", "heading_cmd", "lam", "n_neighbours"):
+                    arrays[name][:, r] = getattr(out, name)
+                arrays["vio_count"][:, r] = frame.vio_count
+                arrays["vio_ok"][:, r] = frame.vio_ok
+                arrays["n_obs"][r] = frame.obs_world.shape[0]
+        wall = time.perf_counter() - t0
+        arrays["start"] = self.world.start.copy()
+        arrays["goal"] = self.world.goal.copy()
+        return SimLog(config=cfg, seed=self.seed, arrays=arrays, wall_time=wall, n_steps=T)
+
+
+@dataclass
+class SimLog:
+    """The arrays of one run and the configuration that produced them.
+
+    ``arrays`` holds (B worlds, T logged periods, N agents): ``t (T,)``; truth ``p, v
+    (B,T,N,2)``, ``heading (B,T,N)``, ``target_p (B,T,2)``; stack ``p_est, v_est`` (frame L),
+    ``v_cmd (B,T,N,2)``, ``heading_cmd, lam (B,T,N)``, ``n_neighbours (B,T,N) int32``; sensors
+    ``vio_count (B,T,N) int32``, ``vio_ok (B,T,N) bool``, ``n_obs (T,)``; ``start (B,N,2)``
+    (origins of the frames L), ``goal (B,2)``.
+    """
+
+    config: SimConfig
+    seed: int
+    arrays: dict[str, NDArray[Any]]
+    wall_time: float = 0.0
+    n_steps: int = 0
+    _metrics: dict[str, NDArray[Any]] | None = field(default=None, repr=False)
+
+    def __getitem__(self, key: str) -> NDArray[Any]:
+        return self.arrays[key]
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.n_steps * self.config.dt / max(self.wall_time, 1e-12)
+
+    def cvr_mask(self) -> NDArray[np.bool_]:
+        """Samples counted in the mean CVR, ``(B, T)``: before the centroid first comes within
+        ``metrics.cvr_goal_distance`` of a static goal (all samples for a target)."""
+        a = self.arrays
+        pc = a["p"].mean(axis=2)
+        B, T = pc.shape[:2]
+        if self.config.goal.kind != "static":
+            return np.ones((B, T), dtype=bool)
+        dist = np.hypot(*(pc - a["goal"][:, None, :]).transpose(2, 0, 1))
+        near = dist <= self.config.metrics.cvr_goal_distance
+        first = np.where(near.any(axis=1), near.argmax(axis=1), T)
+        m = np.arange(T)[None, :] < first[:, None]
+        m[:, 0] = True
+        return m
+
+    def metrics(self) -> dict[str, NDArray[Any]]:
+        """Per-world metrics ``(B,)`` (see :mod:`swarmfly.metrics`), cached."""
+        if self._metrics is not None:
+            return self._metrics
+        a = self.arrays
+        if a["t"].shape[0] == 0:
+            raise ValueError("log: logging was disabled for this run, no metrics")
+        mp = self.config.metrics
+        mask = self.cvr_mask()
+        c = M.cvr(a["v"], mp.v_desired)
+        d_n, sigma_d = M.neighbour_distance_stats(a["p"])
+        lam_mean, lam_min = M.lambda_stats(a["lam"])
+        p_true_L = a["p"] - a["start"][:, None]
+        nn = M.nearest_neighbour_distance(a["p"])
+        out: dict[str, NDArray[Any]] = {
+            "cvr_mean": M.cvr_mean(c, mask),
+            "d_n": d_n,
+            "sigma_d": sigma_d,
+            "lambda_mean": lam_mean,
+            "lambda_min": lam_min,
+            "min_distance": M.min_pair_distance(a["p"]),
+            "collisions": M.collision_count(a["p"], mp.collision_distance),
+            "lost": (nn > mp.lost_distance).any(axis=1).sum(axis=1),
+            "v_error": M.velocity_error(a["v_est"], a["v"]),
+            "p_error_final": M.final_position_error(a["p_est"], p_true_L),
+            "trajectory_length": M.trajectory_length(a["p"]).mean(axis=1),
+        }
+        if self.config.goal.kind == "static":
+            pc = a["p"][:, -1].mean(axis=1)
+            out["goal_distance_final"] = np.hypot(*(pc - a["goal"]).T)
+        else:
+            pc = a["p"].mean(axis=2)
+            dist = np.hypot(*(pc - a["target_p"]).transpose(2, 0, 1))
+            half = dist.shape[1] // 2
+            out["target_distance_mean"] = dist[:, half:].mean(axis=1)
+            out["target_distance_final"] = dist[:, -1]
+        self._metrics = out
+        return out
+
+    def cvr_series(self) -> NDArray[np.float64]:
+        """CVR over time ``(B, T)`` (eq:cvr)."""
+        return M.cvr(self.arrays["v"], self.config.metrics.v_desired)
+
+    # ------------------------------------------------------------------ files
+    def save(self, out_dir: str | Path, stem: str | None = None) -> list[Path]:
+        """Write ``<stem>.npz``, ``<stem>.toml`` (the full configuration, with the seed) and,
+        when pandas and pyarrow are installed, ``<stem>.parquet`` (one row per world, period
+        and agent). Returns the paths written."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.config.name}-seed{self.seed}"
+        paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
+        np.savez_compressed(paths[0], seed=np.int64(self.seed), **self.arrays)
+        cfg = self.config.to_dict()
+        cfg["seed"] = self.seed
+        paths[1].write_text(
+            f"# swarmfly run configuration (seed {self.seed}); rerun with: swarmfly run {stem}.toml\n"
+            + _dumps(cfg)
+        )
+        pq = self.to_parquet(out / f"{stem}.parquet")
+        if pq is not None:
+            paths.append(pq)
+        return paths
+
+    def to_parquet(self, path: str | Path) -> Path | None:
+        """Long-format table of the per-agent arrays as Parquet; None without pandas/pyarrow."""
+        try:
+            import pandas as pd
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return None
+        a = self.arrays
+        B, T, N = a["lam"].shape
+        wi, ki, ni = np.meshgrid(np.arange(B), np.arange(T), np.arange(N), indexing="ij")
+        cols: dict[str, Any] = {
+            "world": wi.ravel(),
+            "period": ki.ravel(),
+            "t": a["t"][ki.ravel()],
+            "agent": ni.ravel(),
+        }
+        for name, d in _LOG_AGENT.items():
+            if d:
+                cols[f"{name}_x"] = a[name][..., 0].ravel()
+                cols[f"{name}_y"] = a[name][..., 1].ravel()
+            else:
+                cols[name] = a[name].ravel()
+        pd.DataFrame(cols).to_parquet(path)
+        return Path(path)
+
+    @classmethod
+    def load(cls, npz_path: str | Path) -> SimLog:
+        """Read a log written by :meth:`save` (the ``.toml`` beside it gives the config)."""
+        p = Path(npz_path)
+        with np.load(p) as f:
+            arrays = {k: f[k] for k in f.files if k != "seed"}
+            seed = int(f["seed"]) if "seed" in f.files else 0
+        cfg = load_config(p.with_suffix(".toml"))
+        return cls(config=cfg, seed=seed, arrays=arrays)
+
+
+def _dumps(d: dict[str, Any]) -> str:
+    from .config import dumps_toml
+
+    return dumps_toml(d)
+
+
+def run(
+    config: SimConfig | str | Path,
+    seed: int | None = None,
+    *,
+    stack: StackLike | None = None,
+    progress: bool = False,
+    overrides: dict[str, Any] | None = None,
+) -> SimLog:
+    """Run one scenario (preset name, TOML path or :class:`SimConfig`) and return its log.
+
+    Examples
+    --------
+    >>> import swarmfly.sim as sim                                  # doctest: +SKIP
+    >>> log = sim.run("paper-static-goal", seed=0, overrides={"comm.enabled": True})
+    >>> log.metrics()["cvr_mean"]
+    """
+    if not isinstance(config, SimConfig) or overrides:
+        if isinstance(config, SimConfig):
+            from .config import apply_overrides
+
+            config = SimConfig.from_dict(apply_overrides(config.to_dict(), overrides))
+        else:
+            config = load_config(config, overrides)
+    return Simulation(config, seed=seed, stack=stack).run(progress=progress)

@@ -1,0 +1,429 @@
+"""World truth: B independent worlds of N UAVs each, stepped together in NumPy.
+
+The UAVs are kinematic: the lateral velocity follows the commanded velocity with a
+first-order response of time constant ``tau`` (the model the enhanced MRSE assumes in
+eq:focal_model, ``e_d = exp(-dt / tau)``), limited in speed, acceleration and heading
+rate; the height is held fixed (a rangefinder holds it on the real UAVs, so the problem
+is lateral). The goal is either a static point known a priori or a moving target UAV
+(tUAV) flying a straight, turning or evasive trajectory.
+
+Truth lives here and only here: the sensors read it, the onboard stack never does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import as_array, check_scalar
+from ._common import check_choice, check_pair, check_positive_int, wrap_angle
+
+__all__ = [
+    "DynamicsParams",
+    "FormationParams",
+    "GoalParams",
+    "TargetParams",
+    "World",
+    "initial_positions",
+]
+
+
+@dataclass
+class DynamicsParams:
+    """Kinematic UAV model (first-order velocity response).
+
+    Attributes
+    ----------
+    tau : float
+        Time constant of the velocity response [s] (eq:focal_model's ``tau``). Default 0.5 s,
+        a typical closed-loop response of the MRS position controller on an X500 frame.
+    v_max : float
+        Speed limit [m/s]. Default 8 m/s (above v_D = 5 m/s so formation control has room).
+    a_max : float
+        Lateral acceleration limit [m/s^2]. Default 4 m/s^2.
+    heading_rate_max : float
+        Heading rate limit [rad/s]. Default pi/2 (90 deg/s).
+    height : float
+        Fixed flight height [m], recorded only. Default 3 m.
+    substeps : int
+        Integration substeps per control period. Default 2.
+    """
+
+    tau: float = 0.5
+    v_max: float = 8.0
+    a_max: float = 4.0
+    heading_rate_max: float = math.pi / 2
+    height: float = 3.0
+    substeps: int = 2
+
+    def __post_init__(self) -> None:
+        self.tau = check_scalar("dynamics.tau", self.tau, positive=True)
+        self.v_max = check_scalar("dynamics.v_max", self.v_max, positive=True)
+        self.a_max = check_scalar("dynamics.a_max", self.a_max, positive=True)
+        self.heading_rate_max = check_scalar(
+            "dynamics.heading_rate_max", self.heading_rate_max, positive=True
+        )
+        self.height = check_scalar("dynamics.height", self.height, nonnegative=True)
+        self.substeps = check_positive_int("dynamics.substeps", self.substeps)
+
+
+@dataclass
+class FormationParams:
+    """Initial placement of the swarm.
+
+    Attributes
+    ----------
+    layout : str
+        ``"grid"``: a triangular lattice filled row by row, rows perpendicular to the
+        goal direction (compact, like the take-off area of the paper's experiments);
+        ``"random"``: uniform in a disc of the lattice's area, redrawn until no pair is
+        closer than ``min_separation``.
+    spacing : float
+        Lattice spacing [m]. Default 13 m (the paper's d_des).
+    jitter : float
+        Standard deviation of the Gaussian jitter added to each lattice position [m]. Default 1 m.
+    min_separation : float
+        Smallest allowed initial distance [m] (``random`` layout). Default 5 m.
+    """
+
+    layout: str = "grid"
+    spacing: float = 13.0
+    jitter: float = 1.0
+    min_separation: float = 5.0
+
+    def __post_init__(self) -> None:
+        self.layout = check_choice("formation.layout", self.layout, ("grid", "random"))
+        self.spacing = check_scalar("formation.spacing", self.spacing, positive=True)
+        self.jitter = check_scalar("formation.jitter", self.jitter, nonnegative=True)
+        self.min_separation = check_scalar(
+            "formation.min_separation", self.min_separation, nonnegative=True
+        )
+
+
+@dataclass
+class TargetParams:
+    """The moving target UAV (tUAV) of the interception scenario.
+
+    Attributes
+    ----------
+    trajectory : str
+        ``"straight"`` (constant velocity), ``"turning"`` (constant turn rate ``turn_rate``,
+        a circle of radius ``speed / turn_rate``) or ``"evasive"`` (random heading changes
+        of ``evasive_turn_min..evasive_turn_max`` rad at exponentially distributed intervals
+        of mean ``evasive_period`` s, plus turning away from the swarm centroid when it comes
+        closer than ``flee_distance``), always limited to ``turn_rate_max``.
+    start : (float, float)
+        Start position relative to the swarm centroid at t = 0, in goal-direction axes
+        (x along the initial goal direction) [m]. Default (40, 0).
+    speed : float
+        Target speed [m/s]. Default 3 m/s (slower than v_D so the swarm can close in).
+    heading : float
+        Initial heading [rad], in the same goal-direction axes. Default 0.
+    turn_rate : float
+        Turn rate of the ``turning`` trajectory [rad/s]. Default 0.05 rad/s.
+    turn_rate_max : float
+        Heading-rate limit of the target [rad/s]. Default 0.3 rad/s.
+    evasive_period, evasive_turn_min, evasive_turn_max : float
+        Mean interval [s] and size range [rad] of evasive heading changes. Defaults
+        12 s, 0.5 rad, 1.5 rad.
+    flee_distance : float
+        Evasive target turns away from the swarm centroid when nearer than this [m].
+        Default 20 m.
+    """
+
+    trajectory: str = "straight"
+    start: tuple[float, float] = (40.0, 0.0)
+    speed: float = 3.0
+    heading: float = 0.0
+    turn_rate: float = 0.05
+    turn_rate_max: float = 0.3
+    evasive_period: float = 12.0
+    evasive_turn_min: float = 0.5
+    evasive_turn_max: float = 1.5
+    flee_distance: float = 20.0
+
+    def __post_init__(self) -> None:
+        self.trajectory = check_choice(
+            "goal.target.trajectory", self.trajectory, ("straight", "turning", "evasive")
+        )
+        self.start = check_pair("goal.target.start", self.start)
+        self.speed = check_scalar("goal.target.speed", self.speed, nonnegative=True)
+        self.heading = check_scalar("goal.target.heading", self.heading)
+        self.turn_rate = check_scalar("goal.target.turn_rate", self.turn_rate)
+        self.turn_rate_max = check_scalar(
+            "goal.target.turn_rate_max", self.turn_rate_max, positive=True
+        )
+        self.evasive_period = check_scalar(
+            "goal.target.evasive_period", self.evasive_period, positive=True
+        )
+        self.evasive_turn_min = check_scalar(
+            "goal.target.evasive_turn_min", self.evasive_turn_min, nonnegative=True
+        )
+        self.evasive_turn_max = check_scalar(
+            "goal.target.evasive_turn_max", self.evasive_turn_max, lo=self.evasive_turn_min
+        )
+        self.flee_distance = check_scalar(
+            "goal.target.flee_distance", self.flee_distance, nonnegative=True
+        )
+
+
+@dataclass
+class GoalParams:
+    """What the swarm flies to.
+
+    Attributes
+    ----------
+    kind : str
+        ``"static"``: a fixed goal known a priori (the paper's first experiment);
+        ``"target"``: a moving target UAV (the paper's interception experiment).
+    position : (float, float)
+        Static goal relative to the swarm centroid at t = 0 [m], world axes (x = east).
+        Default (200, 0): "over 200 m" (sec. IV-A).
+    target : TargetParams
+        The target's trajectory (``kind = "target"``); its ``start`` and ``heading`` are
+        expressed in axes whose x points along ``position``.
+    """
+
+    kind: str = "static"
+    position: tuple[float, float] = (200.0, 0.0)
+    target: TargetParams = field(default_factory=TargetParams)
+
+    def __post_init__(self) -> None:
+        self.kind = check_choice("goal.kind", self.kind, ("static", "target"))
+        self.position = check_pair("goal.position", self.position)
+        if math.hypot(*self.position) == 0.0:
+            raise ValueError("goal.position: must not be the start centroid (0, 0)")
+        if not isinstance(self.target, TargetParams):
+            raise ValueError(f"goal.target: must be a TargetParams table, got {self.target!r}")
+
+
+def initial_positions(
+    n_worlds: int, n_agents: int, params: FormationParams, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """Start positions ``(B, N, 2)``, centroid at the origin, lattice rows along y.
+
+    The ``grid`` layout is a triangular lattice of ``ceil(sqrt(N))`` columns filled
+    row by row (rows stacked along -x, i.e. away from a goal on +x), so that density
+    is constant in N: the benchmark's "constant density" scaling relies on this.
+    """
+    s = params.spacing
+    if params.layout == "grid":
+        cols = math.ceil(math.sqrt(n_agents))
+        k = np.arange(n_agents)
+        row, col = k // cols, k % cols
+        x = -row * s * math.sqrt(3) / 2
+        y = (col + 0.5 * (row % 2)) * s
+        base = np.stack([x, y], axis=1)
+        base -= base.mean(axis=0)
+        p = base[None] + rng.normal(0.0, params.jitter, (n_worlds, n_agents, 2))
+    else:
+        radius = s * math.sqrt(n_agents * math.sqrt(3) / 2 / math.pi) + s / 2
+        p = np.empty((n_worlds, n_agents, 2))
+        for b in range(n_worlds):
+            for _ in range(1000):
+                r = radius * np.sqrt(rng.random(n_agents))
+                a = rng.uniform(-math.pi, math.pi, n_agents)
+                q = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+                d = np.linalg.norm(q[:, None] - q[None], axis=2) + np.eye(n_agents) * 1e9
+                if d.min() >= params.min_separation:
+                    break
+            else:
+                raise ValueError(
+                    "formation.min_separation: cannot place the agents that far apart "
+                    f"in a disc of radius {radius:.1f} m"
+                )
+            p[b] = q
+    return p - p.mean(axis=1, keepdims=True)
+
+
+class World:
+    """Truth of B worlds x N UAVs (and one target per world), stepped in lockstep.
+
+    Parameters
+    ----------
+    n_worlds, n_agents : int
+        B and N (both >= 1).
+    dynamics : DynamicsParams
+        UAV kinematics.
+    formation : FormationParams
+        Initial placement.
+    goal : GoalParams
+        Static goal or moving target.
+    rng : numpy.random.Generator
+        Source of the formation jitter and of the evasive target's decisions.
+
+    Attributes
+    ----------
+    t : float
+        Current time [s].
+    p, v : (B, N, 2) float64
+        Positions [m] and velocities [m/s], world frame (ENU, origin at the initial centroid).
+    heading : (B, N) float64
+        Headings [rad] (0 = east, counter-clockwise).
+    start : (B, N, 2) float64
+        Start positions: the origin of each agent's frame L.
+    goal : (B, 2) float64
+        Static goal position (NaN when the goal is a target).
+    target_p, target_v : (B, 2) float64
+        Target position and velocity (NaN when the goal is static).
+    p_prev, heading_prev, target_p_prev : arrays
+        The same at the start of the last step (sensors interpolate inside the period).
+    """
+
+    def __init__(
+        self,
+        n_worlds: int,
+        n_agents: int,
+        dynamics: DynamicsParams,
+        formation: FormationParams,
+        goal: GoalParams,
+        rng: np.random.Generator,
+    ) -> None:
+        self.n_worlds = check_positive_int("n_worlds", n_worlds)
+        self.n_agents = check_positive_int("n_agents", n_agents)
+        self.dynamics = dynamics
+        self.goal_params = goal
+        self._rng = rng
+        B, N = self.n_worlds, self.n_agents
+        self.t = 0.0
+        self.p = initial_positions(B, N, formation, rng)
+        gdir = np.asarray(goal.position) / math.hypot(*goal.position)
+        # Rotate the lattice so that its rows are perpendicular to the goal direction.
+        c, s = gdir
+        rot = np.array([[c, -s], [s, c]])
+        self.p = self.p @ rot.T
+        self.v = np.zeros((B, N, 2))
+        self.heading = np.full((B, N), math.atan2(s, c))
+        self.start = self.p.copy()
+        self.is_target = goal.kind == "target"
+        if self.is_target:
+            tp = goal.target
+            self.goal = np.full((B, 2), np.nan)
+            self.target_p = np.tile(rot @ np.asarray(tp.start), (B, 1))
+            self.target_heading = np.full(B, tp.heading + math.atan2(s, c))
+            self.target_v = tp.speed * np.stack(
+                [np.cos(self.target_heading), np.sin(self.target_heading)], axis=1
+            )
+            self._target_goal_heading = self.target_heading.copy()
+            self._next_evasion = rng.exponential(tp.evasive_period, B)
+        else:
+            self.goal = np.tile(np.asarray(goal.position, dtype=float), (B, 1))
+            self.target_p = np.full((B, 2), np.nan)
+            self.target_v = np.full((B, 2), np.nan)
+            self.target_heading = np.full(B, np.nan)
+        self.p_prev = self.p.copy()
+        self.v_prev = self.v.copy()
+        self.heading_prev = self.heading.copy()
+        self.target_p_prev = self.target_p.copy()
+        self.acc_mean = np.zeros((B, N, 2))
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, v_cmd: ArrayLike, heading_cmd: ArrayLike, dt: float) -> None:
+        """Advance all worlds by one control period ``dt`` under the given commands.
+
+        Parameters
+        ----------
+        v_cmd : (B, N, 2) float64
+            Commanded lateral velocity [m/s] (clipped to ``v_max``).
+        heading_cmd : (B, N) float64
+            Commanded heading [rad]; NaN keeps the current heading.
+        dt : float
+            Control period [s] (> 0).
+
+        Notes
+        -----
+        Per substep ``h = dt / substeps``: ``v* = v_c + (v - v_c) exp(-h / tau)`` (exact
+        first-order response), the change ``v* - v`` clipped to ``a_max h``, the speed to
+        ``v_max``; position by the trapezoid rule; heading moves toward its command by at
+        most ``heading_rate_max h``. ``acc_mean`` is the mean acceleration over the period.
+        """
+        dt = check_scalar("dt", dt, positive=True)
+        B, N = self.n_worlds, self.n_agents
+        vc = as_array("v_cmd", v_cmd, (B, N, 2))
+        hc = as_array("heading_cmd", heading_cmd, (B, N), finite=False)
+        if np.any(np.isinf(hc)):
+            raise ValueError("heading_cmd: must be finite or NaN")
+        dyn = self.dynamics
+        vc = _clip_norm(vc, dyn.v_max)
+        h = dt / dyn.substeps
+        ed = math.exp(-h / dyn.tau)
+        self.p_prev = self.p.copy()
+        self.v_prev = self.v.copy()
+        self.heading_prev = self.heading.copy()
+        self.target_p_prev = self.target_p.copy()
+        p, v, psi = self.p, self.v, self.heading
+        hc_keep = np.where(np.isnan(hc), psi, hc)
+        for _ in range(dyn.substeps):
+            vn = vc + (v - vc) * ed
+            dv = _clip_norm(vn - v, dyn.a_max * h)
+            vn = _clip_norm(v + dv, dyn.v_max)
+            p = p + 0.5 * (v + vn) * h
+            v = vn
+            dpsi = np.clip(
+                wrap_angle(hc_keep - psi), -dyn.heading_rate_max * h, dyn.heading_rate_max * h
+            )
+            psi = wrap_angle(psi + dpsi)
+        self.p, self.v, self.heading = p, v, psi
+        self.acc_mean = (self.v - self.v_prev) / dt
+        if self.is_target:
+            self._step_target(dt)
+        self.t += dt
+
+    def _step_target(self, dt: float) -> None:
+        tp = self.goal_params.target
+        h = dt / self.dynamics.substeps
+        for _ in range(self.dynamics.substeps):
+            if tp.trajectory == "turning":
+                self._target_goal_heading = self.target_heading + tp.turn_rate * h
+            elif tp.trajectory == "evasive":
+                self._next_evasion -= h
+                fire = self._next_evasion <= 0.0
+                if np.any(fire):
+                    k = int(fire.sum())
+                    size = self._rng.uniform(tp.evasive_turn_min, tp.evasive_turn_max, k)
+                    sign = np.where(self._rng.random(k) < 0.5, -1.0, 1.0)
+                    self._target_goal_heading[fire] = self.target_heading[fire] + sign * size
+                    self._next_evasion[fire] = self._rng.exponential(tp.evasive_period, k)
+                away = self.target_p - self.p.mean(axis=1)
+                near = np.hypot(away[:, 0], away[:, 1]) < tp.flee_distance
+                if np.any(near):
+                    self._target_goal_heading[near] = np.arctan2(away[near, 1], away[near, 0])
+            err = wrap_angle(self._target_goal_heading - self.target_heading)
+            self.target_heading = wrap_angle(
+                self.target_heading + np.clip(err, -tp.turn_rate_max * h, tp.turn_rate_max * h)
+            )
+            vel = tp.speed * np.stack([np.cos(self.target_heading), np.sin(self.target_heading)], 1)
+            self.target_p = self.target_p + 0.5 * (self.target_v + vel) * h
+            self.target_v = vel
+
+    # ------------------------------------------------------------------ views
+    def p_local(self) -> NDArray[np.float64]:
+        """True positions in each agent's own frame L (origin at its start), ``(B, N, 2)``."""
+        return self.p - self.start
+
+    def goal_local(self) -> NDArray[np.float64]:
+        """The static goal in each agent's frame L, ``(B, N, 2)``; NaN for a target goal."""
+        return self.goal[:, None, :] - self.start
+
+    def centroid(self) -> NDArray[np.float64]:
+        """Swarm centroid ``(B, 2)``."""
+        return self.p.mean(axis=1)
+
+    def state(self) -> dict[str, Any]:
+        """A copy of the truth arrays, for logging."""
+        return {
+            "p": self.p.copy(),
+            "v": self.v.copy(),
+            "heading": self.heading.copy(),
+            "target_p": self.target_p.copy(),
+        }
+
+
+def _clip_norm(x: NDArray[np.float64], limit: float) -> NDArray[np.float64]:
+    n = np.sqrt(x[..., 0] ** 2 + x[..., 1] ** 2)
+    scale = np.minimum(1.0, limit / np.maximum(n, 1e-300))
+    return x * scale[..., None]

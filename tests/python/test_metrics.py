@@ -1,0 +1,117 @@
+"""swarmfly.metrics against hand-computed cases (every expected value worked out by hand)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmfly import metrics as M
+
+S3 = math.sqrt(3.0)
+
+
+def _still(points, T=3, B=1):
+    """Positions (B, T, N, 2) of UAVs that do not move."""
+    p = np.asarray(points, dtype=float)
+    return np.broadcast_to(p, (B, T, *p.shape)).copy()
+
+
+def test_cvr_is_centroid_speed_over_v_desired():
+    v = np.zeros((2, 4, 3, 2))
+    v[0, :, :, :] = [3.0, 4.0]  # everyone at 5 m/s the same way: CVR 1 at v_D = 5
+    v[1, :, 0] = [5.0, 0.0]  # two opposite, one still: centroid velocity 0
+    v[1, :, 1] = [-5.0, 0.0]
+    c = M.cvr(v, 5.0)
+    assert c.shape == (2, 4)
+    np.testing.assert_allclose(c[0], 1.0)
+    np.testing.assert_allclose(c[1], 0.0, atol=1e-15)
+
+
+def test_cvr_from_positions_and_masked_mean():
+    t = np.array([0.0, 0.5, 1.0, 1.5])
+    p = np.zeros((1, 4, 2, 2))
+    p[0, :, 0, 0] = [0.0, 1.0, 2.0, 2.0]  # agent 0 moves 1 m per 0.5 s, then stops
+    p[0, :, 1, 0] = [10.0, 11.0, 12.0, 12.0]
+    c = M.cvr_from_positions(p, t, 4.0)
+    np.testing.assert_allclose(c, [[0.5, 0.5, 0.0]])
+    np.testing.assert_allclose(M.cvr_mean(c), [1.0 / 3.0])
+    np.testing.assert_allclose(M.cvr_mean(c, [True, True, False]), [0.5])
+    with pytest.raises(ValueError, match="mask"):
+        M.cvr_mean(c, [False, False, False])
+    with pytest.raises(ValueError, match="v_desired"):
+        M.cvr(np.zeros((1, 2, 2, 2)), -1.0)
+
+
+def test_gabriel_pairs_of_a_rhombus_keep_lattice_edges_only():
+    # two equilateral triangles sharing edge 0-1: the long diagonal 2-3 (sqrt 3) is blocked
+    pts = [(0.0, 0.0), (1.0, 0.0), (0.5, S3 / 2), (0.5, -S3 / 2)]
+    g = M.gabriel_pairs(_still(pts, T=1))[0, 0]
+    expected = {(0, 1), (0, 2), (1, 2), (0, 3), (1, 3)}
+    got = {(i, j) for i in range(4) for j in range(i + 1, 4) if g[i, j]}
+    assert got == expected
+    assert np.array_equal(g, g.T) and not g.diagonal().any()
+    d_n, sigma = M.neighbour_distance_stats(_still(pts))
+    np.testing.assert_allclose(d_n, [1.0])
+    np.testing.assert_allclose(sigma, [0.0], atol=1e-12)
+
+
+def test_neighbour_distance_stats_collinear():
+    # points at x = 0, 1, 3: neighbour pairs (0,1) length 1 and (1,2) length 2; (0,2) blocked
+    d_n, sigma = M.neighbour_distance_stats(_still([(0.0, 0.0), (1.0, 0.0), (3.0, 0.0)]))
+    np.testing.assert_allclose(d_n, [1.5])
+    np.testing.assert_allclose(sigma, [0.5])
+    # explicit pairs: all three pairs -> distances 1, 2, 3 -> mean 2, std sqrt(2/3)
+    allp = np.ones((1, 3, 3, 3), dtype=bool)
+    d_n, sigma = M.neighbour_distance_stats(_still([(0, 0), (1, 0), (3, 0)]), pairs=allp)
+    np.testing.assert_allclose(d_n, [2.0])
+    np.testing.assert_allclose(sigma, [math.sqrt(2.0 / 3.0)])
+
+
+def test_min_distance_and_collision_onsets():
+    # agent 1 passes agent 0 at 0.5 m twice (two onsets), agent 2 stays far
+    x1 = np.array([5.0, 0.5, 0.5, 5.0, 0.5, 5.0])
+    p = np.zeros((1, 6, 3, 2))
+    p[0, :, 1, 0] = x1
+    p[0, :, 2, 0] = 100.0
+    np.testing.assert_allclose(M.min_pair_distance(p), [0.5])
+    assert M.collision_count(p, 1.0).tolist() == [2]
+    assert M.collision_count(p, 0.4).tolist() == [0]
+    nn = M.nearest_neighbour_distance(p)
+    np.testing.assert_allclose(nn[0, :, 2], 100.0 - x1)
+
+
+def test_lambda_velocity_position_length_nees():
+    lam = np.array([[[0.9, 0.8], [0.5, 1.0]]])  # (B=1, T=2, N=2)
+    mean, mn = M.lambda_stats(lam)
+    np.testing.assert_allclose(mean, [0.8])
+    np.testing.assert_allclose(mn, [0.5])
+    v = np.zeros((1, 5, 2, 2))
+    np.testing.assert_allclose(M.velocity_error(v + np.array([0.3, 0.4]), v), [0.5])
+    pe = np.zeros((1, 5, 2, 2))
+    pe[0, -1, 0] = [3.0, 4.0]  # agent 0 ends 5 m off, agent 1 exact
+    np.testing.assert_allclose(M.final_position_error(pe, np.zeros_like(pe)), [2.5])
+    sq = np.array([(0, 0), (1, 0), (1, 1), (0, 1), (0, 0)], dtype=float)
+    np.testing.assert_allclose(M.trajectory_length(sq[None, :, None, :]), [[4.0]])
+    e = np.array([[1.0, 2.0], [0.0, 3.0]])
+    P = np.array([np.diag([1.0, 4.0]), [[2.0, 1.0], [1.0, 2.0]]])
+    # second: P^-1 = [[2,-1],[-1,2]]/3 -> e^T P^-1 e = 9 * 2/3 = 6
+    np.testing.assert_allclose(M.nees(e, P), [2.0, 6.0])
+
+
+def test_metrics_are_vectorized_over_worlds():
+    rng = np.random.default_rng(3)
+    p = rng.normal(0, 10, (3, 4, 5, 2))
+    d_n, s = M.neighbour_distance_stats(p)
+    for b in range(3):
+        d1, s1 = M.neighbour_distance_stats(p[b : b + 1])
+        np.testing.assert_allclose([d_n[b], s[b]], [d1[0], s1[0]])
+    assert M.min_pair_distance(p).shape == (3,)
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError, match="p"):
+        M.min_pair_distance(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="P"):
+        M.nees(np.zeros((3, 2)), np.zeros((3, 2)))
