@@ -149,7 +149,7 @@ class Simulation:
             psi = np.zeros(0)
         else:
             ws, is_, js, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
-        vis, z, R = self.uvdar.measure(rel, psi)
+        vis, z, R = self.uvdar._measure(rel, psi)
         ws, is_, js, s, z, R = ws[vis], is_[vis], js[vis], s[vis], z[vis], R[vis]
         order = np.lexsort((js, s, is_, ws))
         return {

@@ -197,22 +197,29 @@ class Uvdar:
         Regimes: 3 markers seen -> radial 0.10 d, lateral 0.012 d; 2 -> radial 0.20 d,
         lateral 0.4 m; 1 -> bearing only at the guessed distance ``distance_guess_1``.
         """
-        p = self.params
         rel = as_array("rel", rel, (None, 2))
+        heading = as_array("heading", heading, (rel.shape[0],))
+        return self._measure(rel, heading)
+
+    def _measure(
+        self, rel: NDArray[np.float64], heading: NDArray[np.float64]
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`measure` without input validation (the runner's inputs are trusted)."""
+        p = self.params
         M = rel.shape[0]
-        heading = as_array("heading", heading, (M,))
         rng = self.rng
         d = np.hypot(rel[:, 0], rel[:, 1])
         bearing = np.arctan2(rel[:, 1], rel[:, 0])
         in_fov = np.abs(wrap_angle(bearing - heading)) <= math.radians(p.fov_deg) / 2 + 1e-12
         in_range = (d <= p.max_range) & (d >= p.min_range)
-        nominal = np.where(rng.random(M) < p.p_three_markers, 3, 2)
-        seen = rng.binomial(nominal, 1.0 - p.p_marker_miss)
-        dropped = rng.random(M) < p.p_dropout
+        u = rng.random((6, M))  # one draw for every Bernoulli of every row
+        three = u[0] < p.p_three_markers
+        miss = u[1:4] < p.p_marker_miss  # markers 1, 2 and (if facing) 3
+        seen = 2 + three.astype(np.int64) - miss[0] - miss[1] - (miss[2] & three)
+        dropped = u[4] < p.p_dropout
         visible = in_fov & in_range & (seen >= 1) & ~dropped
-        false = rng.random(M) < p.p_false
-        n_r = self._unit_noise(M)
-        n_l = self._unit_noise(M)
+        false = u[5] < p.p_false
+        n_r, n_l = self._unit_noise(2 * M).reshape(2, M)
         safe_d = np.maximum(d, 1e-9)
         # true sigmas per regime
         sr = np.where(seen >= 3, p.radial_rel_3 * d, p.radial_rel_2 * d)
@@ -314,18 +321,21 @@ GROUND_PRESETS: dict[str, dict[str, float]] = {
         "blur_speed": 25.0,
         "texture_loss_rate": 0.05,
         "sudden_loss_rate": 0.0,
+        "birth_fraction": 0.95,
     },
     "grass": {
         "capacity": 300.0,
         "blur_speed": 12.0,
         "texture_loss_rate": 0.2,
         "sudden_loss_rate": 0.02,
+        "birth_fraction": 0.5,
     },
     "featureless": {
-        "capacity": 30.0,
+        "capacity": 25.0,
         "blur_speed": 6.0,
         "texture_loss_rate": 1.0,
         "sudden_loss_rate": 0.05,
+        "birth_fraction": 0.3,
     },
 }
 
@@ -342,7 +352,7 @@ class VioParams:
     ----------
     ground : str
         ``"textured"``, ``"grass"`` (default; the paper's experiments) or ``"featureless"``:
-        fills the four texture fields below when they are left unset (None).
+        fills the five texture fields below (``GROUND_PRESETS``) when they are left unset.
     capacity : float or None
         Features detectable in view at rest (above the detector threshold).
     blur_speed : float or None
@@ -359,9 +369,9 @@ class VioParams:
     footprint : float
         Effective along-track length of the camera's ground footprint [m]: a track dies
         with hazard ``speed / footprint`` as it leaves the image. Default 8 m.
-    birth_fraction : float
+    birth_fraction : float or None
         Fraction of the deficit ``min(capacity(v), C_f) - c_f`` newly detected per tracker
-        frame. Default 0.5.
+        frame (textured 0.95, grass 0.5, featureless 0.3).
     sudden_loss_fraction : float
         Fraction of tracks killed by a sudden-loss event. Default 0.6.
     reinit_time : float
@@ -387,8 +397,8 @@ class VioParams:
     sudden_loss_rate: float | None = None
     max_features: int = 200
     min_features: int = 5
+    birth_fraction: float | None = None
     footprint: float = 8.0
-    birth_fraction: float = 0.5
     sudden_loss_fraction: float = 0.6
     reinit_time: float = 1.0
     vel_noise: float = 0.03

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_array, check_scalar
+from .._validate import check_scalar
 from ._common import check_choice, check_pair, check_positive_int, wrap_angle
 
 __all__ = [
@@ -341,11 +341,18 @@ class World:
         ``v_max``; position by the trapezoid rule; heading moves toward its command by at
         most ``heading_rate_max h``. ``acc_mean`` is the mean acceleration over the period.
         """
-        dt = check_scalar("dt", dt, positive=True)
+        if not dt > 0:
+            raise ValueError(f"dt: must be > 0, got {dt!r}")
         B, N = self.n_worlds, self.n_agents
-        vc = as_array("v_cmd", v_cmd, (B, N, 2))
-        hc = as_array("heading_cmd", heading_cmd, (B, N), finite=False)
-        if np.any(np.isinf(hc)):
+        vc = np.asarray(v_cmd, dtype=np.float64)
+        hc = np.asarray(heading_cmd, dtype=np.float64)
+        if vc.shape != (B, N, 2):
+            raise ValueError(f"v_cmd: must have shape {(B, N, 2)}, got {vc.shape}")
+        if hc.shape != (B, N):
+            raise ValueError(f"heading_cmd: must have shape {(B, N)}, got {hc.shape}")
+        if not np.isfinite(vc).all():
+            raise ValueError("v_cmd: must be finite")
+        if np.isinf(hc).any():
             raise ValueError("heading_cmd: must be finite or NaN")
         dyn = self.dynamics
         vc = _clip_norm(vc, dyn.v_max)

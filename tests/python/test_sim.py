@@ -1,0 +1,416 @@
+"""The simulation: world kinematics, sensor statistics, configs, runner, closed-loop presets.
+
+The closed-loop checks of the paper's presets need the onboard stack
+(:class:`swarmfly.stack.OnboardStack`); they are skipped only when that module cannot be
+imported at all. The runner's own properties (determinism, scale, logs) use a small
+stand-in stack defined here, so they do not depend on the stack's tuning.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import tomllib
+
+import swarmfly.sim as sim
+from swarmfly import metrics as M
+from swarmfly.sim.frames import StackOutput
+from swarmfly.sim.sensors import (
+    Comm,
+    CommParams,
+    Imu,
+    ImuParams,
+    Uvdar,
+    UvdarParams,
+    Vio,
+    VioParams,
+)
+
+try:
+    import swarmfly.stack as _stack_mod
+
+    HAVE_STACK = hasattr(_stack_mod, "OnboardStack")
+except ImportError:
+    HAVE_STACK = False
+
+needs_stack = pytest.mark.skipif(not HAVE_STACK, reason="swarmfly.stack is not importable")
+
+
+# ----------------------------------------------------------------------------- stand-in
+class StandIn:
+    """Test-only stack: goal seeking plus a spring to d_des on the raw UVDAR observations."""
+
+    def __init__(self, B: int, N: int, d_des: float = 13.0, v_d: float = 5.0) -> None:
+        self.B, self.N, self.d, self.vd = B, N, d_des, v_d
+
+    def step(self, f):
+        p = f.vio_p
+        static = ~np.isnan(f.goal_L[..., 0])
+        g = np.where(static[..., None], f.goal_L - p, np.nan_to_num(f.target_z))
+        dist = np.linalg.norm(g, axis=-1, keepdims=True)
+        v = g / np.maximum(dist, 1e-9) * self.vd * np.clip((dist - 5.0) / 15.0, 0, 1)
+        corr = np.zeros((self.B, self.N, 2))
+        cnt = np.zeros((self.B, self.N))
+        d = np.linalg.norm(f.obs_z, axis=1)
+        near = d < 1.3 * self.d
+        u = f.obs_z / np.maximum(d, 1e-9)[:, None]
+        idx = (f.obs_world[near], f.obs_observer[near])
+        np.add.at(corr, idx, (0.4 * (d[near] - self.d))[:, None] * u[near])
+        np.add.at(cnt, idx, 1)
+        v = v + corr / np.maximum(cnt, 1)[..., None]
+        return StackOutput(
+            v_cmd=v,
+            heading_cmd=np.arctan2(v[..., 1], v[..., 0]),
+            p_est=p.copy(),
+            v_est=f.vio_v.copy(),
+            lam=np.clip(f.vio_count / 200.0, 0.0, 1.0),
+            n_neighbours=cnt.astype(np.int32),
+        )
+
+
+def _short(preset: str = "paper-static-goal", **over):
+    over.setdefault("duration", 5.0)
+    return sim.load_config(preset, over)
+
+
+# ----------------------------------------------------------------------------- world
+def test_first_order_response_and_limits():
+    cfg = sim.DynamicsParams(tau=0.5, v_max=8.0, a_max=100.0, substeps=4)
+    w = sim.World(1, 2, cfg, sim.FormationParams(), sim.GoalParams(), np.random.default_rng(0))
+    w.step(np.array([[[2.0, 0.0], [0.0, 1.0]]]), np.zeros((1, 2)), 0.1)
+    # exact first-order response from rest: v = v_c (1 - exp(-dt / tau))
+    np.testing.assert_allclose(w.v[0, 0], [2.0 * (1 - math.exp(-0.2)), 0.0], rtol=1e-12)
+    np.testing.assert_allclose(w.v[0, 1], [0.0, 1.0 * (1 - math.exp(-0.2))], rtol=1e-12)
+    # acceleration and speed limits
+    lim = sim.DynamicsParams(tau=0.01, v_max=3.0, a_max=2.0, heading_rate_max=1.0)
+    w = sim.World(1, 1, lim, sim.FormationParams(), sim.GoalParams(), np.random.default_rng(0))
+    w.step(np.array([[[50.0, 0.0]]]), np.array([[math.pi / 2]]), 0.1)
+    assert np.linalg.norm(w.v[0, 0]) == pytest.approx(0.2, rel=1e-9)  # a_max dt
+    assert w.heading[0, 0] == pytest.approx(0.1, abs=1e-12)  # heading_rate_max dt
+    for _ in range(40):
+        w.step(np.array([[[50.0, 0.0]]]), np.array([[math.pi / 2]]), 0.1)
+    assert np.linalg.norm(w.v[0, 0]) == pytest.approx(3.0, rel=1e-9)
+    assert w.heading[0, 0] == pytest.approx(math.pi / 2, abs=1e-12)
+
+
+@pytest.mark.parametrize("traj", ["straight", "turning", "evasive"])
+def test_target_trajectories(traj):
+    tp = sim.TargetParams(trajectory=traj, speed=3.0, turn_rate=0.1, flee_distance=0.0)
+    g = sim.GoalParams(kind="target", position=(1.0, 0.0), target=tp)
+    w = sim.World(2, 3, sim.DynamicsParams(), sim.FormationParams(), g, np.random.default_rng(1))
+    p0 = w.target_p.copy()
+    zero = np.zeros((2, 3, 2))
+    headings = []
+    for _ in range(300):
+        w.step(zero, np.full((2, 3), np.nan), 0.1)
+        headings.append(w.target_heading.copy())
+    speed = np.linalg.norm(w.target_v, axis=1)
+    np.testing.assert_allclose(speed, 3.0)
+    net = np.linalg.norm(w.target_p - p0, axis=1)
+    if traj == "straight":
+        np.testing.assert_allclose(net, 90.0, rtol=1e-9)
+    elif traj == "turning":  # a circle of radius v / omega = 30 m: chord over 30 s
+        np.testing.assert_allclose(net, 2 * 30.0 * abs(math.sin(0.1 * 30.0 / 2)), rtol=1e-3)
+    else:
+        assert np.ptp(np.unwrap(np.array(headings), axis=0), axis=0).min() > 0.4
+    assert np.isnan(w.goal).all() and np.isnan(w.goal_local()).all()
+
+
+# ----------------------------------------------------------------------------- UVDAR
+def _uvdar(**kw):
+    base = {"p_dropout": 0.0, "p_false": 0.0, "p_marker_miss": 0.0}
+    base.update(kw)
+    return Uvdar(UvdarParams(**base), np.random.default_rng(42))
+
+
+def test_uvdar_field_of_view_range_and_blind_spot():
+    u = _uvdar()
+    ang = np.radians([0.0, 150.0, 159.0, 161.0, 180.0, -159.0, -161.0])
+    rel = 10.0 * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    vis, z, R = u.measure(rel, np.zeros(len(ang)))
+    assert vis.tolist() == [True, True, True, False, False, True, False]
+    assert np.isnan(z[~vis]).all() and np.isnan(R[~vis]).all()
+    # the blind spot turns with the heading
+    vis, _, _ = u.measure(rel, np.full(len(ang), math.pi))
+    assert vis[4] and not vis[0]
+    vis, _, _ = u.measure(np.array([[29.0, 0.0], [31.0, 0.0]]), np.zeros(2))
+    assert vis.tolist() == [True, False]
+
+
+@pytest.mark.parametrize("three", [True, False])
+def test_uvdar_noise_matches_marker_regime_and_claimed_covariance(three):
+    n, d = 40000, 20.0
+    u = _uvdar(p_three_markers=1.0 if three else 0.0)
+    bearing = np.random.default_rng(0).uniform(-2, 2, n)
+    rel = d * np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
+    vis, z, R = u.measure(rel, bearing)
+    assert vis.all()
+    e = z - rel
+    ur = rel / d
+    radial = np.einsum("ij,ij->i", e, ur)
+    lateral = ur[:, 0] * e[:, 1] - ur[:, 1] * e[:, 0]
+    sr, sl = (0.10 * d, 0.012 * d) if three else (0.20 * d, 0.4)
+    assert np.std(radial) == pytest.approx(sr, rel=0.03)
+    assert np.std(lateral) == pytest.approx(sl, rel=0.05)
+    assert abs(np.mean(radial)) < 0.05 * sr
+    # the claimed covariance is the regime's model at the measured distance and bearing
+    dm = np.linalg.norm(z, axis=1)
+    um = z / dm[:, None]
+    rr = np.einsum("ni,nij,nj->n", um, R, um)
+    np.testing.assert_allclose(np.sqrt(rr), (0.10 if three else 0.20) * dm, rtol=1e-9)
+    if three:  # 10 % radial error: claiming at the measured distance stays consistent
+        assert 1.9 < M.nees(e, R).mean() < 2.2
+
+
+def test_uvdar_single_marker_uses_distance_guess_and_misses():
+    u = _uvdar(p_three_markers=0.0, p_marker_miss=0.5)
+    rel = np.tile([[20.0, 0.0]], (20000, 1))
+    vis, z, R = u.measure(rel, np.zeros(20000))
+    # 2 markers, each missed with 0.5: P(none) = 0.25, P(one) = 0.5
+    assert vis.mean() == pytest.approx(0.75, abs=0.015)
+    d = np.linalg.norm(z[vis], axis=1)
+    single = np.isclose(d, 13.0)
+    assert single.mean() == pytest.approx(2 / 3, abs=0.02)
+    # single-marker rows claim the large radial sigma (10 m) along the bearing
+    zs, Rs = z[vis][single], R[vis][single]
+    um = zs / np.linalg.norm(zs, axis=1)[:, None]
+    np.testing.assert_allclose(np.einsum("ni,nij,nj->n", um, Rs, um), 100.0, rtol=1e-9)
+
+
+def test_uvdar_dropouts_false_detections_and_heavy_tails():
+    u = _uvdar(p_dropout=0.2)
+    rel = np.tile([[10.0, 0.0]], (20000, 1))
+    vis, _, _ = u.measure(rel, np.zeros(20000))
+    assert vis.mean() == pytest.approx(0.8, abs=0.015)
+    u = _uvdar(p_false=0.1, p_three_markers=1.0)
+    vis, z, _ = u.measure(rel, np.zeros(20000))
+    far = np.linalg.norm(z - rel, axis=1) > 6.0  # > 6 sigma of a true detection
+    assert far.mean() == pytest.approx(0.1 * 0.8, abs=0.02)  # outliers land anywhere in range
+    g = _uvdar(p_three_markers=1.0).measure(rel, np.zeros(20000))[1][:, 0] - 10.0
+    t = _uvdar(p_three_markers=1.0, non_gaussian=True).measure(rel, np.zeros(20000))[1][:, 0] - 10.0
+    assert np.std(t) == pytest.approx(np.std(g), rel=0.15)
+
+    def kurt(x):
+        return np.mean((x - x.mean()) ** 4) / np.var(x) ** 2
+
+    assert kurt(t) > kurt(g) + 2.0
+
+
+# ----------------------------------------------------------------------------- IMU / VIO / comm
+def test_imu_noise_density_and_bias_walk():
+    p = ImuParams(bias_initial_sigma=0.0, bias_random_walk=0.01)
+    imu = Imu(p, 1, 2000, np.random.default_rng(0))
+    out = [imu.measure(np.zeros((1, 2000, 2)), 0.1) for _ in range(100)]
+    first = out[0]
+    # one sample of the period mean: sigma = density / sqrt(dt)
+    assert np.std(first) == pytest.approx(0.08 / math.sqrt(0.1), rel=0.03)
+    # bias after 10 s: random walk sigma = rw sqrt(t)
+    assert np.std(imu.bias) == pytest.approx(0.01 * math.sqrt(10.0), rel=0.05)
+
+
+def _fly_vio(ground, speed=5.0, steps=600, n=200):
+    vio = Vio(VioParams(ground=ground), 1, n, np.random.default_rng(7))
+    v = np.zeros((1, n, 2))
+    v[..., 0] = speed
+    outs = [vio.step(v * 0.1, v, np.zeros_like(v), 0.1) for _ in range(steps)]
+    return outs
+
+
+def test_vio_feature_tracks_by_ground_texture():
+    res = {g: _fly_vio(g) for g in ("textured", "grass", "featureless")}
+    mean_count = {g: np.mean([o.count for o in outs[100:]]) for g, outs in res.items()}
+    assert mean_count["textured"] == pytest.approx(200, abs=2)
+    assert 120 < mean_count["grass"] < 195
+    assert mean_count["featureless"] < 20
+    for outs in res.values():
+        assert max(o.count.max() for o in outs) <= 200
+    # mean track age ~ 1 / hazard = 1 / (v / footprint + texture loss) over grass
+    ages = np.mean([o.age_sum.sum() / o.count.sum() for o in res["grass"][100:]])
+    assert ages == pytest.approx(1.0 / (5.0 / 8.0 + 0.2), rel=0.15)
+    # featureless ground fails (below 5 tracks) at speed, the others practically never
+    fail = {g: 1.0 - np.mean([o.ok.mean() for o in outs]) for g, outs in res.items()}
+    assert fail["featureless"] > 0.05 and fail["textured"] == 0.0 and fail["grass"] < 0.01
+    # slower flight over grass keeps more features than fast flight
+    assert np.mean([o.count for o in _fly_vio("grass", 1.0)[100:]]) > mean_count["grass"]
+    # drift grows as tracking quality falls: final position error per ground
+    err = {
+        g: np.linalg.norm(outs[-1].p - 5.0 * 60.0 * np.array([1.0, 0.0]), axis=-1)
+        for g, outs in res.items()
+    }
+    assert np.median(err["textured"]) < np.median(err["grass"]) < np.median(err["featureless"])
+
+
+def test_comm_rate_loss_latency():
+    c = Comm(CommParams(enabled=True, p_loss=0.25, latency=0.15), 1, 4, np.random.default_rng(0))
+    p = np.zeros((1, 4, 2))
+    got = []
+    for k in range(1, 201):
+        m = c.step((k - 1) * 0.1, k * 0.1, p, np.full((1, 4, 2), float(k)))
+        assert np.all(m.t + 0.15 <= k * 0.1 + 1e-9) and np.all(m.t > k * 0.1 - 0.35)
+        assert np.all(m.sender != m.receiver)
+        got.append(len(m.t))
+    # 4 senders x 3 receivers x 10 Hz x 20 s, a quarter lost
+    assert sum(got) == pytest.approx(4 * 3 * 200 * 0.75, rel=0.05)
+    off = Comm(CommParams(enabled=False), 1, 4, np.random.default_rng(0))
+    assert len(off.step(0.0, 0.1, p, p).t) == 0
+
+
+# ----------------------------------------------------------------------------- configs
+def test_presets_load_and_round_trip_through_toml(tmp_path):
+    names = sim.list_presets()
+    assert {"paper-static-goal", "paper-interception"} <= set(names)
+    for name in names:
+        cfg = sim.load_config(name)
+        again = sim.SimConfig.from_dict(tomllib.loads(cfg.to_toml()))
+        assert again == cfg
+    cfg = sim.load_config("paper-static-goal")
+    assert (cfg.n_agents, cfg.goal.position, cfg.vio.ground) == (6, (200.0, 0.0), "grass")
+    assert sim.load_config("paper-interception").goal.kind == "target"
+    f = tmp_path / "mine.toml"
+    f.write_text("n_agents = 9\n[comm]\nenabled = true\n[uvdar]\nmax_range = 25.0\n")
+    mine = sim.load_config(f)
+    assert (mine.n_agents, mine.comm.enabled, mine.uvdar.max_range) == (9, True, 25.0)
+
+
+@pytest.mark.parametrize(
+    ("over", "exc", "match"),
+    [
+        ({"uvdar.rate_hz": -10.0}, ValueError, "uvdar.rate_hz"),
+        ({"comm.rate_hz": 0.0}, ValueError, "comm.rate_hz"),
+        ({"imu.noise_density": -1.0}, ValueError, "imu.noise_density"),
+        ({"n_agents": 0}, ValueError, "n_agents"),
+        ({"n_worlds": 0}, ValueError, "n_worlds"),
+        ({"n_agents": 2.5}, ValueError, "n_agents"),
+        ({"uvdar.colour": "uv"}, KeyError, "uvdar.colour"),
+        ({"bogus": 1}, KeyError, "bogus"),
+        ({"goal.target.sped": 1.0}, KeyError, "goal.target.sped"),
+        ({"dt": "fast"}, ValueError, "dt"),
+        ({"comm.enabled": 1}, ValueError, "comm.enabled"),
+        ({"vio.ground": "sand"}, ValueError, "vio.ground"),
+        ({"uvdar.p_marker_miss": 1.5}, ValueError, "uvdar.p_marker_miss"),
+        ({"goal.position": [1.0]}, ValueError, "goal.position"),
+        ({"uvdar": 3}, ValueError, "uvdar"),
+    ],
+)
+def test_bad_configs_raise_naming_the_key(over, exc, match):
+    with pytest.raises(exc, match=match.replace(".", r"\.")):
+        sim.load_config("paper-static-goal", over)
+
+
+def test_cli_presets_show_and_bad_input(tmp_path):
+    from swarmfly import cli
+
+    assert cli.parse_seeds("0-3,7") == [0, 1, 2, 3, 7]
+    with pytest.raises(ValueError, match="--seeds"):
+        cli.parse_seeds("4-1")
+    r = subprocess.run(
+        [sys.executable, "-m", "swarmfly.cli", "show", "paper-interception", "--set", "n_agents=7"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    shown = sim.SimConfig.from_dict(tomllib.loads(r.stdout))
+    assert shown.n_agents == 7 and shown.goal.target.trajectory == "evasive"
+    assert cli.main(["show", "paper-static-goal", "--set", "uvdar.nope=1"]) == 2
+    assert cli.main(["presets"]) == 0
+
+
+# ----------------------------------------------------------------------------- runner
+def _run(cfg, seed, stack=None):
+    stack = stack or StandIn(cfg.n_worlds, cfg.n_agents)
+    return sim.Simulation(cfg, seed=seed, stack=stack).run()
+
+
+def test_same_seed_bit_identical_different_seeds_differ(tmp_path):
+    cfg = _short(n_worlds=2, **{"comm.enabled": True})
+    a, b, c = _run(cfg, 3), _run(cfg, 3), _run(cfg, 4)
+    assert a.arrays.keys() == b.arrays.keys()
+    for k in a.arrays:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+    assert not np.array_equal(a["p"], c["p"])
+    assert not np.array_equal(a["vio_count"], c["vio_count"])
+    # the two worlds of one run are independent draws
+    assert not np.array_equal(a["p"][0], a["p"][1])
+    paths = a.save(tmp_path)
+    back = sim.SimLog.load(paths[0])
+    assert back.config == dataclasses.replace(cfg, seed=3) and back.seed == 3
+    for k in a.arrays:
+        assert np.array_equal(a[k], back[k], equal_nan=True), k
+
+
+def test_frames_hold_sensor_data_not_truth():
+    cfg = _short(duration=1.0)
+    s = sim.Simulation(cfg, seed=0, stack=StandIn(1, 6))
+    for _ in range(5):
+        frame, _ = s.step()
+    t = s.world.t - cfg.dt  # the frame was built before the last world step
+    assert frame.t == pytest.approx(t)
+    assert np.all(frame.obs_t <= t + 1e-12) and np.all(frame.obs_t > t - cfg.dt)
+    assert np.all(frame.obs_observer != frame.obs_observed)
+    key = frame.obs_world.astype(np.int64) * 1000 + frame.obs_observer
+    assert np.all(np.diff(key) >= 0)  # grouped by world, then observer
+    assert frame.obs_R.shape == (frame.obs_z.shape[0], 2, 2)
+    np.testing.assert_allclose(frame.goal_L, s.world.goal[:, None] - s.world.start)
+    assert frame.vio_count.dtype == np.int32 and frame.vio_ok.dtype == bool
+
+
+def test_two_hundred_uav_world_runs_100_periods():
+    cfg = _short(n_agents=200, duration=10.0, **{"log.every": 10})
+    stack = sim.make_stack(cfg) if HAVE_STACK else StandIn(1, 200)
+    log = sim.Simulation(cfg, seed=0, stack=stack).run()
+    assert log.n_steps == 100
+    assert log["p"].shape == (1, 10, 200, 2)
+    assert np.isfinite(log["p"]).all() and np.isfinite(log["v_cmd"]).all()
+    assert log["n_obs"].min() > 200  # everyone sees several neighbours
+
+
+# ----------------------------------------------------------------------------- presets, closed loop
+FLAGSHIP_SEEDS = (0, 1)
+
+
+@pytest.fixture(scope="module")
+def flagship_logs():
+    out = {}
+    for comm in (True, False):
+        cfg = sim.load_config(
+            "paper-static-goal", {"comm.enabled": comm, "n_worlds": len(FLAGSHIP_SEEDS)}
+        )
+        out[comm] = sim.Simulation(cfg, seed=FLAGSHIP_SEEDS[0]).run()
+    return out
+
+
+@needs_stack
+@pytest.mark.parametrize("comm", [True, False])
+def test_flagship_no_collisions_cvr_and_spacing(flagship_logs, comm):
+    m = flagship_logs[comm].metrics()
+    assert (m["collisions"] == 0).all(), m["min_distance"]
+    assert (m["lost"] == 0).all()
+    assert (m["cvr_mean"] >= 0.85).all(), m["cvr_mean"]
+    assert ((m["d_n"] >= 11.0) & (m["d_n"] <= 18.0)).all(), m["d_n"]
+    assert (m["goal_distance_final"] < 25.0).all()
+
+
+@needs_stack
+def test_flagship_sigma_d_larger_without_comm(flagship_logs):
+    with_comm = flagship_logs[True].metrics()["sigma_d"].mean()
+    without = flagship_logs[False].metrics()["sigma_d"].mean()
+    assert without > with_comm
+
+
+@needs_stack
+def test_interception_follows_target_without_collision_or_loss():
+    cfg = sim.load_config("paper-interception", {"n_worlds": 2})
+    log = sim.Simulation(cfg, seed=0).run()
+    m = log.metrics()
+    assert (m["collisions"] == 0).all()
+    assert (m["lost"] == 0).all()
+    # the target flies ~270 m; the swarm stays with it
+    assert (m["target_distance_mean"] < 30.0).all(), m["target_distance_mean"]
+    assert (m["target_distance_final"] < 35.0).all()
+    path = np.linalg.norm(np.diff(log["target_p"], axis=1), axis=-1).sum(axis=1)
+    assert (path > 200.0).all()
