@@ -125,40 +125,54 @@ class Simulation:
         w_ = self.world
         prm = self.uvdar.params
         dt = t - t_prev
+        N = w_.n_agents
         margin = 2.0 * self.config.dynamics.v_max * dt
         w, i, j = pair_search(w_.p, prm.max_range + margin)
+        a, b = w * N + i, w * N + j  # flat indices: observer, observed
         rate = prm.rate_hz
-        ph = self.uvdar_phase
+        ph = self.uvdar_phase.ravel()
         k_lo = np.floor((t_prev - ph) * rate)
         n_samp = (np.floor((t - ph) * rate) - k_lo).astype(np.int64)
-        dp = w_.p - w_.p_prev
-        dpsi = wrap_angle(w_.heading - w_.heading_prev)
+        p0 = w_.p_prev.reshape(-1, 2)
+        dp = (w_.p - w_.p_prev).reshape(-1, 2)
+        psi0 = w_.heading_prev.ravel()
+        dpsi = wrap_angle(w_.heading - w_.heading_prev).ravel()
+        r_max2 = prm.max_range**2
         parts = []
-        for slot in range(int(n_samp.max(initial=0))):
-            has = n_samp[w, i] > slot
-            ws, is_, js = w[has], i[has], j[has]
-            s = ph[ws, is_] + (k_lo[ws, is_] + 1 + slot) / rate
+        n_slots = int(n_samp.max(initial=0))
+        for slot in range(n_slots):
+            if n_slots == 1:
+                aa, bb = a, b
+            else:
+                has = n_samp[a] > slot
+                aa, bb = a[has], b[has]
+            s = ph[aa] + (k_lo[aa] + 1 + slot) / rate
             f = ((s - t_prev) / dt)[:, None]
-            rel = (w_.p_prev[ws, js] - w_.p_prev[ws, is_]) + f * (dp[ws, js] - dp[ws, is_])
-            psi = w_.heading_prev[ws, is_] + f[:, 0] * dpsi[ws, is_]
-            parts.append((ws, is_, js, s, rel, psi))
+            rel = (p0[bb] - p0[aa]) + f * (dp[bb] - dp[aa])
+            keep = rel[:, 0] ** 2 + rel[:, 1] ** 2 <= r_max2  # the sensor would see none beyond
+            aa, bb, s, rel = aa[keep], bb[keep], s[keep], rel[keep]
+            psi = psi0[aa] + f[keep, 0] * dpsi[aa]
+            parts.append((aa, bb, s, rel, psi))
         if not parts:
-            ws = is_ = js = np.zeros(0, dtype=np.intp)
+            aa = bb = np.zeros(0, dtype=np.intp)
             s = np.zeros(0)
             rel = np.zeros((0, 2))
             psi = np.zeros(0)
         else:
-            ws, is_, js, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
+            aa, bb, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
         vis, z, R = self.uvdar._measure(rel, psi)
-        ws, is_, js, s, z, R = ws[vis], is_[vis], js[vis], s[vis], z[vis], R[vis]
-        order = np.lexsort((js, s, is_, ws))
+        aa, bb, s, z, R = aa[vis], bb[vis], s[vis], z[vis], R[vis]
+        if n_slots > 1:  # pairs come sorted by (world, observer, observed) within a slot
+            order = np.lexsort((bb, s, aa))
+            aa, bb, s, z, R = aa[order], bb[order], s[order], z[order], R[order]
+        wo = aa // N
         return {
-            "obs_world": ws[order].astype(np.int32),
-            "obs_observer": is_[order].astype(np.int32),
-            "obs_observed": js[order].astype(np.int32),
-            "obs_t": s[order],
-            "obs_z": np.ascontiguousarray(z[order]),
-            "obs_R": np.ascontiguousarray(R[order]),
+            "obs_world": wo.astype(np.int32),
+            "obs_observer": (aa - wo * N).astype(np.int32),
+            "obs_observed": (bb - wo * N).astype(np.int32),
+            "obs_t": s,
+            "obs_z": np.ascontiguousarray(z),
+            "obs_R": np.ascontiguousarray(R),
         }
 
     def sense(self) -> Any:
