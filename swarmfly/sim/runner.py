@@ -119,6 +119,10 @@ class Simulation:
         self._v_est = np.zeros((B, N, 2))
         self.last_output: Any = None
         self.n_obs_total = 0
+        #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
+        self.needs_frame = bool(getattr(self.stack, "needs_frame", True))
+        #: wall-clock seconds spent in sensing, in the stack and in the world dynamics
+        self.timing = {"sense": 0.0, "stack": 0.0, "world": 0.0}
 
     # ------------------------------------------------------------------ sensing
     def _uvdar_rows(self, t_prev: float, t: float) -> dict[str, NDArray[Any]]:
@@ -219,27 +223,32 @@ class Simulation:
             ("lam", (B, N)),
             ("n_neighbours", (B, N)),
         ):
-            a = getattr(out, name, None)
-            if a is None or np.shape(a) != shape:
-                raise ValueError(
-                    f"stack output {name}: must have shape {shape}, got "
-                    f"{None if a is None else np.shape(a)}"
-                )
-        bad = ~np.isfinite(np.asarray(out.v_cmd))
-        if np.any(bad):
-            b, n, _ = np.argwhere(bad)[0]
+            got = getattr(getattr(out, name, None), "shape", None)
+            if got != shape:
+                raise ValueError(f"stack output {name}: must have shape {shape}, got {got}")
+        if not np.isfinite(out.v_cmd).all():
+            b, n, _ = np.argwhere(~np.isfinite(out.v_cmd))[0]
             raise ValueError(
                 f"stack output v_cmd: not finite for world {b} agent {n} at t = {self.world.t:.2f} s"
             )
 
     def step(self) -> Any:
-        """One control period: sense, stack step, act. Returns ``(frame, output)``."""
-        frame = self.sense()
+        """One control period: sense, stack step, act. Returns ``(frame, output)``
+        (``frame`` is None for a stack with ``needs_frame = False``)."""
+        t0 = time.perf_counter()
+        frame = self.sense() if self.needs_frame else None
+        t1 = time.perf_counter()
         out = self.stack.step(frame)
+        t2 = time.perf_counter()
         self._check_output(out)
         self.last_output = out
         self._v_est = np.asarray(out.v_est, dtype=float)
         self.world.step(out.v_cmd, out.heading_cmd, self.config.dt)
+        t3 = time.perf_counter()
+        tm = self.timing
+        tm["sense"] += t1 - t0
+        tm["stack"] += t2 - t1
+        tm["world"] += t3 - t2
         self.k += 1
         return frame, out
 
@@ -287,9 +296,10 @@ class Simulation:
                 r = k // every
                 for name in ("p_est", "v_est", "v_cmd", "heading_cmd", "lam", "n_neighbours"):
                     arrays[name][:, r] = getattr(out, name)
-                arrays["vio_count"][:, r] = frame.vio_count
-                arrays["vio_ok"][:, r] = frame.vio_ok
-                arrays["n_obs"][r] = frame.obs_world.shape[0]
+                if frame is not None:
+                    arrays["vio_count"][:, r] = frame.vio_count
+                    arrays["vio_ok"][:, r] = frame.vio_ok
+                    arrays["n_obs"][r] = frame.obs_world.shape[0]
         wall = time.perf_counter() - t0
         arrays["start"] = self.world.start.copy()
         arrays["goal"] = self.world.goal.copy()

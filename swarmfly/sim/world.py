@@ -50,7 +50,8 @@ class DynamicsParams:
     height : float
         Fixed flight height [m], recorded only. Default 3 m.
     substeps : int
-        Integration substeps per control period. Default 2.
+        Integration substeps per control period. Default 1 (the velocity response is exact
+        per substep; more substeps only refine where a limit is active).
     """
 
     tau: float = 0.5
@@ -58,7 +59,7 @@ class DynamicsParams:
     a_max: float = 4.0
     heading_rate_max: float = math.pi / 2
     height: float = 3.0
-    substeps: int = 2
+    substeps: int = 1
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("dynamics.tau", self.tau, positive=True)
@@ -431,6 +432,8 @@ class World:
 
 
 def _clip_norm(x: NDArray[np.float64], limit: float) -> NDArray[np.float64]:
-    n = np.sqrt(x[..., 0] ** 2 + x[..., 1] ** 2)
-    scale = np.minimum(1.0, limit / np.maximum(n, 1e-300))
+    n2 = x[..., 0] ** 2 + x[..., 1] ** 2
+    if n2.max(initial=0.0) <= limit * limit:  # the common case: nothing to clip
+        return x
+    scale = np.minimum(1.0, limit / np.maximum(np.sqrt(n2), 1e-300))
     return x * scale[..., None]

@@ -414,3 +414,50 @@ def test_interception_follows_target_without_collision_or_loss():
     assert (m["target_distance_final"] < 35.0).all()
     path = np.linalg.norm(np.diff(log["target_p"], axis=1), axis=-1).sum(axis=1)
     assert (path > 200.0).all()
+
+
+# ----------------------------------------------------------------------------- perfect sensing
+@pytest.mark.parametrize("controller", ["flocking", "vasarhelyi"])
+def test_perfect_sensing_controllers_fly_to_the_goal(controller):
+    cfg = _short(duration=20.0, mode="perfect", controller=controller, n_worlds=2)
+    log = sim.Simulation(cfg, seed=0).run()
+    m = log.metrics()
+    assert (m["collisions"] == 0).all() and (m["lost"] == 0).all()
+    # 20 s toward a goal 200 m away: well under way at about v_D
+    progress = log["p"][:, -1].mean(axis=1)[:, 0] - log["p"][:, 0].mean(axis=1)[:, 0]
+    assert (progress > 60.0).all(), progress
+    assert (m["v_error"] == 0).all() and (m["lambda_min"] == 1).all()
+    assert log["n_obs"].sum() == 0  # no sensor simulation in perfect mode
+
+
+def test_perfect_sensing_rejects_unknown_control_key():
+    cfg = _short(mode="perfect", control={"kp_typo": 1.0})
+    with pytest.raises(KeyError, match=r"control\.kp_typo"):
+        sim.Simulation(cfg, seed=0)
+
+
+def test_cli_run_writes_logs(tmp_path, capsys):
+    from swarmfly import cli
+
+    rc = cli.main(
+        [
+            "run",
+            "paper-static-goal",
+            "--seeds",
+            "0-1",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--set",
+            "mode='perfect'",
+            "--set",
+            "duration=3.0",
+        ]
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "seed 0:" in out and "seed 1:" in out
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert "paper-static-goal-seed1.npz" in files and "paper-static-goal-seed1.toml" in files
+    again = sim.load_config(tmp_path / "paper-static-goal-seed1.toml")
+    assert again.seed == 1 and again.mode == "perfect" and again.duration == 3.0

@@ -1,0 +1,128 @@
+"""Speed of the closed-loop simulation (printed figures and ratios, never asserted).
+
+1. Real-time factor of the flagship: one 6-UAV world of paper-static-goal, full onboard stack.
+2. Throughput of B x N batched worlds with the full stack, in UAV-control-periods per second.
+3. Cost per UAV-period at N = 6, 60, 600, 6000 in one world at constant density.
+4. The Vásárhelyi controller with perfect sensing (the model csviragh/robotsim simulates),
+   agent-steps per second at 6, 100 and 400 agents, against robotsim's published
+   ~3.0 M, 1.1 M and 0.45 M agent-steps/s on a 2-core machine.
+
+Each figure also gives the split of the wall time between sensor simulation (NumPy),
+the stack (C++) and the world dynamics. Run::
+
+    .venv/bin/python benchmarks/bench_sim.py            # full
+    .venv/bin/python benchmarks/bench_sim.py --quick    # fewer periods
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import swarmfly.sim as sim
+
+ROBOTSIM = {6: 3.0e6, 100: 1.1e6, 400: 0.45e6}  # agent-steps/s, 2-core machine
+
+
+def have_stack() -> bool:
+    """Whether the onboard stack is importable."""
+    try:
+        from swarmfly.stack import OnboardStack  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def measure(over: dict[str, object], periods: int, warmup: int = 3) -> dict[str, float]:
+    """Step a scenario ``periods`` times after ``warmup``; return rates and the time split."""
+    base: dict[str, object] = {"log.enabled": False, "duration": (periods + warmup + 1) * 0.1}
+    base.update(over)
+    cfg = sim.load_config("paper-static-goal", base)
+    s = sim.Simulation(cfg, seed=0)
+    for _ in range(warmup):
+        s.step()
+    s.timing = dict.fromkeys(s.timing, 0.0)
+    t0 = time.perf_counter()
+    for _ in range(periods):
+        s.step()
+    wall = time.perf_counter() - t0
+    uav_periods = cfg.n_worlds * cfg.n_agents * periods
+    return {
+        "wall": wall,
+        "rtf": periods * cfg.dt / wall,
+        "rate": uav_periods / wall,
+        "us_per_uav": wall / uav_periods * 1e6,
+        **{f"frac_{k}": v / wall for k, v in s.timing.items()},
+    }
+
+
+def split(r: dict[str, float]) -> str:
+    """The time split as text."""
+    return (
+        f"sense {100 * r['frac_sense']:4.0f}% stack {100 * r['frac_stack']:4.0f}% "
+        f"world {100 * r['frac_world']:4.0f}%"
+    )
+
+
+def main() -> None:
+    """Run and print all figures."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    q = 0.25 if args.quick else 1.0
+    stack = have_stack()
+    mode = {} if stack else {"mode": "perfect"}
+    if not stack:
+        print("swarmfly.stack is not importable: sections 1-3 use perfect sensing instead")
+
+    print("\n1. flagship real-time factor (1 world x 6 UAVs, full stack, UVDAR/IMU/VIO simulated)")
+    for comm in (False, True):
+        r = measure({**mode, "comm.enabled": comm}, int(550 * q))
+        print(
+            f"   comm {'on ' if comm else 'off'}: {r['rtf']:8.0f}x real time "
+            f"({r['us_per_uav']:.1f} us per UAV-period; {split(r)}); goal >= 200x"
+        )
+
+    print("\n2. batched throughput, full stack, 1 thread (UAV-control-periods per second)")
+    for B, N in ((100, 6), (10, 60), (1, 600)):
+        r = measure({**mode, "n_worlds": B, "n_agents": N}, max(5, int(60 * q)))
+        print(
+            f"   B={B:4d} x N={N:5d}: {r['rate'] / 1e3:9.1f} k/s  ({split(r)}); "
+            f"goal >= 500 k/s per core"
+        )
+
+    print("\n3. cost per UAV-period at constant density (one world, 13 m lattice)")
+    costs = {}
+    for N, periods in ((6, 200), (60, 100), (600, 30), (6000, 6)):
+        r = measure({**mode, "n_agents": N}, max(3, int(periods * q)))
+        costs[N] = r["us_per_uav"]
+        print(f"   N={N:5d}: {r['us_per_uav']:8.2f} us per UAV-period ({split(r)})")
+    print(
+        f"   ratio N=6000 / N=60: {costs[6000] / costs[60]:.2f} (goal <= 2); "
+        f"N=60 / N=6: {costs[60] / costs[6]:.2f}"
+    )
+
+    print("\n4. Vasarhelyi controller, perfect sensing (robotsim's model), agent-steps per second")
+    for N, periods in ((6, 400), (100, 100), (400, 40)):
+        B = max(1, 600 // N) if N < 100 else 1
+        r = measure(
+            {"mode": "perfect", "controller": "vasarhelyi", "n_agents": N, "n_worlds": B},
+            max(5, int(periods * q)),
+        )
+        single = measure(
+            {"mode": "perfect", "controller": "vasarhelyi", "n_agents": N},
+            max(5, int(periods * q)),
+        )
+        print(
+            f"   N={N:4d}: batched (B={B:3d}) {r['rate'] / 1e6:6.3f} M/s, one world "
+            f"{single['rate'] / 1e6:6.3f} M/s; robotsim {ROBOTSIM[N] / 1e6:.2f} M/s -> "
+            f"ratio {r['rate'] / ROBOTSIM[N]:.2f} batched, {single['rate'] / ROBOTSIM[N]:.2f} single"
+        )
+    r = measure(
+        {"mode": "perfect", "controller": "flocking", "n_agents": 6, "n_worlds": 100}, int(100 * q)
+    )
+    print(f"   (paper's flocking law, perfect sensing, B=100 x N=6: {r['rate'] / 1e6:.3f} M/s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""Perfect sensing: the controller flies on the true relative states (no sensors, no filters).
+
+This is the model csviragh/robotsim simulates for the Vásárhelyi baseline and the
+reference the onboard stack is compared with: every UAV knows exactly the position and
+velocity of every UAV within ``uvdar.max_range`` (no field-of-view limit, no noise), its
+own velocity, and the goal or target. ``mode = "perfect"`` in a scenario selects it;
+``controller = "flocking"`` runs the paper's law (eq:control with eq:position_error,
+eq:weight, eq:vg), ``"vasarhelyi"`` the reactive baseline, both from the C++ core in one
+batched call per period for all B x N agents.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._common import pair_search
+from .config import SimConfig
+from .frames import StackOutput
+from .world import World
+
+__all__ = ["PerfectSensing"]
+
+#: The position covariance reported with perfect estimates [m^2] (tiny, but SPD).
+PERFECT_COV = 1e-4
+
+
+def _params(kind: str, table: dict[str, Any]) -> Any:
+    """Controller parameters from the ``[control]`` table (unknown keys raise KeyError)."""
+    from .. import _core
+
+    cls = _core.FlockingParams if kind == "flocking" else _core.VasarhelyiParams
+    prm = cls()
+    for key, val in table.items():
+        if key.startswith("_") or not hasattr(prm, key):
+            known = sorted(k for k in dir(prm) if not k.startswith("_") and k != "validate")
+            raise KeyError(f"control.{key}: unknown key; known keys are {known}")
+        try:
+            setattr(prm, key, val)
+        except TypeError:
+            raise ValueError(f"control.{key}: ill-typed value {val!r}") from None
+    try:
+        prm.validate()
+    except ValueError as exc:
+        raise ValueError(f"control: {exc}") from None
+    return prm
+
+
+class PerfectSensing:
+    """A stack stand-in that reads the world truth (perfect sensing), for baselines.
+
+    Parameters
+    ----------
+    world : World
+        The truth it reads (this is the one place besides the metrics that may).
+    config : SimConfig
+        ``controller``, ``[control]`` (controller parameters) and ``uvdar.max_range``
+        (the sensing radius) are used.
+    """
+
+    needs_frame = False  #: the runner skips sensor simulation for it
+
+    def __init__(self, world: World, config: SimConfig) -> None:
+        self.world = world
+        self.kind = config.controller
+        self.params = _params(self.kind, config.control)
+        self.radius = config.uvdar.max_range
+        B, N = world.n_worlds, world.n_agents
+        self._lam = np.ones((B, N))
+        self._is_target = np.full(B * N, world.is_target, dtype=bool)
+
+    def step(self, frame: Any = None) -> Any:
+        """One batched controller call on the true relative states; returns a StackOutput."""
+        from .. import _core
+
+        w_ = self.world
+        B, N = w_.n_worlds, w_.n_agents
+        w, i, j = pair_search(w_.p, self.radius)
+        a, b = w * N + i, w * N + j
+        p = w_.p.reshape(-1, 2)
+        v = w_.v.reshape(-1, 2)
+        rel_p = p[b] - p[a]
+        rel_v = v[b] - v[a]
+        m = a.shape[0]
+        cov = np.zeros((m, 2, 2))
+        cov[:, 0, 0] = cov[:, 1, 1] = PERFECT_COV
+        goal = w_.target_p if w_.is_target else w_.goal
+        goal_rel = (goal[:, None, :] - w_.p).reshape(-1, 2)
+        ids = b - w * N
+        if self.kind == "flocking":
+            out = _core.flocking_batch(
+                self.params, a, ids, rel_p, rel_v, cov, goal_rel, self._is_target
+            )
+        else:
+            out = _core.vasarhelyi_batch(
+                self.params, a, ids, rel_p, rel_v, cov, goal_rel, self._is_target, v
+            )
+        v_cmd: NDArray[np.float64] = np.asarray(out["v_d"]).reshape(B, N, 2)
+        heading = np.asarray(out["heading"]).reshape(B, N)
+        return StackOutput(
+            v_cmd=v_cmd,
+            heading_cmd=heading,
+            p_est=w_.p - w_.start,
+            v_est=w_.v.copy(),
+            lam=self._lam,
+            n_neighbours=np.asarray(out["n_selected"], dtype=np.int32).reshape(B, N),
+        )
