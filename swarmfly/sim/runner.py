@@ -1,7 +1,9 @@
 """Closed-loop runner: world truth -> sensors -> onboard stack -> commands -> world.
 
-Order of events in control period k (``t_k = k dt``), Python side:
+Order of events in control period k = 1, 2, ... (``t_k = k dt``), Python side:
 
+0. **Act**: the world integrates ``(t_{k-1}, t_k]`` under the velocity and heading the stack
+   commanded at ``t_{k-1}`` (hover and keep heading in the first period).
 1. **Sense** over ``(t_k - dt, t_k]`` from the truth: UVDAR samples at each observer's
    own 10 Hz instants (random phase per UAV) with positions and headings interpolated
    inside the period, stamped with the sample time; IMU mean acceleration over the period;
@@ -11,9 +13,8 @@ Order of events in control period k (``t_k = k dt``), Python side:
 2. **Stack**: one :class:`~swarmfly.sim.frames.SensorFrame` stamped ``t_k`` for all B x N
    agents -> ``stack.step`` -> :class:`~swarmfly.sim.frames.StackOutput`.
 3. **Log** truth at ``t_k`` beside the stack's estimates and commands at ``t_k``.
-4. **Act**: the world integrates ``(t_k, t_{k+1}]`` under the commanded velocity and heading.
 
-At ``k = 0`` the swarm hovers at its start (the "previous" state equals the current one).
+The first frame is stamped ``t_1 = dt`` (the stack requires strictly increasing stamps).
 Randomness: one :class:`numpy.random.SeedSequence` per run seed, spawned into independent
 streams for the world, UVDAR, IMU, VIO, comm and target sensor, so the same seed gives
 bit-identical logs.
@@ -54,6 +55,42 @@ _LOG_AGENT = {
 }
 
 
+# Sub-tables of [stack] whose StackParams field is a component's params dataclass that the
+# field's type hint does not name: candidate (module, class) names, first found wins.
+_COMPONENT_PARAMS = {
+    "flocking": (("swarmfly.control", "FlockingParams"),),
+    "mrse": (("swarmfly.mrse", "EnhancedMrseParams"), ("swarmfly.mrse", "MrseParams")),
+    "fusion": (
+        ("swarmfly.mrse", "AdaptiveFusionParams"),
+        ("swarmfly.mrse", "FusionParams"),
+        ("swarmfly.fusion", "AdaptiveFusionParams"),
+    ),
+}
+
+
+def stack_params(cls: type, table: dict[str, Any]) -> Any:
+    """``StackParams`` from the ``[stack]`` table, sub-tables ``[stack.flocking]``,
+    ``[stack.mrse]``, ``[stack.fusion]`` built as those components' params dataclasses
+    (unknown keys raise KeyError naming e.g. ``stack.flocking.kp``)."""
+    import importlib
+
+    data = dict(table)
+    for key, candidates in _COMPONENT_PARAMS.items():
+        sub = data.get(key)
+        if not isinstance(sub, dict):
+            continue
+        for mod_name, cls_name in candidates:
+            try:
+                comp = getattr(importlib.import_module(mod_name), cls_name)
+            except (ImportError, AttributeError):
+                continue
+            data[key] = dataclass_from_dict(comp, sub, f"stack.{key}")
+            break
+        else:
+            raise KeyError(f"stack.{key}: no params class for this component in this build")
+    return dataclass_from_dict(cls, data, "stack")
+
+
 def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
     """The stack the configuration asks for.
 
@@ -74,7 +111,7 @@ def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
             "mode = 'stack' needs swarmfly.stack.OnboardStack, which is not available in "
             f"this build ({exc}); pass stack= or use mode = 'perfect'"
         ) from None
-    params = dataclass_from_dict(StackParams, config.stack, "stack")
+    params = stack_params(StackParams, config.stack)
     return OnboardStack(
         config.n_worlds, config.n_agents, params, comm=config.comm.enabled, threads=config.threads
     )
@@ -117,6 +154,8 @@ class Simulation:
         self.stack = make_stack(config, self.world) if stack is None else stack
         self.k = 0
         self._v_est = np.zeros((B, N, 2))
+        self._v_cmd = np.zeros((B, N, 2))  # hover during the first period
+        self._heading_cmd = np.full((B, N), np.nan)  # keep the initial heading
         self.last_output: Any = None
         self.n_obs_total = 0
         #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
@@ -233,22 +272,26 @@ class Simulation:
             )
 
     def step(self) -> Any:
-        """One control period: sense, stack step, act. Returns ``(frame, output)``
-        (``frame`` is None for a stack with ``needs_frame = False``)."""
+        """One control period ``(t_{k-1}, t_k]``: act on the last command, sense, stack step.
+
+        Returns ``(frame, output)`` (``frame`` is None for a stack with ``needs_frame = False``).
+        """
         t0 = time.perf_counter()
-        frame = self.sense() if self.needs_frame else None
+        self.world.step(self._v_cmd, self._heading_cmd, self.config.dt)
         t1 = time.perf_counter()
-        out = self.stack.step(frame)
+        frame = self.sense() if self.needs_frame else None
         t2 = time.perf_counter()
+        out = self.stack.step(frame)
+        t3 = time.perf_counter()
         self._check_output(out)
         self.last_output = out
         self._v_est = np.asarray(out.v_est, dtype=float)
-        self.world.step(out.v_cmd, out.heading_cmd, self.config.dt)
-        t3 = time.perf_counter()
+        self._v_cmd = np.asarray(out.v_cmd, dtype=float)
+        self._heading_cmd = np.asarray(out.heading_cmd, dtype=float)
         tm = self.timing
-        tm["sense"] += t1 - t0
-        tm["stack"] += t2 - t1
-        tm["world"] += t3 - t2
+        tm["world"] += t1 - t0
+        tm["sense"] += t2 - t1
+        tm["stack"] += t3 - t2
         self.k += 1
         return frame, out
 
@@ -283,17 +326,15 @@ class Simulation:
             mininterval=0.5,
         )
         for k in bar:
-            w_ = self.world
+            frame, out = self.step()
             if cfg.log.enabled and k % every == 0:
                 r = k // every
+                w_ = self.world
                 arrays["t"][r] = w_.t
                 arrays["p"][:, r] = w_.p
                 arrays["v"][:, r] = w_.v
                 arrays["heading"][:, r] = w_.heading
                 arrays["target_p"][:, r] = w_.target_p
-            frame, out = self.step()
-            if cfg.log.enabled and k % every == 0:
-                r = k // every
                 for name in ("p_est", "v_est", "v_cmd", "heading_cmd", "lam", "n_neighbours"):
                     arrays[name][:, r] = getattr(out, name)
                 if frame is not None:

@@ -348,8 +348,8 @@ def test_frames_hold_sensor_data_not_truth():
     s = sim.Simulation(cfg, seed=0, stack=StandIn(1, 6))
     for _ in range(5):
         frame, _ = s.step()
-    t = s.world.t - cfg.dt  # the frame was built before the last world step
-    assert frame.t == pytest.approx(t)
+    t = s.world.t  # the frame ends the period the world has just flown
+    assert frame.t == pytest.approx(t) and t == pytest.approx(5 * cfg.dt)
     assert np.all(frame.obs_t <= t + 1e-12) and np.all(frame.obs_t > t - cfg.dt)
     assert np.all(frame.obs_observer != frame.obs_observed)
     key = frame.obs_world.astype(np.int64) * 1000 + frame.obs_observer
