@@ -84,14 +84,25 @@ class LogParams:
         Record arrays at all (off for benchmarks). Default true.
     every : int
         Record every k-th control period. Default 1.
+    tracks : bool
+        Also record the neighbour tracks of every agent's filter bank (state and, when the
+        stack exposes it, covariance) beside the true relative states, every
+        ``tracks_every`` periods, for the neighbour-filter NEES. Needs a stack with
+        ``track_ids``/``track_state``; slow (a Python loop over agents). Default false.
+    tracks_every : int
+        Period of the track records. Default 10 (1 Hz).
     """
 
     enabled: bool = True
     every: int = 1
+    tracks: bool = False
+    tracks_every: int = 10
 
     def __post_init__(self) -> None:
         self.enabled = check_bool("log.enabled", self.enabled)
         self.every = check_positive_int("log.every", self.every)
+        self.tracks = check_bool("log.tracks", self.tracks)
+        self.tracks_every = check_positive_int("log.tracks_every", self.tracks_every)
 
 
 @dataclass

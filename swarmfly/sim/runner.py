@@ -295,6 +295,26 @@ class Simulation:
         self.k += 1
         return frame, out
 
+    def _track_rows(self, out: Any) -> list[tuple[Any, ...]]:
+        """One row per live neighbour track: (t, world, agent, id, state, P or None,
+        true relative position and velocity, the agent's own estimated position)."""
+        st = self.stack
+        if not hasattr(st, "track_ids") or not hasattr(st, "track_state"):
+            raise ValueError("log.tracks: the stack has no track_ids/track_state to record")
+        cov_fn = getattr(st, "track_covariance", None) or getattr(st, "track_cov", None)
+        w_ = self.world
+        rows = []
+        for b in range(w_.n_worlds):
+            for i in range(w_.n_agents):
+                for j in st.track_ids(b, i):
+                    if not 0 <= j < w_.n_agents or j == i:
+                        continue  # the target's track or a foreign id
+                    x = np.asarray(st.track_state(b, i, j), dtype=float)
+                    P = None if cov_fn is None else np.asarray(cov_fn(b, i, j), dtype=float)
+                    rel = np.concatenate([w_.p[b, j] - w_.p[b, i], w_.v[b, j] - w_.v[b, i]])
+                    rows.append((w_.t, b, i, j, x, P, rel, np.asarray(out.p_est[b, i])))
+        return rows
+
     # ------------------------------------------------------------------ running
     def run(self, progress: bool = False, desc: str | None = None) -> SimLog:
         """Run ``config.n_steps`` periods; return the log (empty arrays when logging is off)."""
@@ -325,8 +345,11 @@ class Simulation:
             leave=False,
             mininterval=0.5,
         )
+        tracks: list[tuple[Any, ...]] = []
         for k in bar:
             frame, out = self.step()
+            if cfg.log.tracks and k % cfg.log.tracks_every == 0:
+                tracks.extend(self._track_rows(out))
             if cfg.log.enabled and k % every == 0:
                 r = k // every
                 w_ = self.world
@@ -342,6 +365,8 @@ class Simulation:
                     arrays["vio_ok"][:, r] = frame.vio_ok
                     arrays["n_obs"][r] = frame.obs_world.shape[0]
         wall = time.perf_counter() - t0
+        if cfg.log.tracks:
+            arrays.update(_pack_tracks(tracks))
         arrays["start"] = self.world.start.copy()
         arrays["goal"] = self.world.goal.copy()
         return SimLog(config=cfg, seed=self.seed, arrays=arrays, wall_time=wall, n_steps=T)
@@ -415,6 +440,8 @@ class SimLog:
             "p_error_final": M.final_position_error(a["p_est"], p_true_L),
             "trajectory_length": M.trajectory_length(a["p"]).mean(axis=1),
         }
+        if "trk_P" in a and a["trk_P"].shape[0]:
+            out["neighbour_nees"] = self.neighbour_nees()
         if self.config.goal.kind == "static":
             pc = a["p"][:, -1].mean(axis=1)
             out["goal_distance_final"] = np.hypot(*(pc - a["goal"]).T)
@@ -426,6 +453,25 @@ class SimLog:
             out["target_distance_final"] = dist[:, -1]
         self._metrics = out
         return out
+
+    def neighbour_nees(self) -> NDArray[np.float64]:
+        """Mean position NEES of the neighbour tracks per world, ``(B,)`` (needs ``log.tracks``
+        and a stack that exposes track covariances).
+
+        The error is relative, as the controller uses it: ``(track position - own estimated
+        position) - (true neighbour position - true own position)``, against the track's
+        position covariance; a consistent filter gives 2 (chi-square, 2 dof).
+        """
+        a = self.arrays
+        e = (a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2]
+        P = a["trk_P"]
+        P2 = P[:, :2, :2] if P.shape[-1] > 2 else P
+        n = M.nees(e, P2)
+        B = self.config.n_worlds
+        sums = np.bincount(a["trk_world"], weights=n, minlength=B)
+        cnt = np.bincount(a["trk_world"], minlength=B)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return sums / cnt
 
     def cvr_series(self) -> NDArray[np.float64]:
         """CVR over time ``(B, T)`` (eq:cvr)."""
@@ -486,6 +532,22 @@ class SimLog:
             seed = int(f["seed"]) if "seed" in f.files else 0
         cfg = load_config(p.with_suffix(".toml"))
         return cls(config=cfg, seed=seed, arrays=arrays)
+
+
+def _pack_tracks(rows: list[tuple[Any, ...]]) -> dict[str, NDArray[Any]]:
+    K = len(rows)
+    out: dict[str, NDArray[Any]] = {
+        "trk_t": np.array([r[0] for r in rows], dtype=float),
+        "trk_world": np.array([r[1] for r in rows], dtype=np.int32),
+        "trk_agent": np.array([r[2] for r in rows], dtype=np.int32),
+        "trk_id": np.array([r[3] for r in rows], dtype=np.int32),
+        "trk_x": np.array([r[4] for r in rows], dtype=float).reshape(K, 6),
+        "trk_true_rel": np.array([r[6] for r in rows], dtype=float).reshape(K, 4),
+        "trk_p_est": np.array([r[7] for r in rows], dtype=float).reshape(K, 2),
+    }
+    if K and rows[0][5] is not None:
+        out["trk_P"] = np.array([r[5] for r in rows], dtype=float)
+    return out
 
 
 def _dumps(d: dict[str, Any]) -> str:

@@ -461,3 +461,43 @@ def test_cli_run_writes_logs(tmp_path, capsys):
     assert "paper-static-goal-seed1.npz" in files and "paper-static-goal-seed1.toml" in files
     again = sim.load_config(tmp_path / "paper-static-goal-seed1.toml")
     assert again.seed == 1 and again.mode == "perfect" and again.duration == 3.0
+
+
+class TrackingStandIn(StandIn):
+    """StandIn that also exposes neighbour tracks: truth plus noise of a known covariance."""
+
+    sigma = 0.5
+
+    def __init__(self, B, N, world):
+        super().__init__(B, N)
+        self.world = world
+        self.rng = np.random.default_rng(5)
+
+    def step(self, f):
+        out = super().step(f)
+        self.p_est = out.p_est
+        return out
+
+    def track_ids(self, b, i):
+        return [j for j in range(self.N) if j != i] + [10_000]  # plus a foreign id (ignored)
+
+    def track_state(self, b, i, j):
+        w = self.world
+        x = np.zeros(6)
+        x[:2] = self.p_est[b, i] + (w.p[b, j] - w.p[b, i]) + self.rng.normal(0, self.sigma, 2)
+        return x
+
+    def track_covariance(self, b, i, j):
+        return np.eye(6) * self.sigma**2
+
+
+def test_neighbour_track_logging_and_nees():
+    cfg = _short(duration=3.0, n_worlds=2, **{"log.tracks": True, "log.tracks_every": 5})
+    s = sim.Simulation(cfg, seed=0, stack=StandIn(2, 6))
+    s.stack = TrackingStandIn(2, 6, s.world)
+    log = s.run()
+    assert log["trk_x"].shape[0] == 2 * 6 * 5 * 6  # worlds x agents x neighbours x records
+    assert set(np.unique(log["trk_id"])) <= set(range(6))
+    nees = log.metrics()["neighbour_nees"]
+    assert nees.shape == (2,)
+    assert np.all((nees > 1.6) & (nees < 2.4)), nees  # chi2(2) mean over 180 rows per world
