@@ -156,6 +156,7 @@ class Simulation:
         self._v_est = np.zeros((B, N, 2))
         self._v_cmd = np.zeros((B, N, 2))  # hover during the first period
         self._heading_cmd = np.full((B, N), np.nan)  # keep the initial heading
+        self._no_target: Any = None
         self.last_output: Any = None
         self.n_obs_total = 0
         #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
@@ -229,8 +230,12 @@ class Simulation:
         imu = self.imu.measure(w_.acc_mean, dt)
         vio = self.vio.step(w_.p - w_.p_prev, w_.v, w_.acc_mean, dt)
         msg = self.comm.step(t_prev, t, w_.p, self._v_est)
-        rel_t = w_.target_p[:, None, :] - w_.p
-        tz, tR, tseen = self.target_sensor.measure(rel_t)
+        if w_.is_target:
+            tz, tR, tseen = self.target_sensor.measure(w_.target_p[:, None, :] - w_.p)
+        else:  # no target: the same "not seen" arrays every period
+            if self._no_target is None:
+                self._no_target = self.target_sensor.measure(np.full(w_.p.shape, np.nan))
+            tz, tR, tseen = self._no_target
         return SensorFrame(
             t=float(t),
             **obs,
