@@ -1,0 +1,528 @@
+#include "swarmfly/stack.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <limits>
+#include <string>
+#include <thread>
+
+#include "swarmfly/check.hpp"
+#include "swarmfly/flocking.hpp"
+#include "swarmfly/fusion.hpp"
+#include "swarmfly/mrse.hpp"
+#if SWARMFLY_STACK_HAS_VELEST
+#include "swarmfly/velocity.hpp"
+#endif
+
+namespace swarmfly {
+
+namespace {
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr std::int64_t kTargetId = 0;
+
+std::string row(const char* field, std::size_t i) {
+  return std::string(field) + "[" + std::to_string(i) + "]";
+}
+
+Mat2 mat2_at(const double* R, std::size_t i) {
+  Mat2 m;
+  m << R[4 * i], R[4 * i + 1], R[4 * i + 2], R[4 * i + 3];
+  return m;
+}
+
+Vec2 vec2_at(const double* v, std::size_t i) {
+  return Vec2(v[2 * i], v[2 * i + 1]);
+}
+
+void check_cov_row(const char* field, const double* R, std::size_t i) {
+  const double* r = R + 4 * i;
+  // Fast path for the common case; the full check (and its message) only when it may fail.
+  const bool ok = std::isfinite(r[0]) && std::isfinite(r[1]) && std::isfinite(r[2]) &&
+                  std::isfinite(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
+                  std::abs(r[1] - r[2]) <= 1e-9 * std::max({1.0, std::abs(r[0]), std::abs(r[1]),
+                                                            std::abs(r[2]), std::abs(r[3])});
+  if (ok) return;
+  const std::string name = row(field, i);
+  check_covariance2(name.c_str(), mat2_at(R, i));
+}
+
+/// Position block of a track predicted from its stamp by dt >= 0 (eq:pred), without
+/// touching the track: the neighbour model's prior at a measurement stamp.
+void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P) {
+  const double h2 = 0.5 * dt * dt;
+  p = tr.x.head<2>() + dt * tr.x.segment<2>(2) + h2 * tr.x.segment<2>(4);
+  Eigen::Matrix<double, 2, 6> M = Eigen::Matrix<double, 2, 6>::Zero();
+  M(0, 0) = M(1, 1) = 1.0;
+  M(0, 2) = M(1, 3) = dt;
+  M(0, 4) = M(1, 5) = h2;
+  P = M * tr.P * M.transpose();
+  P(0, 0) += q(0) * dt;
+  P(1, 1) += q(1) * dt;
+}
+
+/// One bank event of an agent's period: a UVDAR row or a velocity message.
+struct Event {
+  double t;
+  std::size_t rowi;
+  bool velocity;
+};
+}  // namespace
+
+void StackParams::validate() const {
+  bank.validate();
+  target.validate();
+  flocking.validate();
+  mrse.validate();
+  fusion.validate();
+  check_positive("imu_sigma", imu_sigma);
+  check_positive("comm_velocity_sigma", comm_velocity_sigma);
+#if SWARMFLY_STACK_HAS_VELEST
+  velocity_params().validate();
+#endif
+  check_positive("nominal_period", nominal_period);
+}
+
+StackOutputView StackOutput::view() {
+  return {v_cmd.data(), heading_cmd.data(), p_est.data(),
+          v_est.data(), lam.data(),         n_neighbours.data()};
+}
+
+struct AgentState {
+  explicit AgentState(const StackParams& p)
+      : bank(p.bank),
+        target(p.target),
+        mrse(p.mrse),
+        fusion(p.fusion)
+#if SWARMFLY_STACK_HAS_VELEST
+        ,
+        velest(p.velocity_params())
+#endif
+  {
+  }
+  NeighbourBank bank;
+  NeighbourBank target;  ///< one track (id 0) for a moving target
+  EnhancedMrse mrse;
+  AdaptiveFusion fusion;
+#if SWARMFLY_STACK_HAS_VELEST
+  VelocityEstimator velest;  ///< Algorithm 1 with the eq:ve state of every oUAV
+  std::vector<Mat2> v_cov;
+#endif
+  FusedState fused;           ///< after the last period
+  Vec2 v_cmd = Vec2::Zero();  ///< last command (the MRSE input v_d)
+  double heading = 0.0;
+  double t = 0.0;  ///< end of the last period
+  bool started = false;
+  // Scratch, reused across periods so that a step does not allocate in steady state.
+  std::vector<Event> events;
+  std::vector<NeighbourObservation> nb_obs;
+  std::vector<NeighbourEstimate> rel;
+};
+
+OnboardStack::OnboardStack(int n_worlds, int n_agents, const StackParams& params, bool comm,
+                           int threads)
+    : n_worlds_(n_worlds), n_agents_(n_agents), params_(params), comm_(comm), threads_(1), t_(0.0) {
+  if (n_worlds < 1) fail("n_worlds", "must be >= 1, got " + std::to_string(n_worlds));
+  if (n_agents < 1) fail("n_agents", "must be >= 1, got " + std::to_string(n_agents));
+  params_.validate();
+  set_threads(threads);
+  const std::size_t total = static_cast<std::size_t>(n_worlds) * n_agents;
+  agents_.reserve(total);
+  for (std::size_t i = 0; i < total; ++i) agents_.push_back(std::make_unique<AgentState>(params_));
+}
+
+OnboardStack::~OnboardStack() = default;
+OnboardStack::OnboardStack(OnboardStack&&) noexcept = default;
+OnboardStack& OnboardStack::operator=(OnboardStack&&) noexcept = default;
+
+void OnboardStack::set_threads(int threads) {
+  if (threads < 1) fail("threads", "must be >= 1, got " + std::to_string(threads));
+  threads_ = threads;
+}
+
+void OnboardStack::reset() {
+  for (auto& a : agents_) a = std::make_unique<AgentState>(params_);
+  started_ = false;
+  t_ = 0.0;
+}
+
+std::size_t OnboardStack::total_tracks() const {
+  std::size_t n = 0;
+  for (const auto& a : agents_) n += a->bank.size() + a->target.size();
+  return n;
+}
+
+std::size_t OnboardStack::memory_bytes() const {
+  std::size_t n = sizeof(*this) + agents_.capacity() * sizeof(agents_[0]);
+  for (const auto& a : agents_) {
+    n += sizeof(AgentState);
+    n += (a->bank.size() + a->target.size()) * sizeof(Track);
+    n += a->events.capacity() * sizeof(Event);
+    n += a->nb_obs.capacity() * sizeof(NeighbourObservation);
+    n += a->rel.capacity() * sizeof(NeighbourEstimate);
+  }
+  n += (obs_offsets_.capacity() + obs_order_.capacity() + comm_offsets_.capacity() +
+        comm_order_.capacity()) *
+       sizeof(std::size_t);
+  return n;
+}
+
+const NeighbourBank& OnboardStack::bank(int world, int agent) const {
+  if (world < 0 || world >= n_worlds_) fail("world", "out of range: " + std::to_string(world));
+  if (agent < 0 || agent >= n_agents_) fail("agent", "out of range: " + std::to_string(agent));
+  return agents_[static_cast<std::size_t>(world) * n_agents_ + agent]->bank;
+}
+
+Vec6 OnboardStack::mrse_state(int world, int agent) const {
+  bank(world, agent);  // range check
+  return agents_[static_cast<std::size_t>(world) * n_agents_ + agent]->mrse.state();
+}
+
+void OnboardStack::validate(const SensorFrameView& f) const {
+  check_finite("t", f.t);
+  if (started_ && !(f.t > t_))
+    fail("t", "must increase from one step to the next: " + fmt(f.t) + " after " + fmt(t_));
+  const std::size_t total = agents_.size();
+  auto need = [](const void* p, const char* field) {
+    if (p == nullptr) fail(field, "missing array");
+  };
+  auto index = [](const char* field, std::size_t i, std::int32_t v, int n) {
+    if (v < 0 || v >= n)
+      fail(row(field, i),
+           "index " + std::to_string(v) + " out of range [0, " + std::to_string(n) + ")");
+  };
+  if (f.n_obs > 0) {
+    need(f.obs_world, "obs_world");
+    need(f.obs_observer, "obs_observer");
+    need(f.obs_observed, "obs_observed");
+    need(f.obs_t, "obs_t");
+    need(f.obs_z, "obs_z");
+    need(f.obs_R, "obs_R");
+  }
+  for (std::size_t i = 0; i < f.n_obs; ++i) {
+    index("obs_world", i, f.obs_world[i], n_worlds_);
+    index("obs_observer", i, f.obs_observer[i], n_agents_);
+    index("obs_observed", i, f.obs_observed[i], n_agents_);
+    if (f.obs_observed[i] == f.obs_observer[i])
+      fail(row("obs_observed", i), "an agent cannot observe itself");
+    if (!std::isfinite(f.obs_t[i]) || f.obs_t[i] > f.t)
+      fail(row("obs_t", i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(f.obs_t[i]));
+    if (!std::isfinite(f.obs_z[2 * i]) || !std::isfinite(f.obs_z[2 * i + 1]))
+      fail(row("obs_z", i), "must be finite");
+    check_cov_row("obs_R", f.obs_R, i);
+  }
+  need(f.imu_acc, "imu_acc");
+  need(f.vio_p, "vio_p");
+  need(f.vio_v, "vio_v");
+  need(f.vio_a, "vio_a");
+  need(f.vio_count, "vio_count");
+  need(f.vio_age_sum, "vio_age_sum");
+  need(f.vio_ok, "vio_ok");
+  need(f.goal_L, "goal_L");
+  need(f.target_z, "target_z");
+  need(f.target_R, "target_R");
+  need(f.target_seen, "target_seen");
+  for (std::size_t a = 0; a < total; ++a) {
+    if (!std::isfinite(f.imu_acc[2 * a]) || !std::isfinite(f.imu_acc[2 * a + 1]))
+      fail(row("imu_acc", a), "must be finite");
+    if (f.vio_ok[a]) {
+      for (int k = 0; k < 2; ++k) {
+        if (!std::isfinite(f.vio_p[2 * a + k]))
+          fail(row("vio_p", a), "must be finite where vio_ok");
+        if (!std::isfinite(f.vio_v[2 * a + k]))
+          fail(row("vio_v", a), "must be finite where vio_ok");
+        if (!std::isfinite(f.vio_a[2 * a + k]))
+          fail(row("vio_a", a), "must be finite where vio_ok");
+      }
+      if (f.vio_count[a] < 0 || f.vio_count[a] > params_.fusion.max_features)
+        fail(row("vio_count", a), "must lie in [0, C_f = " + fmt(params_.fusion.max_features) +
+                                      "] where vio_ok, got " + std::to_string(f.vio_count[a]));
+      if (!(f.vio_age_sum[a] >= 0.0) || !std::isfinite(f.vio_age_sum[a]))
+        fail(row("vio_age_sum", a), "must be finite and >= 0");
+    }
+    const bool g0 = std::isfinite(f.goal_L[2 * a]), g1 = std::isfinite(f.goal_L[2 * a + 1]);
+    const bool n0 = std::isnan(f.goal_L[2 * a]), n1 = std::isnan(f.goal_L[2 * a + 1]);
+    if (!((g0 && g1) || (n0 && n1)))
+      fail(row("goal_L", a), "must be finite, or NaN in both components (goal is the target)");
+    if (f.target_seen[a]) {
+      if (!std::isfinite(f.target_z[2 * a]) || !std::isfinite(f.target_z[2 * a + 1]))
+        fail(row("target_z", a), "must be finite where target_seen");
+      check_cov_row("target_R", f.target_R, a);
+    }
+  }
+  if (f.n_comm > 0) {
+    need(f.comm_world, "comm_world");
+    need(f.comm_receiver, "comm_receiver");
+    need(f.comm_sender, "comm_sender");
+    need(f.comm_t, "comm_t");
+    need(f.comm_v, "comm_v");
+  }
+  for (std::size_t i = 0; i < f.n_comm; ++i) {
+    index("comm_world", i, f.comm_world[i], n_worlds_);
+    index("comm_receiver", i, f.comm_receiver[i], n_agents_);
+    index("comm_sender", i, f.comm_sender[i], n_agents_);
+    if (f.comm_sender[i] == f.comm_receiver[i])
+      fail(row("comm_sender", i), "an agent does not message itself");
+    if (!std::isfinite(f.comm_t[i]) || f.comm_t[i] > f.t)
+      fail(row("comm_t", i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(f.comm_t[i]));
+    if (!std::isfinite(f.comm_v[2 * i]) || !std::isfinite(f.comm_v[2 * i + 1]))
+      fail(row("comm_v", i), "must be finite");
+  }
+}
+
+namespace {
+
+/// Counting sort of sparse rows by flat agent index (stable: rows keep their order).
+void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32_t* agent,
+                 int n_agents, std::size_t total, std::vector<std::size_t>& offsets,
+                 std::vector<std::size_t>& order) {
+  offsets.assign(total + 1, 0);
+  order.resize(n_rows);
+  for (std::size_t i = 0; i < n_rows; ++i)
+    ++offsets[static_cast<std::size_t>(world[i]) * n_agents + agent[i] + 1];
+  for (std::size_t a = 0; a < total; ++a) offsets[a + 1] += offsets[a];
+  std::vector<std::size_t> fill(offsets.begin(), offsets.end() - 1);
+  for (std::size_t i = 0; i < n_rows; ++i)
+    order[fill[static_cast<std::size_t>(world[i]) * n_agents + agent[i]]++] = i;
+}
+
+struct StepContext {
+  const StackParams& params;
+  bool comm;
+  const SensorFrameView& f;
+  const StackOutputView& out;
+  const std::vector<std::size_t>& obs_offsets;
+  const std::vector<std::size_t>& obs_order;
+  const std::vector<std::size_t>& comm_offsets;
+  const std::vector<std::size_t>& comm_order;
+};
+
+void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
+  const StackParams& P = c.params;
+  const SensorFrameView& f = c.f;
+  const double t = f.t;
+
+  VioFrame vio;
+  vio.ok = f.vio_ok[a];
+  if (vio.ok) {
+    vio.p = vec2_at(f.vio_p, a);
+    vio.v = vec2_at(f.vio_v, a);
+    vio.a = vec2_at(f.vio_a, a);
+    vio.count = f.vio_count[a];
+    vio.age_sum = f.vio_age_sum[a];
+  }
+
+  if (!s.started) {
+    // Frame L has its origin at the start position: the MRSE starts there, at rest unless
+    // VIO says otherwise; the first period has no previous command.
+    Vec6 x0 = Vec6::Zero();
+    if (vio.ok) {
+      x0.segment<2>(2) = vio.v;
+      x0.segment<2>(4) = vio.a;
+    }
+    s.mrse.reset(t, x0, Mat6(P.mrse.initial_covariance.asDiagonal()));
+    s.fused.p = Vec2::Zero();
+    s.fused.v = x0.segment<2>(2);
+    s.v_cmd = s.fused.v;
+    s.t = t - P.nominal_period;
+  }
+  const double t_prev = s.t;
+  const Vec2 p_prev = s.fused.p, v_prev = s.fused.v;
+  // Self position at a stamp: the fused position of the last period advanced by the fused
+  // velocity (the fused state of this period needs these very observations).
+  auto self_at = [&](double stamp) -> Vec2 { return p_prev + v_prev * (stamp - t_prev); };
+
+  // --- 1.-4. bank and MRSE events in stamp order ---
+  s.events.clear();
+  for (std::size_t k = c.obs_offsets[a]; k < c.obs_offsets[a + 1]; ++k) {
+    const std::size_t i = c.obs_order[k];
+    s.events.push_back({f.obs_t[i], i, false});
+  }
+  if (c.comm) {
+    for (std::size_t k = c.comm_offsets[a]; k < c.comm_offsets[a + 1]; ++k) {
+      const std::size_t i = c.comm_order[k];
+      s.events.push_back({f.comm_t[i], i, true});
+    }
+  }
+  // Stamp order; at equal stamps positions before velocities, then by row (deterministic).
+  std::sort(s.events.begin(), s.events.end(), [](const Event& x, const Event& y) {
+    if (x.t != y.t) return x.t < y.t;
+    if (x.velocity != y.velocity) return !x.velocity;
+    return x.rowi < y.rowi;
+  });
+  const Mat2 R_comm = Mat2::Identity() * (P.comm_velocity_sigma * P.comm_velocity_sigma);
+  const Mat2 R_imu = Mat2::Identity() * (P.imu_sigma * P.imu_sigma);
+  const Vec6& q = P.bank.process_noise;
+  std::size_t e = 0;
+  while (e < s.events.size()) {
+    const double stamp = s.events[e].t;
+    s.nb_obs.clear();
+    std::size_t end = e;
+    while (end < s.events.size() && s.events[end].t == stamp) ++end;
+    const bool mrse_ok = stamp >= s.mrse.stamp();
+    for (std::size_t k = e; k < end; ++k) {
+      const Event& ev = s.events[k];
+      const std::size_t i = ev.rowi;
+      if (ev.velocity) {
+        s.bank.update_velocity(f.comm_sender[i], stamp, vec2_at(f.comm_v, i), R_comm);
+        continue;
+      }
+      const std::int64_t id = f.obs_observed[i];
+      const Vec2 z = vec2_at(f.obs_z, i);
+      const Mat2 R = mat2_at(f.obs_R, i);
+      if (mrse_ok && s.bank.contains(id)) {
+        const Track& tr = s.bank.track(id);
+        if (stamp >= tr.t && stamp - tr.t_last_position <= P.bank.timeout) {
+          NeighbourObservation o;
+          o.id = id;
+          prior_position(tr, q, stamp - tr.t, o.p, o.p_cov);
+          o.v = tr.x.segment<2>(2);
+          o.v_cov = tr.P.block<2, 2>(2, 2);
+          o.z = z;
+          o.R = R;
+          s.nb_obs.push_back(o);
+        }
+      }
+      s.bank.update_position(id, stamp, z + self_at(stamp), R);
+    }
+    if (!s.nb_obs.empty()) {
+      s.mrse.predict(stamp, s.v_cmd);
+      s.mrse.update_neighbours(stamp, s.nb_obs);
+    }
+    e = end;
+  }
+  s.mrse.predict(t, s.v_cmd);
+  s.mrse.update_acceleration(t, vec2_at(f.imu_acc, a), R_imu);
+
+  // --- 5. VIO fusion ---
+  const double dt = t - t_prev;
+  if (P.fuse_vio) {
+    s.fused = s.fusion.step(dt, vio, s.mrse.state());
+  } else {
+    s.fused.p = s.mrse.state().head<2>();
+    s.fused.v = s.mrse.state().segment<2>(2);
+    s.fused.a = s.mrse.state().segment<2>(4);
+    s.fused.lambda = 0.0;
+    s.fused.lambda_e = 0.0;
+  }
+  const Vec2 p_self = s.fused.p, v_self = s.fused.v;
+
+  // --- 6. bank to t, goal or target, relative states ---
+  s.bank.predict(t);
+  auto build_rel = [&]() {
+    s.rel.clear();
+    for (const Track& tr : s.bank.tracks()) {
+      NeighbourEstimate ne;
+      ne.id = tr.id;
+      ne.p = tr.x.head<2>() - p_self;
+      ne.v = tr.x.segment<2>(2) - v_self;
+      ne.p_cov = tr.P.topLeftCorner<2, 2>();
+      s.rel.push_back(ne);
+    }
+  };
+  build_rel();
+
+  Vec2 goal_rel = Vec2::Zero();
+  bool goal_is_target = false;
+  const Vec2 goal = vec2_at(f.goal_L, a);
+  if (std::isfinite(goal(0))) {
+    goal_rel = goal - p_self;
+  } else {
+    if (f.target_seen[a])
+      s.target.update_position(kTargetId, t, vec2_at(f.target_z, a) + p_self,
+                               mat2_at(f.target_R, a));
+    s.target.predict(t);
+    if (s.target.contains(kTargetId)) {
+      goal_rel = s.target.track(kTargetId).x.head<2>() - p_self;
+      goal_is_target = true;
+    }
+    // No goal and no target track: goal_rel = 0 gives v_G = 0 (eq:vg) — hold formation.
+  }
+
+  // Velocities without communication: Algorithm 1 (eq:ve) on the relative states, its
+  // estimates update the bank (h_v), and the relative states are rebuilt from the bank.
+#if SWARMFLY_STACK_HAS_VELEST
+  if (!c.comm && P.velocity_estimator) {
+    s.v_cov.clear();
+    for (const Track& tr : s.bank.tracks()) s.v_cov.push_back(tr.P.block<2, 2>(2, 2));
+    const std::vector<VelocityMeasurement> ms =
+        s.velest.step(t, s.rel, v_self, goal_rel, goal_is_target, &s.v_cov);
+    for (const VelocityMeasurement& m : ms) s.bank.update_velocity(m.id, t, m.v, m.R);
+    if (!ms.empty()) build_rel();
+  }
+#endif
+
+  // --- 7. selection + controller, 8. acceleration limit ---
+  const FlockingOutput fo = flocking_command(P.flocking, s.rel, goal_rel, goal_is_target);
+  const Vec2 v_cmd = limit_acceleration(P.flocking, s.v_cmd, fo.v_d, dt);
+  s.v_cmd = v_cmd;
+  s.heading = fo.heading;
+  s.t = t;
+  s.started = true;
+
+  const StackOutputView& o = c.out;
+  o.v_cmd[2 * a] = v_cmd(0);
+  o.v_cmd[2 * a + 1] = v_cmd(1);
+  o.heading_cmd[a] = fo.heading;
+  o.p_est[2 * a] = p_self(0);
+  o.p_est[2 * a + 1] = p_self(1);
+  o.v_est[2 * a] = v_self(0);
+  o.v_est[2 * a + 1] = v_self(1);
+  o.lam[a] = s.fused.lambda;
+  o.n_neighbours[a] = static_cast<std::int32_t>(fo.selected.size());
+}
+
+}  // namespace
+
+void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
+  validate(f);
+  if (!out.v_cmd || !out.heading_cmd || !out.p_est || !out.v_est || !out.lam || !out.n_neighbours)
+    fail("out", "missing output array");
+  const std::size_t total = agents_.size();
+  build_index(f.n_obs, f.obs_world, f.obs_observer, n_agents_, total, obs_offsets_, obs_order_);
+  build_index(comm_ ? f.n_comm : 0, f.comm_world, f.comm_receiver, n_agents_, total, comm_offsets_,
+              comm_order_);
+  const StepContext ctx{params_,    comm_,         f,          out, obs_offsets_,
+                        obs_order_, comm_offsets_, comm_order_};
+
+  // Contiguous agent ranges, one per thread; each agent touches only its own state and
+  // output rows, so the result does not depend on the split.
+  const std::size_t nt = std::min<std::size_t>(static_cast<std::size_t>(threads_), total);
+  std::vector<std::exception_ptr> errors(nt);
+  auto run = [&](std::size_t k) {
+    const std::size_t lo = total * k / nt, hi = total * (k + 1) / nt;
+    try {
+      for (std::size_t a = lo; a < hi; ++a) step_agent(*agents_[a], a, ctx);
+    } catch (...) {
+      errors[k] = std::current_exception();
+    }
+  };
+  if (nt <= 1) {
+    run(0);
+  } else {
+    std::vector<std::thread> pool;
+    pool.reserve(nt - 1);
+    for (std::size_t k = 1; k < nt; ++k) pool.emplace_back(run, k);
+    run(0);
+    for (auto& th : pool) th.join();
+  }
+  for (auto& err : errors)
+    if (err) std::rethrow_exception(err);
+  t_ = f.t;
+  started_ = true;
+}
+
+StackOutput OnboardStack::step(const SensorFrameView& f) {
+  const std::size_t total = agents_.size();
+  StackOutput o;
+  o.v_cmd.assign(2 * total, kNaN);
+  o.heading_cmd.assign(total, kNaN);
+  o.p_est.assign(2 * total, kNaN);
+  o.v_est.assign(2 * total, kNaN);
+  o.lam.assign(total, kNaN);
+  o.n_neighbours.assign(total, 0);
+  step(f, o.view());
+  return o;
+}
+
+}  // namespace swarmfly

@@ -1,0 +1,413 @@
+// Tests of the batched onboard stack: its output equals the components composed by hand in
+// the documented order of events, thread count does not change a single bit, an agent alone
+// flies to its goal at v_G, and bad input throws std::invalid_argument naming the field
+// without touching the state.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "swarmfly/flocking.hpp"
+#include "swarmfly/fusion.hpp"
+#include "swarmfly/mrse.hpp"
+#include "swarmfly/neighbour_bank.hpp"
+#include "swarmfly/stack.hpp"
+
+namespace swarmfly {
+namespace {
+
+/// Owning storage of one frame; view() points into it.
+struct Frame {
+  double t = 0.0;
+  std::vector<std::int32_t> obs_world, obs_observer, obs_observed;
+  std::vector<double> obs_t, obs_z, obs_R;
+  std::vector<double> imu_acc, vio_p, vio_v, vio_a, vio_age_sum;
+  std::vector<std::int32_t> vio_count;
+  std::vector<char> vio_ok;  // bool storage
+  std::vector<std::int32_t> comm_world, comm_receiver, comm_sender;
+  std::vector<double> comm_t, comm_v;
+  std::vector<double> goal_L, target_z, target_R;
+  std::vector<char> target_seen;
+
+  SensorFrameView view() const {
+    SensorFrameView f;
+    f.t = t;
+    f.n_obs = obs_world.size();
+    f.obs_world = obs_world.data();
+    f.obs_observer = obs_observer.data();
+    f.obs_observed = obs_observed.data();
+    f.obs_t = obs_t.data();
+    f.obs_z = obs_z.data();
+    f.obs_R = obs_R.data();
+    f.imu_acc = imu_acc.data();
+    f.vio_p = vio_p.data();
+    f.vio_v = vio_v.data();
+    f.vio_a = vio_a.data();
+    f.vio_count = vio_count.data();
+    f.vio_age_sum = vio_age_sum.data();
+    f.vio_ok = reinterpret_cast<const bool*>(vio_ok.data());
+    f.n_comm = comm_world.size();
+    f.comm_world = comm_world.data();
+    f.comm_receiver = comm_receiver.data();
+    f.comm_sender = comm_sender.data();
+    f.comm_t = comm_t.data();
+    f.comm_v = comm_v.data();
+    f.goal_L = goal_L.data();
+    f.target_z = target_z.data();
+    f.target_R = target_R.data();
+    f.target_seen = reinterpret_cast<const bool*>(target_seen.data());
+    return f;
+  }
+};
+
+/// A deterministic scenario: B worlds of N agents on a line 12 m apart moving at 4 m/s
+/// along x, each seeing every other agent within `range` with noise; velocity messages one
+/// per neighbour at a stamp later than the UVDAR rows; VIO good.
+struct Scenario {
+  int B, N;
+  double range = 30.0;
+  std::mt19937_64 rng{12345};
+
+  Frame frame(int k) {
+    std::normal_distribution<double> n01(0.0, 1.0);
+    Frame f;
+    f.t = 0.1 * (k + 1);
+    const std::size_t total = static_cast<std::size_t>(B) * N;
+    auto pos = [&](int w, int i) {
+      return Vec2(12.0 * i + 0.7 * w + 0.3 * std::sin(i + 0.2 * k), 2.0 * std::cos(i + w));
+    };
+    for (int w = 0; w < B; ++w)
+      for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N; ++j) {
+          if (i == j) continue;
+          const Vec2 rel = pos(w, j) - pos(w, i);
+          if (rel.norm() > range) continue;
+          if ((i + j + k) % 7 == 3) continue;  // an occasional dropout
+          f.obs_world.push_back(w);
+          f.obs_observer.push_back(i);
+          f.obs_observed.push_back(j);
+          f.obs_t.push_back(f.t - 0.05 + 0.01 * ((i + j) % 3));
+          const double s = 0.05 * rel.norm();
+          f.obs_z.push_back(rel(0) + s * n01(rng));
+          f.obs_z.push_back(rel(1) + s * n01(rng));
+          const double v = s * s + 0.01;
+          f.obs_R.insert(f.obs_R.end(), {v, 0.1 * v, 0.1 * v, 2.0 * v});
+          if ((i * j + k) % 3 != 1) {
+            f.comm_world.push_back(w);
+            f.comm_receiver.push_back(i);
+            f.comm_sender.push_back(j);
+            f.comm_t.push_back(f.t - 0.02);
+            f.comm_v.push_back(4.0 + 0.1 * n01(rng));
+            f.comm_v.push_back(0.1 * n01(rng));
+          }
+        }
+    for (std::size_t a = 0; a < total; ++a) {
+      f.imu_acc.push_back(0.2 * n01(rng));
+      f.imu_acc.push_back(0.2 * n01(rng));
+      f.vio_p.push_back(4.0 * f.t + 0.1 * n01(rng));
+      f.vio_p.push_back(0.1 * n01(rng));
+      f.vio_v.push_back(4.0 + 0.1 * n01(rng));
+      f.vio_v.push_back(0.1 * n01(rng));
+      f.vio_a.push_back(0.1 * n01(rng));
+      f.vio_a.push_back(0.1 * n01(rng));
+      f.vio_count.push_back(static_cast<std::int32_t>(60 + (a * 7 + k) % 50));
+      f.vio_age_sum.push_back(30.0 + static_cast<double>((a + k) % 9));
+      f.vio_ok.push_back((a + k) % 11 != 5);
+      f.goal_L.push_back(200.0);
+      f.goal_L.push_back(10.0);
+      f.target_z.push_back(0.0);
+      f.target_z.push_back(0.0);
+      f.target_R.insert(f.target_R.end(), {1.0, 0.0, 0.0, 1.0});
+      f.target_seen.push_back(0);
+    }
+    return f;
+  }
+};
+
+StackParams test_params() {
+  StackParams p;
+  p.velocity_estimator = false;  // comm runs here; Algorithm 1 has its own tests
+  return p;
+}
+
+/// One agent's components composed by hand, in the order of events of OnboardStack::step.
+struct ByHand {
+  explicit ByHand(const StackParams& p) : P(p), bank(p.bank), mrse(p.mrse), fusion(p.fusion) {}
+  StackParams P;
+  NeighbourBank bank;
+  EnhancedMrse mrse;
+  AdaptiveFusion fusion;
+  FusedState fused;
+  Vec2 v_cmd = Vec2::Zero();
+  double t_prev = 0.0;
+  bool started = false;
+
+  struct Row {
+    double t;
+    bool vel;
+    std::int64_t id;
+    Vec2 z;
+    Mat2 R;
+  };
+
+  void step(const Frame& f, int w, int i, int N, Vec2& v_out, double& heading, Vec2& p_out,
+            Vec2& v_est, double& lam, int& n_nb) {
+    const std::size_t a = static_cast<std::size_t>(w) * N + i;
+    VioFrame vio;
+    vio.ok = f.vio_ok[a] != 0;
+    if (vio.ok) {
+      vio.p = Vec2(f.vio_p[2 * a], f.vio_p[2 * a + 1]);
+      vio.v = Vec2(f.vio_v[2 * a], f.vio_v[2 * a + 1]);
+      vio.a = Vec2(f.vio_a[2 * a], f.vio_a[2 * a + 1]);
+      vio.count = f.vio_count[a];
+      vio.age_sum = f.vio_age_sum[a];
+    }
+    if (!started) {
+      Vec6 x0 = Vec6::Zero();
+      if (vio.ok) {
+        x0.segment<2>(2) = vio.v;
+        x0.segment<2>(4) = vio.a;
+      }
+      mrse.reset(f.t, x0, Mat6(P.mrse.initial_covariance.asDiagonal()));
+      fused.p.setZero();
+      fused.v = x0.segment<2>(2);
+      v_cmd = fused.v;
+      t_prev = f.t - P.nominal_period;
+    }
+    std::vector<Row> rows;
+    for (std::size_t r = 0; r < f.obs_world.size(); ++r)
+      if (f.obs_world[r] == w && f.obs_observer[r] == i)
+        rows.push_back(
+            {f.obs_t[r], false, f.obs_observed[r], Vec2(f.obs_z[2 * r], f.obs_z[2 * r + 1]),
+             (Mat2() << f.obs_R[4 * r], f.obs_R[4 * r + 1], f.obs_R[4 * r + 2], f.obs_R[4 * r + 3])
+                 .finished()});
+    for (std::size_t r = 0; r < f.comm_world.size(); ++r)
+      if (f.comm_world[r] == w && f.comm_receiver[r] == i)
+        rows.push_back({f.comm_t[r], true, f.comm_sender[r],
+                        Vec2(f.comm_v[2 * r], f.comm_v[2 * r + 1]), Mat2::Identity()});
+    std::stable_sort(rows.begin(), rows.end(), [](const Row& x, const Row& y) {
+      return x.t != y.t ? x.t < y.t : (!x.vel && y.vel);
+    });
+    const Vec2 p0 = fused.p, v0 = fused.v;
+    std::size_t e = 0;
+    while (e < rows.size()) {
+      const double s = rows[e].t;
+      std::vector<NeighbourObservation> nb;
+      std::size_t end = e;
+      while (end < rows.size() && rows[end].t == s) ++end;
+      for (std::size_t k = e; k < end; ++k) {
+        const Row& r = rows[k];
+        if (r.vel) {
+          bank.update_velocity(r.id, s, r.z,
+                               Mat2::Identity() * P.comm_velocity_sigma * P.comm_velocity_sigma);
+          continue;
+        }
+        if (s >= mrse.stamp() && bank.contains(r.id)) {
+          Track tr = bank.track(r.id);  // a copy, predicted with the full eq:pred
+          if (s >= tr.t && s - tr.t_last_position <= P.bank.timeout) {
+            swarmfly::predict(tr.x, tr.P, P.bank.process_noise, s - tr.t);
+            NeighbourObservation o;
+            o.id = r.id;
+            o.p = tr.x.head<2>();
+            o.p_cov = tr.P.topLeftCorner<2, 2>();
+            o.v = bank.track(r.id).x.segment<2>(2);
+            o.v_cov = bank.track(r.id).P.block<2, 2>(2, 2);
+            o.z = r.z;
+            o.R = r.R;
+            nb.push_back(o);
+          }
+        }
+        bank.update_position(r.id, s, r.z + p0 + v0 * (s - t_prev), r.R);
+      }
+      if (!nb.empty()) {
+        mrse.predict(s, v_cmd);
+        mrse.update_neighbours(s, nb);
+      }
+      e = end;
+    }
+    mrse.predict(f.t, v_cmd);
+    mrse.update_acceleration(f.t, Vec2(f.imu_acc[2 * a], f.imu_acc[2 * a + 1]),
+                             Mat2::Identity() * P.imu_sigma * P.imu_sigma);
+    const double dt = f.t - t_prev;
+    fused = fusion.step(dt, vio, mrse.state());
+    bank.predict(f.t);
+    std::vector<NeighbourEstimate> rel;
+    for (const Track& tr : bank.tracks())
+      rel.push_back({tr.id, tr.x.head<2>() - fused.p, tr.x.segment<2>(2) - fused.v,
+                     tr.P.topLeftCorner<2, 2>()});
+    const Vec2 goal(f.goal_L[2 * a], f.goal_L[2 * a + 1]);
+    const FlockingOutput fo = flocking_command(P.flocking, rel, goal - fused.p, false);
+    v_cmd = limit_acceleration(P.flocking, v_cmd, fo.v_d, dt);
+    t_prev = f.t;
+    started = true;
+    v_out = v_cmd;
+    heading = fo.heading;
+    p_out = fused.p;
+    v_est = fused.v;
+    lam = fused.lambda;
+    n_nb = static_cast<int>(fo.selected.size());
+  }
+};
+
+TEST(Stack, EqualsComponentsComposedByHand) {
+  const int B = 2, N = 4;
+  const StackParams P = test_params();
+  OnboardStack stack(B, N, P, /*comm=*/true, 1);
+  std::vector<ByHand> hand(B * N, ByHand(P));
+  Scenario sc{B, N};
+  int total_neighbours = 0;
+  for (int k = 0; k < 12; ++k) {
+    const Frame f = sc.frame(k);
+    const StackOutput out = stack.step(f.view());
+    for (int w = 0; w < B; ++w)
+      for (int i = 0; i < N; ++i) {
+        const std::size_t a = static_cast<std::size_t>(w) * N + i;
+        Vec2 v, p, ve;
+        double h, lam;
+        int nn;
+        hand[a].step(f, w, i, N, v, h, p, ve, lam, nn);
+        EXPECT_NEAR(out.v_cmd[2 * a], v(0), 1e-9) << "k " << k << " agent " << a;
+        EXPECT_NEAR(out.v_cmd[2 * a + 1], v(1), 1e-9);
+        EXPECT_NEAR(out.heading_cmd[a], h, 1e-9);
+        EXPECT_NEAR(out.p_est[2 * a], p(0), 1e-9);
+        EXPECT_NEAR(out.p_est[2 * a + 1], p(1), 1e-9);
+        EXPECT_NEAR(out.v_est[2 * a], ve(0), 1e-9);
+        EXPECT_NEAR(out.v_est[2 * a + 1], ve(1), 1e-9);
+        EXPECT_NEAR(out.lam[a], lam, 1e-12);
+        EXPECT_EQ(out.n_neighbours[a], nn);
+        total_neighbours += nn;
+        const Vec6 m = stack.mrse_state(w, i);
+        EXPECT_LT((m - hand[a].mrse.state()).cwiseAbs().maxCoeff(), 1e-9);
+        ASSERT_EQ(stack.bank(w, i).size(), hand[a].bank.size());
+      }
+  }
+  EXPECT_GT(total_neighbours, 0);  // the comparison exercised the controller with neighbours
+}
+
+TEST(Stack, ThreadCountDoesNotChangeABit) {
+  const int B = 3, N = 7;
+  std::vector<std::vector<double>> runs;
+  for (int threads : {1, 2, 5}) {
+    OnboardStack stack(B, N, test_params(), true, threads);
+    Scenario sc{B, N};
+    std::vector<double> all;
+    for (int k = 0; k < 8; ++k) {
+      const StackOutput o = stack.step(sc.frame(k).view());
+      for (const auto* v : {&o.v_cmd, &o.heading_cmd, &o.p_est, &o.v_est, &o.lam})
+        all.insert(all.end(), v->begin(), v->end());
+      for (int n : o.n_neighbours) all.push_back(n);
+    }
+    runs.push_back(all);
+  }
+  for (std::size_t r = 1; r < runs.size(); ++r) {
+    ASSERT_EQ(runs[r].size(), runs[0].size());
+    EXPECT_EQ(0, std::memcmp(runs[r].data(), runs[0].data(), runs[0].size() * sizeof(double)));
+  }
+}
+
+TEST(Stack, LoneAgentFliesToGoalAtGroupSpeed) {
+  StackParams P = test_params();
+  OnboardStack stack(1, 1, P, false, 1);
+  Scenario sc{1, 1};
+  const Vec2 goal(300.0, -400.0);  // far beyond d_max: v_G = v_D
+  Vec2 v = Vec2::Zero(), p = Vec2::Zero();
+  for (int k = 0; k < 60; ++k) {
+    Frame f = sc.frame(k);
+    f.goal_L = {goal(0), goal(1)};
+    const StackOutput o = stack.step(f.view());
+    v = Vec2(o.v_cmd[0], o.v_cmd[1]);
+    p = Vec2(o.p_est[0], o.p_est[1]);
+    EXPECT_EQ(o.n_neighbours[0], 0);
+  }
+  EXPECT_NEAR(v.norm(), P.flocking.v_D, 1e-9);
+  EXPECT_NEAR(v.normalized().dot((goal - p).normalized()), 1.0, 1e-9);
+}
+
+void expect_field_error(OnboardStack& s, const SensorFrameView& f, const std::string& field) {
+  try {
+    s.step(f);
+    ADD_FAILURE() << "no exception for " << field;
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(field, 0), 0u) << e.what();
+  }
+}
+
+TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {
+  const int B = 2, N = 3;
+  OnboardStack stack(B, N, test_params(), true, 2);
+  Scenario sc{B, N};
+  const Frame good = sc.frame(0);
+  ASSERT_GT(good.obs_world.size(), 1u);
+  ASSERT_GT(good.comm_world.size(), 0u);
+  {
+    Frame f = good;
+    f.obs_observed[0] = N;
+    expect_field_error(stack, f.view(), "obs_observed[0]");
+  }
+  {
+    Frame f = good;
+    f.obs_world[0] = -1;
+    expect_field_error(stack, f.view(), "obs_world[0]");
+  }
+  {
+    Frame f = good;
+    f.obs_z[1] = std::nan("");
+    expect_field_error(stack, f.view(), "obs_z[0]");
+  }
+  {
+    Frame f = good;
+    f.obs_R[4 * 1 + 3] = -1.0;
+    expect_field_error(stack, f.view(), "obs_R[1]");
+  }
+  {
+    Frame f = good;
+    f.imu_acc[3] = INFINITY;
+    expect_field_error(stack, f.view(), "imu_acc[1]");
+  }
+  {
+    Frame f = good;
+    f.vio_ok[2] = 1;
+    f.vio_p[4] = std::nan("");
+    expect_field_error(stack, f.view(), "vio_p[2]");
+  }
+  {
+    Frame f = good;
+    f.goal_L[0] = std::nan("");  // half NaN
+    expect_field_error(stack, f.view(), "goal_L[0]");
+  }
+  {
+    Frame f = good;
+    f.comm_sender[0] = f.comm_receiver[0];
+    expect_field_error(stack, f.view(), "comm_sender[0]");
+  }
+  EXPECT_EQ(stack.total_tracks(), 0u);  // nothing was applied
+  stack.step(good.view());
+  EXPECT_GT(stack.total_tracks(), 0u);
+  Frame back = sc.frame(1);
+  back.t = good.t;  // no time step
+  expect_field_error(stack, back.view(), "t");
+  back.t = good.t - 0.05;  // negative step
+  expect_field_error(stack, back.view(), "t");
+}
+
+TEST(Stack, TracksGrowWithObservationsNotSquared) {
+  // Each agent sees only its neighbours within range on a long line: tracks ~ 4 per agent
+  // whatever N, so memory per agent stays flat from N = 50 to N = 500.
+  std::vector<double> per_agent;
+  for (int N : {50, 500}) {
+    OnboardStack stack(1, N, test_params(), true, 1);
+    Scenario sc{1, N};
+    sc.range = 25.0;
+    for (int k = 0; k < 3; ++k) stack.step(sc.frame(k).view());
+    EXPECT_LE(stack.total_tracks(), static_cast<std::size_t>(4 * N));
+    per_agent.push_back(static_cast<double>(stack.memory_bytes()) / N);
+  }
+  EXPECT_LT(per_agent[1], 1.2 * per_agent[0]);
+}
+
+}  // namespace
+}  // namespace swarmfly
