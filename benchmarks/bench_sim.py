@@ -33,12 +33,14 @@ def have_stack() -> bool:
     return True
 
 
-def measure(over: dict[str, object], periods: int, warmup: int = 3) -> dict[str, float]:
+def measure(
+    over: dict[str, object], periods: int, warmup: int = 3, validate: bool = False
+) -> dict[str, float]:
     """Step a scenario ``periods`` times after ``warmup``; return rates and the time split."""
     base: dict[str, object] = {"log.enabled": False, "duration": (periods + warmup + 1) * 0.1}
     base.update(over)
     cfg = sim.load_config("paper-static-goal", base)
-    s = sim.Simulation(cfg, seed=0)
+    s = sim.Simulation(cfg, seed=0, validate_frames=validate)
     for _ in range(warmup):
         s.step()
     s.timing = dict.fromkeys(s.timing, 0.0)
@@ -78,9 +80,11 @@ def main() -> None:
     print("\n1. flagship real-time factor (1 world x 6 UAVs, full stack, UVDAR/IMU/VIO simulated)")
     for comm in (False, True):
         r = measure({**mode, "comm.enabled": comm}, int(550 * q))
+        rv = measure({**mode, "comm.enabled": comm}, int(550 * q), validate=True)
         print(
             f"   comm {'on ' if comm else 'off'}: {r['rtf']:8.0f}x real time "
-            f"({r['us_per_uav']:.1f} us per UAV-period; {split(r)}); goal >= 200x"
+            f"({r['us_per_uav']:.1f} us per UAV-period; {split(r)}); goal >= 200x; "
+            f"{rv['rtf']:.0f}x with SensorFrame validation"
         )
 
     print("\n2. batched throughput, full stack, 1 thread (UAV-control-periods per second)")

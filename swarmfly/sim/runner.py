@@ -128,14 +128,22 @@ class Simulation:
         Run seed (default ``config.seed``).
     stack : object with ``step(frame) -> StackOutput``, optional
         Default :func:`make_stack`.
+    validate_frames : bool
+        Build each :class:`SensorFrame` through its validating constructor (default). The
+        benchmarks pass False: the runner's frames are built to the contract already.
     """
 
     def __init__(
-        self, config: SimConfig, seed: int | None = None, stack: StackLike | None = None
+        self,
+        config: SimConfig,
+        seed: int | None = None,
+        stack: StackLike | None = None,
+        validate_frames: bool = True,
     ) -> None:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
         self.config = config
+        self.validate_frames = bool(validate_frames)
         self.seed = config.seed if seed is None else int(seed)
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {seed!r}")
@@ -236,26 +244,33 @@ class Simulation:
             if self._no_target is None:
                 self._no_target = self.target_sensor.measure(np.full(w_.p.shape, np.nan))
             tz, tR, tseen = self._no_target
-        return SensorFrame(
-            t=float(t),
+        fields = {
+            "t": float(t),
             **obs,
-            imu_acc=imu,
-            vio_p=vio.p,
-            vio_v=vio.v,
-            vio_a=vio.a,
-            vio_count=vio.count,
-            vio_age_sum=vio.age_sum,
-            vio_ok=vio.ok,
-            comm_world=msg.world,
-            comm_receiver=msg.receiver,
-            comm_sender=msg.sender,
-            comm_t=msg.t,
-            comm_v=msg.v,
-            goal_L=w_.goal_local(),
-            target_z=tz,
-            target_R=tR,
-            target_seen=tseen,
-        )
+            "imu_acc": imu,
+            "vio_p": vio.p,
+            "vio_v": vio.v,
+            "vio_a": vio.a,
+            "vio_count": vio.count,
+            "vio_age_sum": vio.age_sum,
+            "vio_ok": vio.ok,
+            "comm_world": msg.world,
+            "comm_receiver": msg.receiver,
+            "comm_sender": msg.sender,
+            "comm_t": msg.t,
+            "comm_v": msg.v,
+            "goal_L": w_.goal_local(),
+            "target_z": tz,
+            "target_R": tR,
+            "target_seen": tseen,
+        }
+        if self.validate_frames:
+            return SensorFrame(**fields)
+        # The fields above are built to the contract's dtypes and shapes; skipping the
+        # frame's own (per-row) checks saves about half of the Python time per period.
+        frame = SensorFrame.__new__(SensorFrame)
+        frame.__dict__.update(fields)
+        return frame
 
     def _check_output(self, out: Any) -> None:
         B, N = self.config.n_worlds, self.config.n_agents

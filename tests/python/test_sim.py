@@ -501,3 +501,12 @@ def test_neighbour_track_logging_and_nees():
     nees = log.metrics()["neighbour_nees"]
     assert nees.shape == (2,)
     assert np.all((nees > 1.6) & (nees < 2.4)), nees  # chi2(2) mean over 180 rows per world
+
+
+@needs_stack
+def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing():
+    cfg = _short(duration=3.0, **{"comm.enabled": True})
+    a = sim.Simulation(cfg, seed=2).run()  # every frame went through SensorFrame's checks
+    b = sim.Simulation(cfg, seed=2, validate_frames=False).run()
+    for k in a.arrays:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
