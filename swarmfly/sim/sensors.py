@@ -313,8 +313,10 @@ class Imu:
 
 # =============================================================================== VIO
 #: Ground-texture presets for :class:`VioParams` (modelling choices calibrated so that at
-#: v_D = 5 m/s textured ground keeps C_f = 200 tracks, grass ~170 tracks of ~1.2 s age with
-#: occasional sudden losses, featureless ground ~10 tracks and frequent failures).
+#: v_D = 5 m/s textured ground keeps C_f = 200 tracks, grass ~165 tracks of ~1.2 s age with
+#: occasional sudden losses -- which with the stack's fusion gives the paper's Table I
+#: lambda, mean ~0.82 and minimum ~0.35-0.4 -- and featureless ground ~10 tracks and
+#: frequent failures).
 GROUND_PRESETS: dict[str, dict[str, float]] = {
     "textured": {
         "capacity": 800.0,
@@ -324,7 +326,7 @@ GROUND_PRESETS: dict[str, dict[str, float]] = {
         "birth_fraction": 0.95,
     },
     "grass": {
-        "capacity": 300.0,
+        "capacity": 270.0,
         "blur_speed": 12.0,
         "texture_loss_rate": 0.2,
         "sudden_loss_rate": 0.02,
