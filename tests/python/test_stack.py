@@ -1,0 +1,291 @@
+"""Tests of the batched onboard stack (swarmfly.stack): contract C3 types, validation that
+names the field, determinism across thread counts, a lone agent flying to its goal at v_G,
+communicated velocities reaching the tracks, and memory that grows with observations."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+
+import numpy as np
+import pytest
+
+from swarmfly import _core
+from swarmfly.stack import OnboardStack, SensorFrame, StackOutput, StackParams
+
+C3_FIELDS = [
+    "t",
+    "obs_world",
+    "obs_observer",
+    "obs_observed",
+    "obs_t",
+    "obs_z",
+    "obs_R",
+    "imu_acc",
+    "vio_p",
+    "vio_v",
+    "vio_a",
+    "vio_count",
+    "vio_age_sum",
+    "vio_ok",
+    "comm_world",
+    "comm_receiver",
+    "comm_sender",
+    "comm_t",
+    "comm_v",
+    "goal_L",
+    "target_z",
+    "target_R",
+    "target_seen",
+]
+
+
+def line_frame(
+    k: int,
+    B: int,
+    N: int,
+    rng: np.random.Generator,
+    *,
+    spacing: float = 12.0,
+    rng_m: float = 30.0,
+    speed: float = 3.0,
+    comm: bool = True,
+    period: float = 0.1,
+) -> SensorFrame:
+    """B worlds of N agents on a line `spacing` apart moving at `speed` along x, each seeing
+    the agents within `rng_m` (noisy), one velocity message per observation."""
+    t = period * (k + 1)
+    x = spacing * np.arange(N, dtype=float)
+    rows = []
+    for w in range(B):
+        for i in range(N):
+            lo, hi = np.searchsorted(x, [x[i] - rng_m, x[i] + rng_m])
+            for j in range(lo, hi):
+                if j != i:
+                    rows.append((w, i, j))
+    r = np.array(rows, dtype=np.int32).reshape(-1, 3)
+    M = len(r)
+    rel = np.stack([x[r[:, 2]] - x[r[:, 1]], np.zeros(M)], axis=1)
+    sig = 0.05 * np.abs(rel[:, 0]) + 0.05
+    z = rel + sig[:, None] * rng.standard_normal((M, 2))
+    R = np.zeros((M, 2, 2))
+    R[:, 0, 0] = R[:, 1, 1] = sig**2
+    K = M if comm else 0
+    ones = np.ones((B, N))
+    return SensorFrame(
+        t=t,
+        obs_world=r[:, 0],
+        obs_observer=r[:, 1],
+        obs_observed=r[:, 2],
+        obs_t=np.full(M, t - 0.5 * period),
+        obs_z=z,
+        obs_R=R,
+        imu_acc=0.05 * rng.standard_normal((B, N, 2)),
+        vio_p=np.stack([speed * t * ones, 0 * ones], axis=-1) + 0.02 * rng.standard_normal((B, N, 2)),
+        vio_v=np.stack([speed * ones, 0 * ones], axis=-1) + 0.02 * rng.standard_normal((B, N, 2)),
+        vio_a=0.02 * rng.standard_normal((B, N, 2)),
+        vio_count=np.full((B, N), 120, dtype=np.int32),
+        vio_age_sum=np.full((B, N), 180.0),
+        vio_ok=np.ones((B, N), dtype=bool),
+        comm_world=r[:K, 0],
+        comm_receiver=r[:K, 1],
+        comm_sender=r[:K, 2],
+        comm_t=np.full(K, t - 0.3 * period),
+        comm_v=np.stack([speed + 0.05 * rng.standard_normal(K), 0.05 * rng.standard_normal(K)], 1),
+        goal_L=np.broadcast_to([500.0, 40.0], (B, N, 2)).copy(),
+        target_z=np.full((B, N, 2), np.nan),
+        target_R=np.broadcast_to(np.eye(2), (B, N, 2, 2)).copy(),
+        target_seen=np.zeros((B, N), dtype=bool),
+    )
+
+
+def outputs(o: StackOutput) -> list[np.ndarray]:
+    return [getattr(o, f.name) for f in dataclasses.fields(StackOutput)]
+
+
+# ------------------------------------------------------------------------------ contract
+
+
+def test_types_follow_c3_and_take_no_truth():
+    assert [f.name for f in dataclasses.fields(SensorFrame)] == C3_FIELDS
+    assert [f.name for f in dataclasses.fields(StackOutput)] == [
+        "v_cmd",
+        "heading_cmd",
+        "p_est",
+        "v_est",
+        "lam",
+        "n_neighbours",
+    ]
+    assert list(inspect.signature(OnboardStack.step).parameters) == ["self", "frame"]
+    # The output is a function of the sensor rows only: two worlds given the same rows
+    # (whatever truths produced them) give bit-identical outputs.
+    rng = np.random.default_rng(1)
+    stack = OnboardStack(2, 5, StackParams(), comm=True)
+    for k in range(5):
+        fk = line_frame(k, 1, 5, rng)
+        dk = {n: getattr(fk, n) for n in C3_FIELDS[1:]}
+        both = {
+            n: np.concatenate([v, v + 1]) if n in ("obs_world", "comm_world") else np.concatenate([v, v])
+            for n, v in dk.items()
+        }
+        out = stack.step(SensorFrame(t=fk.t, **both))
+        for arr in outputs(out):
+            assert arr[0].tobytes() == arr[1].tobytes()
+
+
+# ------------------------------------------------------------------------------ behaviour
+
+
+def test_thread_count_is_bit_identical():
+    B, N = 3, 9
+    results = []
+    for threads in (1, 2, 4):
+        rng = np.random.default_rng(7)
+        stack = OnboardStack(B, N, StackParams(), comm=True, threads=threads)
+        assert stack.threads == threads
+        run = []
+        for k in range(10):
+            run.extend(outputs(stack.step(line_frame(k, B, N, rng))))
+        results.append(run)
+    for run in results[1:]:
+        for a, b in zip(results[0], run):
+            assert a.dtype == b.dtype
+            assert a.tobytes() == b.tobytes()
+
+
+def test_lone_agent_flies_to_goal_at_group_speed():
+    fp = _core.FlockingParams()
+    stack = OnboardStack(1, 2, StackParams(), comm=False)
+    # Agent 0: far goal (v_G = v_D); agent 1: goal between d_min and d_max (eq:vg ramp).
+    goal = np.array([[[600.0, -800.0], [0.0, 0.5 * (fp.d_min + fp.d_max) + 10.0]]])
+    for k in range(80):
+        t = 0.1 * (k + 1)
+        f = SensorFrame.blank(t=t, n_worlds=1, n_agents=2, goal_L=goal)
+        out = stack.step(f)
+        assert np.all(out.n_neighbours == 0)
+    v, p = out.v_cmd[0], out.p_est[0]
+    d = goal[0] - p
+    assert np.linalg.norm(v[0]) == pytest.approx(fp.v_D, abs=1e-9)
+    assert v[0] @ d[0] / (np.linalg.norm(v[0]) * np.linalg.norm(d[0])) == pytest.approx(1.0, abs=1e-9)
+    r = np.linalg.norm(d[1])
+    assert fp.d_min < r < fp.d_max  # still on the ramp
+    expected = fp.v_D * (r - fp.d_min) / (fp.d_max - fp.d_min)
+    # The acceleration limit lags a moving set-point by at most a_max * dt per period.
+    assert np.linalg.norm(v[1]) == pytest.approx(expected, abs=fp.a_max * 0.1)
+    assert v[1] @ d[1] > 0.99 * np.linalg.norm(v[1]) * r
+
+
+def test_communicated_velocity_reaches_the_tracks():
+    rng = np.random.default_rng(3)
+    stack = OnboardStack(1, 4, StackParams(), comm=True)
+    for k in range(40):
+        stack.step(line_frame(k, 1, 4, rng, speed=3.0))
+    ids = stack.track_ids(0, 0)
+    assert ids == [1, 2]  # 12 m and 24 m away; 36 m is beyond the 30 m range
+    for j in ids:
+        x = stack.track_state(0, 0, j)
+        assert x[2] == pytest.approx(3.0, abs=0.15)
+        assert abs(x[3]) < 0.15
+
+
+def test_memory_grows_with_observations_not_n_squared():
+    per_agent = []
+    for N in (100, 1000):
+        rng = np.random.default_rng(0)
+        stack = OnboardStack(1, N, StackParams(), comm=True)
+        for k in range(3):
+            stack.step(line_frame(k, 1, N, rng, rng_m=25.0))
+        assert stack.total_tracks() <= 4 * N  # 2 neighbours on each side
+        per_agent.append(stack.memory_bytes() / N)
+    assert per_agent[1] < 1.2 * per_agent[0]
+
+
+# ------------------------------------------------------------------------------ bad input
+
+
+def _fields(f: SensorFrame) -> dict:
+    return {n: getattr(f, n) for n in C3_FIELDS}
+
+
+def _bad(field: str, mutate, named: str | None = None):
+    """A frame with `field` mutated; the error must name `named` (default: `field`)."""
+
+    def make(f: SensorFrame) -> dict:
+        d = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in _fields(f).items()}
+        d[field] = mutate(d[field])
+        return d
+
+    return named or field, make
+
+
+def _nan_at(a, idx):
+    a = a.astype(float)
+    a[idx] = np.nan
+    return a
+
+
+BAD = [
+    _bad("obs_z", lambda a: a[:, :1]),  # wrong shape
+    _bad("obs_z", lambda a: _nan_at(a, (0, 1))),  # NaN
+    _bad("obs_observed", lambda a: np.where(np.arange(len(a)) == 2, 99, a)),  # out of range
+    _bad("obs_world", lambda a: a - 1),  # negative index
+    _bad("obs_observer", lambda a: a.astype(float) + 0.5),  # not whole numbers
+    _bad("obs_R", lambda a: a * np.where(np.arange(len(a)) == 1, -1.0, 1.0)[:, None, None]),
+    _bad("obs_R", lambda a: a + np.array([[0.0, 1.0], [0.0, 0.0]])),  # not symmetric
+    _bad("obs_t", lambda a: a + 1.0),  # after t
+    _bad("imu_acc", lambda a: _nan_at(a, (0, 1, 0))),
+    _bad("imu_acc", lambda a: a.astype(str)),  # wrong dtype
+    _bad("vio_p", lambda a: _nan_at(a, (0, 2, 1))),  # NaN where vio_ok
+    _bad("vio_ok", lambda a: a[:, :2]),
+    _bad("vio_count", lambda a: a - 500),
+    _bad("vio_age_sum", lambda a: -a),
+    _bad("comm_sender", lambda a: a.copy() * 0 + 7),
+    _bad("comm_v", lambda a: _nan_at(a, (0, 0))),
+    _bad("goal_L", lambda a: _nan_at(a, (0, 0, 0))),  # half NaN
+    _bad("target_seen", lambda a: np.ones_like(a), named="target_z"),  # seen, z is NaN
+    _bad("target_seen", lambda a: a.astype(float) * 0.5),  # not bool
+]
+
+
+@pytest.mark.parametrize(("field", "make"), BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+def test_bad_input_raises_value_error_naming_the_field(field, make):
+    rng = np.random.default_rng(5)
+    good = line_frame(0, 2, 4, rng)
+    with pytest.raises(ValueError, match=rf"^{field}\b"):
+        SensorFrame(**make(good))
+
+
+def test_bad_step_leaves_state_untouched():
+    rng = np.random.default_rng(11)
+    frames = [line_frame(k, 1, 4, rng) for k in range(4)]
+    ref = OnboardStack(1, 4, StackParams(), comm=True)
+    ref_out = [ref.step(f) for f in frames]
+    stack = OnboardStack(1, 4, StackParams(), comm=True)
+    stack.step(frames[0])
+    stack.step(frames[1])
+    with pytest.raises(ValueError, match=r"^t\b"):
+        stack.step(frames[0])  # negative t step
+    with pytest.raises(ValueError, match=r"^t\b"):
+        stack.step(frames[1])  # zero t step
+    with pytest.raises(ValueError, match=r"^imu_acc\b"):
+        stack.step(line_frame(2, 2, 4, rng))  # frame for another shape
+    big = _fields(frames[2])
+    big["vio_count"] = np.full((1, 4), 10_000, dtype=np.int32)  # above C_f
+    with pytest.raises(ValueError, match=r"^vio_count"):
+        stack.step(SensorFrame(**big))
+    for f, r in zip(frames[2:], ref_out[2:]):
+        for a, b in zip(outputs(stack.step(f)), outputs(r)):
+            assert a.tobytes() == b.tobytes()
+
+
+def test_bad_construction():
+    with pytest.raises(ValueError, match="^n_agents"):
+        OnboardStack(1, 0)
+    with pytest.raises(ValueError, match="^threads"):
+        OnboardStack(1, 3, threads=0)
+    with pytest.raises(ValueError, match="^imu_sigma"):
+        StackParams(imu_sigma=-1.0)
+    with pytest.raises(ValueError, match="^comm"):
+        OnboardStack(1, 3, comm="yes")
+    with pytest.raises(KeyError, match="bogus"):
+        SensorFrame.blank(0.1, 1, 2, bogus=1)
