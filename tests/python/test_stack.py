@@ -279,13 +279,13 @@ def test_bad_step_leaves_state_untouched():
 
 
 def test_bad_construction():
-    with pytest.raises(ValueError, match="^n_agents"):
+    with pytest.raises(ValueError, match=r"^n_agents"):
         OnboardStack(1, 0)
-    with pytest.raises(ValueError, match="^threads"):
+    with pytest.raises(ValueError, match=r"^threads"):
         OnboardStack(1, 3, threads=0)
-    with pytest.raises(ValueError, match="^imu_sigma"):
+    with pytest.raises(ValueError, match=r"^imu_sigma"):
         StackParams(imu_sigma=-1.0)
-    with pytest.raises(ValueError, match="^comm"):
+    with pytest.raises(ValueError, match=r"^comm"):
         OnboardStack(1, 3, comm="yes")
     with pytest.raises(KeyError, match="bogus"):
         SensorFrame.blank(0.1, 1, 2, bogus=1)
