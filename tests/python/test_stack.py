@@ -81,7 +81,8 @@ def line_frame(
         obs_z=z,
         obs_R=R,
         imu_acc=0.05 * rng.standard_normal((B, N, 2)),
-        vio_p=np.stack([speed * t * ones, 0 * ones], axis=-1) + 0.02 * rng.standard_normal((B, N, 2)),
+        vio_p=np.stack([speed * t * ones, 0 * ones], axis=-1)
+        + 0.02 * rng.standard_normal((B, N, 2)),
         vio_v=np.stack([speed * ones, 0 * ones], axis=-1) + 0.02 * rng.standard_normal((B, N, 2)),
         vio_a=0.02 * rng.standard_normal((B, N, 2)),
         vio_count=np.full((B, N), 120, dtype=np.int32),
@@ -125,7 +126,9 @@ def test_types_follow_c3_and_take_no_truth():
         fk = line_frame(k, 1, 5, rng)
         dk = {n: getattr(fk, n) for n in C3_FIELDS[1:]}
         both = {
-            n: np.concatenate([v, v + 1]) if n in ("obs_world", "comm_world") else np.concatenate([v, v])
+            n: np.concatenate([v, v + 1])
+            if n in ("obs_world", "comm_world")
+            else np.concatenate([v, v])
             for n, v in dk.items()
         }
         out = stack.step(SensorFrame(t=fk.t, **both))
@@ -166,7 +169,9 @@ def test_lone_agent_flies_to_goal_at_group_speed():
     v, p = out.v_cmd[0], out.p_est[0]
     d = goal[0] - p
     assert np.linalg.norm(v[0]) == pytest.approx(fp.v_D, abs=1e-9)
-    assert v[0] @ d[0] / (np.linalg.norm(v[0]) * np.linalg.norm(d[0])) == pytest.approx(1.0, abs=1e-9)
+    assert v[0] @ d[0] / (np.linalg.norm(v[0]) * np.linalg.norm(d[0])) == pytest.approx(
+        1.0, abs=1e-9
+    )
     r = np.linalg.norm(d[1])
     assert fp.d_min < r < fp.d_max  # still on the ramp
     expected = fp.v_D * (r - fp.d_min) / (fp.d_max - fp.d_min)
