@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from ._validate import as_array, as_int_array, check_scalar
+from .control import FlockingParams
 from .filters import NeighbourFilterParams
 
 __all__ = ["OnboardStack", "SensorFrame", "StackOutput", "StackParams"]
@@ -85,7 +86,7 @@ class StackParams:
         Fuse VIO with the MRSE. ``False``: the self state is the MRSE alone (lambda = 0).
     """
 
-    flocking: Any = None
+    flocking: FlockingParams = field(default_factory=FlockingParams)
     mrse: Any = None
     fusion: Any = None
     bank: NeighbourFilterParams = field(default_factory=NeighbourFilterParams)
@@ -97,11 +98,12 @@ class StackParams:
     fuse_vio: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("flocking", "mrse", "fusion"):
+        for name in ("mrse", "fusion"):
             v = getattr(self, name)
             if v is not None and not hasattr(v, "to_core"):
                 raise ValueError(f"{name}: must be the component's params dataclass, got {v!r}")
         for name, cls in (
+            ("flocking", FlockingParams),
             ("bank", NeighbourFilterParams),
             ("target", NeighbourFilterParams),
         ):
@@ -119,7 +121,8 @@ class StackParams:
     def to_core(self) -> _core.StackParams:
         """The C++ options struct (validated once more on the C++ side)."""
         p = _core.StackParams()
-        for name in ("flocking", "mrse", "fusion"):
+        p.flocking = self.flocking.to_core()
+        for name in ("mrse", "fusion"):
             v = getattr(self, name)
             if v is not None:
                 setattr(p, name, v.to_core())

@@ -12,6 +12,8 @@
 // Usage: bench_stack [--steps S] [--threads T]
 #include <benchmark/benchmark.h>
 
+#include <time.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -127,8 +129,15 @@ Frame make_frame(int B, int N, int k, std::mt19937_64& rng) {
   return f;
 }
 
+double cpu_seconds() {
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
 struct Result {
-  double ns_per_uav;
+  double ns_per_uav;      ///< wall clock
+  double cpu_ns_per_uav;  ///< CPU time of the process (all threads): the per-core cost
   double obs_per_uav;
   double nb_per_uav;
 };
@@ -150,7 +159,7 @@ Result run(int B, int N, bool comm, int threads, int steps) {
   out.n_neighbours.resize(total);
   const StackOutputView ov = out.view();
   const int warmup = 10;
-  double elapsed = 0.0;
+  double elapsed = 0.0, cpu = 0.0;
   std::vector<Frame> shifted = frames;
   long nb = 0;
   for (int k = 0; k < warmup + steps; ++k) {
@@ -160,17 +169,20 @@ Result run(int B, int N, bool comm, int threads, int steps) {
     for (double& s : f.obs_t) s = t - 0.5 * kPeriod;
     for (double& s : f.comm_t) s = t - 0.3 * kPeriod;
     const SensorFrameView view = f.view(t);
+    const double c0 = cpu_seconds();
     const auto t0 = std::chrono::steady_clock::now();
     stack.step(view, ov);
     const auto t1 = std::chrono::steady_clock::now();
+    const double c1 = cpu_seconds();
     benchmark::DoNotOptimize(out.v_cmd.data());
     if (k >= warmup) {
       elapsed += std::chrono::duration<double>(t1 - t0).count();
+      cpu += c1 - c0;
       for (int n : out.n_neighbours) nb += n;
     }
   }
   const double periods = static_cast<double>(total) * steps;
-  return {1e9 * elapsed / periods, static_cast<double>(frames[0].obs_world.size()) / total,
+  return {1e9 * elapsed / periods, 1e9 * cpu / periods, static_cast<double>(frames[0].obs_world.size()) / total,
           static_cast<double>(nb) / periods};
 }
 
@@ -188,21 +200,22 @@ int main(int argc, char** argv) {
       "bench_stack: full onboard stack, B x N = 6000 agents per step, %d steps, %d "
       "thread(s)\n",
       steps, threads);
-  std::printf("%-6s %-6s %-5s %12s %16s %10s %10s\n", "N", "B", "comm", "ns/UAV", "UAV-periods/s",
-              "obs/UAV", "|N|/UAV");
+  std::printf("%-6s %-6s %-5s %12s %12s %20s %8s %8s\n", "N", "B", "comm", "wall ns/UAV",
+              "CPU ns/UAV", "UAV-periods/CPU-s", "obs/UAV", "|N|/UAV");
   for (bool comm : {true, false}) {
     double ns60 = 0.0, ns6000 = 0.0;
     for (int N : {6, 60, 600, 6000}) {
       const int B = 6000 / N;
       const Result r = run(B, N, comm, threads, steps);
-      std::printf("%-6d %-6d %-5s %12.1f %16.0f %10.2f %10.2f\n", N, B, comm ? "on" : "off",
-                  r.ns_per_uav, 1e9 / r.ns_per_uav, r.obs_per_uav, r.nb_per_uav);
-      if (N == 60) ns60 = r.ns_per_uav;
-      if (N == 6000) ns6000 = r.ns_per_uav;
+      std::printf("%-6d %-6d %-5s %12.1f %12.1f %20.0f %8.2f %8.2f\n", N, B, comm ? "on" : "off",
+                  r.ns_per_uav, r.cpu_ns_per_uav, 1e9 / r.cpu_ns_per_uav, r.obs_per_uav,
+                  r.nb_per_uav);
+      if (N == 60) ns60 = r.cpu_ns_per_uav;
+      if (N == 6000) ns6000 = r.cpu_ns_per_uav;
     }
-    std::printf("  comm %s: cost per UAV at N=6000 / N=60 = %.2f (goal <= 2)\n",
+    std::printf("  comm %s: CPU cost per UAV at N=6000 / N=60 = %.2f (goal <= 2)\n",
                 comm ? "on" : "off", ns6000 / ns60);
   }
-  std::printf("goal: >= 500000 UAV-periods/s per core (threads = 1 rows)\n");
+  std::printf("goal: >= 500000 UAV-periods per CPU-second (per core)\n");
   return 0;
 }

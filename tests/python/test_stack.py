@@ -10,7 +10,6 @@ import inspect
 import numpy as np
 import pytest
 
-from swarmfly import _core
 from swarmfly.stack import OnboardStack, SensorFrame, StackOutput, StackParams
 
 C3_FIELDS = [
@@ -157,7 +156,7 @@ def test_thread_count_is_bit_identical():
 
 
 def test_lone_agent_flies_to_goal_at_group_speed():
-    fp = _core.FlockingParams()
+    fp = StackParams().flocking
     stack = OnboardStack(1, 2, StackParams(), comm=False)
     # Agent 0: far goal (v_G = v_D); agent 1: goal between d_min and d_max (eq:vg ramp).
     goal = np.array([[[600.0, -800.0], [0.0, 0.5 * (fp.d_min + fp.d_max) + 10.0]]])
