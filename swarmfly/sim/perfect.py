@@ -6,7 +6,8 @@ velocity of every UAV within ``uvdar.max_range`` (no field-of-view limit, no noi
 own velocity, and the goal or target. ``mode = "perfect"`` in a scenario selects it;
 ``controller = "flocking"`` runs the paper's law (eq:control with eq:position_error,
 eq:weight, eq:vg), ``"vasarhelyi"`` the reactive baseline, both from the C++ core in one
-batched call per period for all B x N agents.
+batched call per period for all B x N agents (:class:`swarmfly.FlockingController`,
+:class:`swarmfly.VasarhelyiController`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import dataclass_from_dict
 from ._common import pair_search
 from .config import SimConfig
 from .frames import StackOutput
@@ -27,25 +29,18 @@ __all__ = ["PerfectSensing"]
 PERFECT_COV = 1e-4
 
 
-def _params(kind: str, table: dict[str, Any]) -> Any:
-    """Controller parameters from the ``[control]`` table (unknown keys raise KeyError)."""
-    from .. import _core
+def _controller(kind: str, table: dict[str, Any]) -> Any:
+    """The controller with parameters from the ``[control]`` table (unknown keys raise
+    KeyError, bad values ValueError, both naming ``control.<key>``)."""
+    from .. import control
 
-    cls = _core.FlockingParams if kind == "flocking" else _core.VasarhelyiParams
-    prm = cls()
-    for key, val in table.items():
-        if key.startswith("_") or not hasattr(prm, key):
-            known = sorted(k for k in dir(prm) if not k.startswith("_") and k != "validate")
-            raise KeyError(f"control.{key}: unknown key; known keys are {known}")
-        try:
-            setattr(prm, key, val)
-        except TypeError:
-            raise ValueError(f"control.{key}: ill-typed value {val!r}") from None
-    try:
-        prm.validate()
-    except ValueError as exc:
-        raise ValueError(f"control: {exc}") from None
-    return prm
+    if kind == "flocking":
+        return control.FlockingController(
+            dataclass_from_dict(control.FlockingParams, table, "control")
+        )
+    return control.VasarhelyiController(
+        dataclass_from_dict(control.VasarhelyiParams, table, "control")
+    )
 
 
 class PerfectSensing:
@@ -65,7 +60,7 @@ class PerfectSensing:
     def __init__(self, world: World, config: SimConfig) -> None:
         self.world = world
         self.kind = config.controller
-        self.params = _params(self.kind, config.control)
+        self.controller = _controller(self.kind, config.control)
         self.radius = config.uvdar.max_range
         B, N = world.n_worlds, world.n_agents
         self._lam = np.ones((B, N))
@@ -73,8 +68,6 @@ class PerfectSensing:
 
     def step(self, frame: Any = None) -> Any:
         """One batched controller call on the true relative states; returns a StackOutput."""
-        from .. import _core
-
         w_ = self.world
         B, N = w_.n_worlds, w_.n_agents
         w, i, j = pair_search(w_.p, self.radius)
@@ -89,21 +82,21 @@ class PerfectSensing:
         goal = w_.target_p if w_.is_target else w_.goal
         goal_rel = (goal[:, None, :] - w_.p).reshape(-1, 2)
         ids = b - w * N
-        if self.kind == "flocking":
-            out = _core.flocking_batch(
-                self.params, a, ids, rel_p, rel_v, cov, goal_rel, self._is_target
-            )
-        else:
-            out = _core.vasarhelyi_batch(
-                self.params, a, ids, rel_p, rel_v, cov, goal_rel, self._is_target, v
-            )
-        v_cmd: NDArray[np.float64] = np.asarray(out["v_d"]).reshape(B, N, 2)
-        heading = np.asarray(out["heading"]).reshape(B, N)
+        kw: dict[str, Any] = {
+            "goal_rel": goal_rel,
+            "goal_is_target": self._is_target,
+            "obs_id": ids,
+        }
+        if self.kind == "vasarhelyi":
+            kw["own_velocity"] = v
+        out = self.controller.command(a, rel_p, rel_v, cov, **kw)
+        v_cmd: NDArray[np.float64] = np.asarray(out.v_d).reshape(B, N, 2)
+        heading = np.asarray(out.heading).reshape(B, N)
         return StackOutput(
             v_cmd=v_cmd,
             heading_cmd=heading,
             p_est=w_.p - w_.start,
             v_est=w_.v.copy(),
             lam=self._lam,
-            n_neighbours=np.asarray(out["n_selected"], dtype=np.int32).reshape(B, N),
+            n_neighbours=np.asarray(out.n_selected, dtype=np.int32).reshape(B, N),
         )

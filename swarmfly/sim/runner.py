@@ -72,13 +72,17 @@ def stack_params(cls: type, table: dict[str, Any]) -> Any:
     """``StackParams`` from the ``[stack]`` table, sub-tables ``[stack.flocking]``,
     ``[stack.mrse]``, ``[stack.fusion]`` built as those components' params dataclasses
     (unknown keys raise KeyError naming e.g. ``stack.flocking.kp``)."""
+    import dataclasses
     import importlib
+    import typing
 
+    hints = typing.get_type_hints(cls)
     data = dict(table)
     for key, candidates in _COMPONENT_PARAMS.items():
         sub = data.get(key)
-        if not isinstance(sub, dict):
-            continue
+        hint = hints.get(key)
+        if not isinstance(sub, dict) or (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
+            continue  # dataclass_from_dict builds hinted dataclasses itself
         for mod_name, cls_name in candidates:
             try:
                 comp = getattr(importlib.import_module(mod_name), cls_name)

@@ -514,11 +514,12 @@ class Vio:
         qual = np.maximum(self.count / p.max_features, p.quality_floor)[..., None]
         phi = math.exp(-dt / p.bias_tau)
         q = p.bias_rw * math.sqrt(p.bias_tau / 2.0 * (1.0 - phi * phi))
-        self.bias = phi * self.bias + rng.normal(0.0, 1.0, self.bias.shape) * (q / qual)
+        n = rng.standard_normal((3, *self.bias.shape)) / qual  # bias, velocity, acceleration
+        self.bias = phi * self.bias + q * n[0]
         ok3 = self.ok[..., None]
         self.p = np.where(ok3, self.p + dp_true + self.bias * dt, self.p)
-        v = v_true + self.bias + rng.normal(0.0, 1.0, v_true.shape) * (p.vel_noise / qual)
-        a = a_true + rng.normal(0.0, 1.0, a_true.shape) * (p.acc_noise / qual)
+        v = v_true + self.bias + p.vel_noise * n[1]
+        a = a_true + p.acc_noise * n[2]
         return VioOutput(
             p=self.p.copy(),
             v=v,

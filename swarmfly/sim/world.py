@@ -52,6 +52,16 @@ class DynamicsParams:
     substeps : int
         Integration substeps per control period. Default 1 (the velocity response is exact
         per substep; more substeps only refine where a limit is active).
+    tau_spread : float
+        Per-UAV spread of ``tau``: each UAV's time constant is ``tau exp(tau_spread n)``,
+        ``n ~ N(0, 1)`` drawn once. Default 0.15. Real airframes differ; the communication-less
+        velocity estimator (Algorithm 1) assumes they do not.
+    gust_sigma : float
+        Standard deviation of the velocity disturbance (wind gusts, tracking error) added to
+        the first-order response [m/s], a Gauss-Markov process per UAV and axis, starting
+        at 0. Default 0.3 m/s.
+    gust_tau : float
+        Correlation time of the disturbance [s]. Default 2 s.
     """
 
     tau: float = 0.5
@@ -60,9 +70,15 @@ class DynamicsParams:
     heading_rate_max: float = math.pi / 2
     height: float = 3.0
     substeps: int = 1
+    tau_spread: float = 0.15
+    gust_sigma: float = 0.3
+    gust_tau: float = 2.0
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("dynamics.tau", self.tau, positive=True)
+        self.tau_spread = check_scalar("dynamics.tau_spread", self.tau_spread, nonnegative=True)
+        self.gust_sigma = check_scalar("dynamics.gust_sigma", self.gust_sigma, nonnegative=True)
+        self.gust_tau = check_scalar("dynamics.gust_tau", self.gust_tau, positive=True)
         self.v_max = check_scalar("dynamics.v_max", self.v_max, positive=True)
         self.a_max = check_scalar("dynamics.a_max", self.a_max, positive=True)
         self.heading_rate_max = check_scalar(
@@ -298,6 +314,9 @@ class World:
         rot = np.array([[c, -s], [s, c]])
         self.p = self.p @ rot.T
         self.v = np.zeros((B, N, 2))
+        self.u = np.zeros((B, N, 2))  # the first-order response (v = u + gust)
+        self.gust = np.zeros((B, N, 2))
+        self.tau_i = dynamics.tau * np.exp(dynamics.tau_spread * rng.standard_normal((B, N, 1)))
         self.heading = np.full((B, N), math.atan2(s, c))
         self.start = self.p.copy()
         self.is_target = goal.kind == "target"
@@ -337,9 +356,10 @@ class World:
 
         Notes
         -----
-        Per substep ``h = dt / substeps``: ``v* = v_c + (v - v_c) exp(-h / tau)`` (exact
-        first-order response), the change ``v* - v`` clipped to ``a_max h``, the speed to
-        ``v_max``; position by the trapezoid rule; heading moves toward its command by at
+        Per substep ``h = dt / substeps``: the response ``u* = v_c + (u - v_c) exp(-h / tau_i)``
+        (exact first-order response with the UAV's own ``tau_i``), its change clipped to
+        ``a_max h`` and its speed to ``v_max``; the velocity is ``v = u + gust`` (Gauss-Markov
+        disturbance); position by the trapezoid rule; heading moves toward its command by at
         most ``heading_rate_max h``. ``acc_mean`` is the mean acceleration over the period.
         """
         if not dt > 0:
@@ -358,24 +378,33 @@ class World:
         dyn = self.dynamics
         vc = _clip_norm(vc, dyn.v_max)
         h = dt / dyn.substeps
-        ed = math.exp(-h / dyn.tau)
+        ed = np.exp(-h / self.tau_i)
         self.p_prev = self.p.copy()
         self.v_prev = self.v.copy()
         self.heading_prev = self.heading.copy()
         self.target_p_prev = self.target_p.copy()
-        p, v, psi = self.p, self.v, self.heading
+        p, v, u, g, psi = self.p, self.v, self.u, self.gust, self.heading
         hc_keep = np.where(np.isnan(hc), psi, hc)
+        gusty = dyn.gust_sigma > 0
+        if gusty:
+            phi = math.exp(-h / dyn.gust_tau)
+            q = dyn.gust_sigma * math.sqrt(1.0 - phi * phi)
         for _ in range(dyn.substeps):
-            vn = vc + (v - vc) * ed
-            dv = _clip_norm(vn - v, dyn.a_max * h)
-            vn = _clip_norm(v + dv, dyn.v_max)
+            un = vc + (u - vc) * ed
+            du = _clip_norm(un - u, dyn.a_max * h)
+            u = _clip_norm(u + du, dyn.v_max)
+            if gusty:
+                g = phi * g + q * self._rng.standard_normal(g.shape)
+                vn = u + g
+            else:
+                vn = u
             p = p + 0.5 * (v + vn) * h
             v = vn
             dpsi = np.clip(
                 wrap_angle(hc_keep - psi), -dyn.heading_rate_max * h, dyn.heading_rate_max * h
             )
             psi = wrap_angle(psi + dpsi)
-        self.p, self.v, self.heading = p, v, psi
+        self.p, self.v, self.u, self.gust, self.heading = p, v, u, g, psi
         self.acc_mean = (self.v - self.v_prev) / dt
         if self.is_target:
             self._step_target(dt)

@@ -80,14 +80,18 @@ def _short(preset: str = "paper-static-goal", **over):
 
 # ----------------------------------------------------------------------------- world
 def test_first_order_response_and_limits():
-    cfg = sim.DynamicsParams(tau=0.5, v_max=8.0, a_max=100.0, substeps=4)
+    cfg = sim.DynamicsParams(
+        tau=0.5, v_max=8.0, a_max=100.0, substeps=4, tau_spread=0.0, gust_sigma=0.0
+    )
     w = sim.World(1, 2, cfg, sim.FormationParams(), sim.GoalParams(), np.random.default_rng(0))
     w.step(np.array([[[2.0, 0.0], [0.0, 1.0]]]), np.zeros((1, 2)), 0.1)
     # exact first-order response from rest: v = v_c (1 - exp(-dt / tau))
     np.testing.assert_allclose(w.v[0, 0], [2.0 * (1 - math.exp(-0.2)), 0.0], rtol=1e-12)
     np.testing.assert_allclose(w.v[0, 1], [0.0, 1.0 * (1 - math.exp(-0.2))], rtol=1e-12)
     # acceleration and speed limits
-    lim = sim.DynamicsParams(tau=0.01, v_max=3.0, a_max=2.0, heading_rate_max=1.0)
+    lim = sim.DynamicsParams(
+        tau=0.01, v_max=3.0, a_max=2.0, heading_rate_max=1.0, tau_spread=0.0, gust_sigma=0.0
+    )
     w = sim.World(1, 1, lim, sim.FormationParams(), sim.GoalParams(), np.random.default_rng(0))
     w.step(np.array([[[50.0, 0.0]]]), np.array([[math.pi / 2]]), 0.1)
     assert np.linalg.norm(w.v[0, 0]) == pytest.approx(0.2, rel=1e-9)  # a_max dt
@@ -360,7 +364,9 @@ def test_frames_hold_sensor_data_not_truth():
 
 
 def test_two_hundred_uav_world_runs_100_periods():
-    cfg = _short(n_agents=200, duration=10.0, **{"log.every": 10})
+    # With communication: without it the stack's Algorithm 1 costs ~7 ms per UAV-period at
+    # this density (measured), which would make this test take minutes.
+    cfg = _short(n_agents=200, duration=10.0, **{"log.every": 10, "comm.enabled": True})
     stack = sim.make_stack(cfg) if HAVE_STACK else StandIn(1, 200)
     log = sim.Simulation(cfg, seed=0, stack=stack).run()
     assert log.n_steps == 100
@@ -510,3 +516,14 @@ def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing():
     b = sim.Simulation(cfg, seed=2, validate_frames=False).run()
     for k in a.arrays:
         assert np.array_equal(a[k], b[k], equal_nan=True), k
+
+
+@needs_stack
+def test_stack_table_reaches_the_stack_params():
+    cfg = _short(**{"stack.flocking.d_des": 15.0, "stack.imu_sigma": 0.7})
+    st = sim.make_stack(cfg)
+    assert st.params.flocking.d_des == 15.0 and st.params.imu_sigma == 0.7
+    with pytest.raises(KeyError, match=r"stack\.flocking\.nope"):
+        sim.make_stack(_short(**{"stack.flocking.nope": 1.0}))
+    with pytest.raises(KeyError, match=r"stack\.bogus"):
+        sim.make_stack(_short(**{"stack.bogus": 1.0}))
