@@ -1,13 +1,15 @@
 """Speed of the closed-loop simulation (printed figures and ratios, never asserted).
 
-1. Real-time factor of the flagship: one 6-UAV world of paper-static-goal, full onboard stack.
+1. Real-time factor of the flagship: one 6-UAV world of paper-static-goal, full onboard stack
+   (comm off: the paper's method, with Algorithm 1; comm on: velocities messaged instead).
 2. Throughput of B x N batched worlds with the full stack, in UAV-control-periods per second.
 3. Cost per UAV-period at N = 6, 60, 600, 6000 in one world at constant density.
 4. The Vásárhelyi controller with perfect sensing (the model csviragh/robotsim simulates),
    agent-steps per second at 6, 100 and 400 agents, against robotsim's published
    ~3.0 M, 1.1 M and 0.45 M agent-steps/s on a 2-core machine.
 
-Each figure also gives the split of the wall time between sensor simulation (NumPy),
+With communication the radio range is 60 m in sections 2-3 (all-pairs messaging would be
+N^2 messages per period). Each figure also gives the split of the wall time between sensor simulation (NumPy),
 the stack (C++) and the world dynamics. Run::
 
     .venv/bin/python benchmarks/bench_sim.py            # full
@@ -88,23 +90,38 @@ def main() -> None:
         )
 
     print("\n2. batched throughput, full stack, 1 thread (UAV-control-periods per second)")
-    for B, N in ((100, 6), (10, 60), (1, 600)):
-        r = measure({**mode, "n_worlds": B, "n_agents": N}, max(5, int(60 * q)))
-        print(
-            f"   B={B:4d} x N={N:5d}: {r['rate'] / 1e3:9.1f} k/s  ({split(r)}); "
-            f"goal >= 500 k/s per core"
-        )
+    for comm in (False, True):
+        for B, N in ((100, 6), (10, 60), (1, 600)):
+            r = measure(
+                {
+                    **mode,
+                    "n_worlds": B,
+                    "n_agents": N,
+                    "comm.enabled": comm,
+                    "comm.max_range": 60.0,
+                },
+                max(3, int((60 if comm else 20) * q)),
+            )
+            print(
+                f"   comm {'on ' if comm else 'off'} B={B:4d} x N={N:5d}: "
+                f"{r['rate'] / 1e3:9.1f} k/s  ({split(r)}); goal >= 500 k/s per core"
+            )
 
     print("\n3. cost per UAV-period at constant density (one world, 13 m lattice)")
-    costs = {}
-    for N, periods in ((6, 200), (60, 100), (600, 30), (6000, 6)):
-        r = measure({**mode, "n_agents": N}, max(3, int(periods * q)))
-        costs[N] = r["us_per_uav"]
-        print(f"   N={N:5d}: {r['us_per_uav']:8.2f} us per UAV-period ({split(r)})")
-    print(
-        f"   ratio N=6000 / N=60: {costs[6000] / costs[60]:.2f} (goal <= 2); "
-        f"N=60 / N=6: {costs[60] / costs[6]:.2f}"
-    )
+    for comm in (False, True):
+        costs = {}
+        for N, periods in ((6, 200), (60, 60), (600, 10), (6000, 3)):
+            over = {**mode, "n_agents": N, "comm.enabled": comm, "comm.max_range": 60.0}
+            r = measure(over, max(2, int(periods * q)), warmup=1 if N >= 600 else 3)
+            costs[N] = r["us_per_uav"]
+            print(
+                f"   comm {'on ' if comm else 'off'} N={N:5d}: {r['us_per_uav']:9.2f} us "
+                f"per UAV-period ({split(r)})"
+            )
+        print(
+            f"   comm {'on ' if comm else 'off'} ratio N=6000 / N=60: "
+            f"{costs[6000] / costs[60]:.2f} (goal <= 2); N=60 / N=6: {costs[60] / costs[6]:.2f}"
+        )
 
     print("\n4. Vasarhelyi controller, perfect sensing (robotsim's model), agent-steps per second")
     for N, periods in ((6, 400), (100, 100), (400, 40)):

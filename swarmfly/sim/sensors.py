@@ -588,6 +588,11 @@ class Comm:
     def __init__(
         self, params: CommParams, n_worlds: int, n_agents: int, rng: np.random.Generator
     ) -> None:
+        if params.enabled and not math.isfinite(params.max_range) and n_agents > 1000:
+            raise ValueError(
+                f"comm.max_range: set a finite radio range for {n_agents} UAVs "
+                "(all-pairs messaging grows as N^2)"
+            )
         self.params = params
         self.rng = rng
         self.phase = rng.uniform(0.0, 1.0 / params.rate_hz, (n_worlds, n_agents))
