@@ -527,3 +527,20 @@ def test_stack_table_reaches_the_stack_params():
         sim.make_stack(_short(**{"stack.flocking.nope": 1.0}))
     with pytest.raises(KeyError, match=r"stack\.bogus"):
         sim.make_stack(_short(**{"stack.bogus": 1.0}))
+
+
+@needs_stack
+def test_flagship_experiment_quick_mode_writes_its_plots(tmp_path):
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "experiments" / "flagship.py"
+    r = subprocess.run(
+        [sys.executable, str(script), "--quick", "--no-progress", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "paper T.II" in r.stdout and "sigma_d" in r.stdout
+    for name in ("flagship_trajectories.png", "flagship_cvr.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+        assert str(tmp_path / name) in r.stdout
