@@ -81,7 +81,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .sim.runner import Simulation
 
     cfg = load_config(args.scenario, _parse_set(args.set))
-    seeds = parse_seeds(args.seeds)
+    seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
     out = Path(args.out) if args.out else None
     rows: dict[str, list[Any]] = {}
     for seed in seeds:
@@ -114,7 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_cmd_show)
     p = sub.add_parser("run", help="run a scenario over seeds, print metrics, save logs")
     p.add_argument("scenario", help="preset name or path to a TOML file")
-    p.add_argument("--seeds", default="0", help="e.g. 0-4 or 0,3,7 (default 0)")
+    p.add_argument(
+        "--seeds", default=None, help="e.g. 0-4 or 0,3,7 (default: the scenario's own seed)"
+    )
     p.add_argument("--out", default=None, help="directory for .npz/.toml(/.parquet) logs")
     p.add_argument(
         "--set",

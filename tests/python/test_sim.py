@@ -467,6 +467,21 @@ def test_cli_run_writes_logs(tmp_path, capsys):
     assert "paper-static-goal-seed1.npz" in files and "paper-static-goal-seed1.toml" in files
     again = sim.load_config(tmp_path / "paper-static-goal-seed1.toml")
     assert again.seed == 1 and again.mode == "perfect" and again.duration == 3.0
+    # the saved configuration reruns the same flight (its own seed, bit for bit)
+    rerun = tmp_path / "rerun"
+    assert (
+        cli.main(
+            ["run", str(tmp_path / "paper-static-goal-seed1.toml"), "--out", str(rerun), "--quiet"]
+        )
+        == 0
+    )
+    with (
+        np.load(tmp_path / "paper-static-goal-seed1.npz") as a,
+        np.load(rerun / "paper-static-goal-seed1.npz") as b,
+    ):
+        assert a.files == b.files
+        for k in a.files:
+            assert np.array_equal(a[k], b[k], equal_nan=True), k
 
 
 class TrackingStandIn(StandIn):
