@@ -35,6 +35,7 @@ void bind_stack(py::module_& m) {
       .def_readwrite("flocking", &StackParams::flocking)
       .def_readwrite("mrse", &StackParams::mrse)
       .def_readwrite("fusion", &StackParams::fusion)
+      .def_readwrite("velocity", &StackParams::velocity)
       .def_readwrite("imu_sigma", &StackParams::imu_sigma)
       .def_readwrite("nominal_period", &StackParams::nominal_period)
       .def_readwrite("comm_velocity_sigma", &StackParams::comm_velocity_sigma)

@@ -46,6 +46,8 @@ from . import _core
 from ._validate import as_array, as_int_array, check_scalar
 from .control import FlockingParams
 from .filters import NeighbourFilterParams
+from .mrse import AdaptiveFusionParams, EnhancedMrseParams
+from .velocity import VelocityEstimatorParams
 
 __all__ = ["OnboardStack", "SensorFrame", "StackOutput", "StackParams"]
 
@@ -69,6 +71,10 @@ class StackParams:
         The focal-UAV filter of eq:focal_model.
     fusion : AdaptiveFusionParams
         The adaptive VIO fusion (eq:lambda, eq:lambdat, eq:fusion).
+    velocity : VelocityEstimatorParams
+        Algorithm 1 and eq:ve, run without communication. Its ``flocking`` field is
+        ignored: the estimator assumes the swarm runs this stack's own law (homogeneity),
+        so ``flocking`` above is used.
     bank : NeighbourFilterParams
         Every agent's neighbour filter bank (eq:model .. eq:pred).
     target : NeighbourFilterParams
@@ -87,8 +93,9 @@ class StackParams:
     """
 
     flocking: FlockingParams = field(default_factory=FlockingParams)
-    mrse: Any = None
-    fusion: Any = None
+    mrse: EnhancedMrseParams = field(default_factory=EnhancedMrseParams)
+    fusion: AdaptiveFusionParams = field(default_factory=AdaptiveFusionParams)
+    velocity: VelocityEstimatorParams = field(default_factory=VelocityEstimatorParams)
     bank: NeighbourFilterParams = field(default_factory=NeighbourFilterParams)
     target: NeighbourFilterParams = field(default_factory=_target_filter_default)
     imu_sigma: float = 0.5
@@ -98,12 +105,11 @@ class StackParams:
     fuse_vio: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("mrse", "fusion"):
-            v = getattr(self, name)
-            if v is not None and not hasattr(v, "to_core"):
-                raise ValueError(f"{name}: must be the component's params dataclass, got {v!r}")
         for name, cls in (
             ("flocking", FlockingParams),
+            ("mrse", EnhancedMrseParams),
+            ("fusion", AdaptiveFusionParams),
+            ("velocity", VelocityEstimatorParams),
             ("bank", NeighbourFilterParams),
             ("target", NeighbourFilterParams),
         ):
@@ -122,10 +128,9 @@ class StackParams:
         """The C++ options struct (validated once more on the C++ side)."""
         p = _core.StackParams()
         p.flocking = self.flocking.to_core()
-        for name in ("mrse", "fusion"):
-            v = getattr(self, name)
-            if v is not None:
-                setattr(p, name, v.to_core())
+        p.mrse = self.mrse.to_core()
+        p.fusion = self.fusion.to_core()
+        p.velocity = self.velocity.to_core()
         p.bank = self.bank.to_core()
         p.target = self.target.to_core()
         p.imu_sigma = self.imu_sigma

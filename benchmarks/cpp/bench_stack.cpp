@@ -11,7 +11,6 @@
 // Goals (issue 6): >= 500,000 UAV-periods/s/core; cost per UAV at N = 6000 <= 2x N = 60.
 // Usage: bench_stack [--steps S] [--threads T]
 #include <benchmark/benchmark.h>
-
 #include <time.h>
 
 #include <chrono>
@@ -182,7 +181,8 @@ Result run(int B, int N, bool comm, int threads, int steps) {
     }
   }
   const double periods = static_cast<double>(total) * steps;
-  return {1e9 * elapsed / periods, 1e9 * cpu / periods, static_cast<double>(frames[0].obs_world.size()) / total,
+  return {1e9 * elapsed / periods, 1e9 * cpu / periods,
+          static_cast<double>(frames[0].obs_world.size()) / total,
           static_cast<double>(nb) / periods};
 }
 

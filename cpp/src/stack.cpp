@@ -11,9 +11,7 @@
 #include "swarmfly/flocking.hpp"
 #include "swarmfly/fusion.hpp"
 #include "swarmfly/mrse.hpp"
-#if SWARMFLY_STACK_HAS_VELEST
 #include "swarmfly/velocity.hpp"
-#endif
 
 namespace swarmfly {
 
@@ -77,9 +75,7 @@ void StackParams::validate() const {
   fusion.validate();
   check_positive("imu_sigma", imu_sigma);
   check_positive("comm_velocity_sigma", comm_velocity_sigma);
-#if SWARMFLY_STACK_HAS_VELEST
   velocity_params().validate();
-#endif
   check_positive("nominal_period", nominal_period);
 }
 
@@ -93,21 +89,14 @@ struct AgentState {
       : bank(p.bank),
         target(p.target),
         mrse(p.mrse),
-        fusion(p.fusion)
-#if SWARMFLY_STACK_HAS_VELEST
-        ,
-        velest(p.velocity_params())
-#endif
-  {
-  }
+        fusion(p.fusion),
+        velest(p.velocity_params()) {}
   NeighbourBank bank;
   NeighbourBank target;  ///< one track (id 0) for a moving target
   EnhancedMrse mrse;
   AdaptiveFusion fusion;
-#if SWARMFLY_STACK_HAS_VELEST
   VelocityEstimator velest;  ///< Algorithm 1 with the eq:ve state of every oUAV
   std::vector<Mat2> v_cov;
-#endif
   FusedState fused;           ///< after the last period
   Vec2 v_cmd = Vec2::Zero();  ///< last command (the MRSE input v_d)
   double heading = 0.0;
@@ -441,7 +430,6 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
 
   // Velocities without communication: Algorithm 1 (eq:ve) on the relative states, its
   // estimates update the bank (h_v), and the relative states are rebuilt from the bank.
-#if SWARMFLY_STACK_HAS_VELEST
   if (!c.comm && P.velocity_estimator) {
     s.v_cov.clear();
     for (const Track& tr : s.bank.tracks()) s.v_cov.push_back(tr.P.block<2, 2>(2, 2));
@@ -450,7 +438,6 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
     for (const VelocityMeasurement& m : ms) s.bank.update_velocity(m.id, t, m.v, m.R);
     if (!ms.empty()) build_rel();
   }
-#endif
 
   // --- 7. selection + controller, 8. acceleration limit ---
   const FlockingOutput fo = flocking_command(P.flocking, s.rel, goal_rel, goal_is_target);

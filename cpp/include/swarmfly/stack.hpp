@@ -22,12 +22,7 @@
 #include "swarmfly/kalman.hpp"
 #include "swarmfly/mrse.hpp"
 #include "swarmfly/neighbour_bank.hpp"
-#if __has_include("swarmfly/velocity.hpp")
-#define SWARMFLY_STACK_HAS_VELEST 1
 #include "swarmfly/velocity.hpp"
-#else
-#define SWARMFLY_STACK_HAS_VELEST 0
-#endif
 
 namespace swarmfly {
 
@@ -55,7 +50,6 @@ struct StackParams {
   double nominal_period = 0.1;
   /// Standard deviation (m/s, per axis) claimed for a communicated velocity message.
   double comm_velocity_sigma = 0.3;
-#if SWARMFLY_STACK_HAS_VELEST
   /// Algorithm 1 (eq:ve). Its `flocking` member is ignored: the estimator assumes the
   /// swarm runs this stack's own law (homogeneity), so `flocking` above is used.
   VelocityEstimatorParams velocity;
@@ -65,7 +59,6 @@ struct StackParams {
     v.flocking = flocking;
     return v;
   }
-#endif
   /// Without communication: run Algorithm 1 and feed its estimates to the bank as
   /// velocity measurements. False: no velocity measurements at all without comm.
   bool velocity_estimator = true;
