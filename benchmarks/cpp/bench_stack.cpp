@@ -9,7 +9,8 @@
 // observation. VIO good, IMU noisy. The frames are built outside the timed region.
 //
 // Goals (issue 6): >= 500,000 UAV-periods/s/core; cost per UAV at N = 6000 <= 2x N = 60.
-// Usage: bench_stack [--steps S] [--threads T]
+// Usage: bench_stack [--steps S] [--threads T] [--spread 0|1]
+// (--spread: Algorithm 1's covariance propagation, velocity.spread_covariance, default 1)
 #include <benchmark/benchmark.h>
 #include <time.h>
 
@@ -141,12 +142,13 @@ struct Result {
   double nb_per_uav;
 };
 
-Result run(int B, int N, bool comm, int threads, int steps) {
+Result run(int B, int N, bool comm, int threads, int steps, bool spread) {
   std::mt19937_64 rng(7);
   constexpr int kFrames = 4;  // distinct noise draws, cycled
   std::vector<Frame> frames;
   for (int k = 0; k < kFrames; ++k) frames.push_back(make_frame(B, N, k, rng));
   StackParams P;
+  P.velocity.spread_covariance = spread;
   OnboardStack stack(B, N, P, comm, threads);
   StackOutput out;
   const std::size_t total = static_cast<std::size_t>(B) * N;
@@ -189,24 +191,28 @@ Result run(int B, int N, bool comm, int threads, int steps) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // rows appear as they are measured
   int steps = 30, threads = 1;
+  bool spread = true;
   for (int i = 1; i + 1 < argc; ++i) {
     if (std::strcmp(argv[i], "--steps") == 0)
       steps = std::atoi(argv[++i]);
     else if (std::strcmp(argv[i], "--threads") == 0)
       threads = std::atoi(argv[++i]);
+    else if (std::strcmp(argv[i], "--spread") == 0)
+      spread = std::atoi(argv[++i]) != 0;
   }
   std::printf(
       "bench_stack: full onboard stack, B x N = 6000 agents per step, %d steps, %d "
-      "thread(s)\n",
-      steps, threads);
+      "thread(s), Algorithm 1 spread_covariance = %d\n",
+      steps, threads, spread ? 1 : 0);
   std::printf("%-6s %-6s %-5s %12s %12s %20s %8s %8s\n", "N", "B", "comm", "wall ns/UAV",
               "CPU ns/UAV", "UAV-periods/CPU-s", "obs/UAV", "|N|/UAV");
   for (bool comm : {true, false}) {
     double ns60 = 0.0, ns6000 = 0.0;
     for (int N : {6, 60, 600, 6000}) {
       const int B = 6000 / N;
-      const Result r = run(B, N, comm, threads, steps);
+      const Result r = run(B, N, comm, threads, steps, spread);
       std::printf("%-6d %-6d %-5s %12.1f %12.1f %20.0f %8.2f %8.2f\n", N, B, comm ? "on" : "off",
                   r.ns_per_uav, r.cpu_ns_per_uav, 1e9 / r.cpu_ns_per_uav, r.obs_per_uav,
                   r.nb_per_uav);

@@ -16,6 +16,7 @@
 #include "swarmfly/mrse.hpp"
 #include "swarmfly/neighbour_bank.hpp"
 #include "swarmfly/stack.hpp"
+#include "swarmfly/velocity.hpp"
 
 namespace swarmfly {
 namespace {
@@ -129,18 +130,24 @@ struct Scenario {
 };
 
 StackParams test_params() {
-  StackParams p;
-  p.velocity_estimator = false;  // comm runs here; Algorithm 1 has its own tests
-  return p;
+  return StackParams();
 }
 
 /// One agent's components composed by hand, in the order of events of OnboardStack::step.
 struct ByHand {
-  explicit ByHand(const StackParams& p) : P(p), bank(p.bank), mrse(p.mrse), fusion(p.fusion) {}
+  static VelocityEstimatorParams velocity_of(const StackParams& p) {
+    VelocityEstimatorParams v = p.velocity;
+    v.flocking = p.flocking;  // homogeneity: the swarm's law is the stack's
+    return v;
+  }
+  ByHand(const StackParams& p, bool comm_)
+      : P(p), comm(comm_), bank(p.bank), mrse(p.mrse), fusion(p.fusion), velest(velocity_of(p)) {}
   StackParams P;
+  bool comm;
   NeighbourBank bank;
   EnhancedMrse mrse;
   AdaptiveFusion fusion;
+  VelocityEstimator velest;
   FusedState fused;
   Vec2 v_cmd = Vec2::Zero();
   double t_prev = 0.0;
@@ -185,7 +192,7 @@ struct ByHand {
             {f.obs_t[r], false, f.obs_observed[r], Vec2(f.obs_z[2 * r], f.obs_z[2 * r + 1]),
              (Mat2() << f.obs_R[4 * r], f.obs_R[4 * r + 1], f.obs_R[4 * r + 2], f.obs_R[4 * r + 3])
                  .finished()});
-    for (std::size_t r = 0; r < f.comm_world.size(); ++r)
+    for (std::size_t r = 0; comm && r < f.comm_world.size(); ++r)
       if (f.comm_world[r] == w && f.comm_receiver[r] == i)
         rows.push_back({f.comm_t[r], true, f.comm_sender[r],
                         Vec2(f.comm_v[2 * r], f.comm_v[2 * r + 1]), Mat2::Identity()});
@@ -235,11 +242,23 @@ struct ByHand {
     const double dt = f.t - t_prev;
     fused = fusion.step(dt, vio, mrse.state());
     bank.predict(f.t);
-    std::vector<NeighbourEstimate> rel;
-    for (const Track& tr : bank.tracks())
-      rel.push_back({tr.id, tr.x.head<2>() - fused.p, tr.x.segment<2>(2) - fused.v,
-                     tr.P.topLeftCorner<2, 2>()});
+    auto relative = [&] {
+      std::vector<NeighbourEstimate> rel;
+      for (const Track& tr : bank.tracks())
+        rel.push_back({tr.id, tr.x.head<2>() - fused.p, tr.x.segment<2>(2) - fused.v,
+                       tr.P.topLeftCorner<2, 2>()});
+      return rel;
+    };
+    std::vector<NeighbourEstimate> rel = relative();
     const Vec2 goal(f.goal_L[2 * a], f.goal_L[2 * a + 1]);
+    if (!comm && P.velocity_estimator) {
+      std::vector<Mat2> vc;
+      for (const Track& tr : bank.tracks()) vc.push_back(tr.P.block<2, 2>(2, 2));
+      for (const VelocityMeasurement& m :
+           velest.step(f.t, rel, fused.v, goal - fused.p, false, &vc))
+        bank.update_velocity(m.id, f.t, m.v, m.R);
+      rel = relative();
+    }
     const FlockingOutput fo = flocking_command(P.flocking, rel, goal - fused.p, false);
     v_cmd = limit_acceleration(P.flocking, v_cmd, fo.v_d, dt);
     t_prev = f.t;
@@ -253,11 +272,14 @@ struct ByHand {
   }
 };
 
-TEST(Stack, EqualsComponentsComposedByHand) {
+class StackByHand : public ::testing::TestWithParam<bool> {};
+
+TEST_P(StackByHand, EqualsComponentsComposedByHand) {
+  const bool comm = GetParam();  // with messages, or with Algorithm 1 instead
   const int B = 2, N = 4;
   const StackParams P = test_params();
-  OnboardStack stack(B, N, P, /*comm=*/true, 1);
-  std::vector<ByHand> hand(B * N, ByHand(P));
+  OnboardStack stack(B, N, P, comm, 1);
+  std::vector<ByHand> hand(B * N, ByHand(P, comm));
   Scenario sc{B, N};
   int total_neighbours = 0;
   for (int k = 0; k < 12; ++k) {
@@ -288,24 +310,28 @@ TEST(Stack, EqualsComponentsComposedByHand) {
   EXPECT_GT(total_neighbours, 0);  // the comparison exercised the controller with neighbours
 }
 
+INSTANTIATE_TEST_SUITE_P(CommOnOff, StackByHand, ::testing::Bool());
+
 TEST(Stack, ThreadCountDoesNotChangeABit) {
   const int B = 3, N = 7;
-  std::vector<std::vector<double>> runs;
-  for (int threads : {1, 2, 5}) {
-    OnboardStack stack(B, N, test_params(), true, threads);
-    Scenario sc{B, N};
-    std::vector<double> all;
-    for (int k = 0; k < 8; ++k) {
-      const StackOutput o = stack.step(sc.frame(k).view());
-      for (const auto* v : {&o.v_cmd, &o.heading_cmd, &o.p_est, &o.v_est, &o.lam})
-        all.insert(all.end(), v->begin(), v->end());
-      for (int n : o.n_neighbours) all.push_back(n);
+  for (bool comm : {true, false}) {
+    std::vector<std::vector<double>> runs;
+    for (int threads : {1, 2, 5}) {
+      OnboardStack stack(B, N, test_params(), comm, threads);
+      Scenario sc{B, N};
+      std::vector<double> all;
+      for (int k = 0; k < 8; ++k) {
+        const StackOutput o = stack.step(sc.frame(k).view());
+        for (const auto* v : {&o.v_cmd, &o.heading_cmd, &o.p_est, &o.v_est, &o.lam})
+          all.insert(all.end(), v->begin(), v->end());
+        for (int n : o.n_neighbours) all.push_back(n);
+      }
+      runs.push_back(all);
     }
-    runs.push_back(all);
-  }
-  for (std::size_t r = 1; r < runs.size(); ++r) {
-    ASSERT_EQ(runs[r].size(), runs[0].size());
-    EXPECT_EQ(0, std::memcmp(runs[r].data(), runs[0].data(), runs[0].size() * sizeof(double)));
+    for (std::size_t r = 1; r < runs.size(); ++r) {
+      ASSERT_EQ(runs[r].size(), runs[0].size());
+      EXPECT_EQ(0, std::memcmp(runs[r].data(), runs[0].data(), runs[0].size() * sizeof(double)));
+    }
   }
 }
 
