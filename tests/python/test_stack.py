@@ -192,6 +192,22 @@ def test_communicated_velocity_reaches_the_tracks():
         assert abs(x[3]) < 0.15
 
 
+def test_algorithm1_estimates_reach_the_tracks_without_comm():
+    # Neighbours hover (their observed relative positions do not move) while the goal lies
+    # far along +x: Algorithm 1 predicts that they fly to the goal (eq:control from their
+    # point of view), so its estimates pull the tracks' velocities towards +x; with the
+    # estimator off the tracks only follow the positions (which move in L only as much as
+    # the agent's own estimate does).
+    vx = {}
+    for use in (True, False):
+        rng = np.random.default_rng(9)
+        stack = OnboardStack(1, 3, StackParams(velocity_estimator=use), comm=False)
+        for k in range(15):
+            stack.step(line_frame(k, 1, 3, rng, speed=0.0, comm=False))
+        vx[use] = np.array([stack.track_state(0, 1, j)[2] for j in stack.track_ids(0, 1)])
+    assert np.all(vx[True] > vx[False] + 1.0)
+
+
 def test_memory_grows_with_observations_not_n_squared():
     per_agent = []
     for N in (100, 1000):
