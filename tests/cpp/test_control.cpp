@@ -42,7 +42,9 @@ TEST(Flocking, LatticeIsEquilibrium) {
     EXPECT_LT(out.r_d_dot.norm(), 1e-9) << "agent " << k;
     for (int s : out.selected) EXPECT_NEAR(obs[s].p.norm(), prm.d_des, 1e-9);
     const int r = k / cols, c = k % cols;
-    if (r > 0 && r < rows - 1 && c > 0 && c < cols - 1) EXPECT_EQ(out.selected.size(), 6u);
+    if (r > 0 && r < rows - 1 && c > 0 && c < cols - 1) {
+      EXPECT_EQ(out.selected.size(), 6u);
+    }
   }
 }
 
@@ -77,7 +79,9 @@ TEST(Flocking, WeightsSumToOneAndFallWithAngle) {
         for (std::size_t j = 0; j < phi.size(); ++j) {
           const double ti = std::abs(wrap_angle(phi[i] - psi));
           const double tj = std::abs(wrap_angle(phi[j] - psi));
-          if (ti > tj + 1e-9) EXPECT_LT(w[i], w[j]);
+          if (ti > tj + 1e-9) {
+            EXPECT_LT(w[i], w[j]);
+          }
         }
     }
   }
@@ -149,6 +153,18 @@ TEST(Flocking, LimitsHold) {
     const Vec2 lim = limit_acceleration(prm, prev, out.v_d, 0.1);
     EXPECT_LE((lim - prev).norm(), prm.a_max * 0.1 * (1 + 1e-12));
   }
+}
+
+TEST(Flocking, EmergencySeparationPushesAway) {
+  FlockingParams on, off;
+  off.safety_distance = 0.0;
+  const std::vector<NeighbourEstimate> obs{est(3.0, 4.0), est(-13.0, 0.0)};
+  const FlockingOutput a = flocking_command(on, obs, Vec2(20.0, 0.0), false);
+  const FlockingOutput b = flocking_command(off, obs, Vec2(20.0, 0.0), false);
+  EXPECT_TRUE(a.safety_active);
+  EXPECT_FALSE(b.safety_active);
+  const Vec2 push = -on.safety_gain * (on.safety_distance - 5.0) * Vec2(0.6, 0.8);
+  EXPECT_LT((a.v_d - b.v_d - push).norm(), 1e-12);
 }
 
 TEST(Flocking, SelectionDropsShadowedUncertainAndFar) {
