@@ -459,7 +459,7 @@ class SimLog:
             "lambda_min": lam_min,
             "min_distance": M.min_pair_distance(a["p"]),
             "collisions": M.collision_count(a["p"], mp.collision_distance),
-            "lost": (nn > mp.lost_distance).any(axis=1).sum(axis=1),
+            "lost": (nn > mp.lost_distance).any(axis=1).sum(axis=1) * (nn.shape[-1] > 1),
             "v_error": M.velocity_error(a["v_est"], a["v"]),
             "p_error_final": M.final_position_error(a["p_est"], p_true_L),
             "trajectory_length": M.trajectory_length(a["p"]).mean(axis=1),
