@@ -474,7 +474,12 @@ void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
 
   // Contiguous agent ranges, one per thread; each agent touches only its own state and
   // output rows, so the result does not depend on the split.
-  const std::size_t nt = std::min<std::size_t>(static_cast<std::size_t>(threads_), total);
+  // At most one worker per kMinAgentsPerThread agents: a thread start costs about as much
+  // as stepping a few agents. (The split never changes results, only where they are computed.)
+  constexpr std::size_t kMinAgentsPerThread = 8;
+  const std::size_t nt = std::max<std::size_t>(
+      1, std::min<std::size_t>(static_cast<std::size_t>(threads_),
+                               (total + kMinAgentsPerThread - 1) / kMinAgentsPerThread));
   std::vector<std::exception_ptr> errors(nt);
   auto run = [&](std::size_t k) {
     const std::size_t lo = total * k / nt, hi = total * (k + 1) / nt;
