@@ -58,6 +58,10 @@ def test_fit_recovers_known_parameters_within_noise_derived_tolerance() -> None:
     np.testing.assert_allclose(fit.residuals, y - X @ [fit.q1, fit.q2], atol=1e-9)
     assert fit.residual_rms == pytest.approx(np.sqrt(np.mean(fit.residuals**2)))
     assert fit.dc_gain == pytest.approx(fit.q2 / (1 - fit.q1))
+    # The same series as a (k, n, 2) stack give the same fit.
+    stacked = swarmfly.fit_first_order(np.stack(v_e), np.stack(v_d))
+    assert stacked.q1 == pytest.approx(fit.q1, abs=1e-12)
+    assert stacked.n_series == 4
 
 
 def test_fit_standard_errors_are_calibrated_over_seeds() -> None:
@@ -132,54 +136,53 @@ def lattice(n: int, d: float, jitter: float, rng: np.random.Generator) -> np.nda
 
 
 def true_commands(
-    fp: object, x: np.ndarray, v: np.ndarray, goal: np.ndarray
-) -> dict[str, np.ndarray]:
+    fp: swarmfly.FlockingParams,
+    x: np.ndarray,
+    v: np.ndarray,
+    goal: np.ndarray,
+    is_target: bool = False,
+) -> swarmfly.ControlOutput:
     """Every UAV's own eq:control output from the exact relative states of all others."""
     n = x.shape[0]
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-    return swarmfly._core.flocking_batch(
-        fp,
+    return swarmfly.FlockingController(fp).command(
         ii,
-        jj,
         x[jj] - x[ii],
         v[jj] - v[ii],
-        np.zeros((ii.size, 2, 2)),
-        goal[None, :] - x,
-        np.zeros(n, dtype=bool),
+        goal_rel=goal[None, :] - x,
+        goal_is_target=is_target,
+        obs_id=jj,
     )
 
 
-def command_of(fp: object, p: np.ndarray, v: np.ndarray, goal_rel: np.ndarray) -> dict:
+def command_of(
+    fp: swarmfly.FlockingParams, p: np.ndarray, v: np.ndarray, goal_rel: np.ndarray
+) -> swarmfly.ControlOutput:
     """One UAV's eq:control output for relative neighbours p, v (exact)."""
     m = p.shape[0]
-    return swarmfly._core.flocking_batch(
-        fp,
-        np.zeros(m, dtype=np.int64),
-        np.arange(m),
-        p,
-        v,
-        np.zeros((m, 2, 2)),
-        goal_rel[None, :],
-        np.zeros(1, dtype=bool),
+    return swarmfly.FlockingController(fp).command(
+        np.zeros(m, dtype=np.int64), p, v, goal_rel=goal_rel[None, :]
     )
 
 
 def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
-    # The homogeneity assumption made exact: f sees every UAV i sees, states exact.
+    # The homogeneity assumption made exact: f sees every UAV i sees, states exact. Also
+    # with a moving target close to the swarm (it joins N inside d_min).
     rng = np.random.default_rng(11)
     params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
-    core = params.to_core()
-    worst = 0.0
-    for _ in range(10):
+    worst, target_joined = 0.0, 0
+    for trial in range(20):
         x = lattice(7, 11.0, 2.0, rng)
         v = rng.normal([4.0, 1.0], 1.0, size=(7, 2))
-        goal = np.array([500.0, -200.0])
-        truth = np.asarray(true_commands(core.flocking, x, v, goal)["v_d"])
+        is_target = trial % 2 == 1
+        goal = x[5] + [6.0, 3.0] if is_target else np.array([500.0, -200.0])
+        out = true_commands(params.flocking, x, v, goal, is_target)
+        target_joined += int(out.target_in_n.sum())
         f = 3
         others = np.array([j for j in range(7) if j != f])
         for i, uid in enumerate(others):
-            vd, _, _ = swarmfly._core.velocity_desired(
-                core,
+            vd, _, _ = swarmfly.estimate_desired_velocity(
+                params,
                 others,
                 x[others] - x[f],
                 v[others] - v[f],
@@ -187,11 +190,12 @@ def test_fully_observable_exact_states_reproduce_commanded_velocity() -> None:
                 i,
                 v[f],
                 goal - x[f],
-                False,
+                is_target,
             )
-            worst = max(worst, float(np.linalg.norm(np.asarray(vd) - truth[uid])))
+            worst = max(worst, float(np.linalg.norm(vd - out.v_d[uid])))
     print(f"\nfully observable, exact states: max |v_d^i estimate - command| = {worst:.2e} m/s")
     assert worst < 1e-9
+    assert target_joined > 0  # the target branch of eq:vg was exercised
 
 
 def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> None:
@@ -199,11 +203,14 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     # Before the speed limit v_d = kp r_d + kv r_d_dot + v_G (eq:control), and the speed
     # limit is a projection onto a disc (1-Lipschitz), so the error of v_d^i obeys
     #   |dv_d| <= kp |d r_d| + kv |d r_d_dot| + |d v_G|  and  |dv_d| <= 2 v_max,
-    # where d is estimate minus truth of the controller's own intermediate outputs.
+    # where d is estimate minus truth of the controller's own intermediate outputs. The
+    # controller's emergency separation push (outside eq:control, not reported) is switched
+    # off here so that the bound is checked exactly.
     rng = np.random.default_rng(5)
-    params = swarmfly.VelocityEstimatorParams(focal_rule="candidate", self_id=99)
-    core = params.to_core()
-    fp = core.flocking
+    params = swarmfly.VelocityEstimatorParams(
+        flocking=swarmfly.FlockingParams(safety_distance=0.0), focal_rule="candidate", self_id=99
+    )
+    fp = params.flocking
     errs: dict[int, list[float]] = {0: [], 1: [], 2: [], 3: []}
     for _ in range(60):
         n = 12
@@ -212,7 +219,7 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
         goal = np.array([800.0, 300.0])
         f = int(np.argmin(np.linalg.norm(x - x.mean(axis=0), axis=1)))
         out = true_commands(fp, x, v, goal)
-        sel = np.asarray(out["selected"]).reshape(n, n - 1)
+        sel = out.selected.reshape(n, n - 1)
         for i in range(n):
             if i == f or np.linalg.norm(x[i] - x[f]) > fp.perception_radius:
                 continue
@@ -224,8 +231,8 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
                 hidden = set(rng.choice(true_nb, size=h, replace=False).tolist())
                 seen = np.array([j for j in range(n) if j != f and j not in hidden])
                 ii = int(np.nonzero(seen == i)[0][0])
-                vd, nb_ids, _ = swarmfly._core.velocity_desired(
-                    core,
+                vd, nb_ids, _ = swarmfly.estimate_desired_velocity(
+                    params,
                     seen,
                     x[seen] - x[f],
                     v[seen] - v[f],
@@ -235,22 +242,22 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
                     goal - x[f],
                     False,
                 )
-                err = float(np.linalg.norm(np.asarray(vd) - np.asarray(out["v_d"])[i]))
+                err = float(np.linalg.norm(np.asarray(vd) - out.v_d[i]))
                 # The controller's intermediate outputs for the estimated N^i.
                 ids = [f if k == 99 else k for k in nb_ids]
                 est = command_of(fp, x[ids] - x[i], v[ids] - v[i], goal - x[i])
 
-                def vg(o: dict, a: int) -> np.ndarray:
-                    return o["v_g"][a] * np.array([np.cos(o["psi"][a]), np.sin(o["psi"][a])])
+                def vg(o: swarmfly.ControlOutput, a: int) -> np.ndarray:
+                    return o.v_g[a] * np.array([np.cos(o.psi[a]), np.sin(o.psi[a])])
 
                 bound = (
-                    fp.kp * np.linalg.norm(est["r_d"][0] - out["r_d"][i])
-                    + fp.kv * np.linalg.norm(est["r_d_dot"][0] - out["r_d_dot"][i])
+                    fp.kp * np.linalg.norm(est.r_d[0] - out.r_d[i])
+                    + fp.kv * np.linalg.norm(est.r_d_dot[0] - out.r_d_dot[i])
                     + np.linalg.norm(vg(est, 0) - vg(out, i))
                 )
                 assert err <= bound + 1e-9
                 assert err <= 2 * fp.v_max + 1e-9
-                assert np.linalg.norm(np.asarray(vd) - est["v_d"][0]) < 1e-12
+                assert np.linalg.norm(np.asarray(vd) - est.v_d[0]) < 1e-12
                 errs[h].append(err)
     print("\nhidden neighbours of i | cases | mean |dv_d| | p95 | max  [m/s]")
     means = []
@@ -264,39 +271,48 @@ def test_partially_observable_neighbourhood_error_grows_but_stays_bounded() -> N
     assert max(max(e) for e in errs.values()) <= 2 * fp.v_max
 
 
-def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[float, float, float]:
-    """Fly 5 UAVs without communication; return RMS errors [m/s] against the true velocities.
+def closed_loop_rms(
+    seconds: float, seed: int, use_estimator: bool, n: int = 5, sensor_range: float = np.inf
+) -> dict[str, float]:
+    """Fly n UAVs without communication; RMS errors [m/s] against the true velocities.
+
+    ``sensor_range``: a UAV observes only those within it (hidden neighbours-of-neighbours).
 
     Every UAV: noisy relative positions of all others (sigma 0.3 m + 2 % of the distance,
-    isotropic, claimed honestly) into its own NeighbourBank (own position and velocity
-    known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks, whose
-    estimates go back into the bank as velocity measurements (h_v = 1). Plant: first-order
-    response tau = 0.5 s after the acceleration limit. Returns (RMS of Algorithm 1's v_e,
-    RMS of the bank's fused velocity, mean speed) after a 5 s warm-up.
+    isotropic, claimed honestly) at 10 Hz into its own NeighbourBank (own position and
+    velocity known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks,
+    whose estimates go back into the bank as velocity measurements (h_v = 1). Plant:
+    first-order response tau = 0.5 s after the acceleration limit, with a velocity
+    disturbance. The goal turns by ~90 deg at half time (acceleration phases). Errors are
+    collected after a 5 s warm-up.
     """
     rng = np.random.default_rng(seed)
-    n, dt, tau = 5, 0.1, 0.5
+    dt, tau = 0.1, 0.5
     ed = np.exp(-dt / tau)
     params = swarmfly.VelocityEstimatorParams(q1=ed, q2=1 - ed, dt_model=dt)
-    core = params.to_core()
-    fp = core.flocking
+    fp = params.flocking
+    controller = swarmfly.FlockingController(fp)
     est = swarmfly.VelocityEstimator(params, n_agents=n)
     banks = [swarmfly.NeighbourBank(swarmfly.NeighbourFilterParams()) for _ in range(n)]
     x = lattice(n, 13.0, 1.0, rng)
+    x[:, 1] *= 1.0 if n <= 5 else 0.6  # a flatter block for larger swarms
     v = np.zeros((n, 2))
-    goal = np.array([2000.0, 500.0])
     cmd_prev = np.zeros((n, 2))
-    e_est, e_bank, speed = [], [], []
+    e_est, e_bank, speed, sig = [], [], [], []
     steps = round(seconds / dt)
     for k in range(steps):
         t = k * dt
+        goal = np.array([2000.0, 500.0]) if t < seconds / 2 else np.array([600.0, 2000.0])
         # Sense: relative positions into each UAV's bank (frame L = world axes; own x known).
         for a in range(n):
             for j in range(n):
                 if j == a:
                     continue
                 rel = x[j] - x[a]
+                if np.linalg.norm(rel) > sensor_range:
+                    continue
                 s = 0.3 + 0.02 * np.linalg.norm(rel)
+                sig.append(s)
                 z = x[a] + rel + rng.normal(0.0, s, 2)
                 banks[a].update_position(j, t, z, np.eye(2) * s * s)
             banks[a].predict(t)
@@ -308,15 +324,8 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[flo
         cov = np.array([banks[a].covariance(j) for a, j in rows])
         p_rel = st[:, :2] - x[agent]
         v_rel = st[:, 2:4] - v[agent]
-        out = swarmfly._core.flocking_batch(
-            fp,
-            agent,
-            ids,
-            p_rel,
-            v_rel,
-            cov[:, :2, :2],
-            goal[None, :] - x,
-            np.zeros(n, dtype=bool),
+        out = controller.command(
+            agent, p_rel, v_rel, cov[:, :2, :2], goal_rel=goal[None, :] - x, obs_id=ids
         )
         if use_estimator:
             ve = est.step(t, agent, ids, p_rel, v_rel, cov[:, :2, :2], v, goal[None, :] - x)
@@ -327,30 +336,60 @@ def closed_loop_rms(seconds: float, seed: int, use_estimator: bool) -> tuple[flo
         if t >= 5.0:
             e_bank.append(np.array([banks[a].state(j)[2:4] for a, j in rows]) - v[ids])
             speed.append(np.linalg.norm(v, axis=1).mean())
-        raw = np.asarray(out["v_d"])
-        cmd = np.array(
-            [swarmfly._core.limit_acceleration(fp, cmd_prev[a], raw[a], dt) for a in range(n)]
-        )
-        if k == 0:
-            cmd = raw
+        raw = out.v_d
+        cmd = raw if k == 0 else swarmfly.limit_acceleration(fp, cmd_prev, raw, dt)
         x += dt * v
         v = ed * v + (1 - ed) * cmd + rng.normal(0.0, 0.02, size=v.shape)
         cmd_prev = cmd
-    rms = lambda e: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else float("nan")  # noqa: E731
-    return rms(e_est), rms(e_bank), float(np.mean(speed))
+
+    def rms(e: list[np.ndarray]) -> float:
+        return float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else float("nan")
+
+    return {
+        "estimate": rms(e_est),
+        "bank": rms(e_bank),
+        "speed": float(np.mean(speed)),
+        "sensor_sigma": float(np.sqrt(np.mean(np.square(sig)))),
+        "kp": fp.kp,
+        "kv": fp.kv,
+        "q1": ed,
+        "disturbance_floor": 0.02 / np.sqrt(1 - ed**2),
+    }
 
 
 def test_closed_loop_without_communication_tracks_true_velocities() -> None:
-    rms_est, rms_bank, speed = closed_loop_rms(30.0, seed=2, use_estimator=True)
-    _, rms_pos_only, _ = closed_loop_rms(30.0, seed=2, use_estimator=False)
+    r = closed_loop_rms(30.0, seed=2, use_estimator=True)
+    pos_only = closed_loop_rms(30.0, seed=2, use_estimator=False)
+    # The bound, from the loop's own noise levels (no truth of the estimator's errors):
+    # v_d^i differs from i's command by kp (error of r_d) + kv (error of r_d_dot). Each is
+    # at most the difference of two UAVs' estimates of the same relative quantity, each
+    # estimate no worse than the raw sensor (sigma_s) for positions and no worse than a
+    # position-only bank (sigma_v, measured) for velocities: per axis
+    #   sigma_vd <= 2 (kp sigma_s + kv sigma_v),
+    # independent errors combined linearly (worst case). eq:ve averages white errors by
+    # sqrt((1 - q1) / (1 + q1)); the plant disturbance is invisible to any command and adds
+    # its stationary std in quadrature.
+    sigma_vd = 2.0 * (r["kp"] * r["sensor_sigma"] + r["kv"] * pos_only["bank"])
+    bound = np.hypot(sigma_vd * np.sqrt((1 - r["q1"]) / (1 + r["q1"])), r["disturbance_floor"])
     print(
-        f"\nclosed loop, no communication, mean speed {speed:.2f} m/s: RMS per axis of "
-        f"Algorithm 1's v_e {rms_est:.3f} m/s, of the bank fused with it {rms_bank:.3f} m/s, "
-        f"of a position-only bank {rms_pos_only:.3f} m/s"
+        f"\nclosed loop, no communication, mean speed {r['speed']:.2f} m/s: RMS per axis of "
+        f"Algorithm 1's v_e {r['estimate']:.3f} m/s (bound {bound:.3f}), of the bank fused "
+        f"with it {r['bank']:.3f} m/s, of a position-only bank {pos_only['bank']:.3f} m/s"
     )
-    assert speed > 3.0
-    assert rms_est < 0.5
-    assert rms_bank < rms_pos_only
+    assert r["speed"] > 3.0
+    assert r["estimate"] < bound
+    assert r["bank"] < pos_only["bank"]
+    # Part of the neighbourhoods unobservable: 9 UAVs, each sees only those within 20 m, so
+    # f misses some of its neighbours' neighbours. The error grows, the estimate still beats
+    # differentiating positions.
+    part = closed_loop_rms(30.0, seed=2, use_estimator=True, n=9, sensor_range=20.0)
+    part_pos = closed_loop_rms(30.0, seed=2, use_estimator=False, n=9, sensor_range=20.0)
+    print(
+        f"9 UAVs, 20 m sensor range: RMS of v_e {part['estimate']:.3f} m/s, of the fused bank "
+        f"{part['bank']:.3f} m/s, of a position-only bank {part_pos['bank']:.3f} m/s"
+    )
+    assert r["estimate"] < part["estimate"] < part_pos["bank"]
+    assert part["bank"] < part_pos["bank"]
 
 
 def test_estimator_keeps_state_and_handles_appearing_and_disappearing_uavs() -> None:
@@ -438,3 +477,119 @@ def test_estimator_bad_input_raises() -> None:
         est.step(0.5, **good)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="t"):
         est.step(float("nan"), **good)  # type: ignore[arg-type]
+
+
+def test_covariance_converges_to_model_error_plus_position_spread() -> None:
+    # Fixed surroundings: eq:ve's covariance recursion P <- a P + (1 - a) g^2 P_d converges
+    # to g^2 P_d; with exact positions P_d = model_sigma^2 I, with uncertain ones it is larger.
+    p = np.array([[13.0, 0.0], [6.5, 11.3], [-6.5, 11.3]])
+
+    def final_R(p_var: float) -> np.ndarray:
+        params = swarmfly.VelocityEstimatorParams(model_sigma=0.2, limit_acceleration=False)
+        est = swarmfly.VelocityEstimator(params, n_agents=1)
+        for k in range(200):
+            out = est.step(
+                0.1 * k,
+                np.zeros(3, dtype=int),
+                [1, 2, 3],
+                p,
+                np.zeros((3, 2)),
+                np.tile(np.eye(2) * p_var, (3, 1, 1)),
+                [[5.0, 0.0]],
+                [[900.0, 40.0]],
+            )
+        return out.R
+
+    gain = 0.1813 / (1 - 0.8187)
+    np.testing.assert_allclose(
+        final_R(0.0), np.tile(np.eye(2) * gain**2 * 0.04, (3, 1, 1)), atol=1e-9
+    )
+    R1 = final_R(1.0)
+    assert np.all(np.linalg.eigvalsh(R1 - final_R(0.0)) > 1e-4)
+    assert np.all(np.linalg.eigvalsh(R1) < 4 * 8.0**2)  # bounded by the speed limit's spread
+
+
+def test_identification_experiment_recovers_the_plant_time_constant(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # The paper's offline procedure on a first-order plant: q1 = exp(-dt / tau), q2 = 1 - q1
+    # up to the fit's own standard errors (5 of them), and a unit DC gain.
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "experiments" / "identify_velocity_model.py"
+    spec = importlib.util.spec_from_file_location("identify_velocity_model", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    fit = mod.main(["--short", "--tau", "0.4", "--seed", "3"])
+    q1 = np.exp(-0.1 / 0.4)
+    assert abs(fit.q1 - q1) < 5 * fit.q1_std
+    assert abs(fit.q2 - (1 - q1)) < 5 * fit.q2_std
+    assert fit.dc_gain == pytest.approx(1.0, abs=0.01)
+    assert "q1 = " in capsys.readouterr().out
+
+
+def test_estimate_desired_velocity_bad_input_raises() -> None:
+    params = swarmfly.VelocityEstimatorParams()
+    good = dict(
+        obs_id=[1, 2],
+        obs_p=[[10.0, 0.0], [0.0, 10.0]],
+        obs_v=np.zeros((2, 2)),
+        obs_p_cov=np.zeros((2, 2, 2)),
+        i=0,
+        v_self=[1.0, 0.0],
+        goal_rel=[100.0, 0.0],
+    )
+    vd, nb, _ = swarmfly.estimate_desired_velocity(params, **good)  # type: ignore[arg-type]
+    assert vd.shape == (2,) and 2 in nb
+    for change, match in [
+        ({"i": 2}, "i"),
+        ({"i": -1}, "i"),
+        ({"obs_p": [[10.0, 0.0]]}, "obs_p"),
+        ({"goal_rel": [np.nan, 0.0]}, "goal_rel"),
+        ({"obs_id": [1, 1]}, "duplicate"),
+        ({"obs_p_cov": -np.ones((2, 2, 2))}, "obs_p_cov"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            swarmfly.estimate_desired_velocity(params, **{**good, **change})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="flocking"):
+        swarmfly.VelocityEstimatorParams(flocking="fast")  # type: ignore[arg-type]
+
+
+def test_variable_period_uses_the_same_continuous_model() -> None:
+    # A static scene gives a constant v_d; one step of 0.2 s must equal two of 0.1 s:
+    # q1^2 v + q2 (1 + q1) v_d  ==  q1' v + g (1 - q1') v_d  with q1' = q1^2, g = q2 / (1 - q1).
+    p = np.array([[13.0, 0.0], [6.5, 11.3]])
+    common = dict(
+        obs_v=np.array([[1.0, -2.0], [0.5, 0.0]]),
+        obs_p_cov=np.tile(np.eye(2) * 0.1, (2, 1, 1)),
+        v_self=[[5.0, 0.0]],
+        goal_rel=[[900.0, 40.0]],
+    )
+    params = swarmfly.VelocityEstimatorParams(q1=0.7, q2=0.25, limit_acceleration=False)
+    fine = swarmfly.VelocityEstimator(params, 1)
+    coarse = swarmfly.VelocityEstimator(params, 1)
+    for t in (0.0, 0.1, 0.2):
+        a = fine.step(t, [0, 0], [1, 2], p, **common)
+    coarse.step(0.0, [0, 0], [1, 2], p, **common)
+    b = coarse.step(0.2, [0, 0], [1, 2], p, **common)
+    np.testing.assert_allclose(a.v, b.v, atol=1e-12)
+    v0 = common["obs_v"] + [5.0, 0.0]
+    np.testing.assert_allclose(a.v, 0.49 * v0 + 0.25 * 1.7 * a.v_d, atol=1e-12)
+
+
+def test_params_from_a_config_table() -> None:
+    from swarmfly._validate import dataclass_from_dict
+
+    p = dataclass_from_dict(
+        swarmfly.VelocityEstimatorParams,
+        {"q1": 0.7, "q2": 0.3, "flocking": {"v_D": 3.0}, "focal_rule": "candidate"},
+    )
+    assert p.flocking.v_D == 3.0 and p.to_core().focal_rule == swarmfly._core.FocalRule.Candidate
+    with pytest.raises(KeyError, match="q3"):
+        dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q3": 1.0})
+    with pytest.raises(ValueError, match="q1"):
+        dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q1": 1.5})
