@@ -136,19 +136,22 @@ class OnboardStack {
   /// Validates the whole frame first (throws std::invalid_argument naming the field,
   /// leaving the state untouched), then steps every agent. Order of events per agent in
   /// the period (t_prev, t]:
-  ///  1. MRSE predict to t with the last commanded velocity v_d (eq:focal_model).
-  ///  2. MRSE acceleration update with the IMU sample (H^f, h_a = 1).
-  ///  3. For each UVDAR row of the agent, in stamp order: the bank track is predicted to
-  ///     the stamp; its prior position minus z gives a self-position sample x^U; then the
-  ///     track is updated with z transformed into L by the self position at the stamp
-  ///     (fused position of the previous period advanced by the MRSE velocity).
-  ///  4. The samples x^U, combined by inverse covariance, update the MRSE position (h_p).
-  ///  5. VIO fusion: lambda (eq:lambdat, eq:lambda), then p_F, v_F, a_F (eq:fusion).
-  ///  6. Bank predicted to t. Velocity measurements: with comm, the messages; without,
-  ///     the Algorithm 1 estimates (eq:ve) from the relative states of step 7's kind.
-  ///  7. Relative states (track minus fused self state) -> neighbour selection and
-  ///     flocking controller (eq:control) -> v_d, heading.
-  ///  8. Acceleration limit against the previous command.
+  ///  1. UVDAR rows and (with comm) velocity messages, merged in stamp order (positions
+  ///     before velocities at equal stamps, then by row). Per stamp s: each UVDAR row of a
+  ///     live track gives the track's PRIOR position at s and z (-> a self-position sample
+  ///     x^U); the track is updated with z + p_self(s), p_self(s) = last fused position +
+  ///     last fused velocity * (s - t_prev); a message updates the sender's velocity (h_v);
+  ///     then the MRSE is predicted to s with the last command and updated with the
+  ///     information-weighted x^U (h_p of H^f).
+  ///  2. MRSE predicted to t with the last command v_d (eq:focal_model); IMU acceleration
+  ///     update (h_a).
+  ///  3. VIO fusion: lambda_e (eq:lambdat), lambda (eq:lambda), p_F, v_F, a_F (eq:fusion).
+  ///  4. Bank predicted to t; goal (goal_L - p_F) or target track (updated at t) - p_F.
+  ///  5. Relative states: track minus fused self state.
+  ///  6. Without comm: Algorithm 1 (eq:ve) on them -> bank velocity updates -> rebuilt.
+  ///  7. Neighbour selection + flocking law (eq:control) -> v_d, heading; acceleration
+  ///     limit against the previous command. The limited command is the output and the
+  ///     next period's MRSE input. (docs/model/stack.md gives the reasons.)
   void step(const SensorFrameView& frame, const StackOutputView& out);
   StackOutput step(const SensorFrameView& frame);
 
