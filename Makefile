@@ -19,7 +19,7 @@ CPP_SOURCES = $(wildcard cpp/include/swarmfly/*.hpp cpp/src/*.cpp bindings/*.hpp
 .PHONY: demo test deps venv install test-cpp test-py lint format stubs bench clean
 
 demo: install
-	$(PY) experiments/filter_bank_demo.py
+	$(PY) experiments/flagship.py
 
 test: install lint test-cpp test-py
 

@@ -77,7 +77,8 @@ class VelocityEstimatorParams:
         added to the covariance of ``v_d^i``.
     spread_covariance : bool
         Propagate the position covariances of i and of its estimated neighbours through the
-        control law (first-order divided differences).
+        control law (first-order divided differences). Off by default: about 7x the
+        estimator's cost for no change in the flagship's metrics (docs/model.md).
     initial_sigma : float
         Std per axis [m/s] of a (re)started eq:ve state, which starts from the bank's
         velocity estimate of the oUAV.
@@ -94,7 +95,7 @@ class VelocityEstimatorParams:
     focal_rule: str = "paper"
     limit_acceleration: bool = True
     model_sigma: float = 0.3
-    spread_covariance: bool = True
+    spread_covariance: bool = False
     initial_sigma: float = 1.0
     max_gap: float = 0.5
     self_id: int = -1

@@ -485,7 +485,9 @@ def test_covariance_converges_to_model_error_plus_position_spread() -> None:
     p = np.array([[13.0, 0.0], [6.5, 11.3], [-6.5, 11.3]])
 
     def final_R(p_var: float) -> np.ndarray:
-        params = swarmfly.VelocityEstimatorParams(model_sigma=0.2, limit_acceleration=False)
+        params = swarmfly.VelocityEstimatorParams(
+            model_sigma=0.2, limit_acceleration=False, spread_covariance=True
+        )
         est = swarmfly.VelocityEstimator(params, n_agents=1)
         for k in range(200):
             out = est.step(

@@ -52,8 +52,9 @@ struct VelocityEstimatorParams {
   double model_sigma = 0.3;
   /// Propagate the oUAVs' position covariances through the control law (first-order
   /// divided differences, 4 extra control-law evaluations per involved UAV). Off: the
-  /// covariance of v_d^i is model_sigma^2 I only.
-  bool spread_covariance = true;
+  /// covariance of v_d^i is model_sigma^2 I only. Off by default: it costs about 7x the
+  /// estimator's time and left the flagship's metrics unchanged (docs/model.md).
+  bool spread_covariance = false;
   /// A new oUAV starts eq:ve from the bank's velocity estimate (v_rel + v_self) with this
   /// standard deviation per axis [m/s] unless a velocity covariance is given.
   double initial_sigma = 1.0;
