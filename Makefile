@@ -75,7 +75,11 @@ stubs: install
 
 bench: install test-cpp
 	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2
+	$(CPP_BUILD)/bench_mrse --benchmark_min_time=0.2
+	$(CPP_BUILD)/bench_stack --steps 5 --spread 0
 	$(PY) benchmarks/bench_filters.py
+	$(PY) benchmarks/bench_vasarhelyi.py
+	$(PY) benchmarks/bench_sim.py --quick
 
 clean:
 	rm -rf build $(VENV)

@@ -175,4 +175,7 @@ def dataclass_from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") 
     try:
         return cls(**kwargs)
     except ValueError as exc:
-        raise ValueError(f"{where + ': ' if where else ''}{exc}") from None
+        msg = str(exc)
+        if not where or msg.startswith((where + ".", where + ":")):
+            raise  # the message already names the full key
+        raise ValueError(f"{where}: {msg}") from None

@@ -8,16 +8,17 @@ Examples
     swarmfly show paper-static-goal                   # print a preset with every default
     swarmfly run paper-static-goal --seeds 0-4 --out results/static
     swarmfly run my.toml --seeds 0,3 --set comm.enabled=true --set n_agents=10
+    swarmfly sweep paper-static-goal --grid comm.enabled=[true,false] \
+        --grid formation.spacing=[11.0,13.0,15.0] --seeds 0-3 --backend processes --out sweep.csv
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tomllib
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 __all__ = ["main", "parse_seeds"]
 
@@ -102,6 +103,32 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    grid = _parse_set(args.grid)
+    for key, values in grid.items():
+        if not isinstance(values, list):
+            raise ValueError(f"--grid: {key} needs a TOML array, e.g. {key}=[1, 2], got {values!r}")
+    table = run_sweep(
+        args.scenario,
+        grid,
+        seeds=args.seeds,
+        backend=args.backend,
+        workers=args.workers,
+        progress=not args.quiet,
+        out=args.out,
+    )
+    metrics = [c for c in ("d_n", "sigma_d", "cvr_mean", "lambda_mean", "collisions") if c in table]
+    if grid:
+        print(table.groupby(list(grid))[metrics].agg(["mean", "std"]).to_string())
+    else:
+        print(table[metrics].agg(["mean", "std"]).to_string())
+    if args.out:
+        print(f"wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmfly`` command (``[project.scripts]``)."""
     ap = argparse.ArgumentParser(prog="swarmfly", description=__doc__.split("\n")[0])
@@ -127,6 +154,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("sweep", help="run a scenario over a grid of keys and seeds, in parallel")
+    p.add_argument("scenario", help="preset name or path to a TOML file")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=[V1,V2,...]",
+        help="a dotted key and the TOML array of values to sweep (repeatable)",
+    )
+    p.add_argument("--seeds", default="0-3", help="e.g. 0-9 or 0,3,7 (default 0-3)")
+    p.add_argument("--backend", default="processes", choices=["serial", "processes", "dask"])
+    p.add_argument("--workers", type=int, default=None, help="pool size (default: CPU count)")
+    p.add_argument("--out", default=None, help="CSV file for the table (one row per run)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
     args = ap.parse_args(argv)
     try:
         return int(args.func(args))

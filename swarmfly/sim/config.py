@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from .._validate import check_scalar, dataclass_from_dict
 from ._common import check_bool, check_choice, check_positive_int

@@ -12,10 +12,10 @@ import dataclasses
 import math
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
-import tomllib
 
 import swarmfly.sim as sim
 from swarmfly import metrics as M

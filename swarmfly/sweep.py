@@ -1,0 +1,216 @@
+"""Parameter sweeps over scenarios and seeds, serially, on local processes or on Dask.
+
+A sweep is the Cartesian product of a grid of dotted configuration keys (the same keys
+as a scenario's TOML tables, e.g. ``"formation.d_des"`` or ``"comm.enabled"``) and a list
+of seeds. Every (grid point, seed) is one task: it loads the scenario with those
+overrides, runs the closed loop and returns the per-world metrics of
+:meth:`swarmfly.sim.SimLog.metrics`. Results are one row per (grid point, seed, world),
+in task order, so the same sweep gives the same table whatever the backend.
+
+Examples
+--------
+>>> import swarmfly                                                   # doctest: +SKIP
+>>> df = swarmfly.sweep.run_sweep(
+...     "paper-static-goal",
+...     grid={"comm.enabled": [True, False], "formation.d_des": [11.0, 13.0, 15.0]},
+...     seeds=range(4), backend="processes")
+>>> df.groupby(["comm.enabled", "formation.d_des"])[["d_n", "sigma_d", "cvr_mean"]].mean()
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SweepTask", "expand_grid", "parse_seeds", "run_sweep", "run_task"]
+
+BACKENDS = ("serial", "processes", "dask")
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One point of a sweep: the scenario, its overrides and the seed."""
+
+    index: int
+    scenario: Any
+    overrides: dict[str, Any]
+    seed: int
+
+
+def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
+    """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints."""
+    if isinstance(seeds, bool):
+        raise ValueError(f"seeds: must be an int, a range string or ints, got {seeds!r}")
+    if isinstance(seeds, (int, np.integer)):
+        if seeds <= 0:
+            raise ValueError(f"seeds: a count must be > 0, got {seeds}")
+        return list(range(int(seeds)))
+    if isinstance(seeds, str):
+        from .cli import parse_seeds as parse_seed_text
+
+        return parse_seed_text(seeds)
+    out = []
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
+            raise ValueError(f"seeds: every seed must be an int >= 0, got {s!r}")
+        out.append(int(s))
+    if not out:
+        raise ValueError("seeds: no seeds given")
+    return out
+
+
+def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
+    """Cartesian product of a grid ``{key: [values]}``, in key order then value order."""
+    if not grid:
+        return [{}]
+    if not isinstance(grid, Mapping):
+        raise ValueError(f"grid: must be a mapping of dotted keys to value lists, got {grid!r}")
+    keys = list(grid)
+    values = []
+    for k in keys:
+        v = grid[k]
+        if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
+            raise ValueError(f"grid[{k!r}]: must be a non-empty list of values, got {v!r}")
+        values.append(list(v))
+    return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+
+
+def run_task(task: SweepTask) -> list[dict[str, Any]]:
+    """Run one task and return its rows (one per world); a top-level function so that
+    process pools and Dask workers can pickle it."""
+    from . import sim
+
+    log = sim.run(task.scenario, seed=task.seed, overrides=task.overrides or None)
+    metrics = log.metrics()
+    n_worlds = len(next(iter(metrics.values())))
+    rows = []
+    for b in range(n_worlds):
+        row: dict[str, Any] = {"task": task.index, **task.overrides, "seed": task.seed, "world": b}
+        for name, values in metrics.items():
+            row[name] = np.asarray(values)[b].item()
+        rows.append(row)
+    return rows
+
+
+def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> None:
+    from . import sim
+
+    if isinstance(scenario, sim.SimConfig):
+        sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
+    else:
+        sim.load_config(scenario, overrides or None)
+
+
+def _progress(iterable: Iterable[Any], total: int, enabled: bool, desc: str) -> Iterable[Any]:
+    if not enabled:
+        return iterable
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit="run")
+
+
+def run_sweep(
+    scenario: Any,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    seeds: int | str | Iterable[int] = 1,
+    *,
+    backend: str = "serial",
+    workers: int | None = None,
+    client: Any = None,
+    progress: bool = True,
+    task_fn: Callable[[SweepTask], list[dict[str, Any]]] = run_task,
+    out: str | Path | None = None,
+) -> Any:
+    """Run a scenario over a grid of overrides and a list of seeds.
+
+    Parameters
+    ----------
+    scenario : str, Path, dict or swarmfly.sim.SimConfig
+        A preset name (``"paper-static-goal"``), a TOML file or a configuration.
+    grid : mapping of str to sequence, optional
+        Dotted configuration keys and the values to sweep; every combination is run.
+    seeds : int, str or iterable of int
+        ``4`` runs seeds 0..3; ``"0-9"`` and ``[1, 5]`` work too.
+    backend : {"serial", "processes", "dask"}
+        Where tasks run: this process, a local process pool, or a Dask cluster
+        (``client`` if given, else a ``LocalCluster`` with ``workers`` processes).
+    workers : int, optional
+        Pool size for "processes" and for the local Dask cluster (default: CPU count).
+    client : dask.distributed.Client, optional
+        An existing Dask client (e.g. of a cluster); implies ``backend="dask"``.
+    progress : bool
+        Show a progress bar (tqdm) over tasks.
+    task_fn : callable
+        The function run per task (default :func:`run_task`); must be picklable for the
+        parallel backends.
+    out : str or Path, optional
+        Also write the table to this CSV file.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (grid point, seed, world): the overrides, ``seed``, ``world`` and
+        every metric, in task order (identical for every backend).
+    """
+    import pandas as pd
+
+    if client is not None:
+        backend = "dask"
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise ValueError(f"workers: must be an int >= 1, got {workers!r}")
+    points = expand_grid(grid)
+    seed_list = parse_seeds(seeds)
+    if task_fn is run_task:
+        for p in points:  # fail fast, in this process, on unknown or ill-typed keys
+            _check_scenario(scenario, p)
+    tasks = [
+        SweepTask(i, scenario, dict(p), s)
+        for i, (p, s) in enumerate(itertools.product(points, seed_list))
+    ]
+    n = len(tasks)
+    results: list[list[dict[str, Any]] | None] = [None] * n
+    desc = f"sweep ({backend})"
+    if backend == "serial":
+        for t in _progress(tasks, n, progress, desc):
+            results[t.index] = task_fn(t)
+    elif backend == "processes":
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+            for t, rows in _progress(zip(tasks, pool.map(task_fn, tasks)), n, progress, desc):
+                results[t.index] = rows
+    else:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        own = client is None
+        if own:
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+            )
+            client = Client(cluster)
+        try:
+            futures = client.map(task_fn, tasks, pure=False)
+            index = {f.key: t.index for f, t in zip(futures, tasks)}
+            for f in _progress(as_completed(futures), n, progress, desc):
+                results[index[f.key]] = f.result()
+        finally:
+            if own:
+                client.close()
+                cluster.close()
+    table = pd.DataFrame([row for rows in results for row in rows or []])
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        table.to_csv(out, index=False)
+    return table

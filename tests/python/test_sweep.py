@@ -1,0 +1,104 @@
+"""Parameter sweeps: the grid and seeds expand as documented, bad grids fail before any
+run, and the serial, process-pool and Dask backends give the same table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from swarmfly import sweep
+
+SCENARIO = "paper-static-goal"
+SHORT = {"duration": 4.0}  # 40 control periods: enough for every metric to be defined
+
+
+def short_grid(**extra):
+    return {"duration": [SHORT["duration"]], **extra}
+
+
+def test_expand_grid_and_parse_seeds():
+    pts = sweep.expand_grid({"a": [1, 2], "b": ["x", "y", "z"]})
+    assert pts == [{"a": a, "b": b} for a in (1, 2) for b in ("x", "y", "z")]
+    assert sweep.expand_grid(None) == [{}]
+    assert sweep.parse_seeds(3) == [0, 1, 2]
+    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    assert sweep.parse_seeds(range(4, 6)) == [4, 5]
+
+
+@pytest.mark.parametrize(
+    "kwargs,exc,field",
+    [
+        (dict(grid={"comm.bogus": [1]}), KeyError, "comm.bogus"),
+        (dict(grid={"uvdar.rate_hz": [-1.0]}), ValueError, "uvdar.rate_hz"),
+        (dict(grid={"comm.enabled": []}), ValueError, "comm.enabled"),
+        (dict(grid={"comm.enabled": "yes"}), ValueError, "comm.enabled"),
+        (dict(seeds="3-1"), ValueError, "seeds"),
+        (dict(seeds=0), ValueError, "seeds"),
+        (dict(seeds=[-1]), ValueError, "seeds"),
+        (dict(backend="gpu"), ValueError, "backend"),
+        (dict(workers=0), ValueError, "workers"),
+    ],
+)
+def test_bad_sweeps_raise_before_running(kwargs, exc, field):
+    with pytest.raises(exc, match=field):
+        sweep.run_sweep(SCENARIO, **({"grid": short_grid(), "progress": False} | kwargs))
+
+
+def test_serial_sweep_rows_follow_grid_and_seeds(tmp_path):
+    out = tmp_path / "sweep.csv"
+    df = sweep.run_sweep(
+        SCENARIO, short_grid(**{"comm.enabled": [True, False]}), seeds=2, progress=False, out=out
+    )
+    assert list(df["comm.enabled"]) == [True, True, False, False]
+    assert list(df["seed"]) == [0, 1, 0, 1]
+    assert {"d_n", "sigma_d", "cvr_mean", "collisions"} <= set(df.columns)
+    assert df["seed"].nunique() == 2 and np.isfinite(df["d_n"]).all()
+    # different seeds differ, the saved table is the returned one
+    assert df.loc[0, "d_n"] != df.loc[1, "d_n"]
+    pd.testing.assert_frame_equal(pd.read_csv(out), df, check_dtype=False)
+
+
+def test_backends_agree_bit_for_bit():
+    grid = short_grid(**{"formation.spacing": [12.0, 14.0]})
+    serial = sweep.run_sweep(SCENARIO, grid, seeds=[3], progress=False)
+    procs = sweep.run_sweep(
+        SCENARIO, grid, seeds=[3], backend="processes", workers=2, progress=False
+    )
+    dask = sweep.run_sweep(SCENARIO, grid, seeds=[3], backend="dask", workers=2, progress=False)
+    pd.testing.assert_frame_equal(serial, procs)
+    pd.testing.assert_frame_equal(serial, dask)
+
+
+def test_cli_sweep_prints_grouped_table_and_writes_csv(tmp_path, capsys):
+    from swarmfly.cli import main
+
+    out = tmp_path / "s.csv"
+    rc = main(
+        [
+            "sweep",
+            SCENARIO,
+            "--grid",
+            "duration=[4.0]",
+            "--grid",
+            "comm.enabled=[true,false]",
+            "--seeds",
+            "0-1",
+            "--backend",
+            "serial",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "d_n" in text and "True" in text and "False" in text
+    assert len(pd.read_csv(out)) == 4
+
+
+def test_cli_sweep_rejects_a_non_array_grid(capsys):
+    from swarmfly.cli import main
+
+    assert main(["sweep", SCENARIO, "--grid", "comm.enabled=true", "--quiet"]) == 2
+    assert "--grid" in capsys.readouterr().err
