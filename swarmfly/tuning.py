@@ -1,5 +1,791 @@
-"""(placeholder: filled by the issue that implements this subsystem)"""
+"""NEES/NIS-consistent tuning of the filters' diagonal Q and R with Ceres (sec. II-A).
+
+The paper set Q and R of its Kalman filters "using the NEES metric ... to ensure
+consistency of the state estimator". This module turns that into a tool: given Monte
+Carlo runs of logged measurements (and, when available, the true states), it finds the
+diagonal process noise Q (as a rate, eq:pred adds ``diag(q) dt``) and the measurement
+noise R that make the filter statistically consistent. The filter runs inside the Ceres
+cost in C++ (automatic differentiation through the very ``predict``/``correct`` the
+neighbour bank uses), the parameters are log-variances (positive by construction), and
+every Monte Carlo run is one residual block, so a robust loss acts per run. The solve
+releases the GIL.
+
+Two filter models are supported: the neighbour model (eq:model .. eq:pred, used by
+:class:`swarmfly.NeighbourBank`) and the focal MRSE model (eq:focal_model, velocity
+time constant ``tau`` and input ``v_d``).
+
+Objective (details and the identifiability argument in ``docs/model/tuning.md``): per run
+and step after the burn-in, the log of the per-axis NEES against its chi-square(3)
+expectation; per-axis NIS summed over windows of updates against chi-square(window);
+and the innovation autocorrelation at a few lags (whiteness). NEES matching alone
+leaves a family of "consistent but suboptimal" (Q, R) pairs; the NIS and whiteness terms
+remove it, which is what makes R identifiable. Without ground truth (``mode="nis"``)
+only the last two are used.
+
+Examples
+--------
+>>> import swarmfly
+>>> p = swarmfly.NoiseParams(process_noise=[0.01, 0.01, 0.1, 0.1, 1.0, 1.0])
+>>> p.measurement_noise.shape
+(3, 2)
+"""
 
 from __future__ import annotations
 
-__all__: list[str] = []
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from ._validate import as_array, as_int_array, check_scalar, dataclass_from_dict
+from .filters import MeasurementLog, NeighbourFilterParams
+
+__all__ = [
+    "ConsistencyStats",
+    "NoiseParams",
+    "SolverSummary",
+    "TuningKind",
+    "TuningLog",
+    "TuningOptions",
+    "TuningResult",
+    "chi2_interval",
+    "evaluate_consistency",
+    "simulate_linear_runs",
+    "tune_focal_filter",
+    "tune_neighbour_filter",
+]
+
+
+class TuningKind:
+    """Row kinds of a :class:`TuningLog` (rows of eq:meas_matrix and of ``H^f``)."""
+
+    NONE = -1  #: no measurement: predict only, NEES still evaluated
+    POSITION = 0  #: h_p = 1
+    VELOCITY = 1  #: h_v = 1 (neighbour model)
+    ACCELERATION = 2  #: h_a = 1 (focal model)
+
+
+@dataclass
+class NoiseParams:
+    """The tuned quantities: diagonal Q (as a rate) and diagonal R (or R scales).
+
+    Parameters
+    ----------
+    process_noise : array (6,)
+        Diagonal of Q as a rate for ``[x, y, vx, vy, ax, ay]``; the prediction adds
+        ``diag(process_noise) * dt`` (eq:pred). Entries > 0.
+    measurement_noise : array (3, 2)
+        Row k for measurement kind k (position, velocity, acceleration), columns x and y.
+        With ``r_model="diagonal"`` these are the variances of ``R = diag(r_x, r_y)``;
+        with ``r_model="scaled"`` they scale the covariance each row claims:
+        ``R = D R_claimed D`` with ``D = diag(sqrt(r_x), sqrt(r_y))``. Entries > 0.
+    initial_covariance : array (6,)
+        Diagonal of P at the start of a run (its position block is replaced by the first
+        measurement's R when the run starts from a measurement). Not tuned.
+    """
+
+    process_noise: NDArray[np.float64] = field(
+        default_factory=lambda: np.array([0.01, 0.01, 0.1, 0.1, 2.0, 2.0])
+    )
+    measurement_noise: NDArray[np.float64] = field(default_factory=lambda: np.ones((3, 2)))
+    initial_covariance: NDArray[np.float64] = field(
+        default_factory=lambda: np.array([1.0, 1.0, 9.0, 9.0, 4.0, 4.0])
+    )
+
+    def __post_init__(self) -> None:
+        self.process_noise = as_array("process_noise", self.process_noise, (6,), positive=True)
+        r = as_array("measurement_noise", self.measurement_noise, positive=True)
+        if r.shape == (2,):  # position only
+            r = np.vstack([r, np.ones((2, 2))])
+        if r.shape != (3, 2):
+            raise ValueError(f"measurement_noise: must have shape (3, 2) or (2,), got {r.shape}")
+        self.measurement_noise = r
+        self.initial_covariance = as_array(
+            "initial_covariance", self.initial_covariance, (6,), positive=True
+        )
+
+    @classmethod
+    def from_filter_params(
+        cls, params: NeighbourFilterParams, measurement_noise: ArrayLike | None = None
+    ) -> NoiseParams:
+        """Take Q and the initial covariance from a :class:`NeighbourFilterParams`.
+
+        ``measurement_noise`` defaults to ones (with ``r_model="scaled"``: the claimed R).
+        """
+        if not isinstance(params, NeighbourFilterParams):
+            raise ValueError(
+                f"params: must be a NeighbourFilterParams, got {type(params).__name__}"
+            )
+        return cls(
+            process_noise=params.process_noise,
+            measurement_noise=np.ones((3, 2)) if measurement_noise is None else measurement_noise,
+            initial_covariance=params.initial_covariance,
+        )
+
+    def to_filter_params(self, base: NeighbourFilterParams | None = None) -> NeighbourFilterParams:
+        """A :class:`NeighbourFilterParams` with this Q and initial covariance."""
+        base = base if base is not None else NeighbourFilterParams()
+        return base.replace(
+            process_noise=self.process_noise.copy(),
+            initial_covariance=self.initial_covariance.copy(),
+        )
+
+    def replace(self, **changes: Any) -> NoiseParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def scaled(self, q: float = 1.0, r: float = 1.0) -> NoiseParams:
+        """A copy with Q multiplied by ``q`` and R by ``r`` (a deliberately wrong start)."""
+        return self.replace(
+            process_noise=self.process_noise * q, measurement_noise=self.measurement_noise * r
+        )
+
+
+@dataclass
+class TuningLog:
+    """Monte Carlo runs of one filter, back to back (structure of arrays).
+
+    Row i of a run: predict to ``t[i]`` (with input ``u[i]`` over the interval ending at
+    ``t[i]`` for the focal model), then, unless ``kind[i]`` is ``TuningKind.NONE``,
+    correct with ``z[i]``. NEES is evaluated after every row, NIS at every correction; the
+    "average NEES at step k" averages row k of every run.
+
+    Attributes
+    ----------
+    t : array (n,)
+        Stamps [s], finite, non-decreasing inside a run.
+    run : int array (n,)
+        Run label of each row; the rows of one run must be contiguous.
+    kind : int array (n,)
+        :class:`TuningKind` of each row (-1 none, 0 position, 1 velocity, 2 acceleration).
+    z : array (n, 2)
+        Measurement (NaN allowed on ``NONE`` rows).
+    R : array (n, 2, 2) or None
+        Covariance each row claims (needed for ``r_model="scaled"``; identity if None).
+    u : array (n, 2) or None
+        Input ``v_d`` of the focal model.
+    x0 : array (runs, 6) or None
+        Initial state of each run. Without it every run must start with a position
+        row, from which the track is created as :class:`swarmfly.NeighbourBank` does.
+    """
+
+    t: NDArray[np.float64]
+    run: NDArray[np.int64]
+    kind: NDArray[np.int8]
+    z: NDArray[np.float64]
+    R: NDArray[np.float64] | None = None
+    u: NDArray[np.float64] | None = None
+    x0: NDArray[np.float64] | None = None
+    offsets: NDArray[np.int64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.t = as_array("t", self.t, (None,))
+        n = self.t.shape[0]
+        if n == 0:
+            raise ValueError("logs: no runs (the log has no rows)")
+        self.run = as_int_array("run", self.run, (n,))
+        kind = as_int_array("kind", self.kind, (n,))
+        if np.any((kind < -1) | (kind > 2)):
+            bad = kind[(kind < -1) | (kind > 2)][0]
+            raise ValueError(f"kind: must be -1, 0, 1 or 2, got {bad}")
+        self.kind = kind.astype(np.int8)
+        self.z = as_array("z", self.z, (n, 2), finite=False)
+        meas = self.kind >= 0
+        if not np.all(np.isfinite(self.z[meas])):
+            i = int(np.flatnonzero(meas & ~np.all(np.isfinite(self.z), axis=1))[0])
+            raise ValueError(f"z: row {i} is a measurement but z is {self.z[i].tolist()}")
+        if self.R is None:
+            self.R = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
+        else:
+            R = as_array("R", self.R, (n, 2, 2), finite=False)
+            # Rows without a measurement may carry NaN; the rest is checked by the core.
+            R[~meas] = np.eye(2)
+            self.R = R
+        if self.u is not None:
+            self.u = as_array("u", self.u, (n, 2))
+        starts = np.flatnonzero(np.r_[True, self.run[1:] != self.run[:-1]])
+        labels = self.run[starts]
+        if len(np.unique(labels)) != len(labels):
+            raise ValueError("run: the rows of every run must be contiguous")
+        self.offsets = np.r_[starts, n].astype(np.int64)
+        if self.x0 is not None:
+            self.x0 = as_array("x0", self.x0, (len(starts), 6))
+
+    @property
+    def n_runs(self) -> int:
+        """Number of runs."""
+        return len(self.offsets) - 1
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def select(self, runs: ArrayLike) -> TuningLog:
+        """The sub-log of the given run indices (0-based positions, not labels)."""
+        idx = as_int_array("runs", runs, (None,))
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.n_runs:
+            raise ValueError(f"runs: indices must lie in [0, {self.n_runs}), got {idx.tolist()}")
+        rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
+        return TuningLog(
+            t=self.t[rows],
+            run=np.repeat(np.arange(idx.size), np.diff(self.offsets)[idx]),
+            kind=self.kind[rows],
+            z=self.z[rows],
+            R=None if self.R is None else self.R[rows],
+            u=None if self.u is None else self.u[rows],
+            x0=None if self.x0 is None else self.x0[idx],
+        )
+
+    def rows_of(self, runs: ArrayLike) -> NDArray[np.int64]:
+        """Row indices of the given run indices (to select matching truth rows)."""
+        idx = as_int_array("runs", runs, (None,))
+        return np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
+
+    @classmethod
+    def from_runs(cls, runs: Sequence[Mapping[str, Any] | MeasurementLog]) -> TuningLog:
+        """Concatenate per-run logs (mappings with t, kind, z and optional R, u, x0, or
+        :class:`swarmfly.MeasurementLog` objects of one track each)."""
+        if len(runs) == 0:
+            raise ValueError("logs: no runs")
+        cols: dict[str, list[Any]] = {k: [] for k in ("t", "kind", "z", "R", "u", "x0", "run")}
+        for i, r in enumerate(runs):
+            if isinstance(r, MeasurementLog):
+                if len(np.unique(r.uav_id)) > 1:
+                    raise ValueError(f"logs[{i}]: a run must track one UAV id")
+                r = {"t": r.t, "kind": r.kind, "z": r.z, "R": r.R}
+            if not isinstance(r, Mapping):
+                raise ValueError(f"logs[{i}]: must be a mapping or a MeasurementLog")
+            unknown = set(r) - {"t", "kind", "z", "R", "u", "x0"}
+            if unknown:
+                raise KeyError(f"logs[{i}]: unknown keys {sorted(unknown)}")
+            for key in ("t", "kind", "z"):
+                if key not in r:
+                    raise KeyError(f"logs[{i}]: missing key {key!r}")
+            t = as_array(f"logs[{i}].t", r["t"], (None,))
+            cols["t"].append(t)
+            cols["run"].append(np.full(t.shape[0], i))
+            for key in ("kind", "z", "R", "u", "x0"):
+                cols[key].append(r.get(key))
+        out: dict[str, Any] = {"run": np.concatenate(cols["run"])}
+        for key in ("t", "kind", "z"):
+            out[key] = np.concatenate([np.asarray(v) for v in cols[key]])
+        for key in ("R", "u", "x0"):
+            vals = cols[key]
+            if all(v is None for v in vals):
+                out[key] = None
+            elif any(v is None for v in vals):
+                raise ValueError(f"logs: {key} given for some runs but not for others")
+            elif key == "x0":
+                out[key] = np.stack([np.asarray(v, dtype=float) for v in vals])
+            else:
+                out[key] = np.concatenate([np.asarray(v, dtype=float) for v in vals])
+        return cls(**out)
+
+
+@dataclass
+class TuningOptions:
+    """Objective and Ceres options of the tuner.
+
+    Parameters
+    ----------
+    mode : {"nees", "nis"} or None
+        ``"nees"`` with ground truth, ``"nis"`` without; None picks by whether truth is given.
+    r_model : {"diagonal", "scaled"}
+        How R of a row is formed from ``measurement_noise`` (see :class:`NoiseParams`).
+    burn_in : int
+        First rows of every run left out of the objective and of the fractions.
+    nis_window : int
+        Per-axis NIS is summed over this many consecutive updates (chi-square(window)).
+    whiteness_lags : int
+        Lags of the innovation autocorrelation in the objective (0: none).
+    nees_weight, nis_weight, whiteness_weight : float
+        Weights of the three residual groups (>= 0).
+    loss : {"none", "huber", "cauchy", "soft_l1"}
+        Robust loss applied to each run's residual block.
+    loss_scale : float
+        Its scale on a run's RMS standardized residual (about 1 for a consistent run).
+    tune_process_noise : bool or bool array (6,)
+        Which entries of Q are free.
+    tune_measurement_noise : bool or bool array (3, 2)
+        Which entries of ``measurement_noise`` are free (kinds absent from the data are
+        always held fixed).
+    max_iterations, function_tolerance, gradient_tolerance, parameter_tolerance
+        Ceres Levenberg-Marquardt options.
+    threads : int
+        Ceres threads for the residual evaluation.
+    probability : float
+        Of the two-sided chi-square interval in the result (0.95).
+    """
+
+    mode: Literal["nees", "nis"] | None = None
+    r_model: Literal["diagonal", "scaled"] = "diagonal"
+    burn_in: int = 10
+    nis_window: int = 4
+    whiteness_lags: int = 2
+    nees_weight: float = 1.0
+    nis_weight: float = 1.0
+    whiteness_weight: float = 1.0
+    loss: Literal["none", "huber", "cauchy", "soft_l1"] = "none"
+    loss_scale: float = 2.0
+    tune_process_noise: Any = True
+    tune_measurement_noise: Any = True
+    max_iterations: int = 100
+    function_tolerance: float = 1e-8
+    gradient_tolerance: float = 1e-10
+    parameter_tolerance: float = 1e-8
+    threads: int = 1
+    probability: float = 0.95
+
+    def __post_init__(self) -> None:
+        if self.mode not in (None, "nees", "nis"):
+            raise ValueError(f"mode: must be 'nees', 'nis' or None, got {self.mode!r}")
+        if self.r_model not in ("diagonal", "scaled"):
+            raise ValueError(f"r_model: must be 'diagonal' or 'scaled', got {self.r_model!r}")
+        if self.loss not in ("none", "huber", "cauchy", "soft_l1"):
+            raise ValueError(
+                f"loss: must be 'none', 'huber', 'cauchy' or 'soft_l1', got {self.loss!r}"
+            )
+        self.burn_in = int(check_scalar("burn_in", self.burn_in, nonnegative=True, integer=True))
+        self.nis_window = int(check_scalar("nis_window", self.nis_window, lo=1, integer=True))
+        self.whiteness_lags = int(
+            check_scalar("whiteness_lags", self.whiteness_lags, nonnegative=True, integer=True)
+        )
+        for name in ("nees_weight", "nis_weight", "whiteness_weight"):
+            setattr(self, name, check_scalar(name, getattr(self, name), nonnegative=True))
+        self.loss_scale = check_scalar("loss_scale", self.loss_scale, positive=True)
+        self.tune_process_noise = self._mask("tune_process_noise", self.tune_process_noise, (6,))
+        self.tune_measurement_noise = self._mask(
+            "tune_measurement_noise", self.tune_measurement_noise, (3, 2)
+        )
+        self.max_iterations = int(
+            check_scalar("max_iterations", self.max_iterations, nonnegative=True, integer=True)
+        )
+        for name in ("function_tolerance", "gradient_tolerance", "parameter_tolerance"):
+            setattr(self, name, check_scalar(name, getattr(self, name), nonnegative=True))
+        self.threads = int(check_scalar("threads", self.threads, lo=1, integer=True))
+        self.probability = check_scalar("probability", self.probability, positive=True)
+        if not self.probability < 1.0:
+            raise ValueError(f"probability: must lie in (0, 1), got {self.probability!r}")
+
+    @staticmethod
+    def _mask(name: str, value: Any, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        if isinstance(value, (bool, np.bool_)):
+            return np.full(shape, bool(value))
+        arr = np.asarray(value)
+        if arr.dtype != bool or arr.shape != shape:
+            raise ValueError(f"{name}: must be a bool or a bool array of shape {shape}")
+        return arr.copy()
+
+    def to_core(self, mode: str) -> _core.TuningOptions:
+        """The C++ options struct."""
+        o = _core.TuningOptions()
+        o.mode = mode
+        o.r_model = self.r_model
+        o.burn_in = self.burn_in
+        o.nis_window = self.nis_window
+        o.whiteness_lags = self.whiteness_lags
+        o.nees_weight = self.nees_weight
+        o.nis_weight = self.nis_weight
+        o.whiteness_weight = self.whiteness_weight
+        o.loss = self.loss
+        o.loss_scale = self.loss_scale
+        o.tune_q = [bool(b) for b in self.tune_process_noise]
+        o.tune_r = [bool(b) for b in self.tune_measurement_noise.ravel()]
+        o.max_iterations = self.max_iterations
+        o.function_tolerance = self.function_tolerance
+        o.gradient_tolerance = self.gradient_tolerance
+        o.parameter_tolerance = self.parameter_tolerance
+        o.num_threads = self.threads
+        o.probability = self.probability
+        o.validate()
+        return o
+
+
+@dataclass(frozen=True)
+class ConsistencyStats:
+    """Average NEES and NIS over runs at every step, with the chi-square interval.
+
+    For step k with N runs, the average of N independent chi-square(d) variables lies in
+    ``[chi2.ppf((1-p)/2, d N) / N, chi2.ppf((1+p)/2, d N) / N]`` with probability p when
+    the filter is consistent; d = 6 for the NEES of the full state, 2 for the NIS.
+    """
+
+    nees: NDArray[np.float64]  #: (steps,) average NEES, NaN where no truth
+    nees_count: NDArray[np.int64]  #: (steps,) runs contributing
+    nees_lo: NDArray[np.float64]  #: (steps,) lower bound of the interval
+    nees_hi: NDArray[np.float64]  #: (steps,) upper bound
+    nis: NDArray[np.float64]  #: (steps,) average 2-D NIS, NaN where no update
+    nis_count: NDArray[np.int64]
+    nis_lo: NDArray[np.float64]
+    nis_hi: NDArray[np.float64]
+    nees_fraction_inside: float  #: fraction of steps >= burn_in inside the NEES interval
+    nis_fraction_inside: float  #: the same for the NIS
+    nees_mean: float  #: mean NEES over all rows >= burn_in (expectation 6)
+    nis_mean: float  #: mean NIS over all updates >= burn_in (expectation 2)
+
+    @classmethod
+    def _from(cls, d: Mapping[str, Any]) -> ConsistencyStats:
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
+
+
+@dataclass(frozen=True)
+class SolverSummary:
+    """The Ceres summary as plain fields."""
+
+    converged: bool  #: Ceres terminated with CONVERGENCE
+    usable: bool  #: the solution is usable (converged or stopped at max_iterations)
+    termination: str  #: CONVERGENCE, NO_CONVERGENCE, FAILURE, ...
+    message: str
+    initial_cost: float
+    final_cost: float
+    iterations: int
+    successful_steps: int
+    unsuccessful_steps: int
+    num_residuals: int
+    num_parameters: int  #: free parameters
+    num_threads_used: int
+    time_s: float
+    brief_report: str
+
+
+@dataclass(frozen=True)
+class TuningResult:
+    """What :func:`tune_neighbour_filter` found.
+
+    ``converged`` is False when Ceres did not report convergence (e.g. it hit
+    ``max_iterations``); ``summary.termination`` and ``summary.message`` say why.
+    """
+
+    params: NoiseParams  #: the tuned parameters
+    initial_params: NoiseParams
+    before: ConsistencyStats  #: on the tuning data, with initial_params
+    after: ConsistencyStats  #: on the tuning data, with params
+    summary: SolverSummary
+    mode: str
+    r_model: str
+
+    @property
+    def converged(self) -> bool:
+        """Whether the solve converged (see ``summary``)."""
+        return self.summary.converged
+
+    def table(self) -> str:
+        """A before/after table as text."""
+        rows = [
+            ("mean NEES (expect 6)", self.before.nees_mean, self.after.nees_mean),
+            (
+                "NEES steps inside",
+                self.before.nees_fraction_inside,
+                self.after.nees_fraction_inside,
+            ),
+            ("mean NIS (expect 2)", self.before.nis_mean, self.after.nis_mean),
+            ("NIS steps inside", self.before.nis_fraction_inside, self.after.nis_fraction_inside),
+        ]
+        names = ["q_x", "q_y", "q_vx", "q_vy", "q_ax", "q_ay"]
+        for i, nm in enumerate(names):
+            rows.append((nm, self.initial_params.process_noise[i], self.params.process_noise[i]))
+        for k, kn in enumerate(("pos", "vel", "acc")):
+            for a, ax in enumerate("xy"):
+                if (
+                    self.initial_params.measurement_noise[k, a]
+                    != self.params.measurement_noise[k, a]
+                ):
+                    rows.append(
+                        (
+                            f"r_{kn}_{ax}",
+                            self.initial_params.measurement_noise[k, a],
+                            self.params.measurement_noise[k, a],
+                        )
+                    )
+        lines = [f"{'':24s} {'before':>12s} {'after':>12s}"]
+        lines += [f"{n:24s} {b:12.5g} {a:12.5g}" for n, b, a in rows]
+        lines.append(f"solver: {self.summary.termination}, {self.summary.iterations} iterations")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (
+            f"TuningResult(mode={self.mode!r}, converged={self.converged}, "
+            f"NEES inside {self.before.nees_fraction_inside:.2f} -> "
+            f"{self.after.nees_fraction_inside:.2f}, NIS inside "
+            f"{self.before.nis_fraction_inside:.2f} -> {self.after.nis_fraction_inside:.2f})"
+        )
+
+
+def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, float]:
+    """Two-sided interval of the mean of ``n`` chi-square(``dof``) variables.
+
+    Parameters
+    ----------
+    probability : float
+        Coverage, e.g. 0.95.
+    dof : float
+        Degrees of freedom of one variable (6 for the NEES of the neighbour state).
+    n : int
+        Number of averaged variables (runs).
+    """
+    p = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
+    d = check_scalar("dof", dof, positive=True)
+    m = int(check_scalar("n", n, lo=1, integer=True))
+    lo = _core.chi2_quantile(0.5 * (1 - p), d * m) / m
+    hi = _core.chi2_quantile(0.5 * (1 + p), d * m) / m
+    return float(lo), float(hi)
+
+
+# ---- plumbing --------------------------------------------------------------------------
+
+
+def _as_log(logs: Any) -> TuningLog:
+    if isinstance(logs, TuningLog):
+        return logs
+    if isinstance(logs, MeasurementLog):
+        return TuningLog.from_runs([logs])
+    if isinstance(logs, Mapping):
+        unknown = set(logs) - {"t", "run", "kind", "z", "R", "u", "x0"}
+        if unknown:
+            raise KeyError(f"logs: unknown keys {sorted(unknown)}")
+        return TuningLog(**logs)
+    if isinstance(logs, Sequence) and not isinstance(logs, (str, bytes)):
+        return TuningLog.from_runs(list(logs))
+    raise ValueError(
+        f"logs: must be a TuningLog, a mapping or a sequence of runs, got {type(logs).__name__}"
+    )
+
+
+def _as_truth(truth: Any, log: TuningLog) -> NDArray[np.float64] | None:
+    if truth is None:
+        return None
+    if isinstance(truth, Sequence) and not isinstance(truth, np.ndarray):
+        if len(truth) != log.n_runs:
+            raise ValueError(
+                f"truth: {len(truth)} runs given for a log of {log.n_runs} runs (mismatched lengths)"
+            )
+        truth = np.concatenate([np.asarray(x, dtype=float) for x in truth])
+    arr = np.asarray(truth, dtype=float) if not isinstance(truth, np.ndarray) else truth
+    if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] != len(log):
+        raise ValueError(
+            f"truth: must have shape ({len(log)}, 6) (one true state per log row), got "
+            f"{arr.shape} (mismatched lengths)"
+        )
+    return as_array("truth", arr, (len(log), 6))
+
+
+def _as_params(p: Any) -> NoiseParams:
+    if isinstance(p, NoiseParams):
+        return p
+    if isinstance(p, NeighbourFilterParams):
+        return NoiseParams.from_filter_params(p)
+    if isinstance(p, Mapping):
+        return dataclass_from_dict(NoiseParams, p, "initial_params")
+    raise ValueError(
+        f"initial_params: must be a NoiseParams, NeighbourFilterParams or mapping, got "
+        f"{type(p).__name__}"
+    )
+
+
+def _options(
+    options: TuningOptions | Mapping[str, Any] | None, kw: dict[str, Any]
+) -> TuningOptions:
+    if options is None:
+        base: dict[str, Any] = {}
+    elif isinstance(options, TuningOptions):
+        base = {f.name: getattr(options, f.name) for f in dataclasses.fields(TuningOptions)}
+    elif isinstance(options, Mapping):
+        base = dict(options)
+    else:
+        raise ValueError(f"options: must be a TuningOptions or a mapping, got {options!r}")
+    base.update(kw)
+    return dataclass_from_dict(TuningOptions, base, "")
+
+
+def _core_args(log: TuningLog, truth: NDArray[np.float64] | None) -> tuple[Any, ...]:
+    return (log.offsets, log.t, log.kind, log.z, log.R, log.u, truth, log.x0)
+
+
+def _tune(
+    model: str,
+    tau: float,
+    logs: Any,
+    truth: Any,
+    initial_params: Any,
+    options: TuningOptions | Mapping[str, Any] | None,
+    kw: dict[str, Any],
+) -> TuningResult:
+    log = _as_log(logs)
+    tr = _as_truth(truth, log)
+    p = _as_params(initial_params)
+    opt = _options(options, kw)
+    mode = opt.mode or ("nees" if tr is not None else "nis")
+    if mode == "nees" and tr is None:
+        raise ValueError("truth: is required in NEES mode (pass mode='nis' for data without truth)")
+    out = _core.tune_filter(
+        model,
+        tau,
+        *_core_args(log, tr),
+        p.process_noise,
+        p.measurement_noise,
+        p.initial_covariance,
+        opt.to_core(mode),
+    )
+    t = out["tuned"]
+    return TuningResult(
+        params=NoiseParams(t["process_noise"], t["measurement_noise"], t["initial_covariance"]),
+        initial_params=p,
+        before=ConsistencyStats._from(out["before"]),
+        after=ConsistencyStats._from(out["after"]),
+        summary=SolverSummary(**out["summary"]),
+        mode=mode,
+        r_model=opt.r_model,
+    )
+
+
+def tune_neighbour_filter(
+    logs: TuningLog | Mapping[str, Any] | Sequence[Any],
+    truth: ArrayLike | Sequence[ArrayLike] | None,
+    initial_params: NoiseParams | NeighbourFilterParams | Mapping[str, Any],
+    options: TuningOptions | Mapping[str, Any] | None = None,
+    **kwargs: Any,
+) -> TuningResult:
+    """Tune Q and R of the neighbour filter (eq:model .. eq:pred) for consistency.
+
+    Parameters
+    ----------
+    logs : TuningLog, mapping, or sequence of per-run logs
+        Monte Carlo runs of position (and velocity) measurements of one neighbour each.
+    truth : array (n, 6), sequence of per-run (n_r, 6) arrays, or None
+        True state at every row; None (or ``mode="nis"``) tunes on NIS and whiteness only.
+    initial_params : NoiseParams, NeighbourFilterParams or mapping
+        The starting point.
+    options : TuningOptions or mapping, optional
+        Objective and Ceres options; keyword arguments override single fields
+        (e.g. ``max_iterations=50, threads=2``).
+
+    Returns
+    -------
+    TuningResult
+        Tuned parameters, average NEES/NIS before and after with the chi-square interval,
+        the fraction of steps inside, and the Ceres summary. ``result.converged`` is False
+        when the solve did not converge.
+
+    Raises
+    ------
+    ValueError
+        Data that cannot be tuned: no runs, mismatched lengths, NaN, truth missing in NEES
+        mode, a run without a starting position and without ``x0``, bad options.
+    KeyError
+        Unknown option or log keys.
+    """
+    return _tune("neighbour", 1.0, logs, truth, initial_params, options, kwargs)
+
+
+def tune_focal_filter(
+    logs: TuningLog | Mapping[str, Any] | Sequence[Any],
+    truth: ArrayLike | Sequence[ArrayLike] | None,
+    initial_params: NoiseParams | Mapping[str, Any],
+    tau: float,
+    options: TuningOptions | Mapping[str, Any] | None = None,
+    **kwargs: Any,
+) -> TuningResult:
+    """Tune Q and R of the focal MRSE filter (eq:focal_model) for consistency.
+
+    As :func:`tune_neighbour_filter`, with the focal model: ``e_d = exp(-dt/tau)`` on the
+    velocity diagonal of A, ``B = 1 - e_d`` on the velocity rows, input ``logs.u`` (the
+    desired velocity ``v_d``), position (kind 0) and acceleration (kind 2) rows.
+
+    Parameters
+    ----------
+    tau : float
+        Velocity time constant of the focal model [s], > 0.
+    """
+    tau_v = check_scalar("tau", tau, positive=True)
+    return _tune("focal", tau_v, logs, truth, initial_params, options, kwargs)
+
+
+def evaluate_consistency(
+    logs: TuningLog | Mapping[str, Any] | Sequence[Any],
+    truth: ArrayLike | Sequence[ArrayLike] | None,
+    params: NoiseParams | NeighbourFilterParams | Mapping[str, Any],
+    *,
+    model: Literal["neighbour", "focal"] = "neighbour",
+    tau: float = 1.0,
+    r_model: Literal["diagonal", "scaled"] = "diagonal",
+    burn_in: int = 10,
+    probability: float = 0.95,
+) -> ConsistencyStats:
+    """Run the filter with ``params`` over the runs and return NEES/NIS statistics.
+
+    Use it on held-out runs to check a tuning result. Parameters as in
+    :func:`tune_neighbour_filter`; ``model`` picks the neighbour or focal model.
+    """
+    if model not in ("neighbour", "focal"):
+        raise ValueError(f"model: must be 'neighbour' or 'focal', got {model!r}")
+    if r_model not in ("diagonal", "scaled"):
+        raise ValueError(f"r_model: must be 'diagonal' or 'scaled', got {r_model!r}")
+    log = _as_log(logs)
+    tr = _as_truth(truth, log)
+    p = _as_params(params)
+    b = int(check_scalar("burn_in", burn_in, nonnegative=True, integer=True))
+    pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
+    tau_v = check_scalar("tau", tau, positive=True)
+    out = _core.evaluate_filter(
+        model,
+        tau_v,
+        *_core_args(log, tr),
+        p.process_noise,
+        p.measurement_noise,
+        p.initial_covariance,
+        r_model,
+        b,
+        pr,
+    )
+    return ConsistencyStats._from(out)
+
+
+def simulate_linear_runs(
+    process_noise: ArrayLike,
+    measurement_noise: ArrayLike,
+    *,
+    n_runs: int,
+    n_steps: int,
+    dt: float = 0.1,
+    initial_covariance: ArrayLike = (1.0, 1.0, 9.0, 9.0, 4.0, 4.0),
+    rng: np.random.Generator,
+) -> tuple[TuningLog, NDArray[np.float64]]:
+    """Gaussian Monte Carlo runs of exactly the neighbour filter's model (for testing).
+
+    The true state follows eq:model with ``w ~ N(0, diag(process_noise) dt)`` and the
+    position is measured every ``dt`` with ``v ~ N(0, diag(measurement_noise))``. The
+    initial velocity and acceleration are drawn from ``initial_covariance``, so a filter
+    with the true Q and R is consistent from the first step.
+
+    Returns
+    -------
+    (TuningLog, truth (n_runs * n_steps, 6))
+    """
+    q = as_array("process_noise", process_noise, (6,), nonnegative=True)
+    r = as_array("measurement_noise", measurement_noise, (2,), positive=True)
+    p0 = as_array("initial_covariance", initial_covariance, (6,), positive=True)
+    nr = int(check_scalar("n_runs", n_runs, lo=1, integer=True))
+    ns = int(check_scalar("n_steps", n_steps, lo=1, integer=True))
+    h = check_scalar("dt", dt, positive=True)
+    x = np.zeros((nr, 6))
+    x[:, 2:] = rng.standard_normal((nr, 4)) * np.sqrt(p0[2:])
+    x[:, :2] = rng.uniform(-20, 20, (nr, 2))
+    truth = np.empty((nr, ns, 6))
+    for k in range(ns):
+        if k > 0:
+            x[:, 0:2] += h * x[:, 2:4] + 0.5 * h * h * x[:, 4:6]
+            x[:, 2:4] += h * x[:, 4:6]
+            x += rng.standard_normal((nr, 6)) * np.sqrt(q * h)
+        truth[:, k] = x
+    z = truth[:, :, :2] + rng.standard_normal((nr, ns, 2)) * np.sqrt(r)
+    log = TuningLog(
+        t=np.tile(np.arange(ns) * h, nr),
+        run=np.repeat(np.arange(nr), ns),
+        kind=np.zeros(nr * ns, dtype=np.int8),
+        z=z.reshape(-1, 2),
+        R=np.broadcast_to(np.diag(r), (nr * ns, 2, 2)).copy(),
+    )
+    return log, truth.reshape(-1, 6)

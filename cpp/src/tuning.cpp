@@ -1,0 +1,557 @@
+// The Ceres problem of the Q/R tuner (see tuning.hpp and docs/model/tuning.md).
+#include "swarmfly/tuning.hpp"
+
+#include <ceres/ceres.h>
+
+#include <algorithm>
+#include <array>
+#include <limits>
+#include <memory>
+
+#include "swarmfly/check.hpp"
+
+namespace swarmfly {
+
+namespace {
+
+constexpr int kNumParams = 12;  // log q (6), log r (3 kinds x 2 axes)
+constexpr double kTiny = 1e-300;
+
+// ---- special functions ------------------------------------------------------------
+
+double digamma(double x) {
+  double r = 0.0;
+  while (x < 6.0) {
+    r -= 1.0 / x;
+    x += 1.0;
+  }
+  const double f = 1.0 / (x * x);
+  return r + std::log(x) - 0.5 / x -
+         f * (1.0 / 12 - f * (1.0 / 120 - f * (1.0 / 252 - f * (1.0 / 240 - f / 132))));
+}
+
+double trigamma(double x) {
+  double r = 0.0;
+  while (x < 6.0) {
+    r += 1.0 / (x * x);
+    x += 1.0;
+  }
+  const double f = 1.0 / (x * x);
+  return r + 1.0 / x + f / 2 +
+         f / x * (1.0 / 6 - f * (1.0 / 30 - f * (1.0 / 42 - f * (1.0 / 30 - f * 5.0 / 66))));
+}
+
+// Regularized lower incomplete gamma P(a, x) (series / continued fraction).
+double gamma_p(double a, double x) {
+  if (x <= 0.0) return 0.0;
+  const double lg = std::lgamma(a);
+  if (x < a + 1.0) {
+    double ap = a, sum = 1.0 / a, del = sum;
+    for (int n = 0; n < 100000; ++n) {
+      ap += 1.0;
+      del *= x / ap;
+      sum += del;
+      if (std::abs(del) < std::abs(sum) * 1e-16) break;
+    }
+    return sum * std::exp(-x + a * std::log(x) - lg);
+  }
+  const double fpmin = 1e-300;
+  double b = x + 1.0 - a, c = 1.0 / fpmin, d = 1.0 / b, h = d;
+  for (int i = 1; i < 100000; ++i) {
+    const double an = -i * (i - a);
+    b += 2.0;
+    d = an * d + b;
+    if (std::abs(d) < fpmin) d = fpmin;
+    c = b + an / c;
+    if (std::abs(c) < fpmin) c = fpmin;
+    d = 1.0 / d;
+    const double del = d * c;
+    h *= del;
+    if (std::abs(del - 1.0) < 1e-16) break;
+  }
+  return 1.0 - std::exp(-x + a * std::log(x) - lg) * h;
+}
+
+const char* termination_name(ceres::TerminationType t) {
+  switch (t) {
+    case ceres::CONVERGENCE:
+      return "CONVERGENCE";
+    case ceres::NO_CONVERGENCE:
+      return "NO_CONVERGENCE";
+    case ceres::FAILURE:
+      return "FAILURE";
+    case ceres::USER_SUCCESS:
+      return "USER_SUCCESS";
+    case ceres::USER_FAILURE:
+      return "USER_FAILURE";
+  }
+  return "UNKNOWN";
+}
+
+std::array<double, kNumParams> to_theta(const NoiseParams& p) {
+  std::array<double, kNumParams> th{};
+  for (int i = 0; i < 6; ++i) th[i] = std::log(p.process_noise(i));
+  for (int k = 0; k < 3; ++k)
+    for (int a = 0; a < 2; ++a) th[6 + 2 * k + a] = std::log(p.measurement_noise(k, a));
+  return th;
+}
+
+NoiseParams from_theta(const std::array<double, kNumParams>& th, const Vec6& init_cov) {
+  NoiseParams p;
+  for (int i = 0; i < 6; ++i) p.process_noise(i) = std::exp(th[i]);
+  for (int k = 0; k < 3; ++k)
+    for (int a = 0; a < 2; ++a) p.measurement_noise(k, a) = std::exp(th[6 + 2 * k + a]);
+  p.initial_covariance = init_cov;
+  return p;
+}
+
+// ---- the residuals of one Monte Carlo run ---------------------------------------------
+
+struct ObjectiveShape {
+  TuningMode mode;
+  RModel r_model;
+  std::size_t burn_in;
+  int window;
+  int lags;
+  double w_nees, w_nis, w_white;
+  double c_nees, s_nees;  // E and sd of log chi2(3)
+  double c_nis, s_nis;    // E and sd of log chi2(window)
+};
+
+template <typename Model>
+class RunCost {
+ public:
+  RunCost(const Model& model, const TuningData& d, std::size_t run, const Vec6& init_cov,
+          const ObjectiveShape& s)
+      : model_(model), d_(d), run_(run), init_cov_(init_cov), s_(s) {
+    // Count the residuals from the data alone (they do not depend on the parameters).
+    std::array<std::array<int, 2>, 3> updates{};
+    const std::size_t b = d.run_offsets[run], e = d.run_offsets[run + 1];
+    for (std::size_t i = b; i < e; ++i) {
+      if (i - b < s.burn_in) continue;
+      if (s.mode == TuningMode::Nees) n_nees_ += 2;
+      const int k = d.kind[i];
+      if (k >= 0 && !(i == b && d.x0.empty()))
+        for (int a = 0; a < 2; ++a) ++updates[k][a];
+    }
+    for (int k = 0; k < 3; ++k)
+      for (int a = 0; a < 2; ++a) {
+        const int m = updates[k][a];
+        n_win_ += m / s.window;
+        if (s.lags > 0 && m >= 4 * s.lags) n_white_ += s.lags;
+        stream_len_[k][a] = m;
+      }
+    total_ = n_nees_ + n_win_ + n_white_;
+    norm_ = total_ > 0 ? 1.0 / std::sqrt(static_cast<double>(total_)) : 0.0;
+  }
+
+  int num_residuals() const { return total_; }
+
+  template <typename T>
+  bool operator()(const T* theta, T* res) const {
+    using std::log;
+    using std::sqrt;
+    std::array<std::array<std::vector<T>, 2>, 3> u;    // normalized innovations per stream
+    std::array<std::array<std::vector<T>, 2>, 3> nis;  // per-axis NIS per stream
+    for (int k = 0; k < 3; ++k)
+      for (int a = 0; a < 2; ++a) {
+        u[k][a].reserve(stream_len_[k][a]);
+        nis[k][a].reserve(stream_len_[k][a]);
+      }
+    int j = 0;
+    const double* truth = d_.truth.data();
+    tuning_detail::run_filter<T>(
+        model_, d_, run_, theta, init_cov_, s_.r_model, [&](const tuning_detail::StepView<T>& v) {
+          if (v.k < s_.burn_in) return;
+          if (s_.mode == TuningMode::Nees)
+            for (int a = 0; a < 2; ++a) {
+              const T x = tuning_detail::axis_nees(v.x, v.P, truth + 6 * v.row, a);
+              res[j++] = T(s_.w_nees / s_.s_nees * norm_) * (log(x + T(kTiny)) - T(s_.c_nees));
+            }
+          if (v.inn != nullptr) {
+            const int k = static_cast<int>(v.kind);
+            for (int a = 0; a < 2; ++a) {
+              const T un = v.inn->nu(a) / sqrt(v.inn->S(a, a));
+              u[k][a].push_back(un);
+              nis[k][a].push_back(un * un);
+            }
+          }
+        });
+    for (int k = 0; k < 3; ++k)
+      for (int a = 0; a < 2; ++a) {
+        const auto& xs = nis[k][a];
+        const int m = static_cast<int>(xs.size());
+        for (int w = 0; w + s_.window <= m; w += s_.window) {
+          T sum(0.0);
+          for (int i = 0; i < s_.window; ++i) sum += xs[w + i];
+          res[j++] = T(s_.w_nis / s_.s_nis * norm_) * (log(sum + T(kTiny)) - T(s_.c_nis));
+        }
+        if (s_.lags > 0 && m >= 4 * s_.lags) {
+          const auto& us = u[k][a];
+          T den(0.0);
+          for (int i = 0; i < m; ++i) den += us[i] * us[i];
+          for (int l = 1; l <= s_.lags; ++l) {
+            T num(0.0);
+            for (int i = l; i < m; ++i) num += us[i] * us[i - l];
+            // sqrt(m) * autocorrelation: unit variance for a white sequence.
+            res[j++] = T(s_.w_white * std::sqrt(static_cast<double>(m)) * norm_) * num / den;
+          }
+        }
+      }
+    if (j != total_) return false;  // cannot happen: the counts are fixed by the data
+    for (int i = 0; i < total_; ++i)
+      if (!ceres::isfinite(res[i])) return false;
+    return true;
+  }
+
+ private:
+  const Model& model_;
+  const TuningData& d_;
+  std::size_t run_;
+  Vec6 init_cov_;
+  ObjectiveShape s_;
+  int n_nees_ = 0, n_win_ = 0, n_white_ = 0, total_ = 0;
+  double norm_ = 0.0;
+  std::array<std::array<int, 2>, 3> stream_len_{};
+};
+
+ceres::LossFunction* make_loss(const std::string& name, double a) {
+  if (name == "none") return nullptr;
+  if (name == "huber") return new ceres::HuberLoss(a);
+  if (name == "cauchy") return new ceres::CauchyLoss(a);
+  if (name == "soft_l1") return new ceres::SoftLOneLoss(a);
+  fail("loss", "must be none, huber, cauchy or soft_l1, got '" + name + "'");
+}
+
+template <typename Model>
+ConsistencyStats evaluate_impl(const Model& model, const TuningData& d, const NoiseParams& p,
+                               RModel r_model, int burn_in, double probability) {
+  const auto th = to_theta(p);
+  std::size_t steps = 0;
+  for (std::size_t r = 0; r < d.runs(); ++r)
+    steps = std::max(steps, d.run_offsets[r + 1] - d.run_offsets[r]);
+  std::vector<double> nees_sum(steps, 0.0), nis_sum(steps, 0.0);
+  ConsistencyStats s;
+  s.nees_count.assign(steps, 0);
+  s.nis_count.assign(steps, 0);
+  const bool truth = d.has_truth();
+  double nees_all = 0.0, nis_all = 0.0;
+  long n_nees_all = 0, n_nis_all = 0;
+  for (std::size_t r = 0; r < d.runs(); ++r) {
+    tuning_detail::run_filter<double>(model, d, r, th.data(), p.initial_covariance, r_model,
+                                      [&](const tuning_detail::StepView<double>& v) {
+                                        if (truth) {
+                                          Vec6 e;
+                                          for (int i = 0; i < 6; ++i)
+                                            e(i) = v.x(i) - d.truth[6 * v.row + i];
+                                          const double x =
+                                              tuning_detail::quad_inv<double, 6>(v.P, e);
+                                          nees_sum[v.k] += x;
+                                          ++s.nees_count[v.k];
+                                          if (v.k >= static_cast<std::size_t>(burn_in)) {
+                                            nees_all += x;
+                                            ++n_nees_all;
+                                          }
+                                        }
+                                        if (v.inn != nullptr) {
+                                          nis_sum[v.k] += v.inn->nis;
+                                          ++s.nis_count[v.k];
+                                          if (v.k >= static_cast<std::size_t>(burn_in)) {
+                                            nis_all += v.inn->nis;
+                                            ++n_nis_all;
+                                          }
+                                        }
+                                      });
+  }
+  const double plo = 0.5 * (1.0 - probability), phi = 0.5 * (1.0 + probability);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  s.nees.assign(steps, nan);
+  s.nees_lo.assign(steps, nan);
+  s.nees_hi.assign(steps, nan);
+  s.nis.assign(steps, nan);
+  s.nis_lo.assign(steps, nan);
+  s.nis_hi.assign(steps, nan);
+  int in_nees = 0, n_nees = 0, in_nis = 0, n_nis = 0;
+  for (std::size_t k = 0; k < steps; ++k) {
+    const bool counted = k >= static_cast<std::size_t>(burn_in);
+    if (s.nees_count[k] > 0) {
+      const double n = s.nees_count[k];
+      s.nees[k] = nees_sum[k] / n;
+      s.nees_lo[k] = chi2_quantile(plo, 6.0 * n) / n;
+      s.nees_hi[k] = chi2_quantile(phi, 6.0 * n) / n;
+      if (counted) {
+        ++n_nees;
+        in_nees += s.nees[k] >= s.nees_lo[k] && s.nees[k] <= s.nees_hi[k];
+      }
+    }
+    if (s.nis_count[k] > 0) {
+      const double n = s.nis_count[k];
+      s.nis[k] = nis_sum[k] / n;
+      s.nis_lo[k] = chi2_quantile(plo, 2.0 * n) / n;
+      s.nis_hi[k] = chi2_quantile(phi, 2.0 * n) / n;
+      if (counted) {
+        ++n_nis;
+        in_nis += s.nis[k] >= s.nis_lo[k] && s.nis[k] <= s.nis_hi[k];
+      }
+    }
+  }
+  if (n_nees > 0) s.nees_fraction_inside = static_cast<double>(in_nees) / n_nees;
+  if (n_nis > 0) s.nis_fraction_inside = static_cast<double>(in_nis) / n_nis;
+  if (n_nees_all > 0) s.nees_mean = nees_all / static_cast<double>(n_nees_all);
+  if (n_nis_all > 0) s.nis_mean = nis_all / static_cast<double>(n_nis_all);
+  return s;
+}
+
+template <typename Model>
+TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParams& initial,
+                       const TuningOptions& o) {
+  o.validate();
+  initial.validate();
+  d.validate(o.mode == TuningMode::Nees, Model::has_input);
+  for (std::size_t i = 0; i < d.rows(); ++i)
+    if (!Model::allows(static_cast<TuningKind>(d.kind[i])))
+      fail("kind", "row " + std::to_string(i) + " has kind " + std::to_string(d.kind[i]) +
+                       ", which this filter model does not measure");
+
+  ObjectiveShape s{o.mode,
+                   o.r_model,
+                   static_cast<std::size_t>(o.burn_in),
+                   o.nis_window,
+                   o.whiteness_lags,
+                   o.nees_weight,
+                   o.mode == TuningMode::Nees ? o.nis_weight : std::max(o.nis_weight, 0.0),
+                   o.whiteness_weight,
+                   log_chi2_mean(3.0),
+                   std::sqrt(log_chi2_var(3.0)),
+                   log_chi2_mean(o.nis_window),
+                   std::sqrt(log_chi2_var(o.nis_window))};
+
+  // Which parameters the data can inform: Q always, r of a kind only if it is measured.
+  bool kind_seen[3] = {false, false, false};
+  for (std::size_t i = 0; i < d.rows(); ++i)
+    if (d.kind[i] >= 0) kind_seen[d.kind[i]] = true;
+  std::vector<int> constant;
+  for (int i = 0; i < 6; ++i)
+    if (!o.tune_q[i]) constant.push_back(i);
+  for (int k = 0; k < 3; ++k)
+    for (int a = 0; a < 2; ++a)
+      if (!o.tune_r[k][a] || !kind_seen[k]) constant.push_back(6 + 2 * k + a);
+
+  TuningResult res;
+  res.initial = initial;
+  res.before = evaluate_impl(model, d, initial, o.r_model, o.burn_in, o.probability);
+  if (static_cast<int>(constant.size()) == kNumParams)
+    fail("tune_q/tune_r", "every parameter is held fixed: nothing to tune");
+
+  std::array<double, kNumParams> theta = to_theta(initial);
+  for (int i = 0; i < kNumParams; ++i) theta[i] = std::clamp(theta[i], o.log_lower, o.log_upper);
+
+  ceres::Problem problem;
+  int residuals = 0;
+  for (std::size_t r = 0; r < d.runs(); ++r) {
+    auto* f = new RunCost<Model>(model, d, r, initial.initial_covariance, s);
+    const int m = f->num_residuals();
+    if (m == 0) {
+      delete f;
+      continue;
+    }
+    residuals += m;
+    auto* cost = new ceres::AutoDiffCostFunction<RunCost<Model>, ceres::DYNAMIC, kNumParams>(f, m);
+    problem.AddResidualBlock(cost, make_loss(o.loss, o.loss_scale), theta.data());
+  }
+  if (residuals == 0)
+    fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
+                        " rows: nothing to match");
+  if (!constant.empty())
+    problem.SetManifold(theta.data(), new ceres::SubsetManifold(kNumParams, constant));
+  for (int i = 0; i < kNumParams; ++i) {
+    problem.SetParameterLowerBound(theta.data(), i, o.log_lower);
+    problem.SetParameterUpperBound(theta.data(), i, o.log_upper);
+  }
+
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.max_num_iterations = o.max_iterations;
+  so.function_tolerance = o.function_tolerance;
+  so.gradient_tolerance = o.gradient_tolerance;
+  so.parameter_tolerance = o.parameter_tolerance;
+  so.num_threads = o.num_threads;
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+  ceres::Solver::Summary sum;
+  ceres::Solve(so, &problem, &sum);
+
+  res.tuned = from_theta(theta, initial.initial_covariance);
+  // Parameters held fixed keep their exact initial value (no log/exp round trip).
+  for (int i : constant) {
+    if (i < 6)
+      res.tuned.process_noise(i) = initial.process_noise(i);
+    else
+      res.tuned.measurement_noise((i - 6) / 2, (i - 6) % 2) =
+          initial.measurement_noise((i - 6) / 2, (i - 6) % 2);
+  }
+  res.after = evaluate_impl(model, d, res.tuned, o.r_model, o.burn_in, o.probability);
+  res.converged = sum.termination_type == ceres::CONVERGENCE;
+  res.usable = sum.IsSolutionUsable();
+  res.termination = termination_name(sum.termination_type);
+  res.message = sum.message;
+  res.initial_cost = sum.initial_cost;
+  res.final_cost = sum.final_cost;
+  res.iterations = static_cast<int>(sum.iterations.size()) - 1;
+  res.successful_steps = sum.num_successful_steps;
+  res.unsuccessful_steps = sum.num_unsuccessful_steps;
+  res.num_residuals = sum.num_residuals;
+  res.num_parameters = sum.num_effective_parameters;
+  res.num_threads_used = sum.num_threads_used;
+  res.time_s = sum.total_time_in_seconds;
+  res.brief_report = sum.BriefReport();
+  return res;
+}
+
+}  // namespace
+
+// ---- public functions -----------------------------------------------------------------
+
+double log_chi2_mean(double dof) {
+  check_positive("dof", dof);
+  return digamma(0.5 * dof) + std::log(2.0);
+}
+
+double log_chi2_var(double dof) {
+  check_positive("dof", dof);
+  return trigamma(0.5 * dof);
+}
+
+double chi2_quantile(double p, double dof) {
+  check_positive("dof", dof);
+  if (!(p > 0.0 && p < 1.0)) fail("p", "must lie in (0, 1), got " + fmt(p));
+  const double a = 0.5 * dof;
+  double lo = 0.0, hi = std::max(1.0, dof);
+  while (gamma_p(a, 0.5 * hi) < p) hi *= 2.0;
+  for (int i = 0; i < 200 && hi - lo > 1e-14 * hi; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (gamma_p(a, 0.5 * mid) < p ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+void TuningData::validate(bool needs_truth, bool needs_input) const {
+  const std::size_t n = rows();
+  if (run_offsets.size() < 2) fail("logs", "no runs: at least one run is needed");
+  if (run_offsets.front() != 0 || run_offsets.back() != n)
+    fail("run_offsets", "must start at 0 and end at the number of rows " + std::to_string(n));
+  for (std::size_t r = 0; r + 1 < run_offsets.size(); ++r)
+    if (run_offsets[r + 1] <= run_offsets[r])
+      fail("logs", "run " + std::to_string(r) + " has no rows");
+  if (kind.size() != n || z.size() != 2 * n || R.size() != 4 * n)
+    fail("logs", "t, kind, z and R must have n, n, 2n and 4n entries (mismatched lengths)");
+  if (needs_truth && truth.empty())
+    fail("truth", "is required in NEES mode (use the NIS mode for data without ground truth)");
+  if (!truth.empty() && truth.size() != 6 * n)
+    fail("truth", "must have 6 entries per row (" + std::to_string(6 * n) + "), got " +
+                      std::to_string(truth.size()) + " (mismatched lengths)");
+  if (!u.empty() && u.size() != 2 * n)
+    fail("u", "must have 2 entries per row (mismatched lengths)");
+  if (needs_input && u.empty()) fail("u", "the focal model needs its input v_d on every row");
+  if (!x0.empty() && x0.size() != 6 * runs()) fail("x0", "must have 6 entries per run");
+  for (double v : x0) check_finite("x0", v);
+  for (double v : u) check_finite("u", v);
+  for (double v : truth) check_finite("truth", v);
+  for (std::size_t r = 0; r < runs(); ++r) {
+    const std::size_t b = run_offsets[r];
+    if (x0.empty() && kind[b] != static_cast<std::int8_t>(TuningKind::Position))
+      fail("kind", "run " + std::to_string(r) +
+                       " starts without a position measurement and no x0 is given: the track "
+                       "cannot be created");
+    for (std::size_t i = b; i < run_offsets[r + 1]; ++i) {
+      check_finite("t", t[i]);
+      if (i > b && t[i] < t[i - 1])
+        fail("t", "must be non-decreasing inside a run; run " + std::to_string(r) + " row " +
+                      std::to_string(i) + " goes back from " + fmt(t[i - 1]) + " to " + fmt(t[i]));
+      if (kind[i] < -1 || kind[i] > 2)
+        fail("kind", "row " + std::to_string(i) + " has kind " + std::to_string(kind[i]) +
+                         "; must be -1 (none), 0 (position), 1 (velocity) or 2 (acceleration)");
+      if (kind[i] < 0) continue;
+      if (!std::isfinite(z[2 * i]) || !std::isfinite(z[2 * i + 1]))
+        fail("z", "row " + std::to_string(i) + " is a measurement but z is not finite");
+      check_covariance2("R",
+                        Eigen::Map<const Eigen::Matrix<double, 2, 2, Eigen::RowMajor>>(&R[4 * i]));
+    }
+  }
+}
+
+void NoiseParams::validate() const {
+  check_positive("process_noise", process_noise);
+  check_positive("measurement_noise", measurement_noise);
+  check_positive("initial_covariance", initial_covariance);
+}
+
+void TuningOptions::validate() const {
+  if (burn_in < 0) fail("burn_in", "must be >= 0, got " + std::to_string(burn_in));
+  if (nis_window < 1) fail("nis_window", "must be >= 1, got " + std::to_string(nis_window));
+  if (whiteness_lags < 0)
+    fail("whiteness_lags", "must be >= 0, got " + std::to_string(whiteness_lags));
+  check_nonnegative("nees_weight", nees_weight);
+  check_nonnegative("nis_weight", nis_weight);
+  check_nonnegative("whiteness_weight", whiteness_weight);
+  if (mode == TuningMode::Nis && !(nis_weight > 0.0 || whiteness_weight > 0.0))
+    fail("nis_weight", "NIS mode needs nis_weight or whiteness_weight > 0");
+  if (mode == TuningMode::Nees && !(nees_weight > 0.0 || nis_weight > 0.0))
+    fail("nees_weight", "NEES mode needs nees_weight or nis_weight > 0");
+  check_positive("loss_scale", loss_scale);
+  if (loss != "none" && loss != "huber" && loss != "cauchy" && loss != "soft_l1")
+    fail("loss", "must be none, huber, cauchy or soft_l1, got '" + loss + "'");
+  check_finite("log_lower", log_lower);
+  check_finite("log_upper", log_upper);
+  if (!(log_lower < log_upper)) fail("log_lower", "must be < log_upper");
+  if (max_iterations < 0)
+    fail("max_iterations", "must be >= 0, got " + std::to_string(max_iterations));
+  check_nonnegative("function_tolerance", function_tolerance);
+  check_nonnegative("gradient_tolerance", gradient_tolerance);
+  check_nonnegative("parameter_tolerance", parameter_tolerance);
+  if (num_threads < 1) fail("num_threads", "must be >= 1, got " + std::to_string(num_threads));
+  if (!(probability > 0.0 && probability < 1.0))
+    fail("probability", "must lie in (0, 1), got " + fmt(probability));
+}
+
+ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
+                                    int burn_in, double probability) {
+  p.validate();
+  d.validate(false, false);
+  if (burn_in < 0) fail("burn_in", "must be >= 0");
+  if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
+  for (std::size_t i = 0; i < d.rows(); ++i)
+    if (!NeighbourModel::allows(static_cast<TuningKind>(d.kind[i])))
+      fail("kind", "row " + std::to_string(i) + ": the neighbour model has no acceleration rows");
+  return evaluate_impl(NeighbourModel{}, d, p, r_model, burn_in, probability);
+}
+
+ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
+                                RModel r_model, int burn_in, double probability) {
+  check_positive("tau", tau);
+  p.validate();
+  d.validate(false, true);
+  if (burn_in < 0) fail("burn_in", "must be >= 0");
+  if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
+  for (std::size_t i = 0; i < d.rows(); ++i)
+    if (!FocalModel::allows(static_cast<TuningKind>(d.kind[i])))
+      fail("kind", "row " + std::to_string(i) + ": the focal model has no velocity rows");
+  FocalModel m;
+  m.tau = tau;
+  return evaluate_impl(m, d, p, r_model, burn_in, probability);
+}
+
+TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,
+                            const TuningOptions& options) {
+  return tune_impl(NeighbourModel{}, d, initial, options);
+}
+
+TuningResult tune_focal(const TuningData& d, const NoiseParams& initial, double tau,
+                        const TuningOptions& options) {
+  check_positive("tau", tau);
+  FocalModel m;
+  m.tau = tau;
+  return tune_impl(m, d, initial, options);
+}
+
+}  // namespace swarmfly
