@@ -324,7 +324,7 @@ class TuningOptions:
     r_model: Literal["diagonal", "scaled"] = "diagonal"
     burn_in: int = 10
     nis_window: int = 4
-    whiteness_lags: int = 2
+    whiteness_lags: int = 10
     nees_weight: float = 1.0
     nis_weight: float = 1.0
     whiteness_weight: float = 1.0
@@ -333,9 +333,9 @@ class TuningOptions:
     tune_process_noise: Any = True
     tune_measurement_noise: Any = True
     max_iterations: int = 100
-    function_tolerance: float = 1e-8
-    gradient_tolerance: float = 1e-10
-    parameter_tolerance: float = 1e-8
+    function_tolerance: float = 1e-6
+    gradient_tolerance: float = 1e-8
+    parameter_tolerance: float = 1e-6
     threads: int = 1
     probability: float = 0.95
 

@@ -118,12 +118,20 @@ struct ObjectiveShape {
   double c_nis, s_nis;    // E and sd of log chi2(window)
 };
 
-template <typename Model>
+// The parameter block holds only the free log-variances (padded to N); the fixed ones are
+// constants of the functor. A Jet as wide as the free parameters, not as all twelve, is
+// what keeps the cost cheap (the Jacobian pass dominates the solve).
+struct FreeMap {
+  std::array<double, kNumParams> theta;  ///< all log-parameters (fixed ones used as is)
+  std::vector<int> free;                 ///< indices into theta of the block's entries
+};
+
+template <typename Model, int N>
 class RunCost {
  public:
   RunCost(const Model& model, const TuningData& d, std::size_t run, const Vec6& init_cov,
-          const ObjectiveShape& s)
-      : model_(model), d_(d), run_(run), init_cov_(init_cov), s_(s) {
+          const ObjectiveShape& s, const FreeMap& map)
+      : model_(model), d_(d), run_(run), init_cov_(init_cov), s_(s), map_(map) {
     // Count the residuals from the data alone (they do not depend on the parameters).
     std::array<std::array<int, 2>, 3> updates{};
     const std::size_t b = d.run_offsets[run], e = d.run_offsets[run + 1];
@@ -148,9 +156,13 @@ class RunCost {
   int num_residuals() const { return total_; }
 
   template <typename T>
-  bool operator()(const T* theta, T* res) const {
+  bool operator()(const T* block, T* res) const {
     using std::log;
     using std::sqrt;
+    std::array<T, kNumParams> th;
+    for (int i = 0; i < kNumParams; ++i) th[i] = T(map_.theta[i]);
+    for (std::size_t j = 0; j < map_.free.size(); ++j) th[map_.free[j]] = block[j];
+    const T* theta = th.data();
     std::array<std::array<std::vector<T>, 2>, 3> u;    // normalized innovations per stream
     std::array<std::array<std::vector<T>, 2>, 3> nis;  // per-axis NIS per stream
     for (int k = 0; k < 3; ++k)
@@ -210,6 +222,7 @@ class RunCost {
   std::size_t run_;
   Vec6 init_cov_;
   ObjectiveShape s_;
+  const FreeMap& map_;
   int n_nees_ = 0, n_win_ = 0, n_white_ = 0, total_ = 0;
   double norm_ = 0.0;
   std::array<std::array<int, 2>, 3> stream_len_{};
@@ -302,6 +315,51 @@ ConsistencyStats evaluate_impl(const Model& model, const TuningData& d, const No
   return s;
 }
 
+template <typename Model, int N>
+void solve(const Model& model, const TuningData& d, const NoiseParams& initial,
+           const TuningOptions& o, const ObjectiveShape& s, FreeMap& map,
+           ceres::Solver::Summary& sum) {
+  const int nfree = static_cast<int>(map.free.size());
+  std::array<double, N> block{};
+  for (int j = 0; j < nfree; ++j) block[j] = map.theta[map.free[j]];
+  ceres::Problem problem;
+  int residuals = 0;
+  for (std::size_t r = 0; r < d.runs(); ++r) {
+    auto* f = new RunCost<Model, N>(model, d, r, initial.initial_covariance, s, map);
+    const int m = f->num_residuals();
+    if (m == 0) {
+      delete f;
+      continue;
+    }
+    residuals += m;
+    auto* cost = new ceres::AutoDiffCostFunction<RunCost<Model, N>, ceres::DYNAMIC, N>(f, m);
+    problem.AddResidualBlock(cost, make_loss(o.loss, o.loss_scale), block.data());
+  }
+  if (residuals == 0)
+    fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
+                        " rows: nothing to match");
+  if (nfree < N) {  // padding entries of the block
+    std::vector<int> pad;
+    for (int j = nfree; j < N; ++j) pad.push_back(j);
+    problem.SetManifold(block.data(), new ceres::SubsetManifold(N, pad));
+  }
+  for (int j = 0; j < nfree; ++j) {
+    problem.SetParameterLowerBound(block.data(), j, o.log_lower);
+    problem.SetParameterUpperBound(block.data(), j, o.log_upper);
+  }
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.max_num_iterations = o.max_iterations;
+  so.function_tolerance = o.function_tolerance;
+  so.gradient_tolerance = o.gradient_tolerance;
+  so.parameter_tolerance = o.parameter_tolerance;
+  so.num_threads = o.num_threads;
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+  ceres::Solve(so, &problem, &sum);
+  for (int j = 0; j < nfree; ++j) map.theta[map.free[j]] = block[j];
+}
+
 template <typename Model>
 TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParams& initial,
                        const TuningOptions& o) {
@@ -319,7 +377,7 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
                    o.nis_window,
                    o.whiteness_lags,
                    o.nees_weight,
-                   o.mode == TuningMode::Nees ? o.nis_weight : std::max(o.nis_weight, 0.0),
+                   o.nis_weight,
                    o.whiteness_weight,
                    log_chi2_mean(3.0),
                    std::sqrt(log_chi2_var(3.0)),
@@ -343,43 +401,21 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
   if (static_cast<int>(constant.size()) == kNumParams)
     fail("tune_q/tune_r", "every parameter is held fixed: nothing to tune");
 
-  std::array<double, kNumParams> theta = to_theta(initial);
-  for (int i = 0; i < kNumParams; ++i) theta[i] = std::clamp(theta[i], o.log_lower, o.log_upper);
-
-  ceres::Problem problem;
-  int residuals = 0;
-  for (std::size_t r = 0; r < d.runs(); ++r) {
-    auto* f = new RunCost<Model>(model, d, r, initial.initial_covariance, s);
-    const int m = f->num_residuals();
-    if (m == 0) {
-      delete f;
-      continue;
-    }
-    residuals += m;
-    auto* cost = new ceres::AutoDiffCostFunction<RunCost<Model>, ceres::DYNAMIC, kNumParams>(f, m);
-    problem.AddResidualBlock(cost, make_loss(o.loss, o.loss_scale), theta.data());
-  }
-  if (residuals == 0)
-    fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
-                        " rows: nothing to match");
-  if (!constant.empty())
-    problem.SetManifold(theta.data(), new ceres::SubsetManifold(kNumParams, constant));
-  for (int i = 0; i < kNumParams; ++i) {
-    problem.SetParameterLowerBound(theta.data(), i, o.log_lower);
-    problem.SetParameterUpperBound(theta.data(), i, o.log_upper);
-  }
-
-  ceres::Solver::Options so;
-  so.linear_solver_type = ceres::DENSE_QR;
-  so.max_num_iterations = o.max_iterations;
-  so.function_tolerance = o.function_tolerance;
-  so.gradient_tolerance = o.gradient_tolerance;
-  so.parameter_tolerance = o.parameter_tolerance;
-  so.num_threads = o.num_threads;
-  so.logging_type = ceres::SILENT;
-  so.minimizer_progress_to_stdout = false;
+  FreeMap map;
+  map.theta = to_theta(initial);
+  for (int i = 0; i < kNumParams; ++i)
+    map.theta[i] = std::clamp(map.theta[i], o.log_lower, o.log_upper);
+  for (int i = 0; i < kNumParams; ++i)
+    if (std::find(constant.begin(), constant.end(), i) == constant.end()) map.free.push_back(i);
+  const int nfree = static_cast<int>(map.free.size());
   ceres::Solver::Summary sum;
-  ceres::Solve(so, &problem, &sum);
+  if (nfree <= 4)
+    solve<Model, 4>(model, d, initial, o, s, map, sum);
+  else if (nfree <= 8)
+    solve<Model, 8>(model, d, initial, o, s, map, sum);
+  else
+    solve<Model, kNumParams>(model, d, initial, o, s, map, sum);
+  const auto& theta = map.theta;
 
   res.tuned = from_theta(theta, initial.initial_covariance);
   // Parameters held fixed keep their exact initial value (no log/exp round trip).

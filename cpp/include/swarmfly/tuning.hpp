@@ -60,14 +60,24 @@ template <typename T, typename Tq>
 void focal_predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, const Vec2& u,
                    double tau) {
   const double ed = std::exp(-dt / tau);
-  Mat6T<T> A = transition<T>(dt);
-  A(2, 2) = T(ed);
-  A(3, 3) = T(ed);
-  x = A * x;
+  // Rows of A_f M without forming A_f (A_f is the neighbour A with e_d on the velocity
+  // diagonal); row order matters: positions use the old velocities.
+  auto rows = [&](auto& m) {
+    const T h(dt), h2(0.5 * dt * dt), e(ed);
+    for (int c = 0; c < m.cols(); ++c) {
+      m(0, c) += h * m(2, c) + h2 * m(4, c);
+      m(1, c) += h * m(3, c) + h2 * m(5, c);
+      m(2, c) = e * m(2, c) + h * m(4, c);
+      m(3, c) = e * m(3, c) + h * m(5, c);
+    }
+  };
+  rows(x);
   x(2) += T((1.0 - ed) * u(0));
   x(3) += T((1.0 - ed) * u(1));
-  const Mat6T<T> Pn = A * P * A.transpose();
-  P = Pn;
+  rows(P);  // A P
+  Mat6T<T> Pt = P.transpose();
+  rows(Pt);  // A (A P)^T = A P A^T as P is symmetric
+  P = Pt;
   for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
 }
 
@@ -124,7 +134,7 @@ struct TuningOptions {
   RModel r_model = RModel::Diagonal;
   int burn_in = 10;               ///< first rows of every run left out of the objective
   int nis_window = 4;             ///< per-axis NIS summed over this many updates
-  int whiteness_lags = 2;         ///< innovation autocorrelation lags in the objective
+  int whiteness_lags = 10;        ///< innovation autocorrelation lags in the objective
   double nees_weight = 1.0;       ///< weight of the per-step log-NEES residuals
   double nis_weight = 1.0;        ///< weight of the windowed log-NIS residuals
   double whiteness_weight = 1.0;  ///< weight of the autocorrelation residuals
@@ -135,9 +145,9 @@ struct TuningOptions {
   double log_lower = -25.0;  ///< bounds on every log-variance (positive by construction)
   double log_upper = 15.0;
   int max_iterations = 100;
-  double function_tolerance = 1e-8;
-  double gradient_tolerance = 1e-10;
-  double parameter_tolerance = 1e-8;
+  double function_tolerance = 1e-6;
+  double gradient_tolerance = 1e-8;
+  double parameter_tolerance = 1e-6;
   int num_threads = 1;
   double probability = 0.95;  ///< of the two-sided chi-square interval of the result
   void validate() const;

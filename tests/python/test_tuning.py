@@ -1,0 +1,287 @@
+"""Tests of the Q/R tuner (issue 7): consistency after tuning, identifiability of R,
+NIS mode, the focal variant, robust loss per run, UVDAR data and bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import swarmfly as sf
+
+Q_TRUE = np.array([0.02, 0.05, 0.1, 0.2, 1.0, 0.5])
+R_TRUE = np.array([0.25, 0.09])
+P0 = np.ones(6)
+N_TRAIN, N_TEST, N_STEPS = 40, 60, 150
+
+
+@pytest.fixture(scope="module")
+def gaussian() -> dict:
+    rng = np.random.default_rng(7)
+    log, truth = sf.simulate_linear_runs(
+        Q_TRUE, R_TRUE, n_runs=N_TRAIN + N_TEST, n_steps=N_STEPS, initial_covariance=P0, rng=rng
+    )
+    tr, te = np.arange(N_TRAIN), np.arange(N_TRAIN, N_TRAIN + N_TEST)
+    return {
+        "train": (log.select(tr), truth[log.rows_of(tr)]),
+        "test": (log.select(te), truth[log.rows_of(te)]),
+        "true": sf.NoiseParams(Q_TRUE, R_TRUE, P0),
+    }
+
+
+def _report(tag: str, res: sf.TuningResult, held: sf.ConsistencyStats) -> None:
+    r = res.params.measurement_noise[0]
+    print(
+        f"\n{tag}: {res.summary.termination} in {res.summary.iterations} it, "
+        f"{res.summary.time_s:.1f} s; R/R_true = {r / R_TRUE}; held-out NEES inside "
+        f"{held.nees_fraction_inside:.3f} (mean {held.nees_mean:.3f}), NIS inside "
+        f"{held.nis_fraction_inside:.3f} (mean {held.nis_mean:.3f}); training NEES inside "
+        f"{res.before.nees_fraction_inside:.3f} -> {res.after.nees_fraction_inside:.3f}"
+    )
+
+
+def test_true_parameters_are_consistent(gaussian: dict) -> None:
+    # The reference point of the other tests: with the true Q and R the held-out average
+    # NEES stays in its 95 % band at about 95 % of the steps.
+    s = sf.evaluate_consistency(*gaussian["test"], gaussian["true"])
+    assert s.nees_fraction_inside >= 0.9
+    assert abs(s.nees_mean - 6.0) < 0.2
+    assert abs(s.nis_mean - 2.0) < 0.1
+
+
+@pytest.mark.parametrize("factor", [0.1, 10.0])
+def test_nees_mode_recovers_R_and_is_consistent_on_held_out_runs(
+    gaussian: dict, factor: float
+) -> None:
+    start = gaussian["true"].scaled(q=factor, r=factor)
+    res = sf.tune_neighbour_filter(*gaussian["train"], start, mode="nees")
+    held = sf.evaluate_consistency(*gaussian["test"], res.params)
+    before = sf.evaluate_consistency(*gaussian["test"], start)
+    _report(f"NEES mode from {factor}x", res, held)
+    assert res.converged, res.summary.message
+    assert before.nees_fraction_inside < 0.2  # the start is really wrong
+    assert held.nees_fraction_inside >= 0.9
+    np.testing.assert_allclose(res.params.measurement_noise[0], R_TRUE, rtol=0.2)
+    # Unmeasured kinds (velocity, acceleration) are left alone.
+    np.testing.assert_array_equal(res.params.measurement_noise[1:], start.measurement_noise[1:])
+    assert res.after.nees_fraction_inside > res.before.nees_fraction_inside
+
+
+def test_nis_mode_without_truth_gives_a_consistent_filter(gaussian: dict) -> None:
+    log, _ = gaussian["train"]
+    start = gaussian["true"].scaled(q=0.1, r=0.1)
+    res = sf.tune_neighbour_filter(log, None, start)  # mode picked: nis
+    held = sf.evaluate_consistency(*gaussian["test"], res.params)
+    _report("NIS mode from 0.1x", res, held)
+    assert res.mode == "nis"
+    assert np.isnan(res.before.nees_mean)  # no truth, no NEES
+    assert held.nees_fraction_inside >= 0.9
+    assert held.nis_fraction_inside >= 0.9
+    np.testing.assert_allclose(res.params.measurement_noise[0], R_TRUE, rtol=0.2)
+
+
+def test_nees_alone_does_not_identify_R_the_added_terms_do(gaussian: dict) -> None:
+    # With R held at twice the truth, Q can be bent until the NEES is consistent again:
+    # a "consistent but suboptimal" filter. NEES matching alone cannot tell it from the
+    # truth; the NIS and whiteness terms of the objective can (its cost is higher there).
+    wrong_r = gaussian["true"].replace(measurement_noise=np.vstack([2 * R_TRUE, np.ones((2, 2))]))
+    fix_r = np.zeros((3, 2), dtype=bool)
+    nees_only = dict(mode="nees", nis_weight=0.0, whiteness_weight=0.0)
+    bent = sf.tune_neighbour_filter(
+        *gaussian["train"], wrong_r, tune_measurement_noise=fix_r, **nees_only
+    )
+    held = sf.evaluate_consistency(*gaussian["test"], bent.params)
+    true_cost = sf.tune_neighbour_filter(*gaussian["train"], gaussian["true"], max_iterations=0)
+    bent_cost = sf.tune_neighbour_filter(*gaussian["train"], bent.params, max_iterations=0)
+    print(
+        f"\nR = 2 R_true, Q re-tuned on NEES only: held-out NEES inside "
+        f"{held.nees_fraction_inside:.3f}, NIS mean {held.nis_mean:.3f}; full objective "
+        f"{bent_cost.summary.initial_cost:.3f} vs {true_cost.summary.initial_cost:.3f} at the truth"
+    )
+    assert held.nees_fraction_inside >= 0.6  # NEES alone is (nearly) satisfied ...
+    assert (
+        bent_cost.summary.initial_cost > 1.1 * true_cost.summary.initial_cost
+    )  # ... the rest is not
+
+
+def _focal_runs(
+    n_runs: int,
+    n_steps: int,
+    tau: float,
+    q: np.ndarray,
+    r_pos: np.ndarray,
+    r_acc: np.ndarray,
+    seed: int,
+):
+    rng = np.random.default_rng(seed)
+    dt = 0.1
+    ed = np.exp(-dt / tau)
+    x = np.zeros((n_runs, 6))
+    x[:, 2:] = rng.standard_normal((n_runs, 4))
+    truth = np.empty((n_runs, n_steps, 6))
+    u = np.empty((n_runs, n_steps, 2))
+    ud = rng.normal(0, 3, (n_runs, 2))
+    for k in range(n_steps):
+        if k % 30 == 0:
+            ud = rng.normal(0, 3, (n_runs, 2))  # new desired velocity now and then
+        u[:, k] = ud
+        if k > 0:
+            x[:, 0:2] += dt * x[:, 2:4] + 0.5 * dt * dt * x[:, 4:6]
+            x[:, 2:4] = ed * x[:, 2:4] + dt * x[:, 4:6] + (1 - ed) * ud
+            x += rng.standard_normal((n_runs, 6)) * np.sqrt(q * dt)
+        truth[:, k] = x
+    kind = np.tile(np.where(np.arange(n_steps) % 2 == 0, 0, 2), n_runs)  # position, IMU, ...
+    z = np.where(
+        (kind == 0)[:, None],
+        truth[:, :, 0:2].reshape(-1, 2)
+        + rng.standard_normal((n_runs * n_steps, 2)) * np.sqrt(r_pos),
+        truth[:, :, 4:6].reshape(-1, 2)
+        + rng.standard_normal((n_runs * n_steps, 2)) * np.sqrt(r_acc),
+    )
+    log = sf.TuningLog(
+        t=np.tile(np.arange(n_steps) * dt, n_runs),
+        run=np.repeat(np.arange(n_runs), n_steps),
+        kind=kind,
+        z=z,
+        u=u.reshape(-1, 2),
+        x0=np.zeros((n_runs, 6)),
+    )
+    return log, truth.reshape(-1, 6)
+
+
+def test_focal_variant_recovers_position_and_imu_noise() -> None:
+    tau = 0.6
+    q = np.array([0.01, 0.01, 0.05, 0.05, 0.5, 0.5])
+    r_pos, r_acc = np.array([0.5, 0.3]), np.array([0.04, 0.09])
+    log, truth = _focal_runs(30, 120, tau, q, r_pos, r_acc, seed=3)
+    p0 = np.array([1e-6, 1e-6, 1.0, 1.0, 1.0, 1.0])
+    start = sf.NoiseParams(q * 10, np.vstack([r_pos, np.ones(2), r_acc]) * 10, p0)
+    res = sf.tune_focal_filter(log, truth, start, tau=tau)
+    r = res.params.measurement_noise
+    print(f"\nfocal: R_pos/true {r[0] / r_pos}, R_acc/true {r[2] / r_acc}, {res!r}")
+    assert res.converged
+    np.testing.assert_allclose(r[0], r_pos, rtol=0.2)
+    np.testing.assert_allclose(r[2], r_acc, rtol=0.2)
+    assert res.after.nees_fraction_inside >= 0.85
+    # With the wrong tau the same data cannot be made as consistent.
+    assert res.after.nees_fraction_inside > res.before.nees_fraction_inside
+
+
+def test_robust_loss_acts_per_run(gaussian: dict) -> None:
+    # Two runs whose measurements carry 30x the noise: without a robust loss they pull R
+    # up; a Cauchy loss on the run blocks discounts them.
+    log, truth = gaussian["train"]
+    z = log.z.copy()
+    rng = np.random.default_rng(1)
+    bad = np.flatnonzero(np.isin(log.run, [3, 17]))
+    z[bad] = truth[bad, :2] + rng.standard_normal((bad.size, 2)) * np.sqrt(30 * R_TRUE)
+    dirty = sf.TuningLog(t=log.t, run=log.run, kind=log.kind, z=z, R=log.R)
+    plain = sf.tune_neighbour_filter(dirty, truth, gaussian["true"])
+    robust = sf.tune_neighbour_filter(dirty, truth, gaussian["true"], loss="cauchy", loss_scale=1.5)
+    e_plain = np.abs(np.log(plain.params.measurement_noise[0] / R_TRUE)).max()
+    e_robust = np.abs(np.log(robust.params.measurement_noise[0] / R_TRUE)).max()
+    print(f"\ncontaminated runs: max |log R/R_true| {e_plain:.3f} plain, {e_robust:.3f} Cauchy")
+    assert e_robust < 0.5 * e_plain
+    assert e_robust < np.log(1.2)
+
+
+def _script():
+    path = Path(__file__).resolve().parents[2] / "experiments" / "tune_filters.py"
+    spec = importlib.util.spec_from_file_location("tune_filters", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["tune_filters"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_uvdar_data_tuning_beats_the_defaults(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The script in --quick mode: non-Gaussian, distance-dependent UVDAR data; the
+    # tuner must improve the fraction of held-out steps inside the band over the defaults.
+    mod = _script()
+    assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    with capsys.disabled():
+        print("\n" + out)
+    fig = mod.run  # the figures of the same run, re-read from the printed table
+    assert "plot: " in out
+    plot = Path(out.split("plot: ")[1].split()[0])
+    assert plot.is_file() and plot.stat().st_size > 1000
+    table = {}
+    for line in out.splitlines():
+        for name in ("defaults (claimed R)", "tuned, NEES mode", "tuned, NIS mode", "wrong start"):
+            if line.startswith(name):
+                table[name] = [float(v) for v in line[len(name) :].split()]
+    assert callable(fig) and len(table) == 4
+    # columns: mean NEES, NEES inside, mean NIS, NIS inside
+    assert table["tuned, NEES mode"][1] > table["defaults (claimed R)"][1]
+    assert table["tuned, NEES mode"][1] > table["wrong start"][1]
+    assert abs(np.log(table["tuned, NEES mode"][0] / 6)) < abs(
+        np.log(table["defaults (claimed R)"][0] / 6)
+    )
+
+
+def test_chi2_interval_matches_scipy() -> None:
+    lo, hi = sf.chi2_interval(0.95, 6, 50)
+    assert lo == pytest.approx(stats.chi2.ppf(0.025, 300) / 50, rel=1e-10)
+    assert hi == pytest.approx(stats.chi2.ppf(0.975, 300) / 50, rel=1e-10)
+
+
+def test_bad_input_raises(gaussian: dict) -> None:
+    log, truth = gaussian["train"]
+    p = gaussian["true"]
+    with pytest.raises(ValueError, match="no runs"):
+        sf.tune_neighbour_filter([], None, p)
+    with pytest.raises(ValueError, match="mismatched lengths"):
+        sf.tune_neighbour_filter(log, truth[:-1], p)
+    with pytest.raises(ValueError, match="truth"):
+        sf.tune_neighbour_filter(log, None, p, mode="nees")
+    bad_t = truth.copy()
+    bad_t[5, 2] = np.nan
+    with pytest.raises(ValueError, match="truth"):
+        sf.tune_neighbour_filter(log, bad_t, p)
+    z = log.z.copy()
+    z[3] = np.nan
+    with pytest.raises(ValueError, match="z: row 3"):
+        sf.tune_neighbour_filter({"t": log.t, "run": log.run, "kind": log.kind, "z": z}, truth, p)
+    with pytest.raises(KeyError, match="no_such_option"):
+        sf.tune_neighbour_filter(log, truth, p, no_such_option=1)
+    with pytest.raises(ValueError, match="burn_in"):
+        sf.tune_neighbour_filter(log, truth, p, burn_in=-1)
+    with pytest.raises(ValueError, match="burn_in"):
+        sf.tune_neighbour_filter(log, truth, p, burn_in=10_000)
+    with pytest.raises(ValueError, match="process_noise"):
+        sf.NoiseParams(process_noise=[1, 1, 1, 1, 1, -1])
+    kind = log.kind.copy()
+    kind[0] = -1  # a run must start with a position (or have x0)
+    with pytest.raises(ValueError, match="kind"):
+        sf.tune_neighbour_filter(sf.TuningLog(t=log.t, run=log.run, kind=kind, z=log.z), truth, p)
+    with pytest.raises(ValueError, match="kind"):  # acceleration rows: focal model only
+        k2 = log.kind.copy()
+        k2[5] = 2
+        sf.tune_neighbour_filter(sf.TuningLog(t=log.t, run=log.run, kind=k2, z=log.z), truth, p)
+    with pytest.raises(ValueError, match="u"):  # the focal model needs its input
+        sf.tune_focal_filter(log, truth, p, tau=0.5)
+    with pytest.raises(ValueError, match="nothing to tune"):
+        sf.tune_neighbour_filter(
+            log, truth, p, tune_process_noise=False, tune_measurement_noise=False
+        )
+    run = log.run.copy()
+    run[:5] = 99  # run 0's first rows relabelled after run 99 exists? make it non-contiguous
+    run[-5:] = 99
+    with pytest.raises(ValueError, match="contiguous"):
+        sf.TuningLog(t=log.t, run=run, kind=log.kind, z=log.z)
+
+
+def test_non_converged_solve_says_so(gaussian: dict) -> None:
+    res = sf.tune_neighbour_filter(
+        *gaussian["train"], gaussian["true"].scaled(0.1, 0.1), max_iterations=1
+    )
+    assert not res.converged
+    assert res.summary.termination == "NO_CONVERGENCE"
+    assert "converged=False" in repr(res)
