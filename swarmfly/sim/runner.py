@@ -1,0 +1,602 @@
+"""Closed-loop runner: world truth -> sensors -> onboard stack -> commands -> world.
+
+Order of events in control period k = 1, 2, ... (``t_k = k dt``), Python side:
+
+0. **Act**: the world integrates ``(t_{k-1}, t_k]`` under the velocity and heading the stack
+   commanded at ``t_{k-1}`` (hover and keep heading in the first period).
+1. **Sense** over ``(t_k - dt, t_k]`` from the truth: UVDAR samples at each observer's
+   own 10 Hz instants (random phase per UAV) with positions and headings interpolated
+   inside the period, stamped with the sample time; IMU mean acceleration over the period;
+   one VIO tracker frame; communication messages sent in the period (payload: the
+   sender's own velocity estimate from the stack's previous output) that have arrived
+   by ``t_k``; the static goal in each frame L, or the target's measured relative position.
+2. **Stack**: one :class:`~swarmfly.sim.frames.SensorFrame` stamped ``t_k`` for all B x N
+   agents -> ``stack.step`` -> :class:`~swarmfly.sim.frames.StackOutput`.
+3. **Log** truth at ``t_k`` beside the stack's estimates and commands at ``t_k``.
+
+The first frame is stamped ``t_1 = dt`` (the stack requires strictly increasing stamps).
+Randomness: one :class:`numpy.random.SeedSequence` per run seed, spawned into independent
+streams for the world, UVDAR, IMU, VIO, comm and target sensor, so the same seed gives
+bit-identical logs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import metrics as M
+from .._validate import dataclass_from_dict
+from ._common import pair_search, wrap_angle
+from .config import SimConfig, load_config
+from .frames import SensorFrame, StackLike
+from .sensors import Comm, Imu, TargetSensor, Uvdar, Vio
+from .world import World
+
+__all__ = ["SimLog", "Simulation", "make_stack", "run"]
+
+_LOG_AGENT = {
+    "p": 2,
+    "v": 2,
+    "heading": 0,
+    "p_est": 2,
+    "v_est": 2,
+    "v_cmd": 2,
+    "heading_cmd": 0,
+    "lam": 0,
+    "n_neighbours": 0,
+    "vio_count": 0,
+    "vio_ok": 0,
+}
+
+
+# Sub-tables of [stack] whose StackParams field is a component's params dataclass that the
+# field's type hint does not name: candidate (module, class) names, first found wins.
+_COMPONENT_PARAMS = {
+    "flocking": (("swarmfly.control", "FlockingParams"),),
+    "mrse": (("swarmfly.mrse", "EnhancedMrseParams"), ("swarmfly.mrse", "MrseParams")),
+    "fusion": (
+        ("swarmfly.mrse", "AdaptiveFusionParams"),
+        ("swarmfly.mrse", "FusionParams"),
+        ("swarmfly.fusion", "AdaptiveFusionParams"),
+    ),
+}
+
+
+def stack_params(cls: type, table: dict[str, Any]) -> Any:
+    """``StackParams`` from the ``[stack]`` table, sub-tables ``[stack.flocking]``,
+    ``[stack.mrse]``, ``[stack.fusion]`` built as those components' params dataclasses
+    (unknown keys raise KeyError naming e.g. ``stack.flocking.kp``)."""
+    import importlib
+
+    data = dict(table)
+    for key, candidates in _COMPONENT_PARAMS.items():
+        sub = data.get(key)
+        if not isinstance(sub, dict):
+            continue
+        for mod_name, cls_name in candidates:
+            try:
+                comp = getattr(importlib.import_module(mod_name), cls_name)
+            except (ImportError, AttributeError):
+                continue
+            data[key] = dataclass_from_dict(comp, sub, f"stack.{key}")
+            break
+        else:
+            raise KeyError(f"stack.{key}: no params class for this component in this build")
+    return dataclass_from_dict(cls, data, "stack")
+
+
+def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
+    """The stack the configuration asks for.
+
+    ``mode = "stack"``: :class:`swarmfly.stack.OnboardStack` with ``StackParams`` built
+    from the ``[stack]`` table. ``mode = "perfect"``: :class:`swarmfly.sim.perfect.PerfectSensing`
+    on ``world`` (the controller reads true relative states).
+    """
+    if config.mode == "perfect":
+        if world is None:
+            raise ValueError("mode: 'perfect' needs the world")
+        from .perfect import PerfectSensing
+
+        return PerfectSensing(world, config)
+    try:
+        from ..stack import OnboardStack, StackParams  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise RuntimeError(
+            "mode = 'stack' needs swarmfly.stack.OnboardStack, which is not available in "
+            f"this build ({exc}); pass stack= or use mode = 'perfect'"
+        ) from None
+    params = stack_params(StackParams, config.stack)
+    return OnboardStack(
+        config.n_worlds, config.n_agents, params, comm=config.comm.enabled, threads=config.threads
+    )
+
+
+class Simulation:
+    """B worlds x N UAVs with their sensors and a stack, stepped in closed loop.
+
+    Parameters
+    ----------
+    config : SimConfig
+        The scenario.
+    seed : int, optional
+        Run seed (default ``config.seed``).
+    stack : object with ``step(frame) -> StackOutput``, optional
+        Default :func:`make_stack`.
+    validate_frames : bool
+        Build each :class:`SensorFrame` through its validating constructor (default). The
+        benchmarks pass False: the runner's frames are built to the contract already.
+    """
+
+    def __init__(
+        self,
+        config: SimConfig,
+        seed: int | None = None,
+        stack: StackLike | None = None,
+        validate_frames: bool = True,
+    ) -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
+        self.config = config
+        self.validate_frames = bool(validate_frames)
+        self.seed = config.seed if seed is None else int(seed)
+        if self.seed < 0:
+            raise ValueError(f"seed: must be >= 0, got {seed!r}")
+        ss = np.random.SeedSequence(self.seed)
+        r_world, r_uvdar, r_imu, r_vio, r_comm, r_target, r_phase = (
+            np.random.default_rng(s) for s in ss.spawn(7)
+        )
+        B, N = config.n_worlds, config.n_agents
+        self.world = World(B, N, config.dynamics, config.formation, config.goal, r_world)
+        self.uvdar = Uvdar(config.uvdar, r_uvdar)
+        self.uvdar_phase = r_phase.uniform(0.0, 1.0 / config.uvdar.rate_hz, (B, N))
+        self.imu = Imu(config.imu, B, N, r_imu)
+        self.vio = Vio(config.vio, B, N, r_vio)
+        self.comm = Comm(config.comm, B, N, r_comm)
+        self.target_sensor = TargetSensor(config.target_sensor, r_target)
+        self.stack = make_stack(config, self.world) if stack is None else stack
+        self.k = 0
+        self._v_est = np.zeros((B, N, 2))
+        self._v_cmd = np.zeros((B, N, 2))  # hover during the first period
+        self._heading_cmd = np.full((B, N), np.nan)  # keep the initial heading
+        self._no_target: Any = None
+        self.last_output: Any = None
+        self.n_obs_total = 0
+        #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
+        self.needs_frame = bool(getattr(self.stack, "needs_frame", True))
+        #: wall-clock seconds spent in sensing, in the stack and in the world dynamics
+        self.timing = {"sense": 0.0, "stack": 0.0, "world": 0.0}
+
+    # ------------------------------------------------------------------ sensing
+    def _uvdar_rows(self, t_prev: float, t: float) -> dict[str, NDArray[Any]]:
+        w_ = self.world
+        prm = self.uvdar.params
+        dt = t - t_prev
+        N = w_.n_agents
+        margin = 2.0 * self.config.dynamics.v_max * dt
+        w, i, j = pair_search(w_.p, prm.max_range + margin)
+        a, b = w * N + i, w * N + j  # flat indices: observer, observed
+        rate = prm.rate_hz
+        ph = self.uvdar_phase.ravel()
+        k_lo = np.floor((t_prev - ph) * rate)
+        n_samp = (np.floor((t - ph) * rate) - k_lo).astype(np.int64)
+        p0 = w_.p_prev.reshape(-1, 2)
+        dp = (w_.p - w_.p_prev).reshape(-1, 2)
+        psi0 = w_.heading_prev.ravel()
+        dpsi = wrap_angle(w_.heading - w_.heading_prev).ravel()
+        r_max2 = prm.max_range**2
+        parts = []
+        n_slots = int(n_samp.max(initial=0))
+        for slot in range(n_slots):
+            if n_slots == 1:
+                aa, bb = a, b
+            else:
+                has = n_samp[a] > slot
+                aa, bb = a[has], b[has]
+            s = ph[aa] + (k_lo[aa] + 1 + slot) / rate
+            f = ((s - t_prev) / dt)[:, None]
+            rel = (p0[bb] - p0[aa]) + f * (dp[bb] - dp[aa])
+            keep = rel[:, 0] ** 2 + rel[:, 1] ** 2 <= r_max2  # the sensor would see none beyond
+            aa, bb, s, rel = aa[keep], bb[keep], s[keep], rel[keep]
+            psi = psi0[aa] + f[keep, 0] * dpsi[aa]
+            parts.append((aa, bb, s, rel, psi))
+        if not parts:
+            aa = bb = np.zeros(0, dtype=np.intp)
+            s = np.zeros(0)
+            rel = np.zeros((0, 2))
+            psi = np.zeros(0)
+        else:
+            aa, bb, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
+        vis, z, R = self.uvdar._measure(rel, psi)
+        aa, bb, s, z, R = aa[vis], bb[vis], s[vis], z[vis], R[vis]
+        if n_slots > 1:  # pairs come sorted by (world, observer, observed) within a slot
+            order = np.lexsort((bb, s, aa))
+            aa, bb, s, z, R = aa[order], bb[order], s[order], z[order], R[order]
+        wo = aa // N
+        return {
+            "obs_world": wo.astype(np.int32),
+            "obs_observer": (aa - wo * N).astype(np.int32),
+            "obs_observed": (bb - wo * N).astype(np.int32),
+            "obs_t": s,
+            "obs_z": np.ascontiguousarray(z),
+            "obs_R": np.ascontiguousarray(R),
+        }
+
+    def sense(self) -> Any:
+        """Build the :class:`SensorFrame` of the current period (ending at ``world.t``)."""
+        w_ = self.world
+        dt = self.config.dt
+        t = w_.t
+        t_prev = t - dt
+        obs = self._uvdar_rows(t_prev, t)
+        self.n_obs_total += obs["obs_world"].shape[0]
+        imu = self.imu.measure(w_.acc_mean, dt)
+        vio = self.vio.step(w_.p - w_.p_prev, w_.v, w_.acc_mean, dt)
+        msg = self.comm.step(t_prev, t, w_.p, self._v_est)
+        if w_.is_target:
+            tz, tR, tseen = self.target_sensor.measure(w_.target_p[:, None, :] - w_.p)
+        else:  # no target: the same "not seen" arrays every period
+            if self._no_target is None:
+                self._no_target = self.target_sensor.measure(np.full(w_.p.shape, np.nan))
+            tz, tR, tseen = self._no_target
+        fields = {
+            "t": float(t),
+            **obs,
+            "imu_acc": imu,
+            "vio_p": vio.p,
+            "vio_v": vio.v,
+            "vio_a": vio.a,
+            "vio_count": vio.count,
+            "vio_age_sum": vio.age_sum,
+            "vio_ok": vio.ok,
+            "comm_world": msg.world,
+            "comm_receiver": msg.receiver,
+            "comm_sender": msg.sender,
+            "comm_t": msg.t,
+            "comm_v": msg.v,
+            "goal_L": w_.goal_local(),
+            "target_z": tz,
+            "target_R": tR,
+            "target_seen": tseen,
+        }
+        if self.validate_frames:
+            return SensorFrame(**fields)
+        # The fields above are built to the contract's dtypes and shapes; skipping the
+        # frame's own (per-row) checks saves about half of the Python time per period.
+        frame = SensorFrame.__new__(SensorFrame)
+        frame.__dict__.update(fields)
+        return frame
+
+    def _check_output(self, out: Any) -> None:
+        B, N = self.config.n_worlds, self.config.n_agents
+        for name, shape in (
+            ("v_cmd", (B, N, 2)),
+            ("heading_cmd", (B, N)),
+            ("p_est", (B, N, 2)),
+            ("v_est", (B, N, 2)),
+            ("lam", (B, N)),
+            ("n_neighbours", (B, N)),
+        ):
+            got = getattr(getattr(out, name, None), "shape", None)
+            if got != shape:
+                raise ValueError(f"stack output {name}: must have shape {shape}, got {got}")
+        if not np.isfinite(out.v_cmd).all():
+            b, n, _ = np.argwhere(~np.isfinite(out.v_cmd))[0]
+            raise ValueError(
+                f"stack output v_cmd: not finite for world {b} agent {n} at t = {self.world.t:.2f} s"
+            )
+
+    def step(self) -> Any:
+        """One control period ``(t_{k-1}, t_k]``: act on the last command, sense, stack step.
+
+        Returns ``(frame, output)`` (``frame`` is None for a stack with ``needs_frame = False``).
+        """
+        t0 = time.perf_counter()
+        self.world.step(self._v_cmd, self._heading_cmd, self.config.dt)
+        t1 = time.perf_counter()
+        frame = self.sense() if self.needs_frame else None
+        t2 = time.perf_counter()
+        out = self.stack.step(frame)
+        t3 = time.perf_counter()
+        self._check_output(out)
+        self.last_output = out
+        self._v_est = np.asarray(out.v_est, dtype=float)
+        self._v_cmd = np.asarray(out.v_cmd, dtype=float)
+        self._heading_cmd = np.asarray(out.heading_cmd, dtype=float)
+        tm = self.timing
+        tm["world"] += t1 - t0
+        tm["sense"] += t2 - t1
+        tm["stack"] += t3 - t2
+        self.k += 1
+        return frame, out
+
+    def _track_rows(self, out: Any) -> list[tuple[Any, ...]]:
+        """One row per live neighbour track: (t, world, agent, id, state, P or None,
+        true relative position and velocity, the agent's own estimated position)."""
+        st = self.stack
+        if not hasattr(st, "track_ids") or not hasattr(st, "track_state"):
+            raise ValueError("log.tracks: the stack has no track_ids/track_state to record")
+        cov_fn = getattr(st, "track_covariance", None) or getattr(st, "track_cov", None)
+        w_ = self.world
+        rows = []
+        for b in range(w_.n_worlds):
+            for i in range(w_.n_agents):
+                for j in st.track_ids(b, i):
+                    if not 0 <= j < w_.n_agents or j == i:
+                        continue  # the target's track or a foreign id
+                    x = np.asarray(st.track_state(b, i, j), dtype=float)
+                    P = None if cov_fn is None else np.asarray(cov_fn(b, i, j), dtype=float)
+                    rel = np.concatenate([w_.p[b, j] - w_.p[b, i], w_.v[b, j] - w_.v[b, i]])
+                    rows.append((w_.t, b, i, j, x, P, rel, np.asarray(out.p_est[b, i])))
+        return rows
+
+    # ------------------------------------------------------------------ running
+    def run(self, progress: bool = False, desc: str | None = None) -> SimLog:
+        """Run ``config.n_steps`` periods; return the log (empty arrays when logging is off)."""
+        from tqdm.auto import tqdm
+
+        cfg = self.config
+        B, N = cfg.n_worlds, cfg.n_agents
+        T = cfg.n_steps
+        every = cfg.log.every
+        n_log = (T + every - 1) // every if cfg.log.enabled else 0
+        arrays: dict[str, NDArray[Any]] = {"t": np.zeros(n_log)}
+        for name, d in _LOG_AGENT.items():
+            shape = (B, n_log, N) + ((d,) if d else ())
+            dtype = (
+                np.int32
+                if name in ("n_neighbours", "vio_count")
+                else (bool if name == "vio_ok" else np.float64)
+            )
+            arrays[name] = np.zeros(shape, dtype=dtype)
+        arrays["target_p"] = np.zeros((B, n_log, 2))
+        arrays["n_obs"] = np.zeros(n_log, dtype=np.int64)
+        t0 = time.perf_counter()
+        bar = tqdm(
+            range(T),
+            desc=desc or cfg.name,
+            disable=not progress,
+            unit="period",
+            leave=False,
+            mininterval=0.5,
+        )
+        tracks: list[tuple[Any, ...]] = []
+        for k in bar:
+            frame, out = self.step()
+            if cfg.log.tracks and k % cfg.log.tracks_every == 0:
+                tracks.extend(self._track_rows(out))
+            if cfg.log.enabled and k % every == 0:
+                r = k // every
+                w_ = self.world
+                arrays["t"][r] = w_.t
+                arrays["p"][:, r] = w_.p
+                arrays["v"][:, r] = w_.v
+                arrays["heading"][:, r] = w_.heading
+                arrays["target_p"][:, r] = w_.target_p
+                for name in ("p_est", "v_est", "v_cmd", "heading_cmd", "lam", "n_neighbours"):
+                    arrays[name][:, r] = getattr(out, name)
+                if frame is not None:
+                    arrays["vio_count"][:, r] = frame.vio_count
+                    arrays["vio_ok"][:, r] = frame.vio_ok
+                    arrays["n_obs"][r] = frame.obs_world.shape[0]
+        wall = time.perf_counter() - t0
+        if cfg.log.tracks:
+            arrays.update(_pack_tracks(tracks))
+        arrays["start"] = self.world.start.copy()
+        arrays["goal"] = self.world.goal.copy()
+        return SimLog(config=cfg, seed=self.seed, arrays=arrays, wall_time=wall, n_steps=T)
+
+
+@dataclass
+class SimLog:
+    """The arrays of one run and the configuration that produced them.
+
+    ``arrays`` holds (B worlds, T logged periods, N agents): ``t (T,)``; truth ``p, v
+    (B,T,N,2)``, ``heading (B,T,N)``, ``target_p (B,T,2)``; stack ``p_est, v_est`` (frame L),
+    ``v_cmd (B,T,N,2)``, ``heading_cmd, lam (B,T,N)``, ``n_neighbours (B,T,N) int32``; sensors
+    ``vio_count (B,T,N) int32``, ``vio_ok (B,T,N) bool``, ``n_obs (T,)``; ``start (B,N,2)``
+    (origins of the frames L), ``goal (B,2)``.
+    """
+
+    config: SimConfig
+    seed: int
+    arrays: dict[str, NDArray[Any]]
+    wall_time: float = 0.0
+    n_steps: int = 0
+    _metrics: dict[str, NDArray[Any]] | None = field(default=None, repr=False)
+
+    def __getitem__(self, key: str) -> NDArray[Any]:
+        return self.arrays[key]
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.n_steps * self.config.dt / max(self.wall_time, 1e-12)
+
+    def cvr_mask(self) -> NDArray[np.bool_]:
+        """Samples counted in the mean CVR, ``(B, T)``: before the centroid first comes within
+        ``metrics.cvr_goal_distance`` of a static goal (all samples for a target)."""
+        a = self.arrays
+        pc = a["p"].mean(axis=2)
+        B, T = pc.shape[:2]
+        if self.config.goal.kind != "static":
+            return np.ones((B, T), dtype=bool)
+        dist = np.hypot(*(pc - a["goal"][:, None, :]).transpose(2, 0, 1))
+        near = dist <= self.config.metrics.cvr_goal_distance
+        first = np.where(near.any(axis=1), near.argmax(axis=1), T)
+        m = np.arange(T)[None, :] < first[:, None]
+        m[:, 0] = True
+        return m
+
+    def metrics(self) -> dict[str, NDArray[Any]]:
+        """Per-world metrics ``(B,)`` (see :mod:`swarmfly.metrics`), cached."""
+        if self._metrics is not None:
+            return self._metrics
+        a = self.arrays
+        if a["t"].shape[0] == 0:
+            raise ValueError("log: logging was disabled for this run, no metrics")
+        mp = self.config.metrics
+        mask = self.cvr_mask()
+        c = M.cvr(a["v"], mp.v_desired)
+        d_n, sigma_d = M.neighbour_distance_stats(a["p"])
+        lam_mean, lam_min = M.lambda_stats(a["lam"])
+        p_true_L = a["p"] - a["start"][:, None]
+        nn = M.nearest_neighbour_distance(a["p"])
+        out: dict[str, NDArray[Any]] = {
+            "cvr_mean": M.cvr_mean(c, mask),
+            "d_n": d_n,
+            "sigma_d": sigma_d,
+            "lambda_mean": lam_mean,
+            "lambda_min": lam_min,
+            "min_distance": M.min_pair_distance(a["p"]),
+            "collisions": M.collision_count(a["p"], mp.collision_distance),
+            "lost": (nn > mp.lost_distance).any(axis=1).sum(axis=1),
+            "v_error": M.velocity_error(a["v_est"], a["v"]),
+            "p_error_final": M.final_position_error(a["p_est"], p_true_L),
+            "trajectory_length": M.trajectory_length(a["p"]).mean(axis=1),
+        }
+        if "trk_P" in a and a["trk_P"].shape[0]:
+            out["neighbour_nees"] = self.neighbour_nees()
+        if self.config.goal.kind == "static":
+            pc = a["p"][:, -1].mean(axis=1)
+            out["goal_distance_final"] = np.hypot(*(pc - a["goal"]).T)
+        else:
+            pc = a["p"].mean(axis=2)
+            dist = np.hypot(*(pc - a["target_p"]).transpose(2, 0, 1))
+            half = dist.shape[1] // 2
+            out["target_distance_mean"] = dist[:, half:].mean(axis=1)
+            out["target_distance_final"] = dist[:, -1]
+        self._metrics = out
+        return out
+
+    def neighbour_nees(self) -> NDArray[np.float64]:
+        """Mean position NEES of the neighbour tracks per world, ``(B,)`` (needs ``log.tracks``
+        and a stack that exposes track covariances).
+
+        The error is relative, as the controller uses it: ``(track position - own estimated
+        position) - (true neighbour position - true own position)``, against the track's
+        position covariance; a consistent filter gives 2 (chi-square, 2 dof).
+        """
+        a = self.arrays
+        e = (a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2]
+        P = a["trk_P"]
+        P2 = P[:, :2, :2] if P.shape[-1] > 2 else P
+        n = M.nees(e, P2)
+        B = self.config.n_worlds
+        sums = np.bincount(a["trk_world"], weights=n, minlength=B)
+        cnt = np.bincount(a["trk_world"], minlength=B)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return sums / cnt
+
+    def cvr_series(self) -> NDArray[np.float64]:
+        """CVR over time ``(B, T)`` (eq:cvr)."""
+        return M.cvr(self.arrays["v"], self.config.metrics.v_desired)
+
+    # ------------------------------------------------------------------ files
+    def save(self, out_dir: str | Path, stem: str | None = None) -> list[Path]:
+        """Write ``<stem>.npz``, ``<stem>.toml`` (the full configuration, with the seed) and,
+        when pandas and pyarrow are installed, ``<stem>.parquet`` (one row per world, period
+        and agent). Returns the paths written."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.config.name}-seed{self.seed}"
+        paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
+        np.savez_compressed(paths[0], seed=np.int64(self.seed), **self.arrays)
+        cfg = self.config.to_dict()
+        cfg["seed"] = self.seed
+        paths[1].write_text(
+            f"# swarmfly run configuration (seed {self.seed}); rerun with: swarmfly run {stem}.toml\n"
+            + _dumps(cfg)
+        )
+        pq = self.to_parquet(out / f"{stem}.parquet")
+        if pq is not None:
+            paths.append(pq)
+        return paths
+
+    def to_parquet(self, path: str | Path) -> Path | None:
+        """Long-format table of the per-agent arrays as Parquet; None without pandas/pyarrow."""
+        try:
+            import pandas as pd
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return None
+        a = self.arrays
+        B, T, N = a["lam"].shape
+        wi, ki, ni = np.meshgrid(np.arange(B), np.arange(T), np.arange(N), indexing="ij")
+        cols: dict[str, Any] = {
+            "world": wi.ravel(),
+            "period": ki.ravel(),
+            "t": a["t"][ki.ravel()],
+            "agent": ni.ravel(),
+        }
+        for name, d in _LOG_AGENT.items():
+            if d:
+                cols[f"{name}_x"] = a[name][..., 0].ravel()
+                cols[f"{name}_y"] = a[name][..., 1].ravel()
+            else:
+                cols[name] = a[name].ravel()
+        pd.DataFrame(cols).to_parquet(path)
+        return Path(path)
+
+    @classmethod
+    def load(cls, npz_path: str | Path) -> SimLog:
+        """Read a log written by :meth:`save` (the ``.toml`` beside it gives the config)."""
+        p = Path(npz_path)
+        with np.load(p) as f:
+            arrays = {k: f[k] for k in f.files if k != "seed"}
+            seed = int(f["seed"]) if "seed" in f.files else 0
+        cfg = load_config(p.with_suffix(".toml"))
+        return cls(config=cfg, seed=seed, arrays=arrays)
+
+
+def _pack_tracks(rows: list[tuple[Any, ...]]) -> dict[str, NDArray[Any]]:
+    K = len(rows)
+    out: dict[str, NDArray[Any]] = {
+        "trk_t": np.array([r[0] for r in rows], dtype=float),
+        "trk_world": np.array([r[1] for r in rows], dtype=np.int32),
+        "trk_agent": np.array([r[2] for r in rows], dtype=np.int32),
+        "trk_id": np.array([r[3] for r in rows], dtype=np.int32),
+        "trk_x": np.array([r[4] for r in rows], dtype=float).reshape(K, 6),
+        "trk_true_rel": np.array([r[6] for r in rows], dtype=float).reshape(K, 4),
+        "trk_p_est": np.array([r[7] for r in rows], dtype=float).reshape(K, 2),
+    }
+    if K and rows[0][5] is not None:
+        out["trk_P"] = np.array([r[5] for r in rows], dtype=float)
+    return out
+
+
+def _dumps(d: dict[str, Any]) -> str:
+    from .config import dumps_toml
+
+    return dumps_toml(d)
+
+
+def run(
+    config: SimConfig | str | Path,
+    seed: int | None = None,
+    *,
+    stack: StackLike | None = None,
+    progress: bool = False,
+    overrides: dict[str, Any] | None = None,
+) -> SimLog:
+    """Run one scenario (preset name, TOML path or :class:`SimConfig`) and return its log.
+
+    Examples
+    --------
+    >>> import swarmfly.sim as sim                                  # doctest: +SKIP
+    >>> log = sim.run("paper-static-goal", seed=0, overrides={"comm.enabled": True})
+    >>> log.metrics()["cvr_mean"]
+    """
+    if not isinstance(config, SimConfig) or overrides:
+        if isinstance(config, SimConfig):
+            from .config import apply_overrides
+
+            config = SimConfig.from_dict(apply_overrides(config.to_dict(), overrides))
+        else:
+            config = load_config(config, overrides)
+    return Simulation(config, seed=seed, stack=stack).run(progress=progress)
