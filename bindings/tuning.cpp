@@ -76,6 +76,8 @@ py::dict stats_dict(const ConsistencyStats& s) {
   d["nis_fraction_inside"] = s.nis_fraction_inside;
   d["nees_mean"] = s.nees_mean;
   d["nis_mean"] = s.nis_mean;
+  d["gated"] = s.gated;
+  d["recreated"] = s.recreated;
   return d;
 }
 
@@ -115,6 +117,7 @@ void bind_tuning(py::module_& m) {
             return std::string(o.r_model == RModel::Diagonal ? "diagonal" : "scaled");
           },
           [](TuningOptions& o, const std::string& s) { o.r_model = parse_r_model(s); })
+      .def_readwrite("statistic", &TuningOptions::statistic)
       .def_readwrite("burn_in", &TuningOptions::burn_in)
       .def_readwrite("nis_window", &TuningOptions::nis_window)
       .def_readwrite("whiteness_lags", &TuningOptions::whiteness_lags)
@@ -151,6 +154,8 @@ void bind_tuning(py::module_& m) {
       .def_readwrite("parameter_tolerance", &TuningOptions::parameter_tolerance)
       .def_readwrite("num_threads", &TuningOptions::num_threads)
       .def_readwrite("probability", &TuningOptions::probability)
+      .def_readwrite("gate_probability", &TuningOptions::gate_probability)
+      .def_readwrite("timeout", &TuningOptions::timeout)
       .def("validate", &TuningOptions::validate);
 
   m.def(
@@ -201,7 +206,7 @@ void bind_tuning(py::module_& m) {
          const I8Array& kind, const CArray& z, const CArray& R, const std::optional<CArray>& u,
          const std::optional<CArray>& truth, const std::optional<CArray>& x0, const Vec6& q,
          const RMat32& r, const Vec6& init_cov, const std::string& r_model, int burn_in,
-         double probability) {
+         double probability, double gate_probability, double timeout) {
         if (model != "neighbour" && model != "focal")
           fail("model", "must be 'neighbour' or 'focal', got '" + model + "'");
         const TuningData d = make_data(offsets, t, kind, z, R, u, truth, x0);
@@ -210,15 +215,16 @@ void bind_tuning(py::module_& m) {
         ConsistencyStats s;
         {
           py::gil_scoped_release release;
-          s = model == "focal" ? evaluate_focal(d, p, tau, rm, burn_in, probability)
-                               : evaluate_neighbour(d, p, rm, burn_in, probability);
+          s = model == "focal"
+                  ? evaluate_focal(d, p, tau, rm, burn_in, probability, gate_probability, timeout)
+                  : evaluate_neighbour(d, p, rm, burn_in, probability, gate_probability, timeout);
         }
         return stats_dict(s);
       },
       py::arg("model"), py::arg("tau"), py::arg("run_offsets"), py::arg("t"), py::arg("kind"),
       py::arg("z"), py::arg("R"), py::arg("u"), py::arg("truth"), py::arg("x0"), py::arg("q"),
       py::arg("r"), py::arg("initial_covariance"), py::arg("r_model"), py::arg("burn_in"),
-      py::arg("probability"));
+      py::arg("probability"), py::arg("gate_probability"), py::arg("timeout"));
 
   m.def("chi2_quantile", &chi2_quantile, py::arg("p"), py::arg("dof"),
         "Quantile of the chi-square distribution with dof degrees of freedom.");

@@ -180,7 +180,15 @@ def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> d
 
     defaults = sf.NoiseParams.from_filter_params(sf.NeighbourFilterParams())  # claimed R
     wrong = defaults.scaled(q=0.1, r=10.0)  # deliberately wrong start
-    common = dict(r_model="scaled", burn_in=burn_in, max_iterations=60 if quick else 100)
+    bank = sf.NeighbourFilterParams()  # the bank's gate and timeout, as flown
+    gate, timeout = bank.gate_probability, bank.timeout
+    common = dict(
+        r_model="scaled",
+        burn_in=burn_in,
+        gate_probability=gate,
+        timeout=timeout,
+        max_iterations=60 if quick else 100,
+    )
     t0 = time.perf_counter()
     res_nees = sf.tune_neighbour_filter(lt, tt, wrong, mode="nees", **common)
     t1 = time.perf_counter()
@@ -188,7 +196,9 @@ def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> d
     t2 = time.perf_counter()
 
     def ev(p: sf.NoiseParams) -> sf.ConsistencyStats:
-        return sf.evaluate_consistency(lh, th, p, r_model="scaled", burn_in=burn_in)
+        return sf.evaluate_consistency(
+            lh, th, p, r_model="scaled", burn_in=burn_in, gate_probability=gate, timeout=timeout
+        )
 
     rows = {
         "defaults (claimed R)": ev(defaults),

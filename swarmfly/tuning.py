@@ -295,6 +295,11 @@ class TuningOptions:
         ``"nees"`` with ground truth, ``"nis"`` without; None picks by whether truth is given.
     r_model : {"diagonal", "scaled"}
         How R of a row is formed from ``measurement_noise`` (see :class:`NoiseParams`).
+    statistic : {"deviance", "log_ratio"}
+        Residual of each chi-square statistic X with d degrees of freedom: the deviance
+        ``sign(X/d - 1) sqrt(2 (X/d - log(X/d) - 1))``, whose squares are smallest where
+        the arithmetic mean of X is d (the average-NEES criterion), or ``log X -
+        E[log chi2(d)]``, smallest where the mean log matches (less sensitive to tails).
     burn_in : int
         First rows of every run left out of the objective and of the fractions.
     nis_window : int
@@ -318,10 +323,21 @@ class TuningOptions:
         Ceres threads for the residual evaluation.
     probability : float
         Of the two-sided chi-square interval in the result (0.95).
+    gate_probability : float or None
+        Mahalanobis gate as ``NeighbourFilterParams.gate_probability`` (the bank's default
+        is 0.9999): an update whose NIS exceeds the chi-square(2) quantile is not applied
+        and contributes its expectation to the objective. None: no gate (the default; use
+        the bank's value on data with outliers such as UVDAR false detections).
+    timeout : float or None
+        As ``NeighbourFilterParams.timeout``: a position row more than ``timeout`` seconds
+        after the last applied position re-creates the track from itself (what the bank
+        does after dropping a track); it contributes its expectation to the objective.
+        None: never (the default).
     """
 
     mode: Literal["nees", "nis"] | None = None
     r_model: Literal["diagonal", "scaled"] = "diagonal"
+    statistic: Literal["deviance", "log_ratio"] = "deviance"
     burn_in: int = 10
     nis_window: int = 4
     whiteness_lags: int = 10
@@ -338,12 +354,18 @@ class TuningOptions:
     parameter_tolerance: float = 1e-6
     threads: int = 1
     probability: float = 0.95
+    gate_probability: float | None = None
+    timeout: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in (None, "nees", "nis"):
             raise ValueError(f"mode: must be 'nees', 'nis' or None, got {self.mode!r}")
         if self.r_model not in ("diagonal", "scaled"):
             raise ValueError(f"r_model: must be 'diagonal' or 'scaled', got {self.r_model!r}")
+        if self.statistic not in ("deviance", "log_ratio"):
+            raise ValueError(
+                f"statistic: must be 'deviance' or 'log_ratio', got {self.statistic!r}"
+            )
         if self.loss not in ("none", "huber", "cauchy", "soft_l1"):
             raise ValueError(
                 f"loss: must be 'none', 'huber', 'cauchy' or 'soft_l1', got {self.loss!r}"
@@ -369,6 +391,9 @@ class TuningOptions:
         self.probability = check_scalar("probability", self.probability, positive=True)
         if not self.probability < 1.0:
             raise ValueError(f"probability: must lie in (0, 1), got {self.probability!r}")
+        self.gate_probability = _gate(self.gate_probability)
+        if self.timeout is not None:
+            self.timeout = check_scalar("timeout", self.timeout, positive=True)
 
     @staticmethod
     def _mask(name: str, value: Any, shape: tuple[int, ...]) -> NDArray[np.bool_]:
@@ -384,6 +409,7 @@ class TuningOptions:
         o = _core.TuningOptions()
         o.mode = mode
         o.r_model = self.r_model
+        o.statistic = self.statistic
         o.burn_in = self.burn_in
         o.nis_window = self.nis_window
         o.whiteness_lags = self.whiteness_lags
@@ -400,6 +426,8 @@ class TuningOptions:
         o.parameter_tolerance = self.parameter_tolerance
         o.num_threads = self.threads
         o.probability = self.probability
+        o.gate_probability = 0.0 if self.gate_probability is None else self.gate_probability
+        o.timeout = float("inf") if self.timeout is None else self.timeout
         o.validate()
         return o
 
@@ -424,7 +452,9 @@ class ConsistencyStats:
     nees_fraction_inside: float  #: fraction of steps >= burn_in inside the NEES interval
     nis_fraction_inside: float  #: the same for the NIS
     nees_mean: float  #: mean NEES over all rows >= burn_in (expectation 6)
-    nis_mean: float  #: mean NIS over all updates >= burn_in (expectation 2)
+    nis_mean: float  #: mean NIS over all applied updates >= burn_in (expectation 2)
+    gated: int  #: updates rejected by the gate
+    recreated: int  #: tracks re-created after the timeout
 
     @classmethod
     def _from(cls, d: Mapping[str, Any]) -> ConsistencyStats:
@@ -535,6 +565,15 @@ def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, fl
 
 
 # ---- plumbing --------------------------------------------------------------------------
+
+
+def _gate(p: Any) -> float | None:
+    if p is None:
+        return None
+    v = check_scalar("gate_probability", p)
+    if not 0.0 < v < 1.0:
+        raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
+    return v
 
 
 def _as_log(logs: Any) -> TuningLog:
@@ -713,11 +752,14 @@ def evaluate_consistency(
     r_model: Literal["diagonal", "scaled"] = "diagonal",
     burn_in: int = 10,
     probability: float = 0.95,
+    gate_probability: float | None = None,
+    timeout: float | None = None,
 ) -> ConsistencyStats:
     """Run the filter with ``params`` over the runs and return NEES/NIS statistics.
 
     Use it on held-out runs to check a tuning result. Parameters as in
-    :func:`tune_neighbour_filter`; ``model`` picks the neighbour or focal model.
+    :func:`tune_neighbour_filter`; ``model`` picks the neighbour or focal model and
+    ``gate_probability`` and ``timeout`` the bank's gate and track timeout (None: none).
     """
     if model not in ("neighbour", "focal"):
         raise ValueError(f"model: must be 'neighbour' or 'focal', got {model!r}")
@@ -729,6 +771,8 @@ def evaluate_consistency(
     b = int(check_scalar("burn_in", burn_in, nonnegative=True, integer=True))
     pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
     tau_v = check_scalar("tau", tau, positive=True)
+    gate = _gate(gate_probability)
+    tmo = float("inf") if timeout is None else check_scalar("timeout", timeout, positive=True)
     out = _core.evaluate_filter(
         model,
         tau_v,
@@ -739,6 +783,8 @@ def evaluate_consistency(
         r_model,
         b,
         pr,
+        0.0 if gate is None else gate,
+        tmo,
     )
     return ConsistencyStats._from(out)
 

@@ -114,8 +114,11 @@ struct ObjectiveShape {
   int window;
   int lags;
   double w_nees, w_nis, w_white;
-  double c_nees, s_nees;  // E and sd of log chi2(3)
-  double c_nis, s_nis;    // E and sd of log chi2(window)
+  bool deviance;          // deviance residuals (else log-ratio residuals)
+  double c_nees, s_nees;  // log-ratio: E and sd of log chi2(3); deviance: 3 and rms
+  double c_nis, s_nis;    // the same for chi2(window)
+  double gate;            // NIS threshold, <= 0: none
+  double timeout;         // re-creation after this many seconds without a position
 };
 
 // The parameter block holds only the free log-variances (padded to N); the fixed ones are
@@ -125,6 +128,26 @@ struct FreeMap {
   std::array<double, kNumParams> theta;  ///< all log-parameters (fixed ones used as is)
   std::vector<int> free;                 ///< indices into theta of the block's entries
 };
+
+// Residual of one chi-square(d) statistic X (standardized by s, centred by c, see
+// ObjectiveShape). Deviance: sign(y - 1) sqrt(2 (y - log y - 1)), y = X / d, whose squares
+// are minimized where the *arithmetic* mean of X is d (the gamma deviance; the average
+// NEES criterion); near y = 1 its series avoids the cancellation. Log-ratio: log X - c,
+// whose squares are minimized where E[log X] = E[log chi2(d)].
+template <typename T>
+T chi2_residual(const T& X, bool deviance, double c, double s) {
+  using std::log;
+  using std::sqrt;
+  if (!deviance) return (log(X + T(kTiny)) - T(c)) / T(s);
+  const T t = X / T(c) - T(1.0);
+  if (ceres::abs(t) < T(1e-2)) {
+    const T g = T(1.0) - T(2.0 / 3.0) * t + T(0.5) * t * t - T(0.4) * t * t * t;
+    return t * sqrt(g) / T(s);
+  }
+  const T y = X / T(c) + T(kTiny);
+  const T f = T(2.0) * (y - log(y) - T(1.0));
+  return (t > T(0.0) ? sqrt(f) : -sqrt(f)) / T(s);
+}
 
 template <typename Model, int N>
 class RunCost {
@@ -173,22 +196,29 @@ class RunCost {
     int j = 0;
     const double* truth = d_.truth.data();
     tuning_detail::run_filter<T>(
-        model_, d_, run_, theta, init_cov_, s_.r_model, [&](const tuning_detail::StepView<T>& v) {
+        model_, d_, run_, theta, init_cov_, s_.r_model,
+        [&](const tuning_detail::StepView<T>& v) {
           if (v.k < s_.burn_in) return;
           if (s_.mode == TuningMode::Nees)
             for (int a = 0; a < 2; ++a) {
               const T x = tuning_detail::axis_nees(v.x, v.P, truth + 6 * v.row, a);
-              res[j++] = T(s_.w_nees / s_.s_nees * norm_) * (log(x + T(kTiny)) - T(s_.c_nees));
+              res[j++] = T(s_.w_nees * norm_) * chi2_residual(x, s_.deviance, s_.c_nees, s_.s_nees);
             }
-          if (v.inn != nullptr) {
+          if (v.kind != TuningKind::None && !(v.created && v.k == 0)) {
             const int k = static_cast<int>(v.kind);
             for (int a = 0; a < 2; ++a) {
+              if (v.gated || v.created) {  // its expectation: E[u] = 0, E[u^2] = 1
+                u[k][a].push_back(T(0.0));
+                nis[k][a].push_back(T(1.0));
+                continue;
+              }
               const T un = v.inn->nu(a) / sqrt(v.inn->S(a, a));
               u[k][a].push_back(un);
               nis[k][a].push_back(un * un);
             }
           }
-        });
+        },
+        s_.gate, s_.timeout);
     for (int k = 0; k < 3; ++k)
       for (int a = 0; a < 2; ++a) {
         const auto& xs = nis[k][a];
@@ -196,7 +226,7 @@ class RunCost {
         for (int w = 0; w + s_.window <= m; w += s_.window) {
           T sum(0.0);
           for (int i = 0; i < s_.window; ++i) sum += xs[w + i];
-          res[j++] = T(s_.w_nis / s_.s_nis * norm_) * (log(sum + T(kTiny)) - T(s_.c_nis));
+          res[j++] = T(s_.w_nis * norm_) * chi2_residual(sum, s_.deviance, s_.c_nis, s_.s_nis);
         }
         if (s_.lags > 0 && m >= 4 * s_.lags) {
           const auto& us = u[k][a];
@@ -236,9 +266,15 @@ ceres::LossFunction* make_loss(const std::string& name, double a) {
   fail("loss", "must be none, huber, cauchy or soft_l1, got '" + name + "'");
 }
 
+double gate_threshold(double probability) {
+  return probability > 0.0 ? chi2_2dof_quantile(probability) : 0.0;
+}
+
 template <typename Model>
 ConsistencyStats evaluate_impl(const Model& model, const TuningData& d, const NoiseParams& p,
-                               RModel r_model, int burn_in, double probability) {
+                               RModel r_model, int burn_in, double probability,
+                               double gate_probability, double timeout) {
+  const double gate = gate_threshold(gate_probability);
   const auto th = to_theta(p);
   std::size_t steps = 0;
   for (std::size_t r = 0; r < d.runs(); ++r)
@@ -251,30 +287,32 @@ ConsistencyStats evaluate_impl(const Model& model, const TuningData& d, const No
   double nees_all = 0.0, nis_all = 0.0;
   long n_nees_all = 0, n_nis_all = 0;
   for (std::size_t r = 0; r < d.runs(); ++r) {
-    tuning_detail::run_filter<double>(model, d, r, th.data(), p.initial_covariance, r_model,
-                                      [&](const tuning_detail::StepView<double>& v) {
-                                        if (truth) {
-                                          Vec6 e;
-                                          for (int i = 0; i < 6; ++i)
-                                            e(i) = v.x(i) - d.truth[6 * v.row + i];
-                                          const double x =
-                                              tuning_detail::quad_inv<double, 6>(v.P, e);
-                                          nees_sum[v.k] += x;
-                                          ++s.nees_count[v.k];
-                                          if (v.k >= static_cast<std::size_t>(burn_in)) {
-                                            nees_all += x;
-                                            ++n_nees_all;
-                                          }
-                                        }
-                                        if (v.inn != nullptr) {
-                                          nis_sum[v.k] += v.inn->nis;
-                                          ++s.nis_count[v.k];
-                                          if (v.k >= static_cast<std::size_t>(burn_in)) {
-                                            nis_all += v.inn->nis;
-                                            ++n_nis_all;
-                                          }
-                                        }
-                                      });
+    tuning_detail::run_filter<double>(
+        model, d, r, th.data(), p.initial_covariance, r_model,
+        [&](const tuning_detail::StepView<double>& v) {
+          if (truth) {
+            Vec6 e;
+            for (int i = 0; i < 6; ++i) e(i) = v.x(i) - d.truth[6 * v.row + i];
+            const double x = tuning_detail::quad_inv<double, 6>(v.P, e);
+            nees_sum[v.k] += x;
+            ++s.nees_count[v.k];
+            if (v.k >= static_cast<std::size_t>(burn_in)) {
+              nees_all += x;
+              ++n_nees_all;
+            }
+          }
+          if (v.inn != nullptr && v.gated) ++s.gated;
+          if (v.created && v.k > 0) ++s.recreated;
+          if (v.inn != nullptr && !v.gated) {
+            nis_sum[v.k] += v.inn->nis;
+            ++s.nis_count[v.k];
+            if (v.k >= static_cast<std::size_t>(burn_in)) {
+              nis_all += v.inn->nis;
+              ++n_nis_all;
+            }
+          }
+        },
+        gate, timeout);
   }
   const double plo = 0.5 * (1.0 - probability), phi = 0.5 * (1.0 + probability);
   const double nan = std::numeric_limits<double>::quiet_NaN();
@@ -371,6 +409,14 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
       fail("kind", "row " + std::to_string(i) + " has kind " + std::to_string(d.kind[i]) +
                        ", which this filter model does not measure");
 
+  const bool dev = o.statistic == "deviance";
+  // Standardization: log-ratio residuals by sd[log chi2(d)]; deviance residuals by their
+  // rms under chi2(d), E[2 (X/d - log(X/d) - 1)] = 2 (log d - E[log chi2(d)]).
+  auto centre = [&](double dof) { return dev ? dof : log_chi2_mean(dof); };
+  auto spread = [&](double dof) {
+    return dev ? std::sqrt(2.0 * (std::log(dof) - log_chi2_mean(dof)))
+               : std::sqrt(log_chi2_var(dof));
+  };
   ObjectiveShape s{o.mode,
                    o.r_model,
                    static_cast<std::size_t>(o.burn_in),
@@ -379,10 +425,13 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
                    o.nees_weight,
                    o.nis_weight,
                    o.whiteness_weight,
-                   log_chi2_mean(3.0),
-                   std::sqrt(log_chi2_var(3.0)),
-                   log_chi2_mean(o.nis_window),
-                   std::sqrt(log_chi2_var(o.nis_window))};
+                   dev,
+                   centre(3.0),
+                   spread(3.0),
+                   centre(o.nis_window),
+                   spread(o.nis_window),
+                   gate_threshold(o.gate_probability),
+                   o.timeout};
 
   // Which parameters the data can inform: Q always, r of a kind only if it is measured.
   bool kind_seen[3] = {false, false, false};
@@ -397,7 +446,8 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
 
   TuningResult res;
   res.initial = initial;
-  res.before = evaluate_impl(model, d, initial, o.r_model, o.burn_in, o.probability);
+  res.before = evaluate_impl(model, d, initial, o.r_model, o.burn_in, o.probability,
+                             o.gate_probability, o.timeout);
   if (static_cast<int>(constant.size()) == kNumParams)
     fail("tune_q/tune_r", "every parameter is held fixed: nothing to tune");
 
@@ -426,7 +476,8 @@ TuningResult tune_impl(const Model& model, const TuningData& d, const NoiseParam
       res.tuned.measurement_noise((i - 6) / 2, (i - 6) % 2) =
           initial.measurement_noise((i - 6) / 2, (i - 6) % 2);
   }
-  res.after = evaluate_impl(model, d, res.tuned, o.r_model, o.burn_in, o.probability);
+  res.after = evaluate_impl(model, d, res.tuned, o.r_model, o.burn_in, o.probability,
+                            o.gate_probability, o.timeout);
   res.converged = sum.termination_type == ceres::CONVERGENCE;
   res.usable = sum.IsSolutionUsable();
   res.termination = termination_name(sum.termination_type);
@@ -548,33 +599,47 @@ void TuningOptions::validate() const {
   if (num_threads < 1) fail("num_threads", "must be >= 1, got " + std::to_string(num_threads));
   if (!(probability > 0.0 && probability < 1.0))
     fail("probability", "must lie in (0, 1), got " + fmt(probability));
+  if (!(gate_probability >= 0.0 && gate_probability < 1.0))
+    fail("gate_probability", "must lie in [0, 1) (0: no gate), got " + fmt(gate_probability));
+  if (!(timeout > 0.0)) fail("timeout", "must be > 0 (infinity: never), got " + fmt(timeout));
+  if (statistic != "deviance" && statistic != "log_ratio")
+    fail("statistic", "must be deviance or log_ratio, got '" + statistic + "'");
 }
 
 ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
-                                    int burn_in, double probability) {
+                                    int burn_in, double probability, double gate_probability,
+                                    double timeout) {
   p.validate();
   d.validate(false, false);
   if (burn_in < 0) fail("burn_in", "must be >= 0");
   if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
+  if (!(gate_probability >= 0.0 && gate_probability < 1.0))
+    fail("gate_probability", "must lie in [0, 1) (0: no gate)");
+  if (!(timeout > 0.0)) fail("timeout", "must be > 0");
   for (std::size_t i = 0; i < d.rows(); ++i)
     if (!NeighbourModel::allows(static_cast<TuningKind>(d.kind[i])))
       fail("kind", "row " + std::to_string(i) + ": the neighbour model has no acceleration rows");
-  return evaluate_impl(NeighbourModel{}, d, p, r_model, burn_in, probability);
+  return evaluate_impl(NeighbourModel{}, d, p, r_model, burn_in, probability, gate_probability,
+                       timeout);
 }
 
 ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
-                                RModel r_model, int burn_in, double probability) {
+                                RModel r_model, int burn_in, double probability,
+                                double gate_probability, double timeout) {
   check_positive("tau", tau);
   p.validate();
   d.validate(false, true);
   if (burn_in < 0) fail("burn_in", "must be >= 0");
   if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
+  if (!(gate_probability >= 0.0 && gate_probability < 1.0))
+    fail("gate_probability", "must lie in [0, 1) (0: no gate)");
+  if (!(timeout > 0.0)) fail("timeout", "must be > 0");
   for (std::size_t i = 0; i < d.rows(); ++i)
     if (!FocalModel::allows(static_cast<TuningKind>(d.kind[i])))
       fail("kind", "row " + std::to_string(i) + ": the focal model has no velocity rows");
   FocalModel m;
   m.tau = tau;
-  return evaluate_impl(m, d, p, r_model, burn_in, probability);
+  return evaluate_impl(m, d, p, r_model, burn_in, probability, gate_probability, timeout);
 }
 
 TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,

@@ -5,6 +5,7 @@
 #include <random>
 #include <stdexcept>
 
+#include "swarmfly/mrse.hpp"
 #include "swarmfly/neighbour_bank.hpp"
 #include "swarmfly/tuning.hpp"
 
@@ -150,6 +151,44 @@ TEST(FocalModel, VelocityRelaxesToTheInputWithTimeConstantTau) {
   predict(b, Pb, qq, dt);
   EXPECT_LT((a - b).norm(), 1e-12);
   EXPECT_LT((Pa - Pb).norm(), 1e-12);
+}
+
+TEST(FocalModel, PredictionEqualsTheMrseTransitionAndInput) {
+  // The tuner's templated focal prediction against the MRSE's A and B (eq:focal_model).
+  const double dt = 0.07, tau = 0.4;
+  const Mat6 A = focal_transition(dt, tau);
+  const Eigen::Matrix<double, 6, 2> B = focal_input(dt, tau);
+  Vec6 x = Vec6::LinSpaced(6, -1.0, 2.0);
+  Mat6 M = Mat6::Random();
+  Mat6 P = M * M.transpose() + Mat6::Identity();
+  const Vec6 q = Vec6::LinSpaced(6, 0.1, 0.6);
+  const Vec2 u(1.5, -0.5);
+  const Vec6 x_ref = A * x + B * u;
+  const Mat6 P_ref = A * P * A.transpose() + Mat6(q.asDiagonal()) * dt;
+  focal_predict(x, P, q, dt, u, tau);
+  EXPECT_LT((x - x_ref).norm(), 1e-12);
+  EXPECT_LT((P - P_ref).norm(), 1e-12);
+}
+
+TEST(Tuner, GateRejectsOutliersAndKeepsTheResidualCount) {
+  const Vec6 q = (Vec6() << 0.02, 0.05, 0.1, 0.2, 1.0, 0.5).finished();
+  TuningData d = gaussian_runs(q, Vec2(0.25, 0.09), 4, 80, 0.1, Vec6::Ones(), 8);
+  for (std::size_t i = 20; i < d.rows(); i += 37) d.z[2 * i] += 40.0;  // gross outliers
+  NoiseParams p;
+  p.process_noise = q;
+  p.measurement_noise(0, 0) = 0.25;
+  p.measurement_noise(0, 1) = 0.09;
+  p.initial_covariance = Vec6::Ones();
+  const ConsistencyStats open = evaluate_neighbour(d, p, RModel::Diagonal, 10, 0.95, 0.0);
+  const ConsistencyStats gated = evaluate_neighbour(d, p, RModel::Diagonal, 10, 0.95, 0.9999);
+  EXPECT_EQ(open.gated, 0);
+  EXPECT_GE(gated.gated, 8);
+  EXPECT_LT(gated.nees_mean, 0.2 * open.nees_mean);
+  TuningOptions o;
+  o.gate_probability = 0.9999;
+  o.max_iterations = 5;
+  const TuningResult res = tune_neighbour(d, p, o);  // the counts stay fixed: no failure
+  EXPECT_TRUE(res.usable) << res.message;
 }
 
 TEST(Tuner, RecoversRFromATenTimesTooLowStart) {

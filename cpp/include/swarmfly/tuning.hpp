@@ -15,6 +15,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -132,6 +133,9 @@ struct NoiseParams {
 struct TuningOptions {
   TuningMode mode = TuningMode::Nees;
   RModel r_model = RModel::Diagonal;
+  /// Residual of each chi-square statistic: "deviance" (matches the arithmetic mean, the
+  /// average-NEES criterion) or "log_ratio" (matches the mean log; less tail-sensitive).
+  std::string statistic = "deviance";
   int burn_in = 10;               ///< first rows of every run left out of the objective
   int nis_window = 4;             ///< per-axis NIS summed over this many updates
   int whiteness_lags = 10;        ///< innovation autocorrelation lags in the objective
@@ -150,6 +154,14 @@ struct TuningOptions {
   double parameter_tolerance = 1e-6;
   int num_threads = 1;
   double probability = 0.95;  ///< of the two-sided chi-square interval of the result
+  /// Mahalanobis gate as in NeighbourFilterParams (chi-square(2) probability); 0: no gate.
+  /// A gated update is not applied, and contributes its expectation to the NIS and
+  /// whiteness residuals (so the residual count does not depend on the parameters).
+  double gate_probability = 0.0;
+  /// Seconds without an applied position after which the next position row re-creates
+  /// the track (NeighbourFilterParams::timeout); infinity: never. A re-created row
+  /// contributes its expectation like a gated one.
+  double timeout = std::numeric_limits<double>::infinity();
   void validate() const;
 };
 
@@ -164,7 +176,9 @@ struct ConsistencyStats {
   double nees_fraction_inside = NAN;  ///< over steps >= burn_in with a value
   double nis_fraction_inside = NAN;
   double nees_mean = NAN;  ///< over all rows >= burn_in (expectation 6)
-  double nis_mean = NAN;   ///< over all updates >= burn_in (expectation 2)
+  double nis_mean = NAN;   ///< over all applied updates >= burn_in (expectation 2)
+  long gated = 0;          ///< updates rejected by the gate (all rows)
+  long recreated = 0;      ///< tracks re-created after the timeout
 };
 
 struct TuningResult {
@@ -189,10 +203,14 @@ double log_chi2_mean(double dof);
 double log_chi2_var(double dof);
 
 /// Runs the filter with double parameters and returns the consistency statistics.
+/// gate_probability: as TuningOptions::gate_probability (0: no gate).
 ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
-                                    int burn_in, double probability);
+                                    int burn_in, double probability, double gate_probability = 0.0,
+                                    double timeout = std::numeric_limits<double>::infinity());
 ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
-                                RModel r_model, int burn_in, double probability);
+                                RModel r_model, int burn_in, double probability,
+                                double gate_probability = 0.0,
+                                double timeout = std::numeric_limits<double>::infinity());
 
 /// The solve (call without the Python GIL).
 TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,
@@ -228,12 +246,19 @@ struct StepView {
   const Mat6T<T>& P;
   const Innovation<T>* inn;  ///< nullptr for kind None
   TuningKind kind;
+  bool gated;    ///< the innovation exceeded the gate: not applied (x, P are the prediction)
+  bool created;  ///< the track was (re-)created from this position row (no innovation)
 };
 
 /// Runs the filter over run r. theta = [log q (6), log r (3 x 2)].
+/// gate: NIS threshold above which a measurement is rejected as by the neighbour bank's
+/// Mahalanobis gate (<= 0: no gate). timeout: as NeighbourFilterParams::timeout, a
+/// position row more than `timeout` seconds after the last applied position re-creates
+/// the track from itself (the bank drops the track and creates a new one).
 template <typename T, typename Model, typename F>
 void run_filter(const Model& model, const TuningData& d, std::size_t r, const T* theta,
-                const Vec6& initial_covariance, RModel r_model, F&& on_step) {
+                const Vec6& initial_covariance, RModel r_model, F&& on_step, double gate = 0.0,
+                double timeout = std::numeric_limits<double>::infinity()) {
   using std::exp;
   Vec6T<T> q;
   for (int i = 0; i < 6; ++i) q(i) = exp(theta[i]);
@@ -245,25 +270,31 @@ void run_filter(const Model& model, const TuningData& d, std::size_t r, const T*
   if (from_x0)
     for (int i = 0; i < 6; ++i) x(i) = T(d.x0[6 * r + i]);
   double t_prev = d.t[b];
+  double t_pos = d.t[b];  // last applied (or creating) position row
   const Vec2 zero_u = Vec2::Zero();
   for (std::size_t i = b; i < e; ++i) {
     const auto kind = static_cast<TuningKind>(d.kind[i]);
     const Vec2 u = d.u.empty() ? zero_u : Vec2(d.u[2 * i], d.u[2 * i + 1]);
     const double dt = d.t[i] - t_prev;
     t_prev = d.t[i];
-    if (i == b && !from_x0) {
-      // Track creation as in the neighbour bank: position from the first measurement,
-      // its R as the position covariance, velocity and acceleration zero.
+    const bool stale = kind == TuningKind::Position && d.t[i] - t_pos > timeout;
+    if ((i == b && !from_x0) || stale) {
+      // Track creation as in the neighbour bank: position from the measurement, its R as
+      // the position covariance, velocity and acceleration zero.
       const Mat2T<T> R0 = measurement_cov<T>(r_model, theta + 6, &d.R[4 * i]);
+      x.setZero();
+      P.setZero();
+      for (int j = 0; j < 6; ++j) P(j, j) = T(initial_covariance(j));
       x(0) = T(d.z[2 * i]);
       x(1) = T(d.z[2 * i + 1]);
       P.template block<2, 2>(0, 0) = R0;
-      on_step(StepView<T>{i, i - b, x, P, nullptr, kind});
+      t_pos = d.t[i];
+      on_step(StepView<T>{i, i - b, x, P, nullptr, kind, false, true});
       continue;
     }
     if (dt > 0.0) model.predict(x, P, q, dt, u);
     if (kind == TuningKind::None) {
-      on_step(StepView<T>{i, i - b, x, P, nullptr, kind});
+      on_step(StepView<T>{i, i - b, x, P, nullptr, kind, false, false});
       continue;
     }
     const int kk = static_cast<int>(kind);
@@ -273,8 +304,10 @@ void run_filter(const Model& model, const TuningData& d, std::size_t r, const T*
     const Mat2T<T> R = measurement_cov<T>(r_model, theta + 6 + 2 * kk, &d.R[4 * i]);
     const Vec2 z(d.z[2 * i], d.z[2 * i + 1]);
     const Innovation<T> in = innovation(x, P, rows, z, R);
-    correct(x, P, rows, in);
-    on_step(StepView<T>{i, i - b, x, P, &in, kind});
+    const bool gated = gate > 0.0 && in.nis > T(gate);
+    if (!gated) correct(x, P, rows, in);
+    if (!gated && kind == TuningKind::Position) t_pos = d.t[i];
+    on_step(StepView<T>{i, i - b, x, P, &in, kind, gated, false});
   }
 }
 
