@@ -128,7 +128,7 @@ def make_uvdar_runs(
     v = rng.normal(0.0, 1.0, (n_runs, 2))
     a = np.zeros((n_runs, 2))
     heading = rng.uniform(-np.pi, np.pi, n_runs)
-    yaw_rate = rng.normal(0.0, 0.1, n_runs)
+    yaw_rate = rng.normal(0.0, 0.1, n_runs)  # the observer turns: blind-spot gaps happen
     truth = np.empty((n_runs, total, 6))
     vis = np.empty((n_runs, total), dtype=bool)
     z = np.empty((n_runs, total, 2))

@@ -15,12 +15,13 @@ Two filter models are supported: the neighbour model (eq:model .. eq:pred, used 
 time constant ``tau`` and input ``v_d``).
 
 Objective (details and the identifiability argument in ``docs/model/tuning.md``): per run
-and step after the burn-in, the log of the per-axis NEES against its chi-square(3)
-expectation; per-axis NIS summed over windows of updates against chi-square(window);
-and the innovation autocorrelation at a few lags (whiteness). NEES matching alone
-leaves a family of "consistent but suboptimal" (Q, R) pairs; the NIS and whiteness terms
-remove it, which is what makes R identifiable. Without ground truth (``mode="nis"``)
-only the last two are used.
+and step after the burn-in, the per-axis NEES as a deviance residual against its
+chi-square(3) expectation (its squares are smallest where the *average* NEES is right);
+the per-axis NIS summed over windows of updates, likewise against chi-square(window); and
+the innovation autocorrelation at several lags (whiteness). NEES matching alone leaves a
+family of "consistent but suboptimal" (Q, R) pairs; the NIS and whiteness terms remove it,
+which is what makes R identifiable. Without ground truth (``mode="nis"``) only the last
+two are used.
 
 Examples
 --------

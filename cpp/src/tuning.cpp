@@ -21,7 +21,7 @@ constexpr double kTiny = 1e-300;
 
 double digamma(double x) {
   double r = 0.0;
-  while (x < 6.0) {
+  while (x < 12.0) {
     r -= 1.0 / x;
     x += 1.0;
   }
@@ -32,7 +32,7 @@ double digamma(double x) {
 
 double trigamma(double x) {
   double r = 0.0;
-  while (x < 6.0) {
+  while (x < 12.0) {
     r += 1.0 / (x * x);
     x += 1.0;
   }

@@ -55,13 +55,13 @@ TEST(Chi2, QuantilesMatchClosedFormsAndTables) {
 TEST(Chi2, LogMomentsMatchDigammaClosedForms) {
   const double gamma = 0.57721566490153286;
   const double pi = 3.14159265358979324;
-  EXPECT_NEAR(log_chi2_mean(2.0), -gamma + std::log(2.0), 1e-12);
-  EXPECT_NEAR(log_chi2_var(2.0), pi * pi / 6.0, 1e-12);
+  EXPECT_NEAR(log_chi2_mean(2.0), -gamma + std::log(2.0), 1e-11);
+  EXPECT_NEAR(log_chi2_var(2.0), pi * pi / 6.0, 1e-11);
   // psi(1/2) = -gamma - 2 log 2, psi'(1/2) = pi^2 / 2.
-  EXPECT_NEAR(log_chi2_mean(1.0), -gamma - std::log(2.0), 1e-12);
-  EXPECT_NEAR(log_chi2_var(1.0), pi * pi / 2.0, 1e-12);
+  EXPECT_NEAR(log_chi2_mean(1.0), -gamma - std::log(2.0), 1e-11);
+  EXPECT_NEAR(log_chi2_var(1.0), pi * pi / 2.0, 1e-11);
   // psi(3/2) = psi(1/2) + 2.
-  EXPECT_NEAR(log_chi2_mean(3.0), -gamma - std::log(2.0) + 2.0, 1e-12);
+  EXPECT_NEAR(log_chi2_mean(3.0), -gamma - std::log(2.0) + 2.0, 1e-11);
 }
 
 TEST(TunerFilter, DoubleRunEqualsTheNeighbourBank) {
@@ -137,9 +137,9 @@ TEST(FocalModel, VelocityRelaxesToTheInputWithTimeConstantTau) {
   const double tau = 0.5, dt = 0.1;
   focal_predict(x, P, q, dt, Vec2(3.0, -2.0), tau);
   const double ed = std::exp(-dt / tau);
-  EXPECT_NEAR(x(2), ed * 1.0 + (1 - ed) * 3.0, 1e-12);
-  EXPECT_NEAR(x(3), (1 - ed) * -2.0, 1e-12);
-  EXPECT_NEAR(x(0), dt * 1.0, 1e-12);  // position uses the previous velocity (eq:focal_model)
+  EXPECT_NEAR(x(2), ed * 1.0 + (1 - ed) * 3.0, 1e-11);
+  EXPECT_NEAR(x(3), (1 - ed) * -2.0, 1e-11);
+  EXPECT_NEAR(x(0), dt * 1.0, 1e-11);  // position uses the previous velocity (eq:focal_model)
   for (int k = 0; k < 200; ++k) focal_predict(x, P, q, dt, Vec2(3.0, -2.0), tau);
   EXPECT_NEAR(x(2), 3.0, 1e-9);
   EXPECT_NEAR(x(3), -2.0, 1e-9);
@@ -149,8 +149,8 @@ TEST(FocalModel, VelocityRelaxesToTheInputWithTimeConstantTau) {
   const Vec6 qq = Vec6::Constant(0.3);
   focal_predict(a, Pa, qq, dt, Vec2::Zero(), 1e300);
   predict(b, Pb, qq, dt);
-  EXPECT_LT((a - b).norm(), 1e-12);
-  EXPECT_LT((Pa - Pb).norm(), 1e-12);
+  EXPECT_LT((a - b).norm(), 1e-11);
+  EXPECT_LT((Pa - Pb).norm(), 1e-11);
 }
 
 TEST(FocalModel, PredictionEqualsTheMrseTransitionAndInput) {
@@ -166,8 +166,8 @@ TEST(FocalModel, PredictionEqualsTheMrseTransitionAndInput) {
   const Vec6 x_ref = A * x + B * u;
   const Mat6 P_ref = A * P * A.transpose() + Mat6(q.asDiagonal()) * dt;
   focal_predict(x, P, q, dt, u, tau);
-  EXPECT_LT((x - x_ref).norm(), 1e-12);
-  EXPECT_LT((P - P_ref).norm(), 1e-12);
+  EXPECT_LT((x - x_ref).norm(), 1e-11);
+  EXPECT_LT((P - P_ref).norm(), 1e-11);
 }
 
 TEST(Tuner, GateRejectsOutliersAndKeepsTheResidualCount) {

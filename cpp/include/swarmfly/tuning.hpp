@@ -139,8 +139,8 @@ struct TuningOptions {
   int burn_in = 10;               ///< first rows of every run left out of the objective
   int nis_window = 4;             ///< per-axis NIS summed over this many updates
   int whiteness_lags = 10;        ///< innovation autocorrelation lags in the objective
-  double nees_weight = 1.0;       ///< weight of the per-step log-NEES residuals
-  double nis_weight = 1.0;        ///< weight of the windowed log-NIS residuals
+  double nees_weight = 1.0;       ///< weight of the per-step NEES residuals
+  double nis_weight = 1.0;        ///< weight of the windowed NIS residuals
   double whiteness_weight = 1.0;  ///< weight of the autocorrelation residuals
   std::string loss = "none";      ///< robust loss per run: none, huber, cauchy, soft_l1
   double loss_scale = 2.0;        ///< its scale, on a run's RMS standardized residual
