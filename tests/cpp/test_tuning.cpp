@@ -74,8 +74,12 @@ TEST(TunerFilter, DoubleRunEqualsTheNeighbourBank) {
   bp.initial_covariance = p0;
   bp.gate_probability.reset();
   std::vector<std::int64_t> ids(d.rows(), 7);
-  const ReplayResult rep =
-      replay(bp, d.rows(), d.t.data(), ids.data(), d.kind.data(), d.z.data(), d.R.data());
+  struct {
+    std::vector<double> state, covariance, nis;
+  } rep{std::vector<double>(6 * d.rows()), std::vector<double>(36 * d.rows()),
+        std::vector<double>(d.rows())};
+  replay(bp, d.rows(), d.t.data(), ids.data(), d.kind.data(), d.z.data(), d.R.data(),
+         {rep.state.data(), rep.covariance.data(), rep.nis.data(), nullptr});
   double theta[12];
   for (int i = 0; i < 6; ++i) theta[i] = std::log(q(i));
   theta[6] = std::log(r(0));
