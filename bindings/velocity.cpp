@@ -99,14 +99,16 @@ void bind_velocity(py::module_& m) {
           [](VelocityEstimatorBatch& b, double t, IArray agent, IArray ids, CArray p, CArray v,
              CArray p_cov, std::optional<CArray> v_cov, CArray v_self, CArray goal_rel,
              BArray goal_is_target) {
-            const std::size_t m = static_cast<std::size_t>(agent.size());
+            const std::size_t n_obs = static_cast<std::size_t>(agent.size());
             const std::size_t n = b.n_agents();
-            need(static_cast<std::size_t>(ids.size()) == m, "obs_id", "must have shape (m,)");
-            need(static_cast<std::size_t>(p.size()) == 2 * m, "obs_p", "must have shape (m, 2)");
-            need(static_cast<std::size_t>(v.size()) == 2 * m, "obs_v", "must have shape (m, 2)");
-            need(static_cast<std::size_t>(p_cov.size()) == 4 * m, "obs_p_cov",
+            need(static_cast<std::size_t>(ids.size()) == n_obs, "obs_id", "must have shape (m,)");
+            need(static_cast<std::size_t>(p.size()) == 2 * n_obs, "obs_p",
+                 "must have shape (m, 2)");
+            need(static_cast<std::size_t>(v.size()) == 2 * n_obs, "obs_v",
+                 "must have shape (m, 2)");
+            need(static_cast<std::size_t>(p_cov.size()) == 4 * n_obs, "obs_p_cov",
                  "must have shape (m, 2, 2)");
-            need(!v_cov || static_cast<std::size_t>(v_cov->size()) == 4 * m, "obs_v_cov",
+            need(!v_cov || static_cast<std::size_t>(v_cov->size()) == 4 * n_obs, "obs_v_cov",
                  "must have shape (m, 2, 2)");
             need(static_cast<std::size_t>(v_self.size()) == 2 * n, "v_self",
                  "must have shape (n_agents, 2)");
@@ -128,9 +130,9 @@ void bind_velocity(py::module_& m) {
             std::vector<std::uint8_t> fo;
             {
               py::gil_scoped_release release;
-              b.step(t, m, ap, ip, pp, vp, cp, vcp, sp, gp, tp, vo, ro, vdo, no, fo);
+              b.step(t, n_obs, ap, ip, pp, vp, cp, vcp, sp, gp, tp, vo, ro, vdo, no, fo);
             }
-            const auto sm = static_cast<py::ssize_t>(m);
+            const auto sm = static_cast<py::ssize_t>(n_obs);
             py::array_t<double> v_arr({sm, py::ssize_t{2}});
             std::copy(vo.begin(), vo.end(), v_arr.mutable_data());
             py::array_t<double> r_arr({sm, py::ssize_t{2}, py::ssize_t{2}});

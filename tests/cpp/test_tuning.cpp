@@ -93,7 +93,9 @@ TEST(TunerFilter, DoubleRunEqualsTheNeighbourBank) {
                                       for (int i = 0; i < 36; ++i)
                                         EXPECT_NEAR(v.P.data()[i], rep.covariance[36 * v.row + i],
                                                     1e-9);
-                                      if (v.inn) EXPECT_NEAR(v.inn->nis, rep.nis[v.row], 1e-9);
+                                      if (v.inn) {
+                                        EXPECT_NEAR(v.inn->nis, rep.nis[v.row], 1e-9);
+                                      }
                                       ++rows;
                                     });
   EXPECT_EQ(rows, 50);
