@@ -31,15 +31,6 @@ from swarmfly.sim.sensors import (
     VioParams,
 )
 
-try:
-    import swarmfly.stack as _stack_mod
-
-    HAVE_STACK = hasattr(_stack_mod, "OnboardStack")
-except ImportError:
-    HAVE_STACK = False
-
-needs_stack = pytest.mark.skipif(not HAVE_STACK, reason="swarmfly.stack is not importable")
-
 
 # ----------------------------------------------------------------------------- stand-in
 class StandIn:
@@ -367,7 +358,7 @@ def test_two_hundred_uav_world_runs_100_periods():
     # With communication: without it the stack's Algorithm 1 costs ~7 ms per UAV-period at
     # this density (measured), which would make this test take minutes.
     cfg = _short(n_agents=200, duration=10.0, **{"log.every": 10, "comm.enabled": True})
-    stack = sim.make_stack(cfg) if HAVE_STACK else StandIn(1, 200)
+    stack = sim.make_stack(cfg)
     log = sim.Simulation(cfg, seed=0, stack=stack).run()
     assert log.n_steps == 100
     assert log["p"].shape == (1, 10, 200, 2)
@@ -390,7 +381,6 @@ def flagship_logs():
     return out
 
 
-@needs_stack
 @pytest.mark.parametrize("comm", [True, False])
 def test_flagship_no_collisions_cvr_and_spacing(flagship_logs, comm):
     m = flagship_logs[comm].metrics()
@@ -401,14 +391,12 @@ def test_flagship_no_collisions_cvr_and_spacing(flagship_logs, comm):
     assert (m["goal_distance_final"] < 25.0).all()
 
 
-@needs_stack
 def test_flagship_sigma_d_larger_without_comm(flagship_logs):
     with_comm = flagship_logs[True].metrics()["sigma_d"].mean()
     without = flagship_logs[False].metrics()["sigma_d"].mean()
     assert without > with_comm
 
 
-@needs_stack
 def test_interception_follows_target_without_collision_or_loss():
     cfg = sim.load_config("paper-interception", {"n_worlds": 2})
     log = sim.Simulation(cfg, seed=0).run()
@@ -524,7 +512,6 @@ def test_neighbour_track_logging_and_nees():
     assert np.all((nees > 1.6) & (nees < 2.4)), nees  # chi2(2) mean over 180 rows per world
 
 
-@needs_stack
 def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing():
     cfg = _short(duration=3.0, **{"comm.enabled": True})
     a = sim.Simulation(cfg, seed=2).run()  # every frame went through SensorFrame's checks
@@ -533,7 +520,6 @@ def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing():
         assert np.array_equal(a[k], b[k], equal_nan=True), k
 
 
-@needs_stack
 def test_stack_table_reaches_the_stack_params():
     cfg = _short(**{"stack.flocking.d_des": 15.0, "stack.imu_sigma": 0.7})
     st = sim.make_stack(cfg)
@@ -544,7 +530,6 @@ def test_stack_table_reaches_the_stack_params():
         sim.make_stack(_short(**{"stack.bogus": 1.0}))
 
 
-@needs_stack
 def test_flagship_experiment_quick_mode_writes_its_plots(tmp_path):
     from pathlib import Path
 
