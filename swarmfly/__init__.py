@@ -8,10 +8,11 @@ estimator, Ceres fits) under a typed Python API with a vectorized swarm simulati
 
 from __future__ import annotations
 
-from . import _core, control, filters, metrics, mrse, tuning, velocity
+from . import _core, control, filters, metrics, mrse, sim, stack, sweep, tuning, velocity
 from .control import *  # noqa: F403
 from .filters import *  # noqa: F403
 from .mrse import *  # noqa: F403
+from .stack import *  # noqa: F403
 from .tuning import *  # noqa: F403
 from .velocity import *  # noqa: F403
 
@@ -23,5 +24,8 @@ __all__ = [
     *mrse.__all__,
     *velocity.__all__,
     *tuning.__all__,
+    *stack.__all__,
     "metrics",
+    "sim",
+    "sweep",
 ]
