@@ -281,7 +281,20 @@ def self_position_from_neighbours(
 
 
 class _FilterBase:
+    """Shared wrapper of the two C++ MRSE filters; subclasses name their two types."""
+
     _f: Any
+    _params_type: type
+    _core_type: Any
+
+    def __init__(self, params: Any = None, t0: float = 0.0, x0: ArrayLike | None = None) -> None:
+        self.params = params if params is not None else self._params_type()
+        if not isinstance(self.params, self._params_type):
+            raise ValueError(
+                f"params: must be a {self._params_type.__name__}, got {type(self.params).__name__}"
+            )
+        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+        self._f = self._core_type(self.params.to_core(), _time(t0), x)
 
     def set_input(self, v_d: ArrayLike) -> None:
         """Hold the input ``u = v_d`` (2,) [m/s] from now on (zero-order hold)."""
@@ -363,16 +376,8 @@ class EnhancedMrse(_FilterBase):
         Initial state (default: at rest at the origin of L).
     """
 
-    def __init__(
-        self, params: EnhancedMrseParams | None = None, t0: float = 0.0, x0: ArrayLike | None = None
-    ) -> None:
-        self.params = params if params is not None else EnhancedMrseParams()
-        if not isinstance(self.params, EnhancedMrseParams):
-            raise ValueError(
-                f"params: must be an EnhancedMrseParams, got {type(self.params).__name__}"
-            )
-        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
-        self._f = _core.EnhancedMrse(self.params.to_core(), _time(t0), x)
+    _params_type = EnhancedMrseParams
+    _core_type = _core.EnhancedMrse
 
     def update_neighbours(
         self,
@@ -416,16 +421,8 @@ class VelocityMrse(_FilterBase):
     is the integral of the velocity estimate. ``v_d`` is accepted and ignored.
     """
 
-    def __init__(
-        self, params: VelocityMrseParams | None = None, t0: float = 0.0, x0: ArrayLike | None = None
-    ) -> None:
-        self.params = params if params is not None else VelocityMrseParams()
-        if not isinstance(self.params, VelocityMrseParams):
-            raise ValueError(
-                f"params: must be a VelocityMrseParams, got {type(self.params).__name__}"
-            )
-        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
-        self._f = _core.VelocityMrse(self.params.to_core(), _time(t0), x)
+    _params_type = VelocityMrseParams
+    _core_type = _core.VelocityMrse
 
     def update_neighbours(
         self,
