@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AdaptiveFusion', 'AdaptiveFusionParams', 'EnhancedMrse', 'EnhancedMrseParams', 'FirstOrderFitOptions', 'FlockingParams', 'FocalRule', 'NeighbourBank', 'NeighbourFilterParams', 'OnboardStack', 'StackParams', 'TuningOptions', 'VasarhelyiParams', 'VelocityEstimatorBatch', 'VelocityEstimatorParams', 'VelocityMrse', 'VelocityMrseParams', 'blind_spot_heading', 'braking_curve', 'chi2_quantile', 'evaluate_filter', 'fit_first_order', 'flocking_batch', 'focal_input', 'focal_transition', 'fuse_replay', 'group_speed', 'lambda_estimate', 'lambda_step', 'limit_acceleration', 'neighbour_weights', 'replay', 'replay_enhanced', 'replay_velocity', 'select_neighbours', 'self_position_from_neighbours', 'tune_filter', 'vasarhelyi_batch', 'vasarhelyi_rollout', 'velocity_desired', 'wrap_angle']
+__all__: list[str] = ['AdaptiveFusion', 'AdaptiveFusionParams', 'DynamicsParams', 'EnhancedMrse', 'EnhancedMrseParams', 'FirstOrderFitOptions', 'FlockingParams', 'FocalRule', 'NeighbourBank', 'NeighbourFilterParams', 'OnboardStack', 'StackParams', 'TuningOptions', 'VasarhelyiParams', 'VelocityEstimatorBatch', 'VelocityEstimatorParams', 'VelocityMrse', 'VelocityMrseParams', 'blind_spot_heading', 'braking_curve', 'chi2_quantile', 'evaluate_filter', 'fit_first_order', 'flocking_batch', 'focal_input', 'focal_transition', 'fuse_replay', 'group_speed', 'lambda_estimate', 'lambda_step', 'limit_acceleration', 'neighbour_weights', 'replay', 'replay_enhanced', 'replay_velocity', 'select_neighbours', 'self_position_from_neighbours', 'step_dynamics', 'tune_filter', 'vasarhelyi_batch', 'vasarhelyi_rollout', 'velocity_desired', 'wrap_angle']
 class AdaptiveFusion:
     def __init__(self, params: AdaptiveFusionParams) -> None:
         ...
@@ -52,6 +52,47 @@ class AdaptiveFusionParams:
         ...
     @rate.setter
     def rate(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class DynamicsParams:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def a_max(self) -> float:
+        ...
+    @a_max.setter
+    def a_max(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def gust_sigma(self) -> float:
+        ...
+    @gust_sigma.setter
+    def gust_sigma(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def gust_tau(self) -> float:
+        ...
+    @gust_tau.setter
+    def gust_tau(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def heading_rate_max(self) -> float:
+        ...
+    @heading_rate_max.setter
+    def heading_rate_max(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def substeps(self) -> int:
+        ...
+    @substeps.setter
+    def substeps(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def v_max(self) -> float:
+        ...
+    @v_max.setter
+    def v_max(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
 class EnhancedMrse:
     def __init__(self, params: EnhancedMrseParams, t0: typing.SupportsFloat | typing.SupportsIndex, x0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"]) -> None:
@@ -820,6 +861,10 @@ def select_neighbours(params: FlockingParams, obs_p: typing.Annotated[numpy.typi
     ...
 def self_position_from_neighbours(id: typing.Annotated[numpy.typing.ArrayLike, numpy.int64], p: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], p_cov: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], v: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], v_cov: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], z: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], R: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> typing.Any:
     ...
+def step_dynamics(params: DynamicsParams, dt: typing.SupportsFloat | typing.SupportsIndex, v_cmd: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], heading_cmd: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], tau: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], gust_noise: typing.Any, p: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], v: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], u: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], gust: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], heading: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64]]:
+    """
+    One period of the kinematic dynamics of n UAVs; returns new (p, v, u, gust, heading, acc_mean) arrays (see swarmfly.sim.World.step).
+    """
 def tune_filter(model: str, tau: typing.SupportsFloat | typing.SupportsIndex, run_offsets: typing.Annotated[numpy.typing.ArrayLike, numpy.int64], t: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], kind: typing.Annotated[numpy.typing.ArrayLike, numpy.int8], z: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], R: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], u: typing.Annotated[numpy.typing.ArrayLike, numpy.float64] | None, truth: typing.Annotated[numpy.typing.ArrayLike, numpy.float64] | None, x0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64] | None, q: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"], r: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 2]"], initial_covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"], options: TuningOptions) -> dict:
     ...
 def vasarhelyi_batch(params: VasarhelyiParams, obs_agent: typing.Annotated[numpy.typing.ArrayLike, numpy.int64], obs_id: typing.Annotated[numpy.typing.ArrayLike, numpy.int64], obs_p: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], obs_v: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], obs_cov: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], goal_rel: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], goal_is_target: typing.Annotated[numpy.typing.ArrayLike, numpy.bool], own_velocity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> dict:

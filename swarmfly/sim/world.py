@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
 from .._validate import check_scalar
 from ._common import check_choice, check_pair, check_positive_int, wrap_angle
 
@@ -86,6 +87,14 @@ class DynamicsParams:
         )
         self.height = check_scalar("dynamics.height", self.height, nonnegative=True)
         self.substeps = check_positive_int("dynamics.substeps", self.substeps)
+
+    def to_core(self) -> Any:
+        """The C++ ``DynamicsParams`` of the integration kernel (``tau`` is per UAV, apart)."""
+        c = _core.DynamicsParams()
+        for name in ("v_max", "a_max", "heading_rate_max", "substeps", "gust_sigma", "gust_tau"):
+            setattr(c, name, getattr(self, name))
+        c.validate()
+        return c
 
 
 @dataclass
@@ -340,6 +349,8 @@ class World:
         self.heading_prev = self.heading.copy()
         self.target_p_prev = self.target_p.copy()
         self.acc_mean = np.zeros((B, N, 2))
+        self._tau_flat = np.ascontiguousarray(self.tau_i[..., 0])
+        self._core_params = dynamics.to_core()
 
     # ------------------------------------------------------------------ stepping
     def step(self, v_cmd: ArrayLike, heading_cmd: ArrayLike, dt: float) -> None:
@@ -362,11 +373,11 @@ class World:
         disturbance); position by the trapezoid rule; heading moves toward its command by at
         most ``heading_rate_max h``. ``acc_mean`` is the mean acceleration over the period.
         """
-        if not dt > 0:
-            raise ValueError(f"dt: must be > 0, got {dt!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: must be finite and > 0, got {dt!r}")
         B, N = self.n_worlds, self.n_agents
-        vc = np.asarray(v_cmd, dtype=np.float64)
-        hc = np.asarray(heading_cmd, dtype=np.float64)
+        vc = np.ascontiguousarray(v_cmd, dtype=np.float64)
+        hc = np.ascontiguousarray(heading_cmd, dtype=np.float64)
         if vc.shape != (B, N, 2):
             raise ValueError(f"v_cmd: must have shape {(B, N, 2)}, got {vc.shape}")
         if hc.shape != (B, N):
@@ -376,36 +387,24 @@ class World:
         if np.isinf(hc).any():
             raise ValueError("heading_cmd: must be finite or NaN")
         dyn = self.dynamics
-        vc = _clip_norm(vc, dyn.v_max)
-        h = dt / dyn.substeps
-        ed = np.exp(-h / self.tau_i)
-        self.p_prev = self.p.copy()
-        self.v_prev = self.v.copy()
-        self.heading_prev = self.heading.copy()
+        noise = self._rng.standard_normal((dyn.substeps, B, N, 2)) if dyn.gust_sigma > 0 else None
+        self.p_prev, self.v_prev, self.heading_prev = self.p, self.v, self.heading
         self.target_p_prev = self.target_p.copy()
-        p, v, u, g, psi = self.p, self.v, self.u, self.gust, self.heading
-        hc_keep = np.where(np.isnan(hc), psi, hc)
-        gusty = dyn.gust_sigma > 0
-        if gusty:
-            phi = math.exp(-h / dyn.gust_tau)
-            q = dyn.gust_sigma * math.sqrt(1.0 - phi * phi)
-        for _ in range(dyn.substeps):
-            un = vc + (u - vc) * ed
-            du = _clip_norm(un - u, dyn.a_max * h)
-            u = _clip_norm(u + du, dyn.v_max)
-            if gusty:
-                g = phi * g + q * self._rng.standard_normal(g.shape)
-                vn = u + g
-            else:
-                vn = u
-            p = p + 0.5 * (v + vn) * h
-            v = vn
-            dpsi = np.clip(
-                wrap_angle(hc_keep - psi), -dyn.heading_rate_max * h, dyn.heading_rate_max * h
-            )
-            psi = wrap_angle(psi + dpsi)
-        self.p, self.v, self.u, self.gust, self.heading = p, v, u, g, psi
-        self.acc_mean = (self.v - self.v_prev) / dt
+        # C++ kernel (value checks before any change); the NumPy loop it replaces is
+        # swarmfly.reference.world.step_dynamics, equal to it to 1e-12 (tests/python/test_sim.py).
+        self.p, self.v, self.u, self.gust, self.heading, self.acc_mean = _core.step_dynamics(
+            self._core_params,
+            float(dt),
+            vc,
+            hc,
+            self._tau_flat,
+            noise,
+            self.p,
+            self.v,
+            self.u,
+            self.gust,
+            self.heading,
+        )
         if self.is_target:
             self._step_target(dt)
         self.t += dt
@@ -458,11 +457,3 @@ class World:
             "heading": self.heading.copy(),
             "target_p": self.target_p.copy(),
         }
-
-
-def _clip_norm(x: NDArray[np.float64], limit: float) -> NDArray[np.float64]:
-    n2 = x[..., 0] ** 2 + x[..., 1] ** 2
-    if n2.max(initial=0.0) <= limit * limit:  # the common case: nothing to clip
-        return x
-    scale = np.minimum(1.0, limit / np.maximum(np.sqrt(n2), 1e-300))
-    return x * scale[..., None]

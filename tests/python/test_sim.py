@@ -93,6 +93,58 @@ def test_first_order_response_and_limits():
     assert w.heading[0, 0] == pytest.approx(math.pi / 2, abs=1e-12)
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_dynamics_kernel_equals_numpy_reference(substeps):
+    """The C++ integration kernel equals the NumPy loop it replaced, limits active and not."""
+    from swarmfly.reference.world import step_dynamics
+
+    dyn = sim.DynamicsParams(v_max=4.0, a_max=3.0, heading_rate_max=1.0, substeps=substeps)
+    w = sim.World(3, 7, dyn, sim.FormationParams(), sim.GoalParams(), np.random.default_rng(2))
+    rng = np.random.default_rng(5)
+    ref = (w.p, w.v, w.u, w.gust, w.heading)
+    for k in range(30):
+        vc = rng.normal(0.0, 4.0, (3, 7, 2))  # often beyond v_max and a_max dt
+        hc = rng.uniform(-4.0, 4.0, (3, 7))
+        hc[0, k % 7] = np.nan  # keeps its heading
+        w._rng = np.random.default_rng(k)
+        noise = np.random.default_rng(k).standard_normal((substeps, 3, 7, 2))
+        w.step(vc, hc, 0.1)
+        out = step_dynamics(dyn, 0.1, vc, hc, w.tau_i[..., 0], noise, *ref)
+        ref = out[:5]
+        for got, want in zip((w.p, w.v, w.u, w.gust, w.heading, w.acc_mean), out):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert np.abs(w.v).max() > 1.0  # the scene moved
+
+
+@pytest.mark.parametrize(
+    "v_cmd, heading_cmd, dt, field",
+    [
+        (np.nan, 0.0, 0.1, "v_cmd"),
+        (0.0, np.inf, 0.1, "heading_cmd"),
+        (0.0, 0.0, -0.1, "dt"),
+        (0.0, 0.0, 0.0, "dt"),
+    ],
+)
+def test_world_step_rejects_bad_commands_unchanged(v_cmd, heading_cmd, dt, field):
+    w = sim.World(
+        1,
+        3,
+        sim.DynamicsParams(),
+        sim.FormationParams(),
+        sim.GoalParams(),
+        np.random.default_rng(0),
+    )
+    p0 = w.p.copy()
+    vc = np.zeros((1, 3, 2))
+    vc[0, 1, 0] = v_cmd
+    hc = np.zeros((1, 3))
+    hc[0, 2] = heading_cmd
+    with pytest.raises(ValueError, match=field):
+        w.step(vc, hc, dt)
+    np.testing.assert_array_equal(w.p, p0)
+    assert w.t == 0.0
+
+
 @pytest.mark.parametrize("traj", ["straight", "turning", "evasive"])
 def test_target_trajectories(traj):
     tp = sim.TargetParams(trajectory=traj, speed=3.0, turn_rate=0.1, flee_distance=0.0)

@@ -1,0 +1,110 @@
+#include "swarmfly/dynamics.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "swarmfly/check.hpp"
+
+namespace swarmfly {
+
+void DynamicsParams::validate() const {
+  check_positive("dynamics.v_max", v_max);
+  check_positive("dynamics.a_max", a_max);
+  check_positive("dynamics.heading_rate_max", heading_rate_max);
+  if (substeps < 1) fail("dynamics.substeps", "must be >= 1, got " + std::to_string(substeps));
+  check_nonnegative("dynamics.gust_sigma", gust_sigma);
+  check_positive("dynamics.gust_tau", gust_tau);
+}
+
+double wrap_angle_numpy(double a) {
+  constexpr double pi = 3.141592653589793;
+  constexpr double two_pi = 2.0 * pi;
+  // NumPy's float remainder: fmod, moved to the divisor's sign (npy_divmod).
+  double m = std::fmod(a + pi, two_pi);
+  if (m != 0.0) {
+    if (m < 0.0) m += two_pi;
+  } else {
+    m = 0.0;  // copysign(0, divisor)
+  }
+  return m - pi;
+}
+
+namespace {
+
+// Scale (x, y) to norm ``limit`` when it is longer (NumPy reference: _clip_norm).
+inline void clip_norm(double& x, double& y, double limit) {
+  const double n2 = x * x + y * y;
+  if (n2 > limit * limit) {
+    const double s = std::min(1.0, limit / std::max(std::sqrt(n2), 1e-300));
+    x *= s;
+    y *= s;
+  }
+}
+
+}  // namespace
+
+void step_dynamics(const DynamicsParams& prm, std::size_t n, double dt, const double* v_cmd,
+                   const double* heading_cmd, const double* tau, const double* gust_noise,
+                   DynamicsState s) {
+  if (!(dt > 0.0) || !std::isfinite(dt)) fail("dt", "must be finite and > 0, got " + fmt(dt));
+  const double h = dt / prm.substeps;
+  const bool gusty = prm.gust_sigma > 0.0;
+  if (gusty && gust_noise == nullptr) fail("gust_noise", "required when gust_sigma > 0");
+  const double phi = gusty ? std::exp(-h / prm.gust_tau) : 0.0;
+  const double q = gusty ? prm.gust_sigma * std::sqrt(1.0 - phi * phi) : 0.0;
+  const double dpsi_max = prm.heading_rate_max * h;
+  for (std::size_t k = 0; k < n; ++k) {  // check everything before changing anything
+    if (!std::isfinite(v_cmd[2 * k]) || !std::isfinite(v_cmd[2 * k + 1]))
+      fail("v_cmd", "must be finite, agent " + std::to_string(k) + " is not");
+    if (std::isinf(heading_cmd[k]))
+      fail("heading_cmd", "must be finite or NaN, agent " + std::to_string(k) + " is inf");
+    if (!(tau[k] > 0.0)) fail("tau", "must be > 0, agent " + std::to_string(k) + " is not");
+  }
+  for (std::size_t k = 0; k < n; ++k) {
+    double vcx = v_cmd[2 * k], vcy = v_cmd[2 * k + 1];
+    clip_norm(vcx, vcy, prm.v_max);
+    const double ed = std::exp(-h / tau[k]);
+    double px = s.p[2 * k], py = s.p[2 * k + 1];
+    double vx = s.v[2 * k], vy = s.v[2 * k + 1];
+    double ux = s.u[2 * k], uy = s.u[2 * k + 1];
+    double gx = s.gust[2 * k], gy = s.gust[2 * k + 1];
+    double psi = s.heading[k];
+    const double v0x = vx, v0y = vy;
+    const double hc = std::isnan(heading_cmd[k]) ? psi : heading_cmd[k];
+    for (int sub = 0; sub < prm.substeps; ++sub) {
+      const double unx = vcx + (ux - vcx) * ed, uny = vcy + (uy - vcy) * ed;
+      double dux = unx - ux, duy = uny - uy;
+      clip_norm(dux, duy, prm.a_max * h);
+      ux += dux;
+      uy += duy;
+      clip_norm(ux, uy, prm.v_max);
+      double vnx = ux, vny = uy;
+      if (gusty) {
+        const double* z = gust_noise + 2 * (static_cast<std::size_t>(sub) * n + k);
+        gx = phi * gx + q * z[0];
+        gy = phi * gy + q * z[1];
+        vnx = ux + gx;
+        vny = uy + gy;
+      }
+      px += 0.5 * (vx + vnx) * h;
+      py += 0.5 * (vy + vny) * h;
+      vx = vnx;
+      vy = vny;
+      const double dpsi = std::clamp(wrap_angle_numpy(hc - psi), -dpsi_max, dpsi_max);
+      psi = wrap_angle_numpy(psi + dpsi);
+    }
+    s.p[2 * k] = px;
+    s.p[2 * k + 1] = py;
+    s.v[2 * k] = vx;
+    s.v[2 * k + 1] = vy;
+    s.u[2 * k] = ux;
+    s.u[2 * k + 1] = uy;
+    s.gust[2 * k] = gx;
+    s.gust[2 * k + 1] = gy;
+    s.heading[k] = psi;
+    s.acc_mean[2 * k] = (vx - v0x) / dt;
+    s.acc_mean[2 * k + 1] = (vy - v0y) / dt;
+  }
+}
+
+}  // namespace swarmfly
