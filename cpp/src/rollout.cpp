@@ -11,43 +11,77 @@ namespace swarmfly {
 
 namespace {
 
-// Agents of one world sorted by grid cell, for neighbour queries in the 3x3 cells around.
+// Agents of one world counting-sorted into a dense grid of square cells (side >= the
+// interaction radius, so every partner of an agent lies in its own or the 8 adjacent cells).
+// Cells are numbered row by row, so the cells (cx .. cx+1, cy) form one contiguous range of
+// the sorted order. The side grows when the swarm is spread out, so that the grid never
+// holds more than 4 N + 1024 cells (memory linear in N).
 struct Grid {
-  double cell = 1.0;
-  std::vector<std::int64_t> key;  // sorted cell keys
-  std::vector<int> agent;         // agent index of each sorted entry
+  double x0 = 0.0, y0 = 0.0, cell = 1.0;
+  std::int64_t nx = 1, ny = 1;
+  std::vector<int> start;  // (nx * ny + 1) offsets into `agent`
+  std::vector<int> agent;  // agent indices sorted by cell
+  std::vector<std::int64_t> cell_of;
 
-  static std::int64_t pack(std::int64_t cx, std::int64_t cy) {
-    return (cx << 32) ^ (cy & 0xffffffff);
-  }
-
-  void build(const double* p, int n, double cell_size) {
-    cell = cell_size;
-    std::vector<std::pair<std::int64_t, int>> e(static_cast<std::size_t>(n));
-    for (int i = 0; i < n; ++i)
-      e[i] = {pack(static_cast<std::int64_t>(std::floor(p[2 * i] / cell)),
-                   static_cast<std::int64_t>(std::floor(p[2 * i + 1] / cell))),
-              i};
-    std::sort(e.begin(), e.end());
-    key.resize(e.size());
-    agent.resize(e.size());
-    for (std::size_t k = 0; k < e.size(); ++k) {
-      key[k] = e[k].first;
-      agent[k] = e[k].second;
+  void build(const double* p, int n, double radius) {
+    double lx = p[0], hx = p[0], ly = p[1], hy = p[1];
+    for (int i = 1; i < n; ++i) {
+      lx = std::min(lx, p[2 * i]);
+      hx = std::max(hx, p[2 * i]);
+      ly = std::min(ly, p[2 * i + 1]);
+      hy = std::max(hy, p[2 * i + 1]);
     }
+    const double max_cells = 4.0 * n + 1024.0;
+    cell = std::max(radius, std::sqrt((hx - lx) * (hy - ly) / max_cells));
+    for (;;) {  // the area bound can still leave too many cells for a thin strip
+      nx = static_cast<std::int64_t>((hx - lx) / cell) + 1;
+      ny = static_cast<std::int64_t>((hy - ly) / cell) + 1;
+      if (static_cast<double>(nx) * static_cast<double>(ny) <= max_cells) break;
+      cell *= 2.0;
+    }
+    x0 = lx;
+    y0 = ly;
+    start.assign(static_cast<std::size_t>(nx * ny + 1), 0);
+    cell_of.resize(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i) {
+      const auto cx = static_cast<std::int64_t>((p[2 * i] - x0) / cell);
+      const auto cy = static_cast<std::int64_t>((p[2 * i + 1] - y0) / cell);
+      cell_of[i] = cy * nx + cx;
+      ++start[static_cast<std::size_t>(cell_of[i] + 1)];
+    }
+    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+    agent.resize(static_cast<std::size_t>(n));
+    std::vector<int>& fill = scratch;
+    fill.assign(start.begin(), start.end() - 1);
+    for (int i = 0; i < n; ++i) agent[static_cast<std::size_t>(fill[cell_of[i]]++)] = i;
   }
 
+  // Every unordered pair of agents in the same or adjacent cells exactly once: f(i, j).
   template <typename F>
-  void for_each_near(double x, double y, F&& f) const {
-    const auto cx = static_cast<std::int64_t>(std::floor(x / cell));
-    const auto cy = static_cast<std::int64_t>(std::floor(y / cell));
-    for (std::int64_t dx = -1; dx <= 1; ++dx)
-      for (std::int64_t dy = -1; dy <= 1; ++dy) {
-        const std::int64_t k = pack(cx + dx, cy + dy);
-        auto lo = std::lower_bound(key.begin(), key.end(), k);
-        for (auto it = lo; it != key.end() && *it == k; ++it) f(agent[it - key.begin()]);
+  void for_each_pair(F&& f) const {
+    for (std::int64_t cy = 0; cy < ny; ++cy)
+      for (std::int64_t cx = 0; cx < nx; ++cx) {
+        const std::int64_t c = cy * nx + cx;
+        const int a0 = start[c], a1 = start[c + 1];
+        if (a0 == a1) continue;
+        // the own cell (pairs within it once), then the forward half of the neighbours:
+        // (cx+1, cy) and the three cells of the row above (cx-1 .. cx+1, cy+1)
+        for (int a = a0; a < a1; ++a) {
+          const int i = agent[a];
+          for (int b = a + 1; b < a1; ++b) f(i, agent[b]);
+          if (cx + 1 < nx)
+            for (int b = start[c + 1]; b < start[c + 2]; ++b) f(i, agent[b]);
+          if (cy + 1 < ny) {
+            const std::int64_t lo = (cy + 1) * nx + std::max<std::int64_t>(cx - 1, 0);
+            const std::int64_t hi = (cy + 1) * nx + std::min<std::int64_t>(cx + 1, nx - 1);
+            for (int b = start[lo]; b < start[hi + 1]; ++b) f(i, agent[b]);
+          }
+        }
       }
   }
+
+ private:
+  std::vector<int> scratch;
 };
 
 }  // namespace
@@ -72,7 +106,7 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
 
   const double alpha = 1.0 - std::exp(-dt / tau);
   const double r2 = prm.interaction_radius * prm.interaction_radius;
-  std::vector<double> cmd(per_world);
+  std::vector<double> cmd(per_world), rep(per_world), frict(per_world);
   Grid grid;
   std::size_t rec = 0;
   auto record = [&] {
@@ -85,25 +119,39 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
       double* vw = v + per_world * static_cast<std::size_t>(b);
       const Vec2 g(goal[2 * b], goal[2 * b + 1]);
       const bool use_grid = n_agents > brute_force_max;
-      if (use_grid) grid.build(pw, n_agents, prm.interaction_radius);
+      // Pair terms once per unordered pair: both are odd in (rel, rel_v), so the partner
+      // receives the negated contribution (half the work of visiting each ordered pair).
+      std::fill(rep.begin(), rep.end(), 0.0);
+      std::fill(frict.begin(), frict.end(), 0.0);
+      auto interact = [&](int i, int j) {
+        const Vec2 rel(pw[2 * j] - pw[2 * i], pw[2 * j + 1] - pw[2 * i + 1]);
+        const double d2 = rel.squaredNorm();
+        if (d2 > r2 || d2 <= 1e-18) return;
+        const Vec2 rel_v(vw[2 * j] - vw[2 * i], vw[2 * j + 1] - vw[2 * i + 1]);
+        Vec2 dr = Vec2::Zero(), df = Vec2::Zero();
+        vasarhelyi_pair_terms(prm, rel, rel_v, std::sqrt(d2), dr, df);
+        rep[2 * i] += dr.x();
+        rep[2 * i + 1] += dr.y();
+        rep[2 * j] -= dr.x();
+        rep[2 * j + 1] -= dr.y();
+        frict[2 * i] += df.x();
+        frict[2 * i + 1] += df.y();
+        frict[2 * j] -= df.x();
+        frict[2 * j + 1] -= df.y();
+      };
+      if (use_grid) {
+        grid.build(pw, n_agents, prm.interaction_radius);
+        grid.for_each_pair(interact);
+      } else {
+        for (int i = 0; i < n_agents; ++i)
+          for (int j = i + 1; j < n_agents; ++j) interact(i, j);
+      }
       for (int i = 0; i < n_agents; ++i) {
         const Vec2 pi(pw[2 * i], pw[2 * i + 1]), vi(vw[2 * i], vw[2 * i + 1]);
-        Vec2 v_rep = Vec2::Zero(), v_frict = Vec2::Zero();
-        auto interact = [&](int j) {
-          if (j == i) return;
-          const Vec2 rel(pw[2 * j] - pi.x(), pw[2 * j + 1] - pi.y());
-          const double d2 = rel.squaredNorm();
-          if (d2 > r2 || d2 <= 1e-18) return;
-          const Vec2 rel_v(vw[2 * j] - vi.x(), vw[2 * j + 1] - vi.y());
-          vasarhelyi_pair_terms(prm, rel, rel_v, std::sqrt(d2), v_rep, v_frict);
-        };
-        if (use_grid)
-          grid.for_each_near(pi.x(), pi.y(), interact);
-        else
-          for (int j = 0; j < n_agents; ++j) interact(j);
         Vec2 dir;
         const double speed = vasarhelyi_self_propulsion(prm, g - pi, vi, dir);
-        const Vec2 c = vasarhelyi_limit(prm, speed * dir + v_rep + v_frict);
+        const Vec2 c = vasarhelyi_limit(prm, speed * dir + Vec2(rep[2 * i], rep[2 * i + 1]) +
+                                                 Vec2(frict[2 * i], frict[2 * i + 1]));
         cmd[2 * i] = c.x();
         cmd[2 * i + 1] = c.y();
       }

@@ -46,11 +46,40 @@ def test_one_step_equals_batched_command_and_first_order_response():
     np.testing.assert_array_equal(hist[0], p0)
 
 
-def test_grid_neighbour_search_equals_brute_force():
+def _scene(kind, rng):
+    if kind == "lattice":
+        return lattice(rng, 2, 80)
+    if kind == "far_clusters":  # the grid's cells must grow to keep its memory bounded
+        p, v = lattice(rng, 2, 80)
+        p[:, 40:] += [5000.0, 3000.0]
+        return p, v
+    # a thin strip 3 km long: the area bound alone would leave too many cells
+    p = np.stack([np.arange(120) * 25.0, rng.normal(0.0, 1.0, 120)], -1)[None]
+    return p + rng.normal(0, 1.0, p.shape), rng.normal(0, 1.0, p.shape)
+
+
+@pytest.mark.parametrize("kind", ["lattice", "far_clusters", "strip"])
+def test_grid_neighbour_search_equals_ordered_pairs(kind):
+    """One grid step equals the batched command over every ordered pair in range, built by
+    hand; 40 steps equal the brute-force loop."""
     rng = np.random.default_rng(5)
-    p0, v0 = lattice(rng, 2, 80)
-    goal = np.array([[500.0, 0.0], [0.0, 500.0]])
-    prm = swarmfly.VasarhelyiParams().to_core()
+    p0, v0 = _scene(kind, rng)
+    B, N, _ = p0.shape
+    goal = np.tile([500.0, 0.0], (B, 1))
+    ctrl = swarmfly.VasarhelyiController()
+    prm = ctrl.params.to_core()
+    _, v1 = _core.vasarhelyi_rollout(prm, p0, v0, goal, 1, 0.1, 0.5, 1, 0)
+    r = ctrl.params.interaction_radius
+    for b in range(B):
+        d = p0[b, None, :, :] - p0[b, :, None, :]  # d[i, j] = p_j - p_i
+        near = (np.hypot(d[..., 0], d[..., 1]) <= r) & ~np.eye(N, dtype=bool)
+        i, j = np.nonzero(near)
+        out = ctrl.command(
+            i, d[i, j], v0[b, j] - v0[b, i], goal_rel=goal[b] - p0[b], own_velocity=v0[b]
+        )
+        v_expected = v0[b] + (1 - np.exp(-0.1 / 0.5)) * (out.v_d - v0[b])
+        np.testing.assert_allclose(v1[b], v_expected, rtol=0, atol=1e-12)
+    assert near.sum() > N  # the scene has interacting pairs
     brute = _core.vasarhelyi_rollout(prm, p0, v0, goal, 40, 0.1, 0.5, 40, 10_000)
     grid = _core.vasarhelyi_rollout(prm, p0, v0, goal, 40, 0.1, 0.5, 40, 0)
     np.testing.assert_allclose(grid[0], brute[0], rtol=0, atol=1e-9)
