@@ -606,40 +606,45 @@ void TuningOptions::validate() const {
     fail("statistic", "must be deviance or log_ratio, got '" + statistic + "'");
 }
 
-ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
-                                    int burn_in, double probability, double gate_probability,
-                                    double timeout) {
+namespace {
+
+// The checks both evaluate_* entry points share, then the run of the model.
+template <typename Model>
+ConsistencyStats evaluate_checked(const Model& model, const char* model_name, const char* lacks,
+                                  const TuningData& d, const NoiseParams& p, RModel r_model,
+                                  int burn_in, double probability, double gate_probability,
+                                  double timeout) {
   p.validate();
-  d.validate(false, false);
+  d.validate(false, Model::has_input);
   if (burn_in < 0) fail("burn_in", "must be >= 0");
   if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
   if (!(gate_probability >= 0.0 && gate_probability < 1.0))
     fail("gate_probability", "must lie in [0, 1) (0: no gate)");
   if (!(timeout > 0.0)) fail("timeout", "must be > 0");
   for (std::size_t i = 0; i < d.rows(); ++i)
-    if (!NeighbourModel::allows(static_cast<TuningKind>(d.kind[i])))
-      fail("kind", "row " + std::to_string(i) + ": the neighbour model has no acceleration rows");
-  return evaluate_impl(NeighbourModel{}, d, p, r_model, burn_in, probability, gate_probability,
-                       timeout);
+    if (!Model::allows(static_cast<TuningKind>(d.kind[i])))
+      fail("kind",
+           "row " + std::to_string(i) + ": the " + model_name + " model has no " + lacks + " rows");
+  return evaluate_impl(model, d, p, r_model, burn_in, probability, gate_probability, timeout);
+}
+
+}  // namespace
+
+ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
+                                    int burn_in, double probability, double gate_probability,
+                                    double timeout) {
+  return evaluate_checked(NeighbourModel{}, "neighbour", "acceleration", d, p, r_model, burn_in,
+                          probability, gate_probability, timeout);
 }
 
 ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
                                 RModel r_model, int burn_in, double probability,
                                 double gate_probability, double timeout) {
   check_positive("tau", tau);
-  p.validate();
-  d.validate(false, true);
-  if (burn_in < 0) fail("burn_in", "must be >= 0");
-  if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
-  if (!(gate_probability >= 0.0 && gate_probability < 1.0))
-    fail("gate_probability", "must lie in [0, 1) (0: no gate)");
-  if (!(timeout > 0.0)) fail("timeout", "must be > 0");
-  for (std::size_t i = 0; i < d.rows(); ++i)
-    if (!FocalModel::allows(static_cast<TuningKind>(d.kind[i])))
-      fail("kind", "row " + std::to_string(i) + ": the focal model has no velocity rows");
   FocalModel m;
   m.tau = tau;
-  return evaluate_impl(m, d, p, r_model, burn_in, probability, gate_probability, timeout);
+  return evaluate_checked(m, "focal", "velocity", d, p, r_model, burn_in, probability,
+                          gate_probability, timeout);
 }
 
 TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,
