@@ -55,44 +55,11 @@ _LOG_AGENT = {
 }
 
 
-# Sub-tables of [stack] whose StackParams field is a component's params dataclass that the
-# field's type hint does not name: candidate (module, class) names, first found wins.
-_COMPONENT_PARAMS = {
-    "flocking": (("swarmfly.control", "FlockingParams"),),
-    "mrse": (("swarmfly.mrse", "EnhancedMrseParams"), ("swarmfly.mrse", "MrseParams")),
-    "fusion": (
-        ("swarmfly.mrse", "AdaptiveFusionParams"),
-        ("swarmfly.mrse", "FusionParams"),
-        ("swarmfly.fusion", "AdaptiveFusionParams"),
-    ),
-}
-
-
 def stack_params(cls: type, table: dict[str, Any]) -> Any:
-    """``StackParams`` from the ``[stack]`` table, sub-tables ``[stack.flocking]``,
-    ``[stack.mrse]``, ``[stack.fusion]`` built as those components' params dataclasses
-    (unknown keys raise KeyError naming e.g. ``stack.flocking.kp``)."""
-    import dataclasses
-    import importlib
-    import typing
-
-    hints = typing.get_type_hints(cls)
-    data = dict(table)
-    for key, candidates in _COMPONENT_PARAMS.items():
-        sub = data.get(key)
-        hint = hints.get(key)
-        if not isinstance(sub, dict) or (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
-            continue  # dataclass_from_dict builds hinted dataclasses itself
-        for mod_name, cls_name in candidates:
-            try:
-                comp = getattr(importlib.import_module(mod_name), cls_name)
-            except (ImportError, AttributeError):
-                continue
-            data[key] = dataclass_from_dict(comp, sub, f"stack.{key}")
-            break
-        else:
-            raise KeyError(f"stack.{key}: no params class for this component in this build")
-    return dataclass_from_dict(cls, data, "stack")
+    """``StackParams`` from the ``[stack]`` table; its sub-tables ``[stack.flocking]``,
+    ``[stack.mrse]``, ``[stack.fusion]``, ... become the components' params dataclasses the
+    fields' types name (unknown keys raise KeyError naming e.g. ``stack.flocking.kp``)."""
+    return dataclass_from_dict(cls, table, "stack")
 
 
 def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
