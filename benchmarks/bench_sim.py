@@ -8,9 +8,14 @@
    agent-steps per second at 6, 100 and 400 agents, against robotsim's published
    ~3.0 M, 1.1 M and 0.45 M agent-steps/s on a 2-core machine.
 
+5. Sensing alone per period: the C++ sensor suite (``cpp/src/sensors.cpp``, what the
+   simulation runs) against the NumPy reference models of ``swarmfly.sim.sensors`` on the
+   same worlds, at 1 x 6 and 100 x 6 (and one world of 600), as a ratio in the same run.
+
 With communication the radio range is 60 m in sections 2-3 (all-pairs messaging would be
-N^2 messages per period). Each figure also gives the split of the wall time between sensor simulation (NumPy),
-the stack (C++) and the world dynamics. Run::
+N^2 messages per period). Each figure also gives the split of the wall time between sensor
+simulation (C++ sensor suite plus building the frame), the stack (C++) and the world
+dynamics (NumPy). Run::
 
     .venv/bin/python benchmarks/bench_sim.py            # full
     .venv/bin/python benchmarks/bench_sim.py --quick    # fewer periods
@@ -25,6 +30,7 @@ import numpy as np
 
 import swarmfly
 import swarmfly.sim as sim
+from swarmfly.sim.sensors import Comm, Imu, TargetSensor, Uvdar, Vio, uvdar_rows
 
 ROBOTSIM = {6: 3.0e6, 100: 1.1e6, 400: 0.45e6}  # agent-steps/s, 2-core machine
 
@@ -69,6 +75,77 @@ def split(r: dict[str, float]) -> str:
         f"sense {100 * r['frac_sense']:4.0f}% stack {100 * r['frac_stack']:4.0f}% "
         f"world {100 * r['frac_world']:4.0f}%"
     )
+
+
+class NumpySensing:
+    """The NumPy reference models driven as the simulation drove them before the C++ suite."""
+
+    def __init__(self, s: sim.Simulation) -> None:
+        cfg = s.config
+        B, N = cfg.n_worlds, cfg.n_agents
+        rngs = [np.random.default_rng(k) for k in range(6)]
+        self.s = s
+        self.uvdar = Uvdar(cfg.uvdar, rngs[0])
+        self.phase = rngs[1].uniform(0.0, 1.0 / cfg.uvdar.rate_hz, (B, N))
+        self.imu = Imu(cfg.imu, B, N, rngs[2])
+        self.vio = Vio(cfg.vio, B, N, rngs[3])
+        self.comm = Comm(cfg.comm, B, N, rngs[4])
+        self.target = TargetSensor(cfg.target_sensor, rngs[5])
+        self.no_target = self.target.measure(np.full((B, N, 2), np.nan))
+
+    def sense(self) -> dict[str, object]:
+        """One period's sensor data, as a dict of the frame's fields."""
+        w, cfg = self.s.world, self.s.config
+        t, dt = w.t, cfg.dt
+        obs = uvdar_rows(
+            self.uvdar,
+            self.phase,
+            w.p_prev,
+            w.p,
+            w.heading_prev,
+            w.heading,
+            t - dt,
+            t,
+            cfg.dynamics.v_max,
+        )
+        vio = self.vio.step(w.p - w.p_prev, w.v, w.acc_mean, dt)
+        msg = self.comm.step(t - dt, t, w.p, np.zeros_like(w.p))
+        tz, tR, tseen = (
+            self.target.measure(w.target_p[:, None, :] - w.p) if w.is_target else self.no_target
+        )
+        return {
+            **obs,
+            "imu_acc": self.imu.measure(w.acc_mean, dt),
+            "vio_p": vio.p,
+            "comm_v": msg.v,
+            "goal_L": w.goal_local(),
+            "target_z": tz,
+            "target_R": tR,
+            "target_seen": tseen,
+        }
+
+
+def sensing(B: int, N: int, periods: int, comm: bool) -> tuple[float, float, float]:
+    """Seconds per period of the C++ suite's sense() and of the NumPy reference, and rows."""
+    over = {"n_worlds": B, "n_agents": N, "comm.enabled": comm, "comm.max_range": 60.0}
+    cfg = sim.load_config("paper-static-goal", {"log.enabled": False, **over})
+    s = sim.Simulation(cfg, seed=0, stack=None, validate_frames=False)
+    ref = NumpySensing(s)
+    v_cmd = np.tile([3.0, 0.0], (B, N, 1))
+    t_cpp = t_np = 0.0
+    rows = 0
+    for k in range(periods + 3):
+        s.world.step(v_cmd, np.zeros((B, N)), cfg.dt)
+        t0 = time.perf_counter()
+        f = s.sense()
+        t1 = time.perf_counter()
+        ref.sense()
+        t2 = time.perf_counter()
+        if k >= 3:
+            t_cpp += t1 - t0
+            t_np += t2 - t1
+            rows += f.obs_world.shape[0]
+    return t_cpp / periods, t_np / periods, rows / periods
 
 
 def main() -> None:
@@ -162,6 +239,17 @@ def main() -> None:
             f"   N={N:4d}: C++ rollout (B={B:3d}) {rate / 1e6:6.2f} M/s; robotsim "
             f"{ROBOTSIM[N] / 1e6:.2f} M/s -> ratio {rate / ROBOTSIM[N]:.1f}"
         )
+
+    print("\n5. sensing alone per period: C++ sensor suite vs the NumPy reference models")
+    for B, N, periods in ((1, 6, 400), (100, 6, 40), (1, 600, 20)):
+        for comm in (False, True):
+            c, n, rows = sensing(B, N, max(5, int(periods * q)), comm)
+            print(
+                f"   B={B:3d} x N={N:4d} comm {'on ' if comm else 'off'}: C++ {c * 1e6:8.1f} us "
+                f"({c * 1e6 / (B * N):6.3f} us per UAV), NumPy {n * 1e6:8.1f} us "
+                f"({n * 1e6 / (B * N):6.3f} us per UAV) -> NumPy / C++ = {n / c:5.1f}; "
+                f"{rows:.0f} UVDAR rows"
+            )
 
 
 if __name__ == "__main__":

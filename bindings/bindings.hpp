@@ -14,5 +14,6 @@ void bind_mrse(py::module_& m);
 void bind_velocity(py::module_& m);
 void bind_tuning(py::module_& m);
 void bind_stack(py::module_& m);
+void bind_sim(py::module_& m);
 
 }  // namespace swarmfly::py_bindings

@@ -12,6 +12,7 @@ PYBIND11_MODULE(_core, m) {
   sb::bind_velocity(m);
   sb::bind_tuning(m);
   sb::bind_stack(m);
+  sb::bind_sim(m);
 #ifdef SWARMFLY_VERSION_INFO
   m.attr("__version__") = SWARMFLY_MACRO_STRINGIFY(SWARMFLY_VERSION_INFO);
 #else

@@ -16,8 +16,10 @@ Order of events in control period k = 1, 2, ... (``t_k = k dt``), Python side:
 
 The first frame is stamped ``t_1 = dt`` (the stack requires strictly increasing stamps).
 Randomness: one :class:`numpy.random.SeedSequence` per run seed, spawned into independent
-streams for the world, UVDAR, IMU, VIO, comm and target sensor, so the same seed gives
-bit-identical logs.
+streams for the world (NumPy) and for the UVDAR, its sampling phases, IMU, VIO, comm and
+target sensor (each a uint64 seed of one xoshiro256++ stream of the C++ sensor suite,
+``cpp/src/sensors.cpp``), so the same seed gives bit-identical logs. The NumPy classes of
+:mod:`swarmfly.sim.sensors` are the reference models of that suite.
 """
 
 from __future__ import annotations
@@ -30,12 +32,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _core
 from .. import metrics as M
 from .._validate import dataclass_from_dict
-from ._common import pair_search, wrap_angle
 from .config import SimConfig, load_config
 from .frames import SensorFrame, StackLike
-from .sensors import Comm, Imu, TargetSensor, Uvdar, Vio
+from .sensors import core_params
 from .world import World
 
 __all__ = ["SimLog", "Simulation", "make_stack", "run"]
@@ -151,24 +153,36 @@ class Simulation:
         self.seed = config.seed if seed is None else int(seed)
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {seed!r}")
-        ss = np.random.SeedSequence(self.seed)
-        r_world, r_uvdar, r_imu, r_vio, r_comm, r_target, r_phase = (
-            np.random.default_rng(s) for s in ss.spawn(7)
-        )
+        ss_world, ss_uvdar, ss_imu, ss_vio, ss_comm, ss_target, ss_phase = np.random.SeedSequence(
+            self.seed
+        ).spawn(7)
         B, N = config.n_worlds, config.n_agents
-        self.world = World(B, N, config.dynamics, config.formation, config.goal, r_world)
-        self.uvdar = Uvdar(config.uvdar, r_uvdar)
-        self.uvdar_phase = r_phase.uniform(0.0, 1.0 / config.uvdar.rate_hz, (B, N))
-        self.imu = Imu(config.imu, B, N, r_imu)
-        self.vio = Vio(config.vio, B, N, r_vio)
-        self.comm = Comm(config.comm, B, N, r_comm)
-        self.target_sensor = TargetSensor(config.target_sensor, r_target)
+        self.world = World(
+            B, N, config.dynamics, config.formation, config.goal, np.random.default_rng(ss_world)
+        )
+        seeds = [
+            int(x.generate_state(1, np.uint64)[0])
+            for x in (ss_uvdar, ss_phase, ss_imu, ss_vio, ss_comm, ss_target)
+        ]
+        #: every agent's sensors (C++): UVDAR, IMU, VIO, comm and target sensor
+        self.sensors = _core.SensorSuite(
+            B,
+            N,
+            core_params(
+                config.uvdar,
+                config.imu,
+                config.vio,
+                config.comm,
+                config.target_sensor,
+                config.dynamics.v_max,
+            ),
+            seeds,
+        )
         self.stack = make_stack(config, self.world) if stack is None else stack
         self.k = 0
         self._v_est = np.zeros((B, N, 2))
         self._v_cmd = np.zeros((B, N, 2))  # hover during the first period
         self._heading_cmd = np.full((B, N), np.nan)  # keep the initial heading
-        self._no_target: Any = None
         self.last_output: Any = None
         self.n_obs_total = 0
         #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
@@ -177,97 +191,25 @@ class Simulation:
         self.timing = {"sense": 0.0, "stack": 0.0, "world": 0.0}
 
     # ------------------------------------------------------------------ sensing
-    def _uvdar_rows(self, t_prev: float, t: float) -> dict[str, NDArray[Any]]:
-        w_ = self.world
-        prm = self.uvdar.params
-        dt = t - t_prev
-        N = w_.n_agents
-        margin = 2.0 * self.config.dynamics.v_max * dt
-        w, i, j = pair_search(w_.p, prm.max_range + margin)
-        a, b = w * N + i, w * N + j  # flat indices: observer, observed
-        rate = prm.rate_hz
-        ph = self.uvdar_phase.ravel()
-        k_lo = np.floor((t_prev - ph) * rate)
-        n_samp = (np.floor((t - ph) * rate) - k_lo).astype(np.int64)
-        p0 = w_.p_prev.reshape(-1, 2)
-        dp = (w_.p - w_.p_prev).reshape(-1, 2)
-        psi0 = w_.heading_prev.ravel()
-        dpsi = wrap_angle(w_.heading - w_.heading_prev).ravel()
-        r_max2 = prm.max_range**2
-        parts = []
-        n_slots = int(n_samp.max(initial=0))
-        for slot in range(n_slots):
-            if n_slots == 1:
-                aa, bb = a, b
-            else:
-                has = n_samp[a] > slot
-                aa, bb = a[has], b[has]
-            s = ph[aa] + (k_lo[aa] + 1 + slot) / rate
-            f = ((s - t_prev) / dt)[:, None]
-            rel = (p0[bb] - p0[aa]) + f * (dp[bb] - dp[aa])
-            keep = rel[:, 0] ** 2 + rel[:, 1] ** 2 <= r_max2  # the sensor would see none beyond
-            aa, bb, s, rel = aa[keep], bb[keep], s[keep], rel[keep]
-            psi = psi0[aa] + f[keep, 0] * dpsi[aa]
-            parts.append((aa, bb, s, rel, psi))
-        if not parts:
-            aa = bb = np.zeros(0, dtype=np.intp)
-            s = np.zeros(0)
-            rel = np.zeros((0, 2))
-            psi = np.zeros(0)
-        else:
-            aa, bb, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
-        vis, z, R = self.uvdar._measure(rel, psi)
-        aa, bb, s, z, R = aa[vis], bb[vis], s[vis], z[vis], R[vis]
-        if n_slots > 1:  # pairs come sorted by (world, observer, observed) within a slot
-            order = np.lexsort((bb, s, aa))
-            aa, bb, s, z, R = aa[order], bb[order], s[order], z[order], R[order]
-        wo = aa // N
-        return {
-            "obs_world": wo.astype(np.int32),
-            "obs_observer": (aa - wo * N).astype(np.int32),
-            "obs_observed": (bb - wo * N).astype(np.int32),
-            "obs_t": s,
-            "obs_z": np.ascontiguousarray(z),
-            "obs_R": np.ascontiguousarray(R),
-        }
-
     def sense(self) -> Any:
         """Build the :class:`SensorFrame` of the current period (ending at ``world.t``)."""
         w_ = self.world
-        dt = self.config.dt
         t = w_.t
-        t_prev = t - dt
-        obs = self._uvdar_rows(t_prev, t)
-        self.n_obs_total += obs["obs_world"].shape[0]
-        imu = self.imu.measure(w_.acc_mean, dt)
-        vio = self.vio.step(w_.p - w_.p_prev, w_.v, w_.acc_mean, dt)
-        msg = self.comm.step(t_prev, t, w_.p, self._v_est)
-        if w_.is_target:
-            tz, tR, tseen = self.target_sensor.measure(w_.target_p[:, None, :] - w_.p)
-        else:  # no target: the same "not seen" arrays every period
-            if self._no_target is None:
-                self._no_target = self.target_sensor.measure(np.full(w_.p.shape, np.nan))
-            tz, tR, tseen = self._no_target
-        fields = {
-            "t": float(t),
-            **obs,
-            "imu_acc": imu,
-            "vio_p": vio.p,
-            "vio_v": vio.v,
-            "vio_a": vio.a,
-            "vio_count": vio.count,
-            "vio_age_sum": vio.age_sum,
-            "vio_ok": vio.ok,
-            "comm_world": msg.world,
-            "comm_receiver": msg.receiver,
-            "comm_sender": msg.sender,
-            "comm_t": msg.t,
-            "comm_v": msg.v,
-            "goal_L": w_.goal_local(),
-            "target_z": tz,
-            "target_R": tR,
-            "target_seen": tseen,
-        }
+        fields = self.sensors.sense(
+            t - self.config.dt,
+            t,
+            w_.p,
+            w_.p_prev,
+            w_.v,
+            w_.heading,
+            w_.heading_prev,
+            w_.acc_mean,
+            self._v_est,
+            w_.target_p if w_.is_target else None,
+        )
+        self.n_obs_total += fields["obs_world"].shape[0]
+        fields["t"] = float(t)
+        fields["goal_L"] = w_.goal_local()
         if self.validate_frames:
             return SensorFrame(**fields)
         # The fields above are built to the contract's dtypes and shapes; skipping the

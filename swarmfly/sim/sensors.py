@@ -6,6 +6,10 @@ multirobot simulator, uvdar_core and their VINS-Mono configuration) unless marke
 modelling choice. Randomness comes only from the :class:`numpy.random.Generator` each
 model is given, so a seed fixes every draw.
 
+These NumPy classes are the documented *reference models*. The simulation runs the same
+models in C++ (``cpp/src/sensors.cpp``, ``swarmfly._core.SensorSuite``, built from these
+dataclasses by their ``to_core()`` and :func:`core_params`); the tests compare the two.
+
 Contract C2 (used by the Q/R tuner) is :class:`UvdarParams` and :meth:`Uvdar.measure`.
 """
 
@@ -35,6 +39,8 @@ __all__ = [
     "Vio",
     "VioOutput",
     "VioParams",
+    "core_params",
+    "uvdar_rows",
 ]
 
 
@@ -137,6 +143,12 @@ class UvdarParams:
         self.radial_bias_rel = check_scalar(n + "radial_bias_rel", self.radial_bias_rel, lo=-0.9)
         self.non_gaussian = check_bool(n + "non_gaussian", self.non_gaussian)
         self.t_dof = check_scalar(n + "t_dof", self.t_dof, lo=2.0 + 1e-9)
+
+    def to_core(self) -> Any:
+        """The C++ parameter struct (``swarmfly._core.UvdarParams``) of the simulation core."""
+        from .. import _core
+
+        return _fill(_core.UvdarParams(), self)
 
 
 class Uvdar:
@@ -289,6 +301,12 @@ class ImuParams:
         )
         self.rate_hz = check_scalar("imu.rate_hz", self.rate_hz, positive=True)
 
+    def to_core(self) -> Any:
+        """The C++ parameter struct (``swarmfly._core.ImuParams``)."""
+        from .. import _core
+
+        return _fill(_core.ImuParams(), self)
+
 
 class Imu:
     """Batched IMU of B x N agents: ``a_meas = a_true + bias + white noise``."""
@@ -432,6 +450,13 @@ class VioParams:
         for name in ("reinit_time", "vel_noise", "acc_noise", "bias_rw"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), nonnegative=True))
 
+    def to_core(self) -> Any:
+        """The C++ parameter struct (``swarmfly._core.VioParams``; ``ground`` is already
+        resolved into the five texture fields)."""
+        from .. import _core
+
+        return _fill(_core.VioParams(), self, skip=("ground",))
+
 
 @dataclass
 class VioOutput:
@@ -564,6 +589,12 @@ class CommParams:
             raise ValueError(f"comm.max_range: must be > 0, got {self.max_range!r}")
         self.max_range = float(self.max_range)
 
+    def to_core(self) -> Any:
+        """The C++ parameter struct (``swarmfly._core.CommParams``)."""
+        from .. import _core
+
+        return _fill(_core.CommParams(), self)
+
 
 @dataclass
 class CommMessages:
@@ -687,6 +718,12 @@ class TargetSensorParams:
         self.max_range = float(self.max_range)
         self.p_miss = check_scalar("target_sensor.p_miss", self.p_miss, lo=0.0, hi=1.0)
 
+    def to_core(self) -> Any:
+        """The C++ parameter struct (``swarmfly._core.TargetSensorParams``)."""
+        from .. import _core
+
+        return _fill(_core.TargetSensorParams(), self)
+
 
 class TargetSensor:
     """Noisy relative position of the target, batched ``(B, N)``."""
@@ -716,6 +753,128 @@ class TargetSensor:
         R[..., 0, 0] = var
         R[..., 1, 1] = var
         return z, R, seen
+
+
+def core_params(
+    uvdar: UvdarParams,
+    imu: ImuParams,
+    vio: VioParams,
+    comm: CommParams,
+    target: TargetSensorParams,
+    v_max: float,
+) -> Any:
+    """The C++ ``swarmfly._core.SensorParams`` of the simulation's sensor suite.
+
+    ``v_max`` (the UAVs' speed bound) sizes the UVDAR pair search: pairs are searched within
+    ``max_range + 2 v_max dt`` at the end of the period.
+    """
+    from .. import _core
+
+    p = _core.SensorParams()
+    p.uvdar, p.imu, p.vio, p.comm, p.target = (x.to_core() for x in (uvdar, imu, vio, comm, target))
+    p.v_max = check_scalar("dynamics.v_max", v_max, nonnegative=True)
+    p.validate()
+    return p
+
+
+def uvdar_rows(
+    uvdar: Uvdar,
+    phase: NDArray[np.float64],
+    p_prev: NDArray[np.float64],
+    p: NDArray[np.float64],
+    heading_prev: NDArray[np.float64],
+    heading: NDArray[np.float64],
+    t_prev: float,
+    t: float,
+    v_max: float,
+) -> dict[str, NDArray[Any]]:
+    """Reference UVDAR rows of one period ``(t_prev, t]`` for B x N agents (NumPy).
+
+    The simulation runs the same model in C++ (``swarmfly._core.SensorSuite``); this is its
+    documented reference. Each observer samples at its own instants ``phase + k / rate_hz``
+    inside the period; positions and headings are interpolated linearly to the instant
+    (heading along the shorter arc); pairs are searched within ``max_range + 2 v_max dt``
+    at ``t`` and kept where the interpolated distance is within ``max_range``; each kept
+    pair goes through :meth:`Uvdar.measure`. Rows are sorted by (world, observer, time,
+    observed).
+
+    Parameters
+    ----------
+    uvdar : Uvdar
+    phase : (B, N) float64
+        Sampling phase of each observer [s].
+    p_prev, p : (B, N, 2) float64
+        Positions at ``t_prev`` and ``t``.
+    heading_prev, heading : (B, N) float64
+    t_prev, t : float
+    v_max : float
+        Speed bound of the UAVs [m/s].
+
+    Returns
+    -------
+    dict
+        The ``obs_*`` fields of a :class:`~swarmfly.sim.frames.SensorFrame`.
+    """
+    prm = uvdar.params
+    dt = t - t_prev
+    N = p.shape[1]
+    margin = 2.0 * v_max * dt
+    w, i, j = pair_search(p, prm.max_range + margin)
+    a, b = w * N + i, w * N + j  # flat indices: observer, observed
+    rate = prm.rate_hz
+    ph = phase.ravel()
+    k_lo = np.floor((t_prev - ph) * rate)
+    n_samp = (np.floor((t - ph) * rate) - k_lo).astype(np.int64)
+    p0 = p_prev.reshape(-1, 2)
+    dp = (p - p_prev).reshape(-1, 2)
+    psi0 = heading_prev.ravel()
+    dpsi = wrap_angle(heading - heading_prev).ravel()
+    r_max2 = prm.max_range**2
+    parts = []
+    n_slots = int(n_samp.max(initial=0))
+    for slot in range(n_slots):
+        if n_slots == 1:
+            aa, bb = a, b
+        else:
+            has = n_samp[a] > slot
+            aa, bb = a[has], b[has]
+        s = ph[aa] + (k_lo[aa] + 1 + slot) / rate
+        f = ((s - t_prev) / dt)[:, None]
+        rel = (p0[bb] - p0[aa]) + f * (dp[bb] - dp[aa])
+        keep = rel[:, 0] ** 2 + rel[:, 1] ** 2 <= r_max2  # the sensor would see none beyond
+        aa, bb, s, rel = aa[keep], bb[keep], s[keep], rel[keep]
+        psi = psi0[aa] + f[keep, 0] * dpsi[aa]
+        parts.append((aa, bb, s, rel, psi))
+    if not parts:
+        aa = bb = np.zeros(0, dtype=np.intp)
+        s = np.zeros(0)
+        rel = np.zeros((0, 2))
+        psi = np.zeros(0)
+    else:
+        aa, bb, s, rel, psi = (np.concatenate(x) for x in zip(*parts))
+    vis, z, R = uvdar._measure(rel, psi)
+    aa, bb, s, z, R = aa[vis], bb[vis], s[vis], z[vis], R[vis]
+    if n_slots > 1:  # pairs come sorted by (world, observer, observed) within a slot
+        order = np.lexsort((bb, s, aa))
+        aa, bb, s, z, R = aa[order], bb[order], s[order], z[order], R[order]
+    wo = aa // N
+    return {
+        "obs_world": wo.astype(np.int32),
+        "obs_observer": (aa - wo * N).astype(np.int32),
+        "obs_observed": (bb - wo * N).astype(np.int32),
+        "obs_t": s,
+        "obs_z": np.ascontiguousarray(z),
+        "obs_R": np.ascontiguousarray(R),
+    }
+
+
+def _fill(core: Any, params: Any, skip: tuple[str, ...] = ()) -> Any:
+    """Copy every field of a params dataclass onto its C++ struct and validate it there."""
+    for f in fields(params):
+        if f.name not in skip:
+            setattr(core, f.name, getattr(params, f.name))
+    core.validate()
+    return core
 
 
 def params_doc(cls: type) -> dict[str, Any]:

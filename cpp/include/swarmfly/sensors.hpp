@@ -1,0 +1,282 @@
+// Sensor simulation of B worlds x N UAVs: UVDAR mutual perception, IMU, VIO feature tracks,
+// velocity messages and the target sensor. The models are those of the NumPy reference
+// classes in swarmfly/sim/sensors.py (and the UVDAR sampling of swarmfly.sim.runner);
+// docs/model/sim.md describes them. One SensorSuite holds every agent's sensor state and
+// produces one period's sensor frame per sense() call, with no allocation per row (its
+// buffers are reused) and a cell-list pair search, so cost and memory grow with the number
+// of pairs in range, never with N^2.
+//
+// Randomness: one xoshiro256++ stream per sensor (seeded through splitmix64 from a uint64),
+// so the same seeds give bit-identical frames, independent of the other sensors' settings.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+namespace swarmfly {
+
+// ------------------------------------------------------------------------------ RNG
+/// splitmix64: expands one uint64 seed into the xoshiro state.
+inline std::uint64_t splitmix64(std::uint64_t& x) {
+  std::uint64_t z = (x += 0x9e3779b97f4a7c15ULL);
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+/// xoshiro256++ (Blackman & Vigna) with the samplers the sensor models need.
+class Rng {
+ public:
+  explicit Rng(std::uint64_t seed = 0) { reseed(seed); }
+  void reseed(std::uint64_t seed) {
+    std::uint64_t x = seed;
+    for (auto& w : s_) w = splitmix64(x);
+  }
+  std::uint64_t next() {
+    const std::uint64_t result = rotl(s_[0] + s_[3], 23) + s_[0];
+    const std::uint64_t t = s_[1] << 17;
+    s_[2] ^= s_[0];
+    s_[3] ^= s_[1];
+    s_[1] ^= s_[2];
+    s_[0] ^= s_[3];
+    s_[2] ^= t;
+    s_[3] = rotl(s_[3], 45);
+    return result;
+  }
+  /// Uniform on [0, 1) with 53 random bits.
+  double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
+  double uniform(double a, double b) { return a + (b - a) * uniform(); }
+  /// Standard normal (128-layer ziggurat: one 64-bit draw in ~99 % of the calls).
+  double normal();
+  /// Gamma(shape k, scale 1) for k >= 1 (Marsaglia & Tsang).
+  double gamma(double k);
+  /// Student-t with `dof` > 2 degrees of freedom.
+  double student_t(double dof);
+  /// Exact Binomial(n, p) by inversion (cost O(n min(p, 1-p)), fine for feature counts).
+  std::int64_t binomial(std::int64_t n, double p);
+
+ private:
+  static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+  std::uint64_t s_[4]{};
+};
+
+// ------------------------------------------------------------------------------ params
+/// UVDAR relative-position sensor (defaults and meaning: swarmfly.sim.sensors.UvdarParams).
+struct UvdarParams {
+  double rate_hz = 10.0;           ///< output rate [Hz]
+  double fov_deg = 320.0;          ///< horizontal field of view centred on the heading [deg]
+  double max_range = 30.0;         ///< detection range [m]
+  double min_range = 0.5;          ///< closer than this the markers leave the image [m]
+  double p_three_markers = 0.5;    ///< P(three markers face the camera), else two
+  double p_marker_miss = 0.05;     ///< each marker missed independently
+  double p_dropout = 0.03;         ///< whole detection lost
+  double p_false = 0.005;          ///< row replaced by an outlier anywhere in FOV and range
+  double radial_rel_3 = 0.10;      ///< 3 markers: radial sigma / d
+  double lateral_rel_3 = 0.012;    ///< 3 markers: lateral sigma / d
+  double radial_rel_2 = 0.20;      ///< 2 markers: radial sigma / d
+  double lateral_abs_2 = 0.4;      ///< 2 markers: lateral sigma [m]
+  double distance_guess_1 = 13.0;  ///< 1 marker: the distance reported [m]
+  double radial_sigma_1 = 10.0;    ///< 1 marker: the radial sigma claimed [m]
+  double radial_bias_rel = 0.0;    ///< systematic radial error / d
+  bool non_gaussian = false;       ///< Student-t errors scaled to the same sigma
+  double t_dof = 3.0;              ///< degrees of freedom of the Student-t option (> 2)
+  double claim_scale = 1.0;        ///< claimed covariance = model covariance * claim_scale
+  void validate() const;
+};
+
+/// Lateral accelerometer (swarmfly.sim.sensors.ImuParams).
+struct ImuParams {
+  double noise_density = 0.08;       ///< [m/s^2/sqrt(Hz)]
+  double bias_random_walk = 4e-5;    ///< [m/s^3/sqrt(Hz)]
+  double bias_initial_sigma = 0.02;  ///< [m/s^2]
+  double rate_hz = 100.0;            ///< samples averaged per period: round(rate dt)
+  void validate() const;
+};
+
+/// VIO feature-track model (swarmfly.sim.sensors.VioParams; defaults: the "grass" preset).
+struct VioParams {
+  double capacity = 270.0;         ///< features detectable at rest
+  double blur_speed = 12.0;        ///< speed dividing the detectable features by e [m/s]
+  double texture_loss_rate = 0.2;  ///< per-track loss hazard [1/s]
+  double sudden_loss_rate = 0.02;  ///< sudden-loss events [1/s]
+  int max_features = 200;          ///< C_f
+  int min_features = 5;            ///< failed below this count
+  double birth_fraction = 0.5;     ///< fraction of the deficit detected per frame
+  double footprint = 8.0;          ///< along-track footprint [m]
+  double sudden_loss_fraction = 0.6;
+  double reinit_time = 1.0;  ///< [s] at or above min_features before ok again
+  double vel_noise = 0.03;   ///< [m/s] at full quality
+  double acc_noise = 0.15;   ///< [m/s^2] at full quality
+  double bias_rw = 0.01;     ///< velocity-bias random walk [m/s/sqrt(s)]
+  double bias_tau = 20.0;    ///< Gauss-Markov correlation time [s]
+  double quality_floor = 0.05;
+  void validate() const;
+};
+
+/// Velocity messages (swarmfly.sim.sensors.CommParams).
+struct CommParams {
+  bool enabled = false;
+  double rate_hz = 10.0;
+  double p_loss = 0.05;
+  double latency = 0.05;                                       ///< [s]
+  double max_range = std::numeric_limits<double>::infinity();  ///< radio range [m]
+  void validate() const;
+};
+
+/// Target relative-position sensor (swarmfly.sim.sensors.TargetSensorParams).
+struct TargetSensorParams {
+  double sigma0 = 0.3;
+  double sigma_rel = 0.02;
+  double max_range = std::numeric_limits<double>::infinity();
+  double p_miss = 0.0;
+  void validate() const;
+};
+
+/// All sensors, plus the speed bound that sizes the UVDAR pair search.
+struct SensorParams {
+  UvdarParams uvdar;
+  ImuParams imu;
+  VioParams vio;
+  CommParams comm;
+  TargetSensorParams target;
+  /// Largest UAV speed [m/s]: pairs are searched within max_range + 2 v_max dt at the end
+  /// of the period so that every pair in range at a sample instant inside it is found.
+  double v_max = 8.0;
+  void validate() const;
+};
+
+/// One uint64 seed per random stream.
+struct SensorSeeds {
+  std::uint64_t uvdar = 1, phase = 2, imu = 3, vio = 4, comm = 5, target = 6;
+  /// Six seeds expanded from one (splitmix64).
+  static SensorSeeds from_seed(std::uint64_t seed);
+};
+
+// ------------------------------------------------------------------------------ I/O
+/// The world truth of one period (t_prev, t], flat C-order arrays of B x N agents.
+struct WorldView {
+  double t_prev = 0.0, t = 0.0;
+  const double* p = nullptr;             ///< (B,N,2) at t
+  const double* p_prev = nullptr;        ///< (B,N,2) at t_prev
+  const double* v = nullptr;             ///< (B,N,2) at t
+  const double* heading = nullptr;       ///< (B,N) at t
+  const double* heading_prev = nullptr;  ///< (B,N) at t_prev
+  const double* acc_mean = nullptr;      ///< (B,N,2) mean over the period
+  const double* v_send = nullptr;        ///< (B,N,2) payload of the messages (own v estimate)
+  const double* target_p = nullptr;      ///< (B,2) target positions, nullptr: no target
+};
+
+/// Per-agent outputs, written to caller-owned flat arrays (B*N*dim entries each).
+struct AgentOutputs {
+  double* imu_acc = nullptr;          ///< (B,N,2)
+  double* vio_p = nullptr;            ///< (B,N,2)
+  double* vio_v = nullptr;            ///< (B,N,2)
+  double* vio_a = nullptr;            ///< (B,N,2)
+  std::int32_t* vio_count = nullptr;  ///< (B,N)
+  double* vio_age_sum = nullptr;      ///< (B,N)
+  bool* vio_ok = nullptr;             ///< (B,N)
+  double* target_z = nullptr;         ///< (B,N,2)
+  double* target_R = nullptr;         ///< (B,N,2,2)
+  bool* target_seen = nullptr;        ///< (B,N)
+};
+
+/// UVDAR rows of one period, sorted by (world, observer, time, observed).
+struct UvdarRows {
+  std::vector<std::int32_t> world, observer, observed;
+  std::vector<double> t;
+  std::vector<double> z;  ///< 2 per row
+  std::vector<double> R;  ///< 4 per row (row-major 2x2)
+  std::size_t size() const { return t.size(); }
+  void clear();
+};
+
+/// Messages delivered in one period.
+struct CommRows {
+  std::vector<std::int32_t> world, receiver, sender;
+  std::vector<double> t;
+  std::vector<double> v;  ///< 2 per row
+  std::size_t size() const { return t.size(); }
+  void clear();
+};
+
+/// One UVDAR detection attempt of a pair (the sensor model of Uvdar.measure).
+struct UvdarSample {
+  bool visible = false;
+  double z[2] = {0.0, 0.0};
+  double R[4] = {0.0, 0.0, 0.0, 0.0};
+};
+
+/// UVDAR measurement of one true relative position `rel` seen from `heading` (the model
+/// of swarmfly.sim.sensors.Uvdar.measure, one row).
+UvdarSample uvdar_measure(const UvdarParams& p, Rng& rng, double rel_x, double rel_y,
+                          double heading);
+
+/// All ordered pairs (i, j), i != j, of one world's N agents (positions xy interleaved)
+/// within `radius` (inf: all pairs), sorted by (i, j). A cell list above a few dozen agents.
+class PairSearch {
+ public:
+  void run(const double* p, int n, double radius, std::vector<std::int32_t>& pair_i,
+           std::vector<std::int32_t>& pair_j);
+
+ private:
+  std::vector<std::int32_t> cell_of_, start_, order_, nbr_;
+};
+
+// ------------------------------------------------------------------------------ suite
+/// Sensor state of B worlds x N agents and the per-period sensor simulation.
+class SensorSuite {
+ public:
+  SensorSuite(int n_worlds, int n_agents, const SensorParams& params, const SensorSeeds& seeds);
+
+  /// Simulate the sensors over (view.t_prev, view.t]: UVDAR rows and messages go to uvdar()
+  /// and comm() (valid until the next call), per-agent outputs to `out`.
+  void sense(const WorldView& view, const AgentOutputs& out);
+
+  const UvdarRows& uvdar() const { return uvdar_; }
+  const CommRows& comm() const { return comm_; }
+  int n_worlds() const { return B_; }
+  int n_agents() const { return N_; }
+  const SensorParams& params() const { return prm_; }
+  /// Phase of each observer's 10 Hz sampling instants, (B,N) [s].
+  const std::vector<double>& uvdar_phase() const { return uvdar_phase_; }
+  /// Phase of each sender's broadcast instants, (B,N) [s].
+  const std::vector<double>& comm_phase() const { return comm_phase_; }
+  /// Current IMU bias, (B,N,2).
+  const std::vector<double>& imu_bias() const { return imu_bias_; }
+  /// Current VIO velocity bias, (B,N,2).
+  const std::vector<double>& vio_bias() const { return vio_bias_; }
+
+ private:
+  void sense_uvdar(const WorldView& v);
+  void sense_imu(const WorldView& v, double* out);
+  void sense_vio(const WorldView& v, const AgentOutputs& out);
+  void sense_comm(const WorldView& v);
+  void sense_target(const WorldView& v, const AgentOutputs& out);
+
+  struct Pending {
+    double arrival;
+    std::int32_t world, receiver, sender;
+    double t, vx, vy;
+  };
+
+  int B_, N_;
+  SensorParams prm_;
+  Rng r_uvdar_, r_imu_, r_vio_, r_comm_, r_target_;
+  std::vector<double> uvdar_phase_, comm_phase_;
+  std::vector<double> imu_bias_;
+  std::vector<std::int32_t> vio_count_;
+  std::vector<double> vio_age_sum_, vio_p_, vio_bias_, vio_good_for_;
+  std::vector<std::uint8_t> vio_ok_;
+  std::vector<Pending> pending_;
+  UvdarRows uvdar_;
+  CommRows comm_;
+  PairSearch search_;
+  std::vector<std::int32_t> pi_, pj_;
+  std::vector<std::uint8_t> fires_;
+  std::vector<double> k_hi_;
+};
+
+}  // namespace swarmfly

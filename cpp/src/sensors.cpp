@@ -1,0 +1,641 @@
+// Sensor simulation (see sensors.hpp). Every model follows its NumPy reference in
+// swarmfly/sim/sensors.py line by line; the comments name the differences that are only
+// in the order of the random draws (each draw is independent, so the distributions agree).
+#include "swarmfly/sensors.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "swarmfly/check.hpp"
+
+namespace swarmfly {
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kTwoPi = 2.0 * kPi;
+
+/// Wrap to [-pi, pi) as numpy's (a + pi) % (2 pi) - pi does.
+double wrap_pi(double a) {
+  double x = std::fmod(a + kPi, kTwoPi);
+  if (x < 0.0) x += kTwoPi;
+  return x - kPi;
+}
+
+/// Bernoulli(p) without a draw when p is 0 or 1.
+bool bern(Rng& r, double p) {
+  if (p <= 0.0) return false;
+  if (p >= 1.0) return true;
+  return r.uniform() < p;
+}
+
+void check_probability(const char* field, double v) {
+  check_range(field, v, 0.0, 1.0);
+}
+}  // namespace
+
+// ------------------------------------------------------------------------------ RNG
+namespace {
+// Ziggurat tables of the standard normal (Marsaglia & Tsang 2000, 128 layers, in
+// Doornik's 2005 formulation): layer i covers [0, x[i]); r[i] = x[i+1] / x[i].
+struct Ziggurat {
+  static constexpr int kLayers = 128;
+  static constexpr double kR = 3.442619855899;       // start of the tail
+  static constexpr double kV = 9.91256303526217e-3;  // area of each layer
+  double x[kLayers + 1];
+  double r[kLayers];
+  Ziggurat() {
+    double f = std::exp(-0.5 * kR * kR);
+    x[0] = kV / f;
+    x[1] = kR;
+    x[kLayers] = 0.0;
+    for (int i = 2; i < kLayers; ++i) {
+      x[i] = std::sqrt(-2.0 * std::log(kV / x[i - 1] + f));
+      f = std::exp(-0.5 * x[i] * x[i]);
+    }
+    for (int i = 0; i < kLayers; ++i) r[i] = x[i + 1] / x[i];
+  }
+};
+const Ziggurat& ziggurat() {
+  static const Ziggurat z;
+  return z;
+}
+}  // namespace
+
+double Rng::normal() {
+  const Ziggurat& zt = ziggurat();
+  for (;;) {
+    const std::uint64_t bits = next();
+    const double u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;
+    const auto i = static_cast<int>(bits & 0x7F);  // low bits: unused by u
+    if (std::abs(u) < zt.r[i]) return u * zt.x[i];
+    if (i == 0) {  // the tail beyond kR (Marsaglia's method)
+      double x = 0.0, y = 0.0;
+      do {
+        x = std::log(1.0 - uniform()) / Ziggurat::kR;
+        y = std::log(1.0 - uniform());
+      } while (-2.0 * y < x * x);
+      return u < 0.0 ? x - Ziggurat::kR : Ziggurat::kR - x;
+    }
+    const double x = u * zt.x[i];
+    const double f0 = std::exp(-0.5 * (zt.x[i] * zt.x[i] - x * x));
+    const double f1 = std::exp(-0.5 * (zt.x[i + 1] * zt.x[i + 1] - x * x));
+    if (f1 + uniform() * (f0 - f1) < 1.0) return x;
+  }
+}
+
+double Rng::gamma(double k) {
+  const double d = k - 1.0 / 3.0;
+  const double c = 1.0 / std::sqrt(9.0 * d);
+  for (;;) {
+    const double x = normal();
+    double v = 1.0 + c * x;
+    if (v <= 0.0) continue;
+    v = v * v * v;
+    const double u = uniform();
+    if (u < 1.0 - 0.0331 * x * x * x * x) return d * v;
+    if (std::log(u) < 0.5 * x * x + d * (1.0 - v + std::log(v))) return d * v;
+  }
+}
+
+double Rng::student_t(double dof) {
+  return normal() / std::sqrt(2.0 * gamma(0.5 * dof) / dof);
+}
+
+std::int64_t Rng::binomial(std::int64_t n, double p) {
+  if (n <= 0 || !(p > 0.0)) return 0;
+  if (p >= 1.0) return n;
+  const bool flip = p > 0.5;
+  const double q = flip ? 1.0 - p : p;
+  const double lq = std::log1p(-q);
+  // Inversion (Kachitvichyanukul & Schmeiser's BINV) on chunks small enough that
+  // (1-q)^m stays far above underflow; a sum of binomials with the same q is binomial.
+  const auto chunk = std::max<std::int64_t>(1, static_cast<std::int64_t>(std::floor(-50.0 / lq)));
+  const double s = q / (1.0 - q);
+  std::int64_t total = 0;
+  for (std::int64_t left = n; left > 0;) {
+    const std::int64_t m = std::min(left, chunk);
+    left -= m;
+    const double a = static_cast<double>(m + 1) * s;
+    const double r0 = std::exp(static_cast<double>(m) * lq);
+    for (;;) {
+      double r = r0;
+      double u = uniform();
+      std::int64_t x = 0;
+      while (u > r && x <= m) {
+        u -= r;
+        ++x;
+        r *= a / static_cast<double>(x) - s;
+      }
+      if (x <= m) {
+        total += x;
+        break;
+      }  // rounding ran past m: draw again (practically never)
+    }
+  }
+  return flip ? n - total : total;
+}
+
+// ------------------------------------------------------------------------------ params
+void UvdarParams::validate() const {
+  check_positive("uvdar.rate_hz", rate_hz);
+  check_positive("uvdar.fov_deg", fov_deg);
+  check_range("uvdar.fov_deg", fov_deg, 0.0, 360.0);
+  check_positive("uvdar.max_range", max_range);
+  check_nonnegative("uvdar.min_range", min_range);
+  check_range("uvdar.min_range", min_range, 0.0, max_range);
+  check_probability("uvdar.p_three_markers", p_three_markers);
+  check_probability("uvdar.p_marker_miss", p_marker_miss);
+  check_probability("uvdar.p_dropout", p_dropout);
+  check_probability("uvdar.p_false", p_false);
+  check_positive("uvdar.radial_rel_3", radial_rel_3);
+  check_positive("uvdar.lateral_rel_3", lateral_rel_3);
+  check_positive("uvdar.radial_rel_2", radial_rel_2);
+  check_positive("uvdar.lateral_abs_2", lateral_abs_2);
+  check_positive("uvdar.distance_guess_1", distance_guess_1);
+  check_positive("uvdar.radial_sigma_1", radial_sigma_1);
+  check_positive("uvdar.claim_scale", claim_scale);
+  check_finite("uvdar.radial_bias_rel", radial_bias_rel);
+  if (!(radial_bias_rel >= -0.9))
+    fail("uvdar.radial_bias_rel", "must be >= -0.9, got " + fmt(radial_bias_rel));
+  check_finite("uvdar.t_dof", t_dof);
+  if (!(t_dof > 2.0)) fail("uvdar.t_dof", "must be > 2, got " + fmt(t_dof));
+}
+
+void ImuParams::validate() const {
+  check_nonnegative("imu.noise_density", noise_density);
+  check_nonnegative("imu.bias_random_walk", bias_random_walk);
+  check_nonnegative("imu.bias_initial_sigma", bias_initial_sigma);
+  check_positive("imu.rate_hz", rate_hz);
+}
+
+void VioParams::validate() const {
+  check_nonnegative("vio.capacity", capacity);
+  check_positive("vio.blur_speed", blur_speed);
+  check_nonnegative("vio.texture_loss_rate", texture_loss_rate);
+  check_nonnegative("vio.sudden_loss_rate", sudden_loss_rate);
+  if (max_features < 1)
+    fail("vio.max_features", "must be >= 1, got " + std::to_string(max_features));
+  if (min_features < 0)
+    fail("vio.min_features", "must be >= 0, got " + std::to_string(min_features));
+  check_positive("vio.footprint", footprint);
+  check_positive("vio.bias_tau", bias_tau);
+  check_positive("vio.quality_floor", quality_floor);
+  check_probability("vio.birth_fraction", birth_fraction);
+  check_probability("vio.sudden_loss_fraction", sudden_loss_fraction);
+  check_nonnegative("vio.reinit_time", reinit_time);
+  check_nonnegative("vio.vel_noise", vel_noise);
+  check_nonnegative("vio.acc_noise", acc_noise);
+  check_nonnegative("vio.bias_rw", bias_rw);
+}
+
+void CommParams::validate() const {
+  check_positive("comm.rate_hz", rate_hz);
+  check_probability("comm.p_loss", p_loss);
+  check_nonnegative("comm.latency", latency);
+  if (!(max_range > 0.0)) fail("comm.max_range", "must be > 0, got " + fmt(max_range));
+}
+
+void TargetSensorParams::validate() const {
+  check_positive("target_sensor.sigma0", sigma0);
+  check_nonnegative("target_sensor.sigma_rel", sigma_rel);
+  if (!(max_range > 0.0)) fail("target_sensor.max_range", "must be > 0, got " + fmt(max_range));
+  check_probability("target_sensor.p_miss", p_miss);
+}
+
+void SensorParams::validate() const {
+  uvdar.validate();
+  imu.validate();
+  vio.validate();
+  comm.validate();
+  target.validate();
+  check_nonnegative("v_max", v_max);
+}
+
+SensorSeeds SensorSeeds::from_seed(std::uint64_t seed) {
+  std::uint64_t x = seed;
+  SensorSeeds s;
+  s.uvdar = splitmix64(x);
+  s.phase = splitmix64(x);
+  s.imu = splitmix64(x);
+  s.vio = splitmix64(x);
+  s.comm = splitmix64(x);
+  s.target = splitmix64(x);
+  return s;
+}
+
+void UvdarRows::clear() {
+  world.clear();
+  observer.clear();
+  observed.clear();
+  t.clear();
+  z.clear();
+  R.clear();
+}
+
+void CommRows::clear() {
+  world.clear();
+  receiver.clear();
+  sender.clear();
+  t.clear();
+  v.clear();
+}
+
+// ------------------------------------------------------------------------------ UVDAR
+namespace {
+/// The UVDAR model of one row, with the observer's heading given as its angle `psi` and
+/// unit vector (cpsi, spsi), and cos_fov = cos(fov / 2 + 1e-12) (-2: no blind spot).
+/// The bearing is kept as a unit vector (no atan2): the measured bearing is the true one
+/// turned by the lateral error.
+UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, double psi,
+                        double cpsi, double spsi, double cos_fov) {
+  UvdarSample out;
+  const double d = std::sqrt(rx * rx + ry * ry);
+  double ux = 1.0, uy = 0.0;  // atan2(0, 0) = 0
+  if (d > 0.0) {
+    ux = rx / d;
+    uy = ry / d;
+  }
+  double d_meas = 0.0, c = 1.0, s = 0.0;  // measured distance and bearing (unit vector)
+  int seen = 2;
+  if (bern(rng, p.p_false)) {  // an outlier anywhere in the field of view and range
+    const double half = p.fov_deg * (kPi / 180.0) / 2.0;
+    d_meas = rng.uniform(p.min_range, p.max_range);
+    const double b = psi + rng.uniform(-half, half);
+    c = std::cos(b);
+    s = std::sin(b);
+  } else {
+    const bool in_fov = ux * cpsi + uy * spsi >= cos_fov;
+    const bool in_range = d <= p.max_range && d >= p.min_range;
+    if (!in_fov || !in_range || bern(rng, p.p_dropout)) return out;
+    const bool three = bern(rng, p.p_three_markers);
+    seen = three ? 3 : 2;  // markers facing the camera, before misses
+    for (int k = 0, n = seen; k < n; ++k) seen -= bern(rng, p.p_marker_miss) ? 1 : 0;
+    if (seen < 1) return out;
+    const auto unit = [&] {
+      return p.non_gaussian ? rng.student_t(p.t_dof) * std::sqrt((p.t_dof - 2.0) / p.t_dof)
+                            : rng.normal();
+    };
+    double turn = 0.0;
+    if (seen == 1) {  // bearing only, at the guessed distance
+      d_meas = p.distance_guess_1;
+      turn = p.lateral_rel_3 * unit();
+    } else {
+      const double sr = seen >= 3 ? p.radial_rel_3 * d : p.radial_rel_2 * d;
+      const double sl = seen >= 3 ? p.lateral_rel_3 * d : p.lateral_abs_2;
+      const double n_r = unit();
+      const double n_l = unit();
+      d_meas = std::max(d * (1.0 + p.radial_bias_rel) + sr * n_r, p.min_range);
+      turn = sl * n_l / std::max(d, 1e-9);
+    }
+    const double ct = std::cos(turn), st = std::sin(turn);
+    c = ux * ct - uy * st;
+    s = ux * st + uy * ct;
+  }
+  // claimed covariance at the measured distance
+  double cr = 0.0, cl = 0.0;
+  if (seen >= 3) {
+    cr = p.radial_rel_3 * d_meas;
+    cl = p.lateral_rel_3 * d_meas;
+  } else if (seen == 2) {
+    cr = p.radial_rel_2 * d_meas;
+    cl = p.lateral_abs_2;
+  } else {
+    cr = p.radial_sigma_1;
+    cl = p.lateral_rel_3 * p.distance_guess_1;
+  }
+  const double vr = p.claim_scale * (cr * cr), vl = p.claim_scale * (cl * cl);
+  out.visible = true;
+  out.z[0] = d_meas * c;
+  out.z[1] = d_meas * s;
+  out.R[0] = vr * c * c + vl * s * s;
+  out.R[3] = vr * s * s + vl * c * c;
+  out.R[1] = out.R[2] = (vr - vl) * c * s;
+  return out;
+}
+
+double cos_fov(const UvdarParams& p) {
+  const double half = p.fov_deg * (kPi / 180.0) / 2.0 + 1e-12;
+  return half >= kPi ? -2.0 : std::cos(half);
+}
+}  // namespace
+
+UvdarSample uvdar_measure(const UvdarParams& p, Rng& rng, double rel_x, double rel_y,
+                          double heading) {
+  return measure_row(p, rng, rel_x, rel_y, heading, std::cos(heading), std::sin(heading),
+                     cos_fov(p));
+}
+
+// ------------------------------------------------------------------------------ pairs
+void PairSearch::run(const double* p, int n, double radius, std::vector<std::int32_t>& pair_i,
+                     std::vector<std::int32_t>& pair_j) {
+  pair_i.clear();
+  pair_j.clear();
+  if (n <= 1) return;
+  const double r2 = radius * radius;
+  if (!std::isfinite(radius) || n <= 48) {  // dense test: cheaper than cells for few agents
+    for (int i = 0; i < n; ++i) {
+      const double xi = p[2 * i], yi = p[2 * i + 1];
+      for (int j = 0; j < n; ++j) {
+        if (j == i) continue;
+        const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
+        if (dx * dx + dy * dy <= r2) {
+          pair_i.push_back(i);
+          pair_j.push_back(j);
+        }
+      }
+    }
+    return;
+  }
+  double x0 = p[0], x1 = p[0], y0 = p[1], y1 = p[1];
+  for (int i = 1; i < n; ++i) {
+    x0 = std::min(x0, p[2 * i]);
+    x1 = std::max(x1, p[2 * i]);
+    y0 = std::min(y0, p[2 * i + 1]);
+    y1 = std::max(y1, p[2 * i + 1]);
+  }
+  // cells of side >= radius; coarser when the swarm is sparse so that cells <= 4 n + 16
+  double cell = std::max(radius, 1e-9);
+  const double max_cells = 4.0 * n + 16.0;
+  while ((std::floor((x1 - x0) / cell) + 1.0) * (std::floor((y1 - y0) / cell) + 1.0) > max_cells)
+    cell *= 2.0;
+  const int nx = static_cast<int>(std::floor((x1 - x0) / cell)) + 1;
+  const int ny = static_cast<int>(std::floor((y1 - y0) / cell)) + 1;
+  const int n_cells = nx * ny;
+  cell_of_.resize(static_cast<std::size_t>(n));
+  start_.assign(static_cast<std::size_t>(n_cells) + 1, 0);
+  order_.resize(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    const int cx = std::min(nx - 1, static_cast<int>((p[2 * i] - x0) / cell));
+    const int cy = std::min(ny - 1, static_cast<int>((p[2 * i + 1] - y0) / cell));
+    cell_of_[static_cast<std::size_t>(i)] = cx + nx * cy;
+    ++start_[static_cast<std::size_t>(cx + nx * cy) + 1];
+  }
+  for (int c = 0; c < n_cells; ++c)
+    start_[static_cast<std::size_t>(c) + 1] += start_[static_cast<std::size_t>(c)];
+  {
+    std::vector<std::int32_t>& fill = nbr_;
+    fill.assign(start_.begin(), start_.end() - 1);
+    for (int i = 0; i < n; ++i)
+      order_[static_cast<std::size_t>(
+          fill[static_cast<std::size_t>(cell_of_[static_cast<std::size_t>(i)])]++)] = i;
+  }
+  for (int i = 0; i < n; ++i) {
+    const double xi = p[2 * i], yi = p[2 * i + 1];
+    const int c = cell_of_[static_cast<std::size_t>(i)];
+    const int cx = c % nx, cy = c / nx;
+    nbr_.clear();
+    for (int gy = std::max(0, cy - 1); gy <= std::min(ny - 1, cy + 1); ++gy)
+      for (int gx = std::max(0, cx - 1); gx <= std::min(nx - 1, cx + 1); ++gx) {
+        const auto g = static_cast<std::size_t>(gx + nx * gy);
+        for (std::int32_t k = start_[g]; k < start_[g + 1]; ++k) {
+          const std::int32_t j = order_[static_cast<std::size_t>(k)];
+          if (j == i) continue;
+          const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
+          if (dx * dx + dy * dy <= r2) nbr_.push_back(j);
+        }
+      }
+    std::sort(nbr_.begin(), nbr_.end());
+    for (const std::int32_t j : nbr_) {
+      pair_i.push_back(i);
+      pair_j.push_back(j);
+    }
+  }
+}
+
+// ------------------------------------------------------------------------------ suite
+SensorSuite::SensorSuite(int n_worlds, int n_agents, const SensorParams& params,
+                         const SensorSeeds& seeds)
+    : B_(n_worlds),
+      N_(n_agents),
+      prm_(params),
+      r_uvdar_(seeds.uvdar),
+      r_imu_(seeds.imu),
+      r_vio_(seeds.vio),
+      r_comm_(seeds.comm),
+      r_target_(seeds.target) {
+  if (n_worlds < 1) fail("n_worlds", "must be >= 1, got " + std::to_string(n_worlds));
+  if (n_agents < 1) fail("n_agents", "must be >= 1, got " + std::to_string(n_agents));
+  prm_.validate();
+  if (prm_.comm.enabled && !std::isfinite(prm_.comm.max_range) && n_agents > 1000)
+    fail("comm.max_range", "set a finite radio range for " + std::to_string(n_agents) +
+                               " UAVs (all-pairs messaging grows as N^2)");
+  const auto bn = static_cast<std::size_t>(B_) * static_cast<std::size_t>(N_);
+  Rng r_phase(seeds.phase);
+  uvdar_phase_.resize(bn);
+  for (double& x : uvdar_phase_) x = r_phase.uniform(0.0, 1.0 / prm_.uvdar.rate_hz);
+  comm_phase_.resize(bn);
+  for (double& x : comm_phase_) x = r_comm_.uniform(0.0, 1.0 / prm_.comm.rate_hz);
+  imu_bias_.resize(2 * bn);
+  for (double& x : imu_bias_) x = prm_.imu.bias_initial_sigma * r_imu_.normal();
+  const VioParams& vp = prm_.vio;
+  const int cap = static_cast<int>(std::min(vp.capacity, static_cast<double>(vp.max_features)));
+  vio_count_.assign(bn, cap);
+  vio_age_sum_.assign(bn, 0.0);
+  vio_p_.assign(2 * bn, 0.0);
+  vio_bias_.assign(2 * bn, 0.0);
+  const bool ok = cap >= vp.min_features;
+  vio_ok_.assign(bn, ok ? 1 : 0);
+  vio_good_for_.assign(bn, ok ? vp.reinit_time : 0.0);
+  fires_.resize(static_cast<std::size_t>(N_));
+  k_hi_.resize(static_cast<std::size_t>(N_));
+}
+
+void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
+  const double dt = view.t - view.t_prev;
+  if (!(dt > 0.0) || !std::isfinite(dt)) fail("t", "must be after t_prev, got dt = " + fmt(dt));
+  const std::size_t bn = static_cast<std::size_t>(B_) * static_cast<std::size_t>(N_);
+  for (std::size_t k = 0; k < 2 * bn; ++k)
+    if (!std::isfinite(view.p[k]) || !std::isfinite(view.p_prev[k]))
+      fail("p", "positions must be finite");
+  sense_uvdar(view);
+  sense_imu(view, out.imu_acc);
+  sense_vio(view, out);
+  sense_comm(view);
+  sense_target(view, out);
+}
+
+void SensorSuite::sense_uvdar(const WorldView& v) {
+  uvdar_.clear();
+  const UvdarParams& up = prm_.uvdar;
+  const double dt = v.t - v.t_prev;
+  const double radius = up.max_range + 2.0 * prm_.v_max * dt;
+  const double r_max2 = up.max_range * up.max_range;
+  const double rate = up.rate_hz;
+  const double cfov = cos_fov(up);
+  for (int w = 0; w < B_; ++w) {
+    const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
+    search_.run(v.p + 2 * base, N_, radius, pi_, pj_);
+    std::size_t k = 0;
+    while (k < pi_.size()) {
+      const std::int32_t i = pi_[k];
+      std::size_t end = k;
+      while (end < pi_.size() && pi_[end] == i) ++end;
+      const std::size_t a = base + static_cast<std::size_t>(i);
+      const double ph = uvdar_phase_[a];
+      const double k_lo = std::floor((v.t_prev - ph) * rate);
+      const auto n_samp = static_cast<int>(std::floor((v.t - ph) * rate) - k_lo);
+      const double ax = v.p_prev[2 * a], ay = v.p_prev[2 * a + 1];
+      const double adx = v.p[2 * a] - ax, ady = v.p[2 * a + 1] - ay;
+      const double psi0 = v.heading_prev[a];
+      const double dpsi = wrap_pi(v.heading[a] - psi0);
+      for (int slot = 0; slot < n_samp; ++slot) {
+        const double s = ph + (k_lo + 1.0 + slot) / rate;
+        const double f = (s - v.t_prev) / dt;
+        const double psi = psi0 + f * dpsi;
+        const double cpsi = std::cos(psi), spsi = std::sin(psi);
+        for (std::size_t q = k; q < end; ++q) {
+          const std::size_t b = base + static_cast<std::size_t>(pj_[q]);
+          const double bx = v.p_prev[2 * b], by = v.p_prev[2 * b + 1];
+          const double bdx = v.p[2 * b] - bx, bdy = v.p[2 * b + 1] - by;
+          const double rx = (bx - ax) + f * (bdx - adx);
+          const double ry = (by - ay) + f * (bdy - ady);
+          if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
+          const UvdarSample m = measure_row(up, r_uvdar_, rx, ry, psi, cpsi, spsi, cfov);
+          if (!m.visible) continue;
+          uvdar_.world.push_back(w);
+          uvdar_.observer.push_back(i);
+          uvdar_.observed.push_back(pj_[q]);
+          uvdar_.t.push_back(s);
+          uvdar_.z.insert(uvdar_.z.end(), m.z, m.z + 2);
+          uvdar_.R.insert(uvdar_.R.end(), m.R, m.R + 4);
+        }
+      }
+      k = end;
+    }
+  }
+}
+
+void SensorSuite::sense_imu(const WorldView& v, double* out) {
+  const ImuParams& p = prm_.imu;
+  const double dt = v.t - v.t_prev;
+  const double n_samples = std::max(1.0, std::nearbyint(p.rate_hz * dt));
+  const double walk = p.bias_random_walk * std::sqrt(dt);
+  const double sigma = p.noise_density * std::sqrt(p.rate_hz) / std::sqrt(n_samples);
+  for (std::size_t k = 0; k < imu_bias_.size(); ++k) {
+    imu_bias_[k] += walk * r_imu_.normal();
+    out[k] = v.acc_mean[k] + imu_bias_[k] + sigma * r_imu_.normal();
+  }
+}
+
+void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
+  const VioParams& p = prm_.vio;
+  const double dt = v.t - v.t_prev;
+  const double p_event = 1.0 - std::exp(-p.sudden_loss_rate * dt);
+  const double phi = std::exp(-dt / p.bias_tau);
+  const double q = p.bias_rw * std::sqrt(p.bias_tau / 2.0 * (1.0 - phi * phi));
+  Rng& rng = r_vio_;
+  for (std::size_t a = 0; a < vio_count_.size(); ++a) {
+    const double vx = v.v[2 * a], vy = v.v[2 * a + 1];
+    const double speed = std::hypot(vx, vy);
+    const std::int32_t c = vio_count_[a];
+    double age = vio_age_sum_[a] + c * dt;
+    const double hazard = speed / p.footprint + p.texture_loss_rate;
+    double survive = std::exp(-hazard * dt);
+    if (p.sudden_loss_rate > 0.0 && rng.uniform() < p_event)
+      survive = survive * (1.0 - p.sudden_loss_fraction);
+    const auto alive = static_cast<std::int32_t>(rng.binomial(c, survive));
+    age = age * (c > 0 ? static_cast<double>(alive) / c : 0.0);
+    const double avail =
+        std::min(p.capacity * std::exp(-speed / p.blur_speed), static_cast<double>(p.max_features));
+    const auto deficit =
+        std::max<std::int64_t>(static_cast<std::int64_t>(std::floor(avail)) - alive, 0);
+    const auto born = static_cast<std::int32_t>(rng.binomial(deficit, p.birth_fraction));
+    const std::int32_t count = std::min(alive + born, p.max_features);
+    vio_count_[a] = count;
+    vio_age_sum_[a] = age;
+    // failure / re-initialisation
+    const bool good = count >= p.min_features;
+    vio_good_for_[a] = good ? vio_good_for_[a] + dt : 0.0;
+    const bool ok = good && (vio_good_for_[a] >= p.reinit_time || vio_ok_[a] != 0);
+    vio_ok_[a] = ok ? 1 : 0;
+    // drift grows as tracking quality falls
+    const double qual = std::max(static_cast<double>(count) / p.max_features, p.quality_floor);
+    for (int d = 0; d < 2; ++d) {
+      const std::size_t k = 2 * a + static_cast<std::size_t>(d);
+      const double n_b = rng.normal() / qual, n_v = rng.normal() / qual, n_a = rng.normal() / qual;
+      vio_bias_[k] = phi * vio_bias_[k] + q * n_b;
+      if (ok) vio_p_[k] = vio_p_[k] + (v.p[k] - v.p_prev[k]) + vio_bias_[k] * dt;
+      out.vio_p[k] = vio_p_[k];
+      out.vio_v[k] = v.v[k] + vio_bias_[k] + p.vel_noise * n_v;
+      out.vio_a[k] = v.acc_mean[k] + p.acc_noise * n_a;
+    }
+    out.vio_count[a] = count;
+    out.vio_age_sum[a] = age;
+    out.vio_ok[a] = ok;
+  }
+}
+
+void SensorSuite::sense_comm(const WorldView& v) {
+  comm_.clear();
+  const CommParams& p = prm_.comm;
+  if (!p.enabled) return;
+  const double rate = p.rate_hz;
+  for (int w = 0; w < B_; ++w) {
+    const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
+    bool any = false;
+    for (int i = 0; i < N_; ++i) {
+      const double ph = comm_phase_[base + static_cast<std::size_t>(i)];
+      const double k_hi = std::floor((v.t - ph) * rate);
+      const double k_lo = std::floor((v.t_prev - ph) * rate);
+      k_hi_[static_cast<std::size_t>(i)] = k_hi;
+      fires_[static_cast<std::size_t>(i)] = k_hi > k_lo ? 1 : 0;  // send the latest instant
+      any = any || k_hi > k_lo;
+    }
+    if (!any) continue;
+    search_.run(v.p + 2 * base, N_, p.max_range, pi_, pj_);
+    for (std::size_t k = 0; k < pi_.size(); ++k) {
+      const auto i = static_cast<std::size_t>(pi_[k]);
+      if (!fires_[i] || bern(r_comm_, p.p_loss)) continue;
+      const double t_send = comm_phase_[base + i] + k_hi_[i] / rate;
+      pending_.push_back(Pending{t_send + p.latency, w, pj_[k], pi_[k], t_send,
+                                 v.v_send[2 * (base + i)], v.v_send[2 * (base + i) + 1]});
+    }
+  }
+  std::size_t keep = 0;
+  for (const Pending& m : pending_) {
+    if (m.arrival <= v.t + 1e-12) {
+      comm_.world.push_back(m.world);
+      comm_.receiver.push_back(m.receiver);
+      comm_.sender.push_back(m.sender);
+      comm_.t.push_back(m.t);
+      comm_.v.push_back(m.vx);
+      comm_.v.push_back(m.vy);
+    } else {
+      pending_[keep++] = m;
+    }
+  }
+  pending_.resize(keep);
+}
+
+void SensorSuite::sense_target(const WorldView& v, const AgentOutputs& out) {
+  const TargetSensorParams& p = prm_.target;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int w = 0; w < B_; ++w)
+    for (int i = 0; i < N_; ++i) {
+      const std::size_t a =
+          static_cast<std::size_t>(w) * static_cast<std::size_t>(N_) + static_cast<std::size_t>(i);
+      double* z = out.target_z + 2 * a;
+      double* R = out.target_R + 4 * a;
+      bool seen = false;
+      double var = 1.0;
+      if (v.target_p != nullptr) {
+        const double rx = v.target_p[2 * w] - v.p[2 * a];
+        const double ry = v.target_p[2 * w + 1] - v.p[2 * a + 1];
+        const double d = std::hypot(rx, ry);
+        if (std::isfinite(d) && d <= p.max_range && !bern(r_target_, p.p_miss)) {
+          const double sigma = p.sigma0 + p.sigma_rel * d;
+          seen = true;
+          var = sigma * sigma;
+          z[0] = rx + r_target_.normal() * sigma;
+          z[1] = ry + r_target_.normal() * sigma;
+        }
+      }
+      if (!seen) z[0] = z[1] = nan;
+      R[0] = R[3] = var;
+      R[1] = R[2] = 0.0;
+      out.target_seen[a] = seen;
+    }
+}
+
+}  // namespace swarmfly
