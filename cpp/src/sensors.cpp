@@ -22,6 +22,20 @@ double wrap_pi(double a) {
   return x - kPi;
 }
 
+/// sin and cos; by their Taylor series (exact to rounding) for |a| < 0.1, the usual
+/// lateral error of a row, where the series' remainder is below 1e-18.
+void sincos_small(double a, double& s, double& c) {
+  if (std::abs(a) >= 0.1) {
+    s = std::sin(a);
+    c = std::cos(a);
+    return;
+  }
+  const double a2 = a * a;
+  s = a + a * a2 * (-1.0 / 6.0 + a2 * (1.0 / 120.0 + a2 * (-1.0 / 5040.0 + a2 * (1.0 / 362880.0))));
+  c = 1.0 + a2 * (-0.5 + a2 * (1.0 / 24.0 + a2 * (-1.0 / 720.0 +
+                                                  a2 * (1.0 / 40320.0 + a2 * (-1.0 / 3628800.0)))));
+}
+
 /// Bernoulli(p) without a draw when p is 0 or 1.
 bool bern(Rng& r, double p) {
   if (p <= 0.0) return false;
@@ -35,52 +49,42 @@ void check_probability(const char* field, double v) {
 }  // namespace
 
 // ------------------------------------------------------------------------------ RNG
-namespace {
-// Ziggurat tables of the standard normal (Marsaglia & Tsang 2000, 128 layers, in
-// Doornik's 2005 formulation): layer i covers [0, x[i]); r[i] = x[i+1] / x[i].
-struct Ziggurat {
-  static constexpr int kLayers = 128;
-  static constexpr double kR = 3.442619855899;       // start of the tail
-  static constexpr double kV = 9.91256303526217e-3;  // area of each layer
-  double x[kLayers + 1];
-  double r[kLayers];
-  Ziggurat() {
-    double f = std::exp(-0.5 * kR * kR);
-    x[0] = kV / f;
-    x[1] = kR;
-    x[kLayers] = 0.0;
-    for (int i = 2; i < kLayers; ++i) {
-      x[i] = std::sqrt(-2.0 * std::log(kV / x[i - 1] + f));
-      f = std::exp(-0.5 * x[i] * x[i]);
-    }
-    for (int i = 0; i < kLayers; ++i) r[i] = x[i + 1] / x[i];
+ZigguratTables::ZigguratTables() {
+  double f = std::exp(-0.5 * kR * kR);
+  x[0] = kV / f;
+  x[1] = kR;
+  x[kLayers] = 0.0;
+  for (int i = 2; i < kLayers; ++i) {
+    x[i] = std::sqrt(-2.0 * std::log(kV / x[i - 1] + f));
+    f = std::exp(-0.5 * x[i] * x[i]);
   }
-};
-const Ziggurat& ziggurat() {
-  static const Ziggurat z;
+  for (int i = 0; i < kLayers; ++i) r[i] = x[i + 1] / x[i];
+}
+
+const ZigguratTables& ziggurat_tables() {
+  static const ZigguratTables z;
   return z;
 }
-}  // namespace
 
-double Rng::normal() {
-  const Ziggurat& zt = ziggurat();
+double Rng::normal_edge(double u, int i) {
+  const ZigguratTables& zt = *zt_;
   for (;;) {
-    const std::uint64_t bits = next();
-    const double u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;
-    const auto i = static_cast<int>(bits & 0x7F);  // low bits: unused by u
     if (std::abs(u) < zt.r[i]) return u * zt.x[i];
     if (i == 0) {  // the tail beyond kR (Marsaglia's method)
       double x = 0.0, y = 0.0;
       do {
-        x = std::log(1.0 - uniform()) / Ziggurat::kR;
+        x = std::log(1.0 - uniform()) / ZigguratTables::kR;
         y = std::log(1.0 - uniform());
       } while (-2.0 * y < x * x);
-      return u < 0.0 ? x - Ziggurat::kR : Ziggurat::kR - x;
+      return u < 0.0 ? x - ZigguratTables::kR : ZigguratTables::kR - x;
     }
     const double x = u * zt.x[i];
     const double f0 = std::exp(-0.5 * (zt.x[i] * zt.x[i] - x * x));
     const double f1 = std::exp(-0.5 * (zt.x[i + 1] * zt.x[i + 1] - x * x));
     if (f1 + uniform() * (f0 - f1) < 1.0) return x;
+    const std::uint64_t bits = next();  // rejected: a new draw
+    u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;
+    i = static_cast<int>(bits & 0x7F);
   }
 }
 
@@ -98,6 +102,19 @@ double Rng::gamma(double k) {
   }
 }
 
+namespace {
+/// 1 / x for x < 1024: the binomial inversion's recurrence without a division per step.
+constexpr int kReciprocals = 1024;
+const double* reciprocals() {
+  static const std::vector<double> t = [] {
+    std::vector<double> v(kReciprocals, 0.0);
+    for (int x = 1; x < kReciprocals; ++x) v[static_cast<std::size_t>(x)] = 1.0 / x;
+    return v;
+  }();
+  return t.data();
+}
+}  // namespace
+
 double Rng::student_t(double dof) {
   return normal() / std::sqrt(2.0 * gamma(0.5 * dof) / dof);
 }
@@ -112,6 +129,7 @@ std::int64_t Rng::binomial(std::int64_t n, double p) {
   // (1-q)^m stays far above underflow; a sum of binomials with the same q is binomial.
   const auto chunk = std::max<std::int64_t>(1, static_cast<std::int64_t>(std::floor(-50.0 / lq)));
   const double s = q / (1.0 - q);
+  const double* inv = reciprocals();
   std::int64_t total = 0;
   for (std::int64_t left = n; left > 0;) {
     const std::int64_t m = std::min(left, chunk);
@@ -125,7 +143,7 @@ std::int64_t Rng::binomial(std::int64_t n, double p) {
       while (u > r && x <= m) {
         u -= r;
         ++x;
-        r *= a / static_cast<double>(x) - s;
+        r *= (x < kReciprocals ? a * inv[x] : a / static_cast<double>(x)) - s;
       }
       if (x <= m) {
         total += x;
@@ -251,10 +269,11 @@ UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, do
                         double cpsi, double spsi, double cos_fov) {
   UvdarSample out;
   const double d = std::sqrt(rx * rx + ry * ry);
+  const double inv_d = 1.0 / std::max(d, 1e-9);
   double ux = 1.0, uy = 0.0;  // atan2(0, 0) = 0
   if (d > 0.0) {
-    ux = rx / d;
-    uy = ry / d;
+    ux = rx * inv_d;
+    uy = ry * inv_d;
   }
   double d_meas = 0.0, c = 1.0, s = 0.0;  // measured distance and bearing (unit vector)
   int seen = 2;
@@ -286,9 +305,10 @@ UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, do
       const double n_r = unit();
       const double n_l = unit();
       d_meas = std::max(d * (1.0 + p.radial_bias_rel) + sr * n_r, p.min_range);
-      turn = sl * n_l / std::max(d, 1e-9);
+      turn = sl * n_l * inv_d;
     }
-    const double ct = std::cos(turn), st = std::sin(turn);
+    double ct = 0.0, st = 0.0;
+    sincos_small(turn, st, ct);
     c = ux * ct - uy * st;
     s = ux * st + uy * ct;
   }
@@ -497,8 +517,9 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
           uvdar_.observer.push_back(i);
           uvdar_.observed.push_back(pj_[q]);
           uvdar_.t.push_back(s);
-          uvdar_.z.insert(uvdar_.z.end(), m.z, m.z + 2);
-          uvdar_.R.insert(uvdar_.R.end(), m.R, m.R + 4);
+          uvdar_.z.push_back(m.z[0]);
+          uvdar_.z.push_back(m.z[1]);
+          for (const double r : m.R) uvdar_.R.push_back(r);
         }
       }
       k = end;

@@ -27,10 +27,23 @@ inline std::uint64_t splitmix64(std::uint64_t& x) {
   return z ^ (z >> 31);
 }
 
+/// Ziggurat tables of the standard normal (Marsaglia & Tsang 2000, 128 layers, in Doornik's
+/// 2005 formulation): layer i covers [0, x[i]); r[i] = x[i+1] / x[i].
+struct ZigguratTables {
+  static constexpr int kLayers = 128;
+  static constexpr double kR = 3.442619855899;       ///< start of the tail
+  static constexpr double kV = 9.91256303526217e-3;  ///< area of each layer
+  double x[kLayers + 1];
+  double r[kLayers];
+  ZigguratTables();
+};
+/// The tables (built once).
+const ZigguratTables& ziggurat_tables();
+
 /// xoshiro256++ (Blackman & Vigna) with the samplers the sensor models need.
 class Rng {
  public:
-  explicit Rng(std::uint64_t seed = 0) { reseed(seed); }
+  explicit Rng(std::uint64_t seed = 0) : zt_(&ziggurat_tables()) { reseed(seed); }
   void reseed(std::uint64_t seed) {
     std::uint64_t x = seed;
     for (auto& w : s_) w = splitmix64(x);
@@ -50,7 +63,13 @@ class Rng {
   double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
   double uniform(double a, double b) { return a + (b - a) * uniform(); }
   /// Standard normal (128-layer ziggurat: one 64-bit draw in ~99 % of the calls).
-  double normal();
+  double normal() {
+    const std::uint64_t bits = next();
+    const double u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;
+    const auto i = static_cast<int>(bits & 0x7F);  // low bits: unused by u
+    if (std::abs(u) < zt_->r[i]) return u * zt_->x[i];
+    return normal_edge(u, i);
+  }
   /// Gamma(shape k, scale 1) for k >= 1 (Marsaglia & Tsang).
   double gamma(double k);
   /// Student-t with `dof` > 2 degrees of freedom.
@@ -60,6 +79,8 @@ class Rng {
 
  private:
   static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+  double normal_edge(double u, int i);  ///< the ziggurat's wedges and tail
+  const ZigguratTables* zt_;
   std::uint64_t s_[4]{};
 };
 
