@@ -17,6 +17,18 @@ constexpr double kDeg = kPi / 180.0;
 // Below this distance a relative position has no usable bearing.
 constexpr double kTinyDistance = 1e-9;
 
+// wrap_angle, inlined into the loops of this file.
+inline double wrap(double a) {
+  // Fast paths for the common inputs (wrapped angles and their differences); exact, so equal
+  // to the general branch: a -/+ 2 pi has no rounding error for |a| in [pi, 4 pi] (Sterbenz).
+  if (a > -kPi && a <= kPi) return a;
+  if (a > kPi && a <= 3.0 * kPi) return a - 2.0 * kPi;
+  if (a <= -kPi && a > -3.0 * kPi) return a + 2.0 * kPi;
+  double r = std::remainder(a, 2.0 * kPi);  // in [-pi, pi]
+  if (r <= -kPi) r += 2.0 * kPi;
+  return r;
+}
+
 double bearing(const Vec2& p) {
   return std::atan2(p.y(), p.x());
 }
@@ -78,8 +90,11 @@ Vec2 perp(const Vec2& a) {
 // Triangle rule: the point at distance d_des from both neighbours (an isosceles triangle with
 // legs d_des and base |pj - pi|; equilateral at equilibrium), on the focal UAV's side of the
 // base. Returns false when the base is too long (>= 2 d_des) for such a point to exist.
+// `symmetric` (if given) tells whether swapping i and j gives the very same q and q_dot, bit for
+// bit: every term flips sign exactly in pairs, except the side test when the origin lies
+// exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
 bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj, const Vec2& vj,
-                   Vec2& q, Vec2& q_dot) {
+                   Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
   if (!(L > kTinyDistance) || L >= 2.0 * d_des) return false;
@@ -87,7 +102,9 @@ bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
   const Vec2 n0 = perp(b) / L;
   const double h = std::sqrt(d_des * d_des - 0.25 * L * L);
   // The apex on the side of the base where the focal UAV (the origin) is.
-  const double s = (-m.dot(n0) >= 0.0) ? 1.0 : -1.0;
+  const double side = m.dot(n0);
+  if (symmetric) *symmetric = side != 0.0;
+  const double s = (-side >= 0.0) ? 1.0 : -1.0;
   q = m + s * h * n0;
   const Vec2 b_dot = vj - vi;
   const Vec2 m_dot = 0.5 * (vi + vj);
@@ -135,14 +152,7 @@ void FlockingParams::validate() const {
 }
 
 double wrap_angle(double a) {
-  // Fast paths for the common inputs (wrapped angles and their differences); exact, so equal
-  // to the general branch: a -/+ 2 pi has no rounding error for |a| in [pi, 4 pi] (Sterbenz).
-  if (a > -kPi && a <= kPi) return a;
-  if (a > kPi && a <= 3.0 * kPi) return a - 2.0 * kPi;
-  if (a <= -kPi && a > -3.0 * kPi) return a + 2.0 * kPi;
-  double r = std::remainder(a, 2.0 * kPi);  // in [-pi, pi]
-  if (r <= -kPi) r += 2.0 * kPi;
-  return r;
+  return wrap(a);
 }
 
 double group_speed(const FlockingParams& prm, double r) {
@@ -156,35 +166,53 @@ std::vector<double> neighbour_weights(const FlockingParams& prm, const std::vect
   std::vector<double> w(phi.size());
   double sum = 0.0;
   for (std::size_t i = 0; i < phi.size(); ++i) {
-    w[i] = raw_weight(prm, std::abs(wrap_angle(phi[i] - psi)));
+    w[i] = raw_weight(prm, std::abs(wrap(phi[i] - psi)));
     sum += w[i];
   }
   for (double& x : w) x /= sum;
   return w;
 }
 
-std::vector<int> select_neighbours(const FlockingParams& prm,
-                                   const std::vector<NeighbourEstimate>& obs) {
-  prm.validate();
-  check_obs(obs);
-  std::vector<int> cand;
-  cand.reserve(obs.size());
+namespace {
+
+// Stable insertion sort of idx by key[idx] (ascending; equal keys keep their order): the
+// result std::stable_sort gives, without its temporary buffer (n is a handful here).
+void stable_sort_by(std::vector<int>& idx, const std::vector<double>& key) {
+  for (std::size_t a = 1; a < idx.size(); ++a) {
+    const int x = idx[a];
+    std::size_t b = a;
+    while (b > 0 && key[static_cast<std::size_t>(x)] < key[static_cast<std::size_t>(idx[b - 1])]) {
+      idx[b] = idx[b - 1];
+      --b;
+    }
+    idx[b] = x;
+  }
+}
+
+// The selection on precomputed geometry: ws.dist for every entry, ws.phi for every entry with
+// kTinyDistance < dist <= perception_radius.
+void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
+                 FlockingWorkspace& ws, std::vector<int>& sel) {
+  std::vector<int>& cand = ws.cand;
+  cand.clear();
   for (std::size_t i = 0; i < obs.size(); ++i) {
-    const double d = obs[i].p.norm();
+    const double d = ws.dist[i];
     if (d <= kTinyDistance || d > prm.perception_radius) continue;
     if (max_sigma(obs[i].p_cov) > prm.max_position_sigma) continue;
     cand.push_back(static_cast<int>(i));
   }
-  if (prm.gabriel) {
-    std::vector<int> kept;
+  if (prm.gabriel && cand.size() > 1) {
+    std::vector<int>& kept = ws.kept;
+    kept.clear();
     for (int j : cand) {
-      const Vec2& pj = obs[j].p;
+      const Vec2& pj = obs[static_cast<std::size_t>(j)].p;
+      const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
       for (int k : cand) {
         if (k == j) continue;
-        const Vec2& pk = obs[k].p;
+        const Vec2& pk = obs[static_cast<std::size_t>(k)].p;
         // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse.
-        if (pk.dot(pk - pj) < -1e-9 * pj.squaredNorm()) {
+        if (pk.dot(pk - pj) < tol) {
           blocked = true;
           break;
         }
@@ -193,31 +221,28 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
     }
     cand.swap(kept);
   }
-  // Distances and bearings once per candidate (atan2 dominated the cost of the walk below).
-  std::vector<double> dist(obs.size()), phi(obs.size());
-  for (int j : cand) {
-    dist[j] = obs[j].p.norm();
-    phi[j] = bearing(obs[j].p);
-  }
-  std::stable_sort(cand.begin(), cand.end(), [&](int a, int b) { return dist[a] < dist[b]; });
+  const std::vector<double>& dist = ws.dist;
+  const std::vector<double>& phi = ws.phi;
+  stable_sort_by(cand, dist);
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
   // and a mirror-symmetric neighbourhood gives a mirror-symmetric N.
   const double min_sep = prm.min_angular_separation_deg * kDeg;
-  std::vector<int> sel;
-  sel.reserve(cand.size());
+  sel.clear();
   std::size_t g0 = 0;
   while (g0 < cand.size() && static_cast<int>(sel.size()) < prm.k_neighbours) {
-    const double d0 = dist[cand[g0]];
+    const double d0 = dist[static_cast<std::size_t>(cand[g0])];
+    const double tie = 1e-9 * std::max(1.0, d0);
     std::size_t g1 = g0;
-    while (g1 < cand.size() && dist[cand[g1]] - d0 <= 1e-9 * std::max(1.0, d0)) ++g1;
+    while (g1 < cand.size() && dist[static_cast<std::size_t>(cand[g1])] - d0 <= tie) ++g1;
     const std::size_t taken = sel.size();
     for (std::size_t c = g0; c < g1; ++c) {
       const int j = cand[c];
+      const double pj = phi[static_cast<std::size_t>(j)];
       bool close = false;
       for (std::size_t s = 0; s < taken; ++s)
-        if (std::abs(wrap_angle(phi[sel[s]] - phi[j])) < min_sep) {
+        if (std::abs(wrap(phi[static_cast<std::size_t>(sel[s])] - pj)) < min_sep) {
           close = true;
           break;
         }
@@ -225,31 +250,34 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
     }
     g0 = g1;
   }
-  return sel;
 }
 
-double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
-                          double margin_deg) {
-  check_finite("preferred", preferred);
+// blind_spot_heading without the checks, bearings in ws.bearings, candidates in ws.hcands.
+double blind_spot_core(double preferred, const std::vector<double>& bearings, double fov_deg,
+                       double margin_deg, FlockingWorkspace& ws) {
   const double half = (0.5 * (360.0 - fov_deg) + margin_deg) * kDeg;
-  const double pref = wrap_angle(preferred);
+  const double pref = wrap(preferred);
   if (bearings.empty() || !(half > 0.0)) return pref;
-  for (double b : bearings) check_finite("bearings", b);
   // Clearance of a bearing from the direction behind heading h.
   auto clearance = [&](double h) {
     double c = kPi;
-    for (double b : bearings) c = std::min(c, std::abs(wrap_angle(b - h - kPi)));
+    for (double b : bearings) c = std::min(c, std::abs(wrap(b - h - kPi)));
     return c;
   };
   // The common case: nobody behind. The preferred heading deviates by 0, so no candidate can
   // beat it (up to the 1e-9 tie tolerance below); skip the O(B^2) search.
   if (clearance(pref) >= half + 1e-6) return pref;
-  std::vector<double> cands{pref};
-  std::vector<double> rear;
-  for (double b : bearings) {
-    cands.push_back(wrap_angle(b + kPi + half));
-    cands.push_back(wrap_angle(b + kPi - half));
-    rear.push_back(wrap_angle(b));
+  std::vector<double>& cands = ws.hcands;
+  std::vector<double>& rear = ws.rear;
+  const std::size_t nb = bearings.size();
+  cands.resize(1 + 3 * nb);
+  rear.resize(nb);
+  cands[0] = pref;
+  for (std::size_t k = 0; k < nb; ++k) {
+    const double b = bearings[k];
+    cands[1 + 2 * k] = wrap(b + kPi + half);
+    cands[2 + 2 * k] = wrap(b + kPi - half);
+    rear[k] = wrap(b);
   }
   // Fallback candidates for the max-min clearance: headings whose rear direction bisects two
   // bearing-adjacent neighbours (the rear direction h + pi midway between them).
@@ -257,15 +285,23 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
   for (std::size_t i = 0; i < rear.size(); ++i) {
     const double a = rear[i];
     const double b = (i + 1 < rear.size()) ? rear[i + 1] : rear[0] + 2.0 * kPi;
-    cands.push_back(wrap_angle(0.5 * (a + b) - kPi));
+    cands[1 + 2 * nb + i] = wrap(0.5 * (a + b) - kPi);
   }
   constexpr double tol = 1e-9;
   double best = pref, best_dev = 1e300, best_clear = -1.0;
   bool found = false;
   for (double h : cands) {
-    const double c = clearance(h);
+    // The same choice as evaluating every candidate, with two exact shortcuts: a candidate
+    // deviating by more than best_dev + tol can win neither outright nor on a tie, and the
+    // clearance of an inadmissible one (below half - tol) need not be completed.
+    const double dev = std::abs(wrap(h - pref));
+    if (found && dev > best_dev + tol) continue;
+    double c = kPi;
+    for (double b : bearings) {
+      c = std::min(c, std::abs(wrap(b - h - kPi)));
+      if (c < half - tol) break;
+    }
     if (c < half - tol) continue;
-    const double dev = std::abs(wrap_angle(h - pref));
     if (!found || dev < best_dev - tol || (std::abs(dev - best_dev) <= tol && c > best_clear)) {
       best = h;
       best_dev = dev;
@@ -276,7 +312,7 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
   if (found) return best;
   for (double h : cands) {
     const double c = clearance(h);
-    const double dev = std::abs(wrap_angle(h - pref));
+    const double dev = std::abs(wrap(h - pref));
     if (c > best_clear + tol || (std::abs(c - best_clear) <= tol && dev < best_dev)) {
       best = h;
       best_dev = dev;
@@ -286,14 +322,69 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
   return best;
 }
 
-FlockingOutput flocking_command(const FlockingParams& prm,
+}  // namespace
+
+void flocking_geometry(const std::vector<NeighbourEstimate>& obs, double max_radius,
+                       FlockingWorkspace& ws) {
+  const std::size_t m = obs.size();
+  ws.dist.resize(m);
+  ws.phi.resize(m);
+  for (std::size_t j = 0; j < m; ++j) {
+    const double d = obs[j].p.norm();
+    ws.dist[j] = d;
+    if (d > kTinyDistance && d <= max_radius) ws.phi[j] = bearing(obs[j].p);
+  }
+}
+
+void select_neighbours_unchecked(const FlockingParams& prm,
+                                 const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
+                                 std::vector<int>& sel) {
+  flocking_geometry(obs, prm.perception_radius, ws);
+  select_core(prm, obs, ws, sel);
+}
+
+std::vector<int> select_neighbours(const FlockingParams& prm,
+                                   const std::vector<NeighbourEstimate>& obs) {
+  prm.validate();
+  check_obs(obs);
+  FlockingWorkspace ws;
+  std::vector<int> sel;
+  select_neighbours_unchecked(prm, obs, ws, sel);
+  return sel;
+}
+
+double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
+                          double margin_deg) {
+  check_finite("preferred", preferred);
+  const double half = (0.5 * (360.0 - fov_deg) + margin_deg) * kDeg;
+  if (bearings.empty() || !(half > 0.0)) return wrap(preferred);
+  for (double b : bearings) check_finite("bearings", b);
+  FlockingWorkspace ws;
+  return blind_spot_core(preferred, bearings, fov_deg, margin_deg, ws);
+}
+
+void flocking_command_unchecked(const FlockingParams& prm,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
-                                bool goal_is_target) {
-  check_finite("goal_rel", goal_rel);
-  FlockingOutput out;
-  out.selected = select_neighbours(prm, obs);  // validates prm and obs
-  const std::vector<int>& sel = out.selected;
+                                bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
+                                unsigned flags) {
+  const bool heading = (flags & kFlockingNoHeading) == 0u;
+  if ((flags & kFlockingGeometryGiven) == 0u)
+    flocking_geometry(
+        obs, heading ? std::max(prm.perception_radius, prm.heading_radius) : prm.perception_radius,
+        ws);
+  const std::vector<double>& dist = ws.dist;
+  const std::vector<double>& phi_all = ws.phi;
+  std::vector<int>& sel = out.selected;
+  if ((flags & kFlockingPreselected) != 0u) {
+    sel.resize(obs.size());
+    for (std::size_t j = 0; j < obs.size(); ++j) sel[j] = static_cast<int>(j);
+  } else {
+    select_core(prm, obs, ws, sel);
+  }
   const std::size_t n = sel.size();
+  out.target_weight = 0.0;
+  out.speed_limited = false;
+  out.safety_active = false;
 
   // eq:vg and the target joining N inside d_min.
   const double r_t = goal_rel.norm();
@@ -302,54 +393,105 @@ FlockingOutput flocking_command(const FlockingParams& prm,
 
   // Group heading Psi: from the centroid of N (the focal UAV itself if N is empty) to the goal.
   Vec2 centroid = Vec2::Zero();
-  for (int j : sel) centroid += obs[j].p;
+  for (int j : sel) centroid += obs[static_cast<std::size_t>(j)].p;
   if (n > 0) centroid /= static_cast<double>(n);
   Vec2 to_goal = goal_rel - centroid;
   if (to_goal.norm() <= kTinyDistance) to_goal = goal_rel;
   out.psi = to_goal.norm() > kTinyDistance ? bearing(to_goal) : 0.0;
 
-  // Weights of eq:weight over N (the target last when it joined N).
-  std::vector<double> phi(n);
-  for (std::size_t i = 0; i < n; ++i) phi[i] = bearing(obs[sel[i]].p);
-  std::vector<double> phi_w = phi;
-  if (out.target_in_n) phi_w.push_back(bearing(goal_rel));
-  std::vector<double> w = neighbour_weights(prm, phi_w, out.psi);
-  if (out.target_in_n) {
-    out.target_weight = w.back();
-    w.pop_back();
+  // Weights of eq:weight over N (the target last when it joined N); the bearings of N are
+  // those of the selection.
+  auto phi = [&](std::size_t i) { return phi_all[static_cast<std::size_t>(sel[i])]; };
+  double phi_goal = 0.0;
+  const bool need_goal_bearing =
+      out.target_in_n ||
+      (heading && goal_is_target && r_t > kTinyDistance && r_t <= prm.heading_radius);
+  if (need_goal_bearing) phi_goal = bearing(goal_rel);
+  std::vector<double>& w = ws.w;
+  w.resize(n + (out.target_in_n ? 1 : 0));
+  double sum = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    w[i] = raw_weight(prm, std::abs(wrap(phi(i) - out.psi)));
+    sum += w[i];
   }
-  out.weights = w;
+  if (out.target_in_n) {
+    w[n] = raw_weight(prm, std::abs(wrap(phi_goal - out.psi)));
+    sum += w[n];
+  }
+  for (double& x : w) x /= sum;
+  if (out.target_in_n) out.target_weight = w[n];
+  out.weights.assign(w.begin(), w.begin() + static_cast<std::ptrdiff_t>(n));
 
   // Geometric rules g: each neighbour is paired with its bearing-adjacent neighbours on either
   // side (cyclic order); each pair within triangle_angle gives a triangle apex, and g is the
   // mean of the apexes; without a usable pair, the distance rule.
-  std::vector<std::size_t> order(n);
-  std::iota(order.begin(), order.end(), std::size_t{0});
-  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-    return phi[a] < phi[b] || (phi[a] == phi[b] && a < b);
-  });
-  std::vector<std::size_t> rank(n);
-  for (std::size_t r = 0; r < n; ++r) rank[order[r]] = r;
+  std::vector<int>& order = ws.order;
+  std::vector<int>& rank = ws.rank;
+  order.resize(n);
+  rank.resize(n);
+  for (std::size_t a = 0; a < n; ++a) {
+    // Insertion by (phi, index): a strict total order, so the same as any sort by it.
+    std::size_t b = a;
+    while (b > 0 && phi(a) < phi(static_cast<std::size_t>(order[b - 1]))) {
+      order[b] = order[b - 1];
+      --b;
+    }
+    order[b] = static_cast<int>(a);
+  }
+  for (std::size_t r = 0; r < n; ++r)
+    rank[static_cast<std::size_t>(order[r])] = static_cast<int>(r);
   const double tri_max = prm.triangle_angle_deg * kDeg;
   out.rules.assign(n, static_cast<int>(Rule::Distance));
+  // Each bearing-adjacent pair (edge r: order[r] -- order[r+1], cyclic) serves both of its
+  // ends: its apex is computed once, from the first end, and reused by the second when the
+  // apex does not depend on the order (see triangle_rule; otherwise recomputed from there).
+  const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
+  ws.edge_ok.resize(n_edges);
+  ws.edge_sym.resize(n_edges);
+  ws.edge_q.resize(n_edges);
+  ws.edge_q_dot.resize(n_edges);
+  for (std::size_t e = 0; e < n_edges; ++e) {
+    const std::size_t a = static_cast<std::size_t>(order[e]);
+    const std::size_t b = static_cast<std::size_t>(order[(e + 1) % n]);
+    bool sym = true;
+    ws.edge_ok[e] = 0;
+    if (std::abs(wrap(phi(b) - phi(a))) <= tri_max) {
+      const NeighbourEstimate& oa = obs[static_cast<std::size_t>(sel[a])];
+      const NeighbourEstimate& ob = obs[static_cast<std::size_t>(sel[b])];
+      ws.edge_ok[e] =
+          triangle_rule(prm.d_des, oa.p, oa.v, ob.p, ob.v, ws.edge_q[e], ws.edge_q_dot[e], &sym)
+              ? 1
+              : 0;
+    }
+    ws.edge_sym[e] = sym ? 1 : 0;
+  }
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
   for (std::size_t i = 0; i < n; ++i) {
-    const NeighbourEstimate& oi = obs[sel[i]];
+    const NeighbourEstimate& oi = obs[static_cast<std::size_t>(sel[i])];
     Vec2 g = Vec2::Zero(), g_dot = Vec2::Zero();
     int used = 0;
     if (n >= 2) {
-      const std::size_t prev = order[(rank[i] + n - 1) % n];
-      const std::size_t next = order[(rank[i] + 1) % n];
-      std::size_t partners[2] = {prev, next};
-      const int np = (prev == next) ? 1 : 2;
+      const std::size_t ri = static_cast<std::size_t>(rank[i]);
+      // Partners in the order prev, next; with two neighbours one partner (edge 0).
+      const std::size_t e_prev = n == 2 ? 0 : (ri + n - 1) % n, e_next = n == 2 ? 0 : ri;
+      const std::size_t edges[2] = {e_prev, e_next};
+      const int np = n == 2 ? 1 : 2;
       for (int k = 0; k < np; ++k) {
-        const std::size_t j = partners[k];
-        if (std::abs(wrap_angle(phi[j] - phi[i])) > tri_max) continue;
-        const NeighbourEstimate& oj = obs[sel[j]];
-        Vec2 q, q_dot;
-        if (!triangle_rule(prm.d_des, oi.p, oi.v, oj.p, oj.v, q, q_dot)) continue;
-        g += q;
-        g_dot += q_dot;
+        const std::size_t e = edges[k];
+        if (!ws.edge_ok[e]) continue;
+        // This neighbour is the edge's first end (order[e]) or its second.
+        const bool first = static_cast<std::size_t>(order[e]) == i;
+        if (first || ws.edge_sym[e]) {
+          g += ws.edge_q[e];
+          g_dot += ws.edge_q_dot[e];
+        } else {
+          const std::size_t j = static_cast<std::size_t>(order[e]);
+          const NeighbourEstimate& oj = obs[static_cast<std::size_t>(sel[j])];
+          Vec2 q, q_dot;
+          triangle_rule(prm.d_des, oi.p, oi.v, oj.p, oj.v, q, q_dot);
+          g += q;
+          g_dot += q_dot;
+        }
         ++used;
       }
     }
@@ -375,10 +517,10 @@ FlockingOutput flocking_command(const FlockingParams& prm,
   // eq:control: v_d = -kp e_p - kv e_v + v_G with e_p = -r_d, e_v = -r_d_dot.
   Vec2 v = prm.kp * r_d + prm.kv * r_d_dot + out.v_g * Vec2(std::cos(out.psi), std::sin(out.psi));
   // Emergency separation from any tracked UAV (trusted or not) closer than safety_distance.
-  for (const auto& o : obs) {
-    const double d = o.p.norm();
+  for (std::size_t j = 0; j < obs.size(); ++j) {
+    const double d = dist[j];
     if (d > kTinyDistance && d < prm.safety_distance) {
-      v -= prm.safety_gain * (prm.safety_distance - d) * o.p / d;
+      v -= prm.safety_gain * (prm.safety_distance - d) * obs[j].p / d;
       out.safety_active = true;
     }
   }
@@ -394,14 +536,30 @@ FlockingOutput flocking_command(const FlockingParams& prm,
   out.v_d = v;
 
   // Heading: face Psi unless a tracked UAV within heading_radius would fall in the blind spot.
-  std::vector<double> bearings;
-  for (const auto& o : obs) {
-    const double d = o.p.norm();
-    if (d > kTinyDistance && d <= prm.heading_radius) bearings.push_back(bearing(o.p));
+  if (!heading) {
+    out.heading = wrap(out.psi);
+    return;
+  }
+  std::vector<double>& bearings = ws.bearings;
+  bearings.clear();
+  for (std::size_t j = 0; j < obs.size(); ++j) {
+    const double d = dist[j];
+    if (d > kTinyDistance && d <= prm.heading_radius) bearings.push_back(phi_all[j]);
   }
   if (goal_is_target && r_t > kTinyDistance && r_t <= prm.heading_radius)
-    bearings.push_back(bearing(goal_rel));
-  out.heading = blind_spot_heading(out.psi, bearings, prm.fov_deg, prm.blind_margin_deg);
+    bearings.push_back(phi_goal);
+  out.heading = blind_spot_core(out.psi, bearings, prm.fov_deg, prm.blind_margin_deg, ws);
+}
+
+FlockingOutput flocking_command(const FlockingParams& prm,
+                                const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
+                                bool goal_is_target) {
+  check_finite("goal_rel", goal_rel);
+  prm.validate();
+  check_obs(obs);
+  FlockingWorkspace ws;
+  FlockingOutput out;
+  flocking_command_unchecked(prm, obs, goal_rel, goal_is_target, ws, out);
   return out;
 }
 

@@ -440,7 +440,10 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
   }
 
   // --- 7. selection + controller, 8. acceleration limit ---
-  const FlockingOutput fo = flocking_command(P.flocking, s.rel, goal_rel, goal_is_target);
+  // Unchecked: P.flocking was validated with the stack's params, s.rel comes from the bank.
+  thread_local FlockingWorkspace flocking_ws;
+  thread_local FlockingOutput fo;
+  flocking_command_unchecked(P.flocking, s.rel, goal_rel, goal_is_target, flocking_ws, fo);
   const Vec2 v_cmd = limit_acceleration(P.flocking, s.v_cmd, fo.v_d, dt);
   s.v_cmd = v_cmd;
   s.heading = fo.heading;

@@ -112,6 +112,58 @@ Vec2 VelocityEstimator::desired_velocity(const VelocityEstimatorParams& params,
   return out.v_d;
 }
 
+void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i,
+                               const Vec2& goal_i, bool goal_is_target) {
+  // neighbourhood_of + flocking_command as desired_velocity, unchecked (params_ validated at
+  // construction, obs by check_inputs) and on the scratch buffers.
+  Scratch& sc = scratch_;
+  const FlockingParams& fp = params_.flocking;
+  const NeighbourEstimate& oi = obs[i];
+  // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
+  sc.cand.clear();
+  for (std::size_t j = 0; j < obs.size(); ++j)
+    if (j != i) sc.cand.push_back(relative_to(obs[j], oi));
+  const bool mutual = contains(sc.nf, static_cast<int>(i));
+  if (params_.focal_rule == FocalRule::Candidate)
+    sc.cand.push_back(focal_seen_from(oi, params_.self_id));
+  select_neighbours_unchecked(fp, sc.cand, sc.sel_ws, sc.sel);
+  // N^i with its geometry: the selected entries are the candidates' very positions, so their
+  // norms and bearings are copied, not recomputed (every selected one has a bearing: it lies
+  // within perception_radius).
+  const std::size_t m = sc.sel.size();
+  const bool add_focal = params_.focal_rule == FocalRule::Paper && mutual;
+  sc.nb.clear();
+  FlockingWorkspace& lw = sc.law_ws;
+  lw.dist.resize(m + (add_focal ? 1 : 0));
+  lw.phi.resize(lw.dist.size());
+  for (std::size_t k = 0; k < m; ++k) {
+    const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
+    sc.nb.push_back(sc.cand[s]);
+    lw.dist[k] = sc.sel_ws.dist[s];
+    lw.phi[k] = sc.sel_ws.phi[s];
+  }
+  // The paper's rule: f joins N^i iff i is in N^f.
+  if (add_focal) {
+    sc.nb.push_back(focal_seen_from(oi, params_.self_id));
+    const Vec2& pf = sc.nb.back().p;
+    lw.dist[m] = pf.norm();
+    if (lw.dist[m] > 1e-9 && lw.dist[m] <= fp.perception_radius)
+      lw.phi[m] = std::atan2(pf.y(), pf.x());
+  }
+  // The law re-selects N from N^i. Without f added that returns N^i itself whenever no two
+  // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the
+  // filters and the Gabriel test against a superset, and, each in a group of its own, is
+  // checked against the same nearer entries as in the selection that took it. Then skip it.
+  unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
+  if (!add_focal) {
+    bool ties = false;
+    for (std::size_t k = 1; k < m && !ties; ++k)
+      ties = lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
+    if (!ties) flags |= kFlockingPreselected;
+  }
+  flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
+}
+
 VelocityEstimator::VelocityEstimator(const VelocityEstimatorParams& params)
     : params_(params), time_(-std::numeric_limits<double>::infinity()) {
   params_.validate();
@@ -140,20 +192,30 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
     fail("v_cov", "must have one entry per obs (" + std::to_string(obs.size()) + "), got " +
                       std::to_string(v_cov->size()));
   for (std::size_t j = 0; j < obs.size(); ++j) {
-    const std::string f = "obs[" + std::to_string(j) + "]";
+    // The field name is built only on failure: this runs every period.
+    auto f = [j](const char* what) { return "obs[" + std::to_string(j) + "]" + what; };
     if (obs[j].id == params_.self_id)
-      fail(f + ".id", "equals self_id " + std::to_string(params_.self_id));
+      fail(f(".id"), "equals self_id " + std::to_string(params_.self_id));
     for (std::size_t k = 0; k < j; ++k)
-      if (obs[k].id == obs[j].id) fail(f + ".id", "duplicate id " + std::to_string(obs[j].id));
-    check_finite((f + ".p").c_str(), obs[j].p);
-    check_finite((f + ".v").c_str(), obs[j].v);
+      if (obs[k].id == obs[j].id) fail(f(".id"), "duplicate id " + std::to_string(obs[j].id));
+    if (!obs[j].p.allFinite()) check_finite(f(".p").c_str(), obs[j].p);
+    if (!obs[j].v.allFinite()) check_finite(f(".v").c_str(), obs[j].v);
     const Mat2& c = obs[j].p_cov;
-    if (!c.allFinite() ||
-        std::abs(c(0, 1) - c(1, 0)) > 1e-9 * std::max(1.0, c.cwiseAbs().maxCoeff()) ||
-        c(0, 0) < 0.0 || c(1, 1) < 0.0 ||
-        c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0) < -1e-12 * std::max(1.0, c.squaredNorm()))
-      fail(f + ".p_cov", "must be finite, symmetric and positive semi-definite");
-    if (v_cov) check_covariance2(("v_cov[" + std::to_string(j) + "]").c_str(), (*v_cov)[j]);
+    // Also every covariance the control law's own check (flocking_command) rejects, since
+    // step runs the law unchecked: its determinant bound -1e-12 max(1, max|c|)^2 is tighter.
+    const double scale = c.allFinite() ? std::max(1.0, c.cwiseAbs().maxCoeff()) : 1.0;
+    const double det = c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0);
+    if (!c.allFinite() || std::abs(c(0, 1) - c(1, 0)) > 1e-9 * scale || c(0, 0) < 0.0 ||
+        c(1, 1) < 0.0 || det < -1e-12 * std::max(1.0, c.squaredNorm()) ||
+        det < -1e-12 * scale * scale)
+      fail(f(".p_cov"), "must be finite, symmetric and positive semi-definite");
+    if (v_cov) {
+      const Mat2& cv = (*v_cov)[j];
+      // check_covariance2 formats its field name: call it only when the matrix looks bad.
+      if (!cv.allFinite() || cv(0, 0) <= 0.0 || cv(1, 1) <= 0.0 || cv(0, 1) != cv(1, 0) ||
+          cv(0, 0) * cv(1, 1) - cv(0, 1) * cv(1, 0) <= 0.0)
+        check_covariance2(("v_cov[" + std::to_string(j) + "]").c_str(), cv);
+    }
   }
 }
 
@@ -165,20 +227,22 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
   check_inputs(t, obs, v_self, goal_rel, v_cov);
 
   // N^f: the focal UAV's own neighbourhood, by the same rule its controller uses.
-  const std::vector<int> nf = select_neighbours(params_.flocking, obs);
+  Scratch& sc = scratch_;
+  select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
 
-  std::vector<State> next;
-  next.reserve(obs.size());
+  std::vector<State>& next = sc.next;
+  next.clear();
   std::vector<VelocityMeasurement> out;
   out.reserve(obs.size());
   for (std::size_t i = 0; i < obs.size(); ++i) {
     VelocityMeasurement m;
     m.id = obs[i].id;
     // get_nbhd + tf_to_nb once; estimate_desired_velocity on it.
-    const std::vector<NeighbourEstimate> nb = neighbourhood_of(params_, obs, nf, i, v_self);
     const Vec2 goal_i = goal_rel - obs[i].p;  // tf_to_nb(r^f_t, i)
-    const FlockingOutput fo = flocking_command(params_.flocking, nb, goal_i, goal_is_target);
+    law_of(obs, i, goal_i, goal_is_target);
+    const std::vector<NeighbourEstimate>& nb = sc.nb;
+    const FlockingOutput& fo = sc.fo;
     Vec2 vd = fo.v_d;
     m.focal_added = false;
     for (int sidx : fo.selected)
@@ -191,11 +255,14 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
     // exact; its entry moves with p_i).
     Mat2 Pd = model_cov;
     if (params_.spread_covariance) {
-      std::vector<NeighbourEstimate> pert = nb;
+      std::vector<NeighbourEstimate>& pert = sc.pert;
+      pert = nb;
       auto spread = [&](const Vec2& dp_all, std::size_t j, const Vec2& dp_j) {
         for (std::size_t k = 0; k < nb.size(); ++k) pert[k].p = nb[k].p + dp_all;
         if (j < nb.size()) pert[j].p += dp_j;
-        return flocking_command(params_.flocking, pert, goal_i + dp_all, goal_is_target).v_d;
+        flocking_command_unchecked(params_.flocking, pert, goal_i + dp_all, goal_is_target,
+                                   sc.law_ws, sc.fo_pert, kFlockingNoHeading);
+        return sc.fo_pert.v_d;
       };
       const Mat2 Si = sqrt_cov(obs[i].p_cov);
       const std::size_t none = nb.size();
@@ -265,7 +332,7 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
                             [](const State& x, const State& y) { return x.id < y.id; }))
       next.push_back(s);
   std::sort(next.begin(), next.end(), [](const State& x, const State& y) { return x.id < y.id; });
-  states_ = std::move(next);
+  states_.swap(next);  // the old states' buffer becomes next step's scratch
   time_ = t;
   return out;
 }

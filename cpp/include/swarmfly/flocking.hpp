@@ -99,6 +99,20 @@ struct FlockingOutput {
   bool safety_active = false;   ///< a UAV closer than safety_distance added a push
 };
 
+/// Scratch buffers of the unchecked entries below, reused between calls: once their capacity
+/// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
+struct FlockingWorkspace {
+  std::vector<double> dist;  ///< |p| of each obs entry
+  std::vector<double> phi;   ///< atan2 bearing of each obs entry with dist > 1e-9 (else unset)
+  std::vector<int> cand, kept, sel;
+  std::vector<double> w;                 ///< raw, then normalised weights of N (+ the target)
+  std::vector<int> order, rank;          ///< bearing order of N
+  std::vector<double> bearings, hcands;  ///< blind-spot heading: bearings and candidates
+  std::vector<double> rear;
+  std::vector<unsigned char> edge_ok, edge_sym;  ///< triangle apex of each bearing-adjacent pair
+  std::vector<Vec2> edge_q, edge_q_dot;
+};
+
 /// Wrap an angle to (-pi, pi].
 double wrap_angle(double a);
 
@@ -143,5 +157,42 @@ Vec2 limit_acceleration(const FlockingParams& params, const Vec2& v_prev, const 
 /// two in degrees.
 double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
                           double margin_deg);
+
+// --- Unchecked fast entries --------------------------------------------------------------
+// The same results as the checked functions above (bit for bit), without validating params or
+// inputs and without heap allocation once `ws` and the outputs have grown. Preconditions:
+// params.validate() passed (once, by whoever holds the params), every obs entry finite with a
+// symmetric PSD p_cov (as check_obs of the checked entries), goal_rel finite. Used by the
+// onboard stack and by Algorithm 1 (VelocityEstimator), which validate their params once at
+// construction; Python reaches the checked entries only.
+
+/// select_neighbours into `sel` (cleared first).
+void select_neighbours_unchecked(const FlockingParams& params,
+                                 const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
+                                 std::vector<int>& sel);
+
+/// Options of flocking_command_unchecked (bit flags).
+enum FlockingFlags : unsigned {
+  /// ws.dist[j] already holds obs[j].p.norm() and ws.phi[j] atan2(p.y, p.x) for every j with
+  /// 1e-9 < dist <= max(perception_radius, heading_radius) (or, with kFlockingNoHeading, <=
+  /// perception_radius), as flocking_geometry fills them or copied from a selection over a
+  /// superset of obs (Algorithm 1): the law evaluates no norm or bearing of obs again.
+  kFlockingGeometryGiven = 1u,
+  /// Skip the blind-spot heading (Algorithm 1 needs v_d only): out.heading = wrap(psi).
+  kFlockingNoHeading = 2u,
+  /// obs is already N: select_neighbours on it would return 0..m-1 (the caller proved it,
+  /// as Algorithm 1 does for a selection whose distances have no ties), so it is not re-run.
+  kFlockingPreselected = 4u,
+};
+
+/// flocking_command into `out` (every field overwritten), see FlockingFlags.
+void flocking_command_unchecked(const FlockingParams& params,
+                                const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
+                                bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
+                                unsigned flags = 0u);
+
+/// Fill ws.dist and ws.phi for obs (phi where dist > 1e-9 and dist <= max_radius).
+void flocking_geometry(const std::vector<NeighbourEstimate>& obs, double max_radius,
+                       FlockingWorkspace& ws);
 
 }  // namespace swarmfly

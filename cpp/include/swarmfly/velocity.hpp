@@ -129,9 +129,26 @@ class VelocityEstimator {
     Vec2 v_d;  ///< last v_d^i: the command i applies until the next step
     Mat2 Pd;   ///< its covariance
   };
+  /// Scratch reused between steps (no heap allocation once grown): the selections and the
+  /// control law run unchecked on params_, validated once by the constructor.
+  struct Scratch {
+    FlockingWorkspace focal_ws;  ///< N^f of the focal UAV
+    FlockingWorkspace sel_ws;    ///< get_nbhd of an oUAV (geometry of its candidates)
+    FlockingWorkspace law_ws;    ///< the control law from the oUAV's point of view
+    std::vector<int> nf, sel;
+    std::vector<NeighbourEstimate> cand, nb, pert;
+    FlockingOutput fo, fo_pert;
+    std::vector<State> next;
+  };
+  /// v_d^i (unlimited) from i's point of view, through the scratch: nb = N^i in
+  /// scratch_.nb, the law's output in scratch_.fo.
+  void law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i, const Vec2& goal_i,
+              bool goal_is_target);
+
   VelocityEstimatorParams params_;
   double time_;
   std::vector<State> states_;  ///< sorted by id
+  Scratch scratch_;
 };
 
 /// Algorithm 1 for many focal UAVs at once (one VelocityEstimator each), structure of arrays.
