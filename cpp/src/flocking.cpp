@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <string>
 
@@ -189,8 +190,8 @@ void stable_sort_by(std::vector<int>& idx, const std::vector<double>& key) {
   }
 }
 
-// The selection on precomputed geometry: ws.dist for every entry, ws.phi for every entry with
-// kTinyDistance < dist <= perception_radius.
+// The selection on precomputed geometry (flocking_geometry): ws.dist and ws.trusted of every
+// entry; ws.phi NaN or the bearing, computed here for the candidates that need one.
 void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
                  FlockingWorkspace& ws, std::vector<int>& sel) {
   std::vector<int>& cand = ws.cand;
@@ -198,7 +199,7 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const double d = ws.dist[i];
     if (d <= kTinyDistance || d > prm.perception_radius) continue;
-    if (max_sigma(obs[i].p_cov) > prm.max_position_sigma) continue;
+    if (!ws.trusted[i]) continue;
     cand.push_back(static_cast<int>(i));
   }
   if (prm.gabriel && cand.size() > 1) {
@@ -222,7 +223,11 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     cand.swap(kept);
   }
   const std::vector<double>& dist = ws.dist;
-  const std::vector<double>& phi = ws.phi;
+  std::vector<double>& phi = ws.phi;
+  // Bearings of the remaining candidates only (atan2 is the dearest step here).
+  for (int j : cand)
+    if (std::isnan(phi[static_cast<std::size_t>(j)]))
+      phi[static_cast<std::size_t>(j)] = bearing(obs[static_cast<std::size_t>(j)].p);
   stable_sort_by(cand, dist);
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
@@ -324,22 +329,22 @@ double blind_spot_core(double preferred, const std::vector<double>& bearings, do
 
 }  // namespace
 
-void flocking_geometry(const std::vector<NeighbourEstimate>& obs, double max_radius,
+void flocking_geometry(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
                        FlockingWorkspace& ws) {
   const std::size_t m = obs.size();
   ws.dist.resize(m);
-  ws.phi.resize(m);
+  ws.trusted.resize(m);
+  ws.phi.assign(m, std::numeric_limits<double>::quiet_NaN());
   for (std::size_t j = 0; j < m; ++j) {
-    const double d = obs[j].p.norm();
-    ws.dist[j] = d;
-    if (d > kTinyDistance && d <= max_radius) ws.phi[j] = bearing(obs[j].p);
+    ws.dist[j] = obs[j].p.norm();
+    ws.trusted[j] = max_sigma(obs[j].p_cov) <= prm.max_position_sigma ? 1 : 0;
   }
 }
 
 void select_neighbours_unchecked(const FlockingParams& prm,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
-                                 std::vector<int>& sel) {
-  flocking_geometry(obs, prm.perception_radius, ws);
+                                 std::vector<int>& sel, bool geometry_given) {
+  if (!geometry_given) flocking_geometry(prm, obs, ws);
   select_core(prm, obs, ws, sel);
 }
 
@@ -368,12 +373,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags) {
   const bool heading = (flags & kFlockingNoHeading) == 0u;
-  if ((flags & kFlockingGeometryGiven) == 0u)
-    flocking_geometry(
-        obs, heading ? std::max(prm.perception_radius, prm.heading_radius) : prm.perception_radius,
-        ws);
+  if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
   const std::vector<double>& dist = ws.dist;
-  const std::vector<double>& phi_all = ws.phi;
+  std::vector<double>& phi_all = ws.phi;
   std::vector<int>& sel = out.selected;
   if ((flags & kFlockingPreselected) != 0u) {
     sel.resize(obs.size());
@@ -401,6 +403,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Weights of eq:weight over N (the target last when it joined N); the bearings of N are
   // those of the selection.
+  for (int j : sel)  // set by the selection (preselected: possibly by the caller)
+    if (std::isnan(phi_all[static_cast<std::size_t>(j)]))
+      phi_all[static_cast<std::size_t>(j)] = bearing(obs[static_cast<std::size_t>(j)].p);
   auto phi = [&](std::size_t i) { return phi_all[static_cast<std::size_t>(sel[i])]; };
   double phi_goal = 0.0;
   const bool need_goal_bearing =
@@ -544,7 +549,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
   bearings.clear();
   for (std::size_t j = 0; j < obs.size(); ++j) {
     const double d = dist[j];
-    if (d > kTinyDistance && d <= prm.heading_radius) bearings.push_back(phi_all[j]);
+    if (d > kTinyDistance && d <= prm.heading_radius) {
+      if (std::isnan(phi_all[j])) phi_all[j] = bearing(obs[j].p);
+      bearings.push_back(phi_all[j]);
+    }
   }
   if (goal_is_target && r_t > kTinyDistance && r_t <= prm.heading_radius)
     bearings.push_back(phi_goal);

@@ -120,35 +120,50 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   const FlockingParams& fp = params_.flocking;
   const NeighbourEstimate& oi = obs[i];
   // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
+  // Their geometry: the trust test depends on p_cov only, which each entry keeps from obs
+  // (f: that of i), so it is taken from N^f's selection (sc.focal_ws) instead of redone.
+  FlockingWorkspace& gw = sc.sel_ws;
+  const std::vector<unsigned char>& trusted = sc.focal_ws.trusted;
   sc.cand.clear();
+  gw.dist.clear();
+  gw.trusted.clear();
   for (std::size_t j = 0; j < obs.size(); ++j)
-    if (j != i) sc.cand.push_back(relative_to(obs[j], oi));
+    if (j != i) {
+      sc.cand.push_back(relative_to(obs[j], oi));
+      gw.dist.push_back(sc.cand.back().p.norm());
+      gw.trusted.push_back(trusted[j]);
+    }
   const bool mutual = contains(sc.nf, static_cast<int>(i));
-  if (params_.focal_rule == FocalRule::Candidate)
+  if (params_.focal_rule == FocalRule::Candidate) {
     sc.cand.push_back(focal_seen_from(oi, params_.self_id));
-  select_neighbours_unchecked(fp, sc.cand, sc.sel_ws, sc.sel);
+    gw.dist.push_back(sc.cand.back().p.norm());
+    gw.trusted.push_back(trusted[i]);
+  }
+  gw.phi.assign(sc.cand.size(), std::numeric_limits<double>::quiet_NaN());
+  select_neighbours_unchecked(fp, sc.cand, gw, sc.sel, /*geometry_given=*/true);
   // N^i with its geometry: the selected entries are the candidates' very positions, so their
-  // norms and bearings are copied, not recomputed (every selected one has a bearing: it lies
-  // within perception_radius).
+  // norms, trust flags and bearings (each got one in the selection) are copied, not redone.
   const std::size_t m = sc.sel.size();
   const bool add_focal = params_.focal_rule == FocalRule::Paper && mutual;
   sc.nb.clear();
   FlockingWorkspace& lw = sc.law_ws;
   lw.dist.resize(m + (add_focal ? 1 : 0));
   lw.phi.resize(lw.dist.size());
+  lw.trusted.resize(lw.dist.size());
   for (std::size_t k = 0; k < m; ++k) {
     const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
     sc.nb.push_back(sc.cand[s]);
-    lw.dist[k] = sc.sel_ws.dist[s];
-    lw.phi[k] = sc.sel_ws.phi[s];
+    lw.dist[k] = gw.dist[s];
+    lw.phi[k] = gw.phi[s];
+    lw.trusted[k] = gw.trusted[s];
   }
   // The paper's rule: f joins N^i iff i is in N^f.
   if (add_focal) {
     sc.nb.push_back(focal_seen_from(oi, params_.self_id));
     const Vec2& pf = sc.nb.back().p;
     lw.dist[m] = pf.norm();
-    if (lw.dist[m] > 1e-9 && lw.dist[m] <= fp.perception_radius)
-      lw.phi[m] = std::atan2(pf.y(), pf.x());
+    lw.phi[m] = std::numeric_limits<double>::quiet_NaN();  // computed if needed
+    lw.trusted[m] = trusted[i];
   }
   // The law re-selects N from N^i. Without f added that returns N^i itself whenever no two
   // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the

@@ -102,8 +102,9 @@ struct FlockingOutput {
 /// Scratch buffers of the unchecked entries below, reused between calls: once their capacity
 /// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
 struct FlockingWorkspace {
-  std::vector<double> dist;  ///< |p| of each obs entry
-  std::vector<double> phi;   ///< atan2 bearing of each obs entry with dist > 1e-9 (else unset)
+  std::vector<double> dist;            ///< |p| of each obs entry
+  std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
+  std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
   std::vector<int> cand, kept, sel;
   std::vector<double> w;                 ///< raw, then normalised weights of N (+ the target)
   std::vector<int> order, rank;          ///< bearing order of N
@@ -166,17 +167,17 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
 // onboard stack and by Algorithm 1 (VelocityEstimator), which validate their params once at
 // construction; Python reaches the checked entries only.
 
-/// select_neighbours into `sel` (cleared first).
+/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.trusted and
+/// ws.phi already hold obs' geometry as flocking_geometry fills it (phi NaN or the bearing).
 void select_neighbours_unchecked(const FlockingParams& params,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
-                                 std::vector<int>& sel);
+                                 std::vector<int>& sel, bool geometry_given = false);
 
 /// Options of flocking_command_unchecked (bit flags).
 enum FlockingFlags : unsigned {
-  /// ws.dist[j] already holds obs[j].p.norm() and ws.phi[j] atan2(p.y, p.x) for every j with
-  /// 1e-9 < dist <= max(perception_radius, heading_radius) (or, with kFlockingNoHeading, <=
-  /// perception_radius), as flocking_geometry fills them or copied from a selection over a
-  /// superset of obs (Algorithm 1): the law evaluates no norm or bearing of obs again.
+  /// ws.dist, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
+  /// it (phi: NaN, or the bearing; e.g. copied from a selection over a superset of obs, as
+  /// Algorithm 1 does): no norm, covariance eigenvalue or bearing of obs is evaluated twice.
   kFlockingGeometryGiven = 1u,
   /// Skip the blind-spot heading (Algorithm 1 needs v_d only): out.heading = wrap(psi).
   kFlockingNoHeading = 2u,
@@ -191,8 +192,9 @@ void flocking_command_unchecked(const FlockingParams& params,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags = 0u);
 
-/// Fill ws.dist and ws.phi for obs (phi where dist > 1e-9 and dist <= max_radius).
-void flocking_geometry(const std::vector<NeighbourEstimate>& obs, double max_radius,
+/// Fill ws.dist (|p|), ws.trusted (position sigma <= max_position_sigma) and ws.phi (NaN: the
+/// bearings are computed on demand) for obs.
+void flocking_geometry(const FlockingParams& params, const std::vector<NeighbourEstimate>& obs,
                        FlockingWorkspace& ws);
 
 }  // namespace swarmfly
