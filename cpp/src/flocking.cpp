@@ -202,17 +202,23 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     if (!ws.trusted[i]) continue;
     cand.push_back(static_cast<int>(i));
   }
+  const std::vector<double>& dist = ws.dist;
+  // Sorted first: the Gabriel filter keeps the order, and only a nearer candidate can block.
+  stable_sort_by(cand, dist);
   if (prm.gabriel && cand.size() > 1) {
     std::vector<int>& kept = ws.kept;
     kept.clear();
-    for (int j : cand) {
+    for (std::size_t a = 0; a < cand.size(); ++a) {
+      const int j = cand[a];
       const Vec2& pj = obs[static_cast<std::size_t>(j)].p;
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
-      for (int k : cand) {
-        if (k == j) continue;
-        const Vec2& pk = obs[static_cast<std::size_t>(k)].p;
-        // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse.
+      // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse, which
+      // needs |pk|^2 < pk.pj - 1e-9 |pj|^2, so |pk| < |pj| (1 - ~1e-9): k sorts before j.
+      // The farther ones and the ties after j (whose test is >= -1e-14 |pj|^2 even after
+      // rounding) cannot pass it, so testing them would change nothing.
+      for (std::size_t b = 0; b < a; ++b) {
+        const Vec2& pk = obs[static_cast<std::size_t>(cand[b])].p;
         if (pk.dot(pk - pj) < tol) {
           blocked = true;
           break;
@@ -222,13 +228,11 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     }
     cand.swap(kept);
   }
-  const std::vector<double>& dist = ws.dist;
   std::vector<double>& phi = ws.phi;
   // Bearings of the remaining candidates only (atan2 is the dearest step here).
   for (int j : cand)
     if (std::isnan(phi[static_cast<std::size_t>(j)]))
       phi[static_cast<std::size_t>(j)] = bearing(obs[static_cast<std::size_t>(j)].p);
-  stable_sort_by(cand, dist);
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
@@ -327,6 +331,23 @@ double blind_spot_core(double preferred, const std::vector<double>& bearings, do
   return best;
 }
 
+// Runs f on this thread's workspace of the checked entries (no allocation once grown), or on
+// a fresh one when re-entered (a weight_function calling the law).
+template <class F>
+auto with_workspace(F&& f) {
+  thread_local FlockingWorkspace tl_ws;
+  thread_local bool busy = false;
+  if (busy) {
+    FlockingWorkspace local;
+    return f(local);
+  }
+  busy = true;
+  struct Release {
+    ~Release() { busy = false; }
+  } release;
+  return f(tl_ws);
+}
+
 }  // namespace
 
 void flocking_geometry(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
@@ -352,9 +373,8 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
                                    const std::vector<NeighbourEstimate>& obs) {
   prm.validate();
   check_obs(obs);
-  FlockingWorkspace ws;
   std::vector<int> sel;
-  select_neighbours_unchecked(prm, obs, ws, sel);
+  with_workspace([&](FlockingWorkspace& ws) { select_neighbours_unchecked(prm, obs, ws, sel); });
   return sel;
 }
 
@@ -364,8 +384,9 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
   const double half = (0.5 * (360.0 - fov_deg) + margin_deg) * kDeg;
   if (bearings.empty() || !(half > 0.0)) return wrap(preferred);
   for (double b : bearings) check_finite("bearings", b);
-  FlockingWorkspace ws;
-  return blind_spot_core(preferred, bearings, fov_deg, margin_deg, ws);
+  return with_workspace([&](FlockingWorkspace& ws) {
+    return blind_spot_core(preferred, bearings, fov_deg, margin_deg, ws);
+  });
 }
 
 void flocking_command_unchecked(const FlockingParams& prm,
@@ -565,9 +586,10 @@ FlockingOutput flocking_command(const FlockingParams& prm,
   check_finite("goal_rel", goal_rel);
   prm.validate();
   check_obs(obs);
-  FlockingWorkspace ws;
   FlockingOutput out;
-  flocking_command_unchecked(prm, obs, goal_rel, goal_is_target, ws, out);
+  with_workspace([&](FlockingWorkspace& ws) {
+    flocking_command_unchecked(prm, obs, goal_rel, goal_is_target, ws, out);
+  });
   return out;
 }
 
