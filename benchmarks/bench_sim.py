@@ -15,7 +15,7 @@
 With communication the radio range is 60 m in sections 2-3 (all-pairs messaging would be
 N^2 messages per period). Each figure also gives the split of the wall time between sensor
 simulation (C++ sensor suite plus building the frame), the stack (C++) and the world
-dynamics (NumPy). Run::
+dynamics (C++ kernel). Run::
 
     .venv/bin/python benchmarks/bench_sim.py            # full
     .venv/bin/python benchmarks/bench_sim.py --quick    # fewer periods
@@ -55,15 +55,19 @@ def measure(
     for _ in range(warmup):
         s.step()
     s.timing = dict.fromkeys(s.timing, 0.0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(periods):
         s.step()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     uav_periods = cfg.n_worlds * cfg.n_agents * periods
     return {
         "wall": wall,
         "rtf": periods * cfg.dt / wall,
         "rate": uav_periods / wall,
+        # CPU seconds of the whole process (all threads): the per-core rate, robust to other
+        # jobs on a shared machine
+        "rate_cpu": uav_periods / cpu,
         "us_per_uav": wall / uav_periods * 1e6,
         **{f"frac_{k}": v / wall for k, v in s.timing.items()},
     }
@@ -169,22 +173,27 @@ def main() -> None:
             f"{rv['rtf']:.0f}x with SensorFrame validation"
         )
 
-    print("\n2. batched throughput, full stack, 1 thread (UAV-control-periods per second)")
+    print(
+        "\n2. batched throughput, full stack (UAV-control-periods per second; per core = "
+        "per CPU-second of the process)"
+    )
     for comm in (False, True):
-        for B, N in ((100, 6), (10, 60), (1, 600)):
+        for B, N, threads in ((100, 6, 1), (100, 6, 2), (10, 60, 1), (1, 600, 1)):
             r = measure(
                 {
                     **mode,
                     "n_worlds": B,
                     "n_agents": N,
+                    "threads": threads,
                     "comm.enabled": comm,
                     "comm.max_range": 60.0,
                 },
                 max(3, int((60 if comm else 20) * q)),
             )
             print(
-                f"   comm {'on ' if comm else 'off'} B={B:4d} x N={N:5d}: "
-                f"{r['rate'] / 1e3:9.1f} k/s  ({split(r)}); goal >= 500 k/s per core"
+                f"   comm {'on ' if comm else 'off'} B={B:4d} x N={N:5d}, {threads} thread(s): "
+                f"{r['rate'] / 1e3:8.1f} k/s wall, {r['rate_cpu'] / 1e3:8.1f} k/s per core "
+                f"({split(r)}); goal >= 500 k/s per core"
             )
 
     print("\n3. cost per UAV-period at constant density (one world, 13 m lattice)")

@@ -102,8 +102,11 @@ class Simulation:
     stack : object with ``step(frame) -> StackOutput``, optional
         Default :func:`make_stack`.
     validate_frames : bool
-        Build each :class:`SensorFrame` through its validating constructor (default). The
-        benchmarks pass False: the runner's frames are built to the contract already.
+        Build each :class:`SensorFrame` through its validating constructor. Default False:
+        the frames come from the C++ sensor suite, built to the contract (and the C++ stack
+        checks the values it reads); the Python checks cost ~3x the rest of a 6-UAV period
+        (``benchmarks/bench_sim.py``, section 1). True is for debugging a changed sensor
+        model; a test runs the flagship scenario both ways and finds identical logs.
     """
 
     def __init__(
@@ -111,7 +114,7 @@ class Simulation:
         config: SimConfig,
         seed: int | None = None,
         stack: StackLike | None = None,
-        validate_frames: bool = True,
+        validate_frames: bool = False,
     ) -> None:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")

@@ -564,10 +564,15 @@ def test_neighbour_track_logging_and_nees():
     assert np.all((nees > 1.6) & (nees < 2.4)), nees  # chi2(2) mean over 180 rows per world
 
 
-def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing():
-    cfg = _short(duration=3.0, **{"comm.enabled": True})
-    a = sim.Simulation(cfg, seed=2).run()  # every frame went through SensorFrame's checks
-    b = sim.Simulation(cfg, seed=2, validate_frames=False).run()
+@pytest.mark.parametrize(
+    "preset, comm",
+    [("paper-static-goal", True), ("paper-static-goal", False), ("paper-interception", False)],
+)
+def test_frames_pass_the_stack_validation_and_skipping_it_changes_nothing(preset, comm):
+    cfg = _short(preset, duration=4.0, n_worlds=2, **{"comm.enabled": comm})
+    # every frame through SensorFrame's checks, and the default (no Python checks)
+    a = sim.Simulation(cfg, seed=2, validate_frames=True).run()
+    b = sim.Simulation(cfg, seed=2).run()
     for k in a.arrays:
         assert np.array_equal(a[k], b[k], equal_nan=True), k
 
