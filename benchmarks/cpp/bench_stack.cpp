@@ -23,52 +23,13 @@
 #include <string>
 #include <vector>
 
+#include "../../tests/cpp/stack_frame.hpp"
 #include "swarmfly/stack.hpp"
 
 namespace {
 using namespace swarmfly;
 
-struct Frame {
-  std::vector<std::int32_t> obs_world, obs_observer, obs_observed;
-  std::vector<double> obs_t, obs_z, obs_R;
-  std::vector<double> imu_acc, vio_p, vio_v, vio_a, vio_age_sum;
-  std::vector<std::int32_t> vio_count;
-  std::vector<char> vio_ok;
-  std::vector<std::int32_t> comm_world, comm_receiver, comm_sender;
-  std::vector<double> comm_t, comm_v;
-  std::vector<double> goal_L, target_z, target_R;
-  std::vector<char> target_seen;
-
-  SensorFrameView view(double t) const {
-    SensorFrameView f;
-    f.t = t;
-    f.n_obs = obs_world.size();
-    f.obs_world = obs_world.data();
-    f.obs_observer = obs_observer.data();
-    f.obs_observed = obs_observed.data();
-    f.obs_t = obs_t.data();
-    f.obs_z = obs_z.data();
-    f.obs_R = obs_R.data();
-    f.imu_acc = imu_acc.data();
-    f.vio_p = vio_p.data();
-    f.vio_v = vio_v.data();
-    f.vio_a = vio_a.data();
-    f.vio_count = vio_count.data();
-    f.vio_age_sum = vio_age_sum.data();
-    f.vio_ok = reinterpret_cast<const bool*>(vio_ok.data());
-    f.n_comm = comm_world.size();
-    f.comm_world = comm_world.data();
-    f.comm_receiver = comm_receiver.data();
-    f.comm_sender = comm_sender.data();
-    f.comm_t = comm_t.data();
-    f.comm_v = comm_v.data();
-    f.goal_L = goal_L.data();
-    f.target_z = target_z.data();
-    f.target_R = target_R.data();
-    f.target_seen = reinterpret_cast<const bool*>(target_seen.data());
-    return f;
-  }
-};
+using Frame = test_support::StackFrame;
 
 constexpr double kSpacing = 13.0, kRange = 20.0, kSpeed = 5.0, kPeriod = 0.1;
 
@@ -169,7 +130,8 @@ Result run(int B, int N, bool comm, int threads, int steps, bool spread) {
     Frame& f = shifted[k % kFrames];
     for (double& s : f.obs_t) s = t - 0.5 * kPeriod;
     for (double& s : f.comm_t) s = t - 0.3 * kPeriod;
-    const SensorFrameView view = f.view(t);
+    f.t = t;
+    const SensorFrameView view = f.view();
     const double c0 = cpu_seconds();
     const auto t0 = std::chrono::steady_clock::now();
     stack.step(view, ov);

@@ -17,13 +17,26 @@ void AdaptiveFusionParams::validate() const {
   check_range("initial_lambda", initial_lambda, 0.0, 1.0);
 }
 
+namespace {
+// eq:lambdat: (c_f / C_f) * (sum t_i / (t_A C_f)).
+double lambda_estimate_unchecked(double c_f, double C_f, double age_sum, double t_A) {
+  return (c_f / C_f) * (age_sum / (t_A * C_f));
+}
+
+// eq:lambda: move by q dt towards lambda_e; the last step is shortened to land on it.
+double lambda_step_unchecked(double lambda_prev, double lambda_e, double q, double dt) {
+  const double step = q * dt;
+  const double next = lambda_prev + std::clamp(lambda_e - lambda_prev, -step, step);
+  return std::clamp(next, 0.0, 1.0);
+}
+}  // namespace
+
 double lambda_estimate(double c_f, double C_f, double age_sum, double t_A) {
   check_nonnegative("c_f", c_f);
   check_positive("C_f", C_f);
   check_nonnegative("age_sum", age_sum);
   check_positive("t_A", t_A);
-  // eq:lambdat: (c_f / C_f) * (sum t_i / (t_A C_f)).
-  return (c_f / C_f) * (age_sum / (t_A * C_f));
+  return lambda_estimate_unchecked(c_f, C_f, age_sum, t_A);
 }
 
 double lambda_step(double lambda_prev, double lambda_e, double q, double dt) {
@@ -31,10 +44,7 @@ double lambda_step(double lambda_prev, double lambda_e, double q, double dt) {
   check_finite("lambda_e", lambda_e);
   check_positive("q", q);
   check_nonnegative("dt", dt);
-  // eq:lambda: move by q dt towards lambda_e; the last step is shortened to land on it.
-  const double step = q * dt;
-  const double next = lambda_prev + std::clamp(lambda_e - lambda_prev, -step, step);
-  return std::clamp(next, 0.0, 1.0);
+  return lambda_step_unchecked(lambda_prev, lambda_e, q, dt);
 }
 
 AdaptiveFusion::AdaptiveFusion(const AdaptiveFusionParams& params) : params_(params) {
@@ -67,6 +77,12 @@ FusedState AdaptiveFusion::step(double dt, const VioFrame& vio, const Vec6& mrse
     check_finite("vio.v", vio.v);
     check_finite("vio.a", vio.a);
   }
+  // t_A > 0 and the lambdas stay finite by construction, so the checks of lambda_estimate
+  // and lambda_step hold.
+  return step_unchecked(dt, vio, mrse);
+}
+
+const FusedState& AdaptiveFusion::step_unchecked(double dt, const VioFrame& vio, const Vec6& mrse) {
   if (!started_) dt = 0.0;
 
   // t_A: running average of the mean track age over the frames that have features.
@@ -84,9 +100,11 @@ FusedState AdaptiveFusion::step(double dt, const VioFrame& vio, const Vec6& mrse
   // eq:lambdat (0 when VIO is declared failed), clipped to [0, 1]; then eq:lambda.
   out.lambda_e =
       vio.ok
-          ? std::clamp(lambda_estimate(vio.count, params_.max_features, vio.age_sum, t_A), 0.0, 1.0)
+          ? std::clamp(lambda_estimate_unchecked(vio.count, params_.max_features, vio.age_sum, t_A),
+                       0.0, 1.0)
           : 0.0;
-  out.lambda = started_ ? lambda_step(out_.lambda, out.lambda_e, params_.rate, dt) : out_.lambda;
+  out.lambda =
+      started_ ? lambda_step_unchecked(out_.lambda, out.lambda_e, params_.rate, dt) : out_.lambda;
   const double lam = out.lambda;
 
   // eq:fusion. A failed VIO has no output: its terms take the MRSE's (weight 1 - 0). The
@@ -109,7 +127,7 @@ FusedState AdaptiveFusion::step(double dt, const VioFrame& vio, const Vec6& mrse
   prev_vio_ok_ = vio.ok;
   started_ = true;
   out_ = out;
-  return out;
+  return out_;
 }
 
 }  // namespace swarmfly

@@ -72,6 +72,56 @@ struct InfoSum {
   }
 };
 
+// x = A x + B u, P = A P A^T + diag(q) dt, then symmetrized, with A and B of
+// eq:focal_model (focal_transition, focal_input) used through their structure: A is the
+// identity plus the dt, dt^2/2 and e_d entries, B has only 1 - e_d. The sums are those of
+// the dense Eigen expressions (x_ = A x_ + B u_; P_ = A P_ A^T) term by term in the same
+// order, the terms left out being exact zeros, so the result is bit for bit the dense one
+// at a quarter of the multiplications: A x, B u and A P add k = 0..5 in turn; the outer
+// product (A P) A^T is evaluated coefficient-wise and adds pairwise,
+// (t0 + (t1 + t2)) + (t3 + (t4 + t5)), which differs from in-turn only in column 1.
+void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, double tau,
+                   bool velocity_from_acceleration) {
+  const double ed = std::exp(-dt / tau);
+  const double h = dt, h2 = 0.5 * dt * dt;
+  const double b = 1.0 - ed;
+  // Row 0 (1) of A on (c0, c2, c4) ((c1, c3, c5)): in turn, or pairwise as above.
+  auto row0 = [&](double c0, double c2, double c4) { return c0 + h * c2 + h2 * c4; };
+  auto row1_pairwise = [&](double c1, double c3, double c5) { return c1 + (h * c3 + h2 * c5); };
+  // Row 2 (3) of A on (c2, c4) ((c3, c5)).
+  auto row2 = [&](double c2, double c4) {
+    return velocity_from_acceleration ? ed * c2 + h * c4 : ed * c2;
+  };
+  Vec6 y;
+  y(0) = row0(x(0), x(2), x(4));
+  y(1) = row0(x(1), x(3), x(5));
+  y(2) = row2(x(2), x(4)) + b * u(0);
+  y(3) = row2(x(3), x(5)) + b * u(1);
+  y(4) = x(4);
+  y(5) = x(5);
+  x = y;
+  Mat6 M;  // A P, column by column
+  for (int c = 0; c < 6; ++c) {
+    M(0, c) = row0(P(0, c), P(2, c), P(4, c));
+    M(1, c) = row0(P(1, c), P(3, c), P(5, c));
+    M(2, c) = row2(P(2, c), P(4, c));
+    M(3, c) = row2(P(3, c), P(5, c));
+    M(4, c) = P(4, c);
+    M(5, c) = P(5, c);
+  }
+  // (A P) A^T, row by row: column j of the result is row j of A applied to a row of M.
+  for (int r = 0; r < 6; ++r) {
+    P(r, 0) = row0(M(r, 0), M(r, 2), M(r, 4));
+    P(r, 1) = row1_pairwise(M(r, 1), M(r, 3), M(r, 5));
+    P(r, 2) = row2(M(r, 2), M(r, 4));
+    P(r, 3) = row2(M(r, 3), M(r, 5));
+    P(r, 4) = M(r, 4);
+    P(r, 5) = M(r, 5);
+  }
+  P.diagonal() += q * dt;
+  P = 0.5 * (P + P.transpose());
+}
+
 // Shared update: predict to t (done by the caller), gate, correct.
 MrseUpdate kalman_update(Vec6& x, Mat6& P, Observed rows, const Vec2& z, const Mat2& R,
                          double gate) {
@@ -79,6 +129,26 @@ MrseUpdate kalman_update(Vec6& x, Mat6& P, Observed rows, const Vec2& z, const M
   if (gate > 0.0 && in.nis > gate) return {MrseStatus::Gated, in.nis};
   correct(x, P, rows, in);
   return {MrseStatus::Applied, in.nis};
+}
+
+// predict(t, v_d) of both filters: set_input(v_d) then predict(t), after the stamp check.
+template <typename Filter>
+void predict_with_input(Filter& f, double stamp, double t, const Vec2& v_d) {
+  check_time(t, stamp);
+  f.set_input(v_d);
+  f.predict(t);
+}
+
+// The checked measurement update both filters share: check the stamp and the measurement,
+// predict the filter f to t, then gate and correct its state x, P.
+template <typename Filter>
+MrseUpdate checked_update(Filter& f, Vec6& x, Mat6& P, double stamp, double t, Observed rows,
+                          const char* z_field, const Vec2& z, const Mat2& R, double gate) {
+  check_time(t, stamp);
+  check_finite(z_field, z);
+  check_covariance2("R", R);
+  f.predict(t);
+  return kalman_update(x, P, rows, z, R, gate);
 }
 
 }  // namespace
@@ -96,6 +166,15 @@ std::optional<DerivedMeasurement> self_position_from_neighbours(
   }
   return sum.result();
 }
+
+namespace {
+std::optional<DerivedMeasurement> self_position_unchecked(
+    const std::vector<NeighbourObservation>& obs) {
+  InfoSum sum;
+  for (const NeighbourObservation& o : obs) sum.add(o.p - o.z, o.p_cov + o.R);
+  return sum.result();
+}
+}  // namespace
 
 // ---------------------------------------------------------------- focal model
 
@@ -150,37 +229,46 @@ void EnhancedMrse::set_input(const Vec2& v_d) {
 
 void EnhancedMrse::predict(double t) {
   check_time(t, t_);
+  predict_to(t);
+}
+
+void EnhancedMrse::predict_to(double t) {
   const double dt = t - t_;
   if (dt <= 0.0) return;
   // eq:focal_model prediction: x = A x + B u, P = A P A^T + Q (Q = diag(q) dt).
-  const Mat6 A = focal_transition(dt, params_.tau, params_.velocity_from_acceleration);
-  x_ = A * x_ + focal_input(dt, params_.tau) * u_;
-  P_ = A * P_ * A.transpose();
-  P_.diagonal() += params_.process_noise * dt;
-  P_ = 0.5 * (P_ + P_.transpose());
+  focal_predict(x_, P_, u_, params_.process_noise, dt, params_.tau,
+                params_.velocity_from_acceleration);
   t_ = t;
 }
 
+void EnhancedMrse::predict_unchecked(double t, const Vec2& v_d) {
+  u_ = v_d;
+  predict_to(t);
+}
+
+MrseUpdate EnhancedMrse::update_acceleration_unchecked(double t, const Vec2& a, const Mat2& R) {
+  predict_to(t);
+  return kalman_update(x_, P_, Observed::Acceleration, a, R, 0.0);
+}
+
+MrseUpdate EnhancedMrse::update_neighbours_unchecked(double t,
+                                                     const std::vector<NeighbourObservation>& obs) {
+  predict_to(t);
+  const std::optional<DerivedMeasurement> m = self_position_unchecked(obs);
+  if (!m) return {MrseStatus::Skipped, kNaN};
+  return kalman_update(x_, P_, Observed::Position, m->z, m->R, gate_);
+}
+
 void EnhancedMrse::predict(double t, const Vec2& v_d) {
-  check_time(t, t_);
-  set_input(v_d);
-  predict(t);
+  predict_with_input(*this, t_, t, v_d);
 }
 
 MrseUpdate EnhancedMrse::update_position(double t, const Vec2& z, const Mat2& R) {
-  check_time(t, t_);
-  check_finite("z", z);
-  check_covariance2("R", R);
-  predict(t);
-  return kalman_update(x_, P_, Observed::Position, z, R, gate_);
+  return checked_update(*this, x_, P_, t_, t, Observed::Position, "z", z, R, gate_);
 }
 
 MrseUpdate EnhancedMrse::update_acceleration(double t, const Vec2& a, const Mat2& R) {
-  check_time(t, t_);
-  check_finite("a", a);
-  check_covariance2("R", R);
-  predict(t);
-  return kalman_update(x_, P_, Observed::Acceleration, a, R, 0.0);
+  return checked_update(*this, x_, P_, t_, t, Observed::Acceleration, "a", a, R, 0.0);
 }
 
 MrseUpdate EnhancedMrse::update_neighbours(double t, const std::vector<NeighbourObservation>& obs) {
@@ -235,25 +323,15 @@ void VelocityMrse::predict(double t) {
 }
 
 void VelocityMrse::predict(double t, const Vec2& v_d) {
-  check_time(t, t_);
-  set_input(v_d);
-  predict(t);
+  predict_with_input(*this, t_, t, v_d);
 }
 
 MrseUpdate VelocityMrse::update_velocity(double t, const Vec2& v, const Mat2& R) {
-  check_time(t, t_);
-  check_finite("v", v);
-  check_covariance2("R", R);
-  predict(t);
-  return kalman_update(x_, P_, Observed::Velocity, v, R, gate_);
+  return checked_update(*this, x_, P_, t_, t, Observed::Velocity, "v", v, R, gate_);
 }
 
 MrseUpdate VelocityMrse::update_acceleration(double t, const Vec2& a, const Mat2& R) {
-  check_time(t, t_);
-  check_finite("a", a);
-  check_covariance2("R", R);
-  predict(t);
-  return kalman_update(x_, P_, Observed::Acceleration, a, R, 0.0);
+  return checked_update(*this, x_, P_, t_, t, Observed::Acceleration, "a", a, R, 0.0);
 }
 
 MrseUpdate VelocityMrse::update_neighbours(double t, const std::vector<NeighbourObservation>& obs) {

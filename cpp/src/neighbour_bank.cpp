@@ -31,7 +31,7 @@ const Track* NeighbourBank::find(std::int64_t id) const {
   return (it != tracks_.end() && it->id == id) ? &*it : nullptr;
 }
 
-Track* NeighbourBank::find(std::int64_t id) {
+Track* NeighbourBank::find_mut(std::int64_t id) {
   return const_cast<Track*>(static_cast<const NeighbourBank*>(this)->find(id));
 }
 
@@ -66,14 +66,18 @@ UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec
 
 UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, const Vec2& z,
                                    const Mat2& R) {
-  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   check_finite("t", t);
   check_finite("z", z);
   check_covariance2("R", R);
   if (rows == Observed::Acceleration)
     fail("rows", "the neighbour model observes position or velocity");
+  return update_unchecked(id, t, rows, z, R);
+}
 
-  Track* tr = find(id);
+UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed rows,
+                                             const Vec2& z, const Mat2& R) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  Track* tr = find_mut(id);
   if (tr != nullptr && t - tr->t_last_position > params_.timeout) {
     // Timed out before this measurement: the old estimate is no longer trusted.
     tracks_.erase(tracks_.begin() + (tr - tracks_.data()));

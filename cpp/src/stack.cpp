@@ -33,6 +33,13 @@ Vec2 vec2_at(const double* v, std::size_t i) {
   return Vec2(v[2 * i], v[2 * i + 1]);
 }
 
+// Out of line: the validation loops stay small (only the failure builds a message).
+[[noreturn]] __attribute__((noinline, cold)) void index_error(const char* field, std::size_t i,
+                                                              std::int32_t v, int n) {
+  fail(row(field, i),
+       "index " + std::to_string(v) + " out of range [0, " + std::to_string(n) + ")");
+}
+
 void check_cov_row(const char* field, const double* R, std::size_t i) {
   const double* r = R + 4 * i;
   // Fast path for the common case; the full check (and its message) only when it may fail.
@@ -50,11 +57,19 @@ void check_cov_row(const char* field, const double* R, std::size_t i) {
 void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P) {
   const double h2 = 0.5 * dt * dt;
   p = tr.x.head<2>() + dt * tr.x.segment<2>(2) + h2 * tr.x.segment<2>(4);
-  Eigen::Matrix<double, 2, 6> M = Eigen::Matrix<double, 2, 6>::Zero();
-  M(0, 0) = M(1, 1) = 1.0;
-  M(0, 2) = M(1, 3) = dt;
-  M(0, 4) = M(1, 5) = h2;
-  P = M * tr.P * M.transpose();
+  // P = M tr.P M^T with M = [I, dt I, dt^2/2 I] (2x6), through the structure of M: the sums
+  // of the dense Eigen product term by term in its order, the terms left out being exact
+  // zeros, so the result is bit for bit the dense one. M S adds k = 0..5 in turn; (M S) M^T
+  // is evaluated coefficient-wise and adds pairwise, (t0 + (t1 + t2)) + (t3 + (t4 + t5)),
+  // which differs from in-turn only in column 1.
+  const Mat6& S = tr.P;
+  double T[2][6];  // M S
+  for (int r = 0; r < 2; ++r)
+    for (int c = 0; c < 6; ++c) T[r][c] = S(r, c) + dt * S(r + 2, c) + h2 * S(r + 4, c);
+  for (int r = 0; r < 2; ++r) {
+    P(r, 0) = T[r][0] + dt * T[r][2] + h2 * T[r][4];
+    P(r, 1) = T[r][1] + (dt * T[r][3] + h2 * T[r][5]);
+  }
   P(0, 0) += q(0) * dt;
   P(1, 1) += q(1) * dt;
 }
@@ -151,7 +166,7 @@ std::size_t OnboardStack::memory_bytes() const {
     n += a->rel.capacity() * sizeof(NeighbourEstimate);
   }
   n += (obs_offsets_.capacity() + obs_order_.capacity() + comm_offsets_.capacity() +
-        comm_order_.capacity()) *
+        comm_order_.capacity() + index_fill_.capacity()) *
        sizeof(std::size_t);
   return n;
 }
@@ -176,9 +191,7 @@ void OnboardStack::validate(const SensorFrameView& f) const {
     if (p == nullptr) fail(field, "missing array");
   };
   auto index = [](const char* field, std::size_t i, std::int32_t v, int n) {
-    if (v < 0 || v >= n)
-      fail(row(field, i),
-           "index " + std::to_string(v) + " out of range [0, " + std::to_string(n) + ")");
+    if (v < 0 || v >= n) index_error(field, i, v, n);
   };
   if (f.n_obs > 0) {
     need(f.obs_world, "obs_world");
@@ -188,18 +201,26 @@ void OnboardStack::validate(const SensorFrameView& f) const {
     need(f.obs_z, "obs_z");
     need(f.obs_R, "obs_R");
   }
-  for (std::size_t i = 0; i < f.n_obs; ++i) {
-    index("obs_world", i, f.obs_world[i], n_worlds_);
-    index("obs_observer", i, f.obs_observer[i], n_agents_);
-    index("obs_observed", i, f.obs_observed[i], n_agents_);
-    if (f.obs_observed[i] == f.obs_observer[i])
-      fail(row("obs_observed", i), "an agent cannot observe itself");
-    if (!std::isfinite(f.obs_t[i]) || f.obs_t[i] > f.t)
-      fail(row("obs_t", i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(f.obs_t[i]));
-    if (!std::isfinite(f.obs_z[2 * i]) || !std::isfinite(f.obs_z[2 * i + 1]))
-      fail(row("obs_z", i), "must be finite");
-    check_cov_row("obs_R", f.obs_R, i);
-  }
+  // The UVDAR rows and the velocity messages have the same shape: (world, agent, other
+  // agent, stamp, 2-vector) per row.
+  auto sparse_rows = [&](std::size_t n, const char* world_f, const std::int32_t* world,
+                         const char* agent_f, const std::int32_t* agent, const char* other_f,
+                         const std::int32_t* other, const char* self_msg, const char* t_f,
+                         const double* stamp, const char* v_f, const double* v) {
+    for (std::size_t i = 0; i < n; ++i) {
+      index(world_f, i, world[i], n_worlds_);
+      index(agent_f, i, agent[i], n_agents_);
+      index(other_f, i, other[i], n_agents_);
+      if (other[i] == agent[i]) fail(row(other_f, i), self_msg);
+      if (!std::isfinite(stamp[i]) || stamp[i] > f.t)
+        fail(row(t_f, i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(stamp[i]));
+      if (!std::isfinite(v[2 * i]) || !std::isfinite(v[2 * i + 1]))
+        fail(row(v_f, i), "must be finite");
+    }
+  };
+  sparse_rows(f.n_obs, "obs_world", f.obs_world, "obs_observer", f.obs_observer, "obs_observed",
+              f.obs_observed, "an agent cannot observe itself", "obs_t", f.obs_t, "obs_z", f.obs_z);
+  for (std::size_t i = 0; i < f.n_obs; ++i) check_cov_row("obs_R", f.obs_R, i);
   need(f.imu_acc, "imu_acc");
   need(f.vio_p, "vio_p");
   need(f.vio_v, "vio_v");
@@ -246,17 +267,9 @@ void OnboardStack::validate(const SensorFrameView& f) const {
     need(f.comm_t, "comm_t");
     need(f.comm_v, "comm_v");
   }
-  for (std::size_t i = 0; i < f.n_comm; ++i) {
-    index("comm_world", i, f.comm_world[i], n_worlds_);
-    index("comm_receiver", i, f.comm_receiver[i], n_agents_);
-    index("comm_sender", i, f.comm_sender[i], n_agents_);
-    if (f.comm_sender[i] == f.comm_receiver[i])
-      fail(row("comm_sender", i), "an agent does not message itself");
-    if (!std::isfinite(f.comm_t[i]) || f.comm_t[i] > f.t)
-      fail(row("comm_t", i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(f.comm_t[i]));
-    if (!std::isfinite(f.comm_v[2 * i]) || !std::isfinite(f.comm_v[2 * i + 1]))
-      fail(row("comm_v", i), "must be finite");
-  }
+  sparse_rows(f.n_comm, "comm_world", f.comm_world, "comm_receiver", f.comm_receiver, "comm_sender",
+              f.comm_sender, "an agent does not message itself", "comm_t", f.comm_t, "comm_v",
+              f.comm_v);
 }
 
 namespace {
@@ -264,13 +277,13 @@ namespace {
 /// Counting sort of sparse rows by flat agent index (stable: rows keep their order).
 void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32_t* agent,
                  int n_agents, std::size_t total, std::vector<std::size_t>& offsets,
-                 std::vector<std::size_t>& order) {
+                 std::vector<std::size_t>& order, std::vector<std::size_t>& fill) {
   offsets.assign(total + 1, 0);
   order.resize(n_rows);
   for (std::size_t i = 0; i < n_rows; ++i)
     ++offsets[static_cast<std::size_t>(world[i]) * n_agents + agent[i] + 1];
   for (std::size_t a = 0; a < total; ++a) offsets[a + 1] += offsets[a];
-  std::vector<std::size_t> fill(offsets.begin(), offsets.end() - 1);
+  fill.assign(offsets.begin(), offsets.end() - 1);
   for (std::size_t i = 0; i < n_rows; ++i)
     order[fill[static_cast<std::size_t>(world[i]) * n_agents + agent[i]]++] = i;
 }
@@ -323,16 +336,14 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
 
   // --- 1.-4. bank and MRSE events in stamp order ---
   s.events.clear();
-  for (std::size_t k = c.obs_offsets[a]; k < c.obs_offsets[a + 1]; ++k) {
-    const std::size_t i = c.obs_order[k];
-    s.events.push_back({f.obs_t[i], i, false});
-  }
-  if (c.comm) {
-    for (std::size_t k = c.comm_offsets[a]; k < c.comm_offsets[a + 1]; ++k) {
-      const std::size_t i = c.comm_order[k];
-      s.events.push_back({f.comm_t[i], i, true});
-    }
-  }
+  auto add_events = [&](const std::vector<std::size_t>& offsets,
+                        const std::vector<std::size_t>& order, const double* stamps,
+                        bool velocity) {
+    for (std::size_t k = offsets[a]; k < offsets[a + 1]; ++k)
+      s.events.push_back({stamps[order[k]], order[k], velocity});
+  };
+  add_events(c.obs_offsets, c.obs_order, f.obs_t, false);
+  if (c.comm) add_events(c.comm_offsets, c.comm_order, f.comm_t, true);
   // Stamp order; at equal stamps positions before velocities, then by row (deterministic).
   std::sort(s.events.begin(), s.events.end(), [](const Event& x, const Event& y) {
     if (x.t != y.t) return x.t < y.t;
@@ -352,41 +363,40 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
     for (std::size_t k = e; k < end; ++k) {
       const Event& ev = s.events[k];
       const std::size_t i = ev.rowi;
+      // The rows were validated with the frame: the bank and the MRSE skip their checks.
       if (ev.velocity) {
-        s.bank.update_velocity(f.comm_sender[i], stamp, vec2_at(f.comm_v, i), R_comm);
+        s.bank.update_unchecked(f.comm_sender[i], stamp, Observed::Velocity, vec2_at(f.comm_v, i),
+                                R_comm);
         continue;
       }
       const std::int64_t id = f.obs_observed[i];
       const Vec2 z = vec2_at(f.obs_z, i);
       const Mat2 R = mat2_at(f.obs_R, i);
-      if (mrse_ok && s.bank.contains(id)) {
-        const Track& tr = s.bank.track(id);
-        if (stamp >= tr.t && stamp - tr.t_last_position <= P.bank.timeout) {
-          NeighbourObservation o;
-          o.id = id;
-          prior_position(tr, q, stamp - tr.t, o.p, o.p_cov);
-          o.v = tr.x.segment<2>(2);
-          o.v_cov = tr.P.block<2, 2>(2, 2);
-          o.z = z;
-          o.R = R;
-          s.nb_obs.push_back(o);
-        }
+      const Track* tr = mrse_ok ? s.bank.find(id) : nullptr;
+      if (tr != nullptr && stamp >= tr->t && stamp - tr->t_last_position <= P.bank.timeout) {
+        NeighbourObservation& o = s.nb_obs.emplace_back();
+        o.id = id;
+        prior_position(*tr, q, stamp - tr->t, o.p, o.p_cov);
+        o.v = tr->x.segment<2>(2);
+        o.v_cov = tr->P.block<2, 2>(2, 2);
+        o.z = z;
+        o.R = R;
       }
-      s.bank.update_position(id, stamp, z + self_at(stamp), R);
+      s.bank.update_unchecked(id, stamp, Observed::Position, z + self_at(stamp), R);
     }
     if (!s.nb_obs.empty()) {
-      s.mrse.predict(stamp, s.v_cmd);
-      s.mrse.update_neighbours(stamp, s.nb_obs);
+      s.mrse.predict_unchecked(stamp, s.v_cmd);
+      s.mrse.update_neighbours_unchecked(stamp, s.nb_obs);
     }
     e = end;
   }
-  s.mrse.predict(t, s.v_cmd);
-  s.mrse.update_acceleration(t, vec2_at(f.imu_acc, a), R_imu);
+  s.mrse.predict_unchecked(t, s.v_cmd);
+  s.mrse.update_acceleration_unchecked(t, vec2_at(f.imu_acc, a), R_imu);
 
   // --- 5. VIO fusion ---
   const double dt = t - t_prev;
   if (P.fuse_vio) {
-    s.fused = s.fusion.step(dt, vio, s.mrse.state());
+    s.fused = s.fusion.step_unchecked(dt, vio, s.mrse.state());
   } else {
     s.fused.p = s.mrse.state().head<2>();
     s.fused.v = s.mrse.state().segment<2>(2);
@@ -418,11 +428,11 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
     goal_rel = goal - p_self;
   } else {
     if (f.target_seen[a])
-      s.target.update_position(kTargetId, t, vec2_at(f.target_z, a) + p_self,
-                               mat2_at(f.target_R, a));
+      s.target.update_unchecked(kTargetId, t, Observed::Position, vec2_at(f.target_z, a) + p_self,
+                                mat2_at(f.target_R, a));
     s.target.predict(t);
-    if (s.target.contains(kTargetId)) {
-      goal_rel = s.target.track(kTargetId).x.head<2>() - p_self;
+    if (const Track* tg = s.target.find(kTargetId)) {
+      goal_rel = tg->x.head<2>() - p_self;
       goal_is_target = true;
     }
     // No goal and no target track: goal_rel = 0 gives v_G = 0 (eq:vg) — hold formation.
@@ -466,9 +476,10 @@ void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
   if (!out.v_cmd || !out.heading_cmd || !out.p_est || !out.v_est || !out.lam || !out.n_neighbours)
     fail("out", "missing output array");
   const std::size_t total = agents_.size();
-  build_index(f.n_obs, f.obs_world, f.obs_observer, n_agents_, total, obs_offsets_, obs_order_);
+  build_index(f.n_obs, f.obs_world, f.obs_observer, n_agents_, total, obs_offsets_, obs_order_,
+              index_fill_);
   build_index(comm_ ? f.n_comm : 0, f.comm_world, f.comm_receiver, n_agents_, total, comm_offsets_,
-              comm_order_);
+              comm_order_, index_fill_);
   const StepContext ctx{params_,    comm_,         f,          out, obs_offsets_,
                         obs_order_, comm_offsets_, comm_order_};
 

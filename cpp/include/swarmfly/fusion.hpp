@@ -61,6 +61,10 @@ class AdaptiveFusion {
   /// lambda_e (eq:lambdat; 0 when !vio.ok), lambda (eq:lambda) and returns eq:fusion.
   /// mrse is the Enhanced MRSE state [x, y, vx, vy, ax, ay] at the same instant.
   FusedState step(double dt, const VioFrame& vio, const Vec6& mrse);
+  /// step() without its argument checks, for a caller that has validated them (dt >= 0,
+  /// finite mrse, 0 <= vio.count <= C_f, vio.age_sum >= 0, finite p, v, a where vio.ok):
+  /// the onboard stack validates its whole frame once. Same result as step().
+  const FusedState& step_unchecked(double dt, const VioFrame& vio, const Vec6& mrse);
 
   const FusedState& last() const { return out_; }
   bool started() const { return started_; }

@@ -118,6 +118,14 @@ class EnhancedMrse {
   /// x^U from self_position_from_neighbours(obs), then update_position. Skipped if obs empty.
   MrseUpdate update_neighbours(double t, const std::vector<NeighbourObservation>& obs);
 
+  /// predict(t, v_d), update_acceleration() and update_neighbours() without their argument
+  /// checks, for a caller that has validated what they check (t >= stamp(), finite values,
+  /// SPD R, PSD neighbour covariances): the onboard stack validates its whole frame once and
+  /// feeds the MRSE its own bank's priors. Same results as the checked calls.
+  void predict_unchecked(double t, const Vec2& v_d);
+  MrseUpdate update_acceleration_unchecked(double t, const Vec2& a, const Mat2& R);
+  MrseUpdate update_neighbours_unchecked(double t, const std::vector<NeighbourObservation>& obs);
+
   double stamp() const { return t_; }
   const Vec6& state() const { return x_; }
   const Mat6& covariance() const { return P_; }
@@ -126,6 +134,8 @@ class EnhancedMrse {
   void reset(double t0, const Vec6& x0, const Mat6& P0);
 
  private:
+  void predict_to(double t);  ///< predict(t) after its check
+
   EnhancedMrseParams params_;
   double gate_ = 0.0;  ///< NIS threshold; <= 0: no gate
   double t_ = 0.0;

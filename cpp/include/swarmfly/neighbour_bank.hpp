@@ -75,9 +75,16 @@ class NeighbourBank {
   UpdateResult update_velocity(std::int64_t id, double t, const Vec2& z, const Mat2& R);
   /// Either of the two, by the observed rows.
   UpdateResult update(std::int64_t id, double t, Observed rows, const Vec2& z, const Mat2& R);
+  /// update() without its argument checks, for a caller that has validated t, z and R
+  /// (finite t and z, R finite, symmetric and positive definite) and passes rows Position
+  /// or Velocity: the onboard stack validates its whole frame once. Same result as update().
+  UpdateResult update_unchecked(std::int64_t id, double t, Observed rows, const Vec2& z,
+                                const Mat2& R);
 
   std::vector<std::int64_t> ids() const;
   bool contains(std::int64_t id) const { return find(id) != nullptr; }
+  /// The track of id, nullptr when there is none (one binary search, never throws).
+  const Track* find(std::int64_t id) const;
   /// The track of id; throws std::out_of_range when there is none.
   const Track& track(std::int64_t id) const;
   const std::vector<Track>& tracks() const { return tracks_; }
@@ -87,8 +94,7 @@ class NeighbourBank {
   void reset();
 
  private:
-  const Track* find(std::int64_t id) const;
-  Track* find(std::int64_t id);
+  Track* find_mut(std::int64_t id);
 
   NeighbourFilterParams params_;
   double gate_ = 0.0;  ///< NIS threshold; <= 0 means no gate

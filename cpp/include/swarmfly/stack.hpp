@@ -185,7 +185,7 @@ class OnboardStack {
   bool started_ = false;
   std::vector<std::unique_ptr<AgentState>> agents_;
   // CSR index of the sparse rows by agent (rebuilt each step, reused memory).
-  std::vector<std::size_t> obs_offsets_, obs_order_, comm_offsets_, comm_order_;
+  std::vector<std::size_t> obs_offsets_, obs_order_, comm_offsets_, comm_order_, index_fill_;
 };
 
 }  // namespace swarmfly
