@@ -85,39 +85,26 @@ void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, do
   const double ed = std::exp(-dt / tau);
   const double h = dt, h2 = 0.5 * dt * dt;
   const double b = 1.0 - ed;
-  // Row 0 (1) of A on (c0, c2, c4) ((c1, c3, c5)): in turn, or pairwise as above.
-  auto row0 = [&](double c0, double c2, double c4) { return c0 + h * c2 + h2 * c4; };
-  auto row1_pairwise = [&](double c1, double c3, double c5) { return c1 + (h * c3 + h2 * c5); };
-  // Row 2 (3) of A on (c2, c4) ((c3, c5)).
-  auto row2 = [&](double c2, double c4) {
-    return velocity_from_acceleration ? ed * c2 + h * c4 : ed * c2;
-  };
-  Vec6 y;
-  y(0) = row0(x(0), x(2), x(4));
-  y(1) = row0(x(1), x(3), x(5));
-  y(2) = row2(x(2), x(4)) + b * u(0);
-  y(3) = row2(x(3), x(5)) + b * u(1);
-  y(4) = x(4);
-  y(5) = x(5);
-  x = y;
-  Mat6 M;  // A P, column by column
-  for (int c = 0; c < 6; ++c) {
-    M(0, c) = row0(P(0, c), P(2, c), P(4, c));
-    M(1, c) = row0(P(1, c), P(3, c), P(5, c));
-    M(2, c) = row2(P(2, c), P(4, c));
-    M(3, c) = row2(P(3, c), P(5, c));
-    M(4, c) = P(4, c);
-    M(5, c) = P(5, c);
-  }
-  // (A P) A^T, row by row: column j of the result is row j of A applied to a row of M.
-  for (int r = 0; r < 6; ++r) {
-    P(r, 0) = row0(M(r, 0), M(r, 2), M(r, 4));
-    P(r, 1) = row1_pairwise(M(r, 1), M(r, 3), M(r, 5));
-    P(r, 2) = row2(M(r, 2), M(r, 4));
-    P(r, 3) = row2(M(r, 3), M(r, 5));
-    P(r, 4) = M(r, 4);
-    P(r, 5) = M(r, 5);
-  }
+  // Rows 0, 1 of A: position from (p, v, a); rows 2, 3: velocity from (v, a) (x and y at once).
+  const Vec2 v = velocity_from_acceleration ? Vec2(ed * x.segment<2>(2) + h * x.segment<2>(4))
+                                            : Vec2(ed * x.segment<2>(2));
+  x.head<2>() = x.head<2>() + h * x.segment<2>(2) + h2 * x.segment<2>(4);
+  x.segment<2>(2) = v + b * u;
+  Mat6 M;  // A P
+  M.middleRows<2>(0) = P.middleRows<2>(0) + h * P.middleRows<2>(2) + h2 * P.middleRows<2>(4);
+  if (velocity_from_acceleration)
+    M.middleRows<2>(2) = ed * P.middleRows<2>(2) + h * P.middleRows<2>(4);
+  else
+    M.middleRows<2>(2) = ed * P.middleRows<2>(2);
+  M.middleRows<2>(4) = P.middleRows<2>(4);
+  // (A P) A^T: column j of the result is row j of A applied to the columns of M.
+  P.col(0) = M.col(0) + h * M.col(2) + h2 * M.col(4);
+  P.col(1) = M.col(1) + (h * M.col(3) + h2 * M.col(5));  // pairwise, see above
+  if (velocity_from_acceleration)
+    P.middleCols<2>(2) = ed * M.middleCols<2>(2) + h * M.rightCols<2>();
+  else
+    P.middleCols<2>(2) = ed * M.middleCols<2>(2);
+  P.rightCols<2>() = M.rightCols<2>();
   P.diagonal() += q * dt;
   P = 0.5 * (P + P.transpose());
 }

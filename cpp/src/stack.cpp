@@ -63,13 +63,10 @@ void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P)
   // is evaluated coefficient-wise and adds pairwise, (t0 + (t1 + t2)) + (t3 + (t4 + t5)),
   // which differs from in-turn only in column 1.
   const Mat6& S = tr.P;
-  double T[2][6];  // M S
-  for (int r = 0; r < 2; ++r)
-    for (int c = 0; c < 6; ++c) T[r][c] = S(r, c) + dt * S(r + 2, c) + h2 * S(r + 4, c);
-  for (int r = 0; r < 2; ++r) {
-    P(r, 0) = T[r][0] + dt * T[r][2] + h2 * T[r][4];
-    P(r, 1) = T[r][1] + (dt * T[r][3] + h2 * T[r][5]);
-  }
+  const Eigen::Matrix<double, 2, 6> T =
+      S.topRows<2>() + dt * S.middleRows<2>(2) + h2 * S.bottomRows<2>();  // M S
+  P.col(0) = T.col(0) + dt * T.col(2) + h2 * T.col(4);
+  P.col(1) = T.col(1) + (dt * T.col(3) + h2 * T.col(5));
   P(0, 0) += q(0) * dt;
   P(1, 1) += q(1) * dt;
 }

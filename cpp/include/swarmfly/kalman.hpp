@@ -65,25 +65,20 @@ template <typename T, typename Tq>
 void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   detail::apply_transition_rows<T>(x, dt);
   const T h(dt), h2(0.5 * dt * dt);
-  // M = A P (the rows of A applied to each column of P), then P = A M^T = A P^T A^T, which
-  // is A P A^T as P is symmetric: row r of A applied to column c of M^T, i.e. to row c of M.
+  // M = A P: the rows of A on every column of P (the x and y rows of a block at once).
   Mat6T<T> M;
-  for (int c = 0; c < 6; ++c) {
-    M(0, c) = P(0, c) + (h * P(2, c) + h2 * P(4, c));
-    M(1, c) = P(1, c) + (h * P(3, c) + h2 * P(5, c));
-    M(2, c) = P(2, c) + h * P(4, c);
-    M(3, c) = P(3, c) + h * P(5, c);
-    M(4, c) = P(4, c);
-    M(5, c) = P(5, c);
-  }
-  for (int c = 0; c < 6; ++c) {
-    P(0, c) = M(c, 0) + (h * M(c, 2) + h2 * M(c, 4));
-    P(1, c) = M(c, 1) + (h * M(c, 3) + h2 * M(c, 5));
-    P(2, c) = M(c, 2) + h * M(c, 4);
-    P(3, c) = M(c, 3) + h * M(c, 5);
-    P(4, c) = M(c, 4);
-    P(5, c) = M(c, 5);
-  }
+  M.template middleRows<2>(0) = P.template middleRows<2>(0) + (h * P.template middleRows<2>(2) +
+                                                               h2 * P.template middleRows<2>(4));
+  M.template middleRows<2>(2) = P.template middleRows<2>(2) + h * P.template middleRows<2>(4);
+  M.template middleRows<2>(4) = P.template middleRows<2>(4);
+  // P = A M^T = A P^T A^T (= A P A^T, P being symmetric): row r of the result is row r of A
+  // applied to the columns of M, i.e. column r of (A M^T)^T.
+  Mat6T<T> Rt;
+  Rt.template leftCols<2>() =
+      M.template leftCols<2>() + (h * M.template middleCols<2>(2) + h2 * M.template rightCols<2>());
+  Rt.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
+  Rt.template rightCols<2>() = M.template rightCols<2>();
+  P = Rt.transpose();
   for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
 }
 
@@ -121,13 +116,9 @@ void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
   const Mat62T<T> PHt = P.template middleCols<2>(o);
   const Mat62T<T> K = PHt * in.Sinv;
   x += K * in.nu;
-  // P <- sym(P - K PHt^T), sym(M) = (M + M^T) / 2, one entry pair at a time.
-  for (int j = 0; j < 6; ++j)
-    for (int i = 0; i <= j; ++i) {
-      const T a = P(i, j) - (K(i, 0) * PHt(j, 0) + K(i, 1) * PHt(j, 1));
-      const T b = P(j, i) - (K(j, 0) * PHt(i, 0) + K(j, 1) * PHt(i, 1));
-      P(i, j) = P(j, i) = T(0.5) * (a + b);
-    }
+  P.noalias() -= K * PHt.transpose();
+  const Mat6T<T> Ps = T(0.5) * (P + P.transpose());
+  P = Ps;
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
