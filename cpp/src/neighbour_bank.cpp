@@ -25,12 +25,6 @@ NeighbourBank::NeighbourBank(const NeighbourFilterParams& params) : params_(para
   gate_ = params_.gate_probability ? chi2_2dof_quantile(*params_.gate_probability) : 0.0;
 }
 
-const Track* NeighbourBank::find(std::int64_t id) const {
-  auto it = std::lower_bound(tracks_.begin(), tracks_.end(), id,
-                             [](const Track& a, std::int64_t b) { return a.id < b; });
-  return (it != tracks_.end() && it->id == id) ? &*it : nullptr;
-}
-
 Track* NeighbourBank::find_mut(std::int64_t id) {
   return const_cast<Track*>(static_cast<const NeighbourBank*>(this)->find(id));
 }

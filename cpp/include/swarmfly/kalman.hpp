@@ -117,8 +117,8 @@ void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
   const Mat62T<T> K = PHt * in.Sinv;
   x += K * in.nu;
   P.noalias() -= K * PHt.transpose();
-  const Mat6T<T> Ps = T(0.5) * (P + P.transpose());
-  P = Ps;
+  const Mat6T<T> Pt = P.transpose();  // a copy: then the sum below is vectorized
+  P = T(0.5) * (P + Pt);
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.

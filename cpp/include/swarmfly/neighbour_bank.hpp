@@ -2,6 +2,7 @@
 // One linear Kalman filter per observed UAV, keyed by an integer id.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <limits>
 #include <optional>
@@ -84,7 +85,11 @@ class NeighbourBank {
   std::vector<std::int64_t> ids() const;
   bool contains(std::int64_t id) const { return find(id) != nullptr; }
   /// The track of id, nullptr when there is none (one binary search, never throws).
-  const Track* find(std::int64_t id) const;
+  const Track* find(std::int64_t id) const {
+    auto it = std::lower_bound(tracks_.begin(), tracks_.end(), id,
+                               [](const Track& a, std::int64_t b) { return a.id < b; });
+    return (it != tracks_.end() && it->id == id) ? &*it : nullptr;
+  }
   /// The track of id; throws std::out_of_range when there is none.
   const Track& track(std::int64_t id) const;
   const std::vector<Track>& tracks() const { return tracks_; }
