@@ -64,10 +64,21 @@ void apply_transition_rows(M& m, double dt) {
 template <typename T, typename Tq>
 void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   detail::apply_transition_rows<T>(x, dt);
-  detail::apply_transition_rows<T>(P, dt);  // A P
-  Mat6T<T> Pt = P.transpose();
-  detail::apply_transition_rows<T>(Pt, dt);  // A (A P)^T = A P^T A^T
-  P = Pt;                                    // = A P A^T, as P is symmetric
+  const T h(dt), h2(0.5 * dt * dt);
+  // M = A P: the rows of A on every column of P (the x and y rows of a block at once).
+  Mat6T<T> M;
+  M.template middleRows<2>(0) = P.template middleRows<2>(0) + (h * P.template middleRows<2>(2) +
+                                                               h2 * P.template middleRows<2>(4));
+  M.template middleRows<2>(2) = P.template middleRows<2>(2) + h * P.template middleRows<2>(4);
+  M.template middleRows<2>(4) = P.template middleRows<2>(4);
+  // P = A M^T = A P^T A^T (= A P A^T, P being symmetric): row r of the result is row r of A
+  // applied to the columns of M, i.e. column r of (A M^T)^T.
+  Mat6T<T> Rt;
+  Rt.template leftCols<2>() =
+      M.template leftCols<2>() + (h * M.template middleCols<2>(2) + h2 * M.template rightCols<2>());
+  Rt.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
+  Rt.template rightCols<2>() = M.template rightCols<2>();
+  P = Rt.transpose();
   for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
 }
 
@@ -106,8 +117,8 @@ void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
   const Mat62T<T> K = PHt * in.Sinv;
   x += K * in.nu;
   P.noalias() -= K * PHt.transpose();
-  const Mat6T<T> Ps = T(0.5) * (P + P.transpose());
-  P = Ps;
+  const Mat6T<T> Pt = P.transpose();  // a copy: then the sum below is vectorized
+  P = T(0.5) * (P + Pt);
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
