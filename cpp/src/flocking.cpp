@@ -76,8 +76,8 @@ double raw_weight(const FlockingParams& prm, double theta) {
 }
 
 // Distance rule: keep d_des to neighbour at p; returns g and its time derivative for p' = v.
-void distance_rule(double d_keep, const Vec2& p, const Vec2& v, Vec2& g, Vec2& g_dot) {
-  const double d = p.norm();
+// d = |p| (given: computed once per entry).
+void distance_rule(double d_keep, const Vec2& p, double d, const Vec2& v, Vec2& g, Vec2& g_dot) {
   const Vec2 u = p / d;
   g = (d - d_keep) * u;
   // d/dt [p - d_keep p/|p|] = v - d_keep (v - u (u.v)) / |p|
@@ -190,8 +190,31 @@ void stable_sort_by(std::vector<int>& idx, const std::vector<double>& key) {
   }
 }
 
-// The selection on precomputed geometry (flocking_geometry): ws.dist and ws.trusted of every
-// entry; ws.phi NaN or the bearing, computed here for the candidates that need one.
+// A pseudo-angle of a nonzero vector: strictly increasing in atan2(y, x) over (-pi, pi]
+// (in (-2, 2]; y = +-0 with x < 0 gives +-2 like atan2's +-pi), without a transcendental
+// call. Only the bearing ORDER of N uses it.
+inline double pseudo_angle(const Vec2& a) {
+  return std::copysign(1.0 - a.x() / (std::abs(a.x()) + std::abs(a.y())), a.y());
+}
+
+// The params-derived cosines of the angular thresholds (recomputed only when they change):
+//   |angle(a, b)| <  min_sep     <=>  a.b >  cos(min_sep)        (angles in [0, pi])
+//   |angle(a, b)| <= tri_max     <=>  a.b >= cos(tri_max)
+//   clearance of b from the rear of h >= half + 1e-6  <=>  -(b.h) <= cos(half + 1e-6)
+void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
+  const double key[4] = {prm.min_angular_separation_deg, prm.triangle_angle_deg, prm.fov_deg,
+                         prm.blind_margin_deg};
+  if (std::equal(key, key + 4, ws.cached_deg)) return;
+  std::copy(key, key + 4, ws.cached_deg);
+  ws.cos_sep = std::cos(prm.min_angular_separation_deg * kDeg);
+  ws.cos_tri = std::cos(prm.triangle_angle_deg * kDeg);
+  const double clear = (0.5 * (360.0 - prm.fov_deg) + prm.blind_margin_deg) * kDeg + 1e-6;
+  ws.clear_usable = clear <= kPi;
+  ws.cos_clear = ws.clear_usable ? std::cos(clear) : -1.0;
+}
+
+// The selection on precomputed geometry (flocking_geometry): ws.dist, ws.u and ws.trusted of
+// every entry. The angular separation is a dot product of unit vectors against cos(min_sep).
 void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
                  FlockingWorkspace& ws, std::vector<int>& sel) {
   std::vector<int>& cand = ws.cand;
@@ -228,16 +251,14 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     }
     cand.swap(kept);
   }
-  std::vector<double>& phi = ws.phi;
-  // Bearings of the remaining candidates only (atan2 is the dearest step here).
-  for (int j : cand)
-    if (std::isnan(phi[static_cast<std::size_t>(j)]))
-      phi[static_cast<std::size_t>(j)] = bearing(obs[static_cast<std::size_t>(j)].p);
+  const std::vector<Vec2>& u = ws.u;
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
   // and a mirror-symmetric neighbourhood gives a mirror-symmetric N.
-  const double min_sep = prm.min_angular_separation_deg * kDeg;
+  // A zero separation drops nobody (the dot of two unit vectors may round above 1).
+  const bool separate = prm.min_angular_separation_deg > 0.0;
+  const double cos_sep = ws.cos_sep;
   sel.clear();
   std::size_t g0 = 0;
   while (g0 < cand.size() && static_cast<int>(sel.size()) < prm.k_neighbours) {
@@ -248,10 +269,10 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     const std::size_t taken = sel.size();
     for (std::size_t c = g0; c < g1; ++c) {
       const int j = cand[c];
-      const double pj = phi[static_cast<std::size_t>(j)];
+      const Vec2& uj = u[static_cast<std::size_t>(j)];
       bool close = false;
-      for (std::size_t s = 0; s < taken; ++s)
-        if (std::abs(wrap(phi[static_cast<std::size_t>(sel[s])] - pj)) < min_sep) {
+      for (std::size_t s = 0; s < taken && separate; ++s)
+        if (u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep) {
           close = true;
           break;
         }
@@ -354,10 +375,13 @@ void flocking_geometry(const FlockingParams& prm, const std::vector<NeighbourEst
                        FlockingWorkspace& ws) {
   const std::size_t m = obs.size();
   ws.dist.resize(m);
+  ws.u.resize(m);
   ws.trusted.resize(m);
   ws.phi.assign(m, std::numeric_limits<double>::quiet_NaN());
   for (std::size_t j = 0; j < m; ++j) {
-    ws.dist[j] = obs[j].p.norm();
+    const double d = obs[j].p.norm();
+    ws.dist[j] = d;
+    ws.u[j] = d > kTinyDistance ? Vec2(obs[j].p / d) : Vec2::Zero();
     ws.trusted[j] = max_sigma(obs[j].p_cov) <= prm.max_position_sigma ? 1 : 0;
   }
 }
@@ -366,6 +390,7 @@ void select_neighbours_unchecked(const FlockingParams& prm,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given) {
   if (!geometry_given) flocking_geometry(prm, obs, ws);
+  cache_cosines(prm, ws);
   select_core(prm, obs, ws, sel);
 }
 
@@ -395,7 +420,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
                                 unsigned flags) {
   const bool heading = (flags & kFlockingNoHeading) == 0u;
   if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
+  cache_cosines(prm, ws);
   const std::vector<double>& dist = ws.dist;
+  const std::vector<Vec2>& u_all = ws.u;
   std::vector<double>& phi_all = ws.phi;
   std::vector<int>& sel = out.selected;
   if ((flags & kFlockingPreselected) != 0u) {
@@ -419,29 +446,40 @@ void flocking_command_unchecked(const FlockingParams& prm,
   for (int j : sel) centroid += obs[static_cast<std::size_t>(j)].p;
   if (n > 0) centroid /= static_cast<double>(n);
   Vec2 to_goal = goal_rel - centroid;
-  if (to_goal.norm() <= kTinyDistance) to_goal = goal_rel;
-  out.psi = to_goal.norm() > kTinyDistance ? bearing(to_goal) : 0.0;
+  double to_goal_n = to_goal.norm();
+  if (to_goal_n <= kTinyDistance) {
+    to_goal = goal_rel;
+    to_goal_n = r_t;
+  }
+  // Psi is an output: its one atan2. Everything else uses its unit vector u_psi.
+  const bool psi_ok = to_goal_n > kTinyDistance;
+  out.psi = psi_ok ? bearing(to_goal) : 0.0;
+  const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
+  const bool goal_bearing_ok = r_t > kTinyDistance;
+  const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
 
-  // Weights of eq:weight over N (the target last when it joined N); the bearings of N are
-  // those of the selection.
-  for (int j : sel)  // set by the selection (preselected: possibly by the caller)
-    if (std::isnan(phi_all[static_cast<std::size_t>(j)]))
-      phi_all[static_cast<std::size_t>(j)] = bearing(obs[static_cast<std::size_t>(j)].p);
-  auto phi = [&](std::size_t i) { return phi_all[static_cast<std::size_t>(sel[i])]; };
-  double phi_goal = 0.0;
-  const bool need_goal_bearing =
-      out.target_in_n ||
-      (heading && goal_is_target && r_t > kTinyDistance && r_t <= prm.heading_radius);
-  if (need_goal_bearing) phi_goal = bearing(goal_rel);
+  // Weights of eq:weight over N (the target last when it joined N), from the unit bearings:
+  // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
+  auto uN = [&](std::size_t i) -> const Vec2& { return u_all[static_cast<std::size_t>(sel[i])]; };
+  const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
+  auto weight_of = [&](const Vec2& ub) {
+    const double c = ub.dot(u_psi);
+    if (von_mises) {
+      const double wv = std::exp(prm.weight_kappa * (c - 1.0));
+      if (wv > 0.0) return wv;  // else underflow: raw_weight reports it, as the angle form did
+    }
+    const double s = std::abs(ub.x() * u_psi.y() - ub.y() * u_psi.x());
+    return raw_weight(prm, std::atan2(s, c));
+  };
   std::vector<double>& w = ws.w;
   w.resize(n + (out.target_in_n ? 1 : 0));
   double sum = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
-    w[i] = raw_weight(prm, std::abs(wrap(phi(i) - out.psi)));
+    w[i] = weight_of(uN(i));
     sum += w[i];
   }
   if (out.target_in_n) {
-    w[n] = raw_weight(prm, std::abs(wrap(phi_goal - out.psi)));
+    w[n] = weight_of(u_goal);
     sum += w[n];
   }
   for (double& x : w) x /= sum;
@@ -450,15 +488,19 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Geometric rules g: each neighbour is paired with its bearing-adjacent neighbours on either
   // side (cyclic order); each pair within triangle_angle gives a triangle apex, and g is the
-  // mean of the apexes; without a usable pair, the distance rule.
+  // mean of the apexes; without a usable pair, the distance rule. The bearing order is that
+  // of a pseudo-angle (monotone in the bearing): no atan2.
   std::vector<int>& order = ws.order;
   std::vector<int>& rank = ws.rank;
+  std::vector<double>& key = ws.key;
   order.resize(n);
   rank.resize(n);
+  key.resize(n);
+  for (std::size_t a = 0; a < n; ++a) key[a] = pseudo_angle(uN(a));
   for (std::size_t a = 0; a < n; ++a) {
-    // Insertion by (phi, index): a strict total order, so the same as any sort by it.
+    // Insertion by (key, index): a strict total order, so the same as any sort by it.
     std::size_t b = a;
-    while (b > 0 && phi(a) < phi(static_cast<std::size_t>(order[b - 1]))) {
+    while (b > 0 && key[a] < key[static_cast<std::size_t>(order[b - 1])]) {
       order[b] = order[b - 1];
       --b;
     }
@@ -466,7 +508,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
   }
   for (std::size_t r = 0; r < n; ++r)
     rank[static_cast<std::size_t>(order[r])] = static_cast<int>(r);
-  const double tri_max = prm.triangle_angle_deg * kDeg;
+  // |angle| <= tri_max as a dot product; 180 deg admits every pair (the dot may round below -1).
+  const bool tri_all = prm.triangle_angle_deg >= 180.0;
+  const double cos_tri = ws.cos_tri;
   out.rules.assign(n, static_cast<int>(Rule::Distance));
   // Each bearing-adjacent pair (edge r: order[r] -- order[r+1], cyclic) serves both of its
   // ends: its apex is computed once, from the first end, and reused by the second when the
@@ -481,7 +525,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
     const std::size_t b = static_cast<std::size_t>(order[(e + 1) % n]);
     bool sym = true;
     ws.edge_ok[e] = 0;
-    if (std::abs(wrap(phi(b) - phi(a))) <= tri_max) {
+    if (tri_all || uN(b).dot(uN(a)) >= cos_tri) {
       const NeighbourEstimate& oa = obs[static_cast<std::size_t>(sel[a])];
       const NeighbourEstimate& ob = obs[static_cast<std::size_t>(sel[b])];
       ws.edge_ok[e] =
@@ -526,7 +570,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
       g_dot /= static_cast<double>(used);
       out.rules[i] = static_cast<int>(Rule::Triangle);
     } else {
-      distance_rule(prm.d_des, oi.p, oi.v, g, g_dot);
+      distance_rule(prm.d_des, oi.p, dist[static_cast<std::size_t>(sel[i])], oi.v, g, g_dot);
     }
     r_d += w[i] * g;
     r_d_dot += w[i] * g_dot;
@@ -541,7 +585,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
   out.r_d_dot = r_d_dot;
 
   // eq:control: v_d = -kp e_p - kv e_v + v_G with e_p = -r_d, e_v = -r_d_dot.
-  Vec2 v = prm.kp * r_d + prm.kv * r_d_dot + out.v_g * Vec2(std::cos(out.psi), std::sin(out.psi));
+  Vec2 v = prm.kp * r_d + prm.kv * r_d_dot + out.v_g * u_psi;
   // Emergency separation from any tracked UAV (trusted or not) closer than safety_distance.
   for (std::size_t j = 0; j < obs.size(); ++j) {
     const double d = dist[j];
@@ -566,6 +610,22 @@ void flocking_command_unchecked(const FlockingParams& prm,
     out.heading = wrap(out.psi);
     return;
   }
+  // The common case first: every such bearing b clears the rear of Psi by half the blind spot
+  // + margin + 1e-6 (the angle-free form of blind_spot_core's own shortcut): heading = Psi.
+  // Only otherwise are the angles of the bearings computed and searched.
+  const bool goal_tracked = goal_is_target && goal_bearing_ok && r_t <= prm.heading_radius;
+  if (ws.clear_usable) {
+    const double cos_clear = ws.cos_clear;
+    bool clear = !goal_tracked || -u_goal.dot(u_psi) <= cos_clear;
+    for (std::size_t j = 0; j < obs.size() && clear; ++j) {
+      const double d = dist[j];
+      if (d > kTinyDistance && d <= prm.heading_radius) clear = -u_all[j].dot(u_psi) <= cos_clear;
+    }
+    if (clear) {
+      out.heading = wrap(out.psi);
+      return;
+    }
+  }
   std::vector<double>& bearings = ws.bearings;
   bearings.clear();
   for (std::size_t j = 0; j < obs.size(); ++j) {
@@ -575,8 +635,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
       bearings.push_back(phi_all[j]);
     }
   }
-  if (goal_is_target && r_t > kTinyDistance && r_t <= prm.heading_radius)
-    bearings.push_back(phi_goal);
+  if (goal_tracked) bearings.push_back(bearing(goal_rel));
   out.heading = blind_spot_core(out.psi, bearings, prm.fov_deg, prm.blind_margin_deg, ws);
 }
 

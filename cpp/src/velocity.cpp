@@ -126,34 +126,43 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   const std::vector<unsigned char>& trusted = sc.focal_ws.trusted;
   sc.cand.clear();
   gw.dist.clear();
+  gw.u.clear();
   gw.trusted.clear();
+  // |p| and the unit bearing p / |p| (zero when |p| is tiny), as flocking_geometry fills them.
+  auto push_geometry = [&gw](const Vec2& p) {
+    const double d = p.norm();
+    gw.dist.push_back(d);
+    gw.u.push_back(d > 1e-9 ? Vec2(p / d) : Vec2::Zero());
+  };
   for (std::size_t j = 0; j < obs.size(); ++j)
     if (j != i) {
       sc.cand.push_back(relative_to(obs[j], oi));
-      gw.dist.push_back(sc.cand.back().p.norm());
+      push_geometry(sc.cand.back().p);
       gw.trusted.push_back(trusted[j]);
     }
   const bool mutual = contains(sc.nf, static_cast<int>(i));
   if (params_.focal_rule == FocalRule::Candidate) {
     sc.cand.push_back(focal_seen_from(oi, params_.self_id));
-    gw.dist.push_back(sc.cand.back().p.norm());
+    push_geometry(sc.cand.back().p);
     gw.trusted.push_back(trusted[i]);
   }
   gw.phi.assign(sc.cand.size(), std::numeric_limits<double>::quiet_NaN());
   select_neighbours_unchecked(fp, sc.cand, gw, sc.sel, /*geometry_given=*/true);
   // N^i with its geometry: the selected entries are the candidates' very positions, so their
-  // norms, trust flags and bearings (each got one in the selection) are copied, not redone.
+  // norms, unit bearings and trust flags are copied, not redone.
   const std::size_t m = sc.sel.size();
   const bool add_focal = params_.focal_rule == FocalRule::Paper && mutual;
   sc.nb.clear();
   FlockingWorkspace& lw = sc.law_ws;
   lw.dist.resize(m + (add_focal ? 1 : 0));
+  lw.u.resize(lw.dist.size());
   lw.phi.resize(lw.dist.size());
   lw.trusted.resize(lw.dist.size());
   for (std::size_t k = 0; k < m; ++k) {
     const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
     sc.nb.push_back(sc.cand[s]);
     lw.dist[k] = gw.dist[s];
+    lw.u[k] = gw.u[s];
     lw.phi[k] = gw.phi[s];
     lw.trusted[k] = gw.trusted[s];
   }
@@ -162,6 +171,7 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
     sc.nb.push_back(focal_seen_from(oi, params_.self_id));
     const Vec2& pf = sc.nb.back().p;
     lw.dist[m] = pf.norm();
+    lw.u[m] = lw.dist[m] > 1e-9 ? Vec2(pf / lw.dist[m]) : Vec2::Zero();
     lw.phi[m] = std::numeric_limits<double>::quiet_NaN();  // computed if needed
     lw.trusted[m] = trusted[i];
   }

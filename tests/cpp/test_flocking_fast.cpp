@@ -1,12 +1,19 @@
 // The unchecked, allocation-free entries of the flocking law (flocking_command_unchecked,
-// select_neighbours_unchecked) and Algorithm 1 on them (VelocityEstimator::step) give the very
-// results of the implementation before the fast paths (tests/cpp/flocking_legacy.hpp, a
-// verbatim copy) and of the checked public entries, bit for bit, on randomised scenes: ties in
-// distance, shadowed (Gabriel) and uncertain tracks, neighbours in the blind spot, targets
-// inside d_min, both weight forms, with workspaces and outputs reused across scenes.
+// select_neighbours_unchecked) and Algorithm 1 on them (VelocityEstimator::step) against the
+// implementation before the fast paths (tests/cpp/flocking_legacy.hpp, a verbatim copy, angle
+// arithmetic throughout) on randomised scenes: ties in distance, shadowed (Gabriel) and
+// uncertain tracks, neighbours in the blind spot, targets inside d_min, both weight forms, with
+// workspaces and outputs reused across scenes. The fast path tests angles as dot products of
+// unit vectors, so it is no longer bit-identical: every continuous output agrees to 1e-12
+// (absolute, relative above 1) and every discrete one (N, rules, target_in_n, the flags) is the
+// same, except on scenes with an angle within kBoundary of a threshold of the law (counted,
+// and required to be rare). The checked entries run the same core: bit-identical to the
+// unchecked ones.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <vector>
 
@@ -73,8 +80,100 @@ Vec2 random_goal(std::mt19937_64& rng, bool target) {
   return Vec2(d * std::cos(a), d * std::sin(a));
 }
 
+// Why scenes were excluded: at min_sep, at triangle_angle, a bearing-order tie, at the
+// blind-spot bound.
+int g_reasons[4] = {0, 0, 0, 0};
+constexpr double kTol = 1e-12;       // continuous outputs: |a - b| <= kTol max(1, |a|, |b|)
+constexpr double kBoundary = 1e-12;  // [rad] an angle this close to a threshold is a tie
+
+bool near(double a, double b) {
+  return std::abs(a - b) <= kTol * std::max({1.0, std::abs(a), std::abs(b)});
+}
+bool near(const Vec2& a, const Vec2& b) {
+  return near(a.x(), b.x()) && near(a.y(), b.y());
+}
+
+// A scene within kBoundary of a decision of the law, judged on the legacy angles: two tracks
+// whose bearing separation is at min_angular_separation or triangle_angle (or nil: their
+// bearing order is a tie), or a tracked bearing (or the target's) whose clearance from the rear
+// of Psi is at the blind-spot bound half + 1e-6. Conservative: every nonzero track counts,
+// whether selected or not.
+bool near_boundary(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
+                   const Vec2& goal, bool target, double psi,
+                   const std::vector<int>* selected = nullptr) {
+  const double deg = kPi / 180.0;
+  std::vector<double> phi, rho;
+  std::vector<Vec2> pos;
+  std::vector<char> in_n;
+  for (std::size_t j = 0; j < obs.size(); ++j) {
+    const Vec2& p = obs[j].p;
+    const double d = p.norm();
+    if (d <= 1e-9) continue;
+    phi.push_back(std::atan2(p.y(), p.x()));
+    rho.push_back(d);
+    pos.push_back(p);
+    in_n.push_back(selected == nullptr || std::find(selected->begin(), selected->end(),
+                                                    static_cast<int>(j)) != selected->end());
+  }
+  for (std::size_t a = 0; a < phi.size(); ++a)
+    for (std::size_t b = 0; b < a; ++b) {
+      const double ang = std::abs(wrap_angle(phi[a] - phi[b]));
+      // Two tracks at the very same place are no tie: equal keys either way, index order.
+      if (std::abs(ang - prm.min_angular_separation_deg * deg) < kBoundary ||
+          std::abs(ang - prm.triangle_angle_deg * deg) < kBoundary ||
+          (ang < kBoundary && pos[a] != pos[b] && in_n[a] && in_n[b])) {
+        ++g_reasons[std::abs(ang - prm.min_angular_separation_deg * deg) < kBoundary ? 0
+                    : std::abs(ang - prm.triangle_angle_deg * deg) < kBoundary       ? 1
+                                                                                     : 2];
+        return true;
+      }
+    }
+  const double bound = (0.5 * (360.0 - prm.fov_deg) + prm.blind_margin_deg) * deg + 1e-6;
+  const double r_t = goal.norm();
+  if (target && r_t > 1e-9 && r_t <= prm.heading_radius) {
+    phi.push_back(std::atan2(goal.y(), goal.x()));
+    rho.push_back(r_t);
+  }
+  for (std::size_t a = 0; a < phi.size(); ++a)
+    if (rho[a] <= prm.heading_radius &&
+        std::abs(std::abs(wrap_angle(phi[a] - psi - kPi)) - bound) < kBoundary) {
+      ++g_reasons[3];
+      return true;
+    }
+  return false;
+}
+
+// The speed limit sits at its threshold (the unlimited speed within kTol of v_max).
+bool speed_at_limit(const FlockingParams& prm, const FlockingOutput& a, const FlockingOutput& b) {
+  auto at = [&](const FlockingOutput& o) {
+    return !o.speed_limited && near(o.v_d.norm(), prm.v_max);
+  };
+  return at(a) || at(b);
+}
+
+void expect_near(const FlockingOutput& a, const FlockingOutput& b, int trial) {
+  // Discrete outputs: the same decisions.
+  ASSERT_EQ(a.selected, b.selected) << "trial " << trial;
+  EXPECT_EQ(a.rules, b.rules) << "trial " << trial;
+  EXPECT_EQ(a.target_in_n, b.target_in_n) << "trial " << trial;
+  EXPECT_EQ(a.speed_limited, b.speed_limited) << "trial " << trial;
+  EXPECT_EQ(a.safety_active, b.safety_active) << "trial " << trial;
+  // Continuous outputs to kTol.
+  EXPECT_TRUE(near(a.v_d, b.v_d)) << "trial " << trial << ": " << a.v_d.transpose() << " vs "
+                                  << b.v_d.transpose();
+  EXPECT_TRUE(near(wrap_angle(a.heading - b.heading), 0.0)) << "trial " << trial;
+  EXPECT_TRUE(near(wrap_angle(a.psi - b.psi), 0.0)) << "trial " << trial;
+  EXPECT_TRUE(near(a.r_d, b.r_d)) << "trial " << trial;
+  EXPECT_TRUE(near(a.r_d_dot, b.r_d_dot)) << "trial " << trial;
+  ASSERT_EQ(a.weights.size(), b.weights.size()) << "trial " << trial;
+  for (std::size_t k = 0; k < a.weights.size(); ++k)
+    EXPECT_TRUE(near(a.weights[k], b.weights[k])) << "trial " << trial << " k " << k;
+  EXPECT_TRUE(near(a.target_weight, b.target_weight)) << "trial " << trial;
+  EXPECT_TRUE(near(a.v_g, b.v_g)) << "trial " << trial;
+}
+
 void expect_same(const FlockingOutput& a, const FlockingOutput& b, int trial) {
-  // Bit for bit: the fast path does the same floating-point operations in the same order.
+  // Bit for bit: the checked entries run the very core of the unchecked ones.
   EXPECT_EQ(a.selected, b.selected) << "trial " << trial;
   EXPECT_EQ(a.v_d, b.v_d) << "trial " << trial;
   EXPECT_EQ(a.heading, b.heading) << "trial " << trial;
@@ -90,35 +189,53 @@ void expect_same(const FlockingOutput& a, const FlockingOutput& b, int trial) {
   EXPECT_EQ(a.safety_active, b.safety_active) << "trial " << trial;
 }
 
-TEST(FlockingFast, UncheckedEqualsLegacyAndChecked) {
+TEST(FlockingFast, UncheckedNearLegacyAndEqualsChecked) {
   std::mt19937_64 rng(2024);
   FlockingWorkspace ws;  // reused across scenes of every size, as the stack does
   FlockingOutput fast;
   std::vector<int> sel;
-  int blind_searches = 0, targets = 0, ties = 0;
-  for (int trial = 0; trial < 4000; ++trial) {
+  const int trials = 4000;
+  int blind_searches = 0, targets = 0, ties = 0, boundary = 0, triangles = 0;
+  for (int trial = 0; trial < trials; ++trial) {
     const FlockingParams prm = random_params(rng);
     const auto obs = random_scene(rng, static_cast<int>(rng() % 10));
     const bool target = rng() % 3 == 0;
     const Vec2 goal = random_goal(rng, target);
     const FlockingOutput old = legacy::flocking_command(prm, obs, goal, target);
     flocking_command_unchecked(prm, obs, goal, target, ws, fast);
-    expect_same(fast, old, trial);
-    expect_same(flocking_command(prm, obs, goal, target), old, trial);
+    // The checked entry and the unchecked one: the same core, bit for bit.
+    expect_same(flocking_command(prm, obs, goal, target), fast, trial);
+    select_neighbours_unchecked(prm, obs, ws, sel);
+    EXPECT_EQ(select_neighbours(prm, obs), sel) << "trial " << trial;
     // Without the heading (Algorithm 1's use), everything else unchanged.
     FlockingOutput nh;
     flocking_command_unchecked(prm, obs, goal, target, ws, nh, kFlockingNoHeading);
-    EXPECT_EQ(nh.heading, wrap_angle(old.psi));
-    nh.heading = old.heading;
-    expect_same(nh, old, trial);
-    select_neighbours_unchecked(prm, obs, ws, sel);
+    EXPECT_EQ(nh.heading, wrap_angle(fast.psi));
+    nh.heading = fast.heading;
+    expect_same(nh, fast, trial);
+    if (near_boundary(prm, obs, goal, target, old.psi, &old.selected) ||
+        speed_at_limit(prm, old, fast)) {
+      ++boundary;
+      continue;
+    }
+    // Against the angle arithmetic of before: the same decisions, outputs to 1e-12.
+    expect_near(fast, old, trial);
     EXPECT_EQ(sel, legacy::select_neighbours(prm, obs)) << "trial " << trial;
-    EXPECT_EQ(select_neighbours(prm, obs), sel) << "trial " << trial;
+    for (int r : old.rules) triangles += r == static_cast<int>(Rule::Triangle);
     targets += old.target_in_n;
     blind_searches += std::abs(wrap_angle(old.heading - old.psi)) > 0.0;
     if (static_cast<int>(old.selected.size()) > prm.k_neighbours) ++ties;
   }
+  // Scenes at a decision boundary are rare: in practice two selected tracks that the
+  // generator put at the same bearing to rounding (a lattice point and the 60-degree rotation
+  // of its neighbour, equal distances too), whose bearing order is then rounding noise.
+  std::printf(
+      "near a decision boundary: %d of %d scenes (min_sep %d, triangle_angle %d, bearing-order "
+      "tie %d, blind spot %d)\n",
+      boundary, trials, g_reasons[0], g_reasons[1], g_reasons[2], g_reasons[3]);
+  EXPECT_LE(boundary, trials / 50);
   // The scenes reached the cases the fast paths special-case.
+  EXPECT_GT(triangles, 1000);
   EXPECT_GT(blind_searches, 200);
   EXPECT_GT(targets, 200);
   EXPECT_GT(ties, 20);
@@ -137,10 +254,28 @@ TEST(FlockingFast, BlindSpotHeadingEqualsLegacy) {
   }
 }
 
-// Algorithm 1 on the unchecked law equals get_nbhd + the law of before (legacy) and the
-// public checked desired_velocity, for every oUAV, under both focal rules.
-TEST(FlockingFast, VelocityEstimatorEqualsLegacyLaw) {
+// Every candidate geometry a step of Algorithm 1 evaluates (the focal UAV's, and each oUAV's:
+// the others and f relative to it) is away from the thresholds (near_boundary, no target).
+bool step_near_boundary(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs) {
+  if (near_boundary(prm, obs, Vec2::Zero(), false, 0.0)) return true;
+  for (std::size_t i = 0; i < obs.size(); ++i) {
+    std::vector<NeighbourEstimate> seen;
+    for (std::size_t j = 0; j < obs.size(); ++j) {
+      NeighbourEstimate e = obs[j];
+      e.p = j == i ? Vec2(-obs[i].p) : Vec2(obs[j].p - obs[i].p);
+      seen.push_back(e);
+    }
+    if (near_boundary(prm, seen, Vec2::Zero(), false, 0.0)) return true;
+  }
+  return false;
+}
+
+// Algorithm 1 on the unchecked law equals get_nbhd + the law of before (legacy) to 1e-12 with
+// the same neighbourhoods, and the public checked desired_velocity bit for bit, for every
+// oUAV, under both focal rules.
+TEST(FlockingFast, VelocityEstimatorNearLegacyLaw) {
   std::mt19937_64 rng(99);
+  int steps = 0, boundary = 0;
   for (int rule = 0; rule < 2; ++rule) {
     VelocityEstimatorParams vp;
     vp.focal_rule = static_cast<FocalRule>(rule);
@@ -155,6 +290,11 @@ TEST(FlockingFast, VelocityEstimatorEqualsLegacyLaw) {
         const Vec2 goal = random_goal(rng, target), v_self(1.0, -0.5);
         const auto ms = est.step(0.1 * (k + 1), obs, v_self, goal, target);
         ASSERT_EQ(ms.size(), obs.size());
+        ++steps;
+        if (step_near_boundary(vp.flocking, obs)) {
+          ++boundary;
+          continue;
+        }
         const std::vector<int> nf = legacy::select_neighbours(vp.flocking, obs);
         for (std::size_t i = 0; i < obs.size(); ++i) {
           Vec2 vd_old;
@@ -183,12 +323,16 @@ TEST(FlockingFast, VelocityEstimatorEqualsLegacyLaw) {
           EXPECT_EQ(ms[i].focal_added, focal_old) << "rule " << rule << " trial " << trial;
           EXPECT_EQ(nn, n_old);
           EXPECT_EQ(fa, focal_old);
-          EXPECT_EQ(vd_pub, vd_old);
-          EXPECT_EQ(ms[i].v_d, vd_old) << "rule " << rule << " trial " << trial << " i " << i;
+          EXPECT_EQ(vd_pub, ms[i].v_d) << "rule " << rule << " trial " << trial << " i " << i;
+          EXPECT_TRUE(near(ms[i].v_d, vd_old))
+              << "rule " << rule << " trial " << trial << " i " << i;
         }
       }
     }
   }
+  // Conservative: an order tie between ANY two tracks of a view excludes the step.
+  std::printf("Algorithm 1 steps near a decision boundary: %d of %d\n", boundary, steps);
+  EXPECT_LE(boundary, steps / 20);
 }
 
 }  // namespace

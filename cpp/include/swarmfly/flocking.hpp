@@ -103,11 +103,18 @@ struct FlockingOutput {
 /// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
 struct FlockingWorkspace {
   std::vector<double> dist;            ///< |p| of each obs entry
+  std::vector<Vec2> u;                 ///< p / |p| (the bearing as a unit vector; 0 if |p| tiny)
   std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
   std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
   std::vector<int> cand, kept, sel;
-  std::vector<double> w;                 ///< raw, then normalised weights of N (+ the target)
-  std::vector<int> order, rank;          ///< bearing order of N
+  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in its bearing)
+  /// Cosines derived from the params (the angular thresholds as dot-product bounds), cached
+  /// for the params values in `cached_deg` (recomputed when any of them changes).
+  double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
+  double cos_sep = 1.0, cos_tri = 1.0, cos_clear = 1.0;
+  bool clear_usable = false;     ///< half blind spot + 1e-6 <= pi: the dot-product test applies
+  std::vector<double> w;         ///< raw, then normalised weights of N (+ the target)
+  std::vector<int> order, rank;  ///< bearing order of N
   std::vector<double> bearings, hcands;  ///< blind-spot heading: bearings and candidates
   std::vector<double> rear;
   std::vector<unsigned char> edge_ok, edge_sym;  ///< triangle apex of each bearing-adjacent pair
@@ -160,14 +167,18 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
                           double margin_deg);
 
 // --- Unchecked fast entries --------------------------------------------------------------
-// The same results as the checked functions above (bit for bit), without validating params or
-// inputs and without heap allocation once `ws` and the outputs have grown. Preconditions:
+// The same core as the checked functions above (which run it on a per-thread workspace),
+// without validating params or inputs and without heap allocation once `ws` and the outputs
+// have grown. Angular tests are dot products of unit bearing vectors against precomputed
+// cosines (see docs/model/controller.md, "Fast path"): the continuous outputs equal those of
+// the angle arithmetic to ~1e-15, the discrete ones (N, rules, target_in_n) are the same
+// except within ~1e-12 rad of a threshold. Preconditions:
 // params.validate() passed (once, by whoever holds the params), every obs entry finite with a
 // symmetric PSD p_cov (as check_obs of the checked entries), goal_rel finite. Used by the
 // onboard stack and by Algorithm 1 (VelocityEstimator), which validate their params once at
 // construction; Python reaches the checked entries only.
 
-/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.trusted and
+/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.u, ws.trusted and
 /// ws.phi already hold obs' geometry as flocking_geometry fills it (phi NaN or the bearing).
 void select_neighbours_unchecked(const FlockingParams& params,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
@@ -175,7 +186,7 @@ void select_neighbours_unchecked(const FlockingParams& params,
 
 /// Options of flocking_command_unchecked (bit flags).
 enum FlockingFlags : unsigned {
-  /// ws.dist, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
+  /// ws.dist, ws.u, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
   /// it (phi: NaN, or the bearing; e.g. copied from a selection over a superset of obs, as
   /// Algorithm 1 does): no norm, covariance eigenvalue or bearing of obs is evaluated twice.
   kFlockingGeometryGiven = 1u,
@@ -192,8 +203,8 @@ void flocking_command_unchecked(const FlockingParams& params,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags = 0u);
 
-/// Fill ws.dist (|p|), ws.trusted (position sigma <= max_position_sigma) and ws.phi (NaN: the
-/// bearings are computed on demand) for obs.
+/// Fill ws.dist (|p|), ws.u (p / |p|, zero when |p| <= 1e-9), ws.trusted (position sigma <=
+/// max_position_sigma) and ws.phi (NaN: the angles are computed on demand) for obs.
 void flocking_geometry(const FlockingParams& params, const std::vector<NeighbourEstimate>& obs,
                        FlockingWorkspace& ws);
 
