@@ -67,7 +67,7 @@ struct InfoSum {
   std::optional<DerivedMeasurement> result() const {
     if (n == 0) return std::nullopt;
     Mat2 R = info.inverse();
-    R = 0.5 * (R + R.transpose());
+    R = (0.5 * (R + R.transpose())).eval();  // eval: R's transpose aliases R
     return DerivedMeasurement{R * vec, R, n};
   }
 };
@@ -106,7 +106,8 @@ void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, do
     P.middleCols<2>(2) = ed * M.middleCols<2>(2);
   P.rightCols<2>() = M.rightCols<2>();
   P.diagonal() += q * dt;
-  P = 0.5 * (P + P.transpose());
+  P = (0.5 * (P + P.transpose())).eval();  // eval: without it the lower triangle is
+  // written first and the upper one averages against it (Eigen's transpose aliasing)
 }
 
 // Shared update: predict to t (done by the caller), gate, correct.

@@ -27,6 +27,30 @@ TEST(FocalModel, MatricesAreThoseOfTheFocalModel) {
   EXPECT_DOUBLE_EQ(B.row(0).norm() + B.row(4).norm() + B(2, 1) + B(3, 0), 0.0);
 }
 
+TEST(FocalModel, CovarianceStaysExactlySymmetric) {
+  // A correlated, non-symmetric-looking start (reset symmetrizes it), then predictions with
+  // IMU and position updates: P must be symmetric to the last bit, as the Kalman algebra of
+  // the stack and the tuner assumes (a symmetrization that reads the matrix it overwrites
+  // leaves the upper triangle averaged against the new lower one).
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n01;
+  Mat6 L;
+  for (int i = 0; i < 36; ++i) L.data()[i] = n01(rng);
+  Mat6 P0 = L * L.transpose() + Mat6::Identity();
+  P0(0, 3) += 1e-3;  // slightly asymmetric input
+  EnhancedMrse f;
+  f.reset(0.0, Vec6::Zero(), P0);
+  const Mat2 R = Mat2::Identity() * 0.04;
+  for (int k = 1; k <= 50; ++k) {
+    const double t = 0.1 * k;
+    f.predict(t - 0.05, Vec2(n01(rng), n01(rng)));
+    f.update_acceleration(t - 0.05, Vec2(n01(rng), n01(rng)), R);
+    f.predict(t, Vec2(n01(rng), n01(rng)));
+    const Mat6& P = f.covariance();
+    ASSERT_EQ((P - P.transpose()).cwiseAbs().maxCoeff(), 0.0) << "period " << k;
+  }
+}
+
 TEST(FocalModel, VelocityFollowsTheFirstOrderResponseForAnyStepSplit) {
   // With zero acceleration the velocity is v_d (1 - exp(-t / tau)) however dt is split.
   EnhancedMrseParams p;
