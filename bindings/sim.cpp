@@ -33,6 +33,45 @@ py::array_t<T> copy_out(const std::vector<T>& v, std::vector<py::ssize_t> shape)
   return a;
 }
 
+/// The frame's field names, created once (and never freed: no Python call at exit).
+enum Field {
+  kObsWorld,
+  kObsObserver,
+  kObsObserved,
+  kObsT,
+  kObsZ,
+  kObsR,
+  kImuAcc,
+  kVioP,
+  kVioV,
+  kVioA,
+  kVioCount,
+  kVioAgeSum,
+  kVioOk,
+  kCommWorld,
+  kCommReceiver,
+  kCommSender,
+  kCommT,
+  kCommV,
+  kTargetZ,
+  kTargetR,
+  kTargetSeen,
+  kFields
+};
+const py::str& key(Field f) {
+  static const auto* keys = [] {
+    const char* names[kFields] = {
+        "obs_world", "obs_observer", "obs_observed",  "obs_t",       "obs_z",     "obs_R",
+        "imu_acc",   "vio_p",        "vio_v",         "vio_a",       "vio_count", "vio_age_sum",
+        "vio_ok",    "comm_world",   "comm_receiver", "comm_sender", "comm_t",    "comm_v",
+        "target_z",  "target_R",     "target_seen"};
+    auto* k = new std::vector<py::str>();
+    for (const char* n : names) k->emplace_back(n);
+    return k;
+  }();
+  return (*keys)[static_cast<std::size_t>(f)];
+}
+
 SensorSeeds seeds_of(const std::vector<std::uint64_t>& s) {
   if (s.size() != 6)
     throw std::invalid_argument("seeds: expected 6 (uvdar, phase, imu, vio, comm, target), got " +
@@ -220,27 +259,27 @@ void bind_sim(py::module_& m) {
             const auto M = static_cast<py::ssize_t>(u.size());
             const auto K = static_cast<py::ssize_t>(c.size());
             py::dict d;
-            d["obs_world"] = copy_out(u.world, {M});
-            d["obs_observer"] = copy_out(u.observer, {M});
-            d["obs_observed"] = copy_out(u.observed, {M});
-            d["obs_t"] = copy_out(u.t, {M});
-            d["obs_z"] = copy_out(u.z, {M, 2});
-            d["obs_R"] = copy_out(u.R, {M, 2, 2});
-            d["imu_acc"] = imu_acc;
-            d["vio_p"] = vio_p;
-            d["vio_v"] = vio_v;
-            d["vio_a"] = vio_a;
-            d["vio_count"] = vio_count;
-            d["vio_age_sum"] = vio_age_sum;
-            d["vio_ok"] = vio_ok;
-            d["comm_world"] = copy_out(c.world, {K});
-            d["comm_receiver"] = copy_out(c.receiver, {K});
-            d["comm_sender"] = copy_out(c.sender, {K});
-            d["comm_t"] = copy_out(c.t, {K});
-            d["comm_v"] = copy_out(c.v, {K, 2});
-            d["target_z"] = target_z;
-            d["target_R"] = target_R;
-            d["target_seen"] = target_seen;
+            d[key(kObsWorld)] = copy_out(u.world, {M});
+            d[key(kObsObserver)] = copy_out(u.observer, {M});
+            d[key(kObsObserved)] = copy_out(u.observed, {M});
+            d[key(kObsT)] = copy_out(u.t, {M});
+            d[key(kObsZ)] = copy_out(u.z, {M, 2});
+            d[key(kObsR)] = copy_out(u.R, {M, 2, 2});
+            d[key(kImuAcc)] = imu_acc;
+            d[key(kVioP)] = vio_p;
+            d[key(kVioV)] = vio_v;
+            d[key(kVioA)] = vio_a;
+            d[key(kVioCount)] = vio_count;
+            d[key(kVioAgeSum)] = vio_age_sum;
+            d[key(kVioOk)] = vio_ok;
+            d[key(kCommWorld)] = copy_out(c.world, {K});
+            d[key(kCommReceiver)] = copy_out(c.receiver, {K});
+            d[key(kCommSender)] = copy_out(c.sender, {K});
+            d[key(kCommT)] = copy_out(c.t, {K});
+            d[key(kCommV)] = copy_out(c.v, {K, 2});
+            d[key(kTargetZ)] = target_z;
+            d[key(kTargetR)] = target_R;
+            d[key(kTargetSeen)] = target_seen;
             return d;
           },
           py::arg("t_prev"), py::arg("t"), py::arg("p"), py::arg("p_prev"), py::arg("v"),

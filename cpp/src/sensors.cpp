@@ -36,12 +36,31 @@ void sincos_small(double a, double& s, double& c) {
                                                   a2 * (1.0 / 40320.0 + a2 * (-1.0 / 3628800.0)))));
 }
 
-/// Bernoulli(p) without a draw when p is 0 or 1.
-bool bern(Rng& r, double p) {
-  if (p <= 0.0) return false;
-  if (p >= 1.0) return true;
-  return r.uniform() < p;
-}
+/// Bernoulli(p) as one comparison of a raw 64-bit draw with t = p 2^64: P = t / 2^64, which
+/// is p exactly for p >= 2^-11 (a double's 53-bit mantissa fits in 64 bits) and within
+/// 2^-64 of it below (finer than a 53-bit uniform). No draw for p = 0 or 1.
+class Threshold {
+ public:
+  explicit Threshold(double p)
+      : t_(p > 0.0 && p < 1.0 ? static_cast<std::uint64_t>(std::ldexp(p, 64)) : 0),
+        draw_(p > 0.0 && p < 1.0),
+        always_(p >= 1.0) {}
+  bool operator()(Rng& r) const { return draw_ ? r.next() < t_ : always_; }
+
+ private:
+  std::uint64_t t_;
+  bool draw_, always_;
+};
+
+/// The UVDAR model's Bernoulli thresholds.
+struct UvdarThresholds {
+  Threshold p_false, p_dropout, p_three, p_miss;
+  explicit UvdarThresholds(const UvdarParams& p)
+      : p_false(p.p_false),
+        p_dropout(p.p_dropout),
+        p_three(p.p_three_markers),
+        p_miss(p.p_marker_miss) {}
+};
 
 void check_probability(const char* field, double v) {
   check_range(field, v, 0.0, 1.0);
@@ -103,15 +122,26 @@ double Rng::gamma(double k) {
 }
 
 namespace {
-/// 1 / x for x < 1024: the binomial inversion's recurrence without a division per step.
+/// 1 / x for x < 1024 and log(x!) for x <= 1024: the binomial samplers' tables.
 constexpr int kReciprocals = 1024;
-const double* reciprocals() {
-  static const std::vector<double> t = [] {
-    std::vector<double> v(kReciprocals, 0.0);
-    for (int x = 1; x < kReciprocals; ++x) v[static_cast<std::size_t>(x)] = 1.0 / x;
-    return v;
-  }();
-  return t.data();
+struct BinomialTables {
+  double inv[kReciprocals];
+  double log_fact[kReciprocals + 1];
+  BinomialTables() {
+    inv[0] = 0.0;
+    for (int x = 1; x < kReciprocals; ++x) inv[x] = 1.0 / x;
+    for (int x = 0; x <= kReciprocals; ++x) log_fact[x] = std::lgamma(x + 1.0);
+  }
+};
+const BinomialTables& binomial_tables() {
+  static const BinomialTables t;
+  return t;
+}
+double log_factorial(const BinomialTables& bt, std::int64_t x) {
+  return x <= kReciprocals ? bt.log_fact[x] : std::lgamma(static_cast<double>(x) + 1.0);
+}
+double reciprocal(const BinomialTables& bt, std::int64_t x) {
+  return x < kReciprocals ? bt.inv[x] : 1.0 / static_cast<double>(x);
 }
 }  // namespace
 
@@ -119,17 +149,59 @@ double Rng::student_t(double dof) {
   return normal() / std::sqrt(2.0 * gamma(0.5 * dof) / dof);
 }
 
-std::int64_t Rng::binomial(std::int64_t n, double p) {
+std::int64_t Rng::binomial(std::int64_t n, double p, double log_p, double log_1mp) {
   if (n <= 0 || !(p > 0.0)) return 0;
   if (p >= 1.0) return n;
   const bool flip = p > 0.5;
   const double q = flip ? 1.0 - p : p;
-  const double lq = std::log1p(-q);
-  // Inversion (Kachitvichyanukul & Schmeiser's BINV) on chunks small enough that
+  // log(1 - q), from the caller when it knows it without a log
+  const double given = flip ? log_p : log_1mp;
+  const double lq = std::isnan(given) ? std::log1p(-q) : given;
+  const BinomialTables& bt = binomial_tables();
+  const double s = q / (1.0 - q);
+  const double nq = static_cast<double>(n) * q;
+  if (nq >= kModalMean) {
+    // Inversion by a search from the mode (Kemp's modal search): the support is walked in
+    // a fixed order, the mode first and then always the more probable of the two values
+    // next to the walked interval, and u ~ U(0,1) is spent along it. Any fixed order of
+    // the support is an exact inversion; this one takes O(sqrt(n q (1-q))) steps instead
+    // of inversion's O(n q). The mode's probability comes from the log-factorial table.
+    const auto m = static_cast<std::int64_t>(std::floor(static_cast<double>(n + 1) * q));
+    const double given_q = flip ? log_1mp : log_p;
+    const double log_q = std::isnan(given_q) ? std::log(q) : given_q;
+    const double f_m =
+        std::exp(log_factorial(bt, n) - log_factorial(bt, m) - log_factorial(bt, n - m) +
+                 static_cast<double>(m) * log_q + static_cast<double>(n - m) * lq);
+    const double inv_s = 1.0 / s;
+    for (;;) {
+      double u = uniform();
+      if (u < f_m) return flip ? n - m : m;
+      u -= f_m;
+      std::int64_t lo = m, hi = m;  // walked: [lo, hi]
+      // probabilities of lo - 1 and hi + 1 (-1: none left on that side)
+      double f_lo =
+          lo > 0 ? f_m * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
+      double f_hi = hi < n ? f_m * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
+      for (;;) {
+        if (f_lo < 0.0 && f_hi < 0.0) break;  // rounding left u > 0 at the end: draw again
+        if (f_hi >= f_lo) {
+          ++hi;
+          if (u < f_hi) return flip ? n - hi : hi;
+          u -= f_hi;
+          f_hi = hi < n ? f_hi * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
+        } else {
+          --lo;
+          if (u < f_lo) return flip ? n - lo : lo;
+          u -= f_lo;
+          f_lo =
+              lo > 0 ? f_lo * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
+        }
+      }
+    }
+  }
+  // Inversion from 0 (Kachitvichyanukul & Schmeiser's BINV) on chunks small enough that
   // (1-q)^m stays far above underflow; a sum of binomials with the same q is binomial.
   const auto chunk = std::max<std::int64_t>(1, static_cast<std::int64_t>(std::floor(-50.0 / lq)));
-  const double s = q / (1.0 - q);
-  const double* inv = reciprocals();
   std::int64_t total = 0;
   for (std::int64_t left = n; left > 0;) {
     const std::int64_t m = std::min(left, chunk);
@@ -143,7 +215,7 @@ std::int64_t Rng::binomial(std::int64_t n, double p) {
       while (u > r && x <= m) {
         u -= r;
         ++x;
-        r *= (x < kReciprocals ? a * inv[x] : a / static_cast<double>(x)) - s;
+        r *= (x < kReciprocals ? a * bt.inv[x] : a / static_cast<double>(x)) - s;
       }
       if (x <= m) {
         total += x;
@@ -265,8 +337,8 @@ namespace {
 /// unit vector (cpsi, spsi), and cos_fov = cos(fov / 2 + 1e-12) (-2: no blind spot).
 /// The bearing is kept as a unit vector (no atan2): the measured bearing is the true one
 /// turned by the lateral error.
-UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, double psi,
-                        double cpsi, double spsi, double cos_fov) {
+UvdarSample measure_row(const UvdarParams& p, const UvdarThresholds& th, Rng& rng, double rx,
+                        double ry, double psi, double cpsi, double spsi, double cos_fov) {
   UvdarSample out;
   const double d = std::sqrt(rx * rx + ry * ry);
   const double inv_d = 1.0 / std::max(d, 1e-9);
@@ -277,7 +349,7 @@ UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, do
   }
   double d_meas = 0.0, c = 1.0, s = 0.0;  // measured distance and bearing (unit vector)
   int seen = 2;
-  if (bern(rng, p.p_false)) {  // an outlier anywhere in the field of view and range
+  if (th.p_false(rng)) {  // an outlier anywhere in the field of view and range
     const double half = p.fov_deg * (kPi / 180.0) / 2.0;
     d_meas = rng.uniform(p.min_range, p.max_range);
     const double b = psi + rng.uniform(-half, half);
@@ -286,10 +358,10 @@ UvdarSample measure_row(const UvdarParams& p, Rng& rng, double rx, double ry, do
   } else {
     const bool in_fov = ux * cpsi + uy * spsi >= cos_fov;
     const bool in_range = d <= p.max_range && d >= p.min_range;
-    if (!in_fov || !in_range || bern(rng, p.p_dropout)) return out;
-    const bool three = bern(rng, p.p_three_markers);
+    if (!in_fov || !in_range || th.p_dropout(rng)) return out;
+    const bool three = th.p_three(rng);
     seen = three ? 3 : 2;  // markers facing the camera, before misses
-    for (int k = 0, n = seen; k < n; ++k) seen -= bern(rng, p.p_marker_miss) ? 1 : 0;
+    for (int k = 0, n = seen; k < n; ++k) seen -= th.p_miss(rng) ? 1 : 0;
     if (seen < 1) return out;
     const auto unit = [&] {
       return p.non_gaussian ? rng.student_t(p.t_dof) * std::sqrt((p.t_dof - 2.0) / p.t_dof)
@@ -342,8 +414,8 @@ double cos_fov(const UvdarParams& p) {
 
 UvdarSample uvdar_measure(const UvdarParams& p, Rng& rng, double rel_x, double rel_y,
                           double heading) {
-  return measure_row(p, rng, rel_x, rel_y, heading, std::cos(heading), std::sin(heading),
-                     cos_fov(p));
+  return measure_row(p, UvdarThresholds(p), rng, rel_x, rel_y, heading, std::cos(heading),
+                     std::sin(heading), cos_fov(p));
 }
 
 // ------------------------------------------------------------------------------ pairs
@@ -483,6 +555,7 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
   const double r_max2 = up.max_range * up.max_range;
   const double rate = up.rate_hz;
   const double cfov = cos_fov(up);
+  const UvdarThresholds th(up);
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
     search_.run(v.p + 2 * base, N_, radius, pi_, pj_);
@@ -511,7 +584,7 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
           const double rx = (bx - ax) + f * (bdx - adx);
           const double ry = (by - ay) + f * (bdy - ady);
           if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
-          const UvdarSample m = measure_row(up, r_uvdar_, rx, ry, psi, cpsi, spsi, cfov);
+          const UvdarSample m = measure_row(up, th, r_uvdar_, rx, ry, psi, cpsi, spsi, cfov);
           if (!m.visible) continue;
           uvdar_.world.push_back(w);
           uvdar_.observer.push_back(i);
@@ -546,22 +619,28 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
   const double phi = std::exp(-dt / p.bias_tau);
   const double q = p.bias_rw * std::sqrt(p.bias_tau / 2.0 * (1.0 - phi * phi));
   Rng& rng = r_vio_;
+  const Threshold event(p_event);
+  // logs the binomial draws would otherwise take per agent
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  const double log_keep = std::log1p(-p.sudden_loss_fraction);
+  const double log_b = std::log(p.birth_fraction), log_1mb = std::log1p(-p.birth_fraction);
   for (std::size_t a = 0; a < vio_count_.size(); ++a) {
     const double vx = v.v[2 * a], vy = v.v[2 * a + 1];
     const double speed = std::hypot(vx, vy);
     const std::int32_t c = vio_count_[a];
     double age = vio_age_sum_[a] + c * dt;
     const double hazard = speed / p.footprint + p.texture_loss_rate;
-    double survive = std::exp(-hazard * dt);
-    if (p.sudden_loss_rate > 0.0 && rng.uniform() < p_event)
-      survive = survive * (1.0 - p.sudden_loss_fraction);
-    const auto alive = static_cast<std::int32_t>(rng.binomial(c, survive));
+    double log_survive = -hazard * dt;
+    if (p.sudden_loss_rate > 0.0 && event(rng)) log_survive += log_keep;
+    const double survive = std::exp(log_survive);
+    const auto alive = static_cast<std::int32_t>(rng.binomial(c, survive, log_survive, kNaN));
     age = age * (c > 0 ? static_cast<double>(alive) / c : 0.0);
     const double avail =
         std::min(p.capacity * std::exp(-speed / p.blur_speed), static_cast<double>(p.max_features));
     const auto deficit =
         std::max<std::int64_t>(static_cast<std::int64_t>(std::floor(avail)) - alive, 0);
-    const auto born = static_cast<std::int32_t>(rng.binomial(deficit, p.birth_fraction));
+    const auto born =
+        static_cast<std::int32_t>(rng.binomial(deficit, p.birth_fraction, log_b, log_1mb));
     const std::int32_t count = std::min(alive + born, p.max_features);
     vio_count_[a] = count;
     vio_age_sum_[a] = age;
@@ -592,6 +671,7 @@ void SensorSuite::sense_comm(const WorldView& v) {
   const CommParams& p = prm_.comm;
   if (!p.enabled) return;
   const double rate = p.rate_hz;
+  const Threshold lost(p.p_loss);
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
     bool any = false;
@@ -607,7 +687,7 @@ void SensorSuite::sense_comm(const WorldView& v) {
     search_.run(v.p + 2 * base, N_, p.max_range, pi_, pj_);
     for (std::size_t k = 0; k < pi_.size(); ++k) {
       const auto i = static_cast<std::size_t>(pi_[k]);
-      if (!fires_[i] || bern(r_comm_, p.p_loss)) continue;
+      if (!fires_[i] || lost(r_comm_)) continue;
       const double t_send = comm_phase_[base + i] + k_hi_[i] / rate;
       pending_.push_back(Pending{t_send + p.latency, w, pj_[k], pi_[k], t_send,
                                  v.v_send[2 * (base + i)], v.v_send[2 * (base + i) + 1]});
@@ -632,6 +712,7 @@ void SensorSuite::sense_comm(const WorldView& v) {
 void SensorSuite::sense_target(const WorldView& v, const AgentOutputs& out) {
   const TargetSensorParams& p = prm_.target;
   const double nan = std::numeric_limits<double>::quiet_NaN();
+  const Threshold missed(p.p_miss);
   for (int w = 0; w < B_; ++w)
     for (int i = 0; i < N_; ++i) {
       const std::size_t a =
@@ -644,7 +725,7 @@ void SensorSuite::sense_target(const WorldView& v, const AgentOutputs& out) {
         const double rx = v.target_p[2 * w] - v.p[2 * a];
         const double ry = v.target_p[2 * w + 1] - v.p[2 * a + 1];
         const double d = std::hypot(rx, ry);
-        if (std::isfinite(d) && d <= p.max_range && !bern(r_target_, p.p_miss)) {
+        if (std::isfinite(d) && d <= p.max_range && !missed(r_target_)) {
           const double sigma = p.sigma0 + p.sigma_rel * d;
           seen = true;
           var = sigma * sigma;

@@ -73,6 +73,56 @@ TEST(SensorRng, BinomialMeanAndVariance) {
   }
 }
 
+// Goodness of fit of the whole distribution (not only two moments) for the (n, p) the VIO
+// model draws: the death draw (c_f ~ 165, survive ~ 0.9), the birth draw (deficit, 0.5),
+// a small mean (inversion from 0) and pairs at both samplers' switch. The pmf is computed
+// here from lgamma, independently of the samplers' recurrences. Cells with an expected
+// count below 5 are pooled; the statistic must stay below the chi-square 0.999 quantile
+// (Wilson-Hilferty), so a correct sampler fails one pair in a thousand seeds.
+TEST(SensorRng, BinomialChiSquareAgainstPmf) {
+  Rng r(11);
+  for (const auto& [n, p] : std::vector<std::pair<std::int64_t, double>>{{165, 0.9},
+                                                                         {200, 0.5},
+                                                                         {30, 0.02},
+                                                                         {52, 0.5},
+                                                                         {80, 0.1},
+                                                                         {79, 0.1},
+                                                                         {2000, 0.97},
+                                                                         {1500, 0.3}}) {
+    const int reps = 200000;
+    std::vector<double> count(static_cast<std::size_t>(n) + 1, 0.0);
+    const double lp = std::log(p), l1mp = std::log1p(-p);
+    for (int k = 0; k < reps; ++k)  // every other draw with the logs given, as the VIO does
+      count[static_cast<std::size_t>(k % 2 ? r.binomial(n, p, lp, l1mp) : r.binomial(n, p))] += 1.0;
+    std::vector<double> e_cell, o_cell;  // pooled cells
+    double exp_pool = 0.0, obs_pool = 0.0;
+    for (std::int64_t x = 0; x <= n; ++x) {
+      const auto dn = static_cast<double>(n), dx = static_cast<double>(x);
+      const double lpmf = std::lgamma(dn + 1.0) - std::lgamma(dx + 1.0) -
+                          std::lgamma(dn - dx + 1.0) + dx * std::log(p) +
+                          (dn - dx) * std::log1p(-p);
+      exp_pool += reps * std::exp(lpmf);
+      obs_pool += count[static_cast<std::size_t>(x)];
+      if (exp_pool >= 5.0) {
+        e_cell.push_back(exp_pool);
+        o_cell.push_back(obs_pool);
+        exp_pool = obs_pool = 0.0;
+      }
+    }
+    ASSERT_FALSE(e_cell.empty());
+    e_cell.back() += exp_pool;  // the upper tail joins the last cell
+    o_cell.back() += obs_pool;
+    double chi2 = 0.0;
+    for (std::size_t c = 0; c < e_cell.size(); ++c)
+      chi2 += (o_cell[c] - e_cell[c]) * (o_cell[c] - e_cell[c]) / e_cell[c];
+    const auto cells = static_cast<int>(e_cell.size());
+    const double k = cells - 1.0, z = 3.0902;  // dof, 0.999 normal quantile
+    const double crit = k * std::pow(1.0 - 2.0 / (9.0 * k) + z * std::sqrt(2.0 / (9.0 * k)), 3);
+    EXPECT_LT(chi2, crit) << "n=" << n << " p=" << p << " cells=" << cells;
+    EXPECT_GT(cells, 3) << n << " " << p;
+  }
+}
+
 UvdarParams quiet() {
   UvdarParams p;
   p.p_dropout = p.p_false = p.p_marker_miss = 0.0;

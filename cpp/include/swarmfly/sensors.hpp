@@ -74,8 +74,13 @@ class Rng {
   double gamma(double k);
   /// Student-t with `dof` > 2 degrees of freedom.
   double student_t(double dof);
-  /// Exact Binomial(n, p) by inversion (cost O(n min(p, 1-p)), fine for feature counts).
-  std::int64_t binomial(std::int64_t n, double p);
+  /// Exact Binomial(n, p) by inversion: from 0 when n min(p, 1-p) < kModalMean, else by a
+  /// search from the mode (cost O(sqrt(n p (1-p)))). log_p = log(p) and log_1mp =
+  /// log(1 - p) when the caller has them (NaN: computed here).
+  std::int64_t binomial(std::int64_t n, double p,
+                        double log_p = std::numeric_limits<double>::quiet_NaN(),
+                        double log_1mp = std::numeric_limits<double>::quiet_NaN());
+  static constexpr double kModalMean = 8.0;
 
  private:
   static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
