@@ -29,7 +29,10 @@ const T* data_of(const CArr<T>& a, const char* field, std::size_t expected) {
 template <typename T>
 py::array_t<T> copy_out(const std::vector<T>& v, std::vector<py::ssize_t> shape) {
   py::array_t<T> a(shape);
-  if (!v.empty()) std::memcpy(a.mutable_data(), v.data(), v.size() * sizeof(T));
+  // the first a.size() entries (a row buffer may be longer than this period's rows)
+  const auto n = static_cast<std::size_t>(a.size());
+  if (n > v.size()) throw std::logic_error("copy_out: buffer shorter than its rows");
+  if (n > 0) std::memcpy(a.mutable_data(), v.data(), n * sizeof(T));
   return a;
 }
 

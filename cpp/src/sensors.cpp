@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 #include "swarmfly/check.hpp"
@@ -315,12 +316,7 @@ SensorSeeds SensorSeeds::from_seed(std::uint64_t seed) {
 }
 
 void UvdarRows::clear() {
-  world.clear();
-  observer.clear();
-  observed.clear();
-  t.clear();
-  z.clear();
-  R.clear();
+  rows = 0;
 }
 
 void CommRows::clear() {
@@ -548,7 +544,9 @@ void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
 }
 
 void SensorSuite::sense_uvdar(const WorldView& v) {
+  // rows are written in place into buffers grown geometrically (no push_back per value)
   uvdar_.clear();
+  std::size_t rows = 0;
   const UvdarParams& up = prm_.uvdar;
   const double dt = v.t - v.t_prev;
   const double radius = up.max_range + 2.0 * prm_.v_max * dt;
@@ -586,18 +584,30 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
           if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
           const UvdarSample m = measure_row(up, th, r_uvdar_, rx, ry, psi, cpsi, spsi, cfov);
           if (!m.visible) continue;
-          uvdar_.world.push_back(w);
-          uvdar_.observer.push_back(i);
-          uvdar_.observed.push_back(pj_[q]);
-          uvdar_.t.push_back(s);
-          uvdar_.z.push_back(m.z[0]);
-          uvdar_.z.push_back(m.z[1]);
-          for (const double r : m.R) uvdar_.R.push_back(r);
+          if (rows == uvdar_.t.size()) grow_rows(2 * rows + 64);
+          uvdar_.world[rows] = w;
+          uvdar_.observer[rows] = i;
+          uvdar_.observed[rows] = pj_[q];
+          uvdar_.t[rows] = s;
+          std::memcpy(&uvdar_.z[2 * rows], m.z, sizeof(m.z));
+          std::memcpy(&uvdar_.R[4 * rows], m.R, sizeof(m.R));
+          ++rows;
         }
       }
       k = end;
     }
   }
+  uvdar_.rows = rows;
+}
+
+void SensorSuite::grow_rows(std::size_t n) {
+  if (n <= uvdar_.t.size()) return;
+  uvdar_.world.resize(n);
+  uvdar_.observer.resize(n);
+  uvdar_.observed.resize(n);
+  uvdar_.t.resize(n);
+  uvdar_.z.resize(2 * n);
+  uvdar_.R.resize(4 * n);
 }
 
 void SensorSuite::sense_imu(const WorldView& v, double* out) {

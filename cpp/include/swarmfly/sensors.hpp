@@ -209,13 +209,16 @@ struct AgentOutputs {
   bool* target_seen = nullptr;        ///< (B,N)
 };
 
-/// UVDAR rows of one period, sorted by (world, observer, time, observed).
+/// UVDAR rows of one period, sorted by (world, observer, time, observed). The buffers keep
+/// their largest size across periods (no zero-filling per period): only the first size()
+/// rows are this period's.
 struct UvdarRows {
   std::vector<std::int32_t> world, observer, observed;
   std::vector<double> t;
   std::vector<double> z;  ///< 2 per row
   std::vector<double> R;  ///< 4 per row (row-major 2x2)
-  std::size_t size() const { return t.size(); }
+  std::size_t rows = 0;   ///< rows of this period
+  std::size_t size() const { return rows; }
   void clear();
 };
 
@@ -277,6 +280,7 @@ class SensorSuite {
 
  private:
   void sense_uvdar(const WorldView& v);
+  void grow_rows(std::size_t n);  ///< grow the UVDAR row buffers to hold n rows
   void sense_imu(const WorldView& v, double* out);
   void sense_vio(const WorldView& v, const AgentOutputs& out);
   void sense_comm(const WorldView& v);
