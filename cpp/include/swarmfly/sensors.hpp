@@ -74,8 +74,13 @@ class Rng {
   double gamma(double k);
   /// Student-t with `dof` > 2 degrees of freedom.
   double student_t(double dof);
-  /// Exact Binomial(n, p) by inversion (cost O(n min(p, 1-p)), fine for feature counts).
-  std::int64_t binomial(std::int64_t n, double p);
+  /// Exact Binomial(n, p) by inversion: from 0 when n min(p, 1-p) < kModalMean, else by a
+  /// search from the mode (cost O(sqrt(n p (1-p)))). log_p = log(p) and log_1mp =
+  /// log(1 - p) when the caller has them (NaN: computed here).
+  std::int64_t binomial(std::int64_t n, double p,
+                        double log_p = std::numeric_limits<double>::quiet_NaN(),
+                        double log_1mp = std::numeric_limits<double>::quiet_NaN());
+  static constexpr double kModalMean = 8.0;
 
  private:
   static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
@@ -204,13 +209,16 @@ struct AgentOutputs {
   bool* target_seen = nullptr;        ///< (B,N)
 };
 
-/// UVDAR rows of one period, sorted by (world, observer, time, observed).
+/// UVDAR rows of one period, sorted by (world, observer, time, observed). The buffers keep
+/// their largest size across periods (no zero-filling per period): only the first size()
+/// rows are this period's.
 struct UvdarRows {
   std::vector<std::int32_t> world, observer, observed;
   std::vector<double> t;
   std::vector<double> z;  ///< 2 per row
   std::vector<double> R;  ///< 4 per row (row-major 2x2)
-  std::size_t size() const { return t.size(); }
+  std::size_t rows = 0;   ///< rows of this period
+  std::size_t size() const { return rows; }
   void clear();
 };
 
@@ -272,6 +280,7 @@ class SensorSuite {
 
  private:
   void sense_uvdar(const WorldView& v);
+  void grow_rows(std::size_t n);  ///< grow the UVDAR row buffers to hold n rows
   void sense_imu(const WorldView& v, double* out);
   void sense_vio(const WorldView& v, const AgentOutputs& out);
   void sense_comm(const WorldView& v);
