@@ -69,6 +69,7 @@ def measure(
         # jobs on a shared machine
         "rate_cpu": uav_periods / cpu,
         "us_per_uav": wall / uav_periods * 1e6,
+        "us_per_uav_cpu": cpu / uav_periods * 1e6,
         **{f"frac_{k}": v / wall for k, v in s.timing.items()},
     }
 
@@ -174,8 +175,8 @@ def main() -> None:
         )
 
     print(
-        "\n2. batched throughput, full stack (UAV-control-periods per second; per core = "
-        "per CPU-second of the process)"
+        "\n2. batched throughput, full stack, 10 s into the flight (UAV-control-periods per "
+        "second; per core = per CPU-second of the process)"
     )
     for comm in (False, True):
         for B, N, threads in ((100, 6, 1), (100, 6, 2), (10, 60, 1), (1, 600, 1)):
@@ -189,6 +190,7 @@ def main() -> None:
                     "comm.max_range": 60.0,
                 },
                 max(3, int((60 if comm else 20) * q)),
+                warmup=100,  # in flight: the first seconds (hover, take-off) are cheaper
             )
             print(
                 f"   comm {'on ' if comm else 'off'} B={B:4d} x N={N:5d}, {threads} thread(s): "
@@ -196,15 +198,16 @@ def main() -> None:
                 f"({split(r)}); goal >= 500 k/s per core"
             )
 
-    print("\n3. cost per UAV-period at constant density (one world, 13 m lattice)")
+    print("\n3. cost per UAV-period at constant density (one world, 13 m lattice, 2 s in)")
     for comm in (False, True):
         costs = {}
         for N, periods in ((6, 200), (60, 60), (600, 10), (6000, 3)):
             over = {**mode, "n_agents": N, "comm.enabled": comm, "comm.max_range": 60.0}
-            r = measure(over, max(2, int(periods * q)), warmup=1 if N >= 600 else 3)
-            costs[N] = r["us_per_uav"]
+            # 20 periods in: every UAV tracks its neighbours (the first periods are cheaper)
+            r = measure(over, max(2, int(periods * q)), warmup=20)
+            costs[N] = r["us_per_uav_cpu"]
             print(
-                f"   comm {'on ' if comm else 'off'} N={N:5d}: {r['us_per_uav']:9.2f} us "
+                f"   comm {'on ' if comm else 'off'} N={N:5d}: {r['us_per_uav_cpu']:9.2f} us CPU "
                 f"per UAV-period ({split(r)})"
             )
         print(
