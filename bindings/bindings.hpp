@@ -3,10 +3,29 @@
 // documentation; C++ validates values and throws std::invalid_argument (-> ValueError).
 #pragma once
 
+#include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+
+#include <cstddef>
+#include <stdexcept>
+#include <string>
 
 namespace swarmfly::py_bindings {
 namespace py = pybind11;
+
+/// A C-contiguous NumPy array of T (other dtypes and layouts are converted on the way in).
+template <typename T>
+using CArr = py::array_t<T, py::array::c_style | py::array::forcecast>;
+
+/// The data of `a`, after checking it holds `expected` entries (ValueError naming `field`), so
+/// that a direct call of a binding can never read out of bounds.
+template <typename T>
+const T* data_of(const CArr<T>& a, const char* field, std::size_t expected) {
+  if (static_cast<std::size_t>(a.size()) != expected)
+    throw std::invalid_argument(std::string(field) + ": expected " + std::to_string(expected) +
+                                " entries, got " + std::to_string(a.size()));
+  return a.data();
+}
 
 void bind_filters(py::module_& m);
 void bind_control(py::module_& m);

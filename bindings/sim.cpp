@@ -16,17 +16,6 @@ namespace swarmfly::py_bindings {
 
 namespace {
 template <typename T>
-using CArr = py::array_t<T, py::array::c_style | py::array::forcecast>;
-
-template <typename T>
-const T* data_of(const CArr<T>& a, const char* field, std::size_t expected) {
-  if (static_cast<std::size_t>(a.size()) != expected)
-    throw std::invalid_argument(std::string(field) + ": expected " + std::to_string(expected) +
-                                " entries, got " + std::to_string(a.size()));
-  return a.data();
-}
-
-template <typename T>
 py::array_t<T> copy_out(const std::vector<T>& v, std::vector<py::ssize_t> shape) {
   py::array_t<T> a(shape);
   // the first a.size() entries (a row buffer may be longer than this period's rows)

@@ -14,19 +14,6 @@
 
 namespace swarmfly::py_bindings {
 
-namespace {
-template <typename T>
-using CArr = py::array_t<T, py::array::c_style | py::array::forcecast>;
-
-template <typename T>
-const T* data_of(const CArr<T>& a, const char* field, std::size_t expected) {
-  if (static_cast<std::size_t>(a.size()) != expected)
-    throw std::invalid_argument(std::string(field) + ": expected " + std::to_string(expected) +
-                                " entries, got " + std::to_string(a.size()));
-  return a.data();
-}
-}  // namespace
-
 void bind_stack(py::module_& m) {
   py::class_<StackParams>(m, "StackParams")
       .def(py::init<>())
