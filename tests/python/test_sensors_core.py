@@ -143,22 +143,28 @@ def _measure(params, n, rel, heading, seed=0):
     return _core.uvdar_measure(params, seed, np.tile(rel, (n, 1)), np.full(n, heading))
 
 
+@pytest.mark.parametrize("impl", ["cpp", "numpy"])
 @pytest.mark.parametrize("three", [True, False])
-def test_regime_errors_and_claimed_covariance(three):
+def test_regime_errors_and_claimed_covariance(three, impl):
+    """The C++ suite's UVDAR and its NumPy reference model (contract C2) alike."""
     n, d = 40000, 20.0
     prm = UvdarParams(p_dropout=0, p_false=0, p_marker_miss=0, p_three_markers=float(three))
     bearing = np.random.default_rng(0).uniform(-2, 2, n)
     rel = d * np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
-    vis, z, R = _core.uvdar_measure(prm.to_core(), 5, rel, bearing)
+    if impl == "cpp":
+        vis, z, R = _core.uvdar_measure(prm.to_core(), 5, rel, bearing)
+    else:
+        vis, z, R = Uvdar(prm, np.random.default_rng(5)).measure(rel, bearing)
     assert vis.all()
     e = z - rel
     ur = rel / d
     radial = np.einsum("ij,ij->i", e, ur)
     lateral = ur[:, 0] * e[:, 1] - ur[:, 1] * e[:, 0]
     sr, sl = (0.10 * d, 0.012 * d) if three else (0.20 * d, 0.4)
-    # sampling error of a std from 40000 draws: ~0.35 %
+    # sampling error of a std from 40000 draws: ~0.35 %; the lateral error is an angle, so
+    # its displacement also scales with the measured distance (+2 % at 20 % radial sigma)
     assert np.std(radial) == pytest.approx(sr, rel=0.02)
-    assert np.std(lateral) == pytest.approx(sl, rel=0.02)
+    assert np.std(lateral) == pytest.approx(sl, rel=0.03)
     assert abs(np.mean(radial)) < 0.02 * sr
     np.testing.assert_array_equal(R[:, 0, 1], R[:, 1, 0])
     assert np.all(np.linalg.eigvalsh(R) > 0)

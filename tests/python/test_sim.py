@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 import swarmfly.sim as sim
-from swarmfly import metrics as M
 from swarmfly.sim.frames import StackOutput
 from swarmfly.sim.sensors import (
     Comm,
@@ -187,31 +186,6 @@ def test_uvdar_field_of_view_range_and_blind_spot():
     assert vis[4] and not vis[0]
     vis, _, _ = u.measure(np.array([[29.0, 0.0], [31.0, 0.0]]), np.zeros(2))
     assert vis.tolist() == [True, False]
-
-
-@pytest.mark.parametrize("three", [True, False])
-def test_uvdar_noise_matches_marker_regime_and_claimed_covariance(three):
-    n, d = 40000, 20.0
-    u = _uvdar(p_three_markers=1.0 if three else 0.0)
-    bearing = np.random.default_rng(0).uniform(-2, 2, n)
-    rel = d * np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
-    vis, z, R = u.measure(rel, bearing)
-    assert vis.all()
-    e = z - rel
-    ur = rel / d
-    radial = np.einsum("ij,ij->i", e, ur)
-    lateral = ur[:, 0] * e[:, 1] - ur[:, 1] * e[:, 0]
-    sr, sl = (0.10 * d, 0.012 * d) if three else (0.20 * d, 0.4)
-    assert np.std(radial) == pytest.approx(sr, rel=0.03)
-    assert np.std(lateral) == pytest.approx(sl, rel=0.05)
-    assert abs(np.mean(radial)) < 0.05 * sr
-    # the claimed covariance is the regime's model at the measured distance and bearing
-    dm = np.linalg.norm(z, axis=1)
-    um = z / dm[:, None]
-    rr = np.einsum("ni,nij,nj->n", um, R, um)
-    np.testing.assert_allclose(np.sqrt(rr), (0.10 if three else 0.20) * dm, rtol=1e-9)
-    if three:  # 10 % radial error: claiming at the measured distance stays consistent
-        assert 1.9 < M.nees(e, R).mean() < 2.2
 
 
 def test_uvdar_single_marker_uses_distance_guess_and_misses():
