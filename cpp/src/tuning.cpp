@@ -323,28 +323,22 @@ ConsistencyStats evaluate_impl(const Model& model, const TuningData& d, const No
   s.nis_lo.assign(steps, nan);
   s.nis_hi.assign(steps, nan);
   int in_nees = 0, n_nees = 0, in_nis = 0, n_nis = 0;
+  // Step k's mean of `count` statistics of `dof` degrees of freedom each, its two-sided
+  // interval, and whether it lies inside (counted after the burn-in).
+  auto bin = [&](std::size_t k, double count, double sum, double dof, std::vector<double>& mean,
+                 std::vector<double>& lo, std::vector<double>& hi, int& inside, int& total) {
+    if (count <= 0) return;
+    mean[k] = sum / count;
+    lo[k] = chi2_quantile(plo, dof * count) / count;
+    hi[k] = chi2_quantile(phi, dof * count) / count;
+    if (k >= static_cast<std::size_t>(burn_in)) {
+      ++total;
+      inside += mean[k] >= lo[k] && mean[k] <= hi[k];
+    }
+  };
   for (std::size_t k = 0; k < steps; ++k) {
-    const bool counted = k >= static_cast<std::size_t>(burn_in);
-    if (s.nees_count[k] > 0) {
-      const double n = s.nees_count[k];
-      s.nees[k] = nees_sum[k] / n;
-      s.nees_lo[k] = chi2_quantile(plo, 6.0 * n) / n;
-      s.nees_hi[k] = chi2_quantile(phi, 6.0 * n) / n;
-      if (counted) {
-        ++n_nees;
-        in_nees += s.nees[k] >= s.nees_lo[k] && s.nees[k] <= s.nees_hi[k];
-      }
-    }
-    if (s.nis_count[k] > 0) {
-      const double n = s.nis_count[k];
-      s.nis[k] = nis_sum[k] / n;
-      s.nis_lo[k] = chi2_quantile(plo, 2.0 * n) / n;
-      s.nis_hi[k] = chi2_quantile(phi, 2.0 * n) / n;
-      if (counted) {
-        ++n_nis;
-        in_nis += s.nis[k] >= s.nis_lo[k] && s.nis[k] <= s.nis_hi[k];
-      }
-    }
+    bin(k, s.nees_count[k], nees_sum[k], 6.0, s.nees, s.nees_lo, s.nees_hi, in_nees, n_nees);
+    bin(k, s.nis_count[k], nis_sum[k], 2.0, s.nis, s.nis_lo, s.nis_hi, in_nis, n_nis);
   }
   if (n_nees > 0) s.nees_fraction_inside = static_cast<double>(in_nees) / n_nees;
   if (n_nis > 0) s.nis_fraction_inside = static_cast<double>(in_nis) / n_nis;
