@@ -106,8 +106,9 @@ void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, do
     P.middleCols<2>(2) = ed * M.middleCols<2>(2);
   P.rightCols<2>() = M.rightCols<2>();
   P.diagonal() += q * dt;
-  P = (0.5 * (P + P.transpose())).eval();  // eval: without it the lower triangle is
-  // written first and the upper one averages against it (Eigen's transpose aliasing)
+  // Exactly symmetric: the lower triangle mirrored onto the upper one (as the neighbour
+  // model's predict and correct do; P enters symmetric, so this is A P A^T + Q up to rounding).
+  detail::mirror_lower(P);
 }
 
 // Shared update: predict to t (done by the caller), gate, correct.

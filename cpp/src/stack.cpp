@@ -53,22 +53,12 @@ void check_cov_row(const char* field, const double* R, std::size_t i) {
 }
 
 /// Position block of a track predicted from its stamp by dt >= 0 (eq:pred), without
-/// touching the track: the neighbour model's prior at a measurement stamp.
+/// touching the track: the neighbour model's prior at a measurement stamp (bit for bit the
+/// position block of the full prediction).
 void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P) {
   const double h2 = 0.5 * dt * dt;
-  p = tr.x.head<2>() + dt * tr.x.segment<2>(2) + h2 * tr.x.segment<2>(4);
-  // P = M tr.P M^T with M = [I, dt I, dt^2/2 I] (2x6), through the structure of M: the sums
-  // of the dense Eigen product term by term in its order, the terms left out being exact
-  // zeros, so the result is bit for bit the dense one. M S adds k = 0..5 in turn; (M S) M^T
-  // is evaluated coefficient-wise and adds pairwise, (t0 + (t1 + t2)) + (t3 + (t4 + t5)),
-  // which differs from in-turn only in column 1.
-  const Mat6& S = tr.P;
-  const Eigen::Matrix<double, 2, 6> T =
-      S.topRows<2>() + dt * S.middleRows<2>(2) + h2 * S.bottomRows<2>();  // M S
-  P.col(0) = T.col(0) + dt * T.col(2) + h2 * T.col(4);
-  P.col(1) = T.col(1) + (dt * T.col(3) + h2 * T.col(5));
-  P(0, 0) += q(0) * dt;
-  P(1, 1) += q(1) * dt;
+  p = tr.x.head<2>() + (dt * tr.x.segment<2>(2) + h2 * tr.x.segment<2>(4));
+  P = predicted_position_covariance(tr.P, q, dt);
 }
 
 /// One bank event of an agent's period: a UVDAR row or a velocity message.

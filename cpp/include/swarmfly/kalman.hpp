@@ -57,29 +57,60 @@ void apply_transition_rows(M& m, double dt) {
     m(3, c) += h * m(5, c);
   }
 }
+
+// Copy the strictly lower triangle onto the upper one: an exactly symmetric matrix.
+template <typename T>
+void mirror_lower(Mat6T<T>& P) {
+  for (int c = 1; c < 6; ++c)
+    for (int r = 0; r < c; ++r) P(r, c) = P(c, r);
+}
+}  // namespace detail
+
+namespace detail {
+// Rows 0, 1 (the position rows) of A P for the A of eq:model_info.
+template <typename T>
+Eigen::Matrix<T, 2, 6> position_rows_AP(const Mat6T<T>& P, const T& h, const T& h2) {
+  return P.template middleRows<2>(0) +
+         (h * P.template middleRows<2>(2) + h2 * P.template middleRows<2>(4));
+}
 }  // namespace detail
 
 /// Prediction of eq:pred for a variable dt: x <- A x, P <- A P A^T + diag(q) dt.
 /// q is a rate (per second), so the result does not depend on how the interval is split.
+/// P is taken symmetric and returned exactly symmetric: the lower triangle of A P A^T is
+/// mirrored onto the upper one (correct does the same, so a bank's P is always symmetric).
 template <typename T, typename Tq>
 void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   detail::apply_transition_rows<T>(x, dt);
   const T h(dt), h2(0.5 * dt * dt);
   // M = A P: the rows of A on every column of P (the x and y rows of a block at once).
   Mat6T<T> M;
-  M.template middleRows<2>(0) = P.template middleRows<2>(0) + (h * P.template middleRows<2>(2) +
-                                                               h2 * P.template middleRows<2>(4));
+  M.template middleRows<2>(0) = detail::position_rows_AP<T>(P, h, h2);
   M.template middleRows<2>(2) = P.template middleRows<2>(2) + h * P.template middleRows<2>(4);
   M.template middleRows<2>(4) = P.template middleRows<2>(4);
-  // P = A M^T = A P^T A^T (= A P A^T, P being symmetric): row r of the result is row r of A
-  // applied to the columns of M, i.e. column r of (A M^T)^T.
-  Mat6T<T> Rt;
-  Rt.template leftCols<2>() =
-      M.template leftCols<2>() + (h * M.template middleCols<2>(2) + h2 * M.template rightCols<2>());
-  Rt.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
-  Rt.template rightCols<2>() = M.template rightCols<2>();
-  P = Rt.transpose();
+  // P = M A^T: column j of the result is M applied to row j of A (contiguous columns, no
+  // transpose).
+  P.template leftCols<2>() = M.template leftCols<2>() + (h * M.template middleCols<2>(2) +
+                                                         h2 * M.template rightCols<2>());
+  P.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
+  P.template rightCols<2>() = M.template rightCols<2>();
   for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
+  detail::mirror_lower(P);
+}
+
+/// The position block of the covariance predict() would give for a step dt >= 0, without
+/// changing P: the prior of a position measurement dt past the state's stamp. Bit for bit
+/// the position block of predict().
+template <typename T, typename Tq>
+Mat2T<T> predicted_position_covariance(const Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
+  const T h(dt), h2(0.5 * dt * dt);
+  const Eigen::Matrix<T, 2, 6> M0 = detail::position_rows_AP<T>(P, h, h2);
+  Mat2T<T> C = M0.template leftCols<2>() +
+               (h * M0.template middleCols<2>(2) + h2 * M0.template rightCols<2>());
+  C(0, 0) += T(q(0)) * T(dt);
+  C(1, 1) += T(q(1)) * T(dt);
+  C(0, 1) = C(1, 0);
+  return C;
 }
 
 /// Innovation of a 2-D measurement of the rows starting at `rows`.
@@ -109,7 +140,8 @@ Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows, co
 
 /// Correction of eq:corr1 .. eq:corr3 with a given innovation. The covariance update is
 /// written P - K S K^T, which equals eq:corr3 (and the Joseph form) for the optimal gain
-/// and is symmetric by construction; it is re-symmetrized against rounding.
+/// and is symmetric in exact arithmetic; its lower triangle is mirrored onto the upper one,
+/// so P stays exactly symmetric (predict relies on it).
 template <typename T>
 void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
   const int o = static_cast<int>(rows);
@@ -117,8 +149,7 @@ void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
   const Mat62T<T> K = PHt * in.Sinv;
   x += K * in.nu;
   P.noalias() -= K * PHt.transpose();
-  const Mat6T<T> Pt = P.transpose();  // a copy: then the sum below is vectorized
-  P = T(0.5) * (P + Pt);
+  detail::mirror_lower(P);
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
