@@ -51,6 +51,38 @@ TEST(Kalman, StructuredPredictEqualsDenseFormula) {
   EXPECT_LT((P - P_ref).cwiseAbs().maxCoeff(), 1e-12);
 }
 
+TEST(Kalman, PredictAndCorrectKeepPExactlySymmetricAndThePriorIsPredictsBlock) {
+  // predict reads only the lower blocks of P, so it relies on P being exactly symmetric;
+  // predict and correct must hand it on exactly symmetric. The stack's prior at a stamp
+  // (predicted_position_covariance) must be bit for bit predict's position block.
+  std::mt19937 gen(11);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const Vec6 q = (Vec6() << 0.01, 0.02, 0.1, 0.2, 2.0, 1.5).finished();
+  for (int trial = 0; trial < 200; ++trial) {
+    Mat6 M;
+    for (int i = 0; i < 36; ++i) M.data()[i] = n01(gen) * std::pow(10.0, 2.0 * u01(gen) - 1.0);
+    Mat6 P = M * M.transpose() + 0.01 * Mat6::Identity();
+    P = (0.5 * (P + P.transpose())).eval();
+    Vec6 x;
+    for (int i = 0; i < 6; ++i) x(i) = n01(gen);
+    for (int k = 0; k < 5; ++k) {
+      const double dt = 0.2 * u01(gen);
+      const Mat2 prior = predicted_position_covariance(P, q, dt);
+      predict(x, P, q, dt);
+      ASSERT_TRUE(P == P.transpose()) << "predict, trial " << trial;
+      ASSERT_TRUE(prior == Mat2(P.topLeftCorner<2, 2>())) << "prior, trial " << trial;
+      Mat2 R;
+      R << 0.3 + u01(gen), 0.1 * n01(gen), 0.0, 0.3 + u01(gen);
+      R(1, 0) = R(0, 1);
+      const Vec2 z(n01(gen), n01(gen));
+      const Observed rows = k % 2 == 0 ? Observed::Position : Observed::Velocity;
+      correct(x, P, rows, innovation(x, P, rows, z, R));
+      ASSERT_TRUE(P == P.transpose()) << "correct, trial " << trial;
+    }
+  }
+}
+
 TEST(Kalman, QIsARateSoSplittingTheIntervalDoesNotMatterForPureProcessNoise) {
   // With P = 0 and zero velocity/acceleration noise, the position variance after dt is
   // q_x dt however the interval is split.

@@ -90,8 +90,8 @@ void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   M.template middleRows<2>(4) = P.template middleRows<2>(4);
   // P = M A^T: column j of the result is M applied to row j of A (contiguous columns, no
   // transpose).
-  P.template leftCols<2>() = M.template leftCols<2>() + (h * M.template middleCols<2>(2) +
-                                                         h2 * M.template rightCols<2>());
+  P.template leftCols<2>() =
+      M.template leftCols<2>() + (h * M.template middleCols<2>(2) + h2 * M.template rightCols<2>());
   P.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
   P.template rightCols<2>() = M.template rightCols<2>();
   for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
