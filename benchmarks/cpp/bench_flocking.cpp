@@ -91,6 +91,7 @@ void BM_alg1_legacy(benchmark::State& st) {
   }
 }
 // The whole Algorithm 1 step (law part + eq:ve bookkeeping + input checks), fast path.
+// t += 0.1 drifts off dt_model by rounding: the general step length (eq:ve's pow) is used.
 void BM_alg1_step(benchmark::State& st) {
   VelocityEstimatorParams vp;
   const auto obs = ring(static_cast<int>(st.range(0)));
@@ -103,6 +104,19 @@ void BM_alg1_step(benchmark::State& st) {
   }
 }
 
+// The same, through the unchecked entry the onboard stack uses (its obs come from its bank).
+void BM_alg1_step_unchecked(benchmark::State& st) {
+  VelocityEstimatorParams vp;
+  const auto obs = ring(static_cast<int>(st.range(0)));
+  VelocityEstimator est(vp);
+  double t = 0.0;
+  std::vector<Mat2> vc(obs.size(), Mat2::Identity());
+  for (auto _ : st) {
+    t += 0.1;
+    benchmark::DoNotOptimize(est.step_unchecked(t, obs, Vec2(5.0, 0.0), kGoal, false, &vc).data());
+  }
+}
+
 BENCHMARK(BM_select_legacy)->Arg(3)->Arg(6);
 BENCHMARK(BM_select_unchecked)->Arg(3)->Arg(6);
 BENCHMARK(BM_command_legacy)->Arg(3)->Arg(6);
@@ -110,6 +124,7 @@ BENCHMARK(BM_command_checked)->Arg(3)->Arg(6);
 BENCHMARK(BM_command_unchecked)->Arg(3)->Arg(6);
 BENCHMARK(BM_alg1_legacy)->Arg(3)->Arg(6);
 BENCHMARK(BM_alg1_step)->Arg(3)->Arg(6);
+BENCHMARK(BM_alg1_step_unchecked)->Arg(3)->Arg(6);
 
 // Console output plus the CPU time of every run, for the ratios printed at the end.
 class RatioReporter : public benchmark::ConsoleReporter {
@@ -136,7 +151,8 @@ int main(int argc, char** argv) {
   const char* pairs[][2] = {{"BM_select_legacy", "BM_select_unchecked"},
                             {"BM_command_legacy", "BM_command_checked"},
                             {"BM_command_legacy", "BM_command_unchecked"},
-                            {"BM_alg1_legacy", "BM_alg1_step"}};
+                            {"BM_alg1_legacy", "BM_alg1_step"},
+                            {"BM_alg1_legacy", "BM_alg1_step_unchecked"}};
   std::printf("\nCPU time ratios (legacy / new, same run):\n");
   for (const auto& pr : pairs)
     for (const char* n : {"/3", "/6"}) {

@@ -451,9 +451,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
     to_goal = goal_rel;
     to_goal_n = r_t;
   }
-  // Psi is an output: its one atan2. Everything else uses its unit vector u_psi.
+  // Psi is an output: its one atan2 (skipped without the heading, see kFlockingNoHeading).
+  // Everything else uses its unit vector u_psi.
   const bool psi_ok = to_goal_n > kTinyDistance;
-  out.psi = psi_ok ? bearing(to_goal) : 0.0;
+  out.psi = !heading ? std::numeric_limits<double>::quiet_NaN() : psi_ok ? bearing(to_goal) : 0.0;
   const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
   const bool goal_bearing_ok = r_t > kTinyDistance;
   const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
@@ -607,7 +608,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Heading: face Psi unless a tracked UAV within heading_radius would fall in the blind spot.
   if (!heading) {
-    out.heading = wrap(out.psi);
+    out.heading = out.psi;  // NaN
     return;
   }
   // The common case first: every such bearing b clears the rear of Psi by half the blind spot

@@ -440,9 +440,16 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
   if (!c.comm && P.velocity_estimator) {
     s.v_cov.clear();
     for (const Track& tr : s.bank.tracks()) s.v_cov.push_back(tr.P.block<2, 2>(2, 2));
-    const std::vector<VelocityMeasurement> ms =
-        s.velest.step(t, s.rel, v_self, goal_rel, goal_is_target, &s.v_cov);
-    for (const VelocityMeasurement& m : ms) s.bank.update_velocity(m.id, t, m.v, m.R);
+    // Unchecked: s.rel and s.v_cov come from the bank (unique ids, Kalman covariances), t
+    // increases; eq:ve's v and R are finite and R symmetric positive definite. Only an id
+    // equal to the user's self_id is possible (the agents' ids are 0..n_agents-1).
+    for (const NeighbourEstimate& r : s.rel)
+      if (r.id == P.velocity.self_id)
+        fail("velocity.self_id", "equals the id of agent " + std::to_string(r.id));
+    const std::vector<VelocityMeasurement>& ms =
+        s.velest.step_unchecked(t, s.rel, v_self, goal_rel, goal_is_target, &s.v_cov);
+    for (const VelocityMeasurement& m : ms)
+      s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R);
     if (!ms.empty()) build_rel();
   }
 

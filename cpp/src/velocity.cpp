@@ -50,18 +50,6 @@ bool contains(const std::vector<int>& v, int x) {
   return std::find(v.begin(), v.end(), x) != v.end();
 }
 
-// The eq:ve coefficients for a step of length dt (same continuous first-order model).
-void coefficients(const VelocityEstimatorParams& p, double dt, double& a, double& b) {
-  if (std::abs(dt - p.dt_model) <= 1e-12 * p.dt_model) {
-    a = p.q1;
-    b = p.q2;
-    return;
-  }
-  const double gain = p.q2 / (1.0 - p.q1);
-  a = std::pow(p.q1, dt / p.dt_model);
-  b = gain * (1.0 - a);
-}
-
 // Square root of a 2x2 covariance for the divided differences (zero stays zero).
 Mat2 sqrt_cov(const Mat2& P) {
   const Eigen::LLT<Mat2> llt(P);
@@ -189,6 +177,24 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
 }
 
+void VelocityEstimator::coefficients(double dt, double& a, double& b) {
+  // The eq:ve coefficients for a step of length dt (same continuous first-order model).
+  const VelocityEstimatorParams& p = params_;
+  if (std::abs(dt - p.dt_model) <= 1e-12 * p.dt_model) {
+    a = p.q1;
+    b = p.q2;
+    return;
+  }
+  if (dt != coef_dt_) {
+    const double gain = p.q2 / (1.0 - p.q1);
+    coef_a_ = std::pow(p.q1, dt / p.dt_model);
+    coef_b_ = gain * (1.0 - coef_a_);
+    coef_dt_ = dt;
+  }
+  a = coef_a_;
+  b = coef_b_;
+}
+
 VelocityEstimator::VelocityEstimator(const VelocityEstimatorParams& params)
     : params_(params), time_(-std::numeric_limits<double>::infinity()) {
   params_.validate();
@@ -250,7 +256,12 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
                                                          bool goal_is_target,
                                                          const std::vector<Mat2>* v_cov) {
   check_inputs(t, obs, v_self, goal_rel, v_cov);
+  return step_unchecked(t, obs, v_self, goal_rel, goal_is_target, v_cov);
+}
 
+const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
+    double t, const std::vector<NeighbourEstimate>& obs, const Vec2& v_self, const Vec2& goal_rel,
+    bool goal_is_target, const std::vector<Mat2>* v_cov) {
   // N^f: the focal UAV's own neighbourhood, by the same rule its controller uses.
   Scratch& sc = scratch_;
   select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
@@ -258,8 +269,13 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
 
   std::vector<State>& next = sc.next;
   next.clear();
-  std::vector<VelocityMeasurement> out;
-  out.reserve(obs.size());
+  std::vector<VelocityMeasurement>& out = sc.out;
+  out.clear();
+  // The state of obs[i] is found by a forward walk over states_ (sorted by id) while the ids
+  // increase (the bank's order), else by a binary search: either gives lower_bound.
+  std::size_t cursor = 0;
+  std::int64_t prev_id = std::numeric_limits<std::int64_t>::min();
+  bool increasing = true;  // next is then built sorted by id
   for (std::size_t i = 0; i < obs.size(); ++i) {
     VelocityMeasurement m;
     m.id = obs[i].id;
@@ -314,16 +330,25 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
     // eq:ve's v_d(k+1) is the command in force during (k, k+1], which i computed at sample
     // k: the state is advanced with the command estimated at the previous step, so that the
     // output is i's velocity at t (a measurement stamped t, not a prediction of t + dt).
-    const auto it = std::lower_bound(states_.begin(), states_.end(), m.id,
-                                     [](const State& x, std::int64_t id) { return x.id < id; });
-    const bool have = it != states_.end() && it->id == m.id && t - it->t <= params_.max_gap;
+    if (prev_id < m.id) {
+      while (cursor < states_.size() && states_[cursor].id < m.id) ++cursor;
+    } else {
+      increasing = false;
+      cursor = static_cast<std::size_t>(
+          std::lower_bound(states_.begin(), states_.end(), m.id,
+                           [](const State& x, std::int64_t id) { return x.id < id; }) -
+          states_.begin());
+    }
+    prev_id = m.id;
+    const State* it = cursor < states_.size() ? &states_[cursor] : nullptr;
+    const bool have = it != nullptr && it->id == m.id && t - it->t <= params_.max_gap;
     State s;
     s.id = m.id;
     s.t = t;
     if (have) {
       const double dt = t - it->t;
       double a = 1.0, b = 0.0;
-      if (dt > 0.0) coefficients(params_, dt, a, b);
+      if (dt > 0.0) coefficients(dt, a, b);
       const double gain = params_.q2 / (1.0 - params_.q1);
       s.v_e = a * it->v_e + b * it->v_d;
       // v_d^i errors persist over many periods (a hidden neighbour stays hidden), so they
@@ -349,14 +374,21 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
     next.push_back(s);
     out.push_back(m);
   }
-  std::sort(next.begin(), next.end(), [](const State& x, const State& y) { return x.id < y.id; });
-  // States of oUAVs absent this step survive up to max_gap (a track may flicker).
-  for (const State& s : states_)
-    if (t - s.t <= params_.max_gap &&
-        !std::binary_search(next.begin(), next.end(), s,
-                            [](const State& x, const State& y) { return x.id < y.id; }))
+  const auto by_id = [](const State& x, const State& y) { return x.id < y.id; };
+  if (!increasing) std::sort(next.begin(), next.end(), by_id);
+  // States of oUAVs absent this step survive up to max_gap (a track may flicker). Both lists
+  // are sorted by id (ids unique): one merge walk finds the absent ones.
+  const std::size_t n_present = next.size();
+  bool survivors = false;
+  std::size_t k = 0;
+  for (const State& s : states_) {
+    while (k < n_present && next[k].id < s.id) ++k;
+    if (t - s.t <= params_.max_gap && !(k < n_present && next[k].id == s.id)) {
       next.push_back(s);
-  std::sort(next.begin(), next.end(), [](const State& x, const State& y) { return x.id < y.id; });
+      survivors = true;
+    }
+  }
+  if (survivors) std::sort(next.begin(), next.end(), by_id);
   states_.swap(next);  // the old states' buffer becomes next step's scratch
   time_ = t;
   return out;

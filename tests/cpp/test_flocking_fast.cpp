@@ -207,11 +207,14 @@ TEST(FlockingFast, UncheckedNearLegacyAndEqualsChecked) {
     expect_same(flocking_command(prm, obs, goal, target), fast, trial);
     select_neighbours_unchecked(prm, obs, ws, sel);
     EXPECT_EQ(select_neighbours(prm, obs), sel) << "trial " << trial;
-    // Without the heading (Algorithm 1's use), everything else unchanged.
+    // Without the heading (Algorithm 1's use): Psi's angle and the heading are not computed
+    // (NaN), everything else unchanged, bit for bit.
     FlockingOutput nh;
     flocking_command_unchecked(prm, obs, goal, target, ws, nh, kFlockingNoHeading);
-    EXPECT_EQ(nh.heading, wrap_angle(fast.psi));
+    EXPECT_TRUE(std::isnan(nh.heading)) << "trial " << trial;
+    EXPECT_TRUE(std::isnan(nh.psi)) << "trial " << trial;
     nh.heading = fast.heading;
+    nh.psi = fast.psi;
     expect_same(nh, fast, trial);
     if (near_boundary(prm, obs, goal, target, old.psi, &old.selected) ||
         speed_at_limit(prm, old, fast)) {

@@ -270,3 +270,105 @@ TEST(VelocityEstimator, BadInputThrows) {
 
 }  // namespace
 }  // namespace swarmfly
+
+namespace swarmfly {
+namespace {
+
+// step_unchecked is step without its checks: bit for bit the same measurements and states on
+// valid inputs. The eq:ve bookkeeping (a forward walk over the states for ids in increasing
+// order, a binary search otherwise, absent oUAVs kept up to max_gap) must not depend on the
+// order of obs: a shuffled copy gives the same restarts, neighbourhood sizes and states per id
+// (values to rounding: the law's sums run in another order), and a restart happens exactly
+// when the id was never seen or last seen more than max_gap ago.
+TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  VelocityEstimatorParams prm;
+  VelocityEstimator checked(prm), unchecked(prm), shuffled(prm);
+  const std::vector<std::int64_t> ids = {3, 8, 11, 12, 40, 41, 97};
+  std::vector<Vec2> p(ids.size()), v(ids.size());
+  for (std::size_t j = 0; j < ids.size(); ++j) {
+    const double a = 2.0 * 3.14159265358979 * static_cast<double>(j) / 7.0;
+    p[j] = Vec2(13.0 * std::cos(a), 13.0 * std::sin(a)) + Vec2(u(rng), u(rng));
+    v[j] = Vec2(u(rng), u(rng));
+  }
+  std::vector<double> last_seen(ids.size(), -1e9);
+  const double dts[] = {0.1, 0.1, 0.07, 0.13, 0.35, 0.6};
+  double t = 0.0;
+  int restarts = 0, continued = 0;
+  for (int k = 0; k < 300; ++k) {
+    t += dts[rng() % 6];
+    std::vector<NeighbourEstimate> obs;
+    std::vector<Mat2> vc;
+    for (std::size_t j = 0; j < ids.size(); ++j) {
+      p[j] += 0.1 * v[j] + 0.05 * Vec2(u(rng), u(rng));
+      if (rng() % 5 == 0) continue;  // this oUAV is not tracked this step
+      NeighbourEstimate e;
+      e.id = ids[j];
+      e.p = p[j];
+      e.v = v[j] + 0.1 * Vec2(u(rng), u(rng));
+      const double c = 0.1 * u(rng);
+      e.p_cov << 0.5, c, c, 0.4;
+      obs.push_back(e);
+      vc.push_back(Mat2::Identity() * (0.3 + 0.1 * u(rng)));
+    }
+    const Vec2 v_self(1.0 + 0.2 * u(rng), 0.2 * u(rng)), goal(150.0 + u(rng), 30.0);
+    const bool pass_cov = k % 2 == 0;
+    const std::vector<VelocityMeasurement> a =
+        checked.step(t, obs, v_self, goal, false, pass_cov ? &vc : nullptr);
+    const std::vector<VelocityMeasurement> b =
+        unchecked.step_unchecked(t, obs, v_self, goal, false, pass_cov ? &vc : nullptr);
+    std::vector<std::size_t> perm(obs.size());
+    for (std::size_t j = 0; j < perm.size(); ++j) perm[j] = j;
+    std::shuffle(perm.begin(), perm.end(), rng);
+    std::vector<NeighbourEstimate> obs_s;
+    std::vector<Mat2> vc_s;
+    for (std::size_t j : perm) {
+      obs_s.push_back(obs[j]);
+      vc_s.push_back(vc[j]);
+    }
+    const std::vector<VelocityMeasurement> c =
+        shuffled.step_unchecked(t, obs_s, v_self, goal, false, pass_cov ? &vc_s : nullptr);
+    ASSERT_EQ(a.size(), obs.size());
+    ASSERT_EQ(b.size(), obs.size());
+    ASSERT_EQ(c.size(), obs.size());
+    for (std::size_t j = 0; j < obs.size(); ++j) {
+      EXPECT_EQ(a[j].id, b[j].id);
+      EXPECT_EQ(a[j].v, b[j].v) << "step " << k;
+      EXPECT_EQ(a[j].R, b[j].R) << "step " << k;
+      EXPECT_EQ(a[j].v_d, b[j].v_d) << "step " << k;
+      EXPECT_EQ(a[j].n_neighbourhood, b[j].n_neighbourhood);
+      EXPECT_EQ(a[j].focal_added, b[j].focal_added);
+      EXPECT_EQ(a[j].restarted, b[j].restarted);
+      // The same oUAV in the shuffled call.
+      const std::size_t js =
+          static_cast<std::size_t>(std::find(perm.begin(), perm.end(), j) - perm.begin());
+      const VelocityMeasurement& cs = c[js];
+      EXPECT_EQ(cs.id, a[j].id);
+      EXPECT_EQ(cs.restarted, a[j].restarted) << "step " << k << " id " << a[j].id;
+      EXPECT_EQ(cs.n_neighbourhood, a[j].n_neighbourhood);
+      EXPECT_EQ(cs.focal_added, a[j].focal_added);
+      EXPECT_LT((cs.v - a[j].v).norm(), 1e-9) << "step " << k << " id " << a[j].id;
+      EXPECT_LT((cs.R - a[j].R).norm(), 1e-9) << "step " << k << " id " << a[j].id;
+      // Restart exactly when the id is new or was absent for more than max_gap.
+      const std::size_t slot =
+          static_cast<std::size_t>(std::find(ids.begin(), ids.end(), a[j].id) - ids.begin());
+      EXPECT_EQ(a[j].restarted, t - last_seen[slot] > prm.max_gap) << "step " << k;
+      restarts += a[j].restarted;
+      continued += !a[j].restarted;
+      last_seen[slot] = t;
+    }
+    EXPECT_EQ(checked.ids(), unchecked.ids());
+    EXPECT_EQ(checked.ids(), shuffled.ids());
+    // The states kept are those seen within max_gap, in increasing id.
+    std::vector<std::int64_t> alive;
+    for (std::size_t j = 0; j < ids.size(); ++j)
+      if (t - last_seen[j] <= prm.max_gap) alive.push_back(ids[j]);
+    EXPECT_EQ(checked.ids(), alive) << "step " << k;
+  }
+  EXPECT_GT(restarts, 50);  // both branches of the bookkeeping were exercised
+  EXPECT_GT(continued, 500);
+}
+
+}  // namespace
+}  // namespace swarmfly

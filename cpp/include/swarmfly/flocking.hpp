@@ -190,7 +190,8 @@ enum FlockingFlags : unsigned {
   /// it (phi: NaN, or the bearing; e.g. copied from a selection over a superset of obs, as
   /// Algorithm 1 does): no norm, covariance eigenvalue or bearing of obs is evaluated twice.
   kFlockingGeometryGiven = 1u,
-  /// Skip the blind-spot heading (Algorithm 1 needs v_d only): out.heading = wrap(psi).
+  /// Skip the heading (Algorithm 1 needs v_d only): neither Psi's angle nor the blind-spot
+  /// heading is computed, out.psi and out.heading are NaN (every other field as without it).
   kFlockingNoHeading = 2u,
   /// obs is already N: select_neighbours on it would return 0..m-1 (the caller proved it,
   /// as Algorithm 1 does for a selection whose distances have no ties), so it is not re-run.

@@ -16,6 +16,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "swarmfly/flocking.hpp"
@@ -95,6 +96,17 @@ class VelocityEstimator {
                                         bool goal_is_target,
                                         const std::vector<Mat2>* v_cov = nullptr);
 
+  /// step() without check_inputs, into a buffer of the estimator (valid until the next step or
+  /// reset; no heap allocation once grown). For a caller whose inputs satisfy check_inputs by
+  /// construction (the onboard stack: obs built from its bank, ids unique and != self_id, p_cov
+  /// and v_cov covariances of Kalman tracks, t nondecreasing); the results are then those of
+  /// step(). Other inputs are undefined behaviour (no throw).
+  const std::vector<VelocityMeasurement>& step_unchecked(double t,
+                                                         const std::vector<NeighbourEstimate>& obs,
+                                                         const Vec2& v_self, const Vec2& goal_rel,
+                                                         bool goal_is_target,
+                                                         const std::vector<Mat2>* v_cov = nullptr);
+
   /// The control-law part of Algorithm 1 for one oUAV (index i into obs), without eq:ve,
   /// without the acceleration limit and without state: v_d^i in L (absolute). `focal_added`
   /// and `n_neighbourhood` are reported through the pointers when given.
@@ -139,15 +151,21 @@ class VelocityEstimator {
     std::vector<NeighbourEstimate> cand, nb, pert;
     FlockingOutput fo, fo_pert;
     std::vector<State> next;
+    std::vector<VelocityMeasurement> out;  ///< step_unchecked's results
   };
   /// v_d^i (unlimited) from i's point of view, through the scratch: nb = N^i in
   /// scratch_.nb, the law's output in scratch_.fo.
   void law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i, const Vec2& goal_i,
               bool goal_is_target);
+  /// The eq:ve coefficients (q1', q2') for a step of length dt > 0 (see dt_model).
+  void coefficients(double dt, double& a, double& b);
 
   VelocityEstimatorParams params_;
   double time_;
   std::vector<State> states_;  ///< sorted by id
+  /// The eq:ve coefficients of the last step length other than dt_model (pow is not re-run
+  /// while the step length repeats bit for bit).
+  double coef_dt_ = std::numeric_limits<double>::quiet_NaN(), coef_a_ = 1.0, coef_b_ = 0.0;
   Scratch scratch_;
 };
 
