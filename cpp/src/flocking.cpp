@@ -239,13 +239,11 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
       // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse, which
       // needs |pk|^2 < pk.pj - 1e-9 |pj|^2, so |pk| < |pj| (1 - ~1e-9): k sorts before j.
       // The farther ones and the ties after j (whose test is >= -1e-14 |pj|^2 even after
-      // rounding) cannot pass it, so testing them would change nothing.
+      // rounding) cannot pass it, so testing them would change nothing. Every nearer one is
+      // tested (no early exit): a handful of tests, cheaper than a mispredicted branch.
       for (std::size_t b = 0; b < a; ++b) {
         const Vec2& pk = obs[static_cast<std::size_t>(cand[b])].p;
-        if (pk.dot(pk - pj) < tol) {
-          blocked = true;
-          break;
-        }
+        blocked |= pk.dot(pk - pj) < tol;
       }
       if (!blocked) kept.push_back(j);
     }
@@ -271,11 +269,9 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
       const int j = cand[c];
       const Vec2& uj = u[static_cast<std::size_t>(j)];
       bool close = false;
-      for (std::size_t s = 0; s < taken && separate; ++s)
-        if (u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep) {
-          close = true;
-          break;
-        }
+      if (separate)
+        for (std::size_t s = 0; s < taken; ++s)
+          close |= u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep;
       if (!close) sel.push_back(j);
     }
     g0 = g1;
@@ -659,6 +655,11 @@ Vec2 limit_acceleration(const FlockingParams& prm, const Vec2& v_prev, const Vec
   check_finite("v_new", v_new);
   check_nonnegative("dt", dt);
   check_positive("a_max", prm.a_max);
+  return limit_acceleration_unchecked(prm, v_prev, v_new, dt);
+}
+
+Vec2 limit_acceleration_unchecked(const FlockingParams& prm, const Vec2& v_prev, const Vec2& v_new,
+                                  double dt) {
   const Vec2 dv = v_new - v_prev;
   const double lim = prm.a_max * dt;
   const double n = dv.norm();

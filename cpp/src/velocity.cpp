@@ -100,68 +100,106 @@ Vec2 VelocityEstimator::desired_velocity(const VelocityEstimatorParams& params,
   return out.v_d;
 }
 
+void VelocityEstimator::pair_geometry(const std::vector<NeighbourEstimate>& obs) {
+  // p_j - p_i and v_j - v_i for every ordered pair, with |p_j - p_i| and its unit vector, as
+  // relative_to and flocking_geometry give them. The j -> i entry is the negated i -> j one:
+  // IEEE subtraction, negation and division are sign-symmetric, so -(p_j - p_i) IS p_i - p_j,
+  // its norm the same and -(u) its unit vector, bit for bit: half the square roots and
+  // divisions.
+  Scratch& sc = scratch_;
+  const std::size_t n = obs.size();
+  sc.pair_p.resize(n * n);
+  sc.pair_v.resize(n * n);
+  sc.pair_u.resize(n * n);
+  sc.pair_d.resize(n * n);
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j) {
+      const Vec2 p = obs[j].p - obs[i].p;
+      const Vec2 v = obs[j].v - obs[i].v;
+      const double d = p.norm();
+      const bool ok = d > 1e-9;
+      const std::size_t ij = i * n + j, ji = j * n + i;
+      sc.pair_p[ij] = p;
+      sc.pair_p[ji] = -p;
+      sc.pair_v[ij] = v;
+      sc.pair_v[ji] = -v;
+      sc.pair_d[ij] = d;
+      sc.pair_d[ji] = d;
+      const Vec2 u = ok ? Vec2(p / d) : Vec2::Zero();
+      sc.pair_u[ij] = u;
+      sc.pair_u[ji] = ok ? Vec2(-u) : Vec2::Zero();
+    }
+}
+
 void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i,
                                const Vec2& goal_i, bool goal_is_target) {
   // neighbourhood_of + flocking_command as desired_velocity, unchecked (params_ validated at
-  // construction, obs by check_inputs) and on the scratch buffers.
+  // construction, obs by check_inputs or the caller of step_unchecked) and on the scratch
+  // buffers, the relative geometry read from pair_geometry's table.
   Scratch& sc = scratch_;
   const FlockingParams& fp = params_.flocking;
   const NeighbourEstimate& oi = obs[i];
+  const std::size_t n = obs.size();
   // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
   // Their geometry: the trust test depends on p_cov only, which each entry keeps from obs
   // (f: that of i), so it is taken from N^f's selection (sc.focal_ws) instead of redone.
+  // The bearings (ws.phi) are never read: the law runs without the heading.
   FlockingWorkspace& gw = sc.sel_ws;
-  const std::vector<unsigned char>& trusted = sc.focal_ws.trusted;
-  sc.cand.clear();
-  gw.dist.clear();
-  gw.u.clear();
-  gw.trusted.clear();
-  // |p| and the unit bearing p / |p| (zero when |p| is tiny), as flocking_geometry fills them.
-  auto push_geometry = [&gw](const Vec2& p) {
-    const double d = p.norm();
-    gw.dist.push_back(d);
-    gw.u.push_back(d > 1e-9 ? Vec2(p / d) : Vec2::Zero());
-  };
-  for (std::size_t j = 0; j < obs.size(); ++j)
-    if (j != i) {
-      sc.cand.push_back(relative_to(obs[j], oi));
-      push_geometry(sc.cand.back().p);
-      gw.trusted.push_back(trusted[j]);
-    }
-  const bool mutual = contains(sc.nf, static_cast<int>(i));
-  if (params_.focal_rule == FocalRule::Candidate) {
-    sc.cand.push_back(focal_seen_from(oi, params_.self_id));
-    push_geometry(sc.cand.back().p);
-    gw.trusted.push_back(trusted[i]);
+  const FlockingWorkspace& fw = sc.focal_ws;
+  const bool candidate_rule = params_.focal_rule == FocalRule::Candidate;
+  const std::size_t nc = n - 1 + (candidate_rule ? 1 : 0);
+  sc.cand.resize(nc);
+  gw.dist.resize(nc);
+  gw.u.resize(nc);
+  gw.trusted.resize(nc);
+  std::size_t c = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    if (j == i) continue;
+    const std::size_t ij = i * n + j;
+    NeighbourEstimate& e = sc.cand[c];
+    e.id = obs[j].id;
+    e.p = sc.pair_p[ij];
+    e.v = sc.pair_v[ij];
+    e.p_cov = obs[j].p_cov;
+    gw.dist[c] = sc.pair_d[ij];
+    gw.u[c] = sc.pair_u[ij];
+    gw.trusted[c] = fw.trusted[j];
+    ++c;
   }
-  gw.phi.assign(sc.cand.size(), std::numeric_limits<double>::quiet_NaN());
+  // f seen from i: -p_i, whose norm is |p_i| and unit vector -(p_i / |p_i|) (see above).
+  auto focal_geometry = [&](double& d, Vec2& u) {
+    d = fw.dist[i];
+    u = d > 1e-9 ? Vec2(-fw.u[i]) : Vec2::Zero();
+  };
+  if (candidate_rule) {
+    sc.cand[c] = focal_seen_from(oi, params_.self_id);
+    focal_geometry(gw.dist[c], gw.u[c]);
+    gw.trusted[c] = fw.trusted[i];
+  }
   select_neighbours_unchecked(fp, sc.cand, gw, sc.sel, /*geometry_given=*/true);
   // N^i with its geometry: the selected entries are the candidates' very positions, so their
   // norms, unit bearings and trust flags are copied, not redone.
   const std::size_t m = sc.sel.size();
-  const bool add_focal = params_.focal_rule == FocalRule::Paper && mutual;
-  sc.nb.clear();
+  const bool add_focal =
+      params_.focal_rule == FocalRule::Paper && contains(sc.nf, static_cast<int>(i));
+  const std::size_t nn = m + (add_focal ? 1 : 0);
+  sc.nb.resize(nn);
   FlockingWorkspace& lw = sc.law_ws;
-  lw.dist.resize(m + (add_focal ? 1 : 0));
-  lw.u.resize(lw.dist.size());
-  lw.phi.resize(lw.dist.size());
-  lw.trusted.resize(lw.dist.size());
+  lw.dist.resize(nn);
+  lw.u.resize(nn);
+  lw.trusted.resize(nn);
   for (std::size_t k = 0; k < m; ++k) {
     const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
-    sc.nb.push_back(sc.cand[s]);
+    sc.nb[k] = sc.cand[s];
     lw.dist[k] = gw.dist[s];
     lw.u[k] = gw.u[s];
-    lw.phi[k] = gw.phi[s];
     lw.trusted[k] = gw.trusted[s];
   }
   // The paper's rule: f joins N^i iff i is in N^f.
   if (add_focal) {
-    sc.nb.push_back(focal_seen_from(oi, params_.self_id));
-    const Vec2& pf = sc.nb.back().p;
-    lw.dist[m] = pf.norm();
-    lw.u[m] = lw.dist[m] > 1e-9 ? Vec2(pf / lw.dist[m]) : Vec2::Zero();
-    lw.phi[m] = std::numeric_limits<double>::quiet_NaN();  // computed if needed
-    lw.trusted[m] = trusted[i];
+    sc.nb[m] = focal_seen_from(oi, params_.self_id);
+    focal_geometry(lw.dist[m], lw.u[m]);
+    lw.trusted[m] = fw.trusted[i];
   }
   // The law re-selects N from N^i. Without f added that returns N^i itself whenever no two
   // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the
@@ -170,8 +208,8 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
   if (!add_focal) {
     bool ties = false;
-    for (std::size_t k = 1; k < m && !ties; ++k)
-      ties = lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
+    for (std::size_t k = 1; k < m; ++k)
+      ties |= lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
     if (!ties) flags |= kFlockingPreselected;
   }
   flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
@@ -265,6 +303,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   // N^f: the focal UAV's own neighbourhood, by the same rule its controller uses.
   Scratch& sc = scratch_;
   select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
+  pair_geometry(obs);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
 
   std::vector<State>& next = sc.next;
@@ -358,7 +397,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
       s.P = a * it->P + (1.0 - a) * (gain * gain) * it->Pd;
       // The command i applies from now on: its own acceleration limit from its last one.
       if (params_.limit_acceleration && dt > 0.0)
-        vd = limit_acceleration(params_.flocking, it->v_d, vd, dt);
+        vd = limit_acceleration_unchecked(params_.flocking, it->v_d, vd, dt);
       m.restarted = false;
     } else {
       s.v_e = obs[i].v + v_self;  // the bank's (relative) estimate made absolute

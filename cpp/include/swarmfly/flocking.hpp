@@ -178,8 +178,8 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
 // onboard stack and by Algorithm 1 (VelocityEstimator), which validate their params once at
 // construction; Python reaches the checked entries only.
 
-/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.u, ws.trusted and
-/// ws.phi already hold obs' geometry as flocking_geometry fills it (phi NaN or the bearing).
+/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.u and ws.trusted
+/// already hold obs' geometry as flocking_geometry fills it (ws.phi is not read here).
 void select_neighbours_unchecked(const FlockingParams& params,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given = false);
@@ -189,6 +189,7 @@ enum FlockingFlags : unsigned {
   /// ws.dist, ws.u, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
   /// it (phi: NaN, or the bearing; e.g. copied from a selection over a superset of obs, as
   /// Algorithm 1 does): no norm, covariance eigenvalue or bearing of obs is evaluated twice.
+  /// ws.phi is read (and must then be sized) only when the heading is computed.
   kFlockingGeometryGiven = 1u,
   /// Skip the heading (Algorithm 1 needs v_d only): neither Psi's angle nor the blind-spot
   /// heading is computed, out.psi and out.heading are NaN (every other field as without it).
@@ -203,6 +204,10 @@ void flocking_command_unchecked(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags = 0u);
+
+/// limit_acceleration without its checks (finite velocities, dt >= 0, validated params).
+Vec2 limit_acceleration_unchecked(const FlockingParams& params, const Vec2& v_prev,
+                                  const Vec2& v_new, double dt);
 
 /// Fill ws.dist (|p|), ws.u (p / |p|, zero when |p| <= 1e-9), ws.trusted (position sigma <=
 /// max_position_sigma) and ws.phi (NaN: the angles are computed on demand) for obs.

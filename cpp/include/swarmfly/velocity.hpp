@@ -152,7 +152,13 @@ class VelocityEstimator {
     FlockingOutput fo, fo_pert;
     std::vector<State> next;
     std::vector<VelocityMeasurement> out;  ///< step_unchecked's results
+    /// pair_geometry: entry i * n + j is p_j - p_i, v_j - v_i, |p_j - p_i| and its unit
+    /// vector (zero when |p_j - p_i| <= 1e-9), for the n entries of obs.
+    std::vector<Vec2> pair_p, pair_v, pair_u;
+    std::vector<double> pair_d;
   };
+  /// Fill the pair table of scratch_ for obs (before law_of).
+  void pair_geometry(const std::vector<NeighbourEstimate>& obs);
   /// v_d^i (unlimited) from i's point of view, through the scratch: nb = N^i in
   /// scratch_.nb, the law's output in scratch_.fo.
   void law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i, const Vec2& goal_i,
