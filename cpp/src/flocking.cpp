@@ -231,9 +231,13 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   if (prm.gabriel && cand.size() > 1) {
     std::vector<int>& kept = ws.kept;
     kept.clear();
+    // The candidates' positions in distance order, contiguous for the pairwise tests.
+    std::vector<Vec2>& sp = ws.sorted_p;
+    sp.resize(cand.size());
+    for (std::size_t a = 0; a < cand.size(); ++a) sp[a] = obs[static_cast<std::size_t>(cand[a])].p;
     for (std::size_t a = 0; a < cand.size(); ++a) {
       const int j = cand[a];
-      const Vec2& pj = obs[static_cast<std::size_t>(j)].p;
+      const Vec2& pj = sp[a];
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
       // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse, which
@@ -241,10 +245,7 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
       // The farther ones and the ties after j (whose test is >= -1e-14 |pj|^2 even after
       // rounding) cannot pass it, so testing them would change nothing. Every nearer one is
       // tested (no early exit): a handful of tests, cheaper than a mispredicted branch.
-      for (std::size_t b = 0; b < a; ++b) {
-        const Vec2& pk = obs[static_cast<std::size_t>(cand[b])].p;
-        blocked |= pk.dot(pk - pj) < tol;
-      }
+      for (std::size_t b = 0; b < a; ++b) blocked |= sp[b].dot(sp[b] - pj) < tol;
       if (!blocked) kept.push_back(j);
     }
     cand.swap(kept);

@@ -107,7 +107,8 @@ struct FlockingWorkspace {
   std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
   std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
   std::vector<int> cand, kept, sel;
-  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in its bearing)
+  std::vector<Vec2> sorted_p;  ///< the selection's candidate positions in distance order
+  std::vector<double> key;     ///< pseudo-angle of each member of N (monotone in its bearing)
   /// Cosines derived from the params (the angular thresholds as dot-product bounds), cached
   /// for the params values in `cached_deg` (recomputed when any of them changes).
   double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
