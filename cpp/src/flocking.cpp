@@ -231,22 +231,21 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   if (prm.gabriel && cand.size() > 1) {
     std::vector<int>& kept = ws.kept;
     kept.clear();
+    // The candidates' positions in distance order, contiguous for the pairwise tests.
+    std::vector<Vec2>& sp = ws.sorted_p;
+    sp.resize(cand.size());
+    for (std::size_t a = 0; a < cand.size(); ++a) sp[a] = obs[static_cast<std::size_t>(cand[a])].p;
     for (std::size_t a = 0; a < cand.size(); ++a) {
       const int j = cand[a];
-      const Vec2& pj = obs[static_cast<std::size_t>(j)].p;
+      const Vec2& pj = sp[a];
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
       // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse, which
       // needs |pk|^2 < pk.pj - 1e-9 |pj|^2, so |pk| < |pj| (1 - ~1e-9): k sorts before j.
       // The farther ones and the ties after j (whose test is >= -1e-14 |pj|^2 even after
-      // rounding) cannot pass it, so testing them would change nothing.
-      for (std::size_t b = 0; b < a; ++b) {
-        const Vec2& pk = obs[static_cast<std::size_t>(cand[b])].p;
-        if (pk.dot(pk - pj) < tol) {
-          blocked = true;
-          break;
-        }
-      }
+      // rounding) cannot pass it, so testing them would change nothing. Every nearer one is
+      // tested (no early exit): a handful of tests, cheaper than a mispredicted branch.
+      for (std::size_t b = 0; b < a; ++b) blocked |= sp[b].dot(sp[b] - pj) < tol;
       if (!blocked) kept.push_back(j);
     }
     cand.swap(kept);
@@ -271,11 +270,9 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
       const int j = cand[c];
       const Vec2& uj = u[static_cast<std::size_t>(j)];
       bool close = false;
-      for (std::size_t s = 0; s < taken && separate; ++s)
-        if (u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep) {
-          close = true;
-          break;
-        }
+      if (separate)
+        for (std::size_t s = 0; s < taken; ++s)
+          close |= u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep;
       if (!close) sel.push_back(j);
     }
     g0 = g1;
@@ -451,9 +448,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
     to_goal = goal_rel;
     to_goal_n = r_t;
   }
-  // Psi is an output: its one atan2. Everything else uses its unit vector u_psi.
+  // Psi is an output: its one atan2 (skipped without the heading, see kFlockingNoHeading).
+  // Everything else uses its unit vector u_psi.
   const bool psi_ok = to_goal_n > kTinyDistance;
-  out.psi = psi_ok ? bearing(to_goal) : 0.0;
+  out.psi = !heading ? std::numeric_limits<double>::quiet_NaN() : psi_ok ? bearing(to_goal) : 0.0;
   const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
   const bool goal_bearing_ok = r_t > kTinyDistance;
   const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
@@ -607,7 +605,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Heading: face Psi unless a tracked UAV within heading_radius would fall in the blind spot.
   if (!heading) {
-    out.heading = wrap(out.psi);
+    out.heading = out.psi;  // NaN
     return;
   }
   // The common case first: every such bearing b clears the rear of Psi by half the blind spot
@@ -658,6 +656,11 @@ Vec2 limit_acceleration(const FlockingParams& prm, const Vec2& v_prev, const Vec
   check_finite("v_new", v_new);
   check_nonnegative("dt", dt);
   check_positive("a_max", prm.a_max);
+  return limit_acceleration_unchecked(prm, v_prev, v_new, dt);
+}
+
+Vec2 limit_acceleration_unchecked(const FlockingParams& prm, const Vec2& v_prev, const Vec2& v_new,
+                                  double dt) {
   const Vec2 dv = v_new - v_prev;
   const double lim = prm.a_max * dt;
   const double n = dv.norm();

@@ -50,18 +50,6 @@ bool contains(const std::vector<int>& v, int x) {
   return std::find(v.begin(), v.end(), x) != v.end();
 }
 
-// The eq:ve coefficients for a step of length dt (same continuous first-order model).
-void coefficients(const VelocityEstimatorParams& p, double dt, double& a, double& b) {
-  if (std::abs(dt - p.dt_model) <= 1e-12 * p.dt_model) {
-    a = p.q1;
-    b = p.q2;
-    return;
-  }
-  const double gain = p.q2 / (1.0 - p.q1);
-  a = std::pow(p.q1, dt / p.dt_model);
-  b = gain * (1.0 - a);
-}
-
 // Square root of a 2x2 covariance for the divided differences (zero stays zero).
 Mat2 sqrt_cov(const Mat2& P) {
   const Eigen::LLT<Mat2> llt(P);
@@ -112,68 +100,106 @@ Vec2 VelocityEstimator::desired_velocity(const VelocityEstimatorParams& params,
   return out.v_d;
 }
 
+void VelocityEstimator::pair_geometry(const std::vector<NeighbourEstimate>& obs) {
+  // p_j - p_i and v_j - v_i for every ordered pair, with |p_j - p_i| and its unit vector, as
+  // relative_to and flocking_geometry give them. The j -> i entry is the negated i -> j one:
+  // IEEE subtraction, negation and division are sign-symmetric, so -(p_j - p_i) IS p_i - p_j,
+  // its norm the same and -(u) its unit vector, bit for bit: half the square roots and
+  // divisions.
+  Scratch& sc = scratch_;
+  const std::size_t n = obs.size();
+  sc.pair_p.resize(n * n);
+  sc.pair_v.resize(n * n);
+  sc.pair_u.resize(n * n);
+  sc.pair_d.resize(n * n);
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j) {
+      const Vec2 p = obs[j].p - obs[i].p;
+      const Vec2 v = obs[j].v - obs[i].v;
+      const double d = p.norm();
+      const bool ok = d > 1e-9;
+      const std::size_t ij = i * n + j, ji = j * n + i;
+      sc.pair_p[ij] = p;
+      sc.pair_p[ji] = -p;
+      sc.pair_v[ij] = v;
+      sc.pair_v[ji] = -v;
+      sc.pair_d[ij] = d;
+      sc.pair_d[ji] = d;
+      const Vec2 u = ok ? Vec2(p / d) : Vec2::Zero();
+      sc.pair_u[ij] = u;
+      sc.pair_u[ji] = ok ? Vec2(-u) : Vec2::Zero();
+    }
+}
+
 void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i,
                                const Vec2& goal_i, bool goal_is_target) {
   // neighbourhood_of + flocking_command as desired_velocity, unchecked (params_ validated at
-  // construction, obs by check_inputs) and on the scratch buffers.
+  // construction, obs by check_inputs or the caller of step_unchecked) and on the scratch
+  // buffers, the relative geometry read from pair_geometry's table.
   Scratch& sc = scratch_;
   const FlockingParams& fp = params_.flocking;
   const NeighbourEstimate& oi = obs[i];
+  const std::size_t n = obs.size();
   // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
   // Their geometry: the trust test depends on p_cov only, which each entry keeps from obs
   // (f: that of i), so it is taken from N^f's selection (sc.focal_ws) instead of redone.
+  // The bearings (ws.phi) are never read: the law runs without the heading.
   FlockingWorkspace& gw = sc.sel_ws;
-  const std::vector<unsigned char>& trusted = sc.focal_ws.trusted;
-  sc.cand.clear();
-  gw.dist.clear();
-  gw.u.clear();
-  gw.trusted.clear();
-  // |p| and the unit bearing p / |p| (zero when |p| is tiny), as flocking_geometry fills them.
-  auto push_geometry = [&gw](const Vec2& p) {
-    const double d = p.norm();
-    gw.dist.push_back(d);
-    gw.u.push_back(d > 1e-9 ? Vec2(p / d) : Vec2::Zero());
-  };
-  for (std::size_t j = 0; j < obs.size(); ++j)
-    if (j != i) {
-      sc.cand.push_back(relative_to(obs[j], oi));
-      push_geometry(sc.cand.back().p);
-      gw.trusted.push_back(trusted[j]);
-    }
-  const bool mutual = contains(sc.nf, static_cast<int>(i));
-  if (params_.focal_rule == FocalRule::Candidate) {
-    sc.cand.push_back(focal_seen_from(oi, params_.self_id));
-    push_geometry(sc.cand.back().p);
-    gw.trusted.push_back(trusted[i]);
+  const FlockingWorkspace& fw = sc.focal_ws;
+  const bool candidate_rule = params_.focal_rule == FocalRule::Candidate;
+  const std::size_t nc = n - 1 + (candidate_rule ? 1 : 0);
+  sc.cand.resize(nc);
+  gw.dist.resize(nc);
+  gw.u.resize(nc);
+  gw.trusted.resize(nc);
+  std::size_t c = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    if (j == i) continue;
+    const std::size_t ij = i * n + j;
+    NeighbourEstimate& e = sc.cand[c];
+    e.id = obs[j].id;
+    e.p = sc.pair_p[ij];
+    e.v = sc.pair_v[ij];
+    e.p_cov = obs[j].p_cov;
+    gw.dist[c] = sc.pair_d[ij];
+    gw.u[c] = sc.pair_u[ij];
+    gw.trusted[c] = fw.trusted[j];
+    ++c;
   }
-  gw.phi.assign(sc.cand.size(), std::numeric_limits<double>::quiet_NaN());
+  // f seen from i: -p_i, whose norm is |p_i| and unit vector -(p_i / |p_i|) (see above).
+  auto focal_geometry = [&](double& d, Vec2& u) {
+    d = fw.dist[i];
+    u = d > 1e-9 ? Vec2(-fw.u[i]) : Vec2::Zero();
+  };
+  if (candidate_rule) {
+    sc.cand[c] = focal_seen_from(oi, params_.self_id);
+    focal_geometry(gw.dist[c], gw.u[c]);
+    gw.trusted[c] = fw.trusted[i];
+  }
   select_neighbours_unchecked(fp, sc.cand, gw, sc.sel, /*geometry_given=*/true);
   // N^i with its geometry: the selected entries are the candidates' very positions, so their
   // norms, unit bearings and trust flags are copied, not redone.
   const std::size_t m = sc.sel.size();
-  const bool add_focal = params_.focal_rule == FocalRule::Paper && mutual;
-  sc.nb.clear();
+  const bool add_focal =
+      params_.focal_rule == FocalRule::Paper && contains(sc.nf, static_cast<int>(i));
+  const std::size_t nn = m + (add_focal ? 1 : 0);
+  sc.nb.resize(nn);
   FlockingWorkspace& lw = sc.law_ws;
-  lw.dist.resize(m + (add_focal ? 1 : 0));
-  lw.u.resize(lw.dist.size());
-  lw.phi.resize(lw.dist.size());
-  lw.trusted.resize(lw.dist.size());
+  lw.dist.resize(nn);
+  lw.u.resize(nn);
+  lw.trusted.resize(nn);
   for (std::size_t k = 0; k < m; ++k) {
     const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
-    sc.nb.push_back(sc.cand[s]);
+    sc.nb[k] = sc.cand[s];
     lw.dist[k] = gw.dist[s];
     lw.u[k] = gw.u[s];
-    lw.phi[k] = gw.phi[s];
     lw.trusted[k] = gw.trusted[s];
   }
   // The paper's rule: f joins N^i iff i is in N^f.
   if (add_focal) {
-    sc.nb.push_back(focal_seen_from(oi, params_.self_id));
-    const Vec2& pf = sc.nb.back().p;
-    lw.dist[m] = pf.norm();
-    lw.u[m] = lw.dist[m] > 1e-9 ? Vec2(pf / lw.dist[m]) : Vec2::Zero();
-    lw.phi[m] = std::numeric_limits<double>::quiet_NaN();  // computed if needed
-    lw.trusted[m] = trusted[i];
+    sc.nb[m] = focal_seen_from(oi, params_.self_id);
+    focal_geometry(lw.dist[m], lw.u[m]);
+    lw.trusted[m] = fw.trusted[i];
   }
   // The law re-selects N from N^i. Without f added that returns N^i itself whenever no two
   // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the
@@ -182,11 +208,29 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
   if (!add_focal) {
     bool ties = false;
-    for (std::size_t k = 1; k < m && !ties; ++k)
-      ties = lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
+    for (std::size_t k = 1; k < m; ++k)
+      ties |= lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
     if (!ties) flags |= kFlockingPreselected;
   }
   flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
+}
+
+void VelocityEstimator::coefficients(double dt, double& a, double& b) {
+  // The eq:ve coefficients for a step of length dt (same continuous first-order model).
+  const VelocityEstimatorParams& p = params_;
+  if (std::abs(dt - p.dt_model) <= 1e-12 * p.dt_model) {
+    a = p.q1;
+    b = p.q2;
+    return;
+  }
+  if (dt != coef_dt_) {
+    const double gain = p.q2 / (1.0 - p.q1);
+    coef_a_ = std::pow(p.q1, dt / p.dt_model);
+    coef_b_ = gain * (1.0 - coef_a_);
+    coef_dt_ = dt;
+  }
+  a = coef_a_;
+  b = coef_b_;
 }
 
 VelocityEstimator::VelocityEstimator(const VelocityEstimatorParams& params)
@@ -250,16 +294,27 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
                                                          bool goal_is_target,
                                                          const std::vector<Mat2>* v_cov) {
   check_inputs(t, obs, v_self, goal_rel, v_cov);
+  return step_unchecked(t, obs, v_self, goal_rel, goal_is_target, v_cov);
+}
 
+const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
+    double t, const std::vector<NeighbourEstimate>& obs, const Vec2& v_self, const Vec2& goal_rel,
+    bool goal_is_target, const std::vector<Mat2>* v_cov) {
   // N^f: the focal UAV's own neighbourhood, by the same rule its controller uses.
   Scratch& sc = scratch_;
   select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
+  pair_geometry(obs);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
 
   std::vector<State>& next = sc.next;
   next.clear();
-  std::vector<VelocityMeasurement> out;
-  out.reserve(obs.size());
+  std::vector<VelocityMeasurement>& out = sc.out;
+  out.clear();
+  // The state of obs[i] is found by a forward walk over states_ (sorted by id) while the ids
+  // increase (the bank's order), else by a binary search: either gives lower_bound.
+  std::size_t cursor = 0;
+  std::int64_t prev_id = std::numeric_limits<std::int64_t>::min();
+  bool increasing = true;  // next is then built sorted by id
   for (std::size_t i = 0; i < obs.size(); ++i) {
     VelocityMeasurement m;
     m.id = obs[i].id;
@@ -314,16 +369,25 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
     // eq:ve's v_d(k+1) is the command in force during (k, k+1], which i computed at sample
     // k: the state is advanced with the command estimated at the previous step, so that the
     // output is i's velocity at t (a measurement stamped t, not a prediction of t + dt).
-    const auto it = std::lower_bound(states_.begin(), states_.end(), m.id,
-                                     [](const State& x, std::int64_t id) { return x.id < id; });
-    const bool have = it != states_.end() && it->id == m.id && t - it->t <= params_.max_gap;
+    if (prev_id < m.id) {
+      while (cursor < states_.size() && states_[cursor].id < m.id) ++cursor;
+    } else {
+      increasing = false;
+      cursor = static_cast<std::size_t>(
+          std::lower_bound(states_.begin(), states_.end(), m.id,
+                           [](const State& x, std::int64_t id) { return x.id < id; }) -
+          states_.begin());
+    }
+    prev_id = m.id;
+    const State* it = cursor < states_.size() ? &states_[cursor] : nullptr;
+    const bool have = it != nullptr && it->id == m.id && t - it->t <= params_.max_gap;
     State s;
     s.id = m.id;
     s.t = t;
     if (have) {
       const double dt = t - it->t;
       double a = 1.0, b = 0.0;
-      if (dt > 0.0) coefficients(params_, dt, a, b);
+      if (dt > 0.0) coefficients(dt, a, b);
       const double gain = params_.q2 / (1.0 - params_.q1);
       s.v_e = a * it->v_e + b * it->v_d;
       // v_d^i errors persist over many periods (a hidden neighbour stays hidden), so they
@@ -333,7 +397,7 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
       s.P = a * it->P + (1.0 - a) * (gain * gain) * it->Pd;
       // The command i applies from now on: its own acceleration limit from its last one.
       if (params_.limit_acceleration && dt > 0.0)
-        vd = limit_acceleration(params_.flocking, it->v_d, vd, dt);
+        vd = limit_acceleration_unchecked(params_.flocking, it->v_d, vd, dt);
       m.restarted = false;
     } else {
       s.v_e = obs[i].v + v_self;  // the bank's (relative) estimate made absolute
@@ -349,14 +413,21 @@ std::vector<VelocityMeasurement> VelocityEstimator::step(double t,
     next.push_back(s);
     out.push_back(m);
   }
-  std::sort(next.begin(), next.end(), [](const State& x, const State& y) { return x.id < y.id; });
-  // States of oUAVs absent this step survive up to max_gap (a track may flicker).
-  for (const State& s : states_)
-    if (t - s.t <= params_.max_gap &&
-        !std::binary_search(next.begin(), next.end(), s,
-                            [](const State& x, const State& y) { return x.id < y.id; }))
+  const auto by_id = [](const State& x, const State& y) { return x.id < y.id; };
+  if (!increasing) std::sort(next.begin(), next.end(), by_id);
+  // States of oUAVs absent this step survive up to max_gap (a track may flicker). Both lists
+  // are sorted by id (ids unique): one merge walk finds the absent ones.
+  const std::size_t n_present = next.size();
+  bool survivors = false;
+  std::size_t k = 0;
+  for (const State& s : states_) {
+    while (k < n_present && next[k].id < s.id) ++k;
+    if (t - s.t <= params_.max_gap && !(k < n_present && next[k].id == s.id)) {
       next.push_back(s);
-  std::sort(next.begin(), next.end(), [](const State& x, const State& y) { return x.id < y.id; });
+      survivors = true;
+    }
+  }
+  if (survivors) std::sort(next.begin(), next.end(), by_id);
   states_.swap(next);  // the old states' buffer becomes next step's scratch
   time_ = t;
   return out;

@@ -107,7 +107,8 @@ struct FlockingWorkspace {
   std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
   std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
   std::vector<int> cand, kept, sel;
-  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in its bearing)
+  std::vector<Vec2> sorted_p;  ///< the selection's candidate positions in distance order
+  std::vector<double> key;     ///< pseudo-angle of each member of N (monotone in its bearing)
   /// Cosines derived from the params (the angular thresholds as dot-product bounds), cached
   /// for the params values in `cached_deg` (recomputed when any of them changes).
   double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
@@ -178,8 +179,8 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
 // onboard stack and by Algorithm 1 (VelocityEstimator), which validate their params once at
 // construction; Python reaches the checked entries only.
 
-/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.u, ws.trusted and
-/// ws.phi already hold obs' geometry as flocking_geometry fills it (phi NaN or the bearing).
+/// select_neighbours into `sel` (cleared first). geometry_given: ws.dist, ws.u and ws.trusted
+/// already hold obs' geometry as flocking_geometry fills it (ws.phi is not read here).
 void select_neighbours_unchecked(const FlockingParams& params,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given = false);
@@ -189,8 +190,10 @@ enum FlockingFlags : unsigned {
   /// ws.dist, ws.u, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
   /// it (phi: NaN, or the bearing; e.g. copied from a selection over a superset of obs, as
   /// Algorithm 1 does): no norm, covariance eigenvalue or bearing of obs is evaluated twice.
+  /// ws.phi is read (and must then be sized) only when the heading is computed.
   kFlockingGeometryGiven = 1u,
-  /// Skip the blind-spot heading (Algorithm 1 needs v_d only): out.heading = wrap(psi).
+  /// Skip the heading (Algorithm 1 needs v_d only): neither Psi's angle nor the blind-spot
+  /// heading is computed, out.psi and out.heading are NaN (every other field as without it).
   kFlockingNoHeading = 2u,
   /// obs is already N: select_neighbours on it would return 0..m-1 (the caller proved it,
   /// as Algorithm 1 does for a selection whose distances have no ties), so it is not re-run.
@@ -202,6 +205,10 @@ void flocking_command_unchecked(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags = 0u);
+
+/// limit_acceleration without its checks (finite velocities, dt >= 0, validated params).
+Vec2 limit_acceleration_unchecked(const FlockingParams& params, const Vec2& v_prev,
+                                  const Vec2& v_new, double dt);
 
 /// Fill ws.dist (|p|), ws.u (p / |p|, zero when |p| <= 1e-9), ws.trusted (position sigma <=
 /// max_position_sigma) and ws.phi (NaN: the angles are computed on demand) for obs.
