@@ -18,7 +18,8 @@ constexpr double kTwoPi = 2.0 * kPi;
 
 /// Wrap to [-pi, pi) as numpy's (a + pi) % (2 pi) - pi does.
 double wrap_pi(double a) {
-  double x = std::fmod(a + kPi, kTwoPi);
+  double x = a + kPi;
+  if (!(x >= 0.0 && x < kTwoPi)) x = std::fmod(x, kTwoPi);  // fmod(x, 2 pi) = x inside
   if (x < 0.0) x += kTwoPi;
   return x - kPi;
 }
@@ -150,68 +151,80 @@ double Rng::student_t(double dof) {
   return normal() / std::sqrt(2.0 * gamma(0.5 * dof) / dof);
 }
 
-std::int64_t Rng::binomial(std::int64_t n, double p, double log_p, double log_1mp) {
-  if (n <= 0 || !(p > 0.0)) return 0;
-  if (p >= 1.0) return n;
-  const bool flip = p > 0.5;
-  const double q = flip ? 1.0 - p : p;
-  // log(1 - q), from the caller when it knows it without a log
-  const double given = flip ? log_p : log_1mp;
-  const double lq = std::isnan(given) ? std::log1p(-q) : given;
-  const BinomialTables& bt = binomial_tables();
-  const double s = q / (1.0 - q);
-  const double nq = static_cast<double>(n) * q;
-  if (nq >= kModalMean) {
-    // Inversion by a search from the mode (Kemp's modal search): the support is walked in
-    // a fixed order, the mode first and then always the more probable of the two values
-    // next to the walked interval, and u ~ U(0,1) is spent along it. Any fixed order of
-    // the support is an exact inversion; this one takes O(sqrt(n q (1-q))) steps instead
-    // of inversion's O(n q). The mode's probability comes from the log-factorial table.
-    const auto m = static_cast<std::int64_t>(std::floor(static_cast<double>(n + 1) * q));
-    const double given_q = flip ? log_1mp : log_p;
-    const double log_q = std::isnan(given_q) ? std::log(q) : given_q;
-    const double f_m =
-        std::exp(log_factorial(bt, n) - log_factorial(bt, m) - log_factorial(bt, n - m) +
-                 static_cast<double>(m) * log_q + static_cast<double>(n - m) * lq);
-    const double inv_s = 1.0 / s;
+namespace {
+bool binomial_modal_branch(const BinomialSetup& b, std::int64_t n) {
+  return static_cast<double>(n) * b.q >= Rng::kModalMean;
+}
+std::int64_t binomial_mode(const BinomialSetup& b, std::int64_t n) {
+  return static_cast<std::int64_t>(std::floor(static_cast<double>(n + 1) * b.q));
+}
+/// P(X = mode) from the log-factorial table, log_q = log(q).
+double binomial_mode_probability(const BinomialTables& bt, const BinomialSetup& b, std::int64_t n,
+                                 double log_q) {
+  const std::int64_t m = binomial_mode(b, n);
+  return std::exp(log_factorial(bt, n) - log_factorial(bt, m) - log_factorial(bt, n - m) +
+                  static_cast<double>(m) * log_q + static_cast<double>(n - m) * b.lq);
+}
+/// Trials per inversion chunk.
+std::int64_t binomial_chunk(const BinomialSetup& b) {
+  return std::max<std::int64_t>(1, static_cast<std::int64_t>(std::floor(-50.0 / b.lq)));
+}
+/// (1 - q)^m, the probability of 0 in a chunk of m trials.
+double binomial_zero_probability(const BinomialSetup& b, std::int64_t m) {
+  return std::exp(static_cast<double>(m) * b.lq);
+}
+
+/// Inversion by a search from the mode m (Kemp's modal search), f_m = P(X = m): the support
+/// is walked in a fixed order, the mode first and then always the more probable of the two
+/// values next to the walked interval, and u ~ U(0,1) is spent along it. Any fixed order of
+/// the support is an exact inversion; this one takes O(sqrt(n q (1-q))) steps instead of
+/// inversion's O(n q).
+std::int64_t binomial_modal(Rng& rng, const BinomialTables& bt, const BinomialSetup& b,
+                            std::int64_t n, std::int64_t m, double f_m) {
+  const double s = b.s;
+  const double inv_s = 1.0 / s;
+  const bool flip = b.flip;
+  for (;;) {
+    double u = rng.uniform();
+    if (u < f_m) return flip ? n - m : m;
+    u -= f_m;
+    std::int64_t lo = m, hi = m;  // walked: [lo, hi]
+    // probabilities of lo - 1 and hi + 1 (-1: none left on that side)
+    double f_lo =
+        lo > 0 ? f_m * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
+    double f_hi = hi < n ? f_m * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
     for (;;) {
-      double u = uniform();
-      if (u < f_m) return flip ? n - m : m;
-      u -= f_m;
-      std::int64_t lo = m, hi = m;  // walked: [lo, hi]
-      // probabilities of lo - 1 and hi + 1 (-1: none left on that side)
-      double f_lo =
-          lo > 0 ? f_m * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
-      double f_hi = hi < n ? f_m * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
-      for (;;) {
-        if (f_lo < 0.0 && f_hi < 0.0) break;  // rounding left u > 0 at the end: draw again
-        if (f_hi >= f_lo) {
-          ++hi;
-          if (u < f_hi) return flip ? n - hi : hi;
-          u -= f_hi;
-          f_hi = hi < n ? f_hi * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
-        } else {
-          --lo;
-          if (u < f_lo) return flip ? n - lo : lo;
-          u -= f_lo;
-          f_lo =
-              lo > 0 ? f_lo * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
-        }
+      if (f_lo < 0.0 && f_hi < 0.0) break;  // rounding left u > 0 at the end: draw again
+      if (f_hi >= f_lo) {
+        ++hi;
+        if (u < f_hi) return flip ? n - hi : hi;
+        u -= f_hi;
+        f_hi = hi < n ? f_hi * static_cast<double>(n - hi) * reciprocal(bt, hi + 1) * s : -1.0;
+      } else {
+        --lo;
+        if (u < f_lo) return flip ? n - lo : lo;
+        u -= f_lo;
+        f_lo = lo > 0 ? f_lo * static_cast<double>(lo) * reciprocal(bt, n - lo + 1) * inv_s : -1.0;
       }
     }
   }
-  // Inversion from 0 (Kachitvichyanukul & Schmeiser's BINV) on chunks small enough that
-  // (1-q)^m stays far above underflow; a sum of binomials with the same q is binomial.
-  const auto chunk = std::max<std::int64_t>(1, static_cast<std::int64_t>(std::floor(-50.0 / lq)));
+}
+
+/// Inversion from 0 (Kachitvichyanukul & Schmeiser's BINV) on chunks small enough that
+/// (1-q)^m stays far above underflow; a sum of binomials with the same q is binomial.
+/// zero_n = (1 - q)^n when the caller has it and n <= chunk (NaN: computed here).
+std::int64_t binomial_inversion(Rng& rng, const BinomialTables& bt, const BinomialSetup& b,
+                                std::int64_t n, std::int64_t chunk, double zero_n) {
+  const double s = b.s;
   std::int64_t total = 0;
   for (std::int64_t left = n; left > 0;) {
     const std::int64_t m = std::min(left, chunk);
     left -= m;
     const double a = static_cast<double>(m + 1) * s;
-    const double r0 = std::exp(static_cast<double>(m) * lq);
+    const double r0 = m == n && !std::isnan(zero_n) ? zero_n : binomial_zero_probability(b, m);
     for (;;) {
       double r = r0;
-      double u = uniform();
+      double u = rng.uniform();
       std::int64_t x = 0;
       while (u > r && x <= m) {
         u -= r;
@@ -224,7 +237,66 @@ std::int64_t Rng::binomial(std::int64_t n, double p, double log_p, double log_1m
       }  // rounding ran past m: draw again (practically never)
     }
   }
-  return flip ? n - total : total;
+  return b.flip ? n - total : total;
+}
+}  // namespace
+
+BinomialSetup::BinomialSetup(double p, double log_p, double log_1mp)
+    : flip(p > 0.5), q(flip ? 1.0 - p : p) {
+  // log(1 - q), from the caller when it knows it without a log
+  const double given = flip ? log_p : log_1mp;
+  lq = std::isnan(given) ? std::log1p(-q) : given;
+  s = q / (1.0 - q);
+}
+
+std::int64_t Rng::binomial(std::int64_t n, double p, double log_p, double log_1mp) {
+  if (n <= 0 || !(p > 0.0)) return 0;
+  if (p >= 1.0) return n;
+  const BinomialSetup b(p, log_p, log_1mp);
+  const BinomialTables& bt = binomial_tables();
+  if (binomial_modal_branch(b, n)) {
+    const double given_q = b.flip ? log_1mp : log_p;
+    const double log_q = std::isnan(given_q) ? std::log(b.q) : given_q;
+    return binomial_modal(*this, bt, b, n, binomial_mode(b, n),
+                          binomial_mode_probability(bt, b, n, log_q));
+  }
+  return binomial_inversion(*this, bt, b, n, binomial_chunk(b),
+                            std::numeric_limits<double>::quiet_NaN());
+}
+
+BinomialTable::BinomialTable(double p, std::int64_t n_max) : p_(p) {
+  check_range("BinomialTable.p", p, 0.0, 1.0);
+  if (n_max < 0) fail("BinomialTable.n_max", "must be >= 0, got " + std::to_string(n_max));
+  if (!(p > 0.0 && p < 1.0)) return;  // no draws
+  log_p_ = std::log(p);
+  log_1mp_ = std::log1p(-p);
+  setup_ = BinomialSetup(p, log_p_, log_1mp_);
+  const BinomialTables& bt = binomial_tables();
+  const double log_q = setup_.flip ? log_1mp_ : log_p_;
+  chunk_ = binomial_chunk(setup_);
+  value_.resize(static_cast<std::size_t>(n_max) + 1);
+  for (std::int64_t n = 0; n <= n_max; ++n) {
+    double& v = value_[static_cast<std::size_t>(n)];
+    if (binomial_modal_branch(setup_, n)) {
+      mode_.resize(value_.size(), 0);
+      v = binomial_mode_probability(bt, setup_, n, log_q);
+      mode_[static_cast<std::size_t>(n)] = binomial_mode(setup_, n);
+    } else {
+      v = n <= chunk_ ? binomial_zero_probability(setup_, n)
+                      : std::numeric_limits<double>::quiet_NaN();
+    }
+  }
+}
+
+std::int64_t BinomialTable::operator()(Rng& rng, std::int64_t n) const {
+  if (n <= 0 || !(p_ > 0.0)) return 0;
+  if (p_ >= 1.0) return n;
+  const auto k = static_cast<std::size_t>(n);
+  if (k >= value_.size()) return rng.binomial(n, p_, log_p_, log_1mp_);
+  const BinomialTables& bt = binomial_tables();
+  if (binomial_modal_branch(setup_, n))
+    return binomial_modal(rng, bt, setup_, n, mode_[k], value_[k]);
+  return binomial_inversion(rng, bt, setup_, n, chunk_, value_[k]);
 }
 
 // ------------------------------------------------------------------------------ params
@@ -320,11 +392,7 @@ void UvdarRows::clear() {
 }
 
 void CommRows::clear() {
-  world.clear();
-  receiver.clear();
-  sender.clear();
-  t.clear();
-  v.clear();
+  rows = 0;
 }
 
 // ------------------------------------------------------------------------------ UVDAR
@@ -333,8 +401,10 @@ namespace {
 /// unit vector (cpsi, spsi), and cos_fov = cos(fov / 2 + 1e-12) (-2: no blind spot).
 /// The bearing is kept as a unit vector (no atan2): the measured bearing is the true one
 /// turned by the lateral error.
-UvdarSample measure_row(const UvdarParams& p, const UvdarThresholds& th, Rng& rng, double rx,
-                        double ry, double psi, double cpsi, double spsi, double cos_fov) {
+[[gnu::always_inline]] inline UvdarSample measure_row(const UvdarParams& p,
+                                                      const UvdarThresholds& th, Rng& rng,
+                                                      double rx, double ry, double psi, double cpsi,
+                                                      double spsi, double cos_fov) {
   UvdarSample out;
   const double d = std::sqrt(rx * rx + ry * ry);
   const double inv_d = 1.0 / std::max(d, 1e-9);
@@ -360,8 +430,9 @@ UvdarSample measure_row(const UvdarParams& p, const UvdarThresholds& th, Rng& rn
     for (int k = 0, n = seen; k < n; ++k) seen -= th.p_miss(rng) ? 1 : 0;
     if (seen < 1) return out;
     const auto unit = [&] {
-      return p.non_gaussian ? rng.student_t(p.t_dof) * std::sqrt((p.t_dof - 2.0) / p.t_dof)
-                            : rng.normal();
+      if (!p.non_gaussian) return rng.normal();
+      const double dof = p.t_dof;
+      return rng.on_copy([dof](Rng& r) { return r.student_t(dof); }) * std::sqrt((dof - 2.0) / dof);
     };
     double turn = 0.0;
     if (seen == 1) {  // bearing only, at the guessed distance
@@ -421,7 +492,7 @@ void PairSearch::run(const double* p, int n, double radius, std::vector<std::int
   pair_j.clear();
   if (n <= 1) return;
   const double r2 = radius * radius;
-  if (!std::isfinite(radius) || n <= 48) {  // dense test: cheaper than cells for few agents
+  if (dense(n, radius)) {  // dense test: cheaper than cells for few agents
     for (int i = 0; i < n; ++i) {
       const double xi = p[2 * i], yi = p[2 * i + 1];
       for (int j = 0; j < n; ++j) {
@@ -525,7 +596,9 @@ SensorSuite::SensorSuite(int n_worlds, int n_agents, const SensorParams& params,
   const bool ok = cap >= vp.min_features;
   vio_ok_.assign(bn, ok ? 1 : 0);
   vio_good_for_.assign(bn, ok ? vp.reinit_time : 0.0);
+  vio_birth_ = BinomialTable(vp.birth_fraction, vp.max_features);
   fires_.resize(static_cast<std::size_t>(N_));
+  nbr_.resize(static_cast<std::size_t>(N_));
   k_hi_.resize(static_cast<std::size_t>(N_));
 }
 
@@ -554,18 +627,42 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
   const double rate = up.rate_hz;
   const double cfov = cos_fov(up);
   const UvdarThresholds th(up);
+  const bool dense = PairSearch::dense(N_, radius);
+  const double r2 = radius * radius;
+  Rng rng = r_uvdar_;  // a local copy: its state can stay in registers
+  std::int32_t* nbr = nbr_.data();
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
-    search_.run(v.p + 2 * base, N_, radius, pi_, pj_);
-    std::size_t k = 0;
-    while (k < pi_.size()) {
-      const std::int32_t i = pi_[k];
-      std::size_t end = k;
-      while (end < pi_.size() && pi_[end] == i) ++end;
+    const double* pw = v.p + 2 * base;
+    if (!dense) search_.run(pw, N_, radius, pi_, pj_);
+    std::size_t k = 0;  // this observer's first pair in pi_ (cell-list search)
+    for (int i = 0; i < N_; ++i) {
       const std::size_t a = base + static_cast<std::size_t>(i);
       const double ph = uvdar_phase_[a];
       const double k_lo = std::floor((v.t_prev - ph) * rate);
       const auto n_samp = static_cast<int>(std::floor((v.t - ph) * rate) - k_lo);
+      // the observed agents of i: those within `radius` at t, by increasing index (the
+      // order of PairSearch::run, inlined here for a few agents)
+      const std::int32_t* js = nullptr;
+      std::size_t n_js = 0;
+      if (dense) {
+        if (n_samp <= 0) continue;
+        const double xi = pw[2 * i], yi = pw[2 * i + 1];
+        for (int j = 0; j < N_; ++j) {
+          const double dx = pw[2 * j] - xi, dy = pw[2 * j + 1] - yi;
+          nbr[n_js] = j;
+          n_js += (j != i && dx * dx + dy * dy <= r2) ? 1 : 0;
+        }
+        js = nbr;
+      } else {
+        while (k < pi_.size() && pi_[k] < i) ++k;
+        std::size_t end = k;
+        while (end < pi_.size() && pi_[end] == i) ++end;
+        js = pj_.data() + k;
+        n_js = end - k;
+        k = end;
+      }
+      if (n_js == 0) continue;
       const double ax = v.p_prev[2 * a], ay = v.p_prev[2 * a + 1];
       const double adx = v.p[2 * a] - ax, ady = v.p[2 * a + 1] - ay;
       const double psi0 = v.heading_prev[a];
@@ -575,28 +672,28 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
         const double f = (s - v.t_prev) / dt;
         const double psi = psi0 + f * dpsi;
         const double cpsi = std::cos(psi), spsi = std::sin(psi);
-        for (std::size_t q = k; q < end; ++q) {
-          const std::size_t b = base + static_cast<std::size_t>(pj_[q]);
+        for (std::size_t q = 0; q < n_js; ++q) {
+          const std::size_t b = base + static_cast<std::size_t>(js[q]);
           const double bx = v.p_prev[2 * b], by = v.p_prev[2 * b + 1];
           const double bdx = v.p[2 * b] - bx, bdy = v.p[2 * b + 1] - by;
           const double rx = (bx - ax) + f * (bdx - adx);
           const double ry = (by - ay) + f * (bdy - ady);
           if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
-          const UvdarSample m = measure_row(up, th, r_uvdar_, rx, ry, psi, cpsi, spsi, cfov);
+          const UvdarSample m = measure_row(up, th, rng, rx, ry, psi, cpsi, spsi, cfov);
           if (!m.visible) continue;
           if (rows == uvdar_.t.size()) grow_rows(2 * rows + 64);
           uvdar_.world[rows] = w;
           uvdar_.observer[rows] = i;
-          uvdar_.observed[rows] = pj_[q];
+          uvdar_.observed[rows] = js[q];
           uvdar_.t[rows] = s;
           std::memcpy(&uvdar_.z[2 * rows], m.z, sizeof(m.z));
           std::memcpy(&uvdar_.R[4 * rows], m.R, sizeof(m.R));
           ++rows;
         }
       }
-      k = end;
     }
   }
+  r_uvdar_ = rng;
   uvdar_.rows = rows;
 }
 
@@ -616,10 +713,12 @@ void SensorSuite::sense_imu(const WorldView& v, double* out) {
   const double n_samples = std::max(1.0, std::nearbyint(p.rate_hz * dt));
   const double walk = p.bias_random_walk * std::sqrt(dt);
   const double sigma = p.noise_density * std::sqrt(p.rate_hz) / std::sqrt(n_samples);
+  Rng rng = r_imu_;  // a local copy: its state can stay in registers
   for (std::size_t k = 0; k < imu_bias_.size(); ++k) {
-    imu_bias_[k] += walk * r_imu_.normal();
-    out[k] = v.acc_mean[k] + imu_bias_[k] + sigma * r_imu_.normal();
+    imu_bias_[k] += walk * rng.normal();
+    out[k] = v.acc_mean[k] + imu_bias_[k] + sigma * rng.normal();
   }
+  r_imu_ = rng;
 }
 
 void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
@@ -628,12 +727,11 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
   const double p_event = 1.0 - std::exp(-p.sudden_loss_rate * dt);
   const double phi = std::exp(-dt / p.bias_tau);
   const double q = p.bias_rw * std::sqrt(p.bias_tau / 2.0 * (1.0 - phi * phi));
-  Rng& rng = r_vio_;
+  Rng rng = r_vio_;  // a local copy: its state can stay in registers
   const Threshold event(p_event);
   // logs the binomial draws would otherwise take per agent
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   const double log_keep = std::log1p(-p.sudden_loss_fraction);
-  const double log_b = std::log(p.birth_fraction), log_1mb = std::log1p(-p.birth_fraction);
   for (std::size_t a = 0; a < vio_count_.size(); ++a) {
     const double vx = v.v[2 * a], vy = v.v[2 * a + 1];
     const double speed = std::hypot(vx, vy);
@@ -643,14 +741,15 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
     double log_survive = -hazard * dt;
     if (p.sudden_loss_rate > 0.0 && event(rng)) log_survive += log_keep;
     const double survive = std::exp(log_survive);
-    const auto alive = static_cast<std::int32_t>(rng.binomial(c, survive, log_survive, kNaN));
+    const auto alive = static_cast<std::int32_t>(
+        rng.on_copy([&](Rng& r) { return r.binomial(c, survive, log_survive, kNaN); }));
     age = age * (c > 0 ? static_cast<double>(alive) / c : 0.0);
     const double avail =
         std::min(p.capacity * std::exp(-speed / p.blur_speed), static_cast<double>(p.max_features));
     const auto deficit =
         std::max<std::int64_t>(static_cast<std::int64_t>(std::floor(avail)) - alive, 0);
     const auto born =
-        static_cast<std::int32_t>(rng.binomial(deficit, p.birth_fraction, log_b, log_1mb));
+        static_cast<std::int32_t>(rng.on_copy([&](Rng& r) { return vio_birth_(r, deficit); }));
     const std::int32_t count = std::min(alive + born, p.max_features);
     vio_count_[a] = count;
     vio_age_sum_[a] = age;
@@ -674,6 +773,7 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
     out.vio_age_sum[a] = age;
     out.vio_ok[a] = ok;
   }
+  r_vio_ = rng;
 }
 
 void SensorSuite::sense_comm(const WorldView& v) {
@@ -682,6 +782,19 @@ void SensorSuite::sense_comm(const WorldView& v) {
   if (!p.enabled) return;
   const double rate = p.rate_hz;
   const Threshold lost(p.p_loss);
+  const bool dense = PairSearch::dense(N_, p.max_range);
+  const double r2 = p.max_range * p.max_range;
+  Rng rng = r_comm_;  // a local copy: its state can stay in registers
+  // one sender's messages to the receivers `js` (ascending), each lost independently
+  const auto send = [&](int w, std::size_t a, int i, const std::int32_t* js, std::size_t n_js) {
+    const double t_send = comm_phase_[a] + k_hi_[static_cast<std::size_t>(i)] / rate;
+    const double vx = v.v_send[2 * a], vy = v.v_send[2 * a + 1];
+    for (std::size_t q = 0; q < n_js; ++q) {
+      if (lost(rng)) continue;
+      pending_.push_back(Pending{t_send + p.latency, w, js[q], i, t_send, vx, vy});
+    }
+  };
+  std::int32_t* nbr = nbr_.data();
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
     bool any = false;
@@ -694,29 +807,59 @@ void SensorSuite::sense_comm(const WorldView& v) {
       any = any || k_hi > k_lo;
     }
     if (!any) continue;
-    search_.run(v.p + 2 * base, N_, p.max_range, pi_, pj_);
-    for (std::size_t k = 0; k < pi_.size(); ++k) {
-      const auto i = static_cast<std::size_t>(pi_[k]);
-      if (!fires_[i] || lost(r_comm_)) continue;
-      const double t_send = comm_phase_[base + i] + k_hi_[i] / rate;
-      pending_.push_back(Pending{t_send + p.latency, w, pj_[k], pi_[k], t_send,
-                                 v.v_send[2 * (base + i)], v.v_send[2 * (base + i) + 1]});
+    const double* pw = v.p + 2 * base;
+    if (dense) {  // PairSearch::run's all-pairs test, inlined for a few agents
+      for (int i = 0; i < N_; ++i) {
+        if (!fires_[static_cast<std::size_t>(i)]) continue;
+        const double xi = pw[2 * i], yi = pw[2 * i + 1];
+        std::size_t n_js = 0;
+        for (int j = 0; j < N_; ++j) {
+          const double dx = pw[2 * j] - xi, dy = pw[2 * j + 1] - yi;
+          nbr[n_js] = j;
+          n_js += (j != i && dx * dx + dy * dy <= r2) ? 1 : 0;
+        }
+        send(w, base + static_cast<std::size_t>(i), i, nbr, n_js);
+      }
+      continue;
+    }
+    search_.run(pw, N_, p.max_range, pi_, pj_);
+    for (std::size_t k = 0; k < pi_.size();) {
+      const std::int32_t i = pi_[k];
+      std::size_t end = k;
+      while (end < pi_.size() && pi_[end] == i) ++end;
+      if (fires_[static_cast<std::size_t>(i)])
+        send(w, base + static_cast<std::size_t>(i), i, pj_.data() + k, end - k);
+      k = end;
     }
   }
-  std::size_t keep = 0;
+  r_comm_ = rng;
+  // deliver what has arrived, in the order sent; keep the rest
+  std::size_t keep = 0, rows = 0;
   for (const Pending& m : pending_) {
     if (m.arrival <= v.t + 1e-12) {
-      comm_.world.push_back(m.world);
-      comm_.receiver.push_back(m.receiver);
-      comm_.sender.push_back(m.sender);
-      comm_.t.push_back(m.t);
-      comm_.v.push_back(m.vx);
-      comm_.v.push_back(m.vy);
+      if (rows == comm_.t.size()) grow_comm(2 * rows + 64);
+      comm_.world[rows] = m.world;
+      comm_.receiver[rows] = m.receiver;
+      comm_.sender[rows] = m.sender;
+      comm_.t[rows] = m.t;
+      comm_.v[2 * rows] = m.vx;
+      comm_.v[2 * rows + 1] = m.vy;
+      ++rows;
     } else {
       pending_[keep++] = m;
     }
   }
+  comm_.rows = rows;
   pending_.resize(keep);
+}
+
+void SensorSuite::grow_comm(std::size_t n) {
+  if (n <= comm_.t.size()) return;
+  comm_.world.resize(n);
+  comm_.receiver.resize(n);
+  comm_.sender.resize(n);
+  comm_.t.resize(n);
+  comm_.v.resize(2 * n);
 }
 
 void SensorSuite::sense_target(const WorldView& v, const AgentOutputs& out) {

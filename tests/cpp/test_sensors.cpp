@@ -123,6 +123,23 @@ TEST(SensorRng, BinomialChiSquareAgainstPmf) {
   }
 }
 
+TEST(SensorRng, BinomialTableDrawsWhatBinomialDraws) {
+  // the tabulated sampler must be the same sampler: same values and same stream, on both
+  // branches (inversion from 0 and the modal search), flipped or not, inside and beyond
+  // the table, and at the p = 0 and p = 1 limits
+  for (const double p : {0.0, 0.02, 0.3, 0.5, 0.7, 0.98, 1.0}) {
+    const std::int64_t n_max = 150;
+    const BinomialTable table(p, n_max);
+    const double lp = std::log(p), l1mp = std::log1p(-p);
+    Rng a(5), b(5);
+    for (int rep = 0; rep < 20; ++rep)
+      for (std::int64_t n = 0; n <= n_max + 30; ++n)
+        ASSERT_EQ(table(a, n), b.binomial(n, p, lp, l1mp)) << "p=" << p << " n=" << n;
+    EXPECT_EQ(a.next(), b.next()) << "p=" << p;
+  }
+  EXPECT_THROW(BinomialTable(1.5, 10), std::invalid_argument);
+}
+
 UvdarParams quiet() {
   UvdarParams p;
   p.p_dropout = p.p_false = p.p_marker_miss = 0.0;

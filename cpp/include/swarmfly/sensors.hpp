@@ -59,6 +59,16 @@ class Rng {
     s_[3] = rotl(s_[3], 45);
     return result;
   }
+  /// f(copy of this generator), keeping the copy's state: the same stream as f(*this), but
+  /// no pointer to *this escapes into an out-of-line sampler, so that the state of a local
+  /// Rng in a hot loop can stay in registers.
+  template <typename F>
+  auto on_copy(F&& f) {
+    Rng r(*this);
+    const auto x = f(r);
+    *this = r;
+    return x;
+  }
   /// Uniform on [0, 1) with 53 random bits.
   double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
   double uniform(double a, double b) { return a + (b - a) * uniform(); }
@@ -68,7 +78,7 @@ class Rng {
     const double u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;
     const auto i = static_cast<int>(bits & 0x7F);  // low bits: unused by u
     if (std::abs(u) < zt_->r[i]) return u * zt_->x[i];
-    return normal_edge(u, i);
+    return on_copy([u, i](Rng& r) { return r.normal_edge(u, i); });
   }
   /// Gamma(shape k, scale 1) for k >= 1 (Marsaglia & Tsang).
   double gamma(double k);
@@ -87,6 +97,36 @@ class Rng {
   double normal_edge(double u, int i);  ///< the ziggurat's wedges and tail
   const ZigguratTables* zt_;
   std::uint64_t s_[4]{};
+};
+
+/// The constants of a Binomial(n, p) draw that do not depend on n: the sampler draws the
+/// count of the rarer outcome, q = min(p, 1 - p), and flips it back when p > 0.5.
+struct BinomialSetup {
+  bool flip = false;
+  double q = 0.0;
+  double lq = 0.0;  ///< log(1 - q)
+  double s = 0.0;   ///< q / (1 - q)
+  BinomialSetup() = default;
+  /// log_p, log_1mp: log(p) and log(1 - p), or NaN (computed here when needed).
+  BinomialSetup(double p, double log_p, double log_1mp);
+};
+
+/// Binomial(n, p) for one fixed p: the same draws and values as Rng::binomial(n, p, log(p),
+/// log1p(-p)) (bit-identical), with the per-n exponential of the sampler (the mode's
+/// probability, or (1-p)^n for inversion) tabulated once for n <= n_max.
+class BinomialTable {
+ public:
+  BinomialTable() = default;  ///< p = 0
+  BinomialTable(double p, std::int64_t n_max);
+  std::int64_t operator()(Rng& rng, std::int64_t n) const;
+
+ private:
+  double p_ = 0.0;
+  double log_p_ = 0.0, log_1mp_ = 0.0;
+  BinomialSetup setup_;
+  std::int64_t chunk_ = 1;
+  std::vector<double> value_;       ///< per n: P(mode) (modal branch) or (1-q)^n (inversion)
+  std::vector<std::int64_t> mode_;  ///< per n: the mode (modal branch)
 };
 
 // ------------------------------------------------------------------------------ params
@@ -222,12 +262,14 @@ struct UvdarRows {
   void clear();
 };
 
-/// Messages delivered in one period.
+/// Messages delivered in one period, in the order sent. Like UvdarRows, the buffers keep
+/// their largest size: only the first size() rows are this period's.
 struct CommRows {
   std::vector<std::int32_t> world, receiver, sender;
   std::vector<double> t;
   std::vector<double> v;  ///< 2 per row
-  std::size_t size() const { return t.size(); }
+  std::size_t rows = 0;   ///< rows of this period
+  std::size_t size() const { return rows; }
   void clear();
 };
 
@@ -249,6 +291,9 @@ class PairSearch {
  public:
   void run(const double* p, int n, double radius, std::vector<std::int32_t>& pair_i,
            std::vector<std::int32_t>& pair_j);
+  /// True when run() tests all pairs (no cell list): few agents or an infinite radius.
+  static bool dense(int n, double radius) { return !std::isfinite(radius) || n <= kDenseMax; }
+  static constexpr int kDenseMax = 48;
 
  private:
   std::vector<std::int32_t> cell_of_, start_, order_, nbr_;
@@ -281,6 +326,7 @@ class SensorSuite {
  private:
   void sense_uvdar(const WorldView& v);
   void grow_rows(std::size_t n);  ///< grow the UVDAR row buffers to hold n rows
+  void grow_comm(std::size_t n);  ///< grow the message row buffers to hold n rows
   void sense_imu(const WorldView& v, double* out);
   void sense_vio(const WorldView& v, const AgentOutputs& out);
   void sense_comm(const WorldView& v);
@@ -305,8 +351,10 @@ class SensorSuite {
   CommRows comm_;
   PairSearch search_;
   std::vector<std::int32_t> pi_, pj_;
+  std::vector<std::int32_t> nbr_;  ///< one observer's neighbours (dense pair test)
   std::vector<std::uint8_t> fires_;
   std::vector<double> k_hi_;
+  BinomialTable vio_birth_;  ///< Binomial(deficit, birth_fraction)
 };
 
 }  // namespace swarmfly
