@@ -727,6 +727,10 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
   const double p_event = 1.0 - std::exp(-p.sudden_loss_rate * dt);
   const double phi = std::exp(-dt / p.bias_tau);
   const double q = p.bias_rw * std::sqrt(p.bias_tau / 2.0 * (1.0 - phi * phi));
+  const double max_f = static_cast<double>(p.max_features);
+  // capacity exp(x) > max_features for x > x_full (+inf when capacity <= max_features)
+  const double x_full = p.capacity > max_f ? std::log(max_f / p.capacity) + 1e-9
+                                           : std::numeric_limits<double>::infinity();
   Rng rng = r_vio_;  // a local copy: its state can stay in registers
   const Threshold event(p_event);
   // logs the binomial draws would otherwise take per agent
@@ -744,8 +748,10 @@ void SensorSuite::sense_vio(const WorldView& v, const AgentOutputs& out) {
     const auto alive = static_cast<std::int32_t>(
         rng.on_copy([&](Rng& r) { return r.binomial(c, survive, log_survive, kNaN); }));
     age = age * (c > 0 ? static_cast<double>(alive) / c : 0.0);
-    const double avail =
-        std::min(p.capacity * std::exp(-speed / p.blur_speed), static_cast<double>(p.max_features));
+    // min(capacity exp(-speed / blur), max_features), without the exp when it is surely
+    // above max_features (slow flight); the margin covers the rounding of the logs
+    const double x = -speed / p.blur_speed;
+    const double avail = x > x_full ? max_f : std::min(p.capacity * std::exp(x), max_f);
     const auto deficit =
         std::max<std::int64_t>(static_cast<std::int64_t>(std::floor(avail)) - alive, 0);
     const auto born =
@@ -780,6 +786,31 @@ void SensorSuite::sense_comm(const WorldView& v) {
   comm_.clear();
   const CommParams& p = prm_.comm;
   if (!p.enabled) return;
+  // Delivered: every pending message that has arrived, in the order sent. The messages of
+  // earlier periods come first in that order, so they are delivered (or kept) first and
+  // this period's go straight to the rows when they arrive within it (latency < the rest
+  // of the period), else to the queue after the kept ones: the order of a single queue.
+  const double t_due = v.t + 1e-12;
+  std::size_t rows = 0;
+  const auto deliver = [&](std::int32_t w, std::int32_t receiver, std::int32_t sender,
+                           double t_send, double vx, double vy) {
+    if (rows == comm_.t.size()) grow_comm(2 * rows + 64);
+    comm_.world[rows] = w;
+    comm_.receiver[rows] = receiver;
+    comm_.sender[rows] = sender;
+    comm_.t[rows] = t_send;
+    comm_.v[2 * rows] = vx;
+    comm_.v[2 * rows + 1] = vy;
+    ++rows;
+  };
+  std::size_t keep = 0;
+  for (const Pending& m : pending_) {
+    if (m.arrival <= t_due)
+      deliver(m.world, m.receiver, m.sender, m.t, m.vx, m.vy);
+    else
+      pending_[keep++] = m;
+  }
+  pending_.resize(keep);
   const double rate = p.rate_hz;
   const Threshold lost(p.p_loss);
   const bool dense = PairSearch::dense(N_, p.max_range);
@@ -788,10 +819,15 @@ void SensorSuite::sense_comm(const WorldView& v) {
   // one sender's messages to the receivers `js` (ascending), each lost independently
   const auto send = [&](int w, std::size_t a, int i, const std::int32_t* js, std::size_t n_js) {
     const double t_send = comm_phase_[a] + k_hi_[static_cast<std::size_t>(i)] / rate;
+    const double arrival = t_send + p.latency;
     const double vx = v.v_send[2 * a], vy = v.v_send[2 * a + 1];
+    const bool due = arrival <= t_due;
     for (std::size_t q = 0; q < n_js; ++q) {
       if (lost(rng)) continue;
-      pending_.push_back(Pending{t_send + p.latency, w, js[q], i, t_send, vx, vy});
+      if (due)
+        deliver(w, js[q], i, t_send, vx, vy);
+      else
+        pending_.push_back(Pending{arrival, w, js[q], i, t_send, vx, vy});
     }
   };
   std::int32_t* nbr = nbr_.data();
@@ -833,24 +869,7 @@ void SensorSuite::sense_comm(const WorldView& v) {
     }
   }
   r_comm_ = rng;
-  // deliver what has arrived, in the order sent; keep the rest
-  std::size_t keep = 0, rows = 0;
-  for (const Pending& m : pending_) {
-    if (m.arrival <= v.t + 1e-12) {
-      if (rows == comm_.t.size()) grow_comm(2 * rows + 64);
-      comm_.world[rows] = m.world;
-      comm_.receiver[rows] = m.receiver;
-      comm_.sender[rows] = m.sender;
-      comm_.t[rows] = m.t;
-      comm_.v[2 * rows] = m.vx;
-      comm_.v[2 * rows + 1] = m.vy;
-      ++rows;
-    } else {
-      pending_[keep++] = m;
-    }
-  }
   comm_.rows = rows;
-  pending_.resize(keep);
 }
 
 void SensorSuite::grow_comm(std::size_t n) {
