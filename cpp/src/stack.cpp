@@ -116,6 +116,12 @@ OnboardStack::OnboardStack(int n_worlds, int n_agents, const StackParams& params
   if (n_worlds < 1) fail("n_worlds", "must be >= 1, got " + std::to_string(n_worlds));
   if (n_agents < 1) fail("n_agents", "must be >= 1, got " + std::to_string(n_agents));
   params_.validate();
+  // Algorithm 1 names f itself velocity.self_id inside N^i; the tracks' ids are the agents'
+  // indices 0..n_agents-1, so self_id must lie outside them.
+  if (!comm && params_.velocity_estimator && params_.velocity.self_id >= 0 &&
+      params_.velocity.self_id < n_agents)
+    fail("velocity.self_id", "must not be an agent index in [0, " + std::to_string(n_agents) +
+                                 "), got " + std::to_string(params_.velocity.self_id));
   set_threads(threads);
   const std::size_t total = static_cast<std::size_t>(n_worlds) * n_agents;
   agents_.reserve(total);
@@ -431,11 +437,8 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
     s.v_cov.clear();
     for (const Track& tr : s.bank.tracks()) s.v_cov.push_back(tr.P.block<2, 2>(2, 2));
     // Unchecked: s.rel and s.v_cov come from the bank (unique ids, Kalman covariances), t
-    // increases; eq:ve's v and R are finite and R symmetric positive definite. Only an id
-    // equal to the user's self_id is possible (the agents' ids are 0..n_agents-1).
-    for (const NeighbourEstimate& r : s.rel)
-      if (r.id == P.velocity.self_id)
-        fail("velocity.self_id", "equals the id of agent " + std::to_string(r.id));
+    // increases; eq:ve's v and R are finite and R symmetric positive definite. The ids are
+    // agents' indices, never velocity.self_id (the constructor rejects one in that range).
     const std::vector<VelocityMeasurement>& ms =
         s.velest.step_unchecked(t, s.rel, v_self, goal_rel, goal_is_target, &s.v_cov);
     for (const VelocityMeasurement& m : ms)

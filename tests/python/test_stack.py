@@ -10,6 +10,7 @@ import inspect
 import numpy as np
 import pytest
 
+from swarmfly import VelocityEstimatorParams
 from swarmfly.stack import OnboardStack, SensorFrame, StackOutput, StackParams
 
 C3_FIELDS = [
@@ -309,3 +310,9 @@ def test_bad_construction():
         OnboardStack(1, 3, comm="yes")
     with pytest.raises(KeyError, match="bogus"):
         SensorFrame.blank(0.1, 1, 2, bogus=1)
+    # Algorithm 1 names the focal UAV self_id inside N^i: an agent index would alias a track.
+    params = StackParams(velocity=VelocityEstimatorParams(self_id=2))
+    with pytest.raises(ValueError, match=r"^velocity\.self_id"):
+        OnboardStack(1, 3, params, comm=False)
+    OnboardStack(1, 2, params, comm=False)  # no agent 2: fine
+    OnboardStack(1, 3, params, comm=True)  # no Algorithm 1 with messages: fine
