@@ -1,0 +1,54 @@
+"""The batched figure of issue 6 alone: B = 100 worlds x N = 6 UAVs of paper-static-goal.
+
+Steps 100 control periods (past take-off, when the tracks have formed), then times 200 more
+and prints UAV-control-periods per CPU-second of the process (the per-core rate) and the
+split of the wall time between sensing, the stack and the world. Short enough (~10 s) to be
+run alternately against another build to compare two versions on this noisy host::
+
+    .venv/bin/python benchmarks/bench_batched.py off      # without communication
+    .venv/bin/python benchmarks/bench_batched.py on       # with it (radio range 60 m)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import swarmfly.sim as sim
+
+
+def main() -> None:
+    """Parse the arguments, run the loop and print the rate."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("comm", choices=("on", "off"), help="velocity messages on or off")
+    ap.add_argument("--periods", type=int, default=200, help="timed periods (default 200)")
+    ap.add_argument("--worlds", type=int, default=100, help="B (default 100)")
+    a = ap.parse_args()
+    if a.periods < 1 or a.worlds < 1:
+        ap.error("--periods and --worlds must be >= 1")
+    over = {
+        "log.enabled": False,
+        "duration": (a.periods + 101) * 0.1,
+        "n_worlds": a.worlds,
+        "comm.enabled": a.comm == "on",
+        "comm.max_range": 60.0,
+    }
+    cfg = sim.load_config("paper-static-goal", over)
+    s = sim.Simulation(cfg, seed=0)
+    for _ in range(100):
+        s.step()
+    s.timing = dict.fromkeys(s.timing, 0.0)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(a.periods):
+        s.step()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    n = cfg.n_worlds * cfg.n_agents * a.periods
+    split = " ".join(f"{k} {100 * v / wall:.0f}%" for k, v in s.timing.items())
+    print(
+        f"comm {a.comm} B={cfg.n_worlds} x N={cfg.n_agents}: {n / cpu / 1e3:.1f} k UAV-periods/s "
+        f"per core ({n / wall / 1e3:.1f} k/s wall; {split}); goal >= 500 k/s per core"
+    )
+
+
+if __name__ == "__main__":
+    main()
