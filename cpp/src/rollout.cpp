@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "swarmfly/cell_grid.hpp"
 #include "swarmfly/check.hpp"
 #include "swarmfly/vasarhelyi.hpp"
 
@@ -11,78 +12,32 @@ namespace swarmfly {
 
 namespace {
 
-// Agents of one world counting-sorted into a dense grid of square cells (side >= the
-// interaction radius, so every partner of an agent lies in its own or the 8 adjacent cells).
-// Cells are numbered row by row, so the cells (cx .. cx+1, cy) form one contiguous range of
-// the sorted order. The side grows when the swarm is spread out, so that the grid never
-// holds more than 4 N + 1024 cells (memory linear in N).
-struct Grid {
-  double x0 = 0.0, y0 = 0.0, cell = 1.0;
-  std::int64_t nx = 1, ny = 1;
-  std::vector<int> start;  // (nx * ny + 1) offsets into `agent`
-  std::vector<int> agent;  // agent indices sorted by cell
-  std::vector<std::int64_t> cell_of;
-
-  void build(const double* p, int n, double radius) {
-    double lx = p[0], hx = p[0], ly = p[1], hy = p[1];
-    for (int i = 1; i < n; ++i) {
-      lx = std::min(lx, p[2 * i]);
-      hx = std::max(hx, p[2 * i]);
-      ly = std::min(ly, p[2 * i + 1]);
-      hy = std::max(hy, p[2 * i + 1]);
-    }
-    const double max_cells = 4.0 * n + 1024.0;
-    cell = std::max(radius, std::sqrt((hx - lx) * (hy - ly) / max_cells));
-    for (;;) {  // the area bound can still leave too many cells for a thin strip
-      nx = static_cast<std::int64_t>((hx - lx) / cell) + 1;
-      ny = static_cast<std::int64_t>((hy - ly) / cell) + 1;
-      if (static_cast<double>(nx) * static_cast<double>(ny) <= max_cells) break;
-      cell *= 2.0;
-    }
-    x0 = lx;
-    y0 = ly;
-    start.assign(static_cast<std::size_t>(nx * ny + 1), 0);
-    cell_of.resize(static_cast<std::size_t>(n));
-    for (int i = 0; i < n; ++i) {
-      const auto cx = static_cast<std::int64_t>((p[2 * i] - x0) / cell);
-      const auto cy = static_cast<std::int64_t>((p[2 * i + 1] - y0) / cell);
-      cell_of[i] = cy * nx + cx;
-      ++start[static_cast<std::size_t>(cell_of[i] + 1)];
-    }
-    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
-    agent.resize(static_cast<std::size_t>(n));
-    std::vector<int>& fill = scratch;
-    fill.assign(start.begin(), start.end() - 1);
-    for (int i = 0; i < n; ++i) agent[static_cast<std::size_t>(fill[cell_of[i]]++)] = i;
-  }
-
-  // Every unordered pair of agents in the same or adjacent cells exactly once: f(i, j).
-  template <typename F>
-  void for_each_pair(F&& f) const {
-    for (std::int64_t cy = 0; cy < ny; ++cy)
-      for (std::int64_t cx = 0; cx < nx; ++cx) {
-        const std::int64_t c = cy * nx + cx;
-        const int a0 = start[c], a1 = start[c + 1];
-        if (a0 == a1) continue;
-        // the own cell (pairs within it once), then the forward half of the neighbours:
-        // (cx+1, cy) and the three cells of the row above (cx-1 .. cx+1, cy+1)
-        for (int a = a0; a < a1; ++a) {
-          const int i = agent[a];
-          for (int b = a + 1; b < a1; ++b) f(i, agent[b]);
-          if (cx + 1 < nx)
-            for (int b = start[c + 1]; b < start[c + 2]; ++b) f(i, agent[b]);
-          if (cy + 1 < ny) {
-            const std::int64_t lo = (cy + 1) * nx + std::max<std::int64_t>(cx - 1, 0);
-            const std::int64_t hi = (cy + 1) * nx + std::min<std::int64_t>(cx + 1, nx - 1);
-            for (int b = start[lo]; b < start[hi + 1]; ++b) f(i, agent[b]);
-          }
+// Every unordered pair of agents of `g` in the same or adjacent cells exactly once: f(i, j).
+template <typename F>
+void for_each_pair(const CellGrid& g, F&& f) {
+  const std::int64_t nx = g.nx, ny = g.ny;
+  const std::vector<int>& start = g.start;
+  const std::vector<int>& agent = g.agent;
+  for (std::int64_t cy = 0; cy < ny; ++cy)
+    for (std::int64_t cx = 0; cx < nx; ++cx) {
+      const std::int64_t c = cy * nx + cx;
+      const int a0 = start[c], a1 = start[c + 1];
+      if (a0 == a1) continue;
+      // the own cell (pairs within it once), then the forward half of the neighbours:
+      // (cx+1, cy) and the three cells of the row above (cx-1 .. cx+1, cy+1)
+      for (int a = a0; a < a1; ++a) {
+        const int i = agent[a];
+        for (int b = a + 1; b < a1; ++b) f(i, agent[b]);
+        if (cx + 1 < nx)
+          for (int b = start[c + 1]; b < start[c + 2]; ++b) f(i, agent[b]);
+        if (cy + 1 < ny) {
+          const std::int64_t lo = (cy + 1) * nx + std::max<std::int64_t>(cx - 1, 0);
+          const std::int64_t hi = (cy + 1) * nx + std::min<std::int64_t>(cx + 1, nx - 1);
+          for (int b = start[lo]; b < start[hi + 1]; ++b) f(i, agent[b]);
         }
       }
-  }
-
- private:
-  std::vector<int> scratch;
-};
+    }
+}
 
 }  // namespace
 
@@ -107,7 +62,7 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
   const double alpha = 1.0 - std::exp(-dt / tau);
   const double r2 = prm.interaction_radius * prm.interaction_radius;
   std::vector<double> cmd(per_world), rep(per_world), frict(per_world);
-  Grid grid;
+  CellGrid grid;
   std::size_t rec = 0;
   auto record = [&] {
     if (p_hist) std::copy(p, p + total, p_hist + total * rec++);
@@ -141,7 +96,7 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
       };
       if (use_grid) {
         grid.build(pw, n_agents, prm.interaction_radius);
-        grid.for_each_pair(interact);
+        for_each_pair(grid, interact);
       } else {
         for (int i = 0; i < n_agents; ++i)
           for (int j = i + 1; j < n_agents; ++j) interact(i, j);

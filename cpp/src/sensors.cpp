@@ -492,73 +492,35 @@ void PairSearch::run(const double* p, int n, double radius, std::vector<std::int
   pair_j.clear();
   if (n <= 1) return;
   const double r2 = radius * radius;
+  nbr_.resize(static_cast<std::size_t>(n));
   if (dense(n, radius)) {  // dense test: cheaper than cells for few agents
     for (int i = 0; i < n; ++i) {
-      const double xi = p[2 * i], yi = p[2 * i + 1];
-      for (int j = 0; j < n; ++j) {
-        if (j == i) continue;
-        const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
-        if (dx * dx + dy * dy <= r2) {
-          pair_i.push_back(i);
-          pair_j.push_back(j);
-        }
-      }
+      const std::size_t m = neighbours_dense(p, n, i, r2, nbr_.data());
+      pair_i.insert(pair_i.end(), m, i);
+      pair_j.insert(pair_j.end(), nbr_.begin(), nbr_.begin() + static_cast<std::ptrdiff_t>(m));
     }
     return;
   }
-  double x0 = p[0], x1 = p[0], y0 = p[1], y1 = p[1];
-  for (int i = 1; i < n; ++i) {
-    x0 = std::min(x0, p[2 * i]);
-    x1 = std::max(x1, p[2 * i]);
-    y0 = std::min(y0, p[2 * i + 1]);
-    y1 = std::max(y1, p[2 * i + 1]);
-  }
-  // cells of side >= radius; coarser when the swarm is sparse so that cells <= 4 n + 16
-  double cell = std::max(radius, 1e-9);
-  const double max_cells = 4.0 * n + 16.0;
-  while ((std::floor((x1 - x0) / cell) + 1.0) * (std::floor((y1 - y0) / cell) + 1.0) > max_cells)
-    cell *= 2.0;
-  const int nx = static_cast<int>(std::floor((x1 - x0) / cell)) + 1;
-  const int ny = static_cast<int>(std::floor((y1 - y0) / cell)) + 1;
-  const int n_cells = nx * ny;
-  cell_of_.resize(static_cast<std::size_t>(n));
-  start_.assign(static_cast<std::size_t>(n_cells) + 1, 0);
-  order_.resize(static_cast<std::size_t>(n));
-  for (int i = 0; i < n; ++i) {
-    const int cx = std::min(nx - 1, static_cast<int>((p[2 * i] - x0) / cell));
-    const int cy = std::min(ny - 1, static_cast<int>((p[2 * i + 1] - y0) / cell));
-    cell_of_[static_cast<std::size_t>(i)] = cx + nx * cy;
-    ++start_[static_cast<std::size_t>(cx + nx * cy) + 1];
-  }
-  for (int c = 0; c < n_cells; ++c)
-    start_[static_cast<std::size_t>(c) + 1] += start_[static_cast<std::size_t>(c)];
-  {
-    std::vector<std::int32_t>& fill = nbr_;
-    fill.assign(start_.begin(), start_.end() - 1);
-    for (int i = 0; i < n; ++i)
-      order_[static_cast<std::size_t>(
-          fill[static_cast<std::size_t>(cell_of_[static_cast<std::size_t>(i)])]++)] = i;
-  }
+  grid_.build(p, n, radius);
+  const auto nx = static_cast<int>(grid_.nx), ny = static_cast<int>(grid_.ny);
   for (int i = 0; i < n; ++i) {
     const double xi = p[2 * i], yi = p[2 * i + 1];
-    const int c = cell_of_[static_cast<std::size_t>(i)];
+    const auto c = static_cast<int>(grid_.cell_of[static_cast<std::size_t>(i)]);
     const int cx = c % nx, cy = c / nx;
     nbr_.clear();
     for (int gy = std::max(0, cy - 1); gy <= std::min(ny - 1, cy + 1); ++gy)
       for (int gx = std::max(0, cx - 1); gx <= std::min(nx - 1, cx + 1); ++gx) {
         const auto g = static_cast<std::size_t>(gx + nx * gy);
-        for (std::int32_t k = start_[g]; k < start_[g + 1]; ++k) {
-          const std::int32_t j = order_[static_cast<std::size_t>(k)];
+        for (int k = grid_.start[g]; k < grid_.start[g + 1]; ++k) {
+          const int j = grid_.agent[static_cast<std::size_t>(k)];
           if (j == i) continue;
           const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
           if (dx * dx + dy * dy <= r2) nbr_.push_back(j);
         }
       }
     std::sort(nbr_.begin(), nbr_.end());
-    for (const std::int32_t j : nbr_) {
-      pair_i.push_back(i);
-      pair_j.push_back(j);
-    }
+    pair_i.insert(pair_i.end(), nbr_.size(), i);
+    pair_j.insert(pair_j.end(), nbr_.begin(), nbr_.end());
   }
 }
 
@@ -647,12 +609,7 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
       std::size_t n_js = 0;
       if (dense) {
         if (n_samp <= 0) continue;
-        const double xi = pw[2 * i], yi = pw[2 * i + 1];
-        for (int j = 0; j < N_; ++j) {
-          const double dx = pw[2 * j] - xi, dy = pw[2 * j + 1] - yi;
-          nbr[n_js] = j;
-          n_js += (j != i && dx * dx + dy * dy <= r2) ? 1 : 0;
-        }
+        n_js = PairSearch::neighbours_dense(pw, N_, i, r2, nbr);
         js = nbr;
       } else {
         while (k < pi_.size() && pi_[k] < i) ++k;
@@ -847,14 +804,8 @@ void SensorSuite::sense_comm(const WorldView& v) {
     if (dense) {  // PairSearch::run's all-pairs test, inlined for a few agents
       for (int i = 0; i < N_; ++i) {
         if (!fires_[static_cast<std::size_t>(i)]) continue;
-        const double xi = pw[2 * i], yi = pw[2 * i + 1];
-        std::size_t n_js = 0;
-        for (int j = 0; j < N_; ++j) {
-          const double dx = pw[2 * j] - xi, dy = pw[2 * j + 1] - yi;
-          nbr[n_js] = j;
-          n_js += (j != i && dx * dx + dy * dy <= r2) ? 1 : 0;
-        }
-        send(w, base + static_cast<std::size_t>(i), i, nbr, n_js);
+        send(w, base + static_cast<std::size_t>(i), i, nbr,
+             PairSearch::neighbours_dense(pw, N_, i, r2, nbr));
       }
       continue;
     }

@@ -16,6 +16,8 @@
 #include <limits>
 #include <vector>
 
+#include "swarmfly/cell_grid.hpp"
+
 namespace swarmfly {
 
 // ------------------------------------------------------------------------------ RNG
@@ -294,9 +296,23 @@ class PairSearch {
   /// True when run() tests all pairs (no cell list): few agents or an infinite radius.
   static bool dense(int n, double radius) { return !std::isfinite(radius) || n <= kDenseMax; }
   static constexpr int kDenseMax = 48;
+  /// The all-pairs test of run() for one agent i: the agents j != i within sqrt(r2) of it,
+  /// by increasing index, written to out (room for n); returns their count. Branch-free, and
+  /// inline: the sensor loops call it directly for a few agents.
+  static std::size_t neighbours_dense(const double* p, int n, int i, double r2, std::int32_t* out) {
+    const double xi = p[2 * i], yi = p[2 * i + 1];
+    std::size_t m = 0;
+    for (int j = 0; j < n; ++j) {
+      const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
+      out[m] = j;
+      m += (j != i && dx * dx + dy * dy <= r2) ? 1 : 0;
+    }
+    return m;
+  }
 
  private:
-  std::vector<std::int32_t> cell_of_, start_, order_, nbr_;
+  CellGrid grid_;
+  std::vector<std::int32_t> nbr_;
 };
 
 // ------------------------------------------------------------------------------ suite
