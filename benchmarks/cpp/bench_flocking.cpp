@@ -90,9 +90,11 @@ void BM_alg1_legacy(benchmark::State& st) {
     }
   }
 }
-// The whole Algorithm 1 step (law part + eq:ve bookkeeping + input checks), fast path.
+// The whole Algorithm 1 step (law part + eq:ve bookkeeping), fast path: with its input checks
+// (`step`) or through the unchecked entry the onboard stack uses (its obs come from its bank).
 // t += 0.1 drifts off dt_model by rounding: the general step length (eq:ve's pow) is used.
-void BM_alg1_step(benchmark::State& st) {
+template <bool kChecked>
+void alg1_step(benchmark::State& st) {
   VelocityEstimatorParams vp;
   const auto obs = ring(static_cast<int>(st.range(0)));
   VelocityEstimator est(vp);
@@ -100,21 +102,18 @@ void BM_alg1_step(benchmark::State& st) {
   std::vector<Mat2> vc(obs.size(), Mat2::Identity());
   for (auto _ : st) {
     t += 0.1;
-    benchmark::DoNotOptimize(est.step(t, obs, Vec2(5.0, 0.0), kGoal, false, &vc));
+    if constexpr (kChecked)
+      benchmark::DoNotOptimize(est.step(t, obs, Vec2(5.0, 0.0), kGoal, false, &vc));
+    else
+      benchmark::DoNotOptimize(
+          est.step_unchecked(t, obs, Vec2(5.0, 0.0), kGoal, false, &vc).data());
   }
 }
-
-// The same, through the unchecked entry the onboard stack uses (its obs come from its bank).
+void BM_alg1_step(benchmark::State& st) {
+  alg1_step<true>(st);
+}
 void BM_alg1_step_unchecked(benchmark::State& st) {
-  VelocityEstimatorParams vp;
-  const auto obs = ring(static_cast<int>(st.range(0)));
-  VelocityEstimator est(vp);
-  double t = 0.0;
-  std::vector<Mat2> vc(obs.size(), Mat2::Identity());
-  for (auto _ : st) {
-    t += 0.1;
-    benchmark::DoNotOptimize(est.step_unchecked(t, obs, Vec2(5.0, 0.0), kGoal, false, &vc).data());
-  }
+  alg1_step<false>(st);
 }
 
 BENCHMARK(BM_select_legacy)->Arg(3)->Arg(6);

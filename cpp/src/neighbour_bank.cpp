@@ -25,10 +25,6 @@ NeighbourBank::NeighbourBank(const NeighbourFilterParams& params) : params_(para
   gate_ = params_.gate_probability ? chi2_2dof_quantile(*params_.gate_probability) : 0.0;
 }
 
-Track* NeighbourBank::find_mut(std::int64_t id) {
-  return const_cast<Track*>(static_cast<const NeighbourBank*>(this)->find(id));
-}
-
 void NeighbourBank::predict(double t) {
   check_finite("t", t);
   if (t < time_)
@@ -69,9 +65,9 @@ UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, con
 }
 
 UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed rows,
-                                             const Vec2& z, const Mat2& R) {
+                                             const Vec2& z, const Mat2& R, const Track* found) {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-  Track* tr = find_mut(id);
+  Track* tr = const_cast<Track*>(found);  // one of tracks_ (find's result)
   if (tr != nullptr && t - tr->t_last_position > params_.timeout) {
     // Timed out before this measurement: the old estimate is no longer trusted.
     tracks_.erase(tracks_.begin() + (tr - tracks_.data()));

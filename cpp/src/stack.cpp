@@ -365,8 +365,9 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
       const std::int64_t id = f.obs_observed[i];
       const Vec2 z = vec2_at(f.obs_z, i);
       const Mat2 R = mat2_at(f.obs_R, i);
-      const Track* tr = mrse_ok ? s.bank.find(id) : nullptr;
-      if (tr != nullptr && stamp >= tr->t && stamp - tr->t_last_position <= P.bank.timeout) {
+      const Track* tr = s.bank.find(id);
+      if (mrse_ok && tr != nullptr && stamp >= tr->t &&
+          stamp - tr->t_last_position <= P.bank.timeout) {
         NeighbourObservation& o = s.nb_obs.emplace_back();
         o.id = id;
         prior_position(*tr, q, stamp - tr->t, o.p, o.p_cov);
@@ -375,7 +376,7 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
         o.z = z;
         o.R = R;
       }
-      s.bank.update_unchecked(id, stamp, Observed::Position, z + self_at(stamp), R);
+      s.bank.update_unchecked(id, stamp, Observed::Position, z + self_at(stamp), R, tr);
     }
     if (!s.nb_obs.empty()) {
       s.mrse.predict_unchecked(stamp, s.v_cmd);

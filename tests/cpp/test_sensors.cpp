@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <memory>
 #include <set>
 #include <stdexcept>
@@ -356,24 +357,20 @@ TEST(SensorSuiteTest, BadParamsNameTheField) {
     }
     return std::string();
   };
-  SensorParams p;
-  p.uvdar.max_range = -1.0;
-  EXPECT_EQ(message(p).rfind("uvdar.max_range:", 0), 0u);
-  p = SensorParams{};
-  p.uvdar.t_dof = 2.0;
-  EXPECT_EQ(message(p).rfind("uvdar.t_dof:", 0), 0u);
-  p = SensorParams{};
-  p.vio.birth_fraction = 1.5;
-  EXPECT_EQ(message(p).rfind("vio.birth_fraction:", 0), 0u);
-  p = SensorParams{};
-  p.comm.p_loss = std::nan("");
-  EXPECT_EQ(message(p).rfind("comm.p_loss:", 0), 0u);
-  p = SensorParams{};
-  p.imu.rate_hz = 0.0;
-  EXPECT_EQ(message(p).rfind("imu.rate_hz:", 0), 0u);
-  p = SensorParams{};
-  p.target.sigma0 = 0.0;
-  EXPECT_EQ(message(p).rfind("target_sensor.sigma0:", 0), 0u);
+  // One bad field at a time on default params, and the prefix its error must start with.
+  const std::vector<std::pair<std::function<void(SensorParams&)>, std::string>> cases = {
+      {[](SensorParams& q) { q.uvdar.max_range = -1.0; }, "uvdar.max_range:"},
+      {[](SensorParams& q) { q.uvdar.t_dof = 2.0; }, "uvdar.t_dof:"},
+      {[](SensorParams& q) { q.vio.birth_fraction = 1.5; }, "vio.birth_fraction:"},
+      {[](SensorParams& q) { q.comm.p_loss = std::nan(""); }, "comm.p_loss:"},
+      {[](SensorParams& q) { q.imu.rate_hz = 0.0; }, "imu.rate_hz:"},
+      {[](SensorParams& q) { q.target.sigma0 = 0.0; }, "target_sensor.sigma0:"},
+  };
+  for (const auto& [spoil, prefix] : cases) {
+    SensorParams p;
+    spoil(p);
+    EXPECT_EQ(message(p).rfind(prefix, 0), 0u) << prefix << " got: " << message(p);
+  }
 }
 
 }  // namespace

@@ -80,7 +80,14 @@ class NeighbourBank {
   /// (finite t and z, R finite, symmetric and positive definite) and passes rows Position
   /// or Velocity: the onboard stack validates its whole frame once. Same result as update().
   UpdateResult update_unchecked(std::int64_t id, double t, Observed rows, const Vec2& z,
-                                const Mat2& R);
+                                const Mat2& R) {
+    return update_unchecked(id, t, rows, z, R, find(id));
+  }
+  /// The same for a caller that has just looked the id up: `found` must be find(id), with no
+  /// change to the bank in between (the onboard stack reads a track's prior before its
+  /// update: one search per row, not two).
+  UpdateResult update_unchecked(std::int64_t id, double t, Observed rows, const Vec2& z,
+                                const Mat2& R, const Track* found);
 
   std::vector<std::int64_t> ids() const;
   bool contains(std::int64_t id) const { return find(id) != nullptr; }
@@ -99,8 +106,6 @@ class NeighbourBank {
   void reset();
 
  private:
-  Track* find_mut(std::int64_t id);
-
   NeighbourFilterParams params_;
   double gate_ = 0.0;  ///< NIS threshold; <= 0 means no gate
   double time_ = -std::numeric_limits<double>::infinity();
