@@ -422,7 +422,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
   const std::vector<Vec2>& u_all = ws.u;
   std::vector<double>& phi_all = ws.phi;
   std::vector<int>& sel = out.selected;
-  if ((flags & kFlockingPreselected) != 0u) {
+  if ((flags & kFlockingSelectionGiven) != 0u) {
+    // N given by the caller in out.selected.
+  } else if ((flags & kFlockingPreselected) != 0u) {
     sel.resize(obs.size());
     for (std::size_t j = 0; j < obs.size(); ++j) sel[j] = static_cast<int>(j);
   } else {

@@ -198,6 +198,10 @@ enum FlockingFlags : unsigned {
   /// obs is already N: select_neighbours on it would return 0..m-1 (the caller proved it,
   /// as Algorithm 1 does for a selection whose distances have no ties), so it is not re-run.
   kFlockingPreselected = 4u,
+  /// out.selected already holds N as indices into obs, exactly as the selection would return
+  /// it (the caller proved it, as Algorithm 1 does for its N^i plus the focal UAV): the
+  /// selection is not re-run. Takes precedence over kFlockingPreselected.
+  kFlockingSelectionGiven = 8u,
 };
 
 /// flocking_command into `out` (every field overwritten), see FlockingFlags.
