@@ -206,13 +206,74 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   // filters and the Gabriel test against a superset, and, each in a group of its own, is
   // checked against the same nearer entries as in the selection that took it. Then skip it.
   unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
+  auto tie = [](double lo, double hi) { return hi - lo <= 1e-9 * std::max(1.0, lo); };
+  bool ties = false;
+  for (std::size_t k = 1; k < m; ++k) ties |= tie(lw.dist[k - 1], lw.dist[k]);
   if (!add_focal) {
-    bool ties = false;
-    for (std::size_t k = 1; k < m; ++k)
-      ties |= lw.dist[k] - lw.dist[k - 1] <= 1e-9 * std::max(1.0, lw.dist[k - 1]);
     if (!ties) flags |= kFlockingPreselected;
+  } else if (!ties && reselect_with_focal(m)) {
+    flags |= kFlockingSelectionGiven;
   }
   flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
+}
+
+bool VelocityEstimator::reselect_with_focal(std::size_t m) {
+  // The law's selection on nb = N^i (entries 0..m-1, in increasing distance, no two tied)
+  // plus f (entry m), derived from what the selection of N^i already proved, when no two
+  // distances of nb tie (else false: the law re-runs the selection). Each step of select_core
+  // on nb, given that N^i was selected from a superset of itself by the same rule on the very
+  // same distances, bearings and trust flags:
+  //  - filters: every entry of N^i passed them; f is tested.
+  //  - order: by distance, f at the rank of its distance (no ties: a strict order).
+  //  - Gabriel: an entry of N^i was tested against every nearer candidate of the superset, so
+  //    only f can block it (when f is nearer); f is tested against the nearer entries of N^i.
+  //  - greedy separation: an entry of N^i was not within min_sep of any nearer entry of N^i
+  //    (all were taken), so only f, when nearer and taken, can drop it; f is tested against
+  //    the nearer entries taken; at most k are taken.
+  // The booleans are the same expressions on the same values as select_core's, bit for bit.
+  Scratch& sc = scratch_;
+  const FlockingParams& fp = params_.flocking;
+  const FlockingWorkspace& lw = sc.law_ws;
+  const double df = lw.dist[m];
+  const bool f_in = df > 1e-9 && df <= fp.perception_radius && lw.trusted[m] != 0;
+  std::size_t r = m;  // f's rank among the entries of N^i
+  if (f_in) {
+    r = 0;
+    while (r < m && lw.dist[r] <= df) ++r;
+    const auto tie = [](double lo, double hi) { return hi - lo <= 1e-9 * std::max(1.0, lo); };
+    if ((r > 0 && tie(lw.dist[r - 1], df)) || (r < m && tie(df, lw.dist[r]))) return false;
+  }
+  const bool gabriel = fp.gabriel && m + (f_in ? 1 : 0) > 1;
+  const bool separate = fp.min_angular_separation_deg > 0.0;
+  const double cos_sep = sc.sel_ws.cos_sep;  // cache_cosines ran on sel_ws for these params
+  const Vec2& pf = sc.nb[m].p;
+  const Vec2& uf = lw.u[m];
+  std::vector<int>& out = sc.fo.selected;
+  out.clear();
+  const std::size_t k_max = static_cast<std::size_t>(fp.k_neighbours);
+  bool f_taken = false;
+  // The nearer entries (rank < r) first: f cannot block or drop them.
+  for (std::size_t k = 0; k < r && out.size() < k_max; ++k) out.push_back(static_cast<int>(k));
+  if (f_in && out.size() < k_max) {
+    bool drop = false;
+    if (gabriel) {
+      const double tol = -1e-9 * pf.squaredNorm();
+      for (std::size_t k = 0; k < r; ++k) drop |= sc.nb[k].p.dot(sc.nb[k].p - pf) < tol;
+    }
+    if (!drop && separate)
+      for (int k : out) drop |= lw.u[static_cast<std::size_t>(k)].dot(uf) > cos_sep;
+    if (!drop) {
+      out.push_back(static_cast<int>(m));
+      f_taken = true;
+    }
+  }
+  for (std::size_t k = r; k < m && out.size() < k_max; ++k) {
+    const Vec2& pk = sc.nb[k].p;
+    if (f_in && gabriel && pf.dot(pf - pk) < -1e-9 * pk.squaredNorm()) continue;
+    if (f_taken && separate && uf.dot(lw.u[k]) > cos_sep) continue;
+    out.push_back(static_cast<int>(k));
+  }
+  return true;
 }
 
 void VelocityEstimator::coefficients(double dt, double& a, double& b) {

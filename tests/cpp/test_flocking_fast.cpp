@@ -288,7 +288,8 @@ TEST(FlockingFast, VelocityEstimatorNearLegacyLaw) {
       VelocityEstimator est(vp);  // one estimator, stepped on new scenes: scratch reuse
       for (int k = 0; k < 2; ++k) {
         auto obs = random_scene(rng, 1 + static_cast<int>(rng() % 8));
-        for (auto& o : obs) o.p_cov = Mat2::Identity() * 0.2;  // check_inputs-valid
+        // check_inputs-valid; some untrusted (sigma > max_position_sigma): f too, seen from them
+        for (auto& o : obs) o.p_cov = Mat2::Identity() * (rng() % 5 == 0 ? 20.0 : 0.2);
         const bool target = rng() % 3 == 0;
         const Vec2 goal = random_goal(rng, target), v_self(1.0, -0.5);
         const auto ms = est.step(0.1 * (k + 1), obs, v_self, goal, target);

@@ -163,6 +163,10 @@ class VelocityEstimator {
   /// scratch_.nb, the law's output in scratch_.fo.
   void law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i, const Vec2& goal_i,
               bool goal_is_target);
+  /// After law_of's N^i (m entries in scratch_.nb, f appended as entry m): the law's own
+  /// selection on that nb into scratch_.fo.selected, without re-running it; false (nothing
+  /// derived) when two of the distances tie, the case the selection treats in groups.
+  bool reselect_with_focal(std::size_t m);
   /// The eq:ve coefficients (q1', q2') for a step of length dt > 0 (see dt_model).
   void coefficients(double dt, double& a, double& b);
 
