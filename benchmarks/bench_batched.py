@@ -7,12 +7,19 @@ run alternately against another build to compare two versions on this noisy host
 
     .venv/bin/python benchmarks/bench_batched.py off      # without communication
     .venv/bin/python benchmarks/bench_batched.py on       # with it (radio range 60 m)
+    .venv/bin/python benchmarks/bench_batched.py on --repeat 5   # min / median / max of 5
+
+With ``--repeat K`` the timed stretch is stepped K times in a row (K x periods periods; the
+flight continues, so each stretch is as far into it as the last) and the rate of each is
+reported: on a shared host the spread shows the noise, the maximum the undisturbed rate.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+import numpy as np
 
 import swarmfly.sim as sim
 
@@ -23,12 +30,13 @@ def main() -> None:
     ap.add_argument("comm", choices=("on", "off"), help="velocity messages on or off")
     ap.add_argument("--periods", type=int, default=200, help="timed periods (default 200)")
     ap.add_argument("--worlds", type=int, default=100, help="B (default 100)")
+    ap.add_argument("--repeat", type=int, default=1, help="timed stretches (default 1)")
     a = ap.parse_args()
-    if a.periods < 1 or a.worlds < 1:
-        ap.error("--periods and --worlds must be >= 1")
+    if a.periods < 1 or a.worlds < 1 or a.repeat < 1:
+        ap.error("--periods, --worlds and --repeat must be >= 1")
     over = {
         "log.enabled": False,
-        "duration": (a.periods + 101) * 0.1,
+        "duration": (a.repeat * a.periods + 101) * 0.1,
         "n_worlds": a.worlds,
         "comm.enabled": a.comm == "on",
         "comm.max_range": 60.0,
@@ -37,17 +45,27 @@ def main() -> None:
     s = sim.Simulation(cfg, seed=0)
     for _ in range(100):
         s.step()
-    s.timing = dict.fromkeys(s.timing, 0.0)
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(a.periods):
-        s.step()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     n = cfg.n_worlds * cfg.n_agents * a.periods
-    split = " ".join(f"{k} {100 * v / wall:.0f}%" for k, v in s.timing.items())
-    print(
-        f"comm {a.comm} B={cfg.n_worlds} x N={cfg.n_agents}: {n / cpu / 1e3:.1f} k UAV-periods/s "
-        f"per core ({n / wall / 1e3:.1f} k/s wall; {split}); goal >= 500 k/s per core"
-    )
+    rates = []
+    for _ in range(a.repeat):
+        s.timing = dict.fromkeys(s.timing, 0.0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(a.periods):
+            s.step()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        rates.append(n / cpu)
+        split = " ".join(f"{k} {100 * v / wall:.0f}%" for k, v in s.timing.items())
+        print(
+            f"comm {a.comm} B={cfg.n_worlds} x N={cfg.n_agents}: {n / cpu / 1e3:.1f} k "
+            f"UAV-periods/s per core ({n / wall / 1e3:.1f} k/s wall; {split}); "
+            "goal >= 500 k/s per core"
+        )
+    if a.repeat > 1:
+        lo, med, hi = np.percentile(rates, [0, 50, 100]) / 1e3
+        print(
+            f"comm {a.comm}: {a.repeat} stretches, per core min {lo:.1f} / median {med:.1f} / "
+            f"max {hi:.1f} k UAV-periods/s"
+        )
 
 
 if __name__ == "__main__":
