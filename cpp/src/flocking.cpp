@@ -77,7 +77,8 @@ double raw_weight(const FlockingParams& prm, double theta) {
 
 // Distance rule: keep d_des to neighbour at p; returns g and its time derivative for p' = v.
 // d = |p| (given: computed once per entry).
-void distance_rule(double d_keep, const Vec2& p, double d, const Vec2& v, Vec2& g, Vec2& g_dot) {
+inline void distance_rule(double d_keep, const Vec2& p, double d, const Vec2& v, Vec2& g,
+                          Vec2& g_dot) {
   const Vec2 u = p / d;
   g = (d - d_keep) * u;
   // d/dt [p - d_keep p/|p|] = v - d_keep (v - u (u.v)) / |p|
@@ -94,8 +95,8 @@ Vec2 perp(const Vec2& a) {
 // `symmetric` (if given) tells whether swapping i and j gives the very same q and q_dot, bit for
 // bit: every term flips sign exactly in pairs, except the side test when the origin lies
 // exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
-bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj, const Vec2& vj,
-                   Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
+inline bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
+                          const Vec2& vj, Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
   if (!(L > kTinyDistance) || L >= 2.0 * d_des) return false;
@@ -114,6 +115,13 @@ bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
   const Vec2 n0_dot = perp(b_dot) / L - perp(b) * (L_dot / (L * L));
   q_dot = m_dot + s * (h_dot * n0 + h * n0_dot);
   return true;
+}
+
+// group_speed, inlined into the law (the public one is called through the PLT).
+inline double group_speed_core(const FlockingParams& prm, double r) {
+  if (r <= prm.d_min) return 0.0;
+  if (r > prm.d_max) return prm.v_D;
+  return prm.v_D * (r - prm.d_min) / (prm.d_max - prm.d_min);
 }
 
 }  // namespace
@@ -157,9 +165,7 @@ double wrap_angle(double a) {
 }
 
 double group_speed(const FlockingParams& prm, double r) {
-  if (r <= prm.d_min) return 0.0;
-  if (r > prm.d_max) return prm.v_D;
-  return prm.v_D * (r - prm.d_min) / (prm.d_max - prm.d_min);
+  return group_speed_core(prm, r);
 }
 
 std::vector<double> neighbour_weights(const FlockingParams& prm, const std::vector<double>& phi,
@@ -176,18 +182,27 @@ std::vector<double> neighbour_weights(const FlockingParams& prm, const std::vect
 
 namespace {
 
-// Stable insertion sort of idx by key[idx] (ascending; equal keys keep their order): the
-// result std::stable_sort gives, without its temporary buffer (n is a handful here).
-void stable_sort_by(std::vector<int>& idx, const std::vector<double>& key) {
-  for (std::size_t a = 1; a < idx.size(); ++a) {
-    const int x = idx[a];
-    std::size_t b = a;
-    while (b > 0 && key[static_cast<std::size_t>(x)] < key[static_cast<std::size_t>(idx[b - 1])]) {
-      idx[b] = idx[b - 1];
-      --b;
-    }
-    idx[b] = x;
-  }
+// At least n elements of v (grown, never shrunk: a call after a larger scene does not pay
+// std::vector's value-initialising growth path again), as a raw pointer: the hot loops below
+// index plain arrays, which the compiler can keep in registers (no reload of a vector's data
+// pointer after each store through another vector).
+template <class T>
+inline T* scratch(std::vector<T>& v, std::size_t n) {
+  if (v.size() < n) v.resize(n);
+  return v.data();
+}
+
+// v = the n values f(0), ..., f(n-1): the elements v already has are overwritten, a surplus
+// is cut (inline), and only the new tail goes through push_back (whose growth path GCC keeps
+// out of line). Cheaper than clear + n push_backs, resize (value-initialises through an
+// out-of-line call whenever it grows) or assign (memmove calls) for the handful of entries here.
+template <class T, class F>
+inline void set_small(std::vector<T>& v, std::size_t n, F&& f) {
+  const std::size_t keep = std::min(v.size(), n);
+  T* d = v.data();
+  for (std::size_t i = 0; i < keep; ++i) d[i] = f(i);
+  if (v.size() > n) v.erase(v.begin() + static_cast<std::ptrdiff_t>(n), v.end());
+  for (std::size_t i = keep; i < n; ++i) v.push_back(f(i));
 }
 
 // A pseudo-angle of a nonzero vector: strictly increasing in atan2(y, x) over (-pi, pi]
@@ -201,11 +216,11 @@ inline double pseudo_angle(const Vec2& a) {
 //   |angle(a, b)| <  min_sep     <=>  a.b >  cos(min_sep)        (angles in [0, pi])
 //   |angle(a, b)| <= tri_max     <=>  a.b >= cos(tri_max)
 //   clearance of b from the rear of h >= half + 1e-6  <=>  -(b.h) <= cos(half + 1e-6)
-void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
-  const double key[4] = {prm.min_angular_separation_deg, prm.triangle_angle_deg, prm.fov_deg,
-                         prm.blind_margin_deg};
-  if (std::equal(key, key + 4, ws.cached_deg)) return;
-  std::copy(key, key + 4, ws.cached_deg);
+__attribute__((noinline)) void refresh_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
+  ws.cached_deg[0] = prm.min_angular_separation_deg;
+  ws.cached_deg[1] = prm.triangle_angle_deg;
+  ws.cached_deg[2] = prm.fov_deg;
+  ws.cached_deg[3] = prm.blind_margin_deg;
   ws.cos_sep = std::cos(prm.min_angular_separation_deg * kDeg);
   ws.cos_tri = std::cos(prm.triangle_angle_deg * kDeg);
   const double clear = (0.5 * (360.0 - prm.fov_deg) + prm.blind_margin_deg) * kDeg + 1e-6;
@@ -213,44 +228,66 @@ void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
   ws.cos_clear = ws.clear_usable ? std::cos(clear) : -1.0;
 }
 
+// The check is inline (four compares per call), the recomputation out of line.
+inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
+  if (prm.min_angular_separation_deg == ws.cached_deg[0] &&
+      prm.triangle_angle_deg == ws.cached_deg[1] && prm.fov_deg == ws.cached_deg[2] &&
+      prm.blind_margin_deg == ws.cached_deg[3])
+    return;
+  refresh_cosines(prm, ws);
+}
+
 // The selection on precomputed geometry (flocking_geometry): ws.dist, ws.u and ws.trusted of
 // every entry. The angular separation is a dot product of unit vectors against cos(min_sep).
 void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
                  FlockingWorkspace& ws, std::vector<int>& sel) {
-  std::vector<int>& cand = ws.cand;
-  cand.clear();
-  for (std::size_t i = 0; i < obs.size(); ++i) {
-    const double d = ws.dist[i];
-    if (d <= kTinyDistance || d > prm.perception_radius) continue;
-    if (!ws.trusted[i]) continue;
-    cand.push_back(static_cast<int>(i));
+  const std::size_t m = obs.size();
+  const double* dist = ws.dist.data();
+  const Vec2* u = ws.u.data();
+  const unsigned char* trusted = ws.trusted.data();
+  // The candidates sorted by distance, with their distances and positions alongside.
+  int* cand = scratch(ws.cand, m);
+  double* cd = scratch(ws.cand_d, m);
+  Vec2* cp = scratch(ws.sorted_p, m);
+  const double radius = prm.perception_radius;
+  std::size_t nc = 0;
+  // Filter and stable insertion sort in one pass (ascending distance; equal distances keep
+  // the input order): the same comparisons, in the same order, as sorting the filtered list.
+  for (std::size_t i = 0; i < m; ++i) {
+    const double d = dist[i];
+    if (d <= kTinyDistance || d > radius || !trusted[i]) continue;
+    std::size_t b = nc++;
+    for (; b > 0 && d < cd[b - 1]; --b) {
+      cand[b] = cand[b - 1];
+      cd[b] = cd[b - 1];
+      cp[b] = cp[b - 1];
+    }
+    cand[b] = static_cast<int>(i);
+    cd[b] = d;
+    cp[b] = obs[i].p;
   }
-  const std::vector<double>& dist = ws.dist;
   // Sorted first: the Gabriel filter keeps the order, and only a nearer candidate can block.
-  stable_sort_by(cand, dist);
-  if (prm.gabriel && cand.size() > 1) {
-    std::vector<int>& kept = ws.kept;
-    kept.clear();
-    // The candidates' positions in distance order, contiguous for the pairwise tests.
-    std::vector<Vec2>& sp = ws.sorted_p;
-    sp.resize(cand.size());
-    for (std::size_t a = 0; a < cand.size(); ++a) sp[a] = obs[static_cast<std::size_t>(cand[a])].p;
-    for (std::size_t a = 0; a < cand.size(); ++a) {
-      const int j = cand[a];
-      const Vec2& pj = sp[a];
+  if (prm.gabriel && nc > 1) {
+    std::size_t nk = 0;  // the kept ones are compacted in place (nk <= a); cp stays whole
+    for (std::size_t a = 0; a < nc; ++a) {
+      const Vec2 pj = cp[a];
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
       // k strictly inside the disc with diameter 0..pj  <=>  angle 0-k-pj is obtuse, which
       // needs |pk|^2 < pk.pj - 1e-9 |pj|^2, so |pk| < |pj| (1 - ~1e-9): k sorts before j.
       // The farther ones and the ties after j (whose test is >= -1e-14 |pj|^2 even after
       // rounding) cannot pass it, so testing them would change nothing. Every nearer one is
-      // tested (no early exit): a handful of tests, cheaper than a mispredicted branch.
-      for (std::size_t b = 0; b < a; ++b) blocked |= sp[b].dot(sp[b] - pj) < tol;
-      if (!blocked) kept.push_back(j);
+      // tested, blocked or not (no early exit): a handful of tests, cheaper than a
+      // mispredicted branch.
+      for (std::size_t b = 0; b < a; ++b) blocked |= cp[b].dot(cp[b] - pj) < tol;
+      if (!blocked) {
+        cand[nk] = cand[a];
+        cd[nk] = cd[a];
+        ++nk;
+      }
     }
-    cand.swap(kept);
+    nc = nk;
   }
-  const std::vector<Vec2>& u = ws.u;
   // Greedy by distance, in groups of equal distance (relative 1e-9): a candidate is checked
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
@@ -258,25 +295,32 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   // A zero separation drops nobody (the dot of two unit vectors may round above 1).
   const bool separate = prm.min_angular_separation_deg > 0.0;
   const double cos_sep = ws.cos_sep;
-  sel.clear();
+  const std::size_t k = static_cast<std::size_t>(prm.k_neighbours);  // >= 1 (validated)
+  Vec2* su = scratch(ws.sel_u, nc);  // unit bearings of the members taken so far
+  // N is written over cand[0..ns) as it is taken: ns <= c, so no entry still to be read is
+  // overwritten (cd, read ahead for the groups, is left alone).
+  std::size_t ns = 0;
   std::size_t g0 = 0;
-  while (g0 < cand.size() && static_cast<int>(sel.size()) < prm.k_neighbours) {
-    const double d0 = dist[static_cast<std::size_t>(cand[g0])];
+  while (g0 < nc && ns < k) {
+    const double d0 = cd[g0];
     const double tie = 1e-9 * std::max(1.0, d0);
-    std::size_t g1 = g0;
-    while (g1 < cand.size() && dist[static_cast<std::size_t>(cand[g1])] - d0 <= tie) ++g1;
-    const std::size_t taken = sel.size();
+    std::size_t g1 = g0 + 1;  // cd[g0] - d0 = 0 <= tie: g0 is in its own group
+    while (g1 < nc && cd[g1] - d0 <= tie) ++g1;
+    const std::size_t taken = ns;
     for (std::size_t c = g0; c < g1; ++c) {
       const int j = cand[c];
-      const Vec2& uj = u[static_cast<std::size_t>(j)];
+      const Vec2 uj = u[static_cast<std::size_t>(j)];
       bool close = false;
       if (separate)
-        for (std::size_t s = 0; s < taken; ++s)
-          close |= u[static_cast<std::size_t>(sel[s])].dot(uj) > cos_sep;
-      if (!close) sel.push_back(j);
+        for (std::size_t s = 0; s < taken; ++s) close |= su[s].dot(uj) > cos_sep;
+      if (!close) {
+        su[ns] = uj;
+        cand[ns++] = j;
+      }
     }
     g0 = g1;
   }
+  set_small(sel, ns, [cand](std::size_t i) { return cand[i]; });
 }
 
 // blind_spot_heading without the checks, bearings in ws.bearings, candidates in ws.hcands.
@@ -418,31 +462,36 @@ void flocking_command_unchecked(const FlockingParams& prm,
   const bool heading = (flags & kFlockingNoHeading) == 0u;
   if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
   cache_cosines(prm, ws);
-  const std::vector<double>& dist = ws.dist;
-  const std::vector<Vec2>& u_all = ws.u;
-  std::vector<double>& phi_all = ws.phi;
-  std::vector<int>& sel = out.selected;
+  // Plain arrays and local copies of the params: the stores into out and ws below would
+  // otherwise make the compiler reload every field and data pointer after each of them.
+  const std::size_t m = obs.size();
+  const NeighbourEstimate* o = obs.data();
+  const double* dist = ws.dist.data();
+  const Vec2* u_all = ws.u.data();
+  const double d_des = prm.d_des, d_min = prm.d_min;
+  std::vector<int>& sel_v = out.selected;
   if ((flags & kFlockingSelectionGiven) != 0u) {
     // N given by the caller in out.selected.
   } else if ((flags & kFlockingPreselected) != 0u) {
-    sel.resize(obs.size());
-    for (std::size_t j = 0; j < obs.size(); ++j) sel[j] = static_cast<int>(j);
+    set_small(sel_v, m, [](std::size_t j) { return static_cast<int>(j); });
   } else {
-    select_core(prm, obs, ws, sel);
+    select_core(prm, obs, ws, sel_v);
   }
-  const std::size_t n = sel.size();
+  const std::size_t n = sel_v.size();
+  const int* sel = sel_v.data();
   out.target_weight = 0.0;
   out.speed_limited = false;
   out.safety_active = false;
 
   // eq:vg and the target joining N inside d_min.
   const double r_t = goal_rel.norm();
-  out.v_g = group_speed(prm, r_t);
-  out.target_in_n = goal_is_target && r_t <= prm.d_min && r_t > kTinyDistance;
+  out.v_g = group_speed_core(prm, r_t);
+  const bool target_in_n = goal_is_target && r_t <= d_min && r_t > kTinyDistance;
+  out.target_in_n = target_in_n;
 
   // Group heading Psi: from the centroid of N (the focal UAV itself if N is empty) to the goal.
   Vec2 centroid = Vec2::Zero();
-  for (int j : sel) centroid += obs[static_cast<std::size_t>(j)].p;
+  for (std::size_t i = 0; i < n; ++i) centroid += o[static_cast<std::size_t>(sel[i])].p;
   if (n > 0) centroid /= static_cast<double>(n);
   Vec2 to_goal = goal_rel - centroid;
   double to_goal_n = to_goal.norm();
@@ -453,7 +502,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
   // Psi is an output: its one atan2 (skipped without the heading, see kFlockingNoHeading).
   // Everything else uses its unit vector u_psi.
   const bool psi_ok = to_goal_n > kTinyDistance;
-  out.psi = !heading ? std::numeric_limits<double>::quiet_NaN() : psi_ok ? bearing(to_goal) : 0.0;
+  const double psi = !heading ? std::numeric_limits<double>::quiet_NaN()
+                     : psi_ok ? bearing(to_goal)
+                              : 0.0;
+  out.psi = psi;
   const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
   const bool goal_bearing_ok = r_t > kTinyDistance;
   const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
@@ -462,40 +514,42 @@ void flocking_command_unchecked(const FlockingParams& prm,
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
   auto uN = [&](std::size_t i) -> const Vec2& { return u_all[static_cast<std::size_t>(sel[i])]; };
   const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
+  const double kappa = prm.weight_kappa;
   auto weight_of = [&](const Vec2& ub) {
     const double c = ub.dot(u_psi);
     if (von_mises) {
-      const double wv = std::exp(prm.weight_kappa * (c - 1.0));
+      const double wv = std::exp(kappa * (c - 1.0));
       if (wv > 0.0) return wv;  // else underflow: raw_weight reports it, as the angle form did
     }
     const double s = std::abs(ub.x() * u_psi.y() - ub.y() * u_psi.x());
     return raw_weight(prm, std::atan2(s, c));
   };
-  std::vector<double>& w = ws.w;
-  w.resize(n + (out.target_in_n ? 1 : 0));
+  double* w = scratch(ws.w, n + 1);
   double sum = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
     w[i] = weight_of(uN(i));
     sum += w[i];
   }
-  if (out.target_in_n) {
+  if (target_in_n) {
     w[n] = weight_of(u_goal);
     sum += w[n];
   }
-  for (double& x : w) x /= sum;
-  if (out.target_in_n) out.target_weight = w[n];
-  out.weights.assign(w.begin(), w.begin() + static_cast<std::ptrdiff_t>(n));
+  for (std::size_t i = 0; i < n; ++i) w[i] /= sum;
+  set_small(out.weights, n, [w](std::size_t i) { return w[i]; });
+  double target_weight = 0.0;
+  if (target_in_n) {
+    w[n] /= sum;
+    target_weight = w[n];
+    out.target_weight = target_weight;
+  }
 
   // Geometric rules g: each neighbour is paired with its bearing-adjacent neighbours on either
   // side (cyclic order); each pair within triangle_angle gives a triangle apex, and g is the
   // mean of the apexes; without a usable pair, the distance rule. The bearing order is that
   // of a pseudo-angle (monotone in the bearing): no atan2.
-  std::vector<int>& order = ws.order;
-  std::vector<int>& rank = ws.rank;
-  std::vector<double>& key = ws.key;
-  order.resize(n);
-  rank.resize(n);
-  key.resize(n);
+  int* order = scratch(ws.order, n);
+  int* rank = scratch(ws.rank, n);
+  double* key = scratch(ws.key, n);
   for (std::size_t a = 0; a < n; ++a) key[a] = pseudo_angle(uN(a));
   for (std::size_t a = 0; a < n; ++a) {
     // Insertion by (key, index): a strict total order, so the same as any sort by it.
@@ -511,54 +565,52 @@ void flocking_command_unchecked(const FlockingParams& prm,
   // |angle| <= tri_max as a dot product; 180 deg admits every pair (the dot may round below -1).
   const bool tri_all = prm.triangle_angle_deg >= 180.0;
   const double cos_tri = ws.cos_tri;
-  out.rules.assign(n, static_cast<int>(Rule::Distance));
   // Each bearing-adjacent pair (edge r: order[r] -- order[r+1], cyclic) serves both of its
   // ends: its apex is computed once, from the first end, and reused by the second when the
   // apex does not depend on the order (see triangle_rule; otherwise recomputed from there).
   const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
-  ws.edge_ok.resize(n_edges);
-  ws.edge_sym.resize(n_edges);
-  ws.edge_q.resize(n_edges);
-  ws.edge_q_dot.resize(n_edges);
+  unsigned char* edge_ok = scratch(ws.edge_ok, n_edges);
+  unsigned char* edge_sym = scratch(ws.edge_sym, n_edges);
+  Vec2* edge_q = scratch(ws.edge_q, n_edges);
+  Vec2* edge_q_dot = scratch(ws.edge_q_dot, n_edges);
   for (std::size_t e = 0; e < n_edges; ++e) {
     const std::size_t a = static_cast<std::size_t>(order[e]);
-    const std::size_t b = static_cast<std::size_t>(order[(e + 1) % n]);
+    const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
     bool sym = true;
-    ws.edge_ok[e] = 0;
+    bool ok = false;
     if (tri_all || uN(b).dot(uN(a)) >= cos_tri) {
-      const NeighbourEstimate& oa = obs[static_cast<std::size_t>(sel[a])];
-      const NeighbourEstimate& ob = obs[static_cast<std::size_t>(sel[b])];
-      ws.edge_ok[e] =
-          triangle_rule(prm.d_des, oa.p, oa.v, ob.p, ob.v, ws.edge_q[e], ws.edge_q_dot[e], &sym)
-              ? 1
-              : 0;
+      const NeighbourEstimate& oa = o[static_cast<std::size_t>(sel[a])];
+      const NeighbourEstimate& ob = o[static_cast<std::size_t>(sel[b])];
+      ok = triangle_rule(d_des, oa.p, oa.v, ob.p, ob.v, edge_q[e], edge_q_dot[e], &sym);
     }
-    ws.edge_sym[e] = sym ? 1 : 0;
+    edge_ok[e] = ok ? 1 : 0;
+    edge_sym[e] = sym ? 1 : 0;
   }
+  int* rules = scratch(ws.rules, n);
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
   for (std::size_t i = 0; i < n; ++i) {
-    const NeighbourEstimate& oi = obs[static_cast<std::size_t>(sel[i])];
+    const NeighbourEstimate& oi = o[static_cast<std::size_t>(sel[i])];
     Vec2 g = Vec2::Zero(), g_dot = Vec2::Zero();
     int used = 0;
     if (n >= 2) {
       const std::size_t ri = static_cast<std::size_t>(rank[i]);
       // Partners in the order prev, next; with two neighbours one partner (edge 0).
-      const std::size_t e_prev = n == 2 ? 0 : (ri + n - 1) % n, e_next = n == 2 ? 0 : ri;
+      const std::size_t e_prev = n == 2 ? 0 : (ri == 0 ? n - 1 : ri - 1), e_next = n == 2 ? 0 : ri;
       const std::size_t edges[2] = {e_prev, e_next};
       const int np = n == 2 ? 1 : 2;
       for (int k = 0; k < np; ++k) {
         const std::size_t e = edges[k];
-        if (!ws.edge_ok[e]) continue;
+        if (!edge_ok[e]) continue;
         // This neighbour is the edge's first end (order[e]) or its second.
         const bool first = static_cast<std::size_t>(order[e]) == i;
-        if (first || ws.edge_sym[e]) {
-          g += ws.edge_q[e];
-          g_dot += ws.edge_q_dot[e];
+        if (first || edge_sym[e]) {
+          g += edge_q[e];
+          g_dot += edge_q_dot[e];
         } else {
           const std::size_t j = static_cast<std::size_t>(order[e]);
-          const NeighbourEstimate& oj = obs[static_cast<std::size_t>(sel[j])];
-          Vec2 q, q_dot;
-          triangle_rule(prm.d_des, oi.p, oi.v, oj.p, oj.v, q, q_dot);
+          const NeighbourEstimate& oj = o[static_cast<std::size_t>(sel[j])];
+          Vec2 q = Vec2::Zero(), q_dot = Vec2::Zero();  // set: the edge passed
+          triangle_rule(d_des, oi.p, oi.v, oj.p, oj.v, q, q_dot);
           g += q;
           g_dot += q_dot;
         }
@@ -568,33 +620,38 @@ void flocking_command_unchecked(const FlockingParams& prm,
     if (used > 0) {
       g /= static_cast<double>(used);
       g_dot /= static_cast<double>(used);
-      out.rules[i] = static_cast<int>(Rule::Triangle);
+      rules[i] = static_cast<int>(Rule::Triangle);
     } else {
-      distance_rule(prm.d_des, oi.p, dist[static_cast<std::size_t>(sel[i])], oi.v, g, g_dot);
+      distance_rule(d_des, oi.p, dist[static_cast<std::size_t>(sel[i])], oi.v, g, g_dot);
+      rules[i] = static_cast<int>(Rule::Distance);
     }
     r_d += w[i] * g;
     r_d_dot += w[i] * g_dot;
   }
   Vec2 u_t = Vec2::Zero();
-  if (out.target_in_n) {
+  if (target_in_n) {
     // The target keeps the UAV at d_min; its velocity is unknown here, so g_dot = 0.
     u_t = goal_rel / r_t;
-    r_d += out.target_weight * (r_t - prm.d_min) * u_t;
+    r_d += target_weight * (r_t - d_min) * u_t;
   }
+  set_small(out.rules, n, [rules](std::size_t i) { return rules[i]; });
   out.r_d = r_d;
   out.r_d_dot = r_d_dot;
 
   // eq:control: v_d = -kp e_p - kv e_v + v_G with e_p = -r_d, e_v = -r_d_dot.
   Vec2 v = prm.kp * r_d + prm.kv * r_d_dot + out.v_g * u_psi;
   // Emergency separation from any tracked UAV (trusted or not) closer than safety_distance.
-  for (std::size_t j = 0; j < obs.size(); ++j) {
+  const double safety_distance = prm.safety_distance, safety_gain = prm.safety_gain;
+  bool safety_active = false;
+  for (std::size_t j = 0; j < m; ++j) {
     const double d = dist[j];
-    if (d > kTinyDistance && d < prm.safety_distance) {
-      v -= prm.safety_gain * (prm.safety_distance - d) * obs[j].p / d;
-      out.safety_active = true;
+    if (d > kTinyDistance && d < safety_distance) {
+      v -= safety_gain * (safety_distance - d) * o[j].p / d;
+      safety_active = true;
     }
   }
-  if (out.target_in_n) {
+  out.safety_active = safety_active;
+  if (target_in_n) {
     const double toward = v.dot(u_t);
     if (toward > 0.0) v -= toward * u_t;  // never close on a target inside d_min
   }
@@ -607,36 +664,38 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Heading: face Psi unless a tracked UAV within heading_radius would fall in the blind spot.
   if (!heading) {
-    out.heading = out.psi;  // NaN
+    out.heading = psi;  // NaN
     return;
   }
   // The common case first: every such bearing b clears the rear of Psi by half the blind spot
   // + margin + 1e-6 (the angle-free form of blind_spot_core's own shortcut): heading = Psi.
   // Only otherwise are the angles of the bearings computed and searched.
-  const bool goal_tracked = goal_is_target && goal_bearing_ok && r_t <= prm.heading_radius;
+  const double heading_radius = prm.heading_radius;
+  const bool goal_tracked = goal_is_target && goal_bearing_ok && r_t <= heading_radius;
   if (ws.clear_usable) {
     const double cos_clear = ws.cos_clear;
     bool clear = !goal_tracked || -u_goal.dot(u_psi) <= cos_clear;
-    for (std::size_t j = 0; j < obs.size() && clear; ++j) {
+    for (std::size_t j = 0; j < m && clear; ++j) {
       const double d = dist[j];
-      if (d > kTinyDistance && d <= prm.heading_radius) clear = -u_all[j].dot(u_psi) <= cos_clear;
+      if (d > kTinyDistance && d <= heading_radius) clear = -u_all[j].dot(u_psi) <= cos_clear;
     }
     if (clear) {
-      out.heading = wrap(out.psi);
+      out.heading = wrap(psi);
       return;
     }
   }
+  std::vector<double>& phi_all = ws.phi;
   std::vector<double>& bearings = ws.bearings;
   bearings.clear();
-  for (std::size_t j = 0; j < obs.size(); ++j) {
+  for (std::size_t j = 0; j < m; ++j) {
     const double d = dist[j];
-    if (d > kTinyDistance && d <= prm.heading_radius) {
-      if (std::isnan(phi_all[j])) phi_all[j] = bearing(obs[j].p);
+    if (d > kTinyDistance && d <= heading_radius) {
+      if (std::isnan(phi_all[j])) phi_all[j] = bearing(o[j].p);
       bearings.push_back(phi_all[j]);
     }
   }
   if (goal_tracked) bearings.push_back(bearing(goal_rel));
-  out.heading = blind_spot_core(out.psi, bearings, prm.fov_deg, prm.blind_margin_deg, ws);
+  out.heading = blind_spot_core(psi, bearings, prm.fov_deg, prm.blind_margin_deg, ws);
 }
 
 FlockingOutput flocking_command(const FlockingParams& prm,

@@ -101,14 +101,18 @@ struct FlockingOutput {
 
 /// Scratch buffers of the unchecked entries below, reused between calls: once their capacity
 /// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
+/// The geometry (dist, u, phi, trusted) has one entry per obs entry; the other buffers only
+/// grow (their size is the largest scene seen, not the current one's).
 struct FlockingWorkspace {
   std::vector<double> dist;            ///< |p| of each obs entry
   std::vector<Vec2> u;                 ///< p / |p| (the bearing as a unit vector; 0 if |p| tiny)
   std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
   std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
-  std::vector<int> cand, kept, sel;
-  std::vector<Vec2> sorted_p;  ///< the selection's candidate positions in distance order
-  std::vector<double> key;     ///< pseudo-angle of each member of N (monotone in its bearing)
+  std::vector<int> cand;               ///< the selection's candidates in distance order
+  std::vector<double> cand_d;          ///< their distances
+  std::vector<Vec2> sorted_p;          ///< their positions
+  std::vector<Vec2> sel_u;             ///< unit bearings of the members of N taken so far
+  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in its bearing)
   /// Cosines derived from the params (the angular thresholds as dot-product bounds), cached
   /// for the params values in `cached_deg` (recomputed when any of them changes).
   double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
@@ -116,6 +120,7 @@ struct FlockingWorkspace {
   bool clear_usable = false;     ///< half blind spot + 1e-6 <= pi: the dot-product test applies
   std::vector<double> w;         ///< raw, then normalised weights of N (+ the target)
   std::vector<int> order, rank;  ///< bearing order of N
+  std::vector<int> rules;        ///< Rule of each member of N, before out.rules
   std::vector<double> bearings, hcands;  ///< blind-spot heading: bearings and candidates
   std::vector<double> rear;
   std::vector<unsigned char> edge_ok, edge_sym;  ///< triangle apex of each bearing-adjacent pair
