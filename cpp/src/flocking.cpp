@@ -182,14 +182,27 @@ std::vector<double> neighbour_weights(const FlockingParams& prm, const std::vect
 
 namespace {
 
-// At least n elements of v (grown, never shrunk: a call after a larger scene does not pay
-// std::vector's value-initialising growth path again), as a raw pointer: the hot loops below
-// index plain arrays, which the compiler can keep in registers (no reload of a vector's data
-// pointer after each store through another vector).
-template <class T>
-inline T* scratch(std::vector<T>& v, std::size_t n) {
-  if (v.size() < n) v.resize(n);
-  return v.data();
+// The scratch buffers of the selection (cand, cand_d, sorted_p, sel_u) and of the law (w, un,
+// order, key, g_sum, g_dot_sum, used) grow together, in two groups, and never shrink: one size
+// test per call and group (that of the group's first buffer; a copied or moved-from workspace
+// stays consistent), after which the hot loops index plain arrays, which the compiler can keep
+// in registers (no reload of a vector's data pointer after a store through another one), and a
+// call after a larger scene does not pay std::vector's value-initialising growth again.
+__attribute__((noinline)) void grow_selection_buffers(FlockingWorkspace& ws, std::size_t n) {
+  ws.cand.resize(n);
+  ws.cand_d.resize(n);
+  ws.sorted_p.resize(n);
+  ws.sel_u.resize(n);
+}
+
+__attribute__((noinline)) void grow_law_buffers(FlockingWorkspace& ws, std::size_t n) {
+  ws.w.resize(n + 1);
+  ws.un.resize(n);
+  ws.order.resize(n);
+  ws.key.resize(n);
+  ws.g_sum.resize(n);
+  ws.g_dot_sum.resize(n);
+  ws.used.resize(n);
 }
 
 // v = the n values f(0), ..., f(n-1): the elements v already has are overwritten, a surplus
@@ -246,9 +259,10 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   const Vec2* u = ws.u.data();
   const unsigned char* trusted = ws.trusted.data();
   // The candidates sorted by distance, with their distances and positions alongside.
-  int* cand = scratch(ws.cand, m);
-  double* cd = scratch(ws.cand_d, m);
-  Vec2* cp = scratch(ws.sorted_p, m);
+  if (ws.cand.size() < m) grow_selection_buffers(ws, m);
+  int* cand = ws.cand.data();
+  double* cd = ws.cand_d.data();
+  Vec2* cp = ws.sorted_p.data();
   const double radius = prm.perception_radius;
   std::size_t nc = 0;
   // Filter and stable insertion sort in one pass (ascending distance; equal distances keep
@@ -296,7 +310,7 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   const bool separate = prm.min_angular_separation_deg > 0.0;
   const double cos_sep = ws.cos_sep;
   const std::size_t k = static_cast<std::size_t>(prm.k_neighbours);  // >= 1 (validated)
-  Vec2* su = scratch(ws.sel_u, nc);  // unit bearings of the members taken so far
+  Vec2* su = ws.sel_u.data();  // unit bearings of the members taken so far
   // N is written over cand[0..ns) as it is taken: ns <= c, so no entry still to be read is
   // overwritten (cd, read ahead for the groups, is left alone).
   std::size_t ns = 0;
@@ -512,7 +526,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Weights of eq:weight over N (the target last when it joined N), from the unit bearings:
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
-  auto uN = [&](std::size_t i) -> const Vec2& { return u_all[static_cast<std::size_t>(sel[i])]; };
+  // The unit bearings of N, contiguous (read by the weights, the bearing order and the pairs).
+  if (ws.w.size() < n + 1) grow_law_buffers(ws, n);
+  Vec2* un = ws.un.data();
+  for (std::size_t i = 0; i < n; ++i) un[i] = u_all[static_cast<std::size_t>(sel[i])];
   const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
   const double kappa = prm.weight_kappa;
   auto weight_of = [&](const Vec2& ub) {
@@ -524,10 +541,10 @@ void flocking_command_unchecked(const FlockingParams& prm,
     const double s = std::abs(ub.x() * u_psi.y() - ub.y() * u_psi.x());
     return raw_weight(prm, std::atan2(s, c));
   };
-  double* w = scratch(ws.w, n + 1);
+  double* w = ws.w.data();
   double sum = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
-    w[i] = weight_of(uN(i));
+    w[i] = weight_of(un[i]);
     sum += w[i];
   }
   if (target_in_n) {
@@ -547,10 +564,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
   // side (cyclic order); each pair within triangle_angle gives a triangle apex, and g is the
   // mean of the apexes; without a usable pair, the distance rule. The bearing order is that
   // of a pseudo-angle (monotone in the bearing): no atan2.
-  int* order = scratch(ws.order, n);
-  int* rank = scratch(ws.rank, n);
-  double* key = scratch(ws.key, n);
-  for (std::size_t a = 0; a < n; ++a) key[a] = pseudo_angle(uN(a));
+  int* order = ws.order.data();
+  double* key = ws.key.data();
+  for (std::size_t a = 0; a < n; ++a) key[a] = pseudo_angle(un[a]);
   for (std::size_t a = 0; a < n; ++a) {
     // Insertion by (key, index): a strict total order, so the same as any sort by it.
     std::size_t b = a;
@@ -560,70 +576,50 @@ void flocking_command_unchecked(const FlockingParams& prm,
     }
     order[b] = static_cast<int>(a);
   }
-  for (std::size_t r = 0; r < n; ++r)
-    rank[static_cast<std::size_t>(order[r])] = static_cast<int>(r);
   // |angle| <= tri_max as a dot product; 180 deg admits every pair (the dot may round below -1).
   const bool tri_all = prm.triangle_angle_deg >= 180.0;
   const double cos_tri = ws.cos_tri;
-  // Each bearing-adjacent pair (edge r: order[r] -- order[r+1], cyclic) serves both of its
-  // ends: its apex is computed once, from the first end, and reused by the second when the
-  // apex does not depend on the order (see triangle_rule; otherwise recomputed from there).
+  // Each bearing-adjacent pair (edge e: order[e] -- order[e+1], cyclic; one edge for two
+  // neighbours) serves both of its ends: its apex is computed once, from the first end, and
+  // added to both ends' sums when the apex does not depend on the order (see triangle_rule;
+  // otherwise recomputed from the second end). A member's sum has at most two terms (its
+  // edges to the previous and the next in bearing), so the order they are added in does not
+  // matter: x + y = y + x exactly.
   const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
-  unsigned char* edge_ok = scratch(ws.edge_ok, n_edges);
-  unsigned char* edge_sym = scratch(ws.edge_sym, n_edges);
-  Vec2* edge_q = scratch(ws.edge_q, n_edges);
-  Vec2* edge_q_dot = scratch(ws.edge_q_dot, n_edges);
+  Vec2* g_sum = ws.g_sum.data();
+  Vec2* g_dot_sum = ws.g_dot_sum.data();
+  int* used = ws.used.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    g_sum[i] = Vec2::Zero();
+    g_dot_sum[i] = Vec2::Zero();
+    used[i] = 0;
+  }
   for (std::size_t e = 0; e < n_edges; ++e) {
     const std::size_t a = static_cast<std::size_t>(order[e]);
     const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
+    if (!tri_all && !(un[b].dot(un[a]) >= cos_tri)) continue;
+    const NeighbourEstimate& oa = o[static_cast<std::size_t>(sel[a])];
+    const NeighbourEstimate& ob = o[static_cast<std::size_t>(sel[b])];
+    Vec2 q, q_dot;
     bool sym = true;
-    bool ok = false;
-    if (tri_all || uN(b).dot(uN(a)) >= cos_tri) {
-      const NeighbourEstimate& oa = o[static_cast<std::size_t>(sel[a])];
-      const NeighbourEstimate& ob = o[static_cast<std::size_t>(sel[b])];
-      ok = triangle_rule(d_des, oa.p, oa.v, ob.p, ob.v, edge_q[e], edge_q_dot[e], &sym);
-    }
-    edge_ok[e] = ok ? 1 : 0;
-    edge_sym[e] = sym ? 1 : 0;
+    if (!triangle_rule(d_des, oa.p, oa.v, ob.p, ob.v, q, q_dot, &sym)) continue;
+    g_sum[a] += q;
+    g_dot_sum[a] += q_dot;
+    ++used[a];
+    if (!sym) triangle_rule(d_des, ob.p, ob.v, oa.p, oa.v, q, q_dot);  // passes too: same |b|
+    g_sum[b] += q;
+    g_dot_sum[b] += q_dot;
+    ++used[b];
   }
-  int* rules = scratch(ws.rules, n);
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
   for (std::size_t i = 0; i < n; ++i) {
-    const NeighbourEstimate& oi = o[static_cast<std::size_t>(sel[i])];
-    Vec2 g = Vec2::Zero(), g_dot = Vec2::Zero();
-    int used = 0;
-    if (n >= 2) {
-      const std::size_t ri = static_cast<std::size_t>(rank[i]);
-      // Partners in the order prev, next; with two neighbours one partner (edge 0).
-      const std::size_t e_prev = n == 2 ? 0 : (ri == 0 ? n - 1 : ri - 1), e_next = n == 2 ? 0 : ri;
-      const std::size_t edges[2] = {e_prev, e_next};
-      const int np = n == 2 ? 1 : 2;
-      for (int k = 0; k < np; ++k) {
-        const std::size_t e = edges[k];
-        if (!edge_ok[e]) continue;
-        // This neighbour is the edge's first end (order[e]) or its second.
-        const bool first = static_cast<std::size_t>(order[e]) == i;
-        if (first || edge_sym[e]) {
-          g += edge_q[e];
-          g_dot += edge_q_dot[e];
-        } else {
-          const std::size_t j = static_cast<std::size_t>(order[e]);
-          const NeighbourEstimate& oj = o[static_cast<std::size_t>(sel[j])];
-          Vec2 q = Vec2::Zero(), q_dot = Vec2::Zero();  // set: the edge passed
-          triangle_rule(d_des, oi.p, oi.v, oj.p, oj.v, q, q_dot);
-          g += q;
-          g_dot += q_dot;
-        }
-        ++used;
-      }
-    }
-    if (used > 0) {
-      g /= static_cast<double>(used);
-      g_dot /= static_cast<double>(used);
-      rules[i] = static_cast<int>(Rule::Triangle);
+    Vec2 g, g_dot;
+    if (used[i] > 0) {
+      g = g_sum[i] / static_cast<double>(used[i]);
+      g_dot = g_dot_sum[i] / static_cast<double>(used[i]);
     } else {
+      const NeighbourEstimate& oi = o[static_cast<std::size_t>(sel[i])];
       distance_rule(d_des, oi.p, dist[static_cast<std::size_t>(sel[i])], oi.v, g, g_dot);
-      rules[i] = static_cast<int>(Rule::Distance);
     }
     r_d += w[i] * g;
     r_d_dot += w[i] * g_dot;
@@ -634,7 +630,9 @@ void flocking_command_unchecked(const FlockingParams& prm,
     u_t = goal_rel / r_t;
     r_d += target_weight * (r_t - d_min) * u_t;
   }
-  set_small(out.rules, n, [rules](std::size_t i) { return rules[i]; });
+  set_small(out.rules, n, [used](std::size_t i) {
+    return static_cast<int>(used[i] > 0 ? Rule::Triangle : Rule::Distance);
+  });
   out.r_d = r_d;
   out.r_d_dot = r_d_dot;
 

@@ -102,7 +102,8 @@ struct FlockingOutput {
 /// Scratch buffers of the unchecked entries below, reused between calls: once their capacity
 /// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
 /// The geometry (dist, u, phi, trusted) has one entry per obs entry; the other buffers only
-/// grow (their size is the largest scene seen, not the current one's).
+/// grow (their size is the largest scene seen, not the current one's), each group together:
+/// do not resize them from outside.
 struct FlockingWorkspace {
   std::vector<double> dist;            ///< |p| of each obs entry
   std::vector<Vec2> u;                 ///< p / |p| (the bearing as a unit vector; 0 if |p| tiny)
@@ -117,14 +118,14 @@ struct FlockingWorkspace {
   /// for the params values in `cached_deg` (recomputed when any of them changes).
   double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
   double cos_sep = 1.0, cos_tri = 1.0, cos_clear = 1.0;
-  bool clear_usable = false;     ///< half blind spot + 1e-6 <= pi: the dot-product test applies
-  std::vector<double> w;         ///< raw, then normalised weights of N (+ the target)
-  std::vector<int> order, rank;  ///< bearing order of N
-  std::vector<int> rules;        ///< Rule of each member of N, before out.rules
+  bool clear_usable = false;  ///< half blind spot + 1e-6 <= pi: the dot-product test applies
+  std::vector<double> w;      ///< raw, then normalised weights of N (+ the target)
+  std::vector<Vec2> un;       ///< unit bearings of N, contiguous
+  std::vector<int> order;     ///< bearing order of N
   std::vector<double> bearings, hcands;  ///< blind-spot heading: bearings and candidates
   std::vector<double> rear;
-  std::vector<unsigned char> edge_ok, edge_sym;  ///< triangle apex of each bearing-adjacent pair
-  std::vector<Vec2> edge_q, edge_q_dot;
+  std::vector<Vec2> g_sum, g_dot_sum;  ///< per member of N: sum of its triangle apexes
+  std::vector<int> used;               ///< per member of N: number of its triangles
 };
 
 /// Wrap an angle to (-pi, pi].
