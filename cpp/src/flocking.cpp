@@ -205,7 +205,8 @@ __attribute__((noinline)) void grow_law_buffers(FlockingWorkspace& ws, std::size
   ws.used.resize(n);
 }
 
-// v = the n values f(0), ..., f(n-1): the elements v already has are overwritten, a surplus
+// v = the n values f(0), ..., f(n-1) (f is called once per index, in increasing order, so it
+// may carry a computation along): the elements v already has are overwritten, a surplus
 // is cut (inline), and only the new tail goes through push_back (whose growth path GCC keeps
 // out of line). Cheaper than clear + n push_backs, resize (value-initialises through an
 // out-of-line call whenever it grows) or assign (memmove calls) for the handful of entries here.
@@ -503,9 +504,36 @@ void flocking_command_unchecked(const FlockingParams& prm,
   const bool target_in_n = goal_is_target && r_t <= d_min && r_t > kTinyDistance;
   out.target_in_n = target_in_n;
 
-  // Group heading Psi: from the centroid of N (the focal UAV itself if N is empty) to the goal.
+  // One pass over N: the centroid for Psi (below), N's unit bearings gathered contiguous (read
+  // by the weights and the pairs), their pseudo-angles (monotone in the bearing: no atan2) and
+  // the bearing order, by insertion on (key, index): a strict total order, so the same as any
+  // sort by it. The sums for the triangle apexes start at zero.
+  if (ws.w.size() < n + 1) grow_law_buffers(ws, n);
+  Vec2* un = ws.un.data();
+  double* key = ws.key.data();
+  int* order = ws.order.data();
+  Vec2* g_sum = ws.g_sum.data();
+  Vec2* g_dot_sum = ws.g_dot_sum.data();
+  int* used = ws.used.data();
   Vec2 centroid = Vec2::Zero();
-  for (std::size_t i = 0; i < n; ++i) centroid += o[static_cast<std::size_t>(sel[i])].p;
+  for (std::size_t a = 0; a < n; ++a) {
+    const std::size_t j = static_cast<std::size_t>(sel[a]);
+    centroid += o[j].p;
+    un[a] = u_all[j];
+    const double ka = pseudo_angle(un[a]);
+    key[a] = ka;
+    std::size_t b = a;
+    while (b > 0 && ka < key[static_cast<std::size_t>(order[b - 1])]) {
+      order[b] = order[b - 1];
+      --b;
+    }
+    order[b] = static_cast<int>(a);
+    g_sum[a] = Vec2::Zero();
+    g_dot_sum[a] = Vec2::Zero();
+    used[a] = 0;
+  }
+
+  // Group heading Psi: from the centroid of N (the focal UAV itself if N is empty) to the goal.
   if (n > 0) centroid /= static_cast<double>(n);
   Vec2 to_goal = goal_rel - centroid;
   double to_goal_n = to_goal.norm();
@@ -526,10 +554,6 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Weights of eq:weight over N (the target last when it joined N), from the unit bearings:
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
-  // The unit bearings of N, contiguous (read by the weights, the bearing order and the pairs).
-  if (ws.w.size() < n + 1) grow_law_buffers(ws, n);
-  Vec2* un = ws.un.data();
-  for (std::size_t i = 0; i < n; ++i) un[i] = u_all[static_cast<std::size_t>(sel[i])];
   const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
   const double kappa = prm.weight_kappa;
   auto weight_of = [&](const Vec2& ub) {
@@ -551,8 +575,8 @@ void flocking_command_unchecked(const FlockingParams& prm,
     w[n] = weight_of(u_goal);
     sum += w[n];
   }
-  for (std::size_t i = 0; i < n; ++i) w[i] /= sum;
-  set_small(out.weights, n, [w](std::size_t i) { return w[i]; });
+  // Normalised as they are written out (set_small calls its f once per index, in order).
+  set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
   double target_weight = 0.0;
   if (target_in_n) {
     w[n] /= sum;
@@ -562,20 +586,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
 
   // Geometric rules g: each neighbour is paired with its bearing-adjacent neighbours on either
   // side (cyclic order); each pair within triangle_angle gives a triangle apex, and g is the
-  // mean of the apexes; without a usable pair, the distance rule. The bearing order is that
-  // of a pseudo-angle (monotone in the bearing): no atan2.
-  int* order = ws.order.data();
-  double* key = ws.key.data();
-  for (std::size_t a = 0; a < n; ++a) key[a] = pseudo_angle(un[a]);
-  for (std::size_t a = 0; a < n; ++a) {
-    // Insertion by (key, index): a strict total order, so the same as any sort by it.
-    std::size_t b = a;
-    while (b > 0 && key[a] < key[static_cast<std::size_t>(order[b - 1])]) {
-      order[b] = order[b - 1];
-      --b;
-    }
-    order[b] = static_cast<int>(a);
-  }
+  // mean of the apexes; without a usable pair, the distance rule.
   // |angle| <= tri_max as a dot product; 180 deg admits every pair (the dot may round below -1).
   const bool tri_all = prm.triangle_angle_deg >= 180.0;
   const double cos_tri = ws.cos_tri;
@@ -586,14 +597,6 @@ void flocking_command_unchecked(const FlockingParams& prm,
   // edges to the previous and the next in bearing), so the order they are added in does not
   // matter: x + y = y + x exactly.
   const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
-  Vec2* g_sum = ws.g_sum.data();
-  Vec2* g_dot_sum = ws.g_dot_sum.data();
-  int* used = ws.used.data();
-  for (std::size_t i = 0; i < n; ++i) {
-    g_sum[i] = Vec2::Zero();
-    g_dot_sum[i] = Vec2::Zero();
-    used[i] = 0;
-  }
   for (std::size_t e = 0; e < n_edges; ++e) {
     const std::size_t a = static_cast<std::size_t>(order[e]);
     const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
@@ -611,28 +614,29 @@ void flocking_command_unchecked(const FlockingParams& prm,
     g_dot_sum[b] += q_dot;
     ++used[b];
   }
+  // r_d and r_d_dot of eq:position_error, and each member's rule, written out as it is found.
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
-  for (std::size_t i = 0; i < n; ++i) {
+  set_small(out.rules, n, [&](std::size_t i) {
     Vec2 g, g_dot;
+    Rule rule = Rule::Triangle;
     if (used[i] > 0) {
       g = g_sum[i] / static_cast<double>(used[i]);
       g_dot = g_dot_sum[i] / static_cast<double>(used[i]);
     } else {
-      const NeighbourEstimate& oi = o[static_cast<std::size_t>(sel[i])];
-      distance_rule(d_des, oi.p, dist[static_cast<std::size_t>(sel[i])], oi.v, g, g_dot);
+      const std::size_t j = static_cast<std::size_t>(sel[i]);
+      distance_rule(d_des, o[j].p, dist[j], o[j].v, g, g_dot);
+      rule = Rule::Distance;
     }
     r_d += w[i] * g;
     r_d_dot += w[i] * g_dot;
-  }
+    return static_cast<int>(rule);
+  });
   Vec2 u_t = Vec2::Zero();
   if (target_in_n) {
     // The target keeps the UAV at d_min; its velocity is unknown here, so g_dot = 0.
     u_t = goal_rel / r_t;
     r_d += target_weight * (r_t - d_min) * u_t;
   }
-  set_small(out.rules, n, [used](std::size_t i) {
-    return static_cast<int>(used[i] > 0 ? Rule::Triangle : Rule::Distance);
-  });
   out.r_d = r_d;
   out.r_d_dot = r_d_dot;
 
