@@ -101,31 +101,35 @@ struct FlockingOutput {
 
 /// Scratch buffers of the unchecked entries below, reused between calls: once their capacity
 /// has grown to the largest scene seen, a call allocates nothing. One per thread (not shared).
-/// The geometry (dist, u, phi, trusted) has one entry per obs entry; the other buffers only
-/// grow (their size is the largest scene seen, not the current one's), each group together:
-/// do not resize them from outside.
+/// The geometry (dist, u, phi, trusted) has one entry per obs entry. The selection's and the
+/// law's buffers only grow (their size is that of the largest scene seen, not the current
+/// one's), each group together behind one size test: do not resize them from outside.
 struct FlockingWorkspace {
+  // --- geometry of obs (flocking_geometry, or the caller with kFlockingGeometryGiven) ---
   std::vector<double> dist;            ///< |p| of each obs entry
   std::vector<Vec2> u;                 ///< p / |p| (the bearing as a unit vector; 0 if |p| tiny)
   std::vector<double> phi;             ///< atan2 bearing of each obs entry once needed, else NaN
   std::vector<unsigned char> trusted;  ///< sqrt(max eig p_cov) <= max_position_sigma
-  std::vector<int> cand;               ///< the selection's candidates in distance order
-  std::vector<double> cand_d;          ///< their distances
-  std::vector<Vec2> sorted_p;          ///< their positions
-  std::vector<Vec2> sel_u;             ///< unit bearings of the members of N taken so far
-  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in its bearing)
+  // --- the selection's group (sized by obs) ---
+  std::vector<int> cand;       ///< the candidates in distance order, then N over its start
+  std::vector<double> cand_d;  ///< their distances
+  std::vector<Vec2> sorted_p;  ///< their positions
+  std::vector<Vec2> sel_u;     ///< unit bearings of the members of N taken so far
+  // --- the law's group (sized by N; w one more, for the target) ---
+  std::vector<double> w;               ///< raw, then normalised weights of N (+ the target)
+  std::vector<Vec2> un;                ///< unit bearings of N, contiguous
+  std::vector<int> order;              ///< bearing order of N
+  std::vector<double> key;             ///< pseudo-angle of each member of N (monotone in bearing)
+  std::vector<Vec2> g_sum, g_dot_sum;  ///< per member of N: sum of its triangle apexes
+  std::vector<int> used;               ///< per member of N: number of its triangles
+  // --- the blind-spot heading search ---
+  std::vector<double> bearings, hcands;  ///< bearings and candidate headings
+  std::vector<double> rear;
   /// Cosines derived from the params (the angular thresholds as dot-product bounds), cached
   /// for the params values in `cached_deg` (recomputed when any of them changes).
   double cached_deg[4] = {-1.0, -1.0, -1.0, -1.0};
   double cos_sep = 1.0, cos_tri = 1.0, cos_clear = 1.0;
   bool clear_usable = false;  ///< half blind spot + 1e-6 <= pi: the dot-product test applies
-  std::vector<double> w;      ///< raw, then normalised weights of N (+ the target)
-  std::vector<Vec2> un;       ///< unit bearings of N, contiguous
-  std::vector<int> order;     ///< bearing order of N
-  std::vector<double> bearings, hcands;  ///< blind-spot heading: bearings and candidates
-  std::vector<double> rear;
-  std::vector<Vec2> g_sum, g_dot_sum;  ///< per member of N: sum of its triangle apexes
-  std::vector<int> used;               ///< per member of N: number of its triangles
 };
 
 /// Wrap an angle to (-pi, pi].
