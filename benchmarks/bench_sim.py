@@ -189,7 +189,7 @@ def main() -> None:
                     "comm.enabled": comm,
                     "comm.max_range": 60.0,
                 },
-                max(3, int((60 if comm else 20) * q)),
+                max(3, int(60 * q)),  # 60 periods: 36 k UAV-periods at 100 x 6
                 warmup=100,  # in flight: the first seconds (hover, take-off) are cheaper
             )
             print(
