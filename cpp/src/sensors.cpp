@@ -490,38 +490,33 @@ void PairSearch::run(const double* p, int n, double radius, std::vector<std::int
                      std::vector<std::int32_t>& pair_j) {
   pair_i.clear();
   pair_j.clear();
-  if (n <= 1) return;
-  const double r2 = radius * radius;
-  nbr_.resize(static_cast<std::size_t>(n));
-  if (dense(n, radius)) {  // dense test: cheaper than cells for few agents
-    for (int i = 0; i < n; ++i) {
-      const std::size_t m = neighbours_dense(p, n, i, r2, nbr_.data());
-      pair_i.insert(pair_i.end(), m, i);
-      pair_j.insert(pair_j.end(), nbr_.begin(), nbr_.begin() + static_cast<std::ptrdiff_t>(m));
-    }
-    return;
-  }
-  grid_.build(p, n, radius);
+  for_each(
+      p, n, radius, [](int) { return true; },
+      [&](int i, const std::int32_t* js, std::size_t m) {
+        pair_i.insert(pair_i.end(), m, i);
+        pair_j.insert(pair_j.end(), js, js + m);
+      });
+}
+
+std::size_t PairSearch::neighbours_cells(const double* p, int i, double r2) {
   const auto nx = static_cast<int>(grid_.nx), ny = static_cast<int>(grid_.ny);
-  for (int i = 0; i < n; ++i) {
-    const double xi = p[2 * i], yi = p[2 * i + 1];
-    const auto c = static_cast<int>(grid_.cell_of[static_cast<std::size_t>(i)]);
-    const int cx = c % nx, cy = c / nx;
-    nbr_.clear();
-    for (int gy = std::max(0, cy - 1); gy <= std::min(ny - 1, cy + 1); ++gy)
-      for (int gx = std::max(0, cx - 1); gx <= std::min(nx - 1, cx + 1); ++gx) {
-        const auto g = static_cast<std::size_t>(gx + nx * gy);
-        for (int k = grid_.start[g]; k < grid_.start[g + 1]; ++k) {
-          const int j = grid_.agent[static_cast<std::size_t>(k)];
-          if (j == i) continue;
-          const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
-          if (dx * dx + dy * dy <= r2) nbr_.push_back(j);
-        }
+  const double xi = p[2 * i], yi = p[2 * i + 1];
+  const auto c = static_cast<int>(grid_.cell_of[static_cast<std::size_t>(i)]);
+  const int cx = c % nx, cy = c / nx;
+  std::int32_t* out = nbr_.data();
+  std::size_t m = 0;
+  for (int gy = std::max(0, cy - 1); gy <= std::min(ny - 1, cy + 1); ++gy)
+    for (int gx = std::max(0, cx - 1); gx <= std::min(nx - 1, cx + 1); ++gx) {
+      const auto g = static_cast<std::size_t>(gx + nx * gy);
+      for (int k = grid_.start[g]; k < grid_.start[g + 1]; ++k) {
+        const int j = grid_.agent[static_cast<std::size_t>(k)];
+        if (j == i) continue;
+        const double dx = p[2 * j] - xi, dy = p[2 * j + 1] - yi;
+        if (dx * dx + dy * dy <= r2) out[m++] = j;
       }
-    std::sort(nbr_.begin(), nbr_.end());
-    pair_i.insert(pair_i.end(), nbr_.size(), i);
-    pair_j.insert(pair_j.end(), nbr_.begin(), nbr_.end());
-  }
+    }
+  std::sort(out, out + m);
+  return m;
 }
 
 // ------------------------------------------------------------------------------ suite
@@ -560,7 +555,6 @@ SensorSuite::SensorSuite(int n_worlds, int n_agents, const SensorParams& params,
   vio_good_for_.assign(bn, ok ? vp.reinit_time : 0.0);
   vio_birth_ = BinomialTable(vp.birth_fraction, vp.max_features);
   fires_.resize(static_cast<std::size_t>(N_));
-  nbr_.resize(static_cast<std::size_t>(N_));
   k_hi_.resize(static_cast<std::size_t>(N_));
 }
 
@@ -589,66 +583,53 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
   const double rate = up.rate_hz;
   const double cfov = cos_fov(up);
   const UvdarThresholds th(up);
-  const bool dense = PairSearch::dense(N_, radius);
-  const double r2 = radius * radius;
   Rng rng = r_uvdar_;  // a local copy: its state can stay in registers
-  std::int32_t* nbr = nbr_.data();
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
-    const double* pw = v.p + 2 * base;
-    if (!dense) search_.run(pw, N_, radius, pi_, pj_);
-    std::size_t k = 0;  // this observer's first pair in pi_ (cell-list search)
-    for (int i = 0; i < N_; ++i) {
-      const std::size_t a = base + static_cast<std::size_t>(i);
-      const double ph = uvdar_phase_[a];
-      const double k_lo = std::floor((v.t_prev - ph) * rate);
-      const auto n_samp = static_cast<int>(std::floor((v.t - ph) * rate) - k_lo);
-      // the observed agents of i: those within `radius` at t, by increasing index (the
-      // order of PairSearch::run, inlined here for a few agents)
-      const std::int32_t* js = nullptr;
-      std::size_t n_js = 0;
-      if (dense) {
-        if (n_samp <= 0) continue;
-        n_js = PairSearch::neighbours_dense(pw, N_, i, r2, nbr);
-        js = nbr;
-      } else {
-        while (k < pi_.size() && pi_[k] < i) ++k;
-        std::size_t end = k;
-        while (end < pi_.size() && pi_[end] == i) ++end;
-        js = pj_.data() + k;
-        n_js = end - k;
-        k = end;
-      }
-      if (n_js == 0) continue;
-      const double ax = v.p_prev[2 * a], ay = v.p_prev[2 * a + 1];
-      const double adx = v.p[2 * a] - ax, ady = v.p[2 * a + 1] - ay;
-      const double psi0 = v.heading_prev[a];
-      const double dpsi = wrap_pi(v.heading[a] - psi0);
-      for (int slot = 0; slot < n_samp; ++slot) {
-        const double s = ph + (k_lo + 1.0 + slot) / rate;
-        const double f = (s - v.t_prev) / dt;
-        const double psi = psi0 + f * dpsi;
-        const double cpsi = std::cos(psi), spsi = std::sin(psi);
-        for (std::size_t q = 0; q < n_js; ++q) {
-          const std::size_t b = base + static_cast<std::size_t>(js[q]);
-          const double bx = v.p_prev[2 * b], by = v.p_prev[2 * b + 1];
-          const double bdx = v.p[2 * b] - bx, bdy = v.p[2 * b + 1] - by;
-          const double rx = (bx - ax) + f * (bdx - adx);
-          const double ry = (by - ay) + f * (bdy - ady);
-          if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
-          const UvdarSample m = measure_row(up, th, rng, rx, ry, psi, cpsi, spsi, cfov);
-          if (!m.visible) continue;
-          if (rows == uvdar_.t.size()) grow_rows(2 * rows + 64);
-          uvdar_.world[rows] = w;
-          uvdar_.observer[rows] = i;
-          uvdar_.observed[rows] = js[q];
-          uvdar_.t[rows] = s;
-          std::memcpy(&uvdar_.z[2 * rows], m.z, sizeof(m.z));
-          std::memcpy(&uvdar_.R[4 * rows], m.R, sizeof(m.R));
-          ++rows;
-        }
-      }
-    }
+    // Agent i's camera samples in (t_prev, t] are k_lo + 1 .. k_lo + n_samp, found when
+    // for_each asks whether i is wanted (just before it hands over i's neighbours).
+    double k_lo = 0.0;
+    int n_samp = 0;
+    const auto sampling = [&](int i) {
+      const double ph = uvdar_phase_[base + static_cast<std::size_t>(i)];
+      k_lo = std::floor((v.t_prev - ph) * rate);
+      n_samp = static_cast<int>(std::floor((v.t - ph) * rate) - k_lo);
+      return n_samp > 0;
+    };
+    // the observed agents of i: those within `radius` at t, by increasing index
+    search_.for_each(
+        v.p + 2 * base, N_, radius, sampling, [&](int i, const std::int32_t* js, std::size_t n_js) {
+          const std::size_t a = base + static_cast<std::size_t>(i);
+          const double ph = uvdar_phase_[a];
+          const double ax = v.p_prev[2 * a], ay = v.p_prev[2 * a + 1];
+          const double adx = v.p[2 * a] - ax, ady = v.p[2 * a + 1] - ay;
+          const double psi0 = v.heading_prev[a];
+          const double dpsi = wrap_pi(v.heading[a] - psi0);
+          for (int slot = 0; slot < n_samp; ++slot) {
+            const double s = ph + (k_lo + 1.0 + slot) / rate;
+            const double f = (s - v.t_prev) / dt;
+            const double psi = psi0 + f * dpsi;
+            const double cpsi = std::cos(psi), spsi = std::sin(psi);
+            for (std::size_t q = 0; q < n_js; ++q) {
+              const std::size_t b = base + static_cast<std::size_t>(js[q]);
+              const double bx = v.p_prev[2 * b], by = v.p_prev[2 * b + 1];
+              const double bdx = v.p[2 * b] - bx, bdy = v.p[2 * b + 1] - by;
+              const double rx = (bx - ax) + f * (bdx - adx);
+              const double ry = (by - ay) + f * (bdy - ady);
+              if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
+              const UvdarSample m = measure_row(up, th, rng, rx, ry, psi, cpsi, spsi, cfov);
+              if (!m.visible) continue;
+              if (rows == uvdar_.t.size()) grow_rows(2 * rows + 64);
+              uvdar_.world[rows] = w;
+              uvdar_.observer[rows] = i;
+              uvdar_.observed[rows] = js[q];
+              uvdar_.t[rows] = s;
+              std::memcpy(&uvdar_.z[2 * rows], m.z, sizeof(m.z));
+              std::memcpy(&uvdar_.R[4 * rows], m.R, sizeof(m.R));
+              ++rows;
+            }
+          }
+        });
   }
   r_uvdar_ = rng;
   uvdar_.rows = rows;
@@ -770,8 +751,6 @@ void SensorSuite::sense_comm(const WorldView& v) {
   pending_.resize(keep);
   const double rate = p.rate_hz;
   const Threshold lost(p.p_loss);
-  const bool dense = PairSearch::dense(N_, p.max_range);
-  const double r2 = p.max_range * p.max_range;
   Rng rng = r_comm_;  // a local copy: its state can stay in registers
   // one sender's messages to the receivers `js` (ascending), each lost independently
   const auto send = [&](int w, std::size_t a, int i, const std::int32_t* js, std::size_t n_js) {
@@ -787,7 +766,6 @@ void SensorSuite::sense_comm(const WorldView& v) {
         pending_.push_back(Pending{arrival, w, js[q], i, t_send, vx, vy});
     }
   };
-  std::int32_t* nbr = nbr_.data();
   for (int w = 0; w < B_; ++w) {
     const std::size_t base = static_cast<std::size_t>(w) * static_cast<std::size_t>(N_);
     bool any = false;
@@ -800,24 +778,12 @@ void SensorSuite::sense_comm(const WorldView& v) {
       any = any || k_hi > k_lo;
     }
     if (!any) continue;
-    const double* pw = v.p + 2 * base;
-    if (dense) {  // PairSearch::run's all-pairs test, inlined for a few agents
-      for (int i = 0; i < N_; ++i) {
-        if (!fires_[static_cast<std::size_t>(i)]) continue;
-        send(w, base + static_cast<std::size_t>(i), i, nbr,
-             PairSearch::neighbours_dense(pw, N_, i, r2, nbr));
-      }
-      continue;
-    }
-    search_.run(pw, N_, p.max_range, pi_, pj_);
-    for (std::size_t k = 0; k < pi_.size();) {
-      const std::int32_t i = pi_[k];
-      std::size_t end = k;
-      while (end < pi_.size() && pi_[end] == i) ++end;
-      if (fires_[static_cast<std::size_t>(i)])
-        send(w, base + static_cast<std::size_t>(i), i, pj_.data() + k, end - k);
-      k = end;
-    }
+    search_.for_each(
+        v.p + 2 * base, N_, p.max_range,
+        [&](int i) { return fires_[static_cast<std::size_t>(i)] != 0; },
+        [&](int i, const std::int32_t* js, std::size_t n_js) {
+          send(w, base + static_cast<std::size_t>(i), i, js, n_js);
+        });
   }
   r_comm_ = rng;
   comm_.rows = rows;

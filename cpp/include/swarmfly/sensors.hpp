@@ -293,12 +293,30 @@ class PairSearch {
  public:
   void run(const double* p, int n, double radius, std::vector<std::int32_t>& pair_i,
            std::vector<std::int32_t>& pair_j);
-  /// True when run() tests all pairs (no cell list): few agents or an infinite radius.
+  /// The pairs of run() grouped by their first agent, without listing them: f(i, js, n_js)
+  /// for each agent i, by increasing index, for which want(i) holds and some agent lies within
+  /// radius; js are those n_js agents by increasing index (valid during the call). Agents not
+  /// wanted are not searched; want(i) is called once per agent, just before f(i) (so it may
+  /// leave per-agent values for f). run() is this with every agent wanted.
+  template <typename Want, typename F>
+  void for_each(const double* p, int n, double radius, Want&& want, F&& f) {
+    if (n <= 1) return;
+    nbr_.resize(static_cast<std::size_t>(n));
+    const double r2 = radius * radius;
+    const bool all_pairs = dense(n, radius);
+    if (!all_pairs) grid_.build(p, n, radius);
+    for (int i = 0; i < n; ++i) {
+      if (!want(i)) continue;
+      const std::size_t m =
+          all_pairs ? neighbours_dense(p, n, i, r2, nbr_.data()) : neighbours_cells(p, i, r2);
+      if (m > 0) f(i, static_cast<const std::int32_t*>(nbr_.data()), m);
+    }
+  }
+  /// True when the search tests all pairs (no cell list): few agents or an infinite radius.
   static bool dense(int n, double radius) { return !std::isfinite(radius) || n <= kDenseMax; }
   static constexpr int kDenseMax = 48;
-  /// The all-pairs test of run() for one agent i: the agents j != i within sqrt(r2) of it,
-  /// by increasing index, written to out (room for n); returns their count. Branch-free, and
-  /// inline: the sensor loops call it directly for a few agents.
+  /// The all-pairs test for one agent i: the agents j != i within sqrt(r2) of it, by
+  /// increasing index, written to out (room for n); returns their count. Branch-free.
   static std::size_t neighbours_dense(const double* p, int n, int i, double r2, std::int32_t* out) {
     const double xi = p[2 * i], yi = p[2 * i + 1];
     std::size_t m = 0;
@@ -311,6 +329,9 @@ class PairSearch {
   }
 
  private:
+  /// The cell-list test for one agent i (grid_ built for p): as neighbours_dense, into nbr_.
+  std::size_t neighbours_cells(const double* p, int i, double r2);
+
   CellGrid grid_;
   std::vector<std::int32_t> nbr_;
 };
@@ -366,8 +387,6 @@ class SensorSuite {
   UvdarRows uvdar_;
   CommRows comm_;
   PairSearch search_;
-  std::vector<std::int32_t> pi_, pj_;
-  std::vector<std::int32_t> nbr_;  ///< one observer's neighbours (dense pair test)
   std::vector<std::uint8_t> fires_;
   std::vector<double> k_hi_;
   BinomialTable vio_birth_;  ///< Binomial(deficit, birth_fraction)
