@@ -318,9 +318,8 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
   std::size_t g0 = 0;
   while (g0 < nc && ns < k) {
     const double d0 = cd[g0];
-    const double tie = 1e-9 * std::max(1.0, d0);
-    std::size_t g1 = g0 + 1;  // cd[g0] - d0 = 0 <= tie: g0 is in its own group
-    while (g1 < nc && cd[g1] - d0 <= tie) ++g1;
+    std::size_t g1 = g0 + 1;  // g0 ties with itself: it is in its own group
+    while (g1 < nc && distances_tie(d0, cd[g1])) ++g1;
     const std::size_t taken = ns;
     for (std::size_t c = g0; c < g1; ++c) {
       const int j = cand[c];
@@ -485,13 +484,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
   const Vec2* u_all = ws.u.data();
   const double d_des = prm.d_des, d_min = prm.d_min;
   std::vector<int>& sel_v = out.selected;
-  if ((flags & kFlockingSelectionGiven) != 0u) {
-    // N given by the caller in out.selected.
-  } else if ((flags & kFlockingPreselected) != 0u) {
-    set_small(sel_v, m, [](std::size_t j) { return static_cast<int>(j); });
-  } else {
-    select_core(prm, obs, ws, sel_v);
-  }
+  if ((flags & kFlockingSelectionGiven) == 0u) select_core(prm, obs, ws, sel_v);
   const std::size_t n = sel_v.size();
   const int* sel = sel_v.data();
   out.target_weight = 0.0;

@@ -205,12 +205,15 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the
   // filters and the Gabriel test against a superset, and, each in a group of its own, is
   // checked against the same nearer entries as in the selection that took it. Then skip it.
+  // With f added, reselect_with_focal derives the selection the same way (or declines).
   unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
-  auto tie = [](double lo, double hi) { return hi - lo <= 1e-9 * std::max(1.0, lo); };
   bool ties = false;
-  for (std::size_t k = 1; k < m; ++k) ties |= tie(lw.dist[k - 1], lw.dist[k]);
-  if (!add_focal) {
-    if (!ties) flags |= kFlockingPreselected;
+  for (std::size_t k = 1; k < m; ++k) ties |= distances_tie(lw.dist[k - 1], lw.dist[k]);
+  if (!ties && !add_focal) {
+    std::vector<int>& all = sc.fo.selected;
+    all.clear();
+    for (std::size_t k = 0; k < m; ++k) all.push_back(static_cast<int>(k));
+    flags |= kFlockingSelectionGiven;
   } else if (!ties && reselect_with_focal(m)) {
     flags |= kFlockingSelectionGiven;
   }
@@ -240,8 +243,8 @@ bool VelocityEstimator::reselect_with_focal(std::size_t m) {
   if (f_in) {
     r = 0;
     while (r < m && lw.dist[r] <= df) ++r;
-    const auto tie = [](double lo, double hi) { return hi - lo <= 1e-9 * std::max(1.0, lo); };
-    if ((r > 0 && tie(lw.dist[r - 1], df)) || (r < m && tie(df, lw.dist[r]))) return false;
+    if ((r > 0 && distances_tie(lw.dist[r - 1], df)) || (r < m && distances_tie(df, lw.dist[r])))
+      return false;
   }
   const bool gabriel = fp.gabriel && m + (f_in ? 1 : 0) > 1;
   const bool separate = fp.min_angular_separation_deg > 0.0;

@@ -10,6 +10,7 @@
 // bearing phi is atan2(y, x) of a relative position, in (-pi, pi].
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <vector>
@@ -205,14 +206,17 @@ enum FlockingFlags : unsigned {
   /// Skip the heading (Algorithm 1 needs v_d only): neither Psi's angle nor the blind-spot
   /// heading is computed, out.psi and out.heading are NaN (every other field as without it).
   kFlockingNoHeading = 2u,
-  /// obs is already N: select_neighbours on it would return 0..m-1 (the caller proved it,
-  /// as Algorithm 1 does for a selection whose distances have no ties), so it is not re-run.
-  kFlockingPreselected = 4u,
   /// out.selected already holds N as indices into obs, exactly as the selection would return
-  /// it (the caller proved it, as Algorithm 1 does for its N^i plus the focal UAV): the
-  /// selection is not re-run. Takes precedence over kFlockingPreselected.
-  kFlockingSelectionGiven = 8u,
+  /// it (the caller proved it, as Algorithm 1 does for its N^i, with or without the focal
+  /// UAV): the selection is not re-run.
+  kFlockingSelectionGiven = 4u,
 };
+
+/// The selection's tie rule: distances lo <= hi are judged as one group (taken together,
+/// tested against the nearer neighbours only) when hi - lo <= 1e-9 max(1, lo).
+inline bool distances_tie(double lo, double hi) {
+  return hi - lo <= 1e-9 * std::max(1.0, lo);
+}
 
 /// flocking_command into `out` (every field overwritten), see FlockingFlags.
 void flocking_command_unchecked(const FlockingParams& params,
