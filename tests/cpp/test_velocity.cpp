@@ -268,12 +268,6 @@ TEST(VelocityEstimator, BadInputThrows) {
   EXPECT_EQ(est.size(), 2u);  // the failed calls changed nothing
 }
 
-}  // namespace
-}  // namespace swarmfly
-
-namespace swarmfly {
-namespace {
-
 // step_unchecked is step without its checks: bit for bit the same measurements and states on
 // valid inputs. The eq:ve bookkeeping (a forward walk over the states for ids in increasing
 // order, a binary search otherwise, absent oUAVs kept up to max_gap) must not depend on the

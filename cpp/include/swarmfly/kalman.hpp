@@ -64,9 +64,7 @@ void mirror_lower(Mat6T<T>& P) {
   for (int c = 1; c < 6; ++c)
     for (int r = 0; r < c; ++r) P(r, c) = P(c, r);
 }
-}  // namespace detail
 
-namespace detail {
 // Rows 0, 1 (the position rows) of A P for the A of eq:model_info.
 template <typename T>
 Eigen::Matrix<T, 2, 6> position_rows_AP(const Mat6T<T>& P, const T& h, const T& h2) {
