@@ -16,7 +16,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <memory>
 #include <utility>
 #include <vector>
 
@@ -27,21 +26,10 @@ using namespace swarmfly;
 
 constexpr double kSpacing = 13.0, kSpeed = 3.0, kPeriod = 0.1;
 
-struct Scene {
+/// The scene's truth (WorldBuffers) for B worlds of N agents, set period by period.
+struct Scene : WorldBuffers {
   int B, N;
-  std::vector<double> p, p_prev, v, heading, heading_prev, acc, v_send;
-  Scene(int b, int n)
-      : B(b),
-        N(n),
-        p(2 * static_cast<std::size_t>(b * n)),
-        p_prev(p.size()),
-        v(p.size()),
-        heading(static_cast<std::size_t>(b * n)),
-        heading_prev(heading.size()),
-        acc(p.size(), 0.0),
-        v_send(p.size()) {
-    set(0);
-  }
+  Scene(int b, int n) : WorldBuffers(static_cast<std::size_t>(b * n)), B(b), N(n) { set(0); }
   /// The state at the end of period k (and at its start in the *_prev arrays).
   void set(int k) {
     const int cols = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(N))));
@@ -59,40 +47,7 @@ struct Scene {
         heading[a] = 0.3 * std::sin(0.05 * (k + 1) + i);
       }
   }
-  WorldView view(int k) const {
-    WorldView wv;
-    wv.t_prev = kPeriod * k;
-    wv.t = kPeriod * (k + 1);
-    wv.p = p.data();
-    wv.p_prev = p_prev.data();
-    wv.v = v.data();
-    wv.heading = heading.data();
-    wv.heading_prev = heading_prev.data();
-    wv.acc_mean = acc.data();
-    wv.v_send = v_send.data();
-    return wv;
-  }
-};
-
-struct Outputs {
-  std::vector<double> imu, vio_p, vio_v, vio_a, age, tz, tR;
-  std::vector<std::int32_t> count;
-  std::unique_ptr<bool[]> ok, seen;
-  explicit Outputs(std::size_t bn)
-      : imu(2 * bn),
-        vio_p(2 * bn),
-        vio_v(2 * bn),
-        vio_a(2 * bn),
-        age(bn),
-        tz(2 * bn),
-        tR(4 * bn),
-        count(bn),
-        ok(new bool[bn]),
-        seen(new bool[bn]) {}
-  AgentOutputs out() {
-    return AgentOutputs{imu.data(), vio_p.data(), vio_v.data(), vio_a.data(), count.data(),
-                        age.data(), ok.get(),     tz.data(),    tR.data(),    seen.get()};
-  }
+  WorldView view(int k) const { return WorldBuffers::view(kPeriod * k, kPeriod * (k + 1)); }
 };
 
 struct Result {
@@ -106,7 +61,7 @@ Result run(int B, int N, bool comm, int periods, int repeats) {
   sp.comm.max_range = 60.0;
   const auto bn = static_cast<std::size_t>(B * N);
   Scene scene(B, N);
-  Outputs o(bn);
+  AgentOutputBuffers o(bn);
   double best = 1e300, rows = 0.0, msgs = 0.0;
   for (int r = 0; r < repeats; ++r) {
     SensorSuite s(B, N, sp, SensorSeeds::from_seed(7));

@@ -3,7 +3,6 @@
 
 #include <cmath>
 #include <functional>
-#include <memory>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -230,56 +229,15 @@ TEST(SensorPairs, CellListEqualsAllPairs) {
     }
 }
 
-struct Truth {
-  int n;
-  std::vector<double> p, p_prev, v, h, h_prev, acc, vs;
-  explicit Truth(int n_)
-      : n(n_), p(2 * n_), p_prev(2 * n_), v(2 * n_), h(n_), h_prev(n_), acc(2 * n_), vs(2 * n_) {}
-  WorldView view(double t0, double t1) const {
-    WorldView w;
-    w.t_prev = t0;
-    w.t = t1;
-    w.p = p.data();
-    w.p_prev = p_prev.data();
-    w.v = v.data();
-    w.heading = h.data();
-    w.heading_prev = h_prev.data();
-    w.acc_mean = acc.data();
-    w.v_send = vs.data();
-    return w;
-  }
-};
-
-struct Outs {
-  std::vector<double> imu, vp, vv, va, age, tz, tR;
-  std::vector<std::int32_t> cnt;
-  std::unique_ptr<bool[]> ok, seen;
-  explicit Outs(int n)
-      : imu(2 * n),
-        vp(2 * n),
-        vv(2 * n),
-        va(2 * n),
-        age(n),
-        tz(2 * n),
-        tR(4 * n),
-        cnt(n),
-        ok(new bool[n]),
-        seen(new bool[n]) {}
-  AgentOutputs out() {
-    return {imu.data(), vp.data(), vv.data(), va.data(), cnt.data(),
-            age.data(), ok.get(),  tz.data(), tR.data(), seen.get()};
-  }
-};
-
 TEST(SensorSuiteTest, ImuBiasWalkVariance) {
   SensorParams sp;
   sp.imu.bias_initial_sigma = 0.0;
   sp.imu.bias_random_walk = 0.01;
   const int n = 4000;
   SensorSuite s(1, n, sp, SensorSeeds::from_seed(1));
-  Truth tr(n);
+  WorldBuffers tr(n);
   for (int i = 0; i < n; ++i) tr.p[2 * i] = tr.p_prev[2 * i] = 100.0 * i;  // nobody in range
-  Outs o(n);
+  AgentOutputBuffers o(n);
   for (int k = 0; k < 100; ++k) s.sense(tr.view(0.1 * k, 0.1 * (k + 1)), o.out());
   double s2 = 0;
   for (const double b : s.imu_bias()) s2 += b * b;
@@ -295,13 +253,13 @@ TEST(SensorSuiteTest, CommLatencyLossAndRange) {
   sp.comm.max_range = 50.0;
   const int n = 5;
   SensorSuite s(1, n, sp, SensorSeeds::from_seed(2));
-  Truth tr(n);
+  WorldBuffers tr(n);
   for (int i = 0; i < 4; ++i) tr.p[2 * i] = tr.p_prev[2 * i] = 10.0 * i;
   tr.p[8] = tr.p_prev[8] = 500.0;  // agent 4 out of radio range
-  Outs o(n);
+  AgentOutputBuffers o(n);
   std::size_t total = 0;
   for (int k = 1; k <= 200; ++k) {
-    for (double& x : tr.vs) x = k;
+    for (double& x : tr.v_send) x = k;
     s.sense(tr.view(0.1 * (k - 1), 0.1 * k), o.out());
     const CommRows& c = s.comm();
     for (std::size_t q = 0; q < c.size(); ++q) {
@@ -322,7 +280,7 @@ TEST(SensorSuiteTest, UvdarRowsSortedAndStampedInsideThePeriod) {
   SensorParams sp;
   const int n = 3000;  // one large world: the cell list keeps this cheap
   SensorSuite s(1, n, sp, SensorSeeds::from_seed(3));
-  Truth tr(n);
+  WorldBuffers tr(n);
   Rng r(9);
   for (int i = 0; i < n; ++i) {
     tr.p_prev[2 * i] = r.uniform(0, 700);
@@ -330,7 +288,7 @@ TEST(SensorSuiteTest, UvdarRowsSortedAndStampedInsideThePeriod) {
     tr.p[2 * i] = tr.p_prev[2 * i] + 0.5;
     tr.p[2 * i + 1] = tr.p_prev[2 * i + 1];
   }
-  Outs o(n);
+  AgentOutputBuffers o(n);
   s.sense(tr.view(0.0, 0.1), o.out());
   const UvdarRows& u = s.uvdar();
   ASSERT_GT(u.size(), 1000u);

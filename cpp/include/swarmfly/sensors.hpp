@@ -14,6 +14,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "swarmfly/cell_grid.hpp"
@@ -249,6 +250,57 @@ struct AgentOutputs {
   double* target_z = nullptr;         ///< (B,N,2)
   double* target_R = nullptr;         ///< (B,N,2,2)
   bool* target_seen = nullptr;        ///< (B,N)
+};
+
+/// Storage for the truth a SensorSuite reads, for C++ callers (the simulation passes its
+/// NumPy arrays instead): B*N agents, zero-initialised, no target.
+struct WorldBuffers {
+  std::vector<double> p, p_prev, v, heading, heading_prev, acc_mean, v_send;
+  explicit WorldBuffers(std::size_t bn)
+      : p(2 * bn),
+        p_prev(2 * bn),
+        v(2 * bn),
+        heading(bn),
+        heading_prev(bn),
+        acc_mean(2 * bn),
+        v_send(2 * bn) {}
+  /// The period (t_prev, t] over these buffers.
+  WorldView view(double t_prev, double t) const {
+    WorldView w;
+    w.t_prev = t_prev;
+    w.t = t;
+    w.p = p.data();
+    w.p_prev = p_prev.data();
+    w.v = v.data();
+    w.heading = heading.data();
+    w.heading_prev = heading_prev.data();
+    w.acc_mean = acc_mean.data();
+    w.v_send = v_send.data();
+    return w;
+  }
+};
+
+/// Storage for the per-agent outputs of a SensorSuite, for C++ callers: B*N agents.
+struct AgentOutputBuffers {
+  std::vector<double> imu_acc, vio_p, vio_v, vio_a, vio_age_sum, target_z, target_R;
+  std::vector<std::int32_t> vio_count;
+  std::unique_ptr<bool[]> vio_ok, target_seen;  // not std::vector<bool>: AgentOutputs wants bool*
+  explicit AgentOutputBuffers(std::size_t bn)
+      : imu_acc(2 * bn),
+        vio_p(2 * bn),
+        vio_v(2 * bn),
+        vio_a(2 * bn),
+        vio_age_sum(bn),
+        target_z(2 * bn),
+        target_R(4 * bn),
+        vio_count(bn),
+        vio_ok(new bool[bn]()),
+        target_seen(new bool[bn]()) {}
+  AgentOutputs out() {
+    return AgentOutputs{imu_acc.data(),   vio_p.data(),       vio_v.data(), vio_a.data(),
+                        vio_count.data(), vio_age_sum.data(), vio_ok.get(), target_z.data(),
+                        target_R.data(),  target_seen.get()};
+  }
 };
 
 /// UVDAR rows of one period, sorted by (world, observer, time, observed). The buffers keep
