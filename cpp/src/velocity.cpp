@@ -557,10 +557,11 @@ void VelocityEstimatorBatch::step(double t, std::size_t m, const std::int64_t* a
     }
   }
   for (std::size_t a = 0; a < n; ++a) {
-    const std::vector<VelocityMeasurement> res =
-        agents_[a].step(t, obs[a], Vec2(v_self[2 * a], v_self[2 * a + 1]),
-                        Vec2(goal_rel[2 * a], goal_rel[2 * a + 1]), goal_is_target[a] != 0,
-                        v_cov ? &vc[a] : nullptr);
+    // Checked above: the unchecked step (step() would check again).
+    const std::vector<VelocityMeasurement>& res =
+        agents_[a].step_unchecked(t, obs[a], Vec2(v_self[2 * a], v_self[2 * a + 1]),
+                                  Vec2(goal_rel[2 * a], goal_rel[2 * a + 1]),
+                                  goal_is_target[a] != 0, v_cov ? &vc[a] : nullptr);
     for (std::size_t k = 0; k < rows[a].size(); ++k) {
       const std::size_t r = rows[a][k];
       const VelocityMeasurement& mm = res[k];
