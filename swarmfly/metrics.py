@@ -44,13 +44,44 @@ __all__ = [
 ]
 
 
-def _pos(name: str, p: ArrayLike) -> NDArray[np.float64]:
+def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[np.float64]:
+    """``p`` as a ``(B, T, N, 2)`` array (a ``(T, N, 2)`` one is one world), with at least
+    ``min_t`` samples and ``min_n`` agents: a mean or an extreme over none has no value."""
     arr = as_array(name, p, finite=False)
     if arr.ndim == 3:
         arr = arr[None]
     if arr.ndim != 4 or arr.shape[-1] != 2:
         raise ValueError(f"{name}: must have shape (B, T, N, 2), got {arr.shape}")
+    if arr.shape[1] < min_t:
+        raise ValueError(
+            f"{name}: needs at least {min_t} time sample{'s' * (min_t > 1)} (T), got shape {arr.shape}"
+        )
+    if arr.shape[2] < min_n:
+        raise ValueError(
+            f"{name}: needs at least {min_n} agent{'s' * (min_n > 1)} (N), got shape {arr.shape}"
+        )
     return arr
+
+
+def _bool_array(name: str, value: ArrayLike) -> NDArray[np.bool_]:
+    """``value`` as a bool array: bools, or integers that are all 0 or 1 (a float 0.3 is not
+    a truth value, so floats are refused rather than cast)."""
+    a = np.asarray(value)
+    if a.dtype == bool:
+        return a
+    if np.issubdtype(a.dtype, np.integer) and np.all((a == 0) | (a == 1)):
+        return a.astype(bool)
+    raise ValueError(f"{name}: must be a boolean array (or of 0 and 1), got dtype {a.dtype}")
+
+
+def _time_mask(mask: ArrayLike, B: int, T: int) -> NDArray[np.bool_]:
+    """A time-sample mask ``(T,)`` (all worlds) or ``(B, T)``, broadcast to ``(B, T)``."""
+    m = _bool_array("mask", mask)
+    if m.shape not in ((T,), (1, T), (B, T)):
+        raise ValueError(
+            f"mask: must have shape (T,) = ({T},) or (B, T) = ({B}, {T}), got {m.shape}"
+        )
+    return np.broadcast_to(m, (B, T))
 
 
 def cvr(v: ArrayLike, v_desired: float) -> NDArray[np.float64]:
@@ -69,7 +100,7 @@ def cvr(v: ArrayLike, v_desired: float) -> NDArray[np.float64]:
     -------
     (B, T) float64
     """
-    v = _pos("v", v)
+    v = _pos("v", v, min_n=1)
     vd = check_scalar("v_desired", v_desired, positive=True)
     vc = v.mean(axis=2)
     return np.hypot(vc[..., 0], vc[..., 1]) / vd
@@ -77,7 +108,7 @@ def cvr(v: ArrayLike, v_desired: float) -> NDArray[np.float64]:
 
 def cvr_from_positions(p: ArrayLike, t: ArrayLike, v_desired: float) -> NDArray[np.float64]:
     """CVR from centroid positions by finite differences, ``(B, T - 1)`` (for logged GNSS-like data)."""
-    p = _pos("p", p)
+    p = _pos("p", p, min_n=1)
     t = as_array("t", t, (p.shape[1],))
     vd = check_scalar("v_desired", v_desired, positive=True)
     pc = p.mean(axis=2)
@@ -89,13 +120,21 @@ def cvr_from_positions(p: ArrayLike, t: ArrayLike, v_desired: float) -> NDArray[
 
 
 def cvr_mean(c: ArrayLike, mask: ArrayLike | None = None) -> NDArray[np.float64]:
-    """Mean CVR per world over the samples where ``mask`` (``(B, T)`` or ``(T,)`` bool) is true."""
+    """Mean CVR per world over the samples where ``mask`` (``(B, T)`` or ``(T,)`` bool) is true.
+
+    ``c`` is a CVR series ``(B, T)`` (or ``(T,)``, one world) with T >= 1, as :func:`cvr`
+    returns it.
+    """
     c = as_array("cvr", c)
     if c.ndim == 1:
         c = c[None]
+    if c.ndim != 2:
+        raise ValueError(f"cvr: must have shape (B, T) or (T,), got {c.shape}")
+    if c.shape[1] == 0:
+        raise ValueError(f"cvr: needs at least 1 time sample (T), got shape {c.shape}")
     if mask is None:
         return c.mean(axis=1)
-    m = np.broadcast_to(np.asarray(mask, dtype=bool), c.shape)
+    m = _time_mask(mask, *c.shape)
     n = m.sum(axis=1)
     if np.any(n == 0):
         raise ValueError("mask: selects no sample in some world")
@@ -155,13 +194,12 @@ def neighbour_distance_stats(
     """
     p = _pos("p", p)
     B, T, N, _ = p.shape
-    prs = gabriel_pairs(p) if pairs is None else np.asarray(pairs, dtype=bool)
+    prs = gabriel_pairs(p) if pairs is None else _bool_array("pairs", pairs)
     if prs.shape != (B, T, N, N):
         raise ValueError(f"pairs: must have shape {(B, T, N, N)}, got {prs.shape}")
     sel = prs & np.triu(np.ones((N, N), dtype=bool), 1)
     if mask is not None:
-        m = np.broadcast_to(np.asarray(mask, dtype=bool), (B, T))
-        sel = sel & m[:, :, None, None]
+        sel = sel & _time_mask(mask, B, T)[:, :, None, None]
     d = pair_distances(p)
     n = sel.sum(axis=(1, 2, 3))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -179,14 +217,17 @@ def _upper_distances(p: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def min_pair_distance(p: ArrayLike) -> NDArray[np.float64]:
     """Smallest distance between any two UAVs over the whole run, ``(B,)`` (inf if N < 2)."""
-    p = _pos("p", p)
+    p = _pos("p", p, min_t=1)
     if p.shape[2] < 2:
         return np.full(p.shape[0], np.inf)
     return _upper_distances(p).min(axis=(1, 2))
 
 
 def nearest_neighbour_distance(p: ArrayLike) -> NDArray[np.float64]:
-    """Distance of each UAV to its nearest other UAV, ``(B, T, N)``."""
+    """Distance of each UAV to its nearest other UAV, ``(B, T, N)`` (inf if N < 2)."""
+    p = _pos("p", p)
+    if p.shape[2] < 2:
+        return np.full(p.shape[:3], np.inf)
     d = pair_distances(p)
     N = d.shape[-1]
     d[..., np.arange(N), np.arange(N)] = np.inf
@@ -214,21 +255,34 @@ def lambda_stats(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Mean and minimum fusion coefficient lambda (eq:lambda) per world over agents and time.
 
-    ``lam`` is ``(B, T, N)``; ``mask`` selects time samples ``(B, T)`` or ``(T,)``.
+    ``lam`` is ``(B, T, N)`` (or ``(T, N)``, one world) with T, N >= 1; ``mask`` selects time
+    samples ``(B, T)`` or ``(T,)``. NaN entries (no estimate) are left out; a world left with
+    none gives NaN.
     """
     lam = as_array("lam", lam, finite=False)
     if lam.ndim == 2:
         lam = lam[None]
+    if lam.ndim != 3:
+        raise ValueError(f"lam: must have shape (B, T, N) or (T, N), got {lam.shape}")
+    if lam.shape[1] == 0 or lam.shape[2] == 0:
+        raise ValueError(f"lam: needs at least 1 time sample and 1 agent, got shape {lam.shape}")
+    valid = ~np.isnan(lam)
     if mask is not None:
-        m = np.broadcast_to(np.asarray(mask, dtype=bool), lam.shape[:2])[..., None]
-        m = np.broadcast_to(m, lam.shape)
-        lam = np.where(m, lam, np.nan)
-    return np.nanmean(lam, axis=(1, 2)), np.nanmin(lam, axis=(1, 2))
+        m = _time_mask(mask, *lam.shape[:2])
+        if np.any(m.sum(axis=1) == 0):
+            raise ValueError("mask: selects no sample in some world")
+        valid &= m[..., None]
+    # nanmean and nanmin with the same sums, without their empty-slice warning.
+    n = valid.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(valid, lam, 0.0).sum(axis=(1, 2)) / n
+    low = np.where(valid, lam, np.inf).min(axis=(1, 2))
+    return np.where(n > 0, mean, np.nan), np.where(n > 0, low, np.nan)
 
 
 def velocity_error(v_est: ArrayLike, v_true: ArrayLike) -> NDArray[np.float64]:
     """Mean self-estimate velocity error ``|v_est - v_true|`` per world (Table IV's v_e), ``(B,)``."""
-    a, b = _pos("v_est", v_est), _pos("v_true", v_true)
+    a, b = _pos("v_est", v_est, min_t=1, min_n=1), _pos("v_true", v_true)
     if a.shape != b.shape:
         raise ValueError(f"v_est: shape {a.shape} differs from v_true {b.shape}")
     e = a - b
@@ -240,7 +294,7 @@ def final_position_error(p_est: ArrayLike, p_true: ArrayLike) -> NDArray[np.floa
 
     Both in each agent's frame L (so ``p_true`` is world position minus start position).
     """
-    a, b = _pos("p_est", p_est), _pos("p_true", p_true)
+    a, b = _pos("p_est", p_est, min_t=1, min_n=1), _pos("p_true", p_true)
     if a.shape != b.shape:
         raise ValueError(f"p_est: shape {a.shape} differs from p_true {b.shape}")
     e = a[:, -1] - b[:, -1]
@@ -271,10 +325,33 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
     """
     e = as_array("err", err, finite=False)
     P_ = as_array("P", P, finite=False)
+    if e.ndim == 0:
+        raise ValueError("err: must have shape (..., d), got ()")
     if P_.shape != (*e.shape, e.shape[-1]):
         raise ValueError(f"P: must have shape {(*e.shape, e.shape[-1])}, got {P_.shape}")
-    x = np.linalg.solve(P_, e[..., None])[..., 0]
-    return np.einsum("...i,...i->...", e, x)
+    # A covariance is symmetric positive definite; a NaN one (no estimate) gives NaN.
+    ok = np.isfinite(P_).all(axis=(-2, -1))
+    Pf = P_[ok]
+    where = np.argwhere(ok)
+    if Pf.size:
+        scale = np.abs(Pf).max(axis=(-2, -1))
+        asym = np.abs(Pf - np.swapaxes(Pf, -1, -2)).max(axis=(-2, -1))
+        bad = np.flatnonzero(asym > 1e-9 * scale)
+        if bad.size:
+            raise ValueError(
+                f"P: must be symmetric, matrix {tuple(int(i) for i in where[bad[0]])} is not"
+            )
+        low = np.linalg.eigvalsh(Pf)[..., 0]
+        bad = np.flatnonzero(~(low > 0.0))
+        if bad.size:
+            raise ValueError(
+                f"P: must be positive definite, matrix {tuple(int(i) for i in where[bad[0]])} has eigenvalue "
+                f"{low[bad[0]]:.3g}"
+            )
+    out = np.full(e.shape[:-1], np.nan)
+    x = np.linalg.solve(Pf, e[ok][..., None])[..., 0]
+    out[ok] = np.einsum("...i,...i->...", e[ok], x)
+    return out
 
 
 def summary(metrics: dict[str, Any]) -> str:

@@ -115,3 +115,74 @@ def test_bad_shapes_raise():
         M.min_pair_distance(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="P"):
         M.nees(np.zeros((3, 2)), np.zeros((3, 2)))
+
+
+def test_nees_refuses_covariances_that_are_not_spd_and_skips_missing_ones():
+    e = np.array([[1.0, 2.0], [0.0, 3.0], [1.0, 1.0]])
+    good = np.diag([1.0, 4.0])
+    for bad, what in [
+        ([[1.0, 2.0], [2.0, 1.0]], "positive definite"),  # eigenvalues 3 and -1
+        ([[1.0, 0.0], [0.0, 0.0]], "positive definite"),  # singular
+        ([[1.0, 5.0], [0.0, 1.0]], "symmetric"),
+    ]:
+        P = np.array([good, good, bad])
+        with pytest.raises(ValueError, match=rf"P: must be {what}, matrix \(2,\)"):
+            M.nees(e, P)
+    # A NaN covariance (no estimate) gives NaN there and leaves the others as they are.
+    P = np.array([good, np.full((2, 2), np.nan), [[2.0, 1.0], [1.0, 2.0]]])
+    n = M.nees(e, P)
+    assert math.isnan(n[1])
+    np.testing.assert_allclose(n[[0, 2]], [2.0, 2.0 / 3.0])  # P^-1 = [[2,-1],[-1,2]]/3
+    with pytest.raises(ValueError, match="err"):
+        M.nees(1.0, 1.0)
+
+
+def test_masks_and_pairs_must_be_boolean_of_the_right_shape():
+    c = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    with pytest.raises(ValueError, match="mask: must be a boolean"):
+        M.cvr_mean(c, [0.5, 0.0, 0.0])  # a float is not a truth value
+    with pytest.raises(ValueError, match=r"mask: must have shape \(T,\) = \(3,\)"):
+        M.cvr_mean(c, np.ones(5, bool))
+    np.testing.assert_allclose(M.cvr_mean(c, [1, 0, 1]), [2.0, 5.0])  # 0/1 integers are fine
+    p = _still([(0, 0), (13, 0), (26, 0)], T=2)
+    with pytest.raises(ValueError, match="pairs: must be a boolean"):
+        M.neighbour_distance_stats(p, pairs=np.full((1, 2, 3, 3), 0.3))
+    with pytest.raises(ValueError, match="mask"):
+        M.neighbour_distance_stats(p, mask=np.ones(5, bool))
+    with pytest.raises(ValueError, match="mask"):
+        M.lambda_stats(np.ones((1, 3, 2)), np.ones(4, bool))
+    with pytest.raises(ValueError, match="mask: selects no sample"):
+        M.lambda_stats(np.ones((1, 3, 2)), np.zeros(3, bool))
+
+
+def test_empty_or_misshapen_inputs_raise_naming_the_array():
+    none_t = np.zeros((1, 0, 3, 2))
+    with pytest.raises(ValueError, match="p: needs at least 1 time sample"):
+        M.min_pair_distance(none_t)
+    with pytest.raises(ValueError, match="p_est: needs at least 1 time sample"):
+        M.final_position_error(none_t, none_t)
+    with pytest.raises(ValueError, match="v_est: needs at least 1 agent"):
+        M.velocity_error(np.zeros((1, 2, 0, 2)), np.zeros((1, 2, 0, 2)))
+    with pytest.raises(ValueError, match="v: needs at least 1 agent"):
+        M.cvr(np.zeros((1, 4, 0, 2)), 5.0)
+    with pytest.raises(ValueError, match="lam: needs at least 1 time sample"):
+        M.lambda_stats(np.zeros((1, 0, 3)))
+    with pytest.raises(ValueError, match=r"lam: must have shape \(B, T, N\)"):
+        M.lambda_stats(np.zeros(3))
+    with pytest.raises(ValueError, match=r"cvr: must have shape \(B, T\)"):
+        M.cvr_mean(np.ones((2, 3, 4)))
+    with pytest.raises(ValueError, match="cvr: needs at least 1 time sample"):
+        M.cvr_mean(np.zeros((1, 0)))
+    # Without a second UAV there is no nearest one: inf, for N = 1 and (empty) N = 0.
+    assert M.nearest_neighbour_distance(np.zeros((1, 3, 0, 2))).shape == (1, 3, 0)
+    assert np.all(np.isinf(M.nearest_neighbour_distance(np.zeros((2, 3, 1, 2)))))
+
+
+def test_lambda_stats_leaves_out_missing_samples_and_gives_nan_for_a_world_without_any():
+    lam = np.array([[[0.9, np.nan], [0.5, 1.0]], [[np.nan, np.nan], [np.nan, np.nan]]])
+    mean, low = M.lambda_stats(lam)  # pytest turns an empty-slice warning into an error
+    np.testing.assert_allclose(mean[0], 0.8)
+    np.testing.assert_allclose(low[0], 0.5)
+    assert math.isnan(mean[1]) and math.isnan(low[1])
+    mean, low = M.lambda_stats(lam[:1], mask=[False, True])
+    np.testing.assert_allclose([mean[0], low[0]], [0.75, 0.5])
