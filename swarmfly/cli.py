@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tomllib
-from pathlib import Path
 from typing import Any
 
 __all__ = ["main", "parse_seeds"]
@@ -44,16 +43,21 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
-def _parse_set(items: list[str]) -> dict[str, Any]:
+def _parse_set(items: list[str], option: str = "--set", unique: bool = False) -> dict[str, Any]:
+    """``KEY=VALUE`` items (TOML values) as a dict; with ``unique`` a key given twice is
+    an error (a grid axis cannot be given twice), else the last one wins."""
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
-            raise ValueError(f"--set: expected KEY=VALUE, got {item!r}")
+            raise ValueError(f"{option}: expected KEY=VALUE, got {item!r}")
         key, val = item.split("=", 1)
+        key = key.strip()
+        if unique and key in out:
+            raise ValueError(f"{option}: {key} given twice")
         try:
-            out[key.strip()] = tomllib.loads(f"v = {val}")["v"]
+            out[key] = tomllib.loads(f"v = {val}")["v"]
         except tomllib.TOMLDecodeError:
-            out[key.strip()] = val  # a bare string
+            out[key] = val  # a bare string
     return out
 
 
@@ -80,10 +84,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .metrics import summary
     from .sim.config import load_config
     from .sim.runner import Simulation
+    from .sweep import check_out_path
 
     cfg = load_config(args.scenario, _parse_set(args.set))
     seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
-    out = Path(args.out) if args.out else None
+    out = check_out_path("--out", args.out, directory=True) if args.out else None
     rows: dict[str, list[Any]] = {}
     for seed in seeds:
         log = Simulation(cfg, seed=seed).run(
@@ -104,9 +109,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import run_sweep
+    from .sweep import check_out_path, run_sweep
 
-    grid = _parse_set(args.grid)
+    grid = _parse_set(args.grid, "--grid", unique=True)
+    if args.out:
+        check_out_path("--out", args.out, directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):
             raise ValueError(f"--grid: {key} needs a TOML array, e.g. {key}=[1, 2], got {values!r}")

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SweepTask", "expand_grid", "parse_seeds", "run_sweep", "run_task"]
+__all__ = ["SweepTask", "check_out_path", "expand_grid", "parse_seeds", "run_sweep", "run_task"]
 
 BACKENDS = ("serial", "processes", "dask")
 
@@ -45,9 +45,16 @@ class SweepTask:
 
 
 def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
-    """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints."""
-    if isinstance(seeds, bool):
-        raise ValueError(f"seeds: must be an int, a range string or ints, got {seeds!r}")
+    """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints
+    (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0)."""
+    from .sim._common import check_seed
+
+    if isinstance(seeds, (bool, np.bool_)) or not isinstance(
+        seeds, (int, np.integer, str, Iterable)
+    ):
+        raise ValueError(
+            f"seeds: must be a count, a range string or an iterable of integers, got {seeds!r}"
+        )
     if isinstance(seeds, (int, np.integer)):
         if seeds <= 0:
             raise ValueError(f"seeds: a count must be > 0, got {seeds}")
@@ -58,23 +65,31 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
         return parse_seed_text(seeds)
     out = []
     for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
-            raise ValueError(f"seeds: every seed must be an int >= 0, got {s!r}")
-        out.append(int(s))
+        try:
+            out.append(check_seed("seeds", s))
+        except ValueError:
+            raise ValueError(f"seeds: every seed must be an integer >= 0, got {s!r}") from None
     if not out:
         raise ValueError("seeds: no seeds given")
     return out
 
 
 def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
-    """Cartesian product of a grid ``{key: [values]}``, in key order then value order."""
-    if not grid:
+    """Cartesian product of a grid ``{key: [values]}``, in key order then value order.
+
+    ``seed`` is not a grid key: a run's seed is the sweep's ``seeds`` argument.
+    """
+    if grid is None or (isinstance(grid, Mapping) and not grid):
         return [{}]
     if not isinstance(grid, Mapping):
         raise ValueError(f"grid: must be a mapping of dotted keys to value lists, got {grid!r}")
     keys = list(grid)
     values = []
     for k in keys:
+        if not isinstance(k, str):
+            raise ValueError(f"grid: keys must be dotted key strings, got {k!r}")
+        if k == "seed":
+            raise ValueError("seed: use seeds=, not the grid (the grid's seed would be ignored)")
         v = grid[k]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ValueError(f"grid[{k!r}]: must be a non-empty list of values, got {v!r}")
@@ -97,6 +112,23 @@ def run_task(task: SweepTask) -> list[dict[str, Any]]:
             row[name] = np.asarray(values)[b].item()
         rows.append(row)
     return rows
+
+
+def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
+    """Check, before any run, that ``path`` can be written: an output directory
+    (``directory``) must not be an existing file, an output file not an existing
+    directory, and no parent may be a file. Raises ValueError naming ``name``."""
+    p = Path(path)
+    if directory and p.exists() and not p.is_dir():
+        raise ValueError(f"{name}: {p} is a file, not a directory")
+    if not directory and p.is_dir():
+        raise ValueError(f"{name}: {p} is a directory, not a file")
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{name}: {parent} is a file, not a directory")
+            break
+    return p
 
 
 def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> None:
@@ -151,7 +183,8 @@ def run_sweep(
         The function run per task (default :func:`run_task`); must be picklable for the
         parallel backends.
     out : str or Path, optional
-        Also write the table to this CSV file.
+        Also write the table to this CSV file (checked before any run: it must not be a
+        directory, nor lie under a file).
 
     Returns
     -------
@@ -171,6 +204,8 @@ def run_sweep(
         raise ValueError(f"workers: must be an int >= 1, got {workers!r}")
     points = expand_grid(grid)
     seed_list = parse_seeds(seeds)
+    if out is not None:
+        check_out_path("out", out, directory=False)
     if task_fn is run_task:
         for p in points:  # fail fast, in this process, on unknown or ill-typed keys
             _check_scenario(scenario, p)

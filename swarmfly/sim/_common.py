@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -10,7 +13,25 @@ from numpy.typing import NDArray
 
 from .._validate import check_scalar
 
-__all__ = ["check_bool", "check_choice", "check_pair", "pair_search", "wrap_angle"]
+__all__ = [
+    "INT_MAX",
+    "SEED_MAX",
+    "check_bool",
+    "check_choice",
+    "check_pair",
+    "check_range",
+    "check_seed",
+    "check_table_types",
+    "pair_search",
+    "wrap_angle",
+]
+
+#: Largest integer a configuration field may hold: integer fields become C++ ``int``s
+#: (``std::int32_t``) in the core, so 2**31 - 1.
+INT_MAX = 2**31 - 1
+
+#: Largest run seed: the log stores it as an ``int64`` (:meth:`swarmfly.sim.SimLog.save`).
+SEED_MAX = 2**63 - 1
 
 
 def check_bool(name: str, value: Any) -> bool:
@@ -27,19 +48,87 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     return value
 
 
-def check_pair(name: str, value: Any) -> tuple[float, float]:
-    """Return a finite 2-vector given as a list/tuple of two numbers."""
+def check_pair(name: str, value: Any, max_norm: float | None = None) -> tuple[float, float]:
+    """Return a finite 2-vector given as a list/tuple of two numbers (of length at most
+    ``max_norm`` when given)."""
     if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != 2:
         raise ValueError(f"{name}: must be a list of two numbers, got {value!r}")
-    return (check_scalar(f"{name}[0]", value[0]), check_scalar(f"{name}[1]", value[1]))
+    out = (check_scalar(f"{name}[0]", value[0]), check_scalar(f"{name}[1]", value[1]))
+    if max_norm is not None and math.hypot(*out) > max_norm:
+        raise ValueError(f"{name}: must be at most {max_norm:g} m from the origin, got {value!r}")
+    return out
 
 
-def check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
-    """Return a whole number >= ``minimum``."""
+def check_range(name: str, value: Any) -> float:
+    """Return a detection or radio range [m]: a real number > 0, ``inf`` allowed (no limit)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise ValueError(f"{name}: must be a real number, got {value!r}")
+    v = float(value)
+    if not v > 0:  # NaN fails too
+        raise ValueError(f"{name}: must be > 0 (inf: unlimited), got {value!r}")
+    return v
+
+
+def check_positive_int(name: str, value: Any, minimum: int = 1, maximum: int = INT_MAX) -> int:
+    """Return a whole number in ``[minimum, maximum]`` (default maximum: a C++ int's)."""
     if isinstance(value, float) or isinstance(value, bool):
         raise ValueError(f"{name}: must be an integer, got {value!r}")
     v = check_scalar(name, value, integer=True, lo=minimum)
+    if v > maximum:
+        raise ValueError(f"{name}: must be <= {maximum}, got {value!r}")
     return int(v)
+
+
+def check_seed(name: str, value: Any) -> int:
+    """Return a run seed: an integer (Python or NumPy, not bool) in ``[0, SEED_MAX]``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}: must be an integer >= 0, got {value!r}")
+    v = int(value)
+    if not 0 <= v <= SEED_MAX:
+        raise ValueError(f"{name}: must be an integer in [0, 2**63 - 1], got {value!r}")
+    return v
+
+
+def _hint_kinds(hint: Any) -> set[Any]:
+    return {hint, *typing.get_args(hint)}
+
+
+def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> None:
+    """Check the numbers of a table meant for dataclass ``cls`` against its field types.
+
+    The one type rule of configuration tables, applied to every key (nested tables
+    recursively) before the dataclasses' own range checks: a ``bool`` (TOML ``true``) is
+    not a number, so it is refused for a ``float`` or ``int`` field; an ``int`` field
+    takes integers in ``[-INT_MAX - 1, INT_MAX]`` (it becomes a C++ ``int``). Errors are
+    ValueErrors naming the dotted key; unknown keys are left to
+    :func:`swarmfly._validate.dataclass_from_dict`.
+    """
+    if not (dataclasses.is_dataclass(cls) and isinstance(data, Mapping)):
+        return
+    hints = typing.get_type_hints(cls)
+    for key, val in data.items():
+        if not isinstance(key, str) or key not in hints:
+            continue
+        path = f"{where}.{key}" if where else key
+        hint = hints[key]
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            check_table_types(hint, val, path)
+            continue
+        kinds = _hint_kinds(hint)
+        if bool in kinds or not kinds & {int, float}:
+            continue
+        if isinstance(val, (bool, np.bool_)):
+            what = "a real number" if float in kinds else "an integer"
+            raise ValueError(f"{path}: must be {what}, got {val!r}")
+        if (
+            int in kinds
+            and float not in kinds
+            and isinstance(val, (int, np.integer))
+            and not -INT_MAX - 1 <= int(val) <= INT_MAX
+        ):
+            raise ValueError(f"{path}: must be an integer in [-2**31, 2**31 - 1], got {val!r}")
 
 
 def wrap_angle(a: NDArray[np.float64] | float) -> Any:

@@ -13,17 +13,28 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from .._validate import check_scalar, dataclass_from_dict
-from ._common import check_bool, check_choice, check_positive_int
+from ._common import (
+    check_bool,
+    check_choice,
+    check_positive_int,
+    check_seed,
+    check_table_types,
+)
 from .sensors import CommParams, ImuParams, TargetSensorParams, UvdarParams, VioParams
 from .world import DynamicsParams, FormationParams, GoalParams
 
 __all__ = [
+    "LOG_BYTES_PER_AGENT",
+    "MAX_PERIODS",
+    "MEMORY_LIMIT",
+    "MIN_STEP",
     "LogParams",
     "MetricsParams",
     "SimConfig",
@@ -34,6 +45,27 @@ __all__ = [
     "load_config",
     "preset_path",
 ]
+
+
+#: Shortest integration step ``dt / dynamics.substeps`` (hence also the shortest control
+#: period ``dt``) [s]: 0.1 ms, ten times finer than the ~1 kHz inner loop of a multirotor's
+#: flight controller. The velocity response is exact per substep, so finer steps change
+#: nothing but the cost (each substep is one pass over every UAV, and one gust draw).
+MIN_STEP = 1e-4
+
+#: Most control periods of one run, ``duration / dt``: 10^7, i.e. 10^6 s of flight at the
+#: default 0.1 s period (over 500 battery flights of a ~30 min multirotor).
+MAX_PERIODS = 10**7
+
+#: Most memory one of a run's up-front estimated arrays may take [bytes]: 4 GiB (the log,
+#: held in memory and saved as one ``.npz``; one period's gust draws,
+#: ``substeps x B x N x 2`` doubles). Past it the run fails before it starts, naming the key.
+MEMORY_LIMIT = 4 * 2**30
+
+#: Bytes logged per agent and logged period: ``p, v, p_est, v_est, v_cmd`` (2 doubles
+#: each), ``heading, heading_cmd, lam`` (doubles), ``n_neighbours, vio_count`` (int32) and
+#: ``vio_ok`` (bool) of :class:`swarmfly.sim.SimLog` (a test checks it against a real log).
+LOG_BYTES_PER_AGENT = 10 * 8 + 3 * 8 + 2 * 4 + 1
 
 
 @dataclass
@@ -113,30 +145,41 @@ class SimConfig:
     name, description : str
         Labels.
     seed : int
-        Default seed (the runner's ``seed`` argument overrides it). Default 0.
+        Default seed (the runner's ``seed`` argument overrides it), an integer in
+        ``[0, 2**63 - 1]`` (NumPy integers too). Default 0.
     n_worlds : int
         B, independent worlds stepped together (>= 1). Default 1.
     n_agents : int
         N, UAVs per world (>= 1). Default 6 (the paper's swarm).
     duration : float
-        Simulated time [s]. Default 60 s.
+        Simulated time [s]. Default 60 s. ``duration / dt`` is at most ``MAX_PERIODS``
+        (10^7) and the log it makes at most ``MEMORY_LIMIT`` (4 GiB, see ``log.every``).
     dt : float
-        Control period [s]: one sensor frame and one stack step per period. Default 0.1 s
+        Control period [s]: one sensor frame and one stack step per period, at least
+        ``MIN_STEP`` (0.1 ms) and ``dynamics.substeps`` times that. Default 0.1 s
         (UVDAR's 10 Hz).
     mode : str
         ``"stack"``: the onboard stack (:class:`swarmfly.stack.OnboardStack`) flies on
         simulated sensors; ``"perfect"``: the controller flies on true relative states
         (perfect sensing, no estimation).
     controller : str
-        Perfect mode only: ``"flocking"`` (the paper's law) or ``"vasarhelyi"`` (baseline).
+        Perfect mode only: ``"flocking"`` (the paper's law) or ``"vasarhelyi"`` (baseline);
+        with ``mode = "stack"`` it must stay ``"flocking"`` (the stack's law).
     threads : int
         Threads of the batched stack. Default 1.
     dynamics, formation, goal, uvdar, imu, vio, comm, target_sensor, metrics, log
         The nested parameter tables.
     stack : dict
-        Keys of :class:`swarmfly.stack.StackParams` (passed through, validated there).
+        Keys of :class:`swarmfly.stack.StackParams`, checked when the configuration is
+        built (unknown keys and bad values raise, naming e.g. ``stack.flocking.kp``).
+        Stack mode only: with ``mode = "perfect"`` it must be empty.
     control : dict
-        Perfect mode: keys of the controller's params dataclass.
+        Perfect mode only (must be empty in stack mode): keys of the controller's params
+        dataclass, checked when the configuration is built.
+
+    Every value is checked when the configuration is built and again by :meth:`validate`
+    (which :class:`swarmfly.sim.Simulation` calls, so fields changed in place are checked
+    too); errors are ValueError/KeyError naming the dotted key.
     """
 
     name: str = "custom"
@@ -166,12 +209,16 @@ class SimConfig:
         for name in ("name", "description"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name}: must be a string, got {getattr(self, name)!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
+        self.seed = check_seed("seed", self.seed)
         self.n_worlds = check_positive_int("n_worlds", self.n_worlds)
         self.n_agents = check_positive_int("n_agents", self.n_agents)
         self.duration = check_scalar("duration", self.duration, positive=True)
         self.dt = check_scalar("dt", self.dt, positive=True)
+        if self.dt < MIN_STEP:
+            raise ValueError(
+                f"dt: must be >= {MIN_STEP:g} s (MIN_STEP, finer than any onboard loop), "
+                f"got {self.dt!r}"
+            )
         if self.dt > self.duration:
             raise ValueError(f"dt: must be <= duration ({self.duration}), got {self.dt}")
         self.mode = check_choice("mode", self.mode, ("stack", "perfect"))
@@ -196,6 +243,83 @@ class SimConfig:
             want = nested[name].default_factory  # type: ignore[misc]
             if not isinstance(getattr(self, name), want):  # type: ignore[arg-type]
                 raise ValueError(f"{name}: must be a table, got {getattr(self, name)!r}")
+        self._check_mode_tables()
+        self._check_budget()
+
+    def _check_mode_tables(self) -> None:
+        """The tables the mode reads are checked now; those it never reads must be empty."""
+        if self.mode == "stack":
+            if self.control:
+                raise ValueError(
+                    'control: only used when mode = "perfect" (the stack\'s controller '
+                    "parameters are [stack.flocking])"
+                )
+            if self.controller != "flocking":
+                raise ValueError(
+                    f'controller: only used when mode = "perfect", got {self.controller!r} '
+                    'with mode = "stack" (the stack flies the flocking law)'
+                )
+            try:
+                from ..stack import StackParams
+            except ImportError:  # a build without the stack: make_stack says so
+                return
+            check_table_types(StackParams, self.stack, "stack")
+            dataclass_from_dict(StackParams, self.stack, "stack")
+        else:
+            if self.stack:
+                raise ValueError(
+                    'stack: only used when mode = "stack" (perfect sensing reads '
+                    "controller and [control])"
+                )
+            from .. import control
+
+            cls = (
+                control.FlockingParams
+                if self.controller == "flocking"
+                else control.VasarhelyiParams
+            )
+            check_table_types(cls, self.control, "control")
+            dataclass_from_dict(cls, self.control, "control")
+
+    def _check_budget(self) -> None:
+        """Refuse, before anything is allocated, runs whose step count or arrays are
+        unreasonable (``MAX_PERIODS``, ``MIN_STEP``, ``MEMORY_LIMIT``)."""
+        gib = 2.0**30
+        periods = self.duration / self.dt
+        if periods > MAX_PERIODS:
+            raise ValueError(
+                f"duration / dt: {periods:.3g} control periods, more than {MAX_PERIODS:g} "
+                f"(MAX_PERIODS); shorten duration or raise dt"
+            )
+        dyn = self.dynamics
+        if self.dt / dyn.substeps < MIN_STEP:
+            raise ValueError(
+                f"dynamics.substeps: must be <= dt / MIN_STEP = {int(self.dt / MIN_STEP)} "
+                f"(substeps of at least {MIN_STEP:g} s), got {dyn.substeps}"
+            )
+        agents = self.n_worlds * self.n_agents
+        if dyn.gust_sigma > 0 and dyn.substeps * agents * 16 > MEMORY_LIMIT:
+            raise ValueError(
+                f"dynamics.substeps: one period's gust draws (substeps x n_worlds x n_agents "
+                f"x 2 doubles) would take {dyn.substeps * agents * 16 / gib:.3g} GiB, more "
+                f"than the {MEMORY_LIMIT / gib:g} GiB limit"
+            )
+        if self.log.enabled:
+            n_log = -(-self.n_steps // self.log.every)
+            size = n_log * (agents * LOG_BYTES_PER_AGENT + self.n_worlds * 16 + 16)
+            if size > MEMORY_LIMIT:
+                raise ValueError(
+                    f"log: {n_log} logged periods (duration / dt / log.every) x "
+                    f"n_worlds {self.n_worlds} x n_agents {self.n_agents} would take "
+                    f"{size / gib:.3g} GiB, more than the {MEMORY_LIMIT / gib:g} GiB limit; "
+                    "raise dt or log.every, shorten duration, or set log.enabled = false"
+                )
+
+    def validate(self) -> SimConfig:
+        """Check every value again, nested tables included (after fields were changed in
+        place), with the same checks as construction; returns ``self``."""
+        _revalidate(self)
+        return self
 
     @property
     def n_steps(self) -> int:
@@ -205,17 +329,13 @@ class SimConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SimConfig:
         """Build from a mapping (a parsed TOML document); unknown keys raise KeyError."""
+        check_table_types(cls, data)
         return dataclass_from_dict(cls, data)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> SimConfig:
         """Read a scenario file."""
-        with open(path, "rb") as f:
-            try:
-                data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"{path}: not valid TOML ({exc})") from None
-        return cls.from_dict(data)
+        return cls.from_dict(_read_toml(path))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of every value (round-trips through :meth:`from_dict`)."""
@@ -224,6 +344,28 @@ class SimConfig:
     def to_toml(self) -> str:
         """The full configuration as a TOML document (every default spelled out)."""
         return dumps_toml(self.to_dict())
+
+
+def _revalidate(obj: Any) -> None:
+    """Run ``__post_init__`` again on a dataclass and, first, on its nested dataclasses."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            _revalidate(v)
+    post = getattr(obj, "__post_init__", None)
+    if post is not None:
+        post()
+
+
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; errors (bad TOML, not UTF-8) are ValueErrors naming the file."""
+    with open(path, "rb") as f:
+        try:
+            return tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text, as TOML must be ({exc})") from None
 
 
 def config_to_dict(obj: Any) -> Any:
@@ -306,12 +448,21 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
     cur[keys[-1]] = value
 
 
-def apply_overrides(data: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any] | None) -> dict[str, Any]:
     """Return ``data`` with dotted-key overrides applied (``{"comm.enabled": True}``)."""
     import copy
 
+    if overrides is None:
+        overrides = {}
+    if not isinstance(overrides, Mapping):
+        raise ValueError(
+            f"overrides: must be a mapping of dotted keys to values, got {type(overrides).__name__}"
+        )
+    for k in overrides:
+        if not isinstance(k, str) or not k:
+            raise ValueError(f"overrides: keys must be non-empty str, got {k!r}")
     out = copy.deepcopy(data)
-    for k, v in (overrides or {}).items():
+    for k, v in overrides.items():
         _set_path(out, k, v)
     return out
 
@@ -338,9 +489,5 @@ def load_config(
                 raise ValueError(f"{s}: no such scenario file")
         else:
             path = preset_path(s)
-        with open(path, "rb") as f:
-            try:
-                data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        data = _read_toml(path)
     return SimConfig.from_dict(apply_overrides(data, overrides))

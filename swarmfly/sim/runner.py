@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from .. import _core
 from .. import metrics as M
 from .._validate import dataclass_from_dict
+from ._common import check_seed
 from .config import SimConfig, load_config
 from .frames import SensorFrame, StackLike
 from .sensors import core_params
@@ -96,9 +97,10 @@ class Simulation:
     Parameters
     ----------
     config : SimConfig
-        The scenario.
+        The scenario; checked again here (:meth:`SimConfig.validate`), so fields changed
+        after construction raise naming the key.
     seed : int, optional
-        Run seed (default ``config.seed``).
+        Run seed, an integer in ``[0, 2**63 - 1]`` (default ``config.seed``).
     stack : object with ``step(frame) -> StackOutput``, optional
         Default :func:`make_stack`.
     validate_frames : bool
@@ -118,11 +120,9 @@ class Simulation:
     ) -> None:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
-        self.config = config
+        self.config = config.validate()
         self.validate_frames = bool(validate_frames)
-        self.seed = config.seed if seed is None else int(seed)
-        if self.seed < 0:
-            raise ValueError(f"seed: must be >= 0, got {seed!r}")
+        self.seed = config.seed if seed is None else check_seed("seed", seed)
         ss_world, ss_uvdar, ss_imu, ss_vio, ss_comm, ss_target, ss_phase = np.random.SeedSequence(
             self.seed
         ).spawn(7)

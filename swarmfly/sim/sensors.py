@@ -23,10 +23,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, check_scalar
-from ._common import check_bool, check_choice, check_positive_int, pair_search, wrap_angle
+from ._common import (
+    check_bool,
+    check_choice,
+    check_positive_int,
+    check_range,
+    pair_search,
+    wrap_angle,
+)
 
 __all__ = [
     "GROUND_PRESETS",
+    "UVDAR_CAMERA_HZ",
+    "UVDAR_RANGE_MAX",
     "Comm",
     "CommMessages",
     "CommParams",
@@ -45,6 +54,16 @@ __all__ = [
 
 
 # =============================================================================== UVDAR
+#: Frame rate of the UVDAR cameras [Hz] (DESIGN: "cameras at 60 Hz"): an estimate needs at
+#: least one camera frame, so ``uvdar.rate_hz`` is at most this.
+UVDAR_CAMERA_HZ = 60.0
+
+#: Upper bound of every UVDAR length [m] (``max_range``, ``distance_guess_1``, the absolute
+#: sigmas): 1 km, far beyond the tens of metres at which UV markers are detected; it keeps
+#: the claimed covariances finite.
+UVDAR_RANGE_MAX = 1000.0
+
+
 @dataclass
 class UvdarParams:
     """UVDAR mutual perception (ultraviolet markers + UV cameras), contract C2.
@@ -53,7 +72,8 @@ class UvdarParams:
     ----------
     rate_hz : float
         Output rate of relative-position estimates [Hz]. Default 10 Hz (DESIGN: "about 10 Hz
-        outputs, cameras at 60 Hz").
+        outputs, cameras at 60 Hz"). At most ``UVDAR_CAMERA_HZ`` = 60 Hz (one estimate
+        needs at least one camera frame); the rows per period grow with it.
     fov_deg : float
         Horizontal field of view [deg], centred on the heading. Default 320: a 40 deg blind
         spot behind the UAV (the paper's two-camera setup, sec. IV).
@@ -63,7 +83,7 @@ class UvdarParams:
         6-UAV triangle lattice of 13 m has second neighbours at 13 sqrt(3) = 22.5 m; with
         15 m half of the neighbour pairs would sit beyond the range and the swarm would
         split. 30 m covers d_des + 3 sigma_d of the real flights, which is what the paper's
-        experiment needs to be possible at all.
+        experiment needs to be possible at all. At most ``UVDAR_RANGE_MAX`` = 1 km.
     min_range : float
         Closer than this the markers leave the image [m]. Default 0.5 m.
     p_three_markers : float
@@ -88,8 +108,16 @@ class UvdarParams:
     radial_sigma_1 : float
         Claimed radial sigma for a 1-marker observation [m]. Default 10 m (the guess's
         error is of the order of the range).
+
+        Bounds of the six noise fields above: the relative ones (``*_rel_*``) in
+        ``[1e-3, 1]`` (from 1 mm per metre, about one pixel of a wide-angle camera, to a
+        sigma equal to the distance, beyond which it is no range measurement);
+        ``lateral_abs_2``, ``distance_guess_1`` and ``radial_sigma_1`` in
+        ``[1e-3, UVDAR_RANGE_MAX]`` m. They keep the claimed covariance finite and
+        positive definite.
     radial_bias_rel : float
-        Systematic radial error, fraction of d (positive: overestimated). Default 0.
+        Systematic radial error, fraction of d (positive: overestimated), in ``[-0.9, 1]``
+        (at most a doubled distance). Default 0.
     non_gaussian : bool
         If true, radial and lateral errors are Student-t with ``t_dof`` degrees of freedom,
         scaled to the same standard deviation (heavy tails, as image-based ranging has).
@@ -98,7 +126,9 @@ class UvdarParams:
         Degrees of freedom of the heavy-tailed option (> 2). Default 3.
     claim_scale : float
         The claimed covariance is the true model's covariance (at the measured distance)
-        times this factor; 1 = an honest sensor. Default 1.
+        times this factor; 1 = an honest sensor. Default 1. In ``[1e-2, 1e2]``: a claimed
+        sigma off by at most 10x either way (beyond, the claim no longer describes the
+        sensor, and the covariance would under- or overflow).
     """
 
     rate_hz: float = 10.0
@@ -122,25 +152,29 @@ class UvdarParams:
 
     def __post_init__(self) -> None:
         n = "uvdar."
-        self.rate_hz = check_scalar(n + "rate_hz", self.rate_hz, positive=True)
+        self.rate_hz = check_scalar(n + "rate_hz", self.rate_hz, positive=True, hi=UVDAR_CAMERA_HZ)
         self.fov_deg = check_scalar(n + "fov_deg", self.fov_deg, positive=True, hi=360.0)
-        self.max_range = check_scalar(n + "max_range", self.max_range, positive=True)
+        self.max_range = check_scalar(
+            n + "max_range", self.max_range, positive=True, hi=UVDAR_RANGE_MAX
+        )
         self.min_range = check_scalar(
             n + "min_range", self.min_range, nonnegative=True, hi=self.max_range
         )
         for name in ("p_three_markers", "p_marker_miss", "p_dropout", "p_false"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), lo=0.0, hi=1.0))
-        for name in (
-            "radial_rel_3",
-            "lateral_rel_3",
-            "radial_rel_2",
-            "lateral_abs_2",
-            "distance_guess_1",
-            "radial_sigma_1",
-            "claim_scale",
+        for name, hi in (
+            ("radial_rel_3", 1.0),
+            ("lateral_rel_3", 1.0),
+            ("radial_rel_2", 1.0),
+            ("lateral_abs_2", UVDAR_RANGE_MAX),
+            ("distance_guess_1", UVDAR_RANGE_MAX),
+            ("radial_sigma_1", UVDAR_RANGE_MAX),
         ):
-            setattr(self, name, check_scalar(n + name, getattr(self, name), positive=True))
-        self.radial_bias_rel = check_scalar(n + "radial_bias_rel", self.radial_bias_rel, lo=-0.9)
+            setattr(self, name, check_scalar(n + name, getattr(self, name), lo=1e-3, hi=hi))
+        self.claim_scale = check_scalar(n + "claim_scale", self.claim_scale, lo=1e-2, hi=1e2)
+        self.radial_bias_rel = check_scalar(
+            n + "radial_bias_rel", self.radial_bias_rel, lo=-0.9, hi=1.0
+        )
         self.non_gaussian = check_bool(n + "non_gaussian", self.non_gaussian)
         self.t_dof = check_scalar(n + "t_dof", self.t_dof, lo=2.0 + 1e-9)
 
@@ -385,7 +419,7 @@ class VioParams:
     max_features : int
         C_f, the tracker's maximum. Default 200 (DESIGN, VINS-Mono ``max_cnt``).
     min_features : int
-        VIO declared failed below this count. Default 5 (DESIGN).
+        VIO declared failed below this count, at most ``max_features``. Default 5 (DESIGN).
     footprint : float
         Effective along-track length of the camera's ground footprint [m]: a track dies
         with hazard ``speed / footprint`` as it leaves the image. Default 8 m.
@@ -443,6 +477,11 @@ class VioParams:
         )
         self.max_features = check_positive_int(n + "max_features", self.max_features)
         self.min_features = check_positive_int(n + "min_features", self.min_features, 0)
+        if self.min_features > self.max_features:
+            raise ValueError(
+                f"{n}min_features: must be <= vio.max_features ({self.max_features}), "
+                f"got {self.min_features}"
+            )
         for name in ("footprint", "bias_tau", "quality_floor"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), positive=True))
         for name in ("birth_fraction", "sudden_loss_fraction"):
@@ -585,9 +624,7 @@ class CommParams:
         self.rate_hz = check_scalar("comm.rate_hz", self.rate_hz, positive=True)
         self.p_loss = check_scalar("comm.p_loss", self.p_loss, lo=0.0, hi=1.0)
         self.latency = check_scalar("comm.latency", self.latency, nonnegative=True)
-        if not (isinstance(self.max_range, (int, float)) and self.max_range > 0):
-            raise ValueError(f"comm.max_range: must be > 0, got {self.max_range!r}")
-        self.max_range = float(self.max_range)
+        self.max_range = check_range("comm.max_range", self.max_range)
 
     def to_core(self) -> Any:
         """The C++ parameter struct (``swarmfly._core.CommParams``)."""
@@ -696,9 +733,10 @@ class TargetSensorParams:
     Attributes
     ----------
     sigma0 : float
-        Noise sigma at zero distance [m]. Default 0.3 m.
+        Noise sigma at zero distance [m], at most 1 km. Default 0.3 m.
     sigma_rel : float
-        Noise sigma growth per metre of distance. Default 0.02.
+        Noise sigma growth per metre of distance, at most 1 (a sigma equal to the
+        distance). Default 0.02.
     max_range : float
         Detection range [m]. Default inf.
     p_miss : float
@@ -711,11 +749,11 @@ class TargetSensorParams:
     p_miss: float = 0.0
 
     def __post_init__(self) -> None:
-        self.sigma0 = check_scalar("target_sensor.sigma0", self.sigma0, positive=True)
-        self.sigma_rel = check_scalar("target_sensor.sigma_rel", self.sigma_rel, nonnegative=True)
-        if not (isinstance(self.max_range, (int, float)) and self.max_range > 0):
-            raise ValueError(f"target_sensor.max_range: must be > 0, got {self.max_range!r}")
-        self.max_range = float(self.max_range)
+        self.sigma0 = check_scalar("target_sensor.sigma0", self.sigma0, positive=True, hi=1e3)
+        self.sigma_rel = check_scalar(
+            "target_sensor.sigma_rel", self.sigma_rel, nonnegative=True, hi=1.0
+        )
+        self.max_range = check_range("target_sensor.max_range", self.max_range)
         self.p_miss = check_scalar("target_sensor.p_miss", self.p_miss, lo=0.0, hi=1.0)
 
     def to_core(self) -> Any:

@@ -24,6 +24,8 @@ from .._validate import check_scalar
 from ._common import check_choice, check_pair, check_positive_int, wrap_angle
 
 __all__ = [
+    "DISTANCE_MAX",
+    "TARGET_SPEED_MAX",
     "DynamicsParams",
     "FormationParams",
     "GoalParams",
@@ -31,6 +33,15 @@ __all__ = [
     "World",
     "initial_positions",
 ]
+
+
+#: Largest distance of the static goal and of the target's start from the swarm [m]: 100 km,
+#: far beyond a battery-powered multirotor's flight (the paper's goal is 200 m away).
+DISTANCE_MAX = 1e5
+
+#: Largest target speed [m/s]: 100 m/s (360 km/h), faster than any multirotor UAV a swarm
+#: could follow (the swarm's own default speed limit is 8 m/s).
+TARGET_SPEED_MAX = 100.0
 
 
 @dataclass
@@ -56,11 +67,14 @@ class DynamicsParams:
     tau_spread : float
         Per-UAV spread of ``tau``: each UAV's time constant is ``tau exp(tau_spread n)``,
         ``n ~ N(0, 1)`` drawn once. Default 0.15. Real airframes differ; the communication-less
-        velocity estimator (Algorithm 1) assumes they do not.
+        velocity estimator (Algorithm 1) assumes they do not. At most 1 (then 3-sigma
+        airframes respond 20x faster or slower than nominal, beyond any fleet of one
+        airframe model).
     gust_sigma : float
         Standard deviation of the velocity disturbance (wind gusts, tracking error) added to
         the first-order response [m/s], a Gauss-Markov process per UAV and axis, starting
-        at 0. Default 0.3 m/s.
+        at 0. Default 0.3 m/s. At most ``v_max``: a larger disturbance would dominate the
+        commanded motion (the UAV would not be under control).
     gust_tau : float
         Correlation time of the disturbance [s]. Default 2 s.
     """
@@ -77,10 +91,14 @@ class DynamicsParams:
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("dynamics.tau", self.tau, positive=True)
-        self.tau_spread = check_scalar("dynamics.tau_spread", self.tau_spread, nonnegative=True)
-        self.gust_sigma = check_scalar("dynamics.gust_sigma", self.gust_sigma, nonnegative=True)
+        self.tau_spread = check_scalar(
+            "dynamics.tau_spread", self.tau_spread, nonnegative=True, hi=1.0
+        )
         self.gust_tau = check_scalar("dynamics.gust_tau", self.gust_tau, positive=True)
         self.v_max = check_scalar("dynamics.v_max", self.v_max, positive=True)
+        self.gust_sigma = check_scalar(
+            "dynamics.gust_sigma", self.gust_sigma, nonnegative=True, hi=self.v_max
+        )
         self.a_max = check_scalar("dynamics.a_max", self.a_max, positive=True)
         self.heading_rate_max = check_scalar(
             "dynamics.heading_rate_max", self.heading_rate_max, positive=True
@@ -144,9 +162,11 @@ class TargetParams:
         closer than ``flee_distance``), always limited to ``turn_rate_max``.
     start : (float, float)
         Start position relative to the swarm centroid at t = 0, in goal-direction axes
-        (x along the initial goal direction) [m]. Default (40, 0).
+        (x along the initial goal direction) [m], at most ``DISTANCE_MAX`` = 100 km away.
+        Default (40, 0).
     speed : float
-        Target speed [m/s]. Default 3 m/s (slower than v_D so the swarm can close in).
+        Target speed [m/s], at most ``TARGET_SPEED_MAX`` = 100 m/s. Default 3 m/s (slower
+        than v_D so the swarm can close in).
     heading : float
         Initial heading [rad], in the same goal-direction axes. Default 0.
     turn_rate : float
@@ -176,8 +196,10 @@ class TargetParams:
         self.trajectory = check_choice(
             "goal.target.trajectory", self.trajectory, ("straight", "turning", "evasive")
         )
-        self.start = check_pair("goal.target.start", self.start)
-        self.speed = check_scalar("goal.target.speed", self.speed, nonnegative=True)
+        self.start = check_pair("goal.target.start", self.start, DISTANCE_MAX)
+        self.speed = check_scalar(
+            "goal.target.speed", self.speed, nonnegative=True, hi=TARGET_SPEED_MAX
+        )
         self.heading = check_scalar("goal.target.heading", self.heading)
         self.turn_rate = check_scalar("goal.target.turn_rate", self.turn_rate)
         self.turn_rate_max = check_scalar(
@@ -207,8 +229,8 @@ class GoalParams:
         ``"static"``: a fixed goal known a priori (the paper's first experiment);
         ``"target"``: a moving target UAV (the paper's interception experiment).
     position : (float, float)
-        Static goal relative to the swarm centroid at t = 0 [m], world axes (x = east).
-        Default (200, 0): "over 200 m" (sec. IV-A).
+        Static goal relative to the swarm centroid at t = 0 [m], world axes (x = east), at
+        most ``DISTANCE_MAX`` = 100 km away. Default (200, 0): "over 200 m" (sec. IV-A).
     target : TargetParams
         The target's trajectory (``kind = "target"``); its ``start`` and ``heading`` are
         expressed in axes whose x points along ``position``.
@@ -220,7 +242,7 @@ class GoalParams:
 
     def __post_init__(self) -> None:
         self.kind = check_choice("goal.kind", self.kind, ("static", "target"))
-        self.position = check_pair("goal.position", self.position)
+        self.position = check_pair("goal.position", self.position, DISTANCE_MAX)
         if math.hypot(*self.position) == 0.0:
             raise ValueError("goal.position: must not be the start centroid (0, 0)")
         if not isinstance(self.target, TargetParams):
@@ -326,6 +348,11 @@ class World:
         self.u = np.zeros((B, N, 2))  # the first-order response (v = u + gust)
         self.gust = np.zeros((B, N, 2))
         self.tau_i = dynamics.tau * np.exp(dynamics.tau_spread * rng.standard_normal((B, N, 1)))
+        if not (np.isfinite(self.tau_i).all() and (self.tau_i > 0).all()):
+            raise ValueError(
+                "dynamics.tau, dynamics.tau_spread: a UAV's time constant "
+                "tau exp(tau_spread n) is not a positive finite number; lower them"
+            )
         self.heading = np.full((B, N), math.atan2(s, c))
         self.start = self.p.copy()
         self.is_target = goal.kind == "target"

@@ -451,9 +451,9 @@ def test_perfect_sensing_controllers_fly_to_the_goal(controller):
 
 
 def test_perfect_sensing_rejects_unknown_control_key():
-    cfg = _short(mode="perfect", control={"kp_typo": 1.0})
+    # checked when the configuration is built, before any Simulation
     with pytest.raises(KeyError, match=r"control\.kp_typo"):
-        sim.Simulation(cfg, seed=0)
+        _short(mode="perfect", control={"kp_typo": 1.0})
 
 
 def test_cli_run_writes_logs(tmp_path, capsys):
