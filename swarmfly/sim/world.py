@@ -347,7 +347,8 @@ class World:
         self.v = np.zeros((B, N, 2))
         self.u = np.zeros((B, N, 2))  # the first-order response (v = u + gust)
         self.gust = np.zeros((B, N, 2))
-        self.tau_i = dynamics.tau * np.exp(dynamics.tau_spread * rng.standard_normal((B, N, 1)))
+        with np.errstate(over="ignore"):  # an overflow is refused just below, naming the keys
+            self.tau_i = dynamics.tau * np.exp(dynamics.tau_spread * rng.standard_normal((B, N, 1)))
         if not (np.isfinite(self.tau_i).all() and (self.tau_i > 0).all()):
             raise ValueError(
                 "dynamics.tau, dynamics.tau_spread: a UAV's time constant "

@@ -1,0 +1,286 @@
+"""Bad configuration input fails when it enters, as a ValueError/KeyError naming the key.
+
+Each case here was accepted (or failed late, slowly, or with a message naming no key)
+before the configuration layer checked it: runaway sensor rates and step counts, bools
+passed as numbers, keys the chosen mode never reads, seeds, overrides, files and CLI
+paths. The runs are tiny (a few periods of one world).
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import swarmfly.sim as sim
+from swarmfly import cli, sweep
+from swarmfly.sim import config as C
+from swarmfly.sim.runner import _LOG_AGENT
+from swarmfly.sim.sensors import (
+    UVDAR_CAMERA_HZ,
+    CommParams,
+    TargetSensorParams,
+    UvdarParams,
+    VioParams,
+)
+from swarmfly.sim.world import DynamicsParams
+
+PRESET = "paper-static-goal"
+TINY = {"duration": 0.3}
+
+
+def _load(**over):
+    return sim.load_config(PRESET, {**TINY, **over})
+
+
+def _key(k: str) -> str:
+    """Regex: the message starts with the dotted key ``k``."""
+    return "^" + re.escape(k)
+
+
+# ----------------------------------------------------------------- 1. rates, steps, memory
+@pytest.mark.parametrize(
+    ("over", "key"),
+    [
+        ({"uvdar.rate_hz": 1e9}, "uvdar.rate_hz"),
+        ({"uvdar.rate_hz": 1e7}, "uvdar.rate_hz"),
+        ({"uvdar.rate_hz": 61.0}, "uvdar.rate_hz"),
+        ({"dynamics.substeps": 10**9}, "dynamics.substeps"),
+        ({"dynamics.substeps": 1001}, "dynamics.substeps"),
+        ({"dt": 1e-9}, "dt"),
+        ({"duration": 1e9}, "duration / dt"),
+        # one period's gust draws: 1e5 substeps x 3000 agents x 16 B = 4.5 GiB
+        (
+            {"dt": 10.0, "duration": 10.0, "dynamics.substeps": 10**5, "n_agents": 3000},
+            "dynamics.substeps",
+        ),
+        # the log: 3000 periods x 20000 agents x 113 B = 6.3 GiB
+        ({"duration": 300.0, "n_agents": 20000}, "log"),
+    ],
+)
+def test_runaway_rates_steps_and_arrays_are_refused_at_load(over, key):
+    with pytest.raises(ValueError, match=_key(key)) as info:
+        _load(**over)
+    if key == "log":  # the message says which keys make the log that large
+        assert "n_agents 20000" in str(info.value) and "log.every" in str(info.value)
+
+
+def test_budget_bounds_leave_the_limits_themselves_valid():
+    assert _load(**{"uvdar.rate_hz": UVDAR_CAMERA_HZ}).uvdar.rate_hz == 60.0
+    assert _load(**{"dynamics.substeps": 1000}).dynamics.substeps == 1000  # 0.1 s / 0.1 ms
+    assert _load(dt=C.MIN_STEP, duration=0.01).n_steps == 100
+    # logging off: only the period count bounds the run, not the log's size
+    cfg = _load(**{"duration": 300.0, "n_agents": 20000, "log.enabled": False})
+    assert cfg.n_agents == 20000
+
+
+def test_log_bytes_per_agent_matches_a_real_log():
+    cfg = _load(n_agents=3, **{"mode": "perfect"})
+    log = sim.Simulation(cfg, seed=0).run()
+    B, T, N = log["lam"].shape
+    per_agent = sum(log[name].nbytes for name in _LOG_AGENT) / (B * T * N)
+    assert per_agent == C.LOG_BYTES_PER_AGENT
+
+
+# ----------------------------------------------------------------- 6. bool is not a number
+@pytest.mark.parametrize(
+    ("key", "what"),
+    [
+        ("comm.max_range", "a real number"),
+        ("target_sensor.max_range", "a real number"),
+        ("uvdar.max_range", "a real number"),
+        ("stack.imu_sigma", "a real number"),
+        ("stack.flocking.kp", "a real number"),
+        ("stack.flocking.k_neighbours", "an integer"),
+        ("vio.max_features", "an integer"),
+        ("n_agents", "an integer"),
+    ],
+)
+def test_bool_is_refused_for_every_number_field(key, what):
+    with pytest.raises(ValueError, match=_key(key) + f": must be {what}, got True"):
+        _load(**{key: True})
+
+
+def test_range_fields_reject_bool_when_built_directly_and_keep_inf():
+    with pytest.raises(ValueError, match=r"^comm\.max_range: must be a real number, got True"):
+        CommParams(max_range=True)
+    with pytest.raises(ValueError, match=r"^target_sensor\.max_range: must be a real"):
+        TargetSensorParams(max_range=np.True_)
+    with pytest.raises(ValueError, match=r"^comm\.max_range: must be > 0"):
+        CommParams(max_range=float("nan"))
+    assert CommParams().max_range == float("inf") == TargetSensorParams().max_range
+    assert CommParams(max_range=60).max_range == 60.0
+
+
+# ----------------------------------------------------------------- 7. unknown / unread keys
+@pytest.mark.parametrize(
+    ("over", "exc", "match"),
+    [
+        ({"stack.foo": 1}, KeyError, r"stack\.foo: unknown key"),
+        ({"stack.flocking.foo": 1}, KeyError, r"stack\.flocking\.foo: unknown key"),
+        ({"stack.flocking.kp": -1.0}, ValueError, r"^stack\.flocking: kp: must be >= 0"),
+        ({"control.foo": 1}, ValueError, r'^control: only used when mode = "perfect"'),
+        ({"controller": "vasarhelyi"}, ValueError, r'^controller: only used when mode = "perfect"'),
+        ({"mode": "perfect", "stack.foo": 1}, ValueError, r'^stack: only used when mode = "stack"'),
+        ({"mode": "perfect", "control.foo": 1}, KeyError, r"control\.foo: unknown key"),
+        (
+            {"mode": "perfect", "controller": "vasarhelyi", "control.kp": 1.0},
+            KeyError,
+            r"control\.kp: unknown key",  # the Vasarhelyi controller has no kp
+        ),
+    ],
+)
+def test_stack_and_control_tables_are_checked_at_load_against_the_mode(over, exc, match):
+    with pytest.raises(exc, match=match):
+        _load(**over)
+
+
+def test_presets_and_the_other_mode_still_load():
+    for name in sim.list_presets():
+        assert sim.load_config(name).mode == "stack"
+    cfg = _load(mode="perfect", controller="vasarhelyi")
+    assert cfg.controller == "vasarhelyi" and cfg.stack == {}
+
+
+def test_cli_show_refuses_an_unknown_stack_key(capsys):
+    assert cli.main(["show", PRESET, "--set", "stack.foo=1"]) == 2
+    err = capsys.readouterr().err
+    assert "stack.foo: unknown key" in err and "foo = 1" not in err
+
+
+# ----------------------------------------------------------------- 8. sweeps
+def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
+    with pytest.raises(ValueError, match=r"^seed: use seeds=, not the grid"):
+        sweep.run_sweep(PRESET, {"seed": [5, 6], "duration": [0.3]}, seeds=[0], progress=False)
+    argv = ["sweep", PRESET, "--grid", "duration=[0.3]", "--grid", "duration=[0.2]"]
+    assert cli.main([*argv, "--seeds", "0", "--backend", "serial", "--quiet"]) == 2
+    assert "--grid: duration given twice" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------- 9. errors name the key
+@pytest.mark.parametrize(
+    ("over", "key"),
+    [
+        ({"dynamics.tau_spread": 1000.0}, "dynamics.tau_spread"),
+        ({"uvdar.radial_rel_3": 1e300}, "uvdar.radial_rel_3"),
+        ({"uvdar.lateral_rel_3": 1e-300}, "uvdar.lateral_rel_3"),
+        ({"uvdar.radial_bias_rel": 1e300}, "uvdar.radial_bias_rel"),
+        ({"uvdar.claim_scale": 1e-300}, "uvdar.claim_scale"),
+        ({"uvdar.claim_scale": 1e300}, "uvdar.claim_scale"),
+        ({"uvdar.max_range": 1e300}, "uvdar.max_range"),
+        ({"uvdar.radial_sigma_1": 1e300}, "uvdar.radial_sigma_1"),
+        ({"goal.target.speed": 1e300}, "goal.target.speed"),
+        ({"goal.target.start": [1e300, 0.0]}, "goal.target.start"),
+        ({"goal.position": [1e300, 0.0]}, "goal.position"),
+        ({"target_sensor.sigma0": 1e300}, "target_sensor.sigma0"),
+        ({"stack.flocking.k_neighbours": 2**40}, "stack.flocking.k_neighbours"),
+        ({"vio.min_features": 500}, "vio.min_features"),
+        ({"dynamics.gust_sigma": 1e300}, "dynamics.gust_sigma"),
+        ({"seed": 1.7}, "seed"),
+        ({"seed": True}, "seed"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_out_of_range_values_name_their_key(over, key):
+    with pytest.raises(ValueError, match=_key(key)):
+        _load(**over)
+
+
+def test_documented_bounds_keep_the_defaults_and_named_relations():
+    with pytest.raises(ValueError, match=r"^vio\.min_features: must be <= vio\.max_features"):
+        VioParams(min_features=500, max_features=200)
+    assert VioParams(min_features=200, max_features=200).min_features == 200
+    with pytest.raises(ValueError, match=r"^dynamics\.gust_sigma: must be <= 8"):
+        DynamicsParams(gust_sigma=8.5)
+    assert DynamicsParams(gust_sigma=8.0, tau_spread=1.0).gust_sigma == 8.0
+    UvdarParams(claim_scale=0.01, radial_bias_rel=1.0, radial_rel_3=1.0)  # the bounds hold
+
+
+def test_a_time_constant_that_overflows_names_dynamics_tau():
+    cfg = _load(**{"dynamics.tau": 1e308, "dynamics.tau_spread": 1.0, "mode": "perfect"})
+    with pytest.raises(ValueError, match=r"^dynamics\.tau, dynamics\.tau_spread"):
+        sim.Simulation(cfg, seed=0)
+
+
+@pytest.mark.parametrize("seed", ["abc", 1.7, True, -1, 2**63, np.float64(2.0)])
+def test_simulation_seed_must_be_a_nonnegative_integer(seed):
+    cfg = _load(mode="perfect")
+    with pytest.raises(ValueError, match=r"^seed: must be an integer"):
+        sim.Simulation(cfg, seed=seed)
+
+
+def test_numpy_integer_seeds_are_accepted_everywhere():
+    cfg = _load(mode="perfect", seed=np.int64(3))
+    assert cfg.seed == 3 and type(cfg.seed) is int
+    s = sim.Simulation(cfg, seed=np.uint32(4))
+    assert s.seed == 4 and type(s.seed) is int
+    assert sweep.parse_seeds([np.int64(2), 5]) == [2, 5]
+
+
+@pytest.mark.parametrize("seeds", [2.0, True, [1.0], ["1"], None])
+def test_sweep_seeds_must_be_a_count_a_string_or_integers(seeds):
+    with pytest.raises(ValueError, match=r"^seeds: "):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=seeds, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ([("duration", 1.0)], r"^overrides: must be a mapping of dotted keys to values"),
+        ({3: 1.0}, r"^overrides: keys must be .*str, got 3"),
+    ],
+)
+def test_overrides_must_map_dotted_strings(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        sim.load_config(PRESET, overrides)
+
+
+def test_a_non_utf8_scenario_file_names_the_file(tmp_path):
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(ValueError, match=re.escape(str(f)) + ": not UTF-8"):
+        sim.load_config(f)
+    with pytest.raises(ValueError, match=re.escape(str(f)) + ": not UTF-8"):
+        sim.SimConfig.from_toml(f)
+
+
+def test_cli_out_that_is_a_file_is_a_clean_error(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    run = ["run", PRESET, "--set", "duration=0.3", "--set", "mode='perfect'", "--quiet"]
+    assert cli.main([*run, "--out", str(f)]) == 2
+    assert f"--out: {f} is a file" in capsys.readouterr().err
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    assert cli.main([*grid, "--quiet", "--out", str(f / "table.csv")]) == 2
+    assert f"--out: {f} is a file" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"^out: .* is a file"):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[0], progress=False, out=f / "t.csv")
+    assert f.read_text() == "x"  # nothing was written
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [
+        (lambda c: setattr(c, "dt", float("nan")), "dt"),
+        (lambda c: setattr(c.log, "every", 0), "log.every"),
+        (lambda c: setattr(c.goal, "position", (0.0, 0.0)), "goal.position"),
+        (lambda c: setattr(c.uvdar, "rate_hz", 1e9), "uvdar.rate_hz"),
+        (lambda c: setattr(c, "control", {"foo": 1}), "control"),
+    ],
+)
+def test_simulation_checks_a_config_changed_after_construction(change, key):
+    cfg = copy.deepcopy(_load())
+    change(cfg)
+    with pytest.raises(ValueError, match=_key(key)):
+        sim.Simulation(cfg, seed=0)
+
+
+def test_python_dash_m_swarmfly_runs_the_cli():
+    r = subprocess.run(
+        [sys.executable, "-m", "swarmfly", "--help"], capture_output=True, text=True, check=False
+    )
+    assert r.returncode == 0 and r.stdout.startswith("usage: swarmfly")
