@@ -36,6 +36,7 @@ __all__ = [
     "GROUND_PRESETS",
     "UVDAR_CAMERA_HZ",
     "UVDAR_RANGE_MAX",
+    "UVDAR_SIGMA_MIN",
     "Comm",
     "CommMessages",
     "CommParams",
@@ -62,6 +63,12 @@ UVDAR_CAMERA_HZ = 60.0
 #: sigmas): 1 km, far beyond the tens of metres at which UV markers are detected; it keeps
 #: the claimed covariances finite.
 UVDAR_RANGE_MAX = 1000.0
+
+#: Smallest UVDAR sigma, relative (per metre of distance) or absolute [m]: the double
+#: precision epsilon, 2.2e-16. A relative error below it is below the resolution of the
+#: distance it scales (use it for a noise-free sensor); it keeps the squared, scaled
+#: sigmas of the claimed covariance far from underflow.
+UVDAR_SIGMA_MIN = float(np.finfo(np.float64).eps)
 
 
 @dataclass
@@ -109,12 +116,11 @@ class UvdarParams:
         Claimed radial sigma for a 1-marker observation [m]. Default 10 m (the guess's
         error is of the order of the range).
 
-        Bounds of the six noise fields above: the relative ones (``*_rel_*``) in
-        ``[1e-3, 1]`` (from 1 mm per metre, about one pixel of a wide-angle camera, to a
-        sigma equal to the distance, beyond which it is no range measurement);
-        ``lateral_abs_2``, ``distance_guess_1`` and ``radial_sigma_1`` in
-        ``[1e-3, UVDAR_RANGE_MAX]`` m. They keep the claimed covariance finite and
-        positive definite.
+        Bounds of the six fields above: the relative ones (``*_rel_*``) in
+        ``[UVDAR_SIGMA_MIN, 1]`` (up to a sigma equal to the distance, beyond which it is
+        no range measurement); ``lateral_abs_2``, ``distance_guess_1`` and
+        ``radial_sigma_1`` in ``[UVDAR_SIGMA_MIN, UVDAR_RANGE_MAX]`` m. They keep the
+        claimed covariance finite and nonzero.
     radial_bias_rel : float
         Systematic radial error, fraction of d (positive: overestimated), in ``[-0.9, 1]``
         (at most a doubled distance). Default 0.
@@ -170,7 +176,8 @@ class UvdarParams:
             ("distance_guess_1", UVDAR_RANGE_MAX),
             ("radial_sigma_1", UVDAR_RANGE_MAX),
         ):
-            setattr(self, name, check_scalar(n + name, getattr(self, name), lo=1e-3, hi=hi))
+            val = check_scalar(n + name, getattr(self, name), lo=UVDAR_SIGMA_MIN, hi=hi)
+            setattr(self, name, val)
         self.claim_scale = check_scalar(n + "claim_scale", self.claim_scale, lo=1e-2, hi=1e2)
         self.radial_bias_rel = check_scalar(
             n + "radial_bias_rel", self.radial_bias_rel, lo=-0.9, hi=1.0

@@ -168,6 +168,7 @@ def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
         ({"dynamics.tau_spread": 1000.0}, "dynamics.tau_spread"),
         ({"uvdar.radial_rel_3": 1e300}, "uvdar.radial_rel_3"),
         ({"uvdar.lateral_rel_3": 1e-300}, "uvdar.lateral_rel_3"),
+        ({"uvdar.lateral_abs_2": 1e-20}, "uvdar.lateral_abs_2"),
         ({"uvdar.radial_bias_rel": 1e300}, "uvdar.radial_bias_rel"),
         ({"uvdar.claim_scale": 1e-300}, "uvdar.claim_scale"),
         ({"uvdar.claim_scale": 1e300}, "uvdar.claim_scale"),
