@@ -130,6 +130,8 @@ class FormationParams:
         Lattice spacing [m]. Default 13 m (the paper's d_des).
     jitter : float
         Standard deviation of the Gaussian jitter added to each lattice position [m]. Default 1 m.
+
+        ``spacing``, ``jitter`` and ``min_separation`` are at most ``DISTANCE_MAX`` = 100 km.
     min_separation : float
         Smallest allowed initial distance [m] (``random`` layout). Default 5 m.
     """
@@ -141,10 +143,11 @@ class FormationParams:
 
     def __post_init__(self) -> None:
         self.layout = check_choice("formation.layout", self.layout, ("grid", "random"))
-        self.spacing = check_scalar("formation.spacing", self.spacing, positive=True)
-        self.jitter = check_scalar("formation.jitter", self.jitter, nonnegative=True)
+        d = DISTANCE_MAX
+        self.spacing = check_scalar("formation.spacing", self.spacing, positive=True, hi=d)
+        self.jitter = check_scalar("formation.jitter", self.jitter, nonnegative=True, hi=d)
         self.min_separation = check_scalar(
-            "formation.min_separation", self.min_separation, nonnegative=True
+            "formation.min_separation", self.min_separation, nonnegative=True, hi=d
         )
 
 

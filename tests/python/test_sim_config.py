@@ -177,6 +177,8 @@ def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
         ({"goal.target.speed": 1e300}, "goal.target.speed"),
         ({"goal.target.start": [1e300, 0.0]}, "goal.target.start"),
         ({"goal.position": [1e300, 0.0]}, "goal.position"),
+        ({"formation.spacing": 1e300}, "formation.spacing"),
+        ({"formation.jitter": 1e300}, "formation.jitter"),
         ({"target_sensor.sigma0": 1e300}, "target_sensor.sigma0"),
         ({"stack.flocking.k_neighbours": 2**40}, "stack.flocking.k_neighbours"),
         ({"vio.min_features": 500}, "vio.min_features"),
