@@ -1,7 +1,7 @@
 """Parameter sweeps over scenarios and seeds, serially, on local processes or on Dask.
 
 A sweep is the Cartesian product of a grid of dotted configuration keys (the same keys
-as a scenario's TOML tables, e.g. ``"formation.d_des"`` or ``"comm.enabled"``) and a list
+as a scenario's TOML tables, e.g. ``"formation.spacing"`` or ``"comm.enabled"``) and a list
 of seeds. Every (grid point, seed) is one task: it loads the scenario with those
 overrides, runs the closed loop and returns the per-world metrics of
 :meth:`swarmfly.sim.SimLog.metrics`. Results are one row per (grid point, seed, world),
@@ -12,9 +12,9 @@ Examples
 >>> import swarmfly                                                   # doctest: +SKIP
 >>> df = swarmfly.sweep.run_sweep(
 ...     "paper-static-goal",
-...     grid={"comm.enabled": [True, False], "formation.d_des": [11.0, 13.0, 15.0]},
+...     grid={"comm.enabled": [True, False], "formation.spacing": [11.0, 13.0, 15.0]},
 ...     seeds=range(4), backend="processes")
->>> df.groupby(["comm.enabled", "formation.d_des"])[["d_n", "sigma_d", "cvr_mean"]].mean()
+>>> df.groupby(["comm.enabled", "formation.spacing"])[["d_n", "sigma_d", "cvr_mean"]].mean()
 """
 
 from __future__ import annotations

@@ -114,7 +114,9 @@ class LogParams:
     enabled : bool
         Record arrays at all (off for benchmarks). Default true.
     every : int
-        Record every k-th control period. Default 1.
+        Record every k-th control period. Default 1. The log's estimated size,
+        ``ceil(n_steps / every) x n_worlds x n_agents x LOG_BYTES_PER_AGENT`` (113 B), must
+        stay within ``MEMORY_LIMIT`` (4 GiB) while ``enabled``.
     tracks : bool
         Also record the neighbour tracks of every agent's filter bank (state and, when the
         stack exposes it, covariance) beside the true relative states, every

@@ -63,7 +63,9 @@ class DynamicsParams:
         Fixed flight height [m], recorded only. Default 3 m.
     substeps : int
         Integration substeps per control period. Default 1 (the velocity response is exact
-        per substep; more substeps only refine where a limit is active).
+        per substep; more substeps only refine where a limit is active). The scenario
+        (:class:`~swarmfly.sim.SimConfig`) bounds it: substeps of at least ``MIN_STEP`` =
+        0.1 ms, and one period's gust draws within ``MEMORY_LIMIT``.
     tau_spread : float
         Per-UAV spread of ``tau``: each UAV's time constant is ``tau exp(tau_spread n)``,
         ``n ~ N(0, 1)`` drawn once. Default 0.15. Real airframes differ; the communication-less
