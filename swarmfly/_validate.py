@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
@@ -17,12 +18,24 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "INT32_MAX",
+    "INT64_MAX",
+    "INT64_MIN",
     "as_array",
     "as_covariances",
     "as_int_array",
+    "check_allocation",
+    "check_bool",
+    "check_int",
     "check_scalar",
     "dataclass_from_dict",
 ]
+
+#: Largest value of a C++ ``int`` (counts, sizes, thread numbers passed to the core).
+INT32_MAX = 2**31 - 1
+#: Range of a C++ ``std::int64_t`` (ids, and every integer array before a narrower cast).
+INT64_MIN = -(2**63)
+INT64_MAX = 2**63 - 1
 
 T = TypeVar("T")
 
@@ -78,24 +91,140 @@ def as_array(
     return arr
 
 
+def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:
+    return tuple(int(k) for k in np.unravel_index(flat, shape))
+
+
+def _range_str(lo: int, hi: int) -> str:
+    return f"[{lo}, {hi}]"
+
+
 def as_int_array(
-    name: str, value: ArrayLike, shape: Sequence[int | None] | None = None
+    name: str,
+    value: ArrayLike,
+    shape: Sequence[int | None] | None = None,
+    *,
+    lo: int = INT64_MIN,
+    hi: int = INT64_MAX,
+    why: str = "",
 ) -> NDArray[np.int64]:
-    """Convert ``value`` to a C-contiguous int64 array; floats must be whole numbers."""
-    arr = np.asarray(value)
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
-    ):
+    """Convert ``value`` to a C-contiguous int64 array whose entries lie in ``[lo, hi]``.
+
+    Integer arrays (any width, signed or not, or Python ints of any size) and float arrays
+    of whole numbers are accepted; bools and everything else are not. Every range check
+    runs on the exact values BEFORE any cast, so an out-of-range entry (a float like 1e30,
+    a uint64 above 2**63 - 1, a Python int beyond int64) raises instead of wrapping, and a
+    caller that narrows the result (e.g. to int32) passes ``hi`` so that it cannot wrap
+    either. ``why`` (e.g. ``" (C_f = max_features)"``) explains a bound in the message.
+    """
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise ValueError(f"{name}: cannot be read as an integer array ({exc})") from None
+    if arr.dtype == object:
+        # Python ints beyond int64 (NumPy keeps them as objects): name the first such entry.
+        flat = arr.ravel()
+        if flat.size and all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in flat
+        ):
+            for i, v in enumerate(flat):
+                if not INT64_MIN <= int(v) <= INT64_MAX:
+                    where = "" if arr.ndim == 0 else f" at index {_index(i, arr.shape)}"
+                    raise ValueError(f"{name}: out of int64 range, got {int(v)}{where}")
+        raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
     if np.issubdtype(arr.dtype, np.floating):
-        if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-            raise ValueError(f"{name}: must hold whole numbers")
+        bad = ~np.isfinite(arr) | (arr != np.round(arr))
+        if np.any(bad):
+            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            raise ValueError(f"{name}: must hold whole numbers, got {float(arr[i])!r}")
+        # float64(2**63) is the first float above INT64_MAX; -2**63 is exact.
+        out_of_range = (arr < -(2.0**63)) | (arr >= 2.0**63)
+        if np.any(out_of_range):
+            i = tuple(int(k) for k in np.argwhere(out_of_range)[0])
+            raise ValueError(f"{name}: out of int64 range, got {float(arr[i])!r}")
+    elif arr.dtype.kind == "u" and arr.size and int(arr.max()) > INT64_MAX:
+        raise ValueError(f"{name}: out of int64 range, got {int(arr.max())}")
     out = np.asarray(arr, dtype=np.int64, order="C")
     if shape is not None:
         ok = out.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, out.shape))
         if not ok:
             raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {out.shape}")
+    if (lo > INT64_MIN or hi < INT64_MAX) and out.size:
+        bad = (out < lo) | (out > hi)
+        if np.any(bad):
+            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            where = "" if out.ndim == 0 else f" at index {i}"
+            raise ValueError(
+                f"{name}: must lie in {_range_str(lo, hi)}{why}, got {_orig(arr, i)}{where}"
+            )
     return out
+
+
+def _orig(arr: NDArray[Any], i: tuple[int, ...]) -> str:
+    v = arr[i]
+    return repr(float(v)) if np.issubdtype(arr.dtype, np.floating) else str(int(v))
+
+
+def check_int(
+    name: str, value: Any, lo: int = INT64_MIN, hi: int = INT64_MAX, *, why: str = ""
+) -> int:
+    """Check an integer scalar in ``[lo, hi]`` and return it as a Python int.
+
+    Accepts Python and NumPy integers and floats holding a whole number (TOML and JSON
+    readers may give ``3.0``); rejects bools, strings, NaN and everything else. The range
+    is checked on the exact value, before any conversion, so a value too large for the
+    C++ type it is going to (``INT32_MAX`` for an ``int``) raises a ValueError naming
+    ``name`` and the allowed range instead of a pybind11 ``TypeError`` or a wrap-around.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: must be an integer, got {value!r}")
+    if isinstance(value, (int, np.integer)):
+        v = int(value)
+    elif isinstance(value, (float, np.floating)):
+        f = float(value)
+        if not math.isfinite(f) or f != math.floor(f):
+            raise ValueError(f"{name}: must be a whole number, got {value!r}")
+        v = int(f)
+    else:
+        raise ValueError(f"{name}: must be an integer, got {value!r}")
+    if not lo <= v <= hi:
+        raise ValueError(f"{name}: must be an integer in {_range_str(lo, hi)}{why}, got {value!r}")
+    return v
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """Check a boolean flag: only ``bool`` and ``numpy.bool_`` are accepted.
+
+    ``bool(value)`` would turn any object into a flag (``bool("False")`` is True), so the
+    strings, numbers and ``None`` a user or a config file may pass raise ValueError.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: must be a bool, got {value!r}")
+    return bool(value)
+
+
+def _physical_memory() -> int:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):  # not POSIX: assume a 16 GiB machine
+        return 16 * 2**30
+
+
+def check_allocation(name: str, n_bytes: int, what: str) -> None:
+    """Refuse an output of ``n_bytes`` that could not fit in this machine's memory.
+
+    The bound is the machine's physical memory (``os.sysconf``): an array larger than
+    that can only end in a MemoryError after minutes of swapping or in the OOM killer.
+    ``name`` is the argument that sets the size, ``what`` describes the output.
+    """
+    limit = _physical_memory()
+    if n_bytes > limit:
+        raise ValueError(
+            f"{name}: {what} would take {n_bytes / 2**30:.3g} GiB, more than this machine's "
+            f"physical memory ({limit / 2**30:.3g} GiB)"
+        )
 
 
 def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
@@ -132,14 +261,30 @@ def check_scalar(
     hi: float | None = None,
     integer: bool = False,
 ) -> float:
-    """Check a real scalar; returns it as float (or int when ``integer``)."""
+    """Check a real scalar; returns it as float (or int when ``integer``).
+
+    With ``integer`` the value goes through :func:`check_int` (exact, int64 range), and
+    the sign and ``lo``/``hi`` bounds are checked on the exact integer.
+    """
+    if integer:
+        v_int = check_int(name, value)
+        if positive and not v_int > 0:
+            raise ValueError(f"{name}: must be > 0, got {value!r}")
+        if nonnegative and not v_int >= 0:
+            raise ValueError(f"{name}: must be >= 0, got {value!r}")
+        if lo is not None and v_int < lo:
+            raise ValueError(f"{name}: must be >= {lo}, got {value!r}")
+        if hi is not None and v_int > hi:
+            raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
+        return v_int
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name}: must be a real number, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # a Python int beyond the float range
+        raise ValueError(f"{name}: must be finite, got {value!r}") from None
     if not math.isfinite(v):
         raise ValueError(f"{name}: must be finite, got {value!r}")
-    if integer and v != int(v):
-        raise ValueError(f"{name}: must be a whole number, got {value!r}")
     if positive and not v > 0:
         raise ValueError(f"{name}: must be > 0, got {value!r}")
     if nonnegative and not v >= 0:
@@ -148,7 +293,7 @@ def check_scalar(
         raise ValueError(f"{name}: must be >= {lo}, got {value!r}")
     if hi is not None and v > hi:
         raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
-    return int(v) if integer else v
+    return v
 
 
 def dataclass_from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:

@@ -49,7 +49,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_int_array, check_scalar
+from ._validate import (
+    INT32_MAX,
+    as_array,
+    as_int_array,
+    check_allocation,
+    check_bool,
+    check_int,
+    check_scalar,
+)
 
 __all__ = [
     "ControlOutput",
@@ -84,7 +92,8 @@ class FlockingParams:
         eq:vg: v_G = 0 within ``d_min`` of the goal, v_D beyond ``d_max``, linear between;
         ``0 <= d_min < d_max``. A target joins N inside ``d_min``.
     k_neighbours : int
-        At most this many UAVs form N (6: the valence of a triangular lattice).
+        At most this many UAVs form N (6: the valence of a triangular lattice); an integer
+        in [1, 2**31 - 1], the range of the core's ``int``.
     perception_radius : float
         Observations farther than this are not candidates for N [m].
     min_angular_separation_deg : float
@@ -154,7 +163,7 @@ class FlockingParams:
         self.d_max = check_scalar("d_max", self.d_max, positive=True)
         if not self.d_min < self.d_max:
             raise ValueError(f"d_min: must be < d_max, got d_min={self.d_min}, d_max={self.d_max}")
-        self.k_neighbours = int(check_scalar("k_neighbours", self.k_neighbours, integer=True, lo=1))
+        self.k_neighbours = check_int("k_neighbours", self.k_neighbours, 1, INT32_MAX)
         self.perception_radius = check_scalar(
             "perception_radius", self.perception_radius, positive=True
         )
@@ -164,9 +173,7 @@ class FlockingParams:
         self.max_position_sigma = check_scalar(
             "max_position_sigma", self.max_position_sigma, positive=True
         )
-        if not isinstance(self.gabriel, (bool, np.bool_)):
-            raise ValueError(f"gabriel: must be a bool, got {self.gabriel!r}")
-        self.gabriel = bool(self.gabriel)
+        self.gabriel = check_bool("gabriel", self.gabriel)
         self.triangle_angle_deg = check_scalar(
             "triangle_angle_deg", self.triangle_angle_deg, lo=0.0, hi=180.0
         )
@@ -470,11 +477,14 @@ class VasarhelyiController:
         goal : array (B, 2)
             Goal position of each world [m].
         steps : int
-            Control periods to simulate.
+            Control periods to simulate, in [0, 2**31 - 1] (the core's ``int``). The
+            recorded positions, ``(steps // record_every + 1) * B * N * 2`` doubles, must
+            fit in the machine's physical memory, else ValueError before anything is
+            allocated (raise ``record_every`` for long rollouts).
         dt, tau : float
             Control period and velocity time constant [s].
         record_every : int
-            Keep every ``record_every``-th position.
+            Keep every ``record_every``-th position, in [1, 2**31 - 1].
 
         Returns
         -------
@@ -487,8 +497,14 @@ class VasarhelyiController:
         g = as_array("goal", goal, (p.shape[0], 2))
         if p.shape[0] < 1 or p.shape[1] < 1:
             raise ValueError(f"p0: needs at least one world and one agent, got shape {p.shape}")
-        n_steps = int(check_scalar("steps", steps, nonnegative=True, integer=True))
-        every = int(check_scalar("record_every", record_every, positive=True, integer=True))
+        n_steps = check_int("steps", steps, 0, INT32_MAX)
+        every = check_int("record_every", record_every, 1, INT32_MAX)
+        frames = n_steps // every + 1
+        check_allocation(
+            "steps",
+            frames * p.shape[0] * p.shape[1] * 2 * 8,
+            f"the recorded positions ({frames} frames of shape {p.shape})",
+        )
         return _core.vasarhelyi_rollout(
             self._core,
             p,

@@ -27,7 +27,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_covariances, as_int_array, check_scalar
+from ._validate import (
+    INT64_MAX,
+    INT64_MIN,
+    as_array,
+    as_covariances,
+    as_int_array,
+    check_bool,
+    check_scalar,
+)
 
 __all__ = [
     "BankStats",
@@ -201,7 +209,12 @@ class NeighbourBank:
         return list(self._bank.ids())
 
     def __contains__(self, uav_id: object) -> bool:
-        return isinstance(uav_id, (int, np.integer)) and self._bank.contains(int(uav_id))
+        return (
+            isinstance(uav_id, (int, np.integer))
+            and not isinstance(uav_id, bool)
+            and INT64_MIN <= int(uav_id) <= INT64_MAX
+            and self._bank.contains(int(uav_id))
+        )
 
     def __len__(self) -> int:
         return int(self._bank.size())
@@ -330,7 +343,7 @@ def replay(
         log.kind,
         log.z,
         log.R,
-        store_covariance=bool(store_covariance),
+        store_covariance=check_bool("store_covariance", store_covariance),
     )
     return ReplayResult(
         out["state"], out["covariance"], out["nis"], out["status"], BankStats(**out["stats"])

@@ -34,7 +34,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_covariances, as_int_array, check_scalar
+from ._validate import (
+    INT32_MAX,
+    as_array,
+    as_covariances,
+    as_int_array,
+    check_bool,
+    check_int,
+    check_scalar,
+)
 
 __all__ = [
     "AdaptiveFusion",
@@ -129,12 +137,9 @@ class EnhancedMrseParams:
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("tau", self.tau, positive=True)
-        if not isinstance(self.velocity_from_acceleration, (bool, np.bool_)):
-            raise ValueError(
-                "velocity_from_acceleration: must be a bool, got "
-                f"{self.velocity_from_acceleration!r}"
-            )
-        self.velocity_from_acceleration = bool(self.velocity_from_acceleration)
+        self.velocity_from_acceleration = check_bool(
+            "velocity_from_acceleration", self.velocity_from_acceleration
+        )
         self.process_noise = as_array("process_noise", self.process_noise, (6,), nonnegative=True)
         self.initial_covariance = as_array(
             "initial_covariance", self.initial_covariance, (6,), positive=True
@@ -707,6 +712,16 @@ def _vio_vec(name: str, value: ArrayLike, ok: bool, shape: tuple[int | None, ...
     return as_array(name, value, shape, finite=ok)
 
 
+def _count_bound(params: AdaptiveFusionParams) -> tuple[int, str]:
+    """The largest feature count c_f (eq:lambdat: 0 <= c_f <= C_f) and its explanation.
+
+    C_f bounds c_f in the core too; checking it here, on the caller's exact integer,
+    keeps a huge count from wrapping when it is narrowed to the core's ``int``.
+    """
+    hi = min(INT32_MAX, math.floor(params.max_features))
+    return hi, f" (C_f = max_features = {params.max_features:g})"
+
+
 class AdaptiveFusion:
     """Adaptive fusion of VIO with the Enhanced MRSE for one agent.
 
@@ -753,15 +768,17 @@ class AdaptiveFusion:
         mrse_state : array (6,)
             The Enhanced MRSE state at the same instant.
         ok : bool
-            False when VIO is declared failed: its output is not used.
+            False when VIO is declared failed: its output is not used. A bool (or
+            ``numpy.bool_``); anything else raises.
         """
-        ok = bool(ok)
+        ok = check_bool("ok", ok)
+        hi, why = _count_bound(self.params)
         out = self._f.step(
             check_scalar("dt", dt, nonnegative=True),
             _vio_vec("vio_p", vio_p, ok, (2,)),
             _vio_vec("vio_v", vio_v, ok, (2,)),
             _vio_vec("vio_a", vio_a, ok, (2,)),
-            int(check_scalar("count", count, nonnegative=True, integer=True)),
+            check_int("count", count, 0, hi, why=why),
             check_scalar("age_sum", age_sum, nonnegative=True),
             ok,
             as_array("mrse_state", mrse_state, (6,)),
@@ -806,7 +823,7 @@ def fuse_replay(
 ) -> FusionResult:
     """Run n fusion steps of one agent in one C++ call (GIL released).
 
-    Arrays: ``dt`` (n,), ``vio_p``/``vio_v``/``vio_a`` (n, 2), ``count`` (n,) int,
+    Arrays: ``dt`` (n,), ``vio_p``/``vio_v``/``vio_a`` (n, 2), ``count`` (n,) int in [0, C_f],
     ``age_sum`` (n,), ``mrse_state`` (n, 6), ``ok`` (n,) bool (default all True). Rows
     where ``ok`` is False may hold NaN VIO values.
     """
@@ -823,9 +840,8 @@ def fuse_replay(
         if not np.all(np.isfinite(arr[ok_])):
             raise ValueError(f"{name}: must be finite where ok is True")
         vios.append(np.where(ok_[:, None], arr, 0.0))
-    cnt = as_int_array("count", count, (n,))
-    if np.any(cnt < 0):
-        raise ValueError(f"count: must be >= 0, got {cnt[cnt < 0][0]}")
+    hi, why = _count_bound(params)
+    cnt = as_int_array("count", count, (n,), lo=0, hi=hi, why=why)  # so the int32 cast is exact
     out = _core.fuse_replay(
         params.to_core(),
         dt_,

@@ -43,15 +43,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_int_array, check_scalar
+from ._validate import (
+    INT32_MAX,
+    as_array,
+    as_int_array,
+    check_allocation,
+    check_bool,
+    check_int,
+    check_scalar,
+)
 from .control import FlockingParams
 from .filters import NeighbourFilterParams
 from .mrse import AdaptiveFusionParams, EnhancedMrseParams
 from .velocity import VelocityEstimatorParams
 
 __all__ = ["OnboardStack", "SensorFrame", "StackOutput", "StackParams"]
-
-_I32 = np.iinfo(np.int32)
 
 
 def _target_filter_default() -> NeighbourFilterParams:
@@ -120,9 +126,7 @@ class StackParams:
         for name in ("imu_sigma", "nominal_period", "comm_velocity_sigma"):
             setattr(self, name, check_scalar(name, getattr(self, name), positive=True))
         for name in ("velocity_estimator", "fuse_vio"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name}: must be a bool, got {getattr(self, name)!r}")
-            setattr(self, name, bool(getattr(self, name)))
+            setattr(self, name, check_bool(name, getattr(self, name)))
 
     def to_core(self) -> _core.StackParams:
         """The C++ options struct (validated once more on the C++ side)."""
@@ -308,9 +312,11 @@ class SensorFrame:
             a = as_array(name, getattr(self, name), (B, N, 2), finite=False)
             _finite_where(name, a, self.vio_ok)
             setattr(self, name, a)
-        count = as_int_array("vio_count", self.vio_count, bn)
-        if np.any((count < 0) & self.vio_ok) or np.any(count > _I32.max):
-            raise ValueError("vio_count: must be >= 0 (and fit in int32)")
+        # int32 range checked before the cast; C_f is checked by the core where vio_ok.
+        count = as_int_array("vio_count", self.vio_count, bn, lo=-INT32_MAX - 1, hi=INT32_MAX)
+        if np.any((count < 0) & self.vio_ok):
+            i = tuple(int(k) for k in np.argwhere((count < 0) & self.vio_ok)[0])
+            raise ValueError(f"vio_count: must be >= 0 where vio_ok, got {count[i]} at {i}")
         self.vio_count = count.astype(np.int32)
         ages = as_array("vio_age_sum", self.vio_age_sum, bn, finite=False)
         bad = self.vio_ok & ~(np.isfinite(ages) & (ages >= 0))
@@ -375,7 +381,8 @@ class SensorFrame:
         """A frame with nothing sensed, to fill in: no UVDAR rows, no messages, zero IMU,
         VIO failed, the target not seen. ``goal_L`` broadcasts to (B, N, 2) (default NaN:
         the goal is the target). Other keyword arguments replace fields."""
-        B, N = int(n_worlds), int(n_agents)
+        B = check_int("n_worlds", n_worlds, 1, INT32_MAX)
+        N = check_int("n_agents", n_agents, 1, INT32_MAX)
         e_i = np.zeros(0, dtype=np.int32)
         nan2 = np.full((B, N, 2), np.nan)
         base: dict[str, Any] = {
@@ -440,20 +447,33 @@ class StackOutput:
     n_neighbours: NDArray[np.int32]
 
 
+_AGENT_BYTES: list[int] = []
+
+
+def _agent_bytes() -> int:
+    """Bytes of one agent's state in the core (measured once on a 1 x 1 stack)."""
+    if not _AGENT_BYTES:
+        one = _core.OnboardStack(1, 1, StackParams().to_core(), True, 1)
+        _AGENT_BYTES.append(max(1, int(one.memory_bytes())))
+    return _AGENT_BYTES[0]
+
+
 class OnboardStack:
     """The onboard stack of ``n_worlds x n_agents`` UAVs, stepped together in C++.
 
     Parameters
     ----------
     n_worlds, n_agents : int
-        B and N (>= 1).
+        B and N, integers in [1, 2**31 - 1] (the core's ``int``); the agents' state,
+        ``B * N`` times that of one agent, must also fit in the machine's physical memory.
     params : StackParams, optional
         Parameters of every component (default ``StackParams()``).
     comm : bool
         Velocities are communicated: messages update the bank and Algorithm 1 is not run.
     threads : int
-        Worker threads (>= 1) over contiguous agent ranges; results are bit-identical
-        for any thread count. The GIL is released during the step.
+        Worker threads, in [1, 2**31 - 1] (the core uses at most one per agent range), over
+        contiguous agent ranges; results are bit-identical for any thread count. The GIL
+        is released during the step.
     """
 
     def __init__(
@@ -464,15 +484,18 @@ class OnboardStack:
         comm: bool = True,
         threads: int = 1,
     ) -> None:
-        self.n_worlds = int(check_scalar("n_worlds", n_worlds, lo=1, integer=True))
-        self.n_agents = int(check_scalar("n_agents", n_agents, lo=1, integer=True))
+        self.n_worlds = check_int("n_worlds", n_worlds, 1, INT32_MAX)
+        self.n_agents = check_int("n_agents", n_agents, 1, INT32_MAX)
         self.params = params if params is not None else StackParams()
         if not isinstance(self.params, StackParams):
             raise ValueError(f"params: must be a StackParams, got {type(self.params).__name__}")
-        if not isinstance(comm, (bool, np.bool_)):
-            raise ValueError(f"comm: must be a bool, got {comm!r}")
-        self.comm = bool(comm)
-        th = int(check_scalar("threads", threads, lo=1, integer=True))
+        self.comm = check_bool("comm", comm)
+        th = check_int("threads", threads, 1, INT32_MAX)
+        check_allocation(
+            "n_agents",
+            self.n_worlds * self.n_agents * _agent_bytes(),
+            f"the state of {self.n_worlds} x {self.n_agents} agents",
+        )
         self._stack = _core.OnboardStack(
             self.n_worlds, self.n_agents, self.params.to_core(), self.comm, th
         )
@@ -484,7 +507,7 @@ class OnboardStack:
 
     @threads.setter
     def threads(self, value: int) -> None:
-        self._stack.threads = int(check_scalar("threads", value, lo=1, integer=True))
+        self._stack.threads = check_int("threads", value, 1, INT32_MAX)
 
     @property
     def time(self) -> float:
@@ -539,17 +562,24 @@ class OnboardStack:
         """Bytes held by the stack's state: linear in agents + tracks + observations."""
         return int(self._stack.memory_bytes())
 
+    def _agent(self, world: int, agent: int) -> tuple[int, int]:
+        return (
+            check_int("world", world, 0, self.n_worlds - 1),
+            check_int("agent", agent, 0, self.n_agents - 1),
+        )
+
     def track_ids(self, world: int, agent: int) -> list[int]:
         """Ids tracked by one agent's bank."""
-        return list(self._stack.track_ids(int(world), int(agent)))
+        return list(self._stack.track_ids(*self._agent(world, agent)))
 
     def track_state(self, world: int, agent: int, uav_id: int) -> NDArray[np.float64]:
         """State [x y vx vy ax ay] (agent's L) of one track of one agent's bank."""
-        return np.asarray(self._stack.track_state(int(world), int(agent), int(uav_id)))
+        uid = int(as_int_array("uav_id", uav_id, ()))
+        return np.asarray(self._stack.track_state(*self._agent(world, agent), uid))
 
     def mrse_state(self, world: int, agent: int) -> NDArray[np.float64]:
         """Enhanced MRSE state [x y vx vy ax ay] of one agent."""
-        return np.asarray(self._stack.mrse_state(int(world), int(agent)))
+        return np.asarray(self._stack.mrse_state(*self._agent(world, agent)))
 
     def reset(self) -> None:
         """Forget every agent's state (as freshly constructed)."""

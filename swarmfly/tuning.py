@@ -42,7 +42,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_int_array, check_scalar, dataclass_from_dict
+from ._validate import (
+    INT32_MAX,
+    as_array,
+    as_int_array,
+    check_allocation,
+    check_int,
+    check_scalar,
+    dataclass_from_dict,
+)
 from .filters import MeasurementLog, NeighbourFilterParams
 
 __all__ = [
@@ -371,11 +379,9 @@ class TuningOptions:
             raise ValueError(
                 f"loss: must be 'none', 'huber', 'cauchy' or 'soft_l1', got {self.loss!r}"
             )
-        self.burn_in = int(check_scalar("burn_in", self.burn_in, nonnegative=True, integer=True))
-        self.nis_window = int(check_scalar("nis_window", self.nis_window, lo=1, integer=True))
-        self.whiteness_lags = int(
-            check_scalar("whiteness_lags", self.whiteness_lags, nonnegative=True, integer=True)
-        )
+        self.burn_in = check_int("burn_in", self.burn_in, 0, INT32_MAX)
+        self.nis_window = check_int("nis_window", self.nis_window, 1, INT32_MAX)
+        self.whiteness_lags = check_int("whiteness_lags", self.whiteness_lags, 0, INT32_MAX)
         for name in ("nees_weight", "nis_weight", "whiteness_weight"):
             setattr(self, name, check_scalar(name, getattr(self, name), nonnegative=True))
         self.loss_scale = check_scalar("loss_scale", self.loss_scale, positive=True)
@@ -383,12 +389,10 @@ class TuningOptions:
         self.tune_measurement_noise = self._mask(
             "tune_measurement_noise", self.tune_measurement_noise, (3, 2)
         )
-        self.max_iterations = int(
-            check_scalar("max_iterations", self.max_iterations, nonnegative=True, integer=True)
-        )
+        self.max_iterations = check_int("max_iterations", self.max_iterations, 0, INT32_MAX)
         for name in ("function_tolerance", "gradient_tolerance", "parameter_tolerance"):
             setattr(self, name, check_scalar(name, getattr(self, name), nonnegative=True))
-        self.threads = int(check_scalar("threads", self.threads, lo=1, integer=True))
+        self.threads = check_int("threads", self.threads, 1, INT32_MAX)
         self.probability = check_scalar("probability", self.probability, positive=True)
         if not self.probability < 1.0:
             raise ValueError(f"probability: must lie in (0, 1), got {self.probability!r}")
@@ -559,7 +563,7 @@ def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, fl
     """
     p = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
     d = check_scalar("dof", dof, positive=True)
-    m = int(check_scalar("n", n, lo=1, integer=True))
+    m = check_int("n", n, 1, INT32_MAX)
     lo = _core.chi2_quantile(0.5 * (1 - p), d * m) / m
     hi = _core.chi2_quantile(0.5 * (1 + p), d * m) / m
     return float(lo), float(hi)
@@ -769,7 +773,7 @@ def evaluate_consistency(
     log = _as_log(logs)
     tr = _as_truth(truth, log)
     p = _as_params(params)
-    b = int(check_scalar("burn_in", burn_in, nonnegative=True, integer=True))
+    b = check_int("burn_in", burn_in, 0, INT32_MAX)
     pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
     tau_v = check_scalar("tau", tau, positive=True)
     gate = _gate(gate_probability)
@@ -807,6 +811,9 @@ def simulate_linear_runs(
     initial velocity and acceleration are drawn from ``initial_covariance``, so a filter
     with the true Q and R is consistent from the first step.
 
+    ``n_runs`` and ``n_steps`` are integers in [1, 2**31 - 1]; the ``n_runs * n_steps``
+    rows (about 15 doubles each) must fit in the machine's physical memory.
+
     Returns
     -------
     (TuningLog, truth (n_runs * n_steps, 6))
@@ -814,8 +821,10 @@ def simulate_linear_runs(
     q = as_array("process_noise", process_noise, (6,), nonnegative=True)
     r = as_array("measurement_noise", measurement_noise, (2,), positive=True)
     p0 = as_array("initial_covariance", initial_covariance, (6,), positive=True)
-    nr = int(check_scalar("n_runs", n_runs, lo=1, integer=True))
-    ns = int(check_scalar("n_steps", n_steps, lo=1, integer=True))
+    nr = check_int("n_runs", n_runs, 1, INT32_MAX)
+    ns = check_int("n_steps", n_steps, 1, INT32_MAX)
+    # truth (n, 6), z (n, 2), R (n, 2, 2), t, run, kind: about 15 doubles per row.
+    check_allocation("n_steps", nr * ns * 15 * 8, f"{nr} x {ns} simulated rows")
     h = check_scalar("dt", dt, positive=True)
     x = np.zeros((nr, 6))
     x[:, 2:] = rng.standard_normal((nr, 4)) * np.sqrt(p0[2:])

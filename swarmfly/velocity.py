@@ -33,7 +33,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._validate import as_array, as_covariances, as_int_array, check_scalar
+from ._validate import (
+    INT32_MAX,
+    as_array,
+    as_covariances,
+    as_int_array,
+    check_bool,
+    check_int,
+    check_scalar,
+)
 from .control import FlockingParams
 
 __all__ = [
@@ -111,12 +119,11 @@ class VelocityEstimatorParams:
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
             )
         for name in ("limit_acceleration", "spread_covariance"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name}: must be a bool, got {getattr(self, name)!r}")
+            setattr(self, name, check_bool(name, getattr(self, name)))
         self.model_sigma = check_scalar("model_sigma", self.model_sigma, nonnegative=True)
         self.initial_sigma = check_scalar("initial_sigma", self.initial_sigma, positive=True)
         self.max_gap = check_scalar("max_gap", self.max_gap, positive=True)
-        self.self_id = int(check_scalar("self_id", self.self_id, integer=True))
+        self.self_id = check_int("self_id", self.self_id)  # an int64 id
         if not isinstance(self.flocking, FlockingParams):
             raise ValueError(f"flocking: must be a FlockingParams, got {self.flocking!r}")
 
@@ -130,9 +137,9 @@ class VelocityEstimatorParams:
         p.focal_rule = (
             _core.FocalRule.Paper if self.focal_rule == "paper" else _core.FocalRule.Candidate
         )
-        p.limit_acceleration = bool(self.limit_acceleration)
+        p.limit_acceleration = check_bool("limit_acceleration", self.limit_acceleration)
         p.model_sigma = self.model_sigma
-        p.spread_covariance = bool(self.spread_covariance)
+        p.spread_covariance = check_bool("spread_covariance", self.spread_covariance)
         p.initial_sigma = self.initial_sigma
         p.max_gap = self.max_gap
         p.self_id = self.self_id
@@ -202,7 +209,7 @@ class VelocityEstimator:
     def __init__(self, params: VelocityEstimatorParams, n_agents: int) -> None:
         if not isinstance(params, VelocityEstimatorParams):
             raise ValueError(f"params: must be VelocityEstimatorParams, got {params!r}")
-        n = int(check_scalar("n_agents", n_agents, integer=True, lo=1))
+        n = check_int("n_agents", n_agents, 1, INT32_MAX)
         self._params = params
         self._n = n
         self._core = _core.VelocityEstimatorBatch(params.to_core(), n)
@@ -219,7 +226,7 @@ class VelocityEstimator:
 
     def ids(self, agent: int) -> list[int]:
         """Ids of the oUAVs for which agent ``agent`` holds eq:ve state."""
-        a = int(check_scalar("agent", agent, integer=True, lo=0, hi=self._n - 1))
+        a = check_int("agent", agent, 0, self._n - 1)
         return list(self._core.ids(a))
 
     def reset(self) -> None:
@@ -283,7 +290,7 @@ class VelocityEstimator:
         vs = as_array("v_self", v_self, (self._n, 2))
         goal = as_array("goal_rel", goal_rel, (self._n, 2))
         if isinstance(goal_is_target, (bool, np.bool_)):
-            tgt = np.full(self._n, bool(goal_is_target))
+            tgt = np.full(self._n, check_bool("goal_is_target", goal_is_target))
         else:
             tgt = np.asarray(goal_is_target)
             if tgt.dtype != bool or tgt.shape != (self._n,):
@@ -422,16 +429,13 @@ def estimate_desired_velocity(
     v = as_array("obs_v", obs_v, (m, 2))
     c = as_array("obs_p_cov", obs_p_cov, (m, 2, 2))
     _check_psd("obs_p_cov", c)
-    ii = int(check_scalar("i", i, integer=True, lo=0, hi=max(m - 1, 0)))
+    ii = check_int("i", i, 0, max(m - 1, 0))
     if m == 0:
         raise ValueError("obs_id: needs at least one oUAV")
     vs = as_array("v_self", v_self, (2,))
     g = as_array("goal_rel", goal_rel, (2,))
-    if not isinstance(goal_is_target, (bool, np.bool_)):
-        raise ValueError(f"goal_is_target: must be a bool, got {goal_is_target!r}")
-    vd, nb, added = _core.velocity_desired(
-        params.to_core(), ids, p, v, c, ii, vs, g, bool(goal_is_target)
-    )
+    tgt = check_bool("goal_is_target", goal_is_target)
+    vd, nb, added = _core.velocity_desired(params.to_core(), ids, p, v, c, ii, vs, g, tgt)
     return np.asarray(vd), [int(k) for k in nb], bool(added)
 
 
@@ -511,6 +515,6 @@ def fit_first_order(
     opts.min_reciprocal_condition = check_scalar(
         "min_reciprocal_condition", min_reciprocal_condition, positive=True, hi=1.0
     )
-    opts.min_equations = int(check_scalar("min_equations", min_equations, integer=True, lo=3))
+    opts.min_equations = check_int("min_equations", min_equations, 3, INT32_MAX)
     d = _core.fit_first_order(ve, vd, opts)
     return FirstOrderFit(**d)

@@ -204,7 +204,7 @@ EnhancedMrse::EnhancedMrse(const EnhancedMrseParams& params, double t0, const Ve
 void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_finite("t0", t0);
   check_finite("x0", x0);
-  check_finite("P0", P0);
+  check_covariance_psd("P0", P0);
   t_ = t0;
   x_ = x0;
   P_ = 0.5 * (P0 + P0.transpose());
@@ -292,7 +292,7 @@ VelocityMrse::VelocityMrse(const VelocityMrseParams& params, double t0, const Ve
 void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_finite("t0", t0);
   check_finite("x0", x0);
-  check_finite("P0", P0);
+  check_covariance_psd("P0", P0);
   t_ = t0;
   x_ = x0;
   P_ = 0.5 * (P0 + P0.transpose());

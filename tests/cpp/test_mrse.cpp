@@ -5,6 +5,7 @@
 #include <cmath>
 #include <random>
 #include <stdexcept>
+#include <string>
 
 #include "swarmfly/fusion.hpp"
 #include "swarmfly/mrse.hpp"
@@ -37,7 +38,7 @@ TEST(FocalModel, CovarianceStaysExactlySymmetric) {
   Mat6 L;
   for (int i = 0; i < 36; ++i) L.data()[i] = n01(rng);
   Mat6 P0 = L * L.transpose() + Mat6::Identity();
-  P0(0, 3) += 1e-3;  // slightly asymmetric input
+  P0(0, 3) += 1e-10;  // slightly asymmetric input (within reset's relative 1e-9 tolerance)
   EnhancedMrse f;
   f.reset(0.0, Vec6::Zero(), P0);
   const Mat2 R = Mat2::Identity() * 0.04;
@@ -150,6 +151,54 @@ TEST(EnhancedMrse, RejectsBadInput) {
   EnhancedMrseParams p;
   p.tau = 0.0;
   EXPECT_THROW(EnhancedMrse{p}, std::invalid_argument);
+}
+
+// reset's P0 must be a covariance: an indefinite or clearly non-symmetric one would make the
+// next update's innovation covariance wrong (with P0 = -I a position update was APPLIED with
+// NIS = -63.6). Both filters check it; a singular PSD P0 (exactly known state) is fine.
+template <typename Filter>
+void expect_reset_checks_p0() {
+  Filter f;
+  const auto message = [&](const Mat6& P0) {
+    try {
+      f.reset(0.0, Vec6::Zero(), P0);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const std::string want = "P0: must be symmetric positive semi-definite, got ";
+  EXPECT_EQ(message(-Mat6::Identity()).rfind(want + "smallest eigenvalue -1", 0), 0u)
+      << message(-Mat6::Identity());
+  Mat6 asym = Mat6::Identity();
+  asym(0, 1) = 5.0;
+  EXPECT_EQ(message(asym).rfind(want + "entries (0, 1) = 5", 0), 0u) << message(asym);
+  // Symmetric with positive diagonal, yet indefinite (eigenvalues 1 +- 2): the diagonal alone
+  // would not catch it.
+  Mat6 indef = Mat6::Identity();
+  indef(2, 3) = indef(3, 2) = 2.0;
+  EXPECT_EQ(message(indef).rfind(want + "smallest eigenvalue", 0), 0u) << message(indef);
+  Mat6 nan = Mat6::Identity();
+  nan(4, 4) = NAN;
+  EXPECT_EQ(message(nan).rfind("P0: must be finite", 0), 0u) << message(nan);
+  // A rejected reset leaves the filter as it was.
+  EXPECT_EQ(f.covariance(), Filter().covariance());
+  // Accepted: zero, singular PSD (rank one), and a correlated SPD matrix.
+  EXPECT_EQ(message(Mat6::Zero()), "");
+  const Vec6 u = (Vec6() << 1, 2, 0, -1, 0.5, 3).finished();
+  EXPECT_EQ(message(u * u.transpose()), "");
+  EXPECT_EQ(f.covariance(), u * u.transpose());
+  Mat6 spd = Mat6::Identity() * 2.0;
+  spd(0, 2) = spd(2, 0) = 1.0;
+  EXPECT_EQ(message(spd), "");
+}
+
+TEST(EnhancedMrse, ResetRejectsAP0ThatIsNotACovariance) {
+  expect_reset_checks_p0<EnhancedMrse>();
+}
+
+TEST(VelocityMrse, ResetRejectsAP0ThatIsNotACovariance) {
+  expect_reset_checks_p0<VelocityMrse>();
 }
 
 TEST(VelocityMrse, RecoversAConstantVelocityFromNeighbourDifferences) {

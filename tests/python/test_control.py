@@ -690,3 +690,33 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def test_integer_params_beyond_the_core_int_raise_naming_the_range() -> None:
+    """k_neighbours=2**40 was accepted by FlockingParams and only failed in to_core with a
+    raw pybind11 TypeError; the core's field is an int, so [1, 2**31 - 1] is checked here."""
+    with pytest.raises(ValueError, match=r"^k_neighbours: must be an integer in \[1, 2147483647\]"):
+        swarmfly.FlockingParams(k_neighbours=2**40)
+    with pytest.raises(ValueError, match=r"^k_neighbours: must be an integer"):
+        swarmfly.FlockingParams(k_neighbours=True)
+    assert swarmfly.FlockingParams(k_neighbours=2**31 - 1).to_core().k_neighbours == 2**31 - 1
+    assert swarmfly.FlockingParams(k_neighbours=np.int64(4)).k_neighbours == 4
+
+
+def test_rollout_steps_are_bounded_by_the_core_int_and_by_memory(monkeypatch) -> None:
+    """rollout(steps=10**12) reached pybind11 (TypeError); steps that fit an int but whose
+    recorded positions cannot fit in memory must raise before anything is allocated."""
+    c = swarmfly.VasarhelyiController()
+    p0, v0, g = np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.full((1, 2), 100.0)
+    p0[0, 1, 0] = 10.0
+    with pytest.raises(ValueError, match=r"^steps: must be an integer in \[0, 2147483647\]"):
+        c.rollout(p0, v0, g, 10**12, record_every=10**12)
+    with pytest.raises(ValueError, match=r"^record_every: must be an integer in \[1, 2147483647\]"):
+        c.rollout(p0, v0, g, 10, record_every=2**40)
+    # The memory bound is the machine's physical memory; pretend it is 1 MiB: 10**5 frames
+    # of 1 x 2 x 2 doubles (3.2 MB) are refused, the same steps recorded every 100th pass.
+    monkeypatch.setattr(swarmfly._validate, "_physical_memory", lambda: 2**20)
+    with pytest.raises(ValueError, match=r"^steps: the recorded positions \(100001 frames"):
+        c.rollout(p0, v0, g, 10**5)
+    hist, _ = c.rollout(p0, v0, g, 10**3, record_every=100)
+    assert hist.shape == (11, 1, 2, 2)

@@ -266,3 +266,39 @@ def test_replay_rejects_unknown_log_keys():
     log = random_log(np.random.default_rng(0), 5) | {"extra": 1}
     with pytest.raises(KeyError, match="extra"):
         swarmfly.replay(NeighbourFilterParams(), log)
+
+
+@pytest.mark.parametrize(
+    "uav_id,shown",
+    [
+        (1e30, r"1e\+30"),  # became -9223372036854775808, a garbage id
+        (-1e19, r"-1e\+19"),
+        (2.0**63, r"9\.223372036854776e\+18"),  # the first float above INT64_MAX
+        (2**70, "1180591620717411303424"),  # a Python int NumPy keeps as an object
+        (np.uint64(2**63), "9223372036854775808"),  # wrapped to -2**63 on the int64 cast
+    ],
+)
+def test_uav_id_out_of_int64_range_raises_instead_of_wrapping(uav_id, shown):
+    bank = NeighbourBank()
+    with pytest.raises(ValueError, match=rf"^uav_id: out of int64 range, got {shown}"):
+        bank.update_position(uav_id, 0.1, [1, 2], np.eye(2))
+    assert bank.ids == []
+    assert uav_id not in bank
+    # The extremes of int64 are valid ids, as integers and as (exact) floats.
+    bank.update_position(2**63 - 1, 0.1, [1, 2], np.eye(2))
+    bank.update_position(-(2.0**63), 0.1, [1, 2], np.eye(2))
+    assert bank.ids == [-(2**63), 2**63 - 1]
+
+
+def test_replay_ids_out_of_int64_range_raise():
+    log = dict(
+        t=[0.0, 0.5],
+        uav_id=[1e30, 1],
+        kind=[0, 0],
+        z=np.zeros((2, 2)),
+        R=np.tile(np.eye(2), (2, 1, 1)),
+    )
+    with pytest.raises(ValueError, match=r"^uav_id: out of int64 range, got 1e\+30"):
+        swarmfly.replay(NeighbourFilterParams(), log)
+    with pytest.raises(ValueError, match=r"^store_covariance: must be a bool, got 'no'"):
+        swarmfly.replay(NeighbourFilterParams(), log | dict(uav_id=[1, 1]), store_covariance="no")

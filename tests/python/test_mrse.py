@@ -577,7 +577,7 @@ def test_bad_input_raises_value_error_naming_the_field():
         fu.step(0.1, [0, 0], [0, 0], [0, 0], 10, -1.0, np.zeros(6))
     with pytest.raises(ValueError, match=r"^vio_p: "):
         fu.step(0.1, [np.nan, 0], [0, 0], [0, 0], 10, 1.0, np.zeros(6))
-    with pytest.raises(ValueError, match=r"^vio.count: "):
+    with pytest.raises(ValueError, match=r"^count: must be an integer in \[0, 200\]"):
         fu.step(0.1, [0, 0], [0, 0], [0, 0], 201, 1.0, np.zeros(6))
     with pytest.raises(ValueError, match=r"^count: "):
         swarmfly.fuse_replay(
@@ -647,3 +647,69 @@ def test_self_position_sigma_is_set_by_the_lateral_uvdar_noise():
     print(f"\nx^U: per-axis sigma max {max(sig):.3f} m, NEES mean {np.mean(nees):.2f}")
     assert max(sig) < 0.012 * 13.0 + 1e-3
     assert 1.7 < np.mean(nees) < 2.3
+
+
+# ---------------------------------------------------------------- input checks (probe defects)
+
+
+@pytest.mark.parametrize("cls", [swarmfly.EnhancedMrse, swarmfly.VelocityMrse])
+def test_reset_rejects_a_P0_that_is_not_a_covariance(cls):
+    """reset checked only that P0 is finite: with P0 = -I a position update was APPLIED
+    with NIS = -63.6, and a non-symmetric P0 was averaged silently. The C++ reset now
+    requires symmetric PSD (so C++ callers are protected too); a rejected reset keeps the
+    filter's state, and singular PSD matrices (an exactly known state) still pass."""
+    m = cls()
+    P_before = m.covariance.copy()
+    want = r"^P0: must be symmetric positive semi-definite, got "
+    with pytest.raises(ValueError, match=want + r"smallest eigenvalue -1"):
+        m.reset(0.0, np.zeros(6), -np.eye(6))
+    nonsym = np.eye(6)
+    nonsym[0, 1] = 5.0
+    with pytest.raises(ValueError, match=want + r"entries \(0, 1\) = 5"):
+        m.reset(0.0, np.zeros(6), nonsym)
+    indefinite = np.eye(6)  # positive diagonal, eigenvalues 1 +- 2
+    indefinite[2, 3] = indefinite[3, 2] = 2.0
+    with pytest.raises(ValueError, match=want + r"smallest eigenvalue"):
+        m.reset(0.0, np.zeros(6), indefinite)
+    np.testing.assert_array_equal(m.covariance, P_before)
+    u = np.array([1.0, 2.0, 0.0, -1.0, 0.5, 3.0])
+    m.reset(0.0, np.zeros(6), np.outer(u, u))  # rank one: accepted as given
+    np.testing.assert_array_equal(m.covariance, np.outer(u, u))
+    m.reset(0.0, np.zeros(6), np.zeros((6, 6)))
+
+
+def test_fusion_count_is_range_checked_before_the_int32_cast():
+    """fuse_replay cast count to int32 before checking it: 2**32 + 5 ran as 5 and 2**31
+    was reported as the wrapped -2147483648; step(count=2**40) gave a raw pybind
+    TypeError. Both now check 0 <= count <= C_f on the caller's exact integer."""
+    args = ([0.1], [[0, 0]], [[0, 0]], [[0, 0]])
+    for big in (2**32 + 5, 2**31):
+        with pytest.raises(ValueError, match=rf"^count: must lie in \[0, 200\].*got {big}"):
+            swarmfly.fuse_replay(FUSION_PARAMS, *args, [big], [1.0], np.zeros((1, 6)))
+    with pytest.raises(ValueError, match=r"^count: .*got 1e\+30"):
+        swarmfly.fuse_replay(FUSION_PARAMS, *args, [1e30], [1.0], np.zeros((1, 6)))
+    fu = swarmfly.AdaptiveFusion(FUSION_PARAMS)
+    with pytest.raises(
+        ValueError, match=r"^count: must be an integer in \[0, 200\].*1099511627776"
+    ):
+        fu.step(0.1, [0, 0], [0, 0], [0, 0], 2**40, 1.0, np.zeros(6))
+    # The bound C_f itself is valid, on both paths, and gives lambda_e = age_sum / (t_A C_f).
+    out = swarmfly.fuse_replay(FUSION_PARAMS, *args, [C_F], [C_F * 1.0], np.zeros((1, 6)))
+    assert out.lam_e[0] == pytest.approx(1.0 * C_F / (FUSION_PARAMS.initial_age_average * C_F))
+    assert fu.step(0.1, [0, 0], [0, 0], [0, 0], C_F, 1.0, np.zeros(6)).lam_e == pytest.approx(
+        1.0 / (FUSION_PARAMS.initial_age_average * C_F)
+    )
+
+
+@pytest.mark.parametrize("ok", ["False", "", 0, 1, None, np.array([True])])
+def test_fusion_ok_must_be_a_bool(ok):
+    """step(ok="False") ran with VIO declared healthy (bool("False") is True)."""
+    fu = swarmfly.AdaptiveFusion(FUSION_PARAMS)
+    with pytest.raises(ValueError, match=r"^ok: must be a bool, got "):
+        fu.step(0.1, [0, 0], [0, 0], [0, 0], 10, 1.0, np.zeros(6), ok=ok)
+    assert fu.step(0.1, [0, 0], [0, 0], [0, 0], 10, 1.0, np.zeros(6), ok=np.bool_(False)).lam_e == 0
+
+
+def test_mrse_params_flag_must_be_a_bool():
+    with pytest.raises(ValueError, match=r"^velocity_from_acceleration: must be a bool"):
+        swarmfly.EnhancedMrseParams(velocity_from_acceleration="no")

@@ -10,7 +10,7 @@ import inspect
 import numpy as np
 import pytest
 
-from swarmfly import VelocityEstimatorParams
+from swarmfly import VelocityEstimatorParams, _validate
 from swarmfly.stack import OnboardStack, SensorFrame, StackOutput, StackParams
 
 C3_FIELDS = [
@@ -316,3 +316,45 @@ def test_bad_construction():
         OnboardStack(1, 3, params, comm=False)
     OnboardStack(1, 2, params, comm=False)  # no agent 2: fine
     OnboardStack(1, 3, params, comm=True)  # no Algorithm 1 with messages: fine
+
+
+def test_integers_beyond_the_core_int_raise_naming_the_range(monkeypatch):
+    """OnboardStack(1, 2**31), threads=10**10 and the threads setter reached pybind11 and
+    raised its raw TypeError; world/agent lookups truncated floats with int()."""
+    rng_ = r"must be an integer in \[1, 2147483647\]"
+    with pytest.raises(ValueError, match=rf"^n_agents: {rng_}, got 2147483648"):
+        OnboardStack(1, 2**31)
+    with pytest.raises(ValueError, match=rf"^n_worlds: {rng_}, got 1099511627776"):
+        OnboardStack(2**40, 1)
+    with pytest.raises(ValueError, match=rf"^threads: {rng_}, got 10000000000"):
+        OnboardStack(1, 3, threads=10**10)
+    stack = OnboardStack(1, 3)
+    with pytest.raises(ValueError, match=rf"^threads: {rng_}, got 10000000000"):
+        stack.threads = 10**10
+    with pytest.raises(ValueError, match=r"^threads: must be an integer"):
+        stack.threads = True
+    assert stack.threads == 1
+    with pytest.raises(ValueError, match=r"^agent: must be a whole number, got 1.5"):
+        stack.mrse_state(0, 1.5)
+    with pytest.raises(ValueError, match=r"^world: must be an integer in \[0, 0\], got 1"):
+        stack.track_ids(1, 0)
+    with pytest.raises(ValueError, match=r"^uav_id: out of int64 range"):
+        stack.track_state(0, 0, 2**64)
+    # A size within int but whose agents' state cannot fit in memory raises before the
+    # core allocates it (the bound is the physical memory; pretend it is 1 MiB).
+    monkeypatch.setattr(_validate, "_physical_memory", lambda: 2**20)
+    with pytest.raises(ValueError, match=r"^n_agents: the state of 1 x 100000 agents would take"):
+        OnboardStack(1, 10**5)
+
+
+def test_vio_count_is_range_checked_before_the_int32_cast():
+    """Where vio_ok is False any count was accepted and cast to int32: -2**32 became 0."""
+    rng = np.random.default_rng(5)
+    f = _fields(line_frame(0, 1, 2, rng))
+    f["vio_ok"] = np.zeros((1, 2), bool)
+    f["vio_count"] = np.full((1, 2), -(2**32))
+    with pytest.raises(ValueError, match=r"^vio_count: must lie in \[-2147483648, 2147483647\]"):
+        SensorFrame(**f)
+    f["vio_count"] = np.full((1, 2), 2**31)
+    with pytest.raises(ValueError, match=r"^vio_count: must lie in .*got 2147483648"):
+        SensorFrame(**f)

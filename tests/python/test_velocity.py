@@ -595,3 +595,16 @@ def test_params_from_a_config_table() -> None:
         dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q3": 1.0})
     with pytest.raises(ValueError, match="q1"):
         dataclass_from_dict(swarmfly.VelocityEstimatorParams, {"q1": 1.5})
+
+
+def test_integer_and_flag_inputs_are_checked_exactly() -> None:
+    """self_id went through float(): 2**62 + 1 became 2**62 (another id) and 2**70 reached
+    pybind11; n_agents beyond the core's range and non-bool flags must name the field."""
+    assert swarmfly.VelocityEstimatorParams(self_id=2**62 + 1).self_id == 2**62 + 1
+    assert swarmfly.VelocityEstimatorParams(self_id=2**62 + 1).to_core().self_id == 2**62 + 1
+    with pytest.raises(ValueError, match=r"^self_id: must be an integer in \[-9223372036854775808"):
+        swarmfly.VelocityEstimatorParams(self_id=2**70)
+    with pytest.raises(ValueError, match=r"^n_agents: must be an integer in \[1, 2147483647\]"):
+        swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=2**40)
+    with pytest.raises(ValueError, match=r"^spread_covariance: must be a bool, got 'False'"):
+        swarmfly.VelocityEstimatorParams(spread_covariance="False")

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -72,6 +74,28 @@ inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
   if (!(R(0, 0) > 0.0) || !(det > 0.0))
     fail(field, "must be positive definite, got diagonal (" + fmt(R(0, 0)) + ", " + fmt(R(1, 1)) +
                     ") and determinant " + fmt(det));
+}
+
+/// A covariance a caller gives as a filter's initial state (e.g. the MRSE's P0): finite,
+/// symmetric to a relative 1e-9 (as check_covariance2) and positive semi-definite: its
+/// smallest eigenvalue (of the symmetric part) >= -1e-12 max|P|, a margin far above the
+/// eigensolver's rounding (~1e-16 max|P|). Singular matrices (an exactly known state) pass.
+template <int N>
+void check_covariance_psd(const char* field, const Eigen::Matrix<double, N, N>& P) {
+  if (!P.allFinite()) fail(field, "must be finite (contains NaN or inf)");
+  const double amax = P.cwiseAbs().maxCoeff();
+  const double scale = std::max(1.0, amax);
+  for (Eigen::Index i = 0; i < P.rows(); ++i)
+    for (Eigen::Index j = i + 1; j < P.cols(); ++j)
+      if (std::abs(P(i, j) - P(j, i)) > 1e-9 * scale)
+        fail(field, "must be symmetric positive semi-definite, got entries (" + std::to_string(i) +
+                        ", " + std::to_string(j) + ") = " + fmt(P(i, j)) + " and (" +
+                        std::to_string(j) + ", " + std::to_string(i) + ") = " + fmt(P(j, i)));
+  const Eigen::Matrix<double, N, N> S = 0.5 * (P + P.transpose());
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>> eig(S, Eigen::EigenvaluesOnly);
+  const double lmin = eig.eigenvalues().minCoeff();
+  if (!(lmin >= -1e-12 * amax))
+    fail(field, "must be symmetric positive semi-definite, got smallest eigenvalue " + fmt(lmin));
 }
 
 }  // namespace swarmfly
