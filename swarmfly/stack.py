@@ -574,8 +574,12 @@ class OnboardStack:
 
     def track_state(self, world: int, agent: int, uav_id: int) -> NDArray[np.float64]:
         """State [x y vx vy ax ay] (agent's L) of one track of one agent's bank."""
+        w, a = self._agent(world, agent)
         uid = int(as_int_array("uav_id", uav_id, ()))
-        return np.asarray(self._stack.track_state(*self._agent(world, agent), uid))
+        ids = self._stack.track_ids(w, a)
+        if uid not in ids:  # as NeighbourBank: KeyError naming the key, not the core's IndexError
+            raise KeyError(f"uav_id: no track for id {uid}; tracks are {list(ids)}")
+        return np.asarray(self._stack.track_state(w, a, uid))
 
     def mrse_state(self, world: int, agent: int) -> NDArray[np.float64]:
         """Enhanced MRSE state [x y vx vy ax ay] of one agent."""

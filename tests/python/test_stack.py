@@ -340,6 +340,8 @@ def test_integers_beyond_the_core_int_raise_naming_the_range(monkeypatch):
         stack.track_ids(1, 0)
     with pytest.raises(ValueError, match=r"^uav_id: out of int64 range"):
         stack.track_state(0, 0, 2**64)
+    with pytest.raises(KeyError, match=r"uav_id: no track for id 99"):
+        stack.track_state(0, 0, 99)
     # A size within int but whose agents' state cannot fit in memory raises before the
     # core allocates it (the bound is the physical memory; pretend it is 1 MiB).
     monkeypatch.setattr(_validate, "_physical_memory", lambda: 2**20)
