@@ -292,11 +292,14 @@ def test_simulated_run_counts_are_checked_before_allocating(monkeypatch) -> None
     a ValueError naming the argument instead of a MemoryError (or the OOM killer)."""
     from swarmfly import _validate
 
-    args = dict(process_noise=np.ones(6), measurement_noise=np.ones(2), rng=np.random.default_rng(0))
+    args = dict(
+        process_noise=np.ones(6), measurement_noise=np.ones(2), rng=np.random.default_rng(0)
+    )
     with pytest.raises(ValueError, match=r"^n_steps: must be an integer in \[1, 2147483647\]"):
         sf.simulate_linear_runs(**args, n_runs=1, n_steps=2**40)
     monkeypatch.setattr(_validate, "_physical_memory", lambda: 2**20)  # pretend 1 MiB
     with pytest.raises(ValueError, match=r"^n_steps: 10 x 10000 simulated rows would take"):
         sf.simulate_linear_runs(**args, n_runs=10, n_steps=10**4)
     log, truth = sf.simulate_linear_runs(**args, n_runs=2, n_steps=5)
+    assert len(log) == 10
     assert truth.shape == (10, 6)
