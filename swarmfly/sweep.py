@@ -71,7 +71,18 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
             raise ValueError(f"seeds: every seed must be an integer >= 0, got {s!r}") from None
     if not out:
         raise ValueError("seeds: no seeds given")
-    return out
+    return _unique_seeds(out, "seeds")
+
+
+def _unique_seeds(seeds: list[int], name: str) -> list[int]:
+    """``seeds`` unchanged when no seed repeats: a repeated seed is the same run twice, which
+    would weigh it double in the sweep's means."""
+    seen: set[int] = set()
+    for s in seeds:
+        if s in seen:
+            raise ValueError(f"{name}: seed {s} given twice")
+        seen.add(s)
+    return seeds
 
 
 def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:

@@ -316,11 +316,13 @@ class ImuParams:
     Attributes
     ----------
     noise_density : float
-        White-noise density [m/s^2/sqrt(Hz)]. Default 0.08 (DESIGN, Pixhawk-class IMU).
+        White-noise density [m/s^2/sqrt(Hz)], at most 10. Default 0.08 (DESIGN, Pixhawk-class
+        IMU). At the bound a 0.1 s sample's noise is 32 m/s^2, over 3 g: no accelerometer.
     bias_random_walk : float
-        Bias random-walk intensity [m/s^3/sqrt(Hz)]. Default 4e-5 (DESIGN).
+        Bias random-walk intensity [m/s^3/sqrt(Hz)], at most 1. Default 4e-5 (DESIGN).
     bias_initial_sigma : float
-        Standard deviation of the initial bias [m/s^2]. Default 0.02 (a calibrated IMU).
+        Standard deviation of the initial bias [m/s^2], at most 10 (about 1 g). Default 0.02
+        (a calibrated IMU).
     rate_hz : float
         Sampling rate [Hz]. Default 100 Hz. The sample reported per control period is the
         mean of the samples in it (a pre-filtered acceleration), so its noise sigma is
@@ -333,12 +335,14 @@ class ImuParams:
     rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
-        self.noise_density = check_scalar("imu.noise_density", self.noise_density, nonnegative=True)
+        self.noise_density = check_scalar(
+            "imu.noise_density", self.noise_density, nonnegative=True, hi=10.0
+        )
         self.bias_random_walk = check_scalar(
-            "imu.bias_random_walk", self.bias_random_walk, nonnegative=True
+            "imu.bias_random_walk", self.bias_random_walk, nonnegative=True, hi=1.0
         )
         self.bias_initial_sigma = check_scalar(
-            "imu.bias_initial_sigma", self.bias_initial_sigma, nonnegative=True
+            "imu.bias_initial_sigma", self.bias_initial_sigma, nonnegative=True, hi=10.0
         )
         self.rate_hz = check_scalar("imu.rate_hz", self.rate_hz, positive=True)
 

@@ -24,8 +24,9 @@ from .._validate import check_scalar
 from ._common import check_choice, check_pair, check_positive_int, wrap_angle
 
 __all__ = [
+    "ACCELERATION_MAX",
     "DISTANCE_MAX",
-    "TARGET_SPEED_MAX",
+    "SPEED_MAX",
     "DynamicsParams",
     "FormationParams",
     "GoalParams",
@@ -39,9 +40,13 @@ __all__ = [
 #: far beyond a battery-powered multirotor's flight (the paper's goal is 200 m away).
 DISTANCE_MAX = 1e5
 
-#: Largest target speed [m/s]: 100 m/s (360 km/h), faster than any multirotor UAV a swarm
-#: could follow (the swarm's own default speed limit is 8 m/s).
-TARGET_SPEED_MAX = 100.0
+#: Largest speed of a UAV or of the target [m/s]: 100 m/s (360 km/h), faster than any
+#: multirotor (the swarm's default speed limit is 8 m/s, the paper's v_D 5 m/s).
+SPEED_MAX = 100.0
+
+#: Largest lateral acceleration limit [m/s^2]: 100 m/s^2 (about 10 g), beyond any
+#: multirotor's thrust-to-weight ratio (default 4 m/s^2).
+ACCELERATION_MAX = 100.0
 
 
 @dataclass
@@ -54,9 +59,11 @@ class DynamicsParams:
         Time constant of the velocity response [s] (eq:focal_model's ``tau``). Default 0.5 s,
         a typical closed-loop response of the MRS position controller on an X500 frame.
     v_max : float
-        Speed limit [m/s]. Default 8 m/s (above v_D = 5 m/s so formation control has room).
+        Speed limit [m/s], at most ``SPEED_MAX`` = 100 m/s. Default 8 m/s (above v_D = 5 m/s
+        so formation control has room).
     a_max : float
-        Lateral acceleration limit [m/s^2]. Default 4 m/s^2.
+        Lateral acceleration limit [m/s^2], at most ``ACCELERATION_MAX`` = 100 m/s^2.
+        Default 4 m/s^2.
     heading_rate_max : float
         Heading rate limit [rad/s]. Default pi/2 (90 deg/s).
     height : float
@@ -97,11 +104,11 @@ class DynamicsParams:
             "dynamics.tau_spread", self.tau_spread, nonnegative=True, hi=1.0
         )
         self.gust_tau = check_scalar("dynamics.gust_tau", self.gust_tau, positive=True)
-        self.v_max = check_scalar("dynamics.v_max", self.v_max, positive=True)
+        self.v_max = check_scalar("dynamics.v_max", self.v_max, positive=True, hi=SPEED_MAX)
         self.gust_sigma = check_scalar(
             "dynamics.gust_sigma", self.gust_sigma, nonnegative=True, hi=self.v_max
         )
-        self.a_max = check_scalar("dynamics.a_max", self.a_max, positive=True)
+        self.a_max = check_scalar("dynamics.a_max", self.a_max, positive=True, hi=ACCELERATION_MAX)
         self.heading_rate_max = check_scalar(
             "dynamics.heading_rate_max", self.heading_rate_max, positive=True
         )
@@ -170,7 +177,7 @@ class TargetParams:
         (x along the initial goal direction) [m], at most ``DISTANCE_MAX`` = 100 km away.
         Default (40, 0).
     speed : float
-        Target speed [m/s], at most ``TARGET_SPEED_MAX`` = 100 m/s. Default 3 m/s (slower
+        Target speed [m/s], at most ``SPEED_MAX`` = 100 m/s. Default 3 m/s (slower
         than v_D so the swarm can close in).
     heading : float
         Initial heading [rad], in the same goal-direction axes. Default 0.
@@ -202,9 +209,7 @@ class TargetParams:
             "goal.target.trajectory", self.trajectory, ("straight", "turning", "evasive")
         )
         self.start = check_pair("goal.target.start", self.start, DISTANCE_MAX)
-        self.speed = check_scalar(
-            "goal.target.speed", self.speed, nonnegative=True, hi=TARGET_SPEED_MAX
-        )
+        self.speed = check_scalar("goal.target.speed", self.speed, nonnegative=True, hi=SPEED_MAX)
         self.heading = check_scalar("goal.target.heading", self.heading)
         self.turn_rate = check_scalar("goal.target.turn_rate", self.turn_rate)
         self.turn_rate_max = check_scalar(

@@ -183,6 +183,11 @@ def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
         ({"stack.flocking.k_neighbours": 2**40}, "stack.flocking.k_neighbours"),
         ({"vio.min_features": 500}, "vio.min_features"),
         ({"dynamics.gust_sigma": 1e300}, "dynamics.gust_sigma"),
+        ({"dynamics.v_max": 1e300}, "dynamics.v_max"),
+        ({"dynamics.a_max": 1e300}, "dynamics.a_max"),
+        ({"imu.noise_density": 1e300}, "imu.noise_density"),
+        ({"imu.bias_random_walk": 2.0}, "imu.bias_random_walk"),
+        ({"imu.bias_initial_sigma": 11.0}, "imu.bias_initial_sigma"),
         ({"seed": 1.7}, "seed"),
         ({"seed": True}, "seed"),
         ({"seed": -1}, "seed"),
@@ -287,3 +292,13 @@ def test_python_dash_m_swarmfly_runs_the_cli():
         [sys.executable, "-m", "swarmfly", "--help"], capture_output=True, text=True, check=False
     )
     assert r.returncode == 0 and r.stdout.startswith("usage: swarmfly")
+
+
+def test_a_seed_given_twice_is_refused_by_the_sweep_and_the_cli(capsys):
+    # The same seed twice is the same run twice: it would count double in the means.
+    with pytest.raises(ValueError, match=r"^seeds: seed 1 given twice"):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[1, 0, 1], progress=False)
+    with pytest.raises(ValueError, match=r"^--seeds: seed 1 given twice"):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds="0-2,1", progress=False)
+    assert cli.main(["run", PRESET, "--seeds", "1,1", "--set", "duration=0.3", "--quiet"]) == 2
+    assert "--seeds: seed 1 given twice" in capsys.readouterr().err
