@@ -29,6 +29,7 @@ __all__ = [
     "check_int",
     "check_scalar",
     "dataclass_from_dict",
+    "first_index",
 ]
 
 #: Largest value of a C++ ``int`` (counts, sizes, thread numbers passed to the core).
@@ -50,8 +51,8 @@ def _shape_str(shape: Sequence[int | None]) -> str:
 
 
 def _first_bad(a: NDArray[Any]) -> str:
-    idx = np.argwhere(~np.isfinite(a))[0]
-    return f"{a[tuple(idx)]!r} at index {tuple(int(i) for i in idx)}"
+    i = first_index(~np.isfinite(a))
+    return f"{a[i]!r} at index {i}"
 
 
 def as_array(
@@ -93,6 +94,11 @@ def as_array(
 
 def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:
     return tuple(int(k) for k in np.unravel_index(flat, shape))
+
+
+def first_index(mask: NDArray[np.bool_]) -> tuple[int, ...]:
+    """Index (as plain ints) of the first true entry of ``mask``, for error messages."""
+    return tuple(int(k) for k in np.argwhere(mask)[0])
 
 
 def _range_str(lo: int, hi: int) -> str:
@@ -137,12 +143,12 @@ def as_int_array(
     if np.issubdtype(arr.dtype, np.floating):
         bad = ~np.isfinite(arr) | (arr != np.round(arr))
         if np.any(bad):
-            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            i = first_index(bad)
             raise ValueError(f"{name}: must hold whole numbers, got {float(arr[i])!r}")
         # float64(2**63) is the first float above INT64_MAX; -2**63 is exact.
         out_of_range = (arr < -(2.0**63)) | (arr >= 2.0**63)
         if np.any(out_of_range):
-            i = tuple(int(k) for k in np.argwhere(out_of_range)[0])
+            i = first_index(out_of_range)
             raise ValueError(f"{name}: out of int64 range, got {float(arr[i])!r}")
     elif arr.dtype.kind == "u" and arr.size and int(arr.max()) > INT64_MAX:
         raise ValueError(f"{name}: out of int64 range, got {int(arr.max())}")
@@ -154,7 +160,7 @@ def as_int_array(
     if (lo > INT64_MIN or hi < INT64_MAX) and out.size:
         bad = (out < lo) | (out > hi)
         if np.any(bad):
-            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            i = first_index(bad)
             where = "" if out.ndim == 0 else f" at index {i}"
             raise ValueError(
                 f"{name}: must lie in {_range_str(lo, hi)}{why}, got {_orig(arr, i)}{where}"
@@ -266,25 +272,18 @@ def check_scalar(
     With ``integer`` the value goes through :func:`check_int` (exact, int64 range), and
     the sign and ``lo``/``hi`` bounds are checked on the exact integer.
     """
+    v: float
     if integer:
-        v_int = check_int(name, value)
-        if positive and not v_int > 0:
-            raise ValueError(f"{name}: must be > 0, got {value!r}")
-        if nonnegative and not v_int >= 0:
-            raise ValueError(f"{name}: must be >= 0, got {value!r}")
-        if lo is not None and v_int < lo:
-            raise ValueError(f"{name}: must be >= {lo}, got {value!r}")
-        if hi is not None and v_int > hi:
-            raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
-        return v_int
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        v = check_int(name, value)
+    elif isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name}: must be a real number, got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:  # a Python int beyond the float range
-        raise ValueError(f"{name}: must be finite, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
+    else:
+        try:
+            v = float(value)
+        except OverflowError:  # a Python int beyond the float range
+            raise ValueError(f"{name}: must be finite, got {value!r}") from None
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: must be finite, got {value!r}")
     if positive and not v > 0:
         raise ValueError(f"{name}: must be > 0, got {value!r}")
     if nonnegative and not v >= 0:

@@ -40,10 +40,9 @@ def parse_seeds(text: str) -> list[int]:
         raise ValueError(f"--seeds: expected e.g. 0-4 or 0,3,7, got {text!r}") from None
     if any(s < 0 for s in out):
         raise ValueError(f"--seeds: seeds must be >= 0, got {text!r}")
-    dup = sorted({s for s in out if out.count(s) > 1})
-    if dup:
-        raise ValueError(f"--seeds: seed {dup[0]} given twice in {text!r}")
-    return out
+    from .sim._common import check_unique_seeds
+
+    return check_unique_seeds("--seeds", out)
 
 
 def _parse_set(items: list[str], option: str = "--set", unique: bool = False) -> dict[str, Any]:

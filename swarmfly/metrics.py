@@ -339,13 +339,13 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
         bad = np.flatnonzero(asym > 1e-9 * scale)
         if bad.size:
             raise ValueError(
-                f"P: must be symmetric, matrix {tuple(int(i) for i in where[bad[0]])} is not"
+                f"P: must be symmetric, matrix {tuple(int(k) for k in where[bad[0]])} is not"
             )
         low = np.linalg.eigvalsh(Pf)[..., 0]
         bad = np.flatnonzero(~(low > 0.0))
         if bad.size:
             raise ValueError(
-                f"P: must be positive definite, matrix {tuple(int(i) for i in where[bad[0]])} has eigenvalue "
+                f"P: must be positive definite, matrix {tuple(int(k) for k in where[bad[0]])} has eigenvalue "
                 f"{low[bad[0]]:.3g}"
             )
     out = np.full(e.shape[:-1], np.nan)

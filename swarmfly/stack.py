@@ -36,6 +36,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +52,7 @@ from ._validate import (
     check_bool,
     check_int,
     check_scalar,
+    first_index,
 )
 from .control import FlockingParams
 from .filters import NeighbourFilterParams
@@ -200,7 +202,7 @@ def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> No
 def _finite_where(name: str, a: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:
     bad = mask & ~np.all(np.isfinite(a), axis=-1)
     if np.any(bad):
-        i = tuple(int(k) for k in np.argwhere(bad)[0])
+        i = first_index(bad)
         raise ValueError(f"{name}: must be finite at {i}, got {a[i].tolist()}")
 
 
@@ -315,13 +317,13 @@ class SensorFrame:
         # int32 range checked before the cast; C_f is checked by the core where vio_ok.
         count = as_int_array("vio_count", self.vio_count, bn, lo=-INT32_MAX - 1, hi=INT32_MAX)
         if np.any((count < 0) & self.vio_ok):
-            i = tuple(int(k) for k in np.argwhere((count < 0) & self.vio_ok)[0])
+            i = first_index((count < 0) & self.vio_ok)
             raise ValueError(f"vio_count: must be >= 0 where vio_ok, got {count[i]} at {i}")
         self.vio_count = count.astype(np.int32)
         ages = as_array("vio_age_sum", self.vio_age_sum, bn, finite=False)
         bad = self.vio_ok & ~(np.isfinite(ages) & (ages >= 0))
         if np.any(bad):
-            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            i = first_index(bad)
             raise ValueError(f"vio_age_sum: must be finite and >= 0 at {i}, got {ages[i]!r}")
         self.vio_age_sum = ages
 
@@ -347,7 +349,7 @@ class SensorFrame:
         fin, nan = np.isfinite(goal), np.isnan(goal)
         bad = ~(np.all(fin, axis=-1) | np.all(nan, axis=-1))
         if np.any(bad):
-            i = tuple(int(k) for k in np.argwhere(bad)[0])
+            i = first_index(bad)
             raise ValueError(
                 f"goal_L: must be finite, or NaN in both components (goal is the target), "
                 f"at {i} got {goal[i].tolist()}"
@@ -447,15 +449,11 @@ class StackOutput:
     n_neighbours: NDArray[np.int32]
 
 
-_AGENT_BYTES: list[int] = []
-
-
+@functools.cache
 def _agent_bytes() -> int:
     """Bytes of one agent's state in the core (measured once on a 1 x 1 stack)."""
-    if not _AGENT_BYTES:
-        one = _core.OnboardStack(1, 1, StackParams().to_core(), True, 1)
-        _AGENT_BYTES.append(max(1, int(one.memory_bytes())))
-    return _AGENT_BYTES[0]
+    one = _core.OnboardStack(1, 1, StackParams().to_core(), True, 1)
+    return max(1, int(one.memory_bytes()))
 
 
 class OnboardStack:

@@ -47,7 +47,7 @@ class SweepTask:
 def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints
     (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0)."""
-    from .sim._common import check_seed
+    from .sim._common import check_seed, check_unique_seeds
 
     if isinstance(seeds, (bool, np.bool_)) or not isinstance(
         seeds, (int, np.integer, str, Iterable)
@@ -71,18 +71,7 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
             raise ValueError(f"seeds: every seed must be an integer >= 0, got {s!r}") from None
     if not out:
         raise ValueError("seeds: no seeds given")
-    return _unique_seeds(out, "seeds")
-
-
-def _unique_seeds(seeds: list[int], name: str) -> list[int]:
-    """``seeds`` unchanged when no seed repeats: a repeated seed is the same run twice, which
-    would weigh it double in the sweep's means."""
-    seen: set[int] = set()
-    for s in seeds:
-        if s in seen:
-            raise ValueError(f"{name}: seed {s} given twice")
-        seen.add(s)
-    return seeds
+    return check_unique_seeds("seeds", out)
 
 
 def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:

@@ -11,10 +11,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_scalar
+from .._validate import INT32_MAX, check_bool, check_int, check_scalar
 
 __all__ = [
-    "INT_MAX",
     "SEED_MAX",
     "check_bool",
     "check_choice",
@@ -22,23 +21,13 @@ __all__ = [
     "check_range",
     "check_seed",
     "check_table_types",
+    "check_unique_seeds",
     "pair_search",
     "wrap_angle",
 ]
 
-#: Largest integer a configuration field may hold: integer fields become C++ ``int``s
-#: (``std::int32_t``) in the core, so 2**31 - 1.
-INT_MAX = 2**31 - 1
-
 #: Largest run seed: the log stores it as an ``int64`` (:meth:`swarmfly.sim.SimLog.save`).
 SEED_MAX = 2**63 - 1
-
-
-def check_bool(name: str, value: Any) -> bool:
-    """Return ``value`` if it is a real bool (TOML ``true``/``false``), else raise ValueError."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name}: must be true or false, got {value!r}")
-    return bool(value)
 
 
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
@@ -71,14 +60,12 @@ def check_range(name: str, value: Any) -> float:
     return v
 
 
-def check_positive_int(name: str, value: Any, minimum: int = 1, maximum: int = INT_MAX) -> int:
-    """Return a whole number in ``[minimum, maximum]`` (default maximum: a C++ int's)."""
-    if isinstance(value, float) or isinstance(value, bool):
+def check_positive_int(name: str, value: Any, minimum: int = 1, maximum: int = INT32_MAX) -> int:
+    """Return an integer in ``[minimum, maximum]`` (default maximum: a C++ int's); a float,
+    even a whole one, is refused (a count written ``3.0`` is a typo in a scenario)."""
+    if isinstance(value, (float, np.floating)):
         raise ValueError(f"{name}: must be an integer, got {value!r}")
-    v = check_scalar(name, value, integer=True, lo=minimum)
-    if v > maximum:
-        raise ValueError(f"{name}: must be <= {maximum}, got {value!r}")
-    return int(v)
+    return check_int(name, value, minimum, maximum)
 
 
 def check_seed(name: str, value: Any) -> int:
@@ -91,6 +78,17 @@ def check_seed(name: str, value: Any) -> int:
     return v
 
 
+def check_unique_seeds(name: str, seeds: list[int]) -> list[int]:
+    """Return ``seeds`` when no seed repeats: a repeated seed is the same run twice, which
+    would count double in a sweep's means."""
+    seen: set[int] = set()
+    for s in seeds:
+        if s in seen:
+            raise ValueError(f"{name}: seed {s} given twice")
+        seen.add(s)
+    return seeds
+
+
 def _hint_kinds(hint: Any) -> set[Any]:
     return {hint, *typing.get_args(hint)}
 
@@ -101,7 +99,7 @@ def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> No
     The one type rule of configuration tables, applied to every key (nested tables
     recursively) before the dataclasses' own range checks: a ``bool`` (TOML ``true``) is
     not a number, so it is refused for a ``float`` or ``int`` field; an ``int`` field
-    takes integers in ``[-INT_MAX - 1, INT_MAX]`` (it becomes a C++ ``int``). Errors are
+    takes integers in ``[-INT32_MAX - 1, INT32_MAX]`` (it becomes a C++ ``int``). Errors are
     ValueErrors naming the dotted key; unknown keys are left to
     :func:`swarmfly._validate.dataclass_from_dict`.
     """
@@ -126,7 +124,7 @@ def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> No
             int in kinds
             and float not in kinds
             and isinstance(val, (int, np.integer))
-            and not -INT_MAX - 1 <= int(val) <= INT_MAX
+            and not -INT32_MAX - 1 <= int(val) <= INT32_MAX
         ):
             raise ValueError(f"{path}: must be an integer in [-2**31, 2**31 - 1], got {val!r}")
 
