@@ -322,4 +322,9 @@ def dataclass_from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") 
         msg = str(exc)
         if not where or msg.startswith((where + ".", where + ":")):
             raise  # the message already names the full key
+        # "kp: must be >= 0" from the dataclass's own check reads "stack.flocking.kp: ...":
+        # the full key, as a TOML user would write it.
+        head = msg.partition(":")[0]
+        if head.partition("[")[0].partition(".")[0] in fields:
+            raise ValueError(f"{where}.{msg}") from None
         raise ValueError(f"{where}: {msg}") from None

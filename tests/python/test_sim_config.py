@@ -122,7 +122,8 @@ def test_range_fields_reject_bool_when_built_directly_and_keep_inf():
     [
         ({"stack.foo": 1}, KeyError, r"stack\.foo: unknown key"),
         ({"stack.flocking.foo": 1}, KeyError, r"stack\.flocking\.foo: unknown key"),
-        ({"stack.flocking.kp": -1.0}, ValueError, r"^stack\.flocking: kp: must be >= 0"),
+        ({"stack.flocking.kp": -1.0}, ValueError, r"^stack\.flocking\.kp: must be >= 0"),
+        ({"stack.bank.timeout": -1.0}, ValueError, r"^stack\.bank\.timeout: must be > 0"),
         ({"control.foo": 1}, ValueError, r'^control: only used when mode = "perfect"'),
         ({"controller": "vasarhelyi"}, ValueError, r'^controller: only used when mode = "perfect"'),
         ({"mode": "perfect", "stack.foo": 1}, ValueError, r'^stack: only used when mode = "stack"'),
