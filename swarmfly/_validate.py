@@ -37,6 +37,9 @@ INT32_MAX = 2**31 - 1
 #: Range of a C++ ``std::int64_t`` (ids, and every integer array before a narrower cast).
 INT64_MIN = -(2**63)
 INT64_MAX = 2**63 - 1
+#: Largest magnitude of a position, velocity or acceleration (the core's ``kMaxMagnitude``):
+#: beyond it a squared norm overflows a double and geometry built on it silently breaks.
+MAGNITUDE_MAX = 1e150
 
 T = TypeVar("T")
 
@@ -63,10 +66,13 @@ def as_array(
     finite: bool = True,
     nonnegative: bool = False,
     positive: bool = False,
+    magnitude: bool = False,
 ) -> NDArray[np.float64]:
     """Convert ``value`` to a C-contiguous float64 array and check it.
 
-    ``shape`` may use ``None`` for a free dimension. Raises ValueError naming ``name``.
+    ``shape`` may use ``None`` for a free dimension. ``magnitude=True`` also bounds every
+    entry by :data:`MAGNITUDE_MAX` (positions, velocities: the core's bound). Raises
+    ValueError naming ``name``.
     """
     try:
         arr = np.asarray(value)
@@ -85,6 +91,12 @@ def as_array(
             raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite, got {_first_bad(arr)}")
+    if magnitude and not np.all(np.abs(arr) <= MAGNITUDE_MAX):
+        i = first_index(~(np.abs(arr) <= MAGNITUDE_MAX))
+        raise ValueError(
+            f"{name}: must be finite and at most 1e150 in magnitude (a squared norm overflows "
+            f"beyond), got {arr[i]!r} at index {i}"
+        )
     if positive and np.any(arr <= 0):
         raise ValueError(f"{name}: entries must be > 0, got {arr[arr <= 0].flat[0]!r}")
     if nonnegative and np.any(arr < 0):

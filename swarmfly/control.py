@@ -575,8 +575,8 @@ def limit_acceleration(
     params: FlockingParams, v_prev: ArrayLike, v_new: ArrayLike, dt: float
 ) -> NDArray[np.float64]:
     """Rows of ``v_new`` with ``v_new - v_prev`` clamped to ``params.a_max * dt`` in norm."""
-    a = as_array("v_prev", v_prev, (None, 2))
-    b = as_array("v_new", v_new, (a.shape[0], 2))
+    a = as_array("v_prev", v_prev, (None, 2), magnitude=True)
+    b = as_array("v_new", v_new, (a.shape[0], 2), magnitude=True)
     lim = params.a_max * check_scalar("dt", dt, nonnegative=True)
     dv = b - a
     norm = np.linalg.norm(dv, axis=1, keepdims=True)

@@ -49,8 +49,10 @@ void check_obs(const std::vector<NeighbourEstimate>& obs) {
   };
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const auto& o = obs[i];
-    if (!o.p.allFinite()) fail(field(i, "p"), "must be finite (contains NaN or inf)");
-    if (!o.v.allFinite()) fail(field(i, "v"), "must be finite (contains NaN or inf)");
+    if (!within_magnitude(o.p.x()) || !within_magnitude(o.p.y()))
+      check_magnitude(field(i, "p").c_str(), o.p);
+    if (!within_magnitude(o.v.x()) || !within_magnitude(o.v.y()))
+      check_magnitude(field(i, "v").c_str(), o.v);
     if (!o.p_cov.allFinite()) fail(field(i, "p_cov"), "must be finite (contains NaN or inf)");
     const double scale = std::max(1.0, o.p_cov.cwiseAbs().maxCoeff());
     if (std::abs(o.p_cov(0, 1) - o.p_cov(1, 0)) > 1e-9 * scale)
@@ -696,7 +698,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
 FlockingOutput flocking_command(const FlockingParams& prm,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target) {
-  check_finite("goal_rel", goal_rel);
+  check_magnitude("goal_rel", goal_rel);
   prm.validate();
   check_obs(obs);
   FlockingOutput out;
@@ -708,8 +710,8 @@ FlockingOutput flocking_command(const FlockingParams& prm,
 
 Vec2 limit_acceleration(const FlockingParams& prm, const Vec2& v_prev, const Vec2& v_new,
                         double dt) {
-  check_finite("v_prev", v_prev);
-  check_finite("v_new", v_new);
+  check_magnitude("v_prev", v_prev);
+  check_magnitude("v_new", v_new);
   check_nonnegative("dt", dt);
   check_positive("a_max", prm.a_max);
   return limit_acceleration_unchecked(prm, v_prev, v_new, dt);

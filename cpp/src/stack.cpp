@@ -207,8 +207,8 @@ void OnboardStack::validate(const SensorFrameView& f) const {
       if (other[i] == agent[i]) fail(row(other_f, i), self_msg);
       if (!std::isfinite(stamp[i]) || stamp[i] > f.t)
         fail(row(t_f, i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(stamp[i]));
-      if (!std::isfinite(v[2 * i]) || !std::isfinite(v[2 * i + 1]))
-        fail(row(v_f, i), "must be finite");
+      if (!within_magnitude(v[2 * i]) || !within_magnitude(v[2 * i + 1]))
+        fail(row(v_f, i), magnitude_message());
     }
   };
   sparse_rows(f.n_obs, "obs_world", f.obs_world, "obs_observer", f.obs_observer, "obs_observed",
@@ -226,16 +226,16 @@ void OnboardStack::validate(const SensorFrameView& f) const {
   need(f.target_R, "target_R");
   need(f.target_seen, "target_seen");
   for (std::size_t a = 0; a < total; ++a) {
-    if (!std::isfinite(f.imu_acc[2 * a]) || !std::isfinite(f.imu_acc[2 * a + 1]))
-      fail(row("imu_acc", a), "must be finite");
+    if (!within_magnitude(f.imu_acc[2 * a]) || !within_magnitude(f.imu_acc[2 * a + 1]))
+      fail(row("imu_acc", a), magnitude_message());
     if (f.vio_ok[a]) {
       for (int k = 0; k < 2; ++k) {
-        if (!std::isfinite(f.vio_p[2 * a + k]))
-          fail(row("vio_p", a), "must be finite where vio_ok");
-        if (!std::isfinite(f.vio_v[2 * a + k]))
-          fail(row("vio_v", a), "must be finite where vio_ok");
-        if (!std::isfinite(f.vio_a[2 * a + k]))
-          fail(row("vio_a", a), "must be finite where vio_ok");
+        if (!within_magnitude(f.vio_p[2 * a + k]))
+          fail(row("vio_p", a), magnitude_message() + " where vio_ok");
+        if (!within_magnitude(f.vio_v[2 * a + k]))
+          fail(row("vio_v", a), magnitude_message() + " where vio_ok");
+        if (!within_magnitude(f.vio_a[2 * a + k]))
+          fail(row("vio_a", a), magnitude_message() + " where vio_ok");
       }
       if (f.vio_count[a] < 0 || f.vio_count[a] > params_.fusion.max_features)
         fail(row("vio_count", a), "must lie in [0, C_f = " + fmt(params_.fusion.max_features) +
@@ -243,13 +243,14 @@ void OnboardStack::validate(const SensorFrameView& f) const {
       if (!(f.vio_age_sum[a] >= 0.0) || !std::isfinite(f.vio_age_sum[a]))
         fail(row("vio_age_sum", a), "must be finite and >= 0");
     }
-    const bool g0 = std::isfinite(f.goal_L[2 * a]), g1 = std::isfinite(f.goal_L[2 * a + 1]);
+    const bool g0 = within_magnitude(f.goal_L[2 * a]), g1 = within_magnitude(f.goal_L[2 * a + 1]);
     const bool n0 = std::isnan(f.goal_L[2 * a]), n1 = std::isnan(f.goal_L[2 * a + 1]);
     if (!((g0 && g1) || (n0 && n1)))
-      fail(row("goal_L", a), "must be finite, or NaN in both components (goal is the target)");
+      fail(row("goal_L", a),
+           magnitude_message() + ", or NaN in both components (goal is the target)");
     if (f.target_seen[a]) {
-      if (!std::isfinite(f.target_z[2 * a]) || !std::isfinite(f.target_z[2 * a + 1]))
-        fail(row("target_z", a), "must be finite where target_seen");
+      if (!within_magnitude(f.target_z[2 * a]) || !within_magnitude(f.target_z[2 * a + 1]))
+        fail(row("target_z", a), magnitude_message() + " where target_seen");
       check_cov_row("target_R", f.target_R, a);
     }
   }

@@ -319,8 +319,8 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
                                      const std::vector<Mat2>* v_cov) const {
   check_finite("t", t);
   if (t < time_) fail("t", "must not decrease: got " + fmt(t) + " after " + fmt(time_));
-  check_finite("v_self", v_self);
-  check_finite("goal_rel", goal_rel);
+  check_magnitude("v_self", v_self);
+  check_magnitude("goal_rel", goal_rel);
   if (v_cov && v_cov->size() != obs.size())
     fail("v_cov", "must have one entry per obs (" + std::to_string(obs.size()) + "), got " +
                       std::to_string(v_cov->size()));
@@ -331,8 +331,10 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
       fail(f(".id"), "equals self_id " + std::to_string(params_.self_id));
     for (std::size_t k = 0; k < j; ++k)
       if (obs[k].id == obs[j].id) fail(f(".id"), "duplicate id " + std::to_string(obs[j].id));
-    if (!obs[j].p.allFinite()) check_finite(f(".p").c_str(), obs[j].p);
-    if (!obs[j].v.allFinite()) check_finite(f(".v").c_str(), obs[j].v);
+    if (!within_magnitude(obs[j].p.x()) || !within_magnitude(obs[j].p.y()))
+      check_magnitude(f(".p").c_str(), obs[j].p);
+    if (!within_magnitude(obs[j].v.x()) || !within_magnitude(obs[j].v.y()))
+      check_magnitude(f(".v").c_str(), obs[j].v);
     const Mat2& c = obs[j].p_cov;
     // Also every covariance the control law's own check (flocking_command) rejects, since
     // step runs the law unchecked: its determinant bound -1e-12 max(1, max|c|)^2 is tighter.

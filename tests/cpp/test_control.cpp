@@ -4,6 +4,7 @@
 #include <cmath>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "swarmfly/flocking.hpp"
@@ -209,6 +210,28 @@ TEST(Flocking, BadInputThrows) {
   VasarhelyiParams vp;
   vp.d_min = 100.0;
   EXPECT_THROW(vp.validate(), std::invalid_argument);
+}
+
+// A finite input whose squared norm overflows (|x| > ~1.3e154) is refused, naming the field:
+// the goal term used to vanish silently. Just inside the bound the goal still steers.
+TEST(Flocking, RefusesMagnitudesASquaredNormCannotCarry) {
+  const FlockingParams prm;
+  auto message = [&](const std::vector<NeighbourEstimate>& obs, const Vec2& goal) {
+    try {
+      flocking_command(prm, obs, goal, false);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_EQ(message({}, Vec2(1e155, 0.0)).rfind("goal_rel: must be finite and at most 1e150", 0),
+            0u);
+  EXPECT_EQ(message({est(10, 0, 1e200, 0)}, Vec2(1, 0)).rfind("obs[0].v: must be finite", 0), 0u);
+  EXPECT_EQ(message({est(-1e300, 0)}, Vec2(1, 0)).rfind("obs[0].p: must be finite", 0), 0u);
+  const FlockingOutput far = flocking_command(prm, {}, Vec2(1e149, 0.0), false);
+  EXPECT_GT(far.v_d.x(), 0.0);
+  EXPECT_NEAR(far.v_d.y(), 0.0, 1e-12);
+  EXPECT_THROW(limit_acceleration(prm, Vec2::Zero(), Vec2(1e160, 0.0), 0.1), std::invalid_argument);
 }
 
 TEST(Vasarhelyi, TermsAndBrakingCurve) {

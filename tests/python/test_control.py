@@ -472,6 +472,17 @@ def test_bad_params_cpp_side_and_unknown_keys() -> None:
         swarmfly.FlockingController(swarmfly.VasarhelyiParams())  # type: ignore[arg-type]
 
 
+def test_far_goal_inside_the_magnitude_bound_still_steers_towards_it() -> None:
+    # The goal term is a direction: goals 1e12 and 1e149 m straight ahead (both far beyond the
+    # neighbours) give the same command, pointing ahead. Above the bound the call is refused.
+    p = np.array([[10.0, 0.0], [0.0, 12.0]])
+    z = np.zeros(2, int)
+    near = CTL.command(z, p, goal_rel=[[1e12, 0.0]]).v_d
+    far = CTL.command(z, p, goal_rel=[[1e149, 0.0]]).v_d
+    np.testing.assert_allclose(far, near, rtol=1e-9, atol=1e-9)
+    assert far[0, 0] > 0.0
+
+
 def test_bad_inputs() -> None:
     p = np.array([[10.0, 0.0], [0.0, 12.0]])
     g = np.array([[50.0, 0.0]])
@@ -496,6 +507,14 @@ def test_bad_inputs() -> None:
         CTL.command(z, p, goal_rel=[[np.nan, 0.0]])
     with pytest.raises(ValueError, match="goal_rel"):
         CTL.command(z, p, goal_rel=[50.0, 0.0])
+    # Finite but beyond what a squared norm carries (> ~1.3e154): the law's goal term used to
+    # vanish silently (a goal 1e155 m ahead gave a command away from it).
+    with pytest.raises(ValueError, match=r"goal_rel: must be finite and at most 1e150"):
+        CTL.command(z, p, goal_rel=[[1e155, 0.0]])
+    with pytest.raises(ValueError, match=r"^obs\[1\]\.v: must be finite and at most 1e150"):
+        CTL.command(z, p, [[0.0, 0.0], [1e200, 0.0]], goal_rel=g)
+    with pytest.raises(ValueError, match=r"v_new: must be finite and at most 1e150"):
+        CTL.limit_acceleration(np.zeros((1, 2)), np.full((1, 2), 1e160), 0.1)
     with pytest.raises(ValueError, match="goal_is_target"):
         CTL.command(z, p, goal_rel=g, goal_is_target=[True, False])
     with pytest.raises(ValueError, match="goal_is_target"):

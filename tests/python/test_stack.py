@@ -276,6 +276,20 @@ def test_bad_input_raises_value_error_naming_the_field(field, make):
         SensorFrame(**make(good))
 
 
+@pytest.mark.parametrize("field", ["goal_L", "comm_v", "obs_z", "imu_acc"])
+def test_step_refuses_magnitudes_a_squared_norm_cannot_carry(field):
+    # Finite values beyond 1e150 pass SensorFrame's finiteness checks; the core refuses them
+    # (a goal 1e300 m away used to give a zero goal term, silently).
+    rng = np.random.default_rng(5)
+    d = _fields(line_frame(0, 2, 4, rng))
+    a = np.array(d[field], dtype=float)
+    a.reshape(-1)[0] = 1e300
+    d[field] = a
+    stack = OnboardStack(2, 4, StackParams(), comm=True)
+    with pytest.raises(ValueError, match=rf"^{field}\b.*must be finite and at most 1e150"):
+        stack.step(SensorFrame(**d))
+
+
 def test_bad_step_leaves_state_untouched():
     rng = np.random.default_rng(11)
     frames = [line_frame(k, 1, 4, rng) for k in range(4)]

@@ -463,6 +463,11 @@ def test_estimator_bad_input_raises() -> None:
         ({"obs_p_cov": np.tile([[1.0, 0.5], [0.2, 1.0]], (2, 1, 1))}, "p_cov"),
         ({"v_self": np.zeros((3, 2))}, "v_self"),
         ({"goal_rel": [[np.inf, 0.0], [0.0, 0.0]]}, "goal_rel"),
+        ({"goal_rel": [[1e155, 0.0], [0.0, 0.0]]}, r"goal_rel: must be finite and at most 1e150"),
+        (
+            {"obs_v": [[0.0, 0.0], [0.0, 1e200]]},
+            r"agent 1: obs\[0\]\.v: must be finite and at most 1e150",
+        ),
         ({"goal_is_target": [1, 0]}, "goal_is_target"),
         ({"obs_agent": [0, 0], "obs_id": [1, 1]}, "duplicate id"),
         ({"obs_id": [1, -1]}, "self_id"),

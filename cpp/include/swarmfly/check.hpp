@@ -46,6 +46,28 @@ void check_finite(const char* field, const Eigen::MatrixBase<Derived>& m) {
   if (!m.allFinite()) fail(field, "must be finite (contains NaN or inf)");
 }
 
+/// Largest magnitude of a position, velocity or acceleration input: beyond it the squared
+/// norm of a 2-D vector overflows a double and the geometry built on it silently breaks (a
+/// goal 1e155 m away gave the control law a zero goal term). 1e150 m (or m/s) is beyond any
+/// physical scene, so the bound only refuses what the arithmetic cannot carry.
+constexpr double kMaxMagnitude = 1e150;
+
+/// Finite and at most kMaxMagnitude in magnitude (false for NaN): the same cost as isfinite.
+inline bool within_magnitude(double v) {
+  return std::abs(v) <= kMaxMagnitude;
+}
+
+inline std::string magnitude_message() {
+  return "must be finite and at most 1e150 in magnitude (a squared norm overflows beyond)";
+}
+
+template <typename Derived>
+void check_magnitude(const char* field, const Eigen::MatrixBase<Derived>& m) {
+  for (Eigen::Index i = 0; i < m.size(); ++i)
+    if (!within_magnitude(m.derived().data()[i]))
+      fail(field, magnitude_message() + ", got " + fmt(m.derived().data()[i]));
+}
+
 template <typename Derived>
 void check_positive(const char* field, const Eigen::MatrixBase<Derived>& m) {
   for (Eigen::Index i = 0; i < m.size(); ++i) {
