@@ -102,7 +102,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         line = ", ".join(f"{k}={float(np.mean(v)):.3g}" for k, v in m.items())
         print(f"seed {seed}: {line}  [{log.real_time_factor:.0f}x real time]")
         if out is not None:
-            for p in log.save(out):
+            try:
+                paths = log.save(out)
+            except OSError as exc:
+                raise ValueError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
+            for p in paths:
                 print(f"  wrote {p}")
     if len(seeds) > 1:
         print(f"over seeds {args.seeds} (mean +- std over seeds and worlds):")
@@ -111,7 +115,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import check_out_path, run_sweep
+    from .sweep import check_out_path, run_sweep, write_table
 
     grid = _parse_set(args.grid, "--grid", unique=True)
     if args.out:
@@ -126,8 +130,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         backend=args.backend,
         workers=args.workers,
         progress=not args.quiet,
-        out=args.out,
     )
+    if args.out:
+        write_table(table, args.out, "--out")
     metrics = [c for c in ("d_n", "sigma_d", "cvr_mean", "lambda_mean", "collisions") if c in table]
     if grid:
         print(table.groupby(list(grid))[metrics].agg(["mean", "std"]).to_string())
@@ -181,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, OSError) as exc:
+        # OSError: a file the command reads or writes (its --out is checked first and
+        # named, see check_out_path); one line, no traceback.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"swarmfly: error: {msg}", file=sys.stderr)
         return 2

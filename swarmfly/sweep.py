@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -29,7 +30,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SweepTask", "check_out_path", "expand_grid", "parse_seeds", "run_sweep", "run_task"]
+__all__ = [
+    "SweepTask",
+    "check_out_path",
+    "expand_grid",
+    "parse_seeds",
+    "run_sweep",
+    "run_task",
+    "write_table",
+]
 
 BACKENDS = ("serial", "processes", "dask")
 
@@ -115,9 +124,13 @@ def run_task(task: SweepTask) -> list[dict[str, Any]]:
 
 
 def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
-    """Check, before any run, that ``path`` can be written: an output directory
-    (``directory``) must not be an existing file, an output file not an existing
-    directory, and no parent may be a file. Raises ValueError naming ``name``."""
+    """Prepare, before any run, the place the results go, so that a run never fails at
+    its end for want of somewhere to write: an output directory (``directory``) is
+    created and must take a file; an output file must not be an existing directory, its
+    parent directory is created, and the file must be creatable (a new file is created
+    and removed again, an existing one is left untouched). No parent may be a file.
+    Raises ValueError naming ``name``, also for the operating system's refusals
+    (``OSError``: no such place, read-only, permission denied, ...)."""
     p = Path(path)
     if directory and p.exists() and not p.is_dir():
         raise ValueError(f"{name}: {p} is a file, not a directory")
@@ -128,7 +141,32 @@ def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
             if not parent.is_dir():
                 raise ValueError(f"{name}: {parent} is a file, not a directory")
             break
+    try:
+        if directory:
+            p.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=p):
+                pass
+        else:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            if p.exists():
+                with p.open("a"):
+                    pass
+            else:
+                p.touch()
+                p.unlink()
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot write to {p}: {exc.strerror or exc}") from None
     return p
+
+
+def write_table(table: Any, path: str | Path, name: str) -> None:
+    """Write a sweep's table to the CSV file ``path``; an ``OSError`` (disk full, the
+    place removed during the sweep, ...) becomes a ValueError naming ``name``."""
+    try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        table.to_csv(path, index=False)
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot write {path}: {exc.strerror or exc}") from None
 
 
 def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> None:
@@ -246,6 +284,5 @@ def run_sweep(
                 cluster.close()
     table = pd.DataFrame([row for rows in results for row in rows or []])
     if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(out, index=False)
+        write_table(table, out, "out")
     return table

@@ -1,0 +1,56 @@
+"""The ``swarmfly`` command line and the sweep's argument checks: every bad argument is
+refused before any simulation runs, with a one-line ``swarmfly: error: <option>: ...``
+naming the option and a non-zero exit, never a traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from swarmfly import cli, sweep
+
+PRESET = "paper-static-goal"
+FAST = ["--set", "duration=0.3", "--set", "mode='perfect'", "--quiet"]
+UNWRITABLE = Path("/proc/nope")  # mkdir fails (ENOENT) even for root
+needs_proc = pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc")
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], option: str) -> str:
+    """Run the CLI, check it fails on one line naming ``option`` and printed no result."""
+    rc = cli.main(argv)
+    captured = capsys.readouterr()
+    assert rc != 0
+    assert captured.err.startswith(f"swarmfly: error: {option}: "), captured.err
+    assert captured.err.count("\n") == 1 and "Traceback" not in captured.err
+    assert "seed 0:" not in captured.out  # nothing ran
+    return captured.err
+
+
+def _never_run(task: sweep.SweepTask) -> list[dict]:
+    raise AssertionError(f"task {task} ran although the sweep's arguments were bad")
+
+
+# ------------------------------------------------------------ 1. unwritable --out
+@needs_proc
+def test_unwritable_out_is_refused_before_any_run(capsys):
+    _refused(["run", PRESET, *FAST, "--out", str(UNWRITABLE)], capsys, "--out")
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    _refused([*grid, "--quiet", "--out", str(UNWRITABLE / "x.csv")], capsys, "--out")
+    with pytest.raises(ValueError, match=r"^out: cannot write"):
+        sweep.run_sweep(
+            PRESET,
+            {"duration": [0.3]},
+            seeds=[0],
+            progress=False,
+            task_fn=_never_run,
+            out=UNWRITABLE / "x.csv",
+        )
+
+
+def test_out_directory_is_created_before_the_run(tmp_path):
+    d = tmp_path / "a" / "b"
+    assert sweep.check_out_path("--out", d, directory=True) == d and d.is_dir()
+    f = tmp_path / "c" / "t.csv"
+    sweep.check_out_path("--out", f, directory=False)
+    assert f.parent.is_dir() and not f.exists()  # checked, not left behind
