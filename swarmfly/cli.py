@@ -115,7 +115,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import check_out_path, run_sweep, write_table
+    from .sweep import check_out_path, check_unique_values, run_sweep, write_table
 
     grid = _parse_set(args.grid, "--grid", unique=True)
     if args.out:
@@ -123,6 +123,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     for key, values in grid.items():
         if not isinstance(values, list):
             raise ValueError(f"--grid: {key} needs a TOML array, e.g. {key}=[1, 2], got {values!r}")
+        check_unique_values(f"--grid: {key}", values)
     table = run_sweep(
         args.scenario,
         grid,

@@ -102,8 +102,25 @@ def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
         v = grid[k]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ValueError(f"grid[{k!r}]: must be a non-empty list of values, got {v!r}")
-        values.append(list(v))
+        values.append(check_unique_values(f"grid[{k!r}]", list(v)))
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(a == b)
+    except ValueError:  # NumPy arrays compare elementwise
+        return bool(np.array_equal(a, b))
+
+
+def check_unique_values(name: str, values: list[Any]) -> list[Any]:
+    """Return a grid key's ``values`` when none repeats: a repeated value is the same runs
+    twice, which would count double in the sweep's means (as a repeated seed would, see
+    :func:`swarmfly.sim._common.check_unique_seeds`). Raises ValueError naming ``name``."""
+    for i, v in enumerate(values):
+        if any(_same(v, w) for w in values[:i]):
+            raise ValueError(f"{name}: value {v!r} given twice")
+    return values
 
 
 def run_task(task: SweepTask) -> list[dict[str, Any]]:

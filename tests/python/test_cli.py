@@ -54,3 +54,35 @@ def test_out_directory_is_created_before_the_run(tmp_path):
     f = tmp_path / "c" / "t.csv"
     sweep.check_out_path("--out", f, directory=False)
     assert f.parent.is_dir() and not f.exists()  # checked, not left behind
+
+
+# ------------------------------------------------------------ 2. repeated grid values
+def test_a_grid_value_given_twice_is_refused(capsys):
+    # The same value twice is the same runs twice: they would count double in the means.
+    err = _refused(
+        [
+            "sweep",
+            PRESET,
+            "--grid",
+            "comm.enabled=[true,true]",
+            "--seeds",
+            "0-1",
+            "--backend",
+            "serial",
+            "--quiet",
+        ],
+        capsys,
+        "--grid",
+    )
+    assert "comm.enabled: value True given twice" in err
+    with pytest.raises(ValueError, match=r"^grid\['formation.spacing'\]: value 13.0 given twice"):
+        sweep.run_sweep(
+            PRESET,
+            {"formation.spacing": [11.0, 13.0, 13.0]},
+            seeds=[0],
+            progress=False,
+            task_fn=_never_run,
+        )
+    with pytest.raises(ValueError, match=r"^grid\['goal.position'\]: value \[1.0, 2.0\] given"):
+        sweep.expand_grid({"goal.position": [[1.0, 2.0], [3.0, 4.0], [1.0, 2.0]]})
+    assert len(sweep.expand_grid({"a": [1, 2], "b": [[1.0, 2.0], [2.0, 1.0]]})) == 4
