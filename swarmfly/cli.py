@@ -86,9 +86,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .metrics import summary
     from .sim.config import load_config
     from .sim.runner import Simulation
-    from .sweep import check_out_path
+    from .sweep import check_logged, check_out_path
 
     cfg = load_config(args.scenario, _parse_set(args.set))
+    check_logged(cfg, "swarmfly run")
     seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
     out = check_out_path("--out", args.out, directory=True) if args.out else None
     rows: dict[str, list[Any]] = {}

@@ -186,13 +186,24 @@ def write_table(table: Any, path: str | Path, name: str) -> None:
         raise ValueError(f"{name}: cannot write {path}: {exc.strerror or exc}") from None
 
 
-def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> None:
+def check_logged(config: Any, what: str) -> None:
+    """Refuse, before it runs, a configuration whose log is off for a command that needs
+    the log's metrics (``what``, e.g. ``"a sweep"``): it would fly the whole flight, then
+    fail with no metrics. Raises ValueError naming ``log.enabled``."""
+    if not config.log.enabled:
+        raise ValueError(
+            f"log.enabled: {what} needs the log for its metrics, so it cannot run with "
+            "log.enabled = false; the Python API (swarmfly.sim.Simulation(cfg).run()) "
+            "can run without the log"
+        )
+
+
+def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> Any:
     from . import sim
 
     if isinstance(scenario, sim.SimConfig):
-        sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
-    else:
-        sim.load_config(scenario, overrides or None)
+        return sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
+    return sim.load_config(scenario, overrides or None)
 
 
 def _progress(iterable: Iterable[Any], total: int, enabled: bool, desc: str) -> Iterable[Any]:
@@ -263,7 +274,7 @@ def run_sweep(
         check_out_path("out", out, directory=False)
     if task_fn is run_task:
         for p in points:  # fail fast, in this process, on unknown or ill-typed keys
-            _check_scenario(scenario, p)
+            check_logged(_check_scenario(scenario, p), "a sweep")
     tasks = [
         SweepTask(i, scenario, dict(p), s)
         for i, (p, s) in enumerate(itertools.product(points, seed_list))

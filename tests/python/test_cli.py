@@ -86,3 +86,21 @@ def test_a_grid_value_given_twice_is_refused(capsys):
     with pytest.raises(ValueError, match=r"^grid\['goal.position'\]: value \[1.0, 2.0\] given"):
         sweep.expand_grid({"goal.position": [[1.0, 2.0], [3.0, 4.0], [1.0, 2.0]]})
     assert len(sweep.expand_grid({"a": [1, 2], "b": [[1.0, 2.0], [2.0, 1.0]]})) == 4
+
+
+# ------------------------------------------------------------ 3. log.enabled = false
+def test_a_run_without_log_is_refused_before_flying(tmp_path, capsys):
+    # run and sweep print the log's metrics: without the log they used to fly the whole
+    # flight, then fail with "no metrics".
+    off = ["--set", "log.enabled=false"]
+    err = _refused(
+        ["run", PRESET, *FAST, *off, "--out", str(tmp_path / "r")], capsys, "log.enabled"
+    )
+    assert "sim.Simulation" in err and not any((tmp_path / "r").glob("*"))
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    err = _refused([*grid, "--quiet", "--grid", "log.enabled=[true,false]"], capsys, "log.enabled")
+    assert "sim.Simulation" in err
+    with pytest.raises(ValueError, match=r"^log.enabled: a sweep needs the log"):
+        sweep.run_sweep(
+            PRESET, {"log.enabled": [False]}, seeds=[0], progress=False, task_fn=sweep.run_task
+        )
