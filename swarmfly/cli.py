@@ -15,34 +15,54 @@ Examples
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import tomllib
 from typing import Any
 
-__all__ = ["main", "parse_seeds"]
+__all__ = ["MAX_SEEDS", "main", "parse_seeds"]
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"``; ``"5"``. Raises ValueError naming ``--seeds``."""
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            part = part.strip()
-            if "-" in part:
-                a, b = part.split("-", 1)
-                lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                out.extend(range(lo, hi + 1))
-            else:
-                out.append(int(part))
-    except ValueError:
-        raise ValueError(f"--seeds: expected e.g. 0-4 or 0,3,7, got {text!r}") from None
-    if any(s < 0 for s in out):
-        raise ValueError(f"--seeds: seeds must be >= 0, got {text!r}")
-    from .sim._common import check_unique_seeds
+#: Most seeds one ``--seeds`` spec (or :func:`swarmfly.sweep.parse_seeds`) may give: each
+#: seed is a whole flight, so more is a typo (``0-1000000000`` for ``0-10``), refused
+#: before the list is built rather than exhausting the memory.
+MAX_SEEDS = 100_000
 
-    return check_unique_seeds("--seeds", out)
+_SEED_PART = re.compile(r"(-?[0-9]+)(?:-(-?[0-9]+))?")
+
+
+def parse_seeds(text: str, name: str = "--seeds") -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"``; ``"5"``; ranges and seeds mixed (``"0-4,7"``).
+
+    Seeds are integers in ``[0, 2**63 - 1]``, none given twice, at most :data:`MAX_SEEDS`
+    (100 000) in all (counted before any list is built). Raises ValueError naming
+    ``name`` (the option or argument the text came from).
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"{name}: expected e.g. 0-4 or 0,3,7, got {text!r}")
+    from .sim._common import SEED_MAX, check_unique_seeds
+
+    spans: list[tuple[int, int]] = []
+    for part in text.split(","):
+        m = _SEED_PART.fullmatch(part.strip())
+        if m is None:
+            raise ValueError(f"{name}: expected e.g. 0-4 or 0,3,7, got {text!r}")
+        lo = int(m.group(1))
+        hi = lo if m.group(2) is None else int(m.group(2))
+        if lo < 0 or hi < 0:
+            raise ValueError(f"{name}: seeds must be >= 0, got {text!r}")
+        if hi > SEED_MAX:
+            raise ValueError(f"{name}: seeds must be <= 2**63 - 1, got {text!r}")
+        if hi < lo:
+            raise ValueError(f"{name}: expected e.g. 0-4 or 0,3,7 (a range runs up), got {text!r}")
+        spans.append((lo, hi))
+    count = sum(hi - lo + 1 for lo, hi in spans)
+    if count > MAX_SEEDS:
+        raise ValueError(
+            f"{name}: {text!r} gives {count} seeds, more than the limit of {MAX_SEEDS} "
+            "(each seed is a whole flight)"
+        )
+    return check_unique_seeds(name, [s for lo, hi in spans for s in range(lo, hi + 1)])
 
 
 def _parse_set(items: list[str], option: str = "--set", unique: bool = False) -> dict[str, Any]:
@@ -158,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("run", help="run a scenario over seeds, print metrics, save logs")
     p.add_argument("scenario", help="preset name or path to a TOML file")
     p.add_argument(
-        "--seeds", default=None, help="e.g. 0-4 or 0,3,7 (default: the scenario's own seed)"
+        "--seeds",
+        default=None,
+        help="e.g. 0-4 or 0,3,7, at most 100000 seeds (default: the scenario's own seed)",
     )
     p.add_argument("--out", default=None, help="directory for .npz/.toml(/.parquet) logs")
     p.add_argument(
@@ -179,7 +201,9 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=[V1,V2,...]",
         help="a dotted key and the TOML array of values to sweep (repeatable)",
     )
-    p.add_argument("--seeds", default="0-3", help="e.g. 0-9 or 0,3,7 (default 0-3)")
+    p.add_argument(
+        "--seeds", default="0-3", help="e.g. 0-9 or 0,3,7, at most 100000 seeds (default 0-3)"
+    )
     p.add_argument("--backend", default="processes", choices=["serial", "processes", "dask"])
     p.add_argument("--workers", type=int, default=None, help="pool size (default: CPU count)")
     p.add_argument("--out", default=None, help="CSV file for the table (one row per run)")

@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 import os
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence, Sized
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,7 +55,11 @@ class SweepTask:
 
 def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints
-    (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0)."""
+    (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0), none
+    given twice and at most :data:`swarmfly.cli.MAX_SEEDS` (100 000). Raises ValueError
+    naming ``seeds``."""
+    from .cli import MAX_SEEDS
+    from .cli import parse_seeds as parse_seed_text
     from .sim._common import check_seed, check_unique_seeds
 
     if isinstance(seeds, (bool, np.bool_)) or not isinstance(
@@ -67,17 +71,21 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     if isinstance(seeds, (int, np.integer)):
         if seeds <= 0:
             raise ValueError(f"seeds: a count must be > 0, got {seeds}")
+        if seeds > MAX_SEEDS:
+            raise ValueError(f"seeds: a count must be at most {MAX_SEEDS}, got {seeds}")
         return list(range(int(seeds)))
     if isinstance(seeds, str):
-        from .cli import parse_seeds as parse_seed_text
-
-        return parse_seed_text(seeds)
+        return parse_seed_text(seeds, "seeds")
+    if isinstance(seeds, Sized) and len(seeds) > MAX_SEEDS:
+        raise ValueError(f"seeds: at most {MAX_SEEDS} seeds, got {len(seeds)}")
     out = []
     for s in seeds:
         try:
             out.append(check_seed("seeds", s))
         except ValueError:
             raise ValueError(f"seeds: every seed must be an integer >= 0, got {s!r}") from None
+        if len(out) > MAX_SEEDS:
+            raise ValueError(f"seeds: at most {MAX_SEEDS} seeds, got more")
     if not out:
         raise ValueError("seeds: no seeds given")
     return check_unique_seeds("seeds", out)

@@ -104,3 +104,26 @@ def test_a_run_without_log_is_refused_before_flying(tmp_path, capsys):
         sweep.run_sweep(
             PRESET, {"log.enabled": [False]}, seeds=[0], progress=False, task_fn=sweep.run_task
         )
+
+
+# ------------------------------------------------------------ 4. --seeds / parse_seeds
+def test_seed_specs_are_bounded_and_negative_seeds_say_so(capsys):
+    # 0-1000000000 (a typo for 0-10) used to build a billion-element list and be OOM-killed:
+    # it is refused from the spec alone, before any list is built.
+    huge = "0-1000000000000000000"  # 1e18 seeds: a list of them could never be built
+    with pytest.raises(ValueError, match=rf"^--seeds: .* more than the limit of {cli.MAX_SEEDS}"):
+        cli.parse_seeds(huge)
+    with pytest.raises(ValueError, match=r"^--seeds: .*limit"):
+        cli.parse_seeds(f"0-{cli.MAX_SEEDS - 1},{cli.MAX_SEEDS}")  # one over, across parts
+    assert len(cli.parse_seeds(f"1-{cli.MAX_SEEDS}")) == cli.MAX_SEEDS  # the limit itself is fine
+    for spec in ("-1", "0,-3", "-2-4"):
+        with pytest.raises(ValueError, match=r"^--seeds: seeds must be >= 0"):
+            cli.parse_seeds(spec)
+    assert ">= 0" in _refused(["run", PRESET, *FAST, "--seeds", "-1"], capsys, "--seeds")
+    # the Python API names its own argument, not the CLI option
+    for bad, what in (("1,1", "given twice"), ("4-1", "expected"), (huge, "limit"), ("-1", ">= 0")):
+        with pytest.raises(ValueError, match=rf"^seeds: .*{what}"):
+            sweep.parse_seeds(bad)
+    for bad in (cli.MAX_SEEDS + 1, range(cli.MAX_SEEDS + 1)):
+        with pytest.raises(ValueError, match=r"^seeds: .*at most"):
+            sweep.parse_seeds(bad)

@@ -298,7 +298,7 @@ def test_a_seed_given_twice_is_refused_by_the_sweep_and_the_cli(capsys):
     # The same seed twice is the same run twice: it would count double in the means.
     with pytest.raises(ValueError, match=r"^seeds: seed 1 given twice"):
         sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[1, 0, 1], progress=False)
-    with pytest.raises(ValueError, match=r"^--seeds: seed 1 given twice"):
+    with pytest.raises(ValueError, match=r"^seeds: seed 1 given twice"):
         sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds="0-2,1", progress=False)
     assert cli.main(["run", PRESET, "--seeds", "1,1", "--set", "duration=0.3", "--quiet"]) == 2
     assert "--seeds: seed 1 given twice" in capsys.readouterr().err
