@@ -15,6 +15,7 @@ Examples
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import tomllib
@@ -165,8 +166,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``swarmfly`` command (``[project.scripts]``)."""
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="swarmfly", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("presets", help="list the packaged scenario presets")
@@ -209,15 +209,43 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="CSV file for the table (one row per run)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except BrokenPipeError:
+        raise
     except (ValueError, KeyError, OSError) as exc:
         # OSError: a file the command reads or writes (its --out is checked first and
         # named, see check_out_path); one line, no traceback.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"swarmfly: error: {msg}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``swarmfly`` command (``[project.scripts]``).
+
+    Returns the exit status: 0, 2 for an error (printed as one line naming the key or
+    option), 141 (128 + SIGPIPE, as a shell reports it) when the reader of the output went
+    away (``swarmfly presets | head -1``), which ends the command quietly.
+    """
+    try:
+        rc = _run(argv)
+        sys.stdout.flush()  # a closed pipe shows here rather than at interpreter exit
+        return rc
+    except BrokenPipeError:
+        # The standard recipe: point stdout at devnull so that the interpreter's own
+        # flush at exit does not fail again (and print "Exception ignored ...").
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):  # stdout without a file descriptor
+            pass
+        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

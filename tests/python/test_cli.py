@@ -4,6 +4,9 @@ naming the option and a non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -127,3 +130,24 @@ def test_seed_specs_are_bounded_and_negative_seeds_say_so(capsys):
     for bad in (cli.MAX_SEEDS + 1, range(cli.MAX_SEEDS + 1)):
         with pytest.raises(ValueError, match=r"^seeds: .*at most"):
             sweep.parse_seeds(bad)
+
+
+# ------------------------------------------------------------ 5. closed output pipe
+@pytest.mark.parametrize(
+    "argv",
+    [["presets"], ["run", PRESET, *FAST]],
+    ids=["presets", "run"],
+)
+def test_a_closed_output_pipe_ends_quietly(argv):
+    # `swarmfly presets | head -1`: the reader goes away; here it is gone before the
+    # first write, so the outcome does not depend on timing.
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "swarmfly", *argv], stdout=w, stderr=subprocess.PIPE, check=False
+        )
+    finally:
+        os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert b"Traceback" not in proc.stderr and b"BrokenPipeError" not in proc.stderr
