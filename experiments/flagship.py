@@ -162,7 +162,8 @@ def plots(logs: dict[bool, list[sim.SimLog]], out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the experiment; print the table and the plot paths."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    # the docstring's whole first paragraph, without its RST markup
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("``", ""))
     ap.add_argument("--seeds", default="0-3", help="seeds per mode, e.g. 0-3 (default)")
     ap.add_argument("--out", default="results/flagship", help="directory for plots and logs")
     ap.add_argument("--quick", action="store_true", help="12 s flights, first seed only")

@@ -1,4 +1,6 @@
-"""The ``swarmfly`` command line.
+"""Command line of swarmfly: list the packaged scenario presets, print a scenario with
+every default filled in, run one over seeds (printing its metrics, saving its logs), or
+sweep a grid of configuration keys over seeds (serially, on local processes or on Dask).
 
 Examples
 --------
@@ -8,8 +10,8 @@ Examples
     swarmfly show paper-static-goal                   # print a preset with every default
     swarmfly run paper-static-goal --seeds 0-4 --out results/static
     swarmfly run my.toml --seeds 0,3 --set comm.enabled=true --set n_agents=10
-    swarmfly sweep paper-static-goal --grid comm.enabled=[true,false] \
-        --grid formation.spacing=[11.0,13.0,15.0] --seeds 0-3 --backend processes --out sweep.csv
+    swarmfly sweep paper-static-goal --grid "comm.enabled=[true,false]" \\
+        --grid "formation.spacing=[11.0,13.0,15.0]" --seeds 0-3 --backend processes --out sweep.csv
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import argparse
 import os
 import re
 import sys
+import textwrap
 import tomllib
 from typing import Any
 
@@ -166,14 +169,45 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _help_texts() -> tuple[str, str]:
+    """The parser's description (the module docstring's first paragraph) and epilog (its
+    examples, the literal block after ``::``), so ``--help`` and the docs say the same."""
+    doc = __doc__ or ""
+    description = doc.split("\n\n", 1)[0].strip()
+    examples = textwrap.dedent(doc.split("::\n", 1)[1]).strip() if "::\n" in doc else ""
+    return description, f"examples:\n{textwrap.indent(examples, '  ')}" if examples else ""
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swarmfly")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "unknown"
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="swarmfly", description=__doc__.split("\n")[0])
+    description, epilog = _help_texts()
+    ap = argparse.ArgumentParser(
+        prog="swarmfly",
+        description=description,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("presets", help="list the packaged scenario presets")
     p.set_defaults(func=_cmd_presets)
     p = sub.add_parser("show", help="print a scenario with every default filled in")
     p.add_argument("scenario", help="preset name or path to a TOML file")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a dotted key before showing, TOML value syntax (e.g. n_agents=10)",
+    )
     p.set_defaults(func=_cmd_show)
     p = sub.add_parser("run", help="run a scenario over seeds, print metrics, save logs")
     p.add_argument("scenario", help="preset name or path to a TOML file")

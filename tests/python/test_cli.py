@@ -4,6 +4,8 @@ naming the option and a non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
+import importlib.metadata
+import importlib.util
 import os
 import subprocess
 import sys
@@ -151,3 +153,41 @@ def test_a_closed_output_pipe_ends_quietly(argv):
         os.close(w)
     assert proc.returncode == 141, proc.stderr
     assert b"Traceback" not in proc.stderr and b"BrokenPipeError" not in proc.stderr
+
+
+# ------------------------------------------------------------ 6. help and --version
+def _help(argv: list[str], capsys: pytest.CaptureFixture[str], main=cli.main) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 0
+    return capsys.readouterr().out
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_help_describes_the_command_with_examples_and_version(capsys):
+    text = _help(["--help"], capsys)
+    first = cli.__doc__.split("\n\n")[0]
+    assert _words(first) in _words(text) and "``" not in text  # a description, not raw RST
+    assert "--version" in text and "examples:" in text
+    # every example of the module docstring, line for line (continuations kept)
+    examples = cli.__doc__.split("::\n", 1)[1].strip().splitlines()
+    assert len(examples) >= 5 and all(line.strip() in text for line in examples)
+    assert text.rstrip().endswith(examples[-1].strip())
+    assert (
+        _help(["--version"], capsys).strip() == f"swarmfly {importlib.metadata.version('swarmfly')}"
+    )
+    show = _help(["show", "--help"], capsys)
+    assert "--set KEY=VALUE  override a dotted key" in show
+
+
+def test_flagship_help_shows_its_whole_first_paragraph(capsys):
+    path = Path(__file__).parents[2] / "experiments" / "flagship.py"
+    spec = importlib.util.spec_from_file_location("flagship_cli", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = _words(_help(["--help"], capsys, mod.main))
+    first = _words(mod.__doc__.split("\n\n")[0].replace("``", ""))
+    assert first.endswith("(and Table I for CVR and lambda).") and first in text
