@@ -9,12 +9,13 @@ in task order, so the same sweep gives the same table whatever the backend.
 
 Examples
 --------
->>> import swarmfly                                                   # doctest: +SKIP
+>>> import swarmfly.sweep
+>>> grid = {"comm.enabled": [True, False], "formation.spacing": [11.0, 13.0, 15.0]}
+>>> len(swarmfly.sweep.expand_grid(grid)), swarmfly.sweep.parse_seeds(range(4))
+(6, [0, 1, 2, 3])
 >>> df = swarmfly.sweep.run_sweep(
-...     "paper-static-goal",
-...     grid={"comm.enabled": [True, False], "formation.spacing": [11.0, 13.0, 15.0]},
-...     seeds=range(4), backend="processes")
->>> df.groupby(["comm.enabled", "formation.spacing"])[["d_n", "sigma_d", "cvr_mean"]].mean()
+...     "paper-static-goal", grid, seeds=range(4), backend="processes")  # doctest: +SKIP
+>>> df.groupby(list(grid))[["d_n", "sigma_d", "cvr_mean"]].mean()  # doctest: +SKIP
 """
 
 from __future__ import annotations

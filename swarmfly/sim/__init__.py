@@ -1,9 +1,11 @@
 """Vectorized kinematic swarm simulation: B worlds x N UAVs, sensors, closed-loop runner.
 
->>> import swarmfly.sim as sim                                   # doctest: +SKIP
+>>> import swarmfly.sim as sim
 >>> cfg = sim.load_config("paper-static-goal", {"comm.enabled": True})
->>> log = sim.Simulation(cfg, seed=0).run(progress=True)
->>> log.metrics()["d_n"], log.save("results/")
+>>> cfg.comm.enabled, cfg.n_agents, cfg.duration
+(True, 6, 55.0)
+>>> log = sim.Simulation(cfg, seed=0).run(progress=True)       # doctest: +SKIP
+>>> log.metrics()["d_n"], log.save("results/")                 # doctest: +SKIP
 
 Modules: :mod:`~swarmfly.sim.world` (truth and kinematics), :mod:`~swarmfly.sim.sensors`
 (UVDAR, IMU, VIO, comm, target), :mod:`~swarmfly.sim.config` (TOML scenarios, presets),

@@ -504,9 +504,9 @@ def run(
 
     Examples
     --------
-    >>> import swarmfly.sim as sim                                  # doctest: +SKIP
-    >>> log = sim.run("paper-static-goal", seed=0, overrides={"comm.enabled": True})
-    >>> log.metrics()["cvr_mean"]
+    >>> import swarmfly.sim as sim
+    >>> log = sim.run("paper-static-goal", seed=0, overrides={"comm.enabled": True})  # doctest: +SKIP
+    >>> log.metrics()["cvr_mean"]                                   # doctest: +SKIP
     """
     if not isinstance(config, SimConfig) or overrides:
         if isinstance(config, SimConfig):

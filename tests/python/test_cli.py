@@ -4,6 +4,8 @@ naming the option and a non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
+import doctest
+import importlib
 import importlib.metadata
 import importlib.util
 import os
@@ -191,3 +193,13 @@ def test_flagship_help_shows_its_whole_first_paragraph(capsys):
     text = _words(_help(["--help"], capsys, mod.main))
     first = _words(mod.__doc__.split("\n\n")[0].replace("``", ""))
     assert first.endswith("(and Table I for CVR and lambda).") and first in text
+
+
+# ------------------------------------------------------------ 7. doctest examples
+@pytest.mark.parametrize("name", ["swarmfly.sim", "swarmfly.sweep", "swarmfly.sim.runner"])
+def test_docstring_examples_pass_under_doctest(name):
+    # The examples that fly a swarm are skipped; the others run (they used to fail with
+    # NameError: only their import line was skipped).
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS, verbose=False)
+    assert result.failed == 0 and result.attempted > 0
