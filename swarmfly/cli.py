@@ -10,8 +10,10 @@ Examples
     swarmfly show paper-static-goal                   # print a preset with every default
     swarmfly run paper-static-goal --seeds 0-4 --out results/static
     swarmfly run my.toml --seeds 0,3 --set comm.enabled=true --set n_agents=10
+    # with and without communication, at three desired neighbour distances d_des
     swarmfly sweep paper-static-goal --grid "comm.enabled=[true,false]" \\
-        --grid "formation.spacing=[11.0,13.0,15.0]" --seeds 0-3 --backend processes --out sweep.csv
+        --grid "stack.flocking.d_des=[11.0,13.0,15.0]" --seeds 0-3 --backend processes \\
+        --out sweep.csv
 """
 
 from __future__ import annotations

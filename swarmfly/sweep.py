@@ -1,7 +1,7 @@
 """Parameter sweeps over scenarios and seeds, serially, on local processes or on Dask.
 
 A sweep is the Cartesian product of a grid of dotted configuration keys (the same keys
-as a scenario's TOML tables, e.g. ``"formation.spacing"`` or ``"comm.enabled"``) and a list
+as a scenario's TOML tables, e.g. ``"stack.flocking.d_des"`` or ``"comm.enabled"``) and a list
 of seeds. Every (grid point, seed) is one task: it loads the scenario with those
 overrides, runs the closed loop and returns the per-world metrics of
 :meth:`swarmfly.sim.SimLog.metrics`. Results are one row per (grid point, seed, world),
@@ -9,8 +9,11 @@ in task order, so the same sweep gives the same table whatever the backend.
 
 Examples
 --------
+With and without communication, at three desired neighbour distances d_des of the flocking
+law (``formation.spacing`` would only move the initial lattice):
+
 >>> import swarmfly.sweep
->>> grid = {"comm.enabled": [True, False], "formation.spacing": [11.0, 13.0, 15.0]}
+>>> grid = {"comm.enabled": [True, False], "stack.flocking.d_des": [11.0, 13.0, 15.0]}
 >>> len(swarmfly.sweep.expand_grid(grid)), swarmfly.sweep.parse_seeds(range(4))
 (6, [0, 1, 2, 3])
 >>> df = swarmfly.sweep.run_sweep(

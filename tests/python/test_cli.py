@@ -4,17 +4,21 @@ naming the option and a non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
+import ast
 import doctest
 import importlib
 import importlib.metadata
 import importlib.util
 import os
+import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
+import swarmfly.sim as sim
 from swarmfly import cli, sweep
 
 PRESET = "paper-static-goal"
@@ -203,3 +207,36 @@ def test_docstring_examples_pass_under_doctest(name):
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS, verbose=False)
     assert result.failed == 0 and result.attempted > 0
+
+
+# ------------------------------------------------------------ 8. the documented sweep
+def _documented_sweeps() -> dict[str, dict[str, list]]:
+    """The grid of the sweep example in README.md, the CLI's help and swarmfly.sweep."""
+    readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
+
+    def shell_grid(text: str) -> dict[str, list]:
+        found = re.findall(r'--grid "([\w.]+)=(\[[^\]]*\])"', text)
+        return {k: tomllib.loads(f"v = {v}")["v"] for k, v in found}
+
+    (line,) = [ln for ln in sweep.__doc__.splitlines() if ln.startswith(">>> grid = ")]
+    return {
+        "README.md": shell_grid(readme),
+        "swarmfly.cli": shell_grid(cli.__doc__),
+        "swarmfly.sweep": ast.literal_eval(line.removeprefix(">>> grid = ")),
+    }
+
+
+@pytest.mark.parametrize("where", ["README.md", "swarmfly.cli", "swarmfly.sweep"])
+def test_documented_sweep_varies_the_desired_distance(where):
+    # The example sweeps the spacing the swarm keeps: the flocking law's d_des (eq:control).
+    # formation.spacing, which it used to show, only moves the initial lattice.
+    from swarmfly.sim.runner import stack_params
+    from swarmfly.stack import StackParams
+
+    grid = _documented_sweeps()[where]
+    assert grid.pop("comm.enabled") == [True, False]
+    ((key, values),) = grid.items()
+    assert len(values) >= 3
+    for v in values:
+        cfg = sim.load_config(PRESET, {key: v})
+        assert stack_params(StackParams, cfg.stack).flocking.d_des == v, key
