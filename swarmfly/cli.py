@@ -216,7 +216,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--seeds",
         default=None,
-        help="e.g. 0-4 or 0,3,7, at most 100000 seeds (default: the scenario's own seed)",
+        help=f"e.g. 0-4 or 0,3,7, at most {MAX_SEEDS} seeds (default: the scenario's own seed)",
     )
     p.add_argument("--out", default=None, help="directory for .npz/.toml(/.parquet) logs")
     p.add_argument(
@@ -238,7 +238,7 @@ def _parser() -> argparse.ArgumentParser:
         help="a dotted key and the TOML array of values to sweep (repeatable)",
     )
     p.add_argument(
-        "--seeds", default="0-3", help="e.g. 0-9 or 0,3,7, at most 100000 seeds (default 0-3)"
+        "--seeds", default="0-3", help=f"e.g. 0-9 or 0,3,7, at most {MAX_SEEDS} seeds (default 0-3)"
     )
     p.add_argument("--backend", default="processes", choices=["serial", "processes", "dask"])
     p.add_argument("--workers", type=int, default=None, help="pool size (default: CPU count)")
