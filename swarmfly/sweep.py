@@ -1,7 +1,7 @@
 """Parameter sweeps over scenarios and seeds, serially, on local processes or on Dask.
 
 A sweep is the Cartesian product of a grid of dotted configuration keys (the same keys
-as a scenario's TOML tables, e.g. ``"formation.spacing"`` or ``"comm.enabled"``) and a list
+as a scenario's TOML tables, e.g. ``"stack.flocking.d_des"`` or ``"comm.enabled"``) and a list
 of seeds. Every (grid point, seed) is one task: it loads the scenario with those
 overrides, runs the closed loop and returns the per-world metrics of
 :meth:`swarmfly.sim.SimLog.metrics`. Results are one row per (grid point, seed, world),
@@ -9,19 +9,24 @@ in task order, so the same sweep gives the same table whatever the backend.
 
 Examples
 --------
->>> import swarmfly                                                   # doctest: +SKIP
+With and without communication, at three desired neighbour distances d_des of the flocking
+law (``formation.spacing`` would only move the initial lattice):
+
+>>> import swarmfly.sweep
+>>> grid = {"comm.enabled": [True, False], "stack.flocking.d_des": [11.0, 13.0, 15.0]}
+>>> len(swarmfly.sweep.expand_grid(grid)), swarmfly.sweep.parse_seeds(range(4))
+(6, [0, 1, 2, 3])
 >>> df = swarmfly.sweep.run_sweep(
-...     "paper-static-goal",
-...     grid={"comm.enabled": [True, False], "formation.spacing": [11.0, 13.0, 15.0]},
-...     seeds=range(4), backend="processes")
->>> df.groupby(["comm.enabled", "formation.spacing"])[["d_n", "sigma_d", "cvr_mean"]].mean()
+...     "paper-static-goal", grid, seeds=range(4), backend="processes")  # doctest: +SKIP
+>>> df.groupby(list(grid))[["d_n", "sigma_d", "cvr_mean"]].mean()  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Iterable, Mapping, Sequence
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence, Sized
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +34,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SweepTask", "check_out_path", "expand_grid", "parse_seeds", "run_sweep", "run_task"]
+__all__ = [
+    "SweepTask",
+    "check_out_path",
+    "expand_grid",
+    "parse_seeds",
+    "run_sweep",
+    "run_task",
+    "write_table",
+]
 
 BACKENDS = ("serial", "processes", "dask")
 
@@ -46,7 +59,11 @@ class SweepTask:
 
 def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     """Seeds from an int (``4`` -> 0..3), a string (``"0-4,7"``) or an iterable of ints
-    (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0)."""
+    (each a seed as :class:`swarmfly.sim.Simulation` takes it: an integer >= 0), none
+    given twice and at most :data:`swarmfly.cli.MAX_SEEDS` (100 000). Raises ValueError
+    naming ``seeds``."""
+    from .cli import MAX_SEEDS
+    from .cli import parse_seeds as parse_seed_text
     from .sim._common import check_seed, check_unique_seeds
 
     if isinstance(seeds, (bool, np.bool_)) or not isinstance(
@@ -58,17 +75,21 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     if isinstance(seeds, (int, np.integer)):
         if seeds <= 0:
             raise ValueError(f"seeds: a count must be > 0, got {seeds}")
+        if seeds > MAX_SEEDS:
+            raise ValueError(f"seeds: a count must be at most {MAX_SEEDS}, got {seeds}")
         return list(range(int(seeds)))
     if isinstance(seeds, str):
-        from .cli import parse_seeds as parse_seed_text
-
-        return parse_seed_text(seeds)
+        return parse_seed_text(seeds, "seeds")
+    if isinstance(seeds, Sized) and len(seeds) > MAX_SEEDS:
+        raise ValueError(f"seeds: at most {MAX_SEEDS} seeds, got {len(seeds)}")
     out = []
     for s in seeds:
         try:
             out.append(check_seed("seeds", s))
         except ValueError:
             raise ValueError(f"seeds: every seed must be an integer >= 0, got {s!r}") from None
+        if len(out) > MAX_SEEDS:
+            raise ValueError(f"seeds: at most {MAX_SEEDS} seeds, got more")
     if not out:
         raise ValueError("seeds: no seeds given")
     return check_unique_seeds("seeds", out)
@@ -93,8 +114,25 @@ def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
         v = grid[k]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ValueError(f"grid[{k!r}]: must be a non-empty list of values, got {v!r}")
-        values.append(list(v))
+        values.append(check_unique_values(f"grid[{k!r}]", list(v)))
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(a == b)
+    except ValueError:  # NumPy arrays compare elementwise
+        return bool(np.array_equal(a, b))
+
+
+def check_unique_values(name: str, values: list[Any]) -> list[Any]:
+    """Return a grid key's ``values`` when none repeats: a repeated value is the same runs
+    twice, which would count double in the sweep's means (as a repeated seed would, see
+    :func:`swarmfly.sim._common.check_unique_seeds`). Raises ValueError naming ``name``."""
+    for i, v in enumerate(values):
+        if any(_same(v, w) for w in values[:i]):
+            raise ValueError(f"{name}: value {v!r} given twice")
+    return values
 
 
 def run_task(task: SweepTask) -> list[dict[str, Any]]:
@@ -115,9 +153,13 @@ def run_task(task: SweepTask) -> list[dict[str, Any]]:
 
 
 def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
-    """Check, before any run, that ``path`` can be written: an output directory
-    (``directory``) must not be an existing file, an output file not an existing
-    directory, and no parent may be a file. Raises ValueError naming ``name``."""
+    """Prepare, before any run, the place the results go, so that a run never fails at
+    its end for want of somewhere to write: an output directory (``directory``) is
+    created and must take a file; an output file must not be an existing directory, its
+    parent directory is created, and the file must be creatable (a new file is created
+    and removed again, an existing one is left untouched). No parent may be a file.
+    Raises ValueError naming ``name``, also for the operating system's refusals
+    (``OSError``: no such place, read-only, permission denied, ...)."""
     p = Path(path)
     if directory and p.exists() and not p.is_dir():
         raise ValueError(f"{name}: {p} is a file, not a directory")
@@ -128,16 +170,52 @@ def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
             if not parent.is_dir():
                 raise ValueError(f"{name}: {parent} is a file, not a directory")
             break
+    try:
+        if directory:
+            p.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=p):
+                pass
+        else:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            if p.exists():
+                with p.open("a"):
+                    pass
+            else:
+                p.touch()
+                p.unlink()
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot write to {p}: {exc.strerror or exc}") from None
     return p
 
 
-def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> None:
+def write_table(table: Any, path: str | Path, name: str) -> None:
+    """Write a sweep's table to the CSV file ``path``; an ``OSError`` (disk full, the
+    place removed during the sweep, ...) becomes a ValueError naming ``name``."""
+    try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        table.to_csv(path, index=False)
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot write {path}: {exc.strerror or exc}") from None
+
+
+def check_logged(config: Any, what: str) -> None:
+    """Refuse, before it runs, a configuration whose log is off for a command that needs
+    the log's metrics (``what``, e.g. ``"a sweep"``): it would fly the whole flight, then
+    fail with no metrics. Raises ValueError naming ``log.enabled``."""
+    if not config.log.enabled:
+        raise ValueError(
+            f"log.enabled: {what} needs the log for its metrics, so it cannot run with "
+            "log.enabled = false; the Python API (swarmfly.sim.Simulation(cfg).run()) "
+            "can run without the log"
+        )
+
+
+def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> Any:
     from . import sim
 
     if isinstance(scenario, sim.SimConfig):
-        sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
-    else:
-        sim.load_config(scenario, overrides or None)
+        return sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
+    return sim.load_config(scenario, overrides or None)
 
 
 def _progress(iterable: Iterable[Any], total: int, enabled: bool, desc: str) -> Iterable[Any]:
@@ -208,7 +286,7 @@ def run_sweep(
         check_out_path("out", out, directory=False)
     if task_fn is run_task:
         for p in points:  # fail fast, in this process, on unknown or ill-typed keys
-            _check_scenario(scenario, p)
+            check_logged(_check_scenario(scenario, p), "a sweep")
     tasks = [
         SweepTask(i, scenario, dict(p), s)
         for i, (p, s) in enumerate(itertools.product(points, seed_list))
@@ -246,6 +324,5 @@ def run_sweep(
                 cluster.close()
     table = pd.DataFrame([row for rows in results for row in rows or []])
     if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(out, index=False)
+        write_table(table, out, "out")
     return table

@@ -1,0 +1,242 @@
+"""The ``swarmfly`` command line and the sweep's argument checks: every bad argument is
+refused before any simulation runs, with a one-line ``swarmfly: error: <option>: ...``
+naming the option and a non-zero exit, never a traceback."""
+
+from __future__ import annotations
+
+import ast
+import doctest
+import importlib
+import importlib.metadata
+import importlib.util
+import os
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+import swarmfly.sim as sim
+from swarmfly import cli, sweep
+
+PRESET = "paper-static-goal"
+FAST = ["--set", "duration=0.3", "--set", "mode='perfect'", "--quiet"]
+UNWRITABLE = Path("/proc/nope")  # mkdir fails (ENOENT) even for root
+needs_proc = pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc")
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], option: str) -> str:
+    """Run the CLI, check it fails on one line naming ``option`` and printed no result."""
+    rc = cli.main(argv)
+    captured = capsys.readouterr()
+    assert rc != 0
+    assert captured.err.startswith(f"swarmfly: error: {option}: "), captured.err
+    assert captured.err.count("\n") == 1 and "Traceback" not in captured.err
+    assert "seed 0:" not in captured.out  # nothing ran
+    return captured.err
+
+
+def _never_run(task: sweep.SweepTask) -> list[dict]:
+    raise AssertionError(f"task {task} ran although the sweep's arguments were bad")
+
+
+# ------------------------------------------------------------ 1. unwritable --out
+@needs_proc
+def test_unwritable_out_is_refused_before_any_run(capsys):
+    _refused(["run", PRESET, *FAST, "--out", str(UNWRITABLE)], capsys, "--out")
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    _refused([*grid, "--quiet", "--out", str(UNWRITABLE / "x.csv")], capsys, "--out")
+    with pytest.raises(ValueError, match=r"^out: cannot write"):
+        sweep.run_sweep(
+            PRESET,
+            {"duration": [0.3]},
+            seeds=[0],
+            progress=False,
+            task_fn=_never_run,
+            out=UNWRITABLE / "x.csv",
+        )
+
+
+def test_out_directory_is_created_before_the_run(tmp_path):
+    d = tmp_path / "a" / "b"
+    assert sweep.check_out_path("--out", d, directory=True) == d and d.is_dir()
+    f = tmp_path / "c" / "t.csv"
+    sweep.check_out_path("--out", f, directory=False)
+    assert f.parent.is_dir() and not f.exists()  # checked, not left behind
+
+
+# ------------------------------------------------------------ 2. repeated grid values
+def test_a_grid_value_given_twice_is_refused(capsys):
+    # The same value twice is the same runs twice: they would count double in the means.
+    err = _refused(
+        [
+            "sweep",
+            PRESET,
+            "--grid",
+            "comm.enabled=[true,true]",
+            "--seeds",
+            "0-1",
+            "--backend",
+            "serial",
+            "--quiet",
+        ],
+        capsys,
+        "--grid",
+    )
+    assert "comm.enabled: value True given twice" in err
+    with pytest.raises(ValueError, match=r"^grid\['formation.spacing'\]: value 13.0 given twice"):
+        sweep.run_sweep(
+            PRESET,
+            {"formation.spacing": [11.0, 13.0, 13.0]},
+            seeds=[0],
+            progress=False,
+            task_fn=_never_run,
+        )
+    with pytest.raises(ValueError, match=r"^grid\['goal.position'\]: value \[1.0, 2.0\] given"):
+        sweep.expand_grid({"goal.position": [[1.0, 2.0], [3.0, 4.0], [1.0, 2.0]]})
+    assert len(sweep.expand_grid({"a": [1, 2], "b": [[1.0, 2.0], [2.0, 1.0]]})) == 4
+
+
+# ------------------------------------------------------------ 3. log.enabled = false
+def test_a_run_without_log_is_refused_before_flying(tmp_path, capsys):
+    # run and sweep print the log's metrics: without the log they used to fly the whole
+    # flight, then fail with "no metrics".
+    off = ["--set", "log.enabled=false"]
+    err = _refused(
+        ["run", PRESET, *FAST, *off, "--out", str(tmp_path / "r")], capsys, "log.enabled"
+    )
+    assert "sim.Simulation" in err and not any((tmp_path / "r").glob("*"))
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    err = _refused([*grid, "--quiet", "--grid", "log.enabled=[true,false]"], capsys, "log.enabled")
+    assert "sim.Simulation" in err
+    with pytest.raises(ValueError, match=r"^log.enabled: a sweep needs the log"):
+        sweep.run_sweep(
+            PRESET, {"log.enabled": [False]}, seeds=[0], progress=False, task_fn=sweep.run_task
+        )
+
+
+# ------------------------------------------------------------ 4. --seeds / parse_seeds
+def test_seed_specs_are_bounded_and_negative_seeds_say_so(capsys):
+    # 0-1000000000 (a typo for 0-10) used to build a billion-element list and be OOM-killed:
+    # it is refused from the spec alone, before any list is built.
+    huge = "0-1000000000000000000"  # 1e18 seeds: a list of them could never be built
+    with pytest.raises(ValueError, match=rf"^--seeds: .* more than the limit of {cli.MAX_SEEDS}"):
+        cli.parse_seeds(huge)
+    with pytest.raises(ValueError, match=r"^--seeds: .*limit"):
+        cli.parse_seeds(f"0-{cli.MAX_SEEDS - 1},{cli.MAX_SEEDS}")  # one over, across parts
+    assert len(cli.parse_seeds(f"1-{cli.MAX_SEEDS}")) == cli.MAX_SEEDS  # the limit itself is fine
+    for spec in ("-1", "0,-3", "-2-4"):
+        with pytest.raises(ValueError, match=r"^--seeds: seeds must be >= 0"):
+            cli.parse_seeds(spec)
+    assert ">= 0" in _refused(["run", PRESET, *FAST, "--seeds", "-1"], capsys, "--seeds")
+    # the Python API names its own argument, not the CLI option
+    for bad, what in (("1,1", "given twice"), ("4-1", "expected"), (huge, "limit"), ("-1", ">= 0")):
+        with pytest.raises(ValueError, match=rf"^seeds: .*{what}"):
+            sweep.parse_seeds(bad)
+    for bad in (cli.MAX_SEEDS + 1, range(cli.MAX_SEEDS + 1)):
+        with pytest.raises(ValueError, match=r"^seeds: .*at most"):
+            sweep.parse_seeds(bad)
+
+
+# ------------------------------------------------------------ 5. closed output pipe
+@pytest.mark.parametrize(
+    "argv",
+    [["presets"], ["run", PRESET, *FAST]],
+    ids=["presets", "run"],
+)
+def test_a_closed_output_pipe_ends_quietly(argv):
+    # `swarmfly presets | head -1`: the reader goes away; here it is gone before the
+    # first write, so the outcome does not depend on timing.
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "swarmfly", *argv], stdout=w, stderr=subprocess.PIPE, check=False
+        )
+    finally:
+        os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert b"Traceback" not in proc.stderr and b"BrokenPipeError" not in proc.stderr
+
+
+# ------------------------------------------------------------ 6. help and --version
+def _help(argv: list[str], capsys: pytest.CaptureFixture[str], main=cli.main) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 0
+    return capsys.readouterr().out
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_help_describes_the_command_with_examples_and_version(capsys):
+    text = _help(["--help"], capsys)
+    first = cli.__doc__.split("\n\n")[0]
+    assert _words(first) in _words(text) and "``" not in text  # a description, not raw RST
+    assert "--version" in text and "examples:" in text
+    # every example of the module docstring, line for line (continuations kept)
+    examples = cli.__doc__.split("::\n", 1)[1].strip().splitlines()
+    assert len(examples) >= 5 and all(line.strip() in text for line in examples)
+    assert text.rstrip().endswith(examples[-1].strip())
+    assert (
+        _help(["--version"], capsys).strip() == f"swarmfly {importlib.metadata.version('swarmfly')}"
+    )
+    show = _help(["show", "--help"], capsys)
+    assert "--set KEY=VALUE  override a dotted key" in show
+
+
+def test_flagship_help_shows_its_whole_first_paragraph(capsys):
+    path = Path(__file__).parents[2] / "experiments" / "flagship.py"
+    spec = importlib.util.spec_from_file_location("flagship_cli", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = _words(_help(["--help"], capsys, mod.main))
+    first = _words(mod.__doc__.split("\n\n")[0].replace("``", ""))
+    assert first.endswith("(and Table I for CVR and lambda).") and first in text
+
+
+# ------------------------------------------------------------ 7. doctest examples
+@pytest.mark.parametrize("name", ["swarmfly.sim", "swarmfly.sweep", "swarmfly.sim.runner"])
+def test_docstring_examples_pass_under_doctest(name):
+    # The examples that fly a swarm are skipped; the others run (they used to fail with
+    # NameError: only their import line was skipped).
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS, verbose=False)
+    assert result.failed == 0 and result.attempted > 0
+
+
+# ------------------------------------------------------------ 8. the documented sweep
+def _documented_sweeps() -> dict[str, dict[str, list]]:
+    """The grid of the sweep example in README.md, the CLI's help and swarmfly.sweep."""
+    readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
+
+    def shell_grid(text: str) -> dict[str, list]:
+        found = re.findall(r'--grid "([\w.]+)=(\[[^\]]*\])"', text)
+        return {k: tomllib.loads(f"v = {v}")["v"] for k, v in found}
+
+    (line,) = [ln for ln in sweep.__doc__.splitlines() if ln.startswith(">>> grid = ")]
+    return {
+        "README.md": shell_grid(readme),
+        "swarmfly.cli": shell_grid(cli.__doc__),
+        "swarmfly.sweep": ast.literal_eval(line.removeprefix(">>> grid = ")),
+    }
+
+
+@pytest.mark.parametrize("where", ["README.md", "swarmfly.cli", "swarmfly.sweep"])
+def test_documented_sweep_varies_the_desired_distance(where):
+    # The example sweeps the spacing the swarm keeps: the flocking law's d_des (eq:control).
+    # formation.spacing, which it used to show, only moves the initial lattice.
+    from swarmfly.sim.runner import stack_params
+    from swarmfly.stack import StackParams
+
+    grid = _documented_sweeps()[where]
+    assert grid.pop("comm.enabled") == [True, False]
+    ((key, values),) = grid.items()
+    assert len(values) >= 3
+    for v in values:
+        cfg = sim.load_config(PRESET, {key: v})
+        assert stack_params(StackParams, cfg.stack).flocking.d_des == v, key
