@@ -109,50 +109,20 @@ def plots(logs: dict[bool, list[sim.SimLog]], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from swarmfly import plots as P
+
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
     for ax, comm in zip(axes, (True, False)):
-        lg = logs[comm][0]
-        p = lg["p"][0]
-        for i in range(p.shape[1]):
-            ax.plot(p[:, i, 0], p[:, i, 1], lw=1.0)
-            ax.plot(*p[0, i], "k.", ms=4)
-            ax.plot(*p[-1, i], "ko", ms=4, mfc="none")
-        ax.plot(*lg["goal"][0], "r*", ms=12, label="goal")
-        for k in range(0, p.shape[0], max(1, p.shape[0] // 8)):  # formation snapshots
-            ax.plot(p[k, :, 0], p[k, :, 1], ".", color="0.6", ms=3)
-        m = lg.metrics()
-        ax.set_title(
-            f"{'with' if comm else 'without'} communication (seed {lg.seed}): "
-            f"d_n = {m['d_n'][0]:.2f} m, sigma_d = {m['sigma_d'][0]:.2f} m"
-        )
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_ylabel("y [m]")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("x [m]")
-    axes[0].legend(loc="upper left")
+        P.top_view(logs[comm][0], ax=ax)
     fig.tight_layout()
     paths.append(out / "flagship_trajectories.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    for comm, colour in ((True, "tab:blue"), (False, "tab:orange")):
-        for j, lg in enumerate(logs[comm]):
-            ax.plot(
-                lg["t"],
-                lg.cvr_series()[0],
-                color=colour,
-                alpha=0.8 if j == 0 else 0.35,
-                lw=1.2 if j == 0 else 0.8,
-                label=("with" if comm else "without") + " communication" if j == 0 else None,
-            )
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("CVR (eq:cvr)")
-    ax.set_ylim(0, 1.2)
-    ax.grid(alpha=0.3)
-    ax.legend()
+    P.cvr_over_time({"with communication": logs[True], "without": logs[False]}, ax=ax)
     fig.tight_layout()
     paths.append(out / "flagship_cvr.png")
     fig.savefig(paths[-1], dpi=120)
