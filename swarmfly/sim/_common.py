@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from .._validate import INT32_MAX, check_bool, check_int, check_scalar
 
 __all__ = [
+    "OWN_CHECK",
     "SEED_MAX",
     "check_bool",
     "check_choice",
@@ -28,6 +29,10 @@ __all__ = [
 
 #: Largest run seed: the log stores it as an ``int64`` (:meth:`swarmfly.sim.SimLog.save`).
 SEED_MAX = 2**63 - 1
+
+#: Dataclass field metadata key: the field's ``__post_init__`` checks its type and range
+#: itself, :func:`check_table_types` skips it (``field(metadata={OWN_CHECK: True})``).
+OWN_CHECK = "swarmfly_own_check"
 
 
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
@@ -101,13 +106,17 @@ def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> No
     not a number, so it is refused for a ``float`` or ``int`` field; an ``int`` field
     takes integers in ``[-INT32_MAX - 1, INT32_MAX]`` (it becomes a C++ ``int``). Errors are
     ValueErrors naming the dotted key; unknown keys are left to
-    :func:`swarmfly._validate.dataclass_from_dict`.
+    :func:`swarmfly._validate.dataclass_from_dict`. A field whose metadata has
+    ``OWN_CHECK`` (the run seed, :func:`check_seed`: up to ``2**63 - 1``, it never becomes a
+    C++ ``int``) is left to its dataclass's own check, so that it has one rule and one
+    message everywhere.
     """
     if not (dataclasses.is_dataclass(cls) and isinstance(data, Mapping)):
         return
     hints = typing.get_type_hints(cls)
+    own = {f.name for f in dataclasses.fields(cls) if f.metadata.get(OWN_CHECK)}
     for key, val in data.items():
-        if not isinstance(key, str) or key not in hints:
+        if not isinstance(key, str) or key not in hints or key in own:
             continue
         path = f"{where}.{key}" if where else key
         hint = hints[key]

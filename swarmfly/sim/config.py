@@ -21,6 +21,7 @@ from typing import Any
 
 from .._validate import check_scalar, dataclass_from_dict
 from ._common import (
+    OWN_CHECK,
     check_bool,
     check_choice,
     check_positive_int,
@@ -186,7 +187,7 @@ class SimConfig:
 
     name: str = "custom"
     description: str = ""
-    seed: int = 0
+    seed: int = field(default=0, metadata={OWN_CHECK: True})  # check_seed, not int32
     n_worlds: int = 1
     n_agents: int = 6
     duration: float = 60.0

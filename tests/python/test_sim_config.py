@@ -302,3 +302,41 @@ def test_a_seed_given_twice_is_refused_by_the_sweep_and_the_cli(capsys):
         sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds="0-2,1", progress=False)
     assert cli.main(["run", PRESET, "--seeds", "1,1", "--set", "duration=0.3", "--quiet"]) == 2
     assert "--seeds: seed 1 given twice" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------- seeds up to 2**63 - 1
+def test_seed_has_one_rule_up_to_2_63_minus_1_in_files_dicts_and_the_runner():
+    # The seed never becomes a C++ int: the config loader takes the runner's range
+    # (check_seed), not the int32 rule of the other integer keys, with the same message.
+    for seed in (3_000_000_000, 2**63 - 1):
+        assert _load(seed=seed).seed == seed
+        assert sim.SimConfig.from_dict({"seed": seed}).seed == seed
+    for bad in (2**63, -1):
+        msgs = []
+        for make in (
+            lambda bad=bad: _load(seed=bad),
+            lambda bad=bad: sim.SimConfig.from_dict({"seed": bad}),
+            lambda bad=bad: sim.Simulation(_load(), seed=bad),
+        ):
+            with pytest.raises(ValueError, match=r"^seed: ") as info:
+                make()
+            msgs.append(str(info.value))
+        assert len(set(msgs)) == 1 and "[0, 2**63 - 1]" in msgs[0], msgs
+
+
+def test_a_run_with_a_seed_above_2_62_reruns_bit_for_bit_from_its_saved_config(tmp_path):
+    seed = 2**62 + 1
+    argv = ["run", PRESET, "--seeds", str(seed), "--set", "duration=1.0", "--quiet"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 0
+    stem = f"{PRESET}-seed{seed}"
+    log = sim.SimLog.load(tmp_path / f"{stem}.npz")
+    assert log.seed == seed and log.config.seed == seed and log.config.mode == "stack"
+    rerun = tmp_path / "rerun"
+    assert cli.main(["run", str(tmp_path / f"{stem}.toml"), "--out", str(rerun), "--quiet"]) == 0
+    again = sim.SimLog.load(rerun / f"{stem}.npz")
+    assert log.arrays.keys() == again.arrays.keys()
+    for k in log.arrays:
+        assert np.array_equal(log[k], again[k], equal_nan=True), k
+    # and the seed is really used in full: 2**62 + 1 and 1 are different flights
+    other = sim.Simulation(sim.load_config(tmp_path / f"{stem}.toml"), seed=1).run()
+    assert not np.array_equal(log["p"], other["p"])
