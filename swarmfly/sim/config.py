@@ -36,6 +36,7 @@ __all__ = [
     "MAX_PERIODS",
     "MEMORY_LIMIT",
     "MIN_STEP",
+    "NAME_MAX",
     "LogParams",
     "MetricsParams",
     "SimConfig",
@@ -62,6 +63,10 @@ MAX_PERIODS = 10**7
 #: held in memory and saved as one ``.npz``; one period's gust draws,
 #: ``substeps x B x N x 2`` doubles). Past it the run fails before it starts, naming the key.
 MEMORY_LIMIT = 4 * 2**30
+
+#: Longest scenario ``name`` (it is the stem of the saved log files, ``<name>-seed<k>``,
+#: and file names are at most 255 bytes on common file systems).
+NAME_MAX = 200
 
 #: Bytes logged per agent and logged period: ``p, v, p_est, v_est, v_cmd`` (2 doubles
 #: each), ``heading, heading_cmd, lam`` (doubles), ``n_neighbours, vio_count`` (int32) and
@@ -146,7 +151,8 @@ class SimConfig:
     Attributes
     ----------
     name, description : str
-        Labels.
+        Labels. ``name`` is also the stem of the saved log files: non-empty, at most
+        ``NAME_MAX`` (200) characters, no ``/``, ``\\`` or NUL, not ``.`` or ``..``.
     seed : int
         Default seed (the runner's ``seed`` argument overrides it), an integer in
         ``[0, 2**63 - 1]`` (NumPy integers too). Default 0.
@@ -212,6 +218,7 @@ class SimConfig:
         for name in ("name", "description"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name}: must be a string, got {getattr(self, name)!r}")
+        self._check_name()
         self.seed = check_seed("seed", self.seed)
         self.n_worlds = check_positive_int("n_worlds", self.n_worlds)
         self.n_agents = check_positive_int("n_agents", self.n_agents)
@@ -248,6 +255,24 @@ class SimConfig:
                 raise ValueError(f"{name}: must be a table, got {getattr(self, name)!r}")
         self._check_mode_tables()
         self._check_budget()
+
+    def _check_name(self) -> None:
+        """``name`` becomes the file-name stem of saved logs (``<name>-seed<k>.npz``): refuse
+        what no file name can hold, before the run rather than at save time."""
+        n = self.name
+        bad = None
+        if not n:
+            bad = "must not be empty"
+        elif len(n) > NAME_MAX:
+            bad = f"must be at most {NAME_MAX} characters, got {len(n)}"
+        elif "/" in n or "\\" in n:
+            bad = "must not contain a path separator ('/' or '\\')"
+        elif "\0" in n:
+            bad = "must not contain a NUL character"
+        elif n in (".", ".."):
+            bad = "must not be '.' or '..'"
+        if bad is not None:
+            raise ValueError(f"name: {bad} (it names the saved log files), got {n!r}")
 
     def _check_mode_tables(self) -> None:
         """The tables the mode reads are checked now; those it never reads must be empty."""

@@ -340,3 +340,24 @@ def test_a_run_with_a_seed_above_2_62_reruns_bit_for_bit_from_its_saved_config(t
     # and the seed is really used in full: 2**62 + 1 and 1 are different flights
     other = sim.Simulation(sim.load_config(tmp_path / f"{stem}.toml"), seed=1).run()
     assert not np.array_equal(log["p"], other["p"])
+
+
+# ------------------------------------------------------------- name: a file-name stem
+@pytest.mark.parametrize("name", ["", "a/b", "a\\b", "a\0b", ".", "..", "x" * 201, "/", 3])
+def test_a_name_no_file_can_carry_is_refused_at_load_naming_name(name):
+    with pytest.raises(ValueError, match=r"^name: "):
+        _load(name=name)
+
+
+def test_the_cli_refuses_a_name_with_a_slash_before_running(tmp_path, capsys):
+    argv = ["run", PRESET, "--set", 'name="a/b"', "--set", "duration=0.3", "--quiet"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 2
+    assert "name: must not contain a path separator" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing ran, nothing was written
+
+
+def test_the_longest_name_saves_and_reloads(tmp_path):
+    cfg = _load(name="é" + "x" * 199, mode="perfect")
+    log = sim.Simulation(cfg, seed=0).run()
+    back = sim.SimLog.load(log.save(tmp_path)[0])
+    assert back.config.name == cfg.name
