@@ -45,6 +45,7 @@ __all__ = [
     "dumps_toml",
     "list_presets",
     "load_config",
+    "n_logged",
     "preset_path",
 ]
 
@@ -111,6 +112,12 @@ class MetricsParams:
         )
 
 
+def n_logged(n_steps: int, every: int) -> int:
+    """Number of logged periods of a run of ``n_steps`` periods with ``log.every = every``:
+    the periods ``k = 0, every, 2 every, ...`` (0-based) and the last, ``k = n_steps - 1``."""
+    return -(-n_steps // every) + (1 if (n_steps - 1) % every else 0)
+
+
 @dataclass
 class LogParams:
     """What the runner records.
@@ -120,9 +127,16 @@ class LogParams:
     enabled : bool
         Record arrays at all (off for benchmarks). Default true.
     every : int
-        Record every k-th control period. Default 1. The log's estimated size,
-        ``ceil(n_steps / every) x n_worlds x n_agents x LOG_BYTES_PER_AGENT`` (113 B), must
-        stay within ``MEMORY_LIMIT`` (4 GiB) while ``enabled``.
+        Record every k-th control period (periods 1, 1 + every, 1 + 2 every, ...) and always
+        the last one, so the ``*_final`` metrics and the trajectory length end at the end of
+        the run whatever ``every`` is. Default 1 (every period). The log's metrics are over
+        the logged samples: with ``every > 1`` the time means (mean CVR, d_n, sigma_d, mean
+        lambda, v_e) are means over the subsampled periods (the last one included), the
+        extremes (min distance, min lambda) and collision onsets only see logged periods,
+        and the trajectory length is the polyline through the logged positions. The log's
+        estimated size, ``n_logged(n_steps, every) x n_worlds x n_agents x
+        LOG_BYTES_PER_AGENT`` (113 B), must stay within ``MEMORY_LIMIT`` (4 GiB) while
+        ``enabled``.
     tracks : bool
         Also record the neighbour tracks of every agent's filter bank (state and, when the
         stack exposes it, covariance) beside the true relative states, every
@@ -333,7 +347,7 @@ class SimConfig:
                 f"than the {MEMORY_LIMIT / gib:g} GiB limit"
             )
         if self.log.enabled:
-            n_log = -(-self.n_steps // self.log.every)
+            n_log = n_logged(self.n_steps, self.log.every)
             size = n_log * (agents * LOG_BYTES_PER_AGENT + self.n_worlds * 16 + 16)
             if size > MEMORY_LIMIT:
                 raise ValueError(

@@ -36,7 +36,7 @@ from .. import _core
 from .. import metrics as M
 from .._validate import dataclass_from_dict
 from ._common import check_seed
-from .config import SimConfig, load_config
+from .config import SimConfig, load_config, n_logged
 from .frames import SensorFrame, StackLike
 from .sensors import core_params
 from .world import World
@@ -260,7 +260,7 @@ class Simulation:
         B, N = cfg.n_worlds, cfg.n_agents
         T = cfg.n_steps
         every = cfg.log.every
-        n_log = (T + every - 1) // every if cfg.log.enabled else 0
+        n_log = n_logged(T, every) if cfg.log.enabled else 0
         arrays: dict[str, NDArray[Any]] = {"t": np.zeros(n_log)}
         for name, d in _LOG_AGENT.items():
             shape = (B, n_log, N) + ((d,) if d else ())
@@ -286,8 +286,8 @@ class Simulation:
             frame, out = self.step()
             if cfg.log.tracks and k % cfg.log.tracks_every == 0:
                 tracks.extend(self._track_rows(out))
-            if cfg.log.enabled and k % every == 0:
-                r = k // every
+            if cfg.log.enabled and (k % every == 0 or k == T - 1):
+                r = -(-k // every)  # row of period k; the last period is always the last row
                 w_ = self.world
                 arrays["t"][r] = w_.t
                 arrays["p"][:, r] = w_.p
@@ -312,7 +312,8 @@ class Simulation:
 class SimLog:
     """The arrays of one run and the configuration that produced them.
 
-    ``arrays`` holds (B worlds, T logged periods, N agents): ``t (T,)``; truth ``p, v
+    ``arrays`` holds (B worlds, T logged periods, N agents; every ``log.every``-th period
+    and always the last, see :class:`~swarmfly.sim.config.LogParams`): ``t (T,)``; truth ``p, v
     (B,T,N,2)``, ``heading (B,T,N)``, ``target_p (B,T,2)``; stack ``p_est, v_est`` (frame L),
     ``v_cmd (B,T,N,2)``, ``heading_cmd, lam (B,T,N)``, ``n_neighbours (B,T,N) int32``; sensors
     ``vio_count (B,T,N) int32``, ``vio_ok (B,T,N) bool``, ``n_obs (T,)``; ``start (B,N,2)``

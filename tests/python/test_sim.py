@@ -387,7 +387,7 @@ def test_two_hundred_uav_world_runs_100_periods():
     stack = sim.make_stack(cfg)
     log = sim.Simulation(cfg, seed=0, stack=stack).run()
     assert log.n_steps == 100
-    assert log["p"].shape == (1, 10, 200, 2)
+    assert log["p"].shape == (1, 11, 200, 2)  # periods 1, 11, ..., 91 and the last, 100
     assert np.isfinite(log["p"]).all() and np.isfinite(log["v_cmd"]).all()
     assert log["n_obs"].min() > 200  # everyone sees several neighbours
 

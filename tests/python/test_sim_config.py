@@ -361,3 +361,27 @@ def test_the_longest_name_saves_and_reloads(tmp_path):
     log = sim.Simulation(cfg, seed=0).run()
     back = sim.SimLog.load(log.save(tmp_path)[0])
     assert back.config.name == cfg.name
+
+
+# ------------------------------------------------------- log.every keeps the last period
+def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
+    # 53 periods of perfect sensing (logging does not feed back into the flight)
+    cfg = _load(mode="perfect", duration=5.3)
+    T = cfg.n_steps
+    full = sim.Simulation(cfg, seed=2).run()
+    assert full["t"].shape == (T,)
+    for every in (7, 10, 52, 100_000):
+        c = copy.deepcopy(cfg)
+        c.log.every = every
+        sub = sim.Simulation(c, seed=2).run()
+        rows = sorted({*range(0, T, every), T - 1})
+        assert sub["t"].shape == (C.n_logged(T, every),) == (len(rows),)
+        assert sub["t"][-1] == full["t"][-1] == pytest.approx(cfg.duration)
+        for k in ("t", "p", "v", "lam", "p_est"):
+            assert np.array_equal(sub[k], full[k][:, rows] if full[k].ndim > 1 else full[k][rows])
+        m, mf = sub.metrics(), full.metrics()
+        # the *_final metrics are the end of the run's, not those of the last multiple of every
+        assert m["goal_distance_final"] == pytest.approx(mf["goal_distance_final"], rel=1e-12)
+        assert m["p_error_final"] == pytest.approx(mf["p_error_final"], rel=1e-12)
+        # the subsampled polyline spans the same flight (shorter only by the cut corners)
+        assert 0.9 * mf["trajectory_length"] < m["trajectory_length"] <= mf["trajectory_length"]
