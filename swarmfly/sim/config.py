@@ -81,9 +81,13 @@ class MetricsParams:
 
     Attributes
     ----------
-    v_desired : float
-        v_D in eq:cvr [m/s]. Default 5 m/s (the paper's group speed). Keep it equal to the
-        controller's v_D.
+    v_desired : float or None
+        v_D in eq:cvr [m/s] (> 0). Default None: the controller's own v_D, so CVR follows
+        the controller when its speed is changed (``mode = "stack"``: ``stack.flocking.v_D``;
+        ``mode = "perfect"``: ``control.v_D`` of the flocking law, ``control.v_flock`` of
+        the Vasarhelyi baseline), 5 m/s (the paper's group speed) with the defaults. Set
+        it to score against another speed; :attr:`SimConfig.cvr_v_desired` is the value
+        used.
     collision_distance : float
         Two UAVs closer than this have collided [m]. Default 1 m.
     cvr_goal_distance : float
@@ -94,13 +98,14 @@ class MetricsParams:
         [m]. Default 30 m (the UVDAR default range: beyond it, it sees nobody).
     """
 
-    v_desired: float = 5.0
+    v_desired: float | None = None
     collision_distance: float = 1.0
     cvr_goal_distance: float = 20.0
     lost_distance: float = 30.0
 
     def __post_init__(self) -> None:
-        self.v_desired = check_scalar("metrics.v_desired", self.v_desired, positive=True)
+        if self.v_desired is not None:
+            self.v_desired = check_scalar("metrics.v_desired", self.v_desired, positive=True)
         self.collision_distance = check_scalar(
             "metrics.collision_distance", self.collision_distance, positive=True
         )
@@ -322,6 +327,38 @@ class SimConfig:
             )
             check_table_types(cls, self.control, "control")
             dataclass_from_dict(cls, self.control, "control")
+
+    def _controller_params(self) -> Any:
+        """The params dataclass of the controller the mode flies (``[stack.flocking]``, or
+        ``[control]`` for the perfect-sensing law ``controller``)."""
+        from .. import control
+
+        if self.mode == "stack":
+            table = self.stack.get("flocking", {})
+            return dataclass_from_dict(control.FlockingParams, table, "stack.flocking")
+        cls = control.FlockingParams if self.controller == "flocking" else control.VasarhelyiParams
+        return dataclass_from_dict(cls, self.control, "control")
+
+    @property
+    def cvr_v_desired(self) -> float:
+        """v_D of eq:cvr [m/s]: ``metrics.v_desired`` when set, else the controller's own
+        speed (``stack.flocking.v_D``; in perfect mode ``control.v_D``, or
+        ``control.v_flock`` for ``controller = "vasarhelyi"``). ValueError naming
+        ``metrics.v_desired`` when that speed is 0 (CVR is a ratio to it)."""
+        if self.metrics.v_desired is not None:
+            return self.metrics.v_desired
+        params = self._controller_params()
+        if self.mode == "perfect" and self.controller == "vasarhelyi":
+            key, v = "control.v_flock", params.v_flock
+        else:
+            key = "stack.flocking.v_D" if self.mode == "stack" else "control.v_D"
+            v = params.v_D
+        if not v > 0:
+            raise ValueError(
+                f"metrics.v_desired: unset, and the controller's speed {key} = {v!r} is not "
+                "> 0 (CVR is the centroid speed over it); set metrics.v_desired"
+            )
+        return float(v)
 
     def _check_budget(self) -> None:
         """Refuse, before anything is allocated, runs whose step count or arrays are

@@ -359,7 +359,7 @@ class SimLog:
             raise ValueError("log: logging was disabled for this run, no metrics")
         mp = self.config.metrics
         mask = self.cvr_mask()
-        c = M.cvr(a["v"], mp.v_desired)
+        c = M.cvr(a["v"], self.config.cvr_v_desired)
         d_n, sigma_d = M.neighbour_distance_stats(a["p"])
         lam_mean, lam_min = M.lambda_stats(a["lam"])
         p_true_L = a["p"] - a["start"][:, None]
@@ -412,7 +412,7 @@ class SimLog:
 
     def cvr_series(self) -> NDArray[np.float64]:
         """CVR over time ``(B, T)`` (eq:cvr)."""
-        return M.cvr(self.arrays["v"], self.config.metrics.v_desired)
+        return M.cvr(self.arrays["v"], self.config.cvr_v_desired)
 
     # ------------------------------------------------------------------ files
     def save(self, out_dir: str | Path, stem: str | None = None) -> list[Path]:

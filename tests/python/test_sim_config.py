@@ -12,6 +12,7 @@ import copy
 import re
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -385,3 +386,39 @@ def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
         assert m["p_error_final"] == pytest.approx(mf["p_error_final"], rel=1e-12)
         # the subsampled polyline spans the same flight (shorter only by the cut corners)
         assert 0.9 * mf["trajectory_length"] < m["trajectory_length"] <= mf["trajectory_length"]
+
+
+# ------------------------------------------------- metrics.v_desired follows the controller
+@pytest.mark.parametrize(
+    ("over", "want"),
+    [
+        ({}, 5.0),
+        ({"stack.flocking.v_D": 3.0}, 3.0),
+        ({"stack.flocking.v_D": 3.0, "metrics.v_desired": 2.5}, 2.5),
+        ({"mode": "perfect", "control.v_D": 4.0}, 4.0),
+        ({"mode": "perfect", "controller": "vasarhelyi"}, 6.0),
+        ({"mode": "perfect", "controller": "vasarhelyi", "control.v_flock": 7.0}, 7.0),
+    ],
+)
+def test_cvr_reference_speed_is_the_controllers_unless_set(over, want):
+    cfg = _load(**over)
+    assert cfg.cvr_v_desired == want
+    assert sim.SimConfig.from_dict(tomllib.loads(cfg.to_toml())) == cfg
+    log = sim.Simulation(cfg, seed=0).run()
+    vc = log["v"].mean(axis=2)
+    np.testing.assert_allclose(log.cvr_series(), np.hypot(vc[..., 0], vc[..., 1]) / want)
+
+
+def test_cvr_of_a_slower_swarm_is_against_its_own_v_D():
+    # The swarm told to fly at 3 m/s does so: its CVR is near 1, not 3/5 of it.
+    over = {"stack.flocking.v_D": 3.0, "duration": 30.0}
+    cvr = sim.run(PRESET, seed=0, overrides=over).metrics()["cvr_mean"][0]
+    pinned = sim.run(PRESET, seed=0, overrides={**over, "metrics.v_desired": 5.0})
+    assert cvr > 0.9
+    assert pinned.metrics()["cvr_mean"][0] == pytest.approx(cvr * 3.0 / 5.0, rel=1e-12)
+
+
+def test_a_zero_controller_speed_without_v_desired_names_metrics_v_desired():
+    log = sim.Simulation(_load(**{"stack.flocking.v_D": 0.0}), seed=0).run()
+    with pytest.raises(ValueError, match=r"^metrics\.v_desired: unset, .*stack\.flocking\.v_D"):
+        log.metrics()
