@@ -19,6 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .._validate import check_scalar, dataclass_from_dict
 from ._common import (
     OWN_CHECK,
@@ -199,11 +201,14 @@ class SimConfig:
         The nested parameter tables.
     stack : dict
         Keys of :class:`swarmfly.stack.StackParams`, checked when the configuration is
-        built (unknown keys and bad values raise, naming e.g. ``stack.flocking.kp``).
-        Stack mode only: with ``mode = "perfect"`` it must be empty.
+        built (unknown keys and bad values raise, naming e.g. ``stack.flocking.kp``), then
+        completed with the defaults of every key (sub-tables included), so the table holds
+        every value the stack uses. Stack mode only: with ``mode = "perfect"`` it must be
+        empty.
     control : dict
         Perfect mode only (must be empty in stack mode): keys of the controller's params
-        dataclass, checked when the configuration is built.
+        dataclass, checked when the configuration is built and completed with its
+        defaults like ``stack``.
 
     Every value is checked when the configuration is built and again by :meth:`validate`
     (which :class:`swarmfly.sim.Simulation` calls, so fields changed in place are checked
@@ -294,7 +299,11 @@ class SimConfig:
             raise ValueError(f"name: {bad} (it names the saved log files), got {n!r}")
 
     def _check_mode_tables(self) -> None:
-        """The tables the mode reads are checked now; those it never reads must be empty."""
+        """The tables the mode reads are checked now; those it never reads must be empty.
+
+        The table the mode reads (``stack`` or ``control``) is then replaced by its every
+        value, defaults filled in (as the other tables hold theirs), so that
+        :meth:`to_toml` and a saved log's ``.toml`` spell out every key the run used."""
         if self.mode == "stack":
             if self.control:
                 raise ValueError(
@@ -311,7 +320,13 @@ class SimConfig:
             except ImportError:  # a build without the stack: make_stack says so
                 return
             check_table_types(StackParams, self.stack, "stack")
-            dataclass_from_dict(StackParams, self.stack, "stack")
+            full = config_to_dict(dataclass_from_dict(StackParams, self.stack, "stack"))
+            given = self.stack.get("velocity", {})
+            if not (isinstance(given, Mapping) and "flocking" in given):
+                # ignored by the stack (Algorithm 1 assumes its own [stack.flocking]):
+                # spelling out its defaults would invite edits that change nothing
+                full["velocity"].pop("flocking", None)
+            self.stack = full
         else:
             if self.stack:
                 raise ValueError(
@@ -326,7 +341,7 @@ class SimConfig:
                 else control.VasarhelyiParams
             )
             check_table_types(cls, self.control, "control")
-            dataclass_from_dict(cls, self.control, "control")
+            self.control = config_to_dict(dataclass_from_dict(cls, self.control, "control"))
 
     def _controller_params(self) -> Any:
         """The params dataclass of the controller the mode flies (``[stack.flocking]``, or
@@ -421,7 +436,9 @@ class SimConfig:
         return config_to_dict(self)
 
     def to_toml(self) -> str:
-        """The full configuration as a TOML document (every default spelled out)."""
+        """The full configuration as a TOML document (every default spelled out, the
+        ``[stack]`` or ``[control]`` table the mode reads included; the other stays empty).
+        :meth:`from_dict` of the parsed document gives an equal configuration."""
         return dumps_toml(self.to_dict())
 
 
@@ -453,6 +470,10 @@ def config_to_dict(obj: Any) -> Any:
         return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (tuple, list)):
         return [config_to_dict(x) for x in obj]
+    if isinstance(obj, np.ndarray):
+        return config_to_dict(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
     if isinstance(obj, dict):
         return {k: config_to_dict(v) for k, v in obj.items()}
     return obj

@@ -422,3 +422,30 @@ def test_a_zero_controller_speed_without_v_desired_names_metrics_v_desired():
     log = sim.Simulation(_load(**{"stack.flocking.v_D": 0.0}), seed=0).run()
     with pytest.raises(ValueError, match=r"^metrics\.v_desired: unset, .*stack\.flocking\.v_D"):
         log.metrics()
+
+
+# ----------------------------------------- show prints the defaults of the table the mode reads
+@pytest.mark.parametrize("preset", ["paper-static-goal", "paper-interception"])
+@pytest.mark.parametrize("mode", ["stack", "perfect"])
+def test_show_spells_out_the_read_table_and_loads_back_equal(preset, mode, capsys):
+    from swarmfly import control
+    from swarmfly.stack import StackParams
+
+    assert cli.main(["show", preset, "--set", f'mode="{mode}"']) == 0
+    shown = tomllib.loads(capsys.readouterr().out)
+    cfg = sim.load_config(preset, {"mode": mode})
+    assert sim.SimConfig.from_dict(shown) == cfg
+    if mode == "stack":
+        assert shown["control"] == {}
+        want = StackParams()
+        assert shown["stack"]["flocking"]["d_des"] == want.flocking.d_des
+        assert shown["stack"]["bank"]["process_noise"] == list(want.bank.process_noise)
+        assert shown["stack"]["fuse_vio"] is want.fuse_vio
+        assert set(shown["stack"]) >= {"flocking", "mrse", "fusion", "velocity", "bank", "target"}
+    else:
+        assert shown["stack"] == {}
+        assert shown["control"] == C.config_to_dict(control.FlockingParams())
+    # the table the mode does not read stays empty: the shown file is a valid scenario
+    other = "perfect" if mode == "stack" else "stack"
+    with pytest.raises(ValueError, match=r"^(stack|control): only used when mode"):
+        sim.SimConfig.from_dict({**shown, "mode": other})
