@@ -15,7 +15,9 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
     monkeypatch.setenv(
         "JUPYTER_PLATFORM_DIRS", "1"
     )  # silences jupyter_core's path-migration warning
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    # the inline backend, as in Jupyter (headless: it renders PNGs, needs no display);
+    # "Agg" would leave the executed notebook without its figures
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     import nbformat
     from nbclient import NotebookClient
 
@@ -31,4 +33,15 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
         if o.output_type == "error"
     ]
     assert not errors
+    # a notebook that plots shows its figures inline (no matplotlib.use("Agg") in it)
+    if any("plt." in c.source for c in nb.cells if c.cell_type == "code"):
+        images = [
+            o
+            for c in nb.cells
+            if c.cell_type == "code"
+            for o in c.get("outputs", [])
+            if o.output_type in ("display_data", "execute_result")
+            and "image/png" in o.get("data", {})
+        ]
+        assert images, f"{path.name}: no figure in the executed notebook"
     assert os.environ.get("JUPYTER_PLATFORM_DIRS") == "1"
