@@ -19,8 +19,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .._validate import check_scalar, dataclass_from_dict
 from ._common import (
+    OWN_CHECK,
     check_bool,
     check_choice,
     check_positive_int,
@@ -35,6 +38,7 @@ __all__ = [
     "MAX_PERIODS",
     "MEMORY_LIMIT",
     "MIN_STEP",
+    "NAME_MAX",
     "LogParams",
     "MetricsParams",
     "SimConfig",
@@ -43,6 +47,7 @@ __all__ = [
     "dumps_toml",
     "list_presets",
     "load_config",
+    "n_logged",
     "preset_path",
 ]
 
@@ -62,6 +67,10 @@ MAX_PERIODS = 10**7
 #: ``substeps x B x N x 2`` doubles). Past it the run fails before it starts, naming the key.
 MEMORY_LIMIT = 4 * 2**30
 
+#: Longest scenario ``name`` (it is the stem of the saved log files, ``<name>-seed<k>``,
+#: and file names are at most 255 bytes on common file systems).
+NAME_MAX = 200
+
 #: Bytes logged per agent and logged period: ``p, v, p_est, v_est, v_cmd`` (2 doubles
 #: each), ``heading, heading_cmd, lam`` (doubles), ``n_neighbours, vio_count`` (int32) and
 #: ``vio_ok`` (bool) of :class:`swarmfly.sim.SimLog` (a test checks it against a real log).
@@ -74,9 +83,13 @@ class MetricsParams:
 
     Attributes
     ----------
-    v_desired : float
-        v_D in eq:cvr [m/s]. Default 5 m/s (the paper's group speed). Keep it equal to the
-        controller's v_D.
+    v_desired : float or None
+        v_D in eq:cvr [m/s] (> 0). Default None: the controller's own v_D, so CVR follows
+        the controller when its speed is changed (``mode = "stack"``: ``stack.flocking.v_D``;
+        ``mode = "perfect"``: ``control.v_D`` of the flocking law, ``control.v_flock`` of
+        the Vasarhelyi baseline), 5 m/s (the paper's group speed) with the defaults. Set
+        it to score against another speed; :attr:`SimConfig.cvr_v_desired` is the value
+        used.
     collision_distance : float
         Two UAVs closer than this have collided [m]. Default 1 m.
     cvr_goal_distance : float
@@ -87,13 +100,14 @@ class MetricsParams:
         [m]. Default 30 m (the UVDAR default range: beyond it, it sees nobody).
     """
 
-    v_desired: float = 5.0
+    v_desired: float | None = None
     collision_distance: float = 1.0
     cvr_goal_distance: float = 20.0
     lost_distance: float = 30.0
 
     def __post_init__(self) -> None:
-        self.v_desired = check_scalar("metrics.v_desired", self.v_desired, positive=True)
+        if self.v_desired is not None:
+            self.v_desired = check_scalar("metrics.v_desired", self.v_desired, positive=True)
         self.collision_distance = check_scalar(
             "metrics.collision_distance", self.collision_distance, positive=True
         )
@@ -105,6 +119,12 @@ class MetricsParams:
         )
 
 
+def n_logged(n_steps: int, every: int) -> int:
+    """Number of logged periods of a run of ``n_steps`` periods with ``log.every = every``:
+    the periods ``k = 0, every, 2 every, ...`` (0-based) and the last, ``k = n_steps - 1``."""
+    return -(-n_steps // every) + (1 if (n_steps - 1) % every else 0)
+
+
 @dataclass
 class LogParams:
     """What the runner records.
@@ -114,9 +134,16 @@ class LogParams:
     enabled : bool
         Record arrays at all (off for benchmarks). Default true.
     every : int
-        Record every k-th control period. Default 1. The log's estimated size,
-        ``ceil(n_steps / every) x n_worlds x n_agents x LOG_BYTES_PER_AGENT`` (113 B), must
-        stay within ``MEMORY_LIMIT`` (4 GiB) while ``enabled``.
+        Record every k-th control period (periods 1, 1 + every, 1 + 2 every, ...) and always
+        the last one, so the ``*_final`` metrics and the trajectory length end at the end of
+        the run whatever ``every`` is. Default 1 (every period). The log's metrics are over
+        the logged samples: with ``every > 1`` the time means (mean CVR, d_n, sigma_d, mean
+        lambda, v_e) are means over the subsampled periods (the last one included), the
+        extremes (min distance, min lambda) and collision onsets only see logged periods,
+        and the trajectory length is the polyline through the logged positions. The log's
+        estimated size, ``n_logged(n_steps, every) x n_worlds x n_agents x
+        LOG_BYTES_PER_AGENT`` (113 B), must stay within ``MEMORY_LIMIT`` (4 GiB) while
+        ``enabled``.
     tracks : bool
         Also record the neighbour tracks of every agent's filter bank (state and, when the
         stack exposes it, covariance) beside the true relative states, every
@@ -145,7 +172,8 @@ class SimConfig:
     Attributes
     ----------
     name, description : str
-        Labels.
+        Labels. ``name`` is also the stem of the saved log files: non-empty, at most
+        ``NAME_MAX`` (200) characters, no ``/``, ``\\`` or NUL, not ``.`` or ``..``.
     seed : int
         Default seed (the runner's ``seed`` argument overrides it), an integer in
         ``[0, 2**63 - 1]`` (NumPy integers too). Default 0.
@@ -173,11 +201,14 @@ class SimConfig:
         The nested parameter tables.
     stack : dict
         Keys of :class:`swarmfly.stack.StackParams`, checked when the configuration is
-        built (unknown keys and bad values raise, naming e.g. ``stack.flocking.kp``).
-        Stack mode only: with ``mode = "perfect"`` it must be empty.
+        built (unknown keys and bad values raise, naming e.g. ``stack.flocking.kp``), then
+        completed with the defaults of every key (sub-tables included), so the table holds
+        every value the stack uses. Stack mode only: with ``mode = "perfect"`` it must be
+        empty.
     control : dict
         Perfect mode only (must be empty in stack mode): keys of the controller's params
-        dataclass, checked when the configuration is built.
+        dataclass, checked when the configuration is built and completed with its
+        defaults like ``stack``.
 
     Every value is checked when the configuration is built and again by :meth:`validate`
     (which :class:`swarmfly.sim.Simulation` calls, so fields changed in place are checked
@@ -186,7 +217,7 @@ class SimConfig:
 
     name: str = "custom"
     description: str = ""
-    seed: int = 0
+    seed: int = field(default=0, metadata={OWN_CHECK: True})  # check_seed, not int32
     n_worlds: int = 1
     n_agents: int = 6
     duration: float = 60.0
@@ -211,6 +242,7 @@ class SimConfig:
         for name in ("name", "description"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name}: must be a string, got {getattr(self, name)!r}")
+        self._check_name()
         self.seed = check_seed("seed", self.seed)
         self.n_worlds = check_positive_int("n_worlds", self.n_worlds)
         self.n_agents = check_positive_int("n_agents", self.n_agents)
@@ -248,8 +280,30 @@ class SimConfig:
         self._check_mode_tables()
         self._check_budget()
 
+    def _check_name(self) -> None:
+        """``name`` becomes the file-name stem of saved logs (``<name>-seed<k>.npz``): refuse
+        what no file name can hold, before the run rather than at save time."""
+        n = self.name
+        bad = None
+        if not n:
+            bad = "must not be empty"
+        elif len(n) > NAME_MAX:
+            bad = f"must be at most {NAME_MAX} characters, got {len(n)}"
+        elif "/" in n or "\\" in n:
+            bad = "must not contain a path separator ('/' or '\\')"
+        elif "\0" in n:
+            bad = "must not contain a NUL character"
+        elif n in (".", ".."):
+            bad = "must not be '.' or '..'"
+        if bad is not None:
+            raise ValueError(f"name: {bad} (it names the saved log files), got {n!r}")
+
     def _check_mode_tables(self) -> None:
-        """The tables the mode reads are checked now; those it never reads must be empty."""
+        """The tables the mode reads are checked now; those it never reads must be empty.
+
+        The table the mode reads (``stack`` or ``control``) is then replaced by its every
+        value, defaults filled in (as the other tables hold theirs), so that
+        :meth:`to_toml` and a saved log's ``.toml`` spell out every key the run used."""
         if self.mode == "stack":
             if self.control:
                 raise ValueError(
@@ -266,7 +320,13 @@ class SimConfig:
             except ImportError:  # a build without the stack: make_stack says so
                 return
             check_table_types(StackParams, self.stack, "stack")
-            dataclass_from_dict(StackParams, self.stack, "stack")
+            full = config_to_dict(dataclass_from_dict(StackParams, self.stack, "stack"))
+            given = self.stack.get("velocity", {})
+            if not (isinstance(given, Mapping) and "flocking" in given):
+                # ignored by the stack (Algorithm 1 assumes its own [stack.flocking]):
+                # spelling out its defaults would invite edits that change nothing
+                full["velocity"].pop("flocking", None)
+            self.stack = full
         else:
             if self.stack:
                 raise ValueError(
@@ -281,7 +341,39 @@ class SimConfig:
                 else control.VasarhelyiParams
             )
             check_table_types(cls, self.control, "control")
-            dataclass_from_dict(cls, self.control, "control")
+            self.control = config_to_dict(dataclass_from_dict(cls, self.control, "control"))
+
+    def _controller_params(self) -> Any:
+        """The params dataclass of the controller the mode flies (``[stack.flocking]``, or
+        ``[control]`` for the perfect-sensing law ``controller``)."""
+        from .. import control
+
+        if self.mode == "stack":
+            table = self.stack.get("flocking", {})
+            return dataclass_from_dict(control.FlockingParams, table, "stack.flocking")
+        cls = control.FlockingParams if self.controller == "flocking" else control.VasarhelyiParams
+        return dataclass_from_dict(cls, self.control, "control")
+
+    @property
+    def cvr_v_desired(self) -> float:
+        """v_D of eq:cvr [m/s]: ``metrics.v_desired`` when set, else the controller's own
+        speed (``stack.flocking.v_D``; in perfect mode ``control.v_D``, or
+        ``control.v_flock`` for ``controller = "vasarhelyi"``). ValueError naming
+        ``metrics.v_desired`` when that speed is 0 (CVR is a ratio to it)."""
+        if self.metrics.v_desired is not None:
+            return self.metrics.v_desired
+        params = self._controller_params()
+        if self.mode == "perfect" and self.controller == "vasarhelyi":
+            key, v = "control.v_flock", params.v_flock
+        else:
+            key = "stack.flocking.v_D" if self.mode == "stack" else "control.v_D"
+            v = params.v_D
+        if not v > 0:
+            raise ValueError(
+                f"metrics.v_desired: unset, and the controller's speed {key} = {v!r} is not "
+                "> 0 (CVR is the centroid speed over it); set metrics.v_desired"
+            )
+        return float(v)
 
     def _check_budget(self) -> None:
         """Refuse, before anything is allocated, runs whose step count or arrays are
@@ -307,7 +399,7 @@ class SimConfig:
                 f"than the {MEMORY_LIMIT / gib:g} GiB limit"
             )
         if self.log.enabled:
-            n_log = -(-self.n_steps // self.log.every)
+            n_log = n_logged(self.n_steps, self.log.every)
             size = n_log * (agents * LOG_BYTES_PER_AGENT + self.n_worlds * 16 + 16)
             if size > MEMORY_LIMIT:
                 raise ValueError(
@@ -344,7 +436,9 @@ class SimConfig:
         return config_to_dict(self)
 
     def to_toml(self) -> str:
-        """The full configuration as a TOML document (every default spelled out)."""
+        """The full configuration as a TOML document (every default spelled out, the
+        ``[stack]`` or ``[control]`` table the mode reads included; the other stays empty).
+        :meth:`from_dict` of the parsed document gives an equal configuration."""
         return dumps_toml(self.to_dict())
 
 
@@ -376,6 +470,10 @@ def config_to_dict(obj: Any) -> Any:
         return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (tuple, list)):
         return [config_to_dict(x) for x in obj]
+    if isinstance(obj, np.ndarray):
+        return config_to_dict(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
     if isinstance(obj, dict):
         return {k: config_to_dict(v) for k, v in obj.items()}
     return obj

@@ -12,6 +12,7 @@ import copy
 import re
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -303,3 +304,149 @@ def test_a_seed_given_twice_is_refused_by_the_sweep_and_the_cli(capsys):
         sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds="0-2,1", progress=False)
     assert cli.main(["run", PRESET, "--seeds", "1,1", "--set", "duration=0.3", "--quiet"]) == 2
     assert "--seeds: seed 1 given twice" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------- seeds up to 2**63 - 1
+def test_seed_has_one_rule_up_to_2_63_minus_1_in_files_dicts_and_the_runner():
+    # The seed never becomes a C++ int: the config loader takes the runner's range
+    # (check_seed), not the int32 rule of the other integer keys, with the same message.
+    for seed in (3_000_000_000, 2**63 - 1):
+        assert _load(seed=seed).seed == seed
+        assert sim.SimConfig.from_dict({"seed": seed}).seed == seed
+    for bad in (2**63, -1):
+        msgs = []
+        for make in (
+            lambda bad=bad: _load(seed=bad),
+            lambda bad=bad: sim.SimConfig.from_dict({"seed": bad}),
+            lambda bad=bad: sim.Simulation(_load(), seed=bad),
+        ):
+            with pytest.raises(ValueError, match=r"^seed: ") as info:
+                make()
+            msgs.append(str(info.value))
+        assert len(set(msgs)) == 1 and "[0, 2**63 - 1]" in msgs[0], msgs
+
+
+def test_a_run_with_a_seed_above_2_62_reruns_bit_for_bit_from_its_saved_config(tmp_path):
+    seed = 2**62 + 1
+    argv = ["run", PRESET, "--seeds", str(seed), "--set", "duration=1.0", "--quiet"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 0
+    stem = f"{PRESET}-seed{seed}"
+    log = sim.SimLog.load(tmp_path / f"{stem}.npz")
+    assert log.seed == seed and log.config.seed == seed and log.config.mode == "stack"
+    rerun = tmp_path / "rerun"
+    assert cli.main(["run", str(tmp_path / f"{stem}.toml"), "--out", str(rerun), "--quiet"]) == 0
+    again = sim.SimLog.load(rerun / f"{stem}.npz")
+    assert log.arrays.keys() == again.arrays.keys()
+    for k in log.arrays:
+        assert np.array_equal(log[k], again[k], equal_nan=True), k
+    # and the seed is really used in full: 2**62 + 1 and 1 are different flights
+    other = sim.Simulation(sim.load_config(tmp_path / f"{stem}.toml"), seed=1).run()
+    assert not np.array_equal(log["p"], other["p"])
+
+
+# ------------------------------------------------------------- name: a file-name stem
+@pytest.mark.parametrize("name", ["", "a/b", "a\\b", "a\0b", ".", "..", "x" * 201, "/", 3])
+def test_a_name_no_file_can_carry_is_refused_at_load_naming_name(name):
+    with pytest.raises(ValueError, match=r"^name: "):
+        _load(name=name)
+
+
+def test_the_cli_refuses_a_name_with_a_slash_before_running(tmp_path, capsys):
+    argv = ["run", PRESET, "--set", 'name="a/b"', "--set", "duration=0.3", "--quiet"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 2
+    assert "name: must not contain a path separator" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing ran, nothing was written
+
+
+def test_the_longest_name_saves_and_reloads(tmp_path):
+    cfg = _load(name="é" + "x" * 199, mode="perfect")
+    log = sim.Simulation(cfg, seed=0).run()
+    back = sim.SimLog.load(log.save(tmp_path)[0])
+    assert back.config.name == cfg.name
+
+
+# ------------------------------------------------------- log.every keeps the last period
+def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
+    # 53 periods of perfect sensing (logging does not feed back into the flight)
+    cfg = _load(mode="perfect", duration=5.3)
+    T = cfg.n_steps
+    full = sim.Simulation(cfg, seed=2).run()
+    assert full["t"].shape == (T,)
+    for every in (7, 10, 52, 100_000):
+        c = copy.deepcopy(cfg)
+        c.log.every = every
+        sub = sim.Simulation(c, seed=2).run()
+        rows = sorted({*range(0, T, every), T - 1})
+        assert sub["t"].shape == (C.n_logged(T, every),) == (len(rows),)
+        assert sub["t"][-1] == full["t"][-1] == pytest.approx(cfg.duration)
+        for k in ("t", "p", "v", "lam", "p_est"):
+            assert np.array_equal(sub[k], full[k][:, rows] if full[k].ndim > 1 else full[k][rows])
+        m, mf = sub.metrics(), full.metrics()
+        # the *_final metrics are the end of the run's, not those of the last multiple of every
+        assert m["goal_distance_final"] == pytest.approx(mf["goal_distance_final"], rel=1e-12)
+        assert m["p_error_final"] == pytest.approx(mf["p_error_final"], rel=1e-12)
+        # the subsampled polyline spans the same flight (shorter only by the cut corners)
+        assert 0.9 * mf["trajectory_length"] < m["trajectory_length"] <= mf["trajectory_length"]
+
+
+# ------------------------------------------------- metrics.v_desired follows the controller
+@pytest.mark.parametrize(
+    ("over", "want"),
+    [
+        ({}, 5.0),
+        ({"stack.flocking.v_D": 3.0}, 3.0),
+        ({"stack.flocking.v_D": 3.0, "metrics.v_desired": 2.5}, 2.5),
+        ({"mode": "perfect", "control.v_D": 4.0}, 4.0),
+        ({"mode": "perfect", "controller": "vasarhelyi"}, 6.0),
+        ({"mode": "perfect", "controller": "vasarhelyi", "control.v_flock": 7.0}, 7.0),
+    ],
+)
+def test_cvr_reference_speed_is_the_controllers_unless_set(over, want):
+    cfg = _load(**over)
+    assert cfg.cvr_v_desired == want
+    assert sim.SimConfig.from_dict(tomllib.loads(cfg.to_toml())) == cfg
+    log = sim.Simulation(cfg, seed=0).run()
+    vc = log["v"].mean(axis=2)
+    np.testing.assert_allclose(log.cvr_series(), np.hypot(vc[..., 0], vc[..., 1]) / want)
+
+
+def test_cvr_of_a_slower_swarm_is_against_its_own_v_D():
+    # The swarm told to fly at 3 m/s does so: its CVR is near 1, not 3/5 of it.
+    over = {"stack.flocking.v_D": 3.0, "duration": 30.0}
+    cvr = sim.run(PRESET, seed=0, overrides=over).metrics()["cvr_mean"][0]
+    pinned = sim.run(PRESET, seed=0, overrides={**over, "metrics.v_desired": 5.0})
+    assert cvr > 0.9
+    assert pinned.metrics()["cvr_mean"][0] == pytest.approx(cvr * 3.0 / 5.0, rel=1e-12)
+
+
+def test_a_zero_controller_speed_without_v_desired_names_metrics_v_desired():
+    log = sim.Simulation(_load(**{"stack.flocking.v_D": 0.0}), seed=0).run()
+    with pytest.raises(ValueError, match=r"^metrics\.v_desired: unset, .*stack\.flocking\.v_D"):
+        log.metrics()
+
+
+# ----------------------------------------- show prints the defaults of the table the mode reads
+@pytest.mark.parametrize("preset", ["paper-static-goal", "paper-interception"])
+@pytest.mark.parametrize("mode", ["stack", "perfect"])
+def test_show_spells_out_the_read_table_and_loads_back_equal(preset, mode, capsys):
+    from swarmfly import control
+    from swarmfly.stack import StackParams
+
+    assert cli.main(["show", preset, "--set", f'mode="{mode}"']) == 0
+    shown = tomllib.loads(capsys.readouterr().out)
+    cfg = sim.load_config(preset, {"mode": mode})
+    assert sim.SimConfig.from_dict(shown) == cfg
+    if mode == "stack":
+        assert shown["control"] == {}
+        want = StackParams()
+        assert shown["stack"]["flocking"]["d_des"] == want.flocking.d_des
+        assert shown["stack"]["bank"]["process_noise"] == list(want.bank.process_noise)
+        assert shown["stack"]["fuse_vio"] is want.fuse_vio
+        assert set(shown["stack"]) >= {"flocking", "mrse", "fusion", "velocity", "bank", "target"}
+    else:
+        assert shown["stack"] == {}
+        assert shown["control"] == C.config_to_dict(control.FlockingParams())
+    # the table the mode does not read stays empty: the shown file is a valid scenario
+    other = "perfect" if mode == "stack" else "stack"
+    with pytest.raises(ValueError, match=r"^(stack|control): only used when mode"):
+        sim.SimConfig.from_dict({**shown, "mode": other})
