@@ -221,7 +221,7 @@ def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> Any:
 def _progress(iterable: Iterable[Any], total: int, enabled: bool, desc: str) -> Iterable[Any]:
     if not enabled:
         return iterable
-    from tqdm.auto import tqdm
+    from ._progress import tqdm
 
     return tqdm(iterable, total=total, desc=desc, unit="run")
 

@@ -254,7 +254,7 @@ class Simulation:
     # ------------------------------------------------------------------ running
     def run(self, progress: bool = False, desc: str | None = None) -> SimLog:
         """Run ``config.n_steps`` periods; return the log (empty arrays when logging is off)."""
-        from tqdm.auto import tqdm
+        from .._progress import tqdm
 
         cfg = self.config
         B, N = cfg.n_worlds, cfg.n_agents

@@ -33,6 +33,16 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
         if o.output_type == "error"
     ]
     assert not errors
+    # and nothing on stderr: no warning of ours or of a library we call (e.g. tqdm.auto's
+    # "IProgress not found" without ipywidgets, which is not a dependency)
+    stderr = [
+        o.text
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.output_type == "stream" and o.name == "stderr"
+    ]
+    assert not stderr, stderr
     # a notebook that plots shows its figures inline (no matplotlib.use("Agg") in it)
     if any("plt." in c.source for c in nb.cells if c.cell_type == "code"):
         images = [
