@@ -157,6 +157,12 @@ class Simulation:
         self.n_obs_total = 0
         #: False for stacks that read truth themselves (perfect sensing): no sensor simulation
         self.needs_frame = bool(getattr(self.stack, "needs_frame", True))
+        if not self.needs_frame and getattr(self.stack, "world", self.world) is not self.world:
+            # it would fly on another world's (frozen) truth while this one moves
+            raise ValueError(
+                "stack: reads the truth of a world that is not this Simulation's (its .world); "
+                "use mode = 'perfect', which builds it on simulation.world"
+            )
         #: wall-clock seconds spent in sensing, in the stack and in the world dynamics
         self.timing = {"sense": 0.0, "stack": 0.0, "world": 0.0}
 

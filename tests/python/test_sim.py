@@ -450,6 +450,19 @@ def test_perfect_sensing_controllers_fly_to_the_goal(controller):
     assert log["n_obs"].sum() == 0  # no sensor simulation in perfect mode
 
 
+def test_a_truth_reading_stack_must_read_this_simulations_world():
+    # PerfectSensing built on another Simulation's world would fly on that world's frozen
+    # truth; mode = "perfect" builds it on the right one, and that one is accepted as stack=.
+    from swarmfly.sim.perfect import PerfectSensing
+
+    cfg = _short(duration=2.0, mode="perfect")
+    other = sim.Simulation(cfg, seed=0)
+    with pytest.raises(ValueError, match=r"^stack: reads the truth of a world"):
+        sim.Simulation(cfg, seed=0, stack=PerfectSensing(other.world, cfg))
+    s = sim.Simulation(cfg, seed=0)
+    assert isinstance(s.stack, PerfectSensing) and s.stack.world is s.world
+
+
 def test_perfect_sensing_rejects_unknown_control_key():
     # checked when the configuration is built, before any Simulation
     with pytest.raises(KeyError, match=r"control\.kp_typo"):
