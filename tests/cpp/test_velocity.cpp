@@ -268,17 +268,20 @@ TEST(VelocityEstimator, BadInputThrows) {
   EXPECT_EQ(est.size(), 2u);  // the failed calls changed nothing
 }
 
-// step_unchecked is step without its checks: bit for bit the same measurements and states on
-// valid inputs. The eq:ve bookkeeping (a forward walk over the states for ids in increasing
+// Over a stateful run (varying dt, oUAVs missing some steps), every measurement's v_d^i, |N^i|
+// and focal flag are those of the public, checked desired_velocity (get_nbhd and the law
+// run from scratch, without pair_geometry's table or the derived re-selection) bit for bit.
+// (step is check_inputs + step_unchecked, so comparing those two could not fail.) The eq:ve
+// bookkeeping (a forward walk over the states for ids in increasing
 // order, a binary search otherwise, absent oUAVs kept up to max_gap) must not depend on the
 // order of obs: a shuffled copy gives the same restarts, neighbourhood sizes and states per id
 // (values to rounding: the law's sums run in another order), and a restart happens exactly
 // when the id was never seen or last seen more than max_gap ago.
-TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
+TEST(VelocityEstimator, StepsMatchTheReferenceLawAndBookkeepingIgnoresObsOrder) {
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   VelocityEstimatorParams prm;
-  VelocityEstimator checked(prm), unchecked(prm), shuffled(prm);
+  VelocityEstimator checked(prm), shuffled(prm);
   const std::vector<std::int64_t> ids = {3, 8, 11, 12, 40, 41, 97};
   std::vector<Vec2> p(ids.size()), v(ids.size());
   for (std::size_t j = 0; j < ids.size(); ++j) {
@@ -287,6 +290,7 @@ TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
     v[j] = Vec2(u(rng), u(rng));
   }
   std::vector<double> last_seen(ids.size(), -1e9);
+  std::vector<Vec2> prev_vd(ids.size(), Vec2::Zero());
   const double dts[] = {0.1, 0.1, 0.07, 0.13, 0.35, 0.6};
   double t = 0.0;
   int restarts = 0, continued = 0;
@@ -310,8 +314,6 @@ TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
     const bool pass_cov = k % 2 == 0;
     const std::vector<VelocityMeasurement> a =
         checked.step(t, obs, v_self, goal, false, pass_cov ? &vc : nullptr);
-    const std::vector<VelocityMeasurement> b =
-        unchecked.step_unchecked(t, obs, v_self, goal, false, pass_cov ? &vc : nullptr);
     std::vector<std::size_t> perm(obs.size());
     for (std::size_t j = 0; j < perm.size(); ++j) perm[j] = j;
     std::shuffle(perm.begin(), perm.end(), rng);
@@ -324,16 +326,25 @@ TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
     const std::vector<VelocityMeasurement> c =
         shuffled.step_unchecked(t, obs_s, v_self, goal, false, pass_cov ? &vc_s : nullptr);
     ASSERT_EQ(a.size(), obs.size());
-    ASSERT_EQ(b.size(), obs.size());
     ASSERT_EQ(c.size(), obs.size());
+    const std::vector<int> nf = select_neighbours(prm.flocking, obs);
     for (std::size_t j = 0; j < obs.size(); ++j) {
-      EXPECT_EQ(a[j].id, b[j].id);
-      EXPECT_EQ(a[j].v, b[j].v) << "step " << k;
-      EXPECT_EQ(a[j].R, b[j].R) << "step " << k;
-      EXPECT_EQ(a[j].v_d, b[j].v_d) << "step " << k;
-      EXPECT_EQ(a[j].n_neighbourhood, b[j].n_neighbourhood);
-      EXPECT_EQ(a[j].focal_added, b[j].focal_added);
-      EXPECT_EQ(a[j].restarted, b[j].restarted);
+      EXPECT_EQ(a[j].id, obs[j].id);
+      bool fa = false;
+      int nn = -1;
+      const Vec2 ref =
+          VelocityEstimator::desired_velocity(prm, obs, nf, j, v_self, goal, false, &fa, &nn);
+      // Continued: the command limited from the previous one, as each UAV limits its own.
+      const std::size_t sj =
+          static_cast<std::size_t>(std::find(ids.begin(), ids.end(), a[j].id) - ids.begin());
+      const Vec2 expect =
+          !a[j].restarted && prm.limit_acceleration
+              ? limit_acceleration(prm.flocking, prev_vd[sj], ref, t - last_seen[sj])
+              : ref;
+      EXPECT_EQ(a[j].v_d, expect) << "step " << k;
+      prev_vd[sj] = a[j].v_d;
+      EXPECT_EQ(a[j].n_neighbourhood, nn) << "step " << k;
+      EXPECT_EQ(a[j].focal_added, fa) << "step " << k;
       // The same oUAV in the shuffled call.
       const std::size_t js =
           static_cast<std::size_t>(std::find(perm.begin(), perm.end(), j) - perm.begin());
@@ -352,7 +363,6 @@ TEST(VelocityEstimator, UncheckedEqualsCheckedAndBookkeepingIgnoresObsOrder) {
       continued += !a[j].restarted;
       last_seen[slot] = t;
     }
-    EXPECT_EQ(checked.ids(), unchecked.ids());
     EXPECT_EQ(checked.ids(), shuffled.ids());
     // The states kept are those seen within max_gap, in increasing id.
     std::vector<std::int64_t> alive;
