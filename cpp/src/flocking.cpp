@@ -91,9 +91,21 @@ Vec2 perp(const Vec2& a) {
   return Vec2(-a.y(), a.x());
 }
 
+// Longest base of the triangle rule over d_des: 2 sin(75 deg), an apex angle of 150 deg, where
+// the apex is still d_des cos(75 deg) = 0.26 d_des from the base. Towards a base of 2 d_des
+// the triangle degenerates: its height h -> 0 and the apex velocity h_dot = -L L_dot / (4 h)
+// grows without bound (r_d_dot reached 1.8e3 m/s at L = 2 d_des - 1e-6), then the rule
+// vanishes. Past 150 deg the triangle is "inefficient" in the paper's words and the distance
+// rule keeps d_des instead; |h_dot| <= 1.87 |L_dot|. The same literal in the NumPy reference.
+constexpr double kTriangleMaxBaseRatio = 1.9318516525781366;
+
+// Angles within this of an angular threshold count on its inclusive side [rad].
+constexpr double kAngleTie = 1e-9;
+
 // Triangle rule: the point at distance d_des from both neighbours (an isosceles triangle with
 // legs d_des and base |pj - pi|; equilateral at equilibrium), on the focal UAV's side of the
-// base. Returns false when the base is too long (>= 2 d_des) for such a point to exist.
+// base. Returns false when the base is too long (>= kTriangleMaxBaseRatio d_des) for a
+// well-conditioned apex.
 // `symmetric` (if given) tells whether swapping i and j gives the very same q and q_dot, bit for
 // bit: every term flips sign exactly in pairs, except the side test when the origin lies
 // exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
@@ -101,7 +113,7 @@ inline bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Ve
                           const Vec2& vj, Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
-  if (!(L > kTinyDistance) || L >= 2.0 * d_des) return false;
+  if (!(L > kTinyDistance) || L >= kTriangleMaxBaseRatio * d_des) return false;
   const Vec2 m = 0.5 * (pi + pj);
   const Vec2 n0 = perp(b) / L;
   const double h = std::sqrt(d_des * d_des - 0.25 * L * L);
@@ -229,16 +241,19 @@ inline double pseudo_angle(const Vec2& a) {
 }
 
 // The params-derived cosines of the angular thresholds (recomputed only when they change):
-//   |angle(a, b)| <  min_sep     <=>  a.b >  cos(min_sep)        (angles in [0, pi])
-//   |angle(a, b)| <= tri_max     <=>  a.b >= cos(tri_max)
+//   |angle(a, b)| <  min_sep - kAngleTie     <=>  a.b >  cos(min_sep - kAngleTie)  (in [0, pi])
+//   |angle(a, b)| <= tri_max + kAngleTie     <=>  a.b >= cos(tri_max + kAngleTie)
 //   clearance of b from the rear of h >= half + 1e-6  <=>  -(b.h) <= cos(half + 1e-6)
 __attribute__((noinline)) void refresh_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
   ws.cached_deg[0] = prm.min_angular_separation_deg;
   ws.cached_deg[1] = prm.triangle_angle_deg;
   ws.cached_deg[2] = prm.fov_deg;
   ws.cached_deg[3] = prm.blind_margin_deg;
-  ws.cos_sep = std::cos(prm.min_angular_separation_deg * kDeg);
-  ws.cos_tri = std::cos(prm.triangle_angle_deg * kDeg);
+  // An angle within kAngleTie of a threshold counts on its inclusive side (kept apart, used
+  // for a triangle): on an exact lattice (bearings 30 deg apart) a threshold of 60 or 120 deg
+  // would otherwise be decided by the last bit of a norm.
+  ws.cos_sep = std::cos(prm.min_angular_separation_deg * kDeg - kAngleTie);
+  ws.cos_tri = std::cos(std::min(prm.triangle_angle_deg * kDeg + kAngleTie, kPi));
   const double clear = (0.5 * (360.0 - prm.fov_deg) + prm.blind_margin_deg) * kDeg + 1e-6;
   ws.clear_usable = clear <= kPi;
   ws.cos_clear = ws.clear_usable ? std::cos(clear) : -1.0;

@@ -17,6 +17,12 @@ from ..control import FlockingParams, VasarhelyiParams
 
 Array = NDArray[np.float64]
 TINY = 1e-9
+#: Longest base of the triangle rule over d_des: 2 sin(75 deg), an apex angle of 150 deg (the
+#: C++ kTriangleMaxBaseRatio; beyond it the apex velocity grows without bound).
+TRIANGLE_MAX_BASE_RATIO = 1.9318516525781366
+#: Angles within this of an angular threshold (separation, triangle) count on its inclusive
+#: side [rad], as in the C++ law: exact lattices put bearings exactly on 60 / 90 / 120 deg.
+ANGLE_TIE = 1e-9
 
 
 def wrap(a: float) -> float:
@@ -77,7 +83,7 @@ def select(prm: FlockingParams, p: Array, cov: Array) -> list[int]:
         for j in cand[g0:g1]:
             if all(
                 abs(wrap(bearing(p[s]) - bearing(p[j])))
-                >= np.deg2rad(prm.min_angular_separation_deg)
+                >= np.deg2rad(prm.min_angular_separation_deg) - ANGLE_TIE
                 for s in taken
             ):
                 sel.append(j)
@@ -95,10 +101,11 @@ def g_distance(d_keep: float, p: Array, v: Array) -> tuple[Array, Array]:
 def g_triangle(
     d_des: float, pi: Array, vi: Array, pj: Array, vj: Array
 ) -> tuple[Array, Array] | None:
-    """The point at d_des from both neighbours on the focal UAV's side of their base."""
+    """The point at d_des from both neighbours on the focal UAV's side of their base, for a
+    base shorter than ``TRIANGLE_MAX_BASE_RATIO * d_des`` (apex angle below 150 deg)."""
     b = pj - pi
     L = np.linalg.norm(b)
-    if not L > TINY or L >= 2 * d_des:
+    if not L > TINY or L >= TRIANGLE_MAX_BASE_RATIO * d_des:
         return None
     m = (pi + pj) / 2
     n0 = np.array([-b[1], b[0]]) / L
@@ -193,7 +200,7 @@ def flocking_command(
         if n >= 2:
             partners = {order[(rank[i] - 1) % n], order[(rank[i] + 1) % n]}
             for j in sorted(partners, key=lambda j: (rank[j] - rank[i]) % n):
-                if abs(wrap(phi[j] - phi[i])) > np.deg2rad(prm.triangle_angle_deg):
+                if abs(wrap(phi[j] - phi[i])) > np.deg2rad(prm.triangle_angle_deg) + ANGLE_TIE:
                     continue
                 tri = g_triangle(prm.d_des, pi, vi, p[sel[j]], v[sel[j]])
                 if tri is not None:

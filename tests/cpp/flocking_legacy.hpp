@@ -83,12 +83,14 @@ inline Vec2 perp(const Vec2& a) {
 
 // Triangle rule: the point at distance d_des from both neighbours (an isosceles triangle with
 // legs d_des and base |pj - pi|; equilateral at equilibrium), on the focal UAV's side of the
-// base. Returns false when the base is too long (>= 2 d_des) for such a point to exist.
+// base. Returns false when the base is too long (>= 2 sin(75 deg) d_des, see flocking.cpp).
 inline bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
                           const Vec2& vj, Vec2& q, Vec2& q_dot) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
-  if (!(L > kTinyDistance) || L >= 2.0 * d_des) return false;
+  // The base bound of cpp/src/flocking.cpp's kTriangleMaxBaseRatio (apex angle 150 deg), added
+  // to this copy with it: the reference follows the law's definition, not its old bug.
+  if (!(L > kTinyDistance) || L >= 1.9318516525781366 * d_des) return false;
   const Vec2 m = 0.5 * (pi + pj);
   const Vec2 n0 = perp(b) / L;
   const double h = std::sqrt(d_des * d_des - 0.25 * L * L);
@@ -160,7 +162,7 @@ inline std::vector<int> select_neighbours(const FlockingParams& prm,
   // against the neighbours taken from nearer groups only, and a group is taken whole (|N| may
   // exceed k on a tie at the k-th distance). So the result never depends on the input order,
   // and a mirror-symmetric neighbourhood gives a mirror-symmetric N.
-  const double min_sep = prm.min_angular_separation_deg * kDeg;
+  const double min_sep = prm.min_angular_separation_deg * kDeg - 1e-9;  // the law's kAngleTie
   std::vector<int> sel;
   sel.reserve(cand.size());
   std::size_t g0 = 0;
@@ -286,7 +288,7 @@ inline FlockingOutput flocking_command(const FlockingParams& prm,
   });
   std::vector<std::size_t> rank(n);
   for (std::size_t r = 0; r < n; ++r) rank[order[r]] = r;
-  const double tri_max = prm.triangle_angle_deg * kDeg;
+  const double tri_max = prm.triangle_angle_deg * kDeg + 1e-9;  // the law's kAngleTie
   out.rules.assign(n, static_cast<int>(Rule::Distance));
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
   for (std::size_t i = 0; i < n; ++i) {

@@ -364,6 +364,64 @@ def test_cpp_matches_reference(form: str) -> None:
         np.testing.assert_array_equal(out.rule[sel], r.rules)
 
 
+@pytest.mark.parametrize(
+    "change",
+    [
+        {},
+        {"triangle_angle_deg": 60.0},
+        {"triangle_angle_deg": 120.0},
+        {"min_angular_separation_deg": 30.0},
+        {"min_angular_separation_deg": 60.0, "gabriel": False},
+    ],
+    ids=["default", "tri60", "tri120", "sep30", "sep60-nogabriel"],
+)
+def test_cpp_matches_reference_on_exact_lattices(change: dict) -> None:
+    # Exact 13 m lattice sub-sets: pair distances sit exactly at lattice values (13, 22.5, 26,
+    # ...) and bearing differences at multiples of 30 deg, where a threshold would be decided
+    # by the last bit of a norm. The triangle's base bound (1.932 d_des = 25.1 m) is at no
+    # lattice distance, and angles within 1e-9 rad of an angular threshold count on its
+    # inclusive side in both codes, so they agree. Before (bound 2 d_des = 26 m, exact angle
+    # tests), 58 / 112 / 22 of these 200 neighbourhoods differed by up to 14.6 / 7.0 / 3.5 m/s
+    # (default / tri60 / tri120; np.linalg.norm gave 25.999999999999996 for 26).
+    prm = PRM.replace(**change)
+    rng = np.random.default_rng(5)
+    a, b = np.meshgrid(np.arange(-2, 3), np.arange(-2, 3))
+    lattice = np.stack([13.0 * (a + 0.5 * b), 13.0 * (np.sqrt(3) / 2) * b], -1).reshape(-1, 2)
+    lattice = lattice[np.linalg.norm(lattice, axis=1) > 1e-9]
+    ctl = swarmfly.FlockingController(prm)
+    for _ in range(200):
+        p = lattice[rng.permutation(len(lattice))[: rng.integers(3, 12)]]
+        m = len(p)
+        v = rng.normal(0, 1.5, (m, 2))
+        cov = np.array([np.eye(2) * s for s in rng.uniform(0, 3, m)])
+        g = rng.uniform(-60, 60, 2)
+        out = ctl.command(np.zeros(m, int), p, v, cov, goal_rel=[g])
+        r = ref.flocking_command(prm, p, v, cov, g, False)
+        np.testing.assert_allclose(out.v_d[0], r.v_d, atol=1e-9)
+        np.testing.assert_allclose(out.r_d_dot[0], r.r_d_dot, atol=1e-9)
+
+
+def test_triangle_rule_stays_bounded_as_its_base_stretches() -> None:
+    # Two neighbours 89.8 deg apart drifting apart at 1 m/s: as their base L grows towards
+    # 2 d_des the apex velocity h_dot = -L L_dot / (4 h) would grow without bound (1.8e3 m/s
+    # at L = 2 d_des - 1e-6 before the base bound). With it, the triangle hands over to the
+    # distance rule at 1.932 d_des and r_d_dot stays of the order of the neighbours' speeds.
+    ctl = swarmfly.FlockingController(PRM)
+    a = np.deg2rad(44.9)
+    worst, rules = 0.0, set()
+    for L in np.concatenate([np.linspace(20.0, 26.0, 301), 26.0 - np.logspace(-1, -9, 9)]):
+        r = (L / 2) / np.sin(a)
+        p = np.array([[r * np.cos(a), r * np.sin(a)], [r * np.cos(a), -r * np.sin(a)]])
+        v = np.array([[0.0, 0.5], [0.0, -0.5]])
+        out = ctl.command([0, 0], p, v, goal_rel=[[100.0, 0.0]])
+        worst = max(worst, float(np.linalg.norm(out.r_d_dot[0])))
+        rules.add(tuple(out.rule.tolist()))
+        if L >= 1.9318516525781366 * PRM.d_des:
+            assert out.rule.tolist() == [0, 0], L  # distance rule for both
+    assert {(1, 1), (0, 0)} <= rules  # both regimes were crossed
+    assert worst < 5.0, worst
+
+
 def test_vasarhelyi_matches_reference() -> None:
     rng = np.random.default_rng(14)
     prm = swarmfly.VasarhelyiParams(goal_weight=0.6, r0_frict=10.0)
