@@ -22,6 +22,7 @@ __all__ = [
     "INT64_MAX",
     "INT64_MIN",
     "as_array",
+    "as_covariance",
     "as_covariances",
     "as_int_array",
     "check_allocation",
@@ -267,6 +268,18 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
         i = int(np.argmax(bad))
         raise ValueError(f"{name}: must be positive definite, matrix {i} is {stack[i].tolist()}")
     return arr
+
+
+def as_covariance(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    """Check ONE 2x2 symmetric positive-definite covariance; returns a (2, 2) array.
+
+    Unlike :func:`as_covariances` without ``n``, a (1, 2, 2) or (0, 2, 2) stack is refused:
+    a single measurement's covariance must be exactly (2, 2).
+    """
+    arr = as_array(name, value)
+    if arr.shape != (2, 2):
+        raise ValueError(f"{name}: must have shape (2, 2), got {arr.shape}")
+    return as_covariances(name, arr)
 
 
 def check_scalar(

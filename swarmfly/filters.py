@@ -31,6 +31,7 @@ from ._validate import (
     INT64_MAX,
     INT64_MIN,
     as_array,
+    as_covariance,
     as_covariances,
     as_int_array,
     check_bool,
@@ -184,7 +185,7 @@ class NeighbourBank:
     ) -> UpdateResult:
         uid = int(as_int_array("uav_id", uav_id, ()))
         status, nis = self._bank.update(
-            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariances("R", R)
+            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariance("R", R)
         )
         return UpdateResult(UpdateStatus(status), float(nis))
 

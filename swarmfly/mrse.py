@@ -37,6 +37,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     as_array,
+    as_covariance,
     as_covariances,
     as_int_array,
     check_bool,
@@ -315,7 +316,7 @@ class _FilterBase:
     def update_acceleration(self, t: float, a: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """IMU lateral acceleration ``a`` (2,) [m/s^2] with covariance ``R`` (h_a = 1)."""
         s, nis = self._f.update_acceleration(
-            _time(t), as_array("a", a, (2,)), as_covariances("R", R)
+            _time(t), as_array("a", a, (2,)), as_covariance("R", R)
         )
         return MrseUpdate(MrseStatus(s), float(nis))
 
@@ -407,7 +408,7 @@ class EnhancedMrse(_FilterBase):
 
     def update_position(self, t: float, z: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-position measurement x^U ``z`` (2,) [m] with covariance ``R`` (h_p = 1)."""
-        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariances("R", R))
+        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
     @property
@@ -452,7 +453,7 @@ class VelocityMrse(_FilterBase):
 
     def update_velocity(self, t: float, v: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-velocity measurement ``v`` (2,) [m/s] with covariance ``R`` (h_v = 1)."""
-        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariances("R", R))
+        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
 
