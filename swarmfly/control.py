@@ -177,7 +177,7 @@ class FlockingParams:
         self.triangle_angle_deg = check_scalar(
             "triangle_angle_deg", self.triangle_angle_deg, lo=0.0, hi=180.0
         )
-        if self.weight_form not in _WEIGHT_FORMS:
+        if not isinstance(self.weight_form, str) or self.weight_form not in _WEIGHT_FORMS:
             raise ValueError(
                 f"weight_form: must be one of {sorted(_WEIGHT_FORMS)}, got {self.weight_form!r}"
             )
@@ -201,6 +201,7 @@ class FlockingParams:
 
     def to_core(self) -> _core.FlockingParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.FlockingParams()
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -276,6 +277,7 @@ class VasarhelyiParams:
 
     def to_core(self) -> _core.VasarhelyiParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.VasarhelyiParams()
         for f in dataclasses.fields(self):
             setattr(p, f.name, getattr(self, f.name))

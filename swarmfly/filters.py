@@ -133,6 +133,7 @@ class NeighbourFilterParams:
 
     def to_core(self) -> _core.NeighbourFilterParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.NeighbourFilterParams()
         p.process_noise = self.process_noise
         p.initial_covariance = self.initial_covariance

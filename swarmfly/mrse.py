@@ -149,6 +149,7 @@ class EnhancedMrseParams:
 
     def to_core(self) -> _core.EnhancedMrseParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.EnhancedMrseParams()
         p.tau = self.tau
         p.velocity_from_acceleration = self.velocity_from_acceleration
@@ -205,6 +206,7 @@ class VelocityMrseParams:
 
     def to_core(self) -> _core.VelocityMrseParams:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.VelocityMrseParams()
         p.process_noise = self.process_noise
         p.initial_covariance = self.initial_covariance
@@ -673,6 +675,7 @@ class AdaptiveFusionParams:
 
     def to_core(self) -> _core.AdaptiveFusionParams:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.AdaptiveFusionParams()
         p.rate = self.rate
         p.max_features = self.max_features

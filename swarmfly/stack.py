@@ -132,6 +132,7 @@ class StackParams:
 
     def to_core(self) -> _core.StackParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.StackParams()
         p.flocking = self.flocking.to_core()
         p.mrse = self.mrse.to_core()

@@ -411,6 +411,7 @@ class TuningOptions:
 
     def to_core(self, mode: str) -> _core.TuningOptions:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         o = _core.TuningOptions()
         o.mode = mode
         o.r_model = self.r_model

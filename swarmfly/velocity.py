@@ -129,6 +129,7 @@ class VelocityEstimatorParams:
 
     def to_core(self) -> Any:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.VelocityEstimatorParams()
         p.flocking = self.flocking.to_core()
         p.q1 = self.q1

@@ -918,7 +918,11 @@ def uvdar_rows(
 
 
 def _fill(core: Any, params: Any, skip: tuple[str, ...] = ()) -> Any:
-    """Copy every field of a params dataclass onto its C++ struct and validate it there."""
+    """Copy every field of a params dataclass onto its C++ struct and validate it there.
+
+    The dataclass's own checks run first again: a field reassigned since construction
+    (e.g. to a string) gets the named ValueError, not a pybind11 TypeError."""
+    params.__post_init__()
     for f in fields(params):
         if f.name not in skip:
             setattr(core, f.name, getattr(params, f.name))

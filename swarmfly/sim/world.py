@@ -117,6 +117,7 @@ class DynamicsParams:
 
     def to_core(self) -> Any:
         """The C++ ``DynamicsParams`` of the integration kernel (``tau`` is per UAV, apart)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         c = _core.DynamicsParams()
         for name in ("v_max", "a_max", "heading_rate_max", "substeps", "gust_sigma", "gust_tau"):
             setattr(c, name, getattr(self, name))

@@ -40,3 +40,80 @@ def test_single_covariance_must_be_2x2(R: np.ndarray) -> None:
     # and a proper (2, 2) one is still applied
     for update in _single_r_updates():
         assert update(I2 * 0.5).status.name == "APPLIED"
+
+
+# --------------------------------------- 3. params reassigned after construction (to_core)
+
+
+def _build(cls: type, params: object) -> object:
+    return cls(params)
+
+
+REASSIGNED = [
+    (sf.FlockingParams, "k_neighbours", 2.5, sf.FlockingController),
+    (sf.FlockingParams, "kp", "x", sf.FlockingController),
+    (sf.FlockingParams, "gabriel", "no", sf.FlockingController),
+    (sf.FlockingParams, "weight_form", "x", sf.FlockingController),
+    (sf.FlockingParams, "weight_form", ["linear"], sf.FlockingController),
+    (sf.VasarhelyiParams, "p_rep", "x", sf.VasarhelyiController),
+    (sf.EnhancedMrseParams, "tau", "x", sf.EnhancedMrse),
+    (sf.EnhancedMrseParams, "velocity_from_acceleration", "no", sf.EnhancedMrse),
+    (sf.VelocityMrseParams, "baseline", "x", sf.VelocityMrse),
+    (sf.AdaptiveFusionParams, "rate", "x", sf.AdaptiveFusion),
+    (sf.NeighbourFilterParams, "timeout", "x", sf.NeighbourBank),
+    (sf.VelocityEstimatorParams, "q1", "x", lambda p: sf.VelocityEstimator(p, 1)),
+    (sf.VelocityEstimatorParams, "self_id", 2**70, lambda p: sf.VelocityEstimator(p, 1)),
+    (sf.StackParams, "imu_sigma", "x", lambda p: sf.OnboardStack(1, 1, p)),
+    (sf.StackParams, "fuse_vio", "no", lambda p: sf.OnboardStack(1, 1, p)),
+]
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "build"), REASSIGNED)
+def test_reassigned_field_is_rechecked_at_to_core(
+    cls: type, name: str, value: object, build: object
+) -> None:
+    p = cls()
+    setattr(p, name, value)
+    with pytest.raises(ValueError, match=f"^{name}: "):
+        p.to_core()
+    with pytest.raises(ValueError, match=f"^{name}: "):
+        build(p)  # type: ignore[operator]
+
+
+def test_nested_reassigned_field_is_rechecked() -> None:
+    p = sf.StackParams()
+    p.flocking.kp = "x"
+    with pytest.raises(ValueError, match=r"^kp: "):
+        sf.OnboardStack(1, 1, p)
+    p = sf.VelocityEstimatorParams()
+    p.flocking.k_neighbours = 2.5
+    with pytest.raises(ValueError, match=r"^k_neighbours: "):
+        sf.VelocityEstimator(p, 1)
+
+
+def test_unhashable_choice_names_field() -> None:
+    with pytest.raises(ValueError, match=r"^weight_form: "):
+        sf.FlockingParams(weight_form=["linear"])  # type: ignore[arg-type]
+
+
+def test_reassigned_sim_params_are_rechecked() -> None:
+    from swarmfly.sim.sensors import ImuParams
+    from swarmfly.sim.world import DynamicsParams
+
+    p = ImuParams()
+    p.rate_hz = "x"  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^imu.rate_hz: "):
+        p.to_core()
+    d = DynamicsParams()
+    d.substeps = 1.5  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^dynamics.substeps: "):
+        d.to_core()
+
+
+def test_valid_params_survive_the_recheck() -> None:
+    # re-running the checks must not change valid values (idempotent)
+    p = sf.StackParams()
+    p.to_core()
+    p.to_core()
+    assert p.flocking == sf.FlockingParams() and p.velocity.focal_rule == "paper"
+    assert isinstance(p.flocking.k_neighbours, int) and p.flocking.weight_form == "von_mises"
