@@ -53,7 +53,7 @@ __all__ = [
     "fit_first_order",
 ]
 
-_FOCAL_RULES = {"paper": 0, "candidate": 1}
+_FOCAL_RULES = {"paper": "Paper", "candidate": "Candidate"}  # name of the _core.FocalRule
 
 
 @dataclass
@@ -114,7 +114,7 @@ class VelocityEstimatorParams:
             raise ValueError(f"q1: must be < 1 (a stable eq:ve), got {self.q1!r}")
         self.q2 = check_scalar("q2", self.q2, positive=True)
         self.dt_model = check_scalar("dt_model", self.dt_model, positive=True)
-        if self.focal_rule not in _FOCAL_RULES:
+        if not isinstance(self.focal_rule, str) or self.focal_rule not in _FOCAL_RULES:
             raise ValueError(
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
             )
@@ -135,9 +135,7 @@ class VelocityEstimatorParams:
         p.q1 = self.q1
         p.q2 = self.q2
         p.dt_model = self.dt_model
-        p.focal_rule = (
-            _core.FocalRule.Paper if self.focal_rule == "paper" else _core.FocalRule.Candidate
-        )
+        p.focal_rule = getattr(_core.FocalRule, _FOCAL_RULES[self.focal_rule])
         p.limit_acceleration = check_bool("limit_acceleration", self.limit_acceleration)
         p.model_sigma = self.model_sigma
         p.spread_covariance = check_bool("spread_covariance", self.spread_covariance)

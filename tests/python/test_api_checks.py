@@ -117,3 +117,26 @@ def test_valid_params_survive_the_recheck() -> None:
     p.to_core()
     assert p.flocking == sf.FlockingParams() and p.velocity.focal_rule == "paper"
     assert isinstance(p.flocking.k_neighbours, int) and p.flocking.weight_form == "von_mises"
+
+
+# ------------------------------------------------------------------ 2. focal_rule
+
+
+@pytest.mark.parametrize("rule", ["papr", "Paper", ["paper"], None])
+def test_focal_rule_is_refused_by_name(rule: object) -> None:
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.VelocityEstimatorParams(focal_rule=rule)  # type: ignore[arg-type]
+    p = sf.VelocityEstimatorParams()
+    p.focal_rule = rule  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.VelocityEstimator(p, 1)
+    s = sf.StackParams()
+    s.velocity.focal_rule = rule  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.OnboardStack(1, 1, s)
+
+
+def test_focal_rule_maps_to_its_core_rule() -> None:
+    for name, core in (("paper", "Paper"), ("candidate", "Candidate")):
+        p = sf.VelocityEstimatorParams(focal_rule=name)
+        assert p.to_core().focal_rule == getattr(sf._core.FocalRule, core)
