@@ -519,32 +519,38 @@ class VasarhelyiController:
         )
 
 
+def _flocking(params: Any) -> FlockingParams:
+    """``params`` of the module functions: a FlockingParams (None is not a default here)."""
+    if not isinstance(params, FlockingParams):
+        raise ValueError(f"params: must be a FlockingParams, got {type(params).__name__}")
+    return params
+
+
 def group_speed(params: FlockingParams, r: float) -> float:
     """|v_G| of eq:vg at distance ``r`` to the goal or target."""
-    return float(_core.group_speed(params.to_core(), check_scalar("r", r, nonnegative=True)))
+    core = _flocking(params).to_core()
+    return float(_core.group_speed(core, check_scalar("r", r, nonnegative=True)))
 
 
 def neighbour_weights(params: FlockingParams, phi: ArrayLike, psi: float) -> NDArray[np.float64]:
     """Weights of eq:weight for bearings ``phi`` (k,) and group heading ``psi`` [rad]."""
+    core = _flocking(params).to_core()
     ph = as_array("phi", phi, (None,))
-    return np.asarray(
-        _core.neighbour_weights(params.to_core(), ph.tolist(), check_scalar("psi", psi))
-    )
+    return np.asarray(_core.neighbour_weights(core, ph.tolist(), check_scalar("psi", psi)))
 
 
 def select_neighbours(
     params: FlockingParams, obs_p: ArrayLike, obs_cov: ArrayLike | None = None
 ) -> NDArray[np.int64]:
     """Indices of N among the rows of one agent's observations ``obs_p`` (m, 2)."""
+    core = _flocking(params).to_core()
     p = as_array("obs_p", obs_p, (None, 2))
     cov = (
         np.zeros((p.shape[0], 2, 2))
         if obs_cov is None
         else as_array("obs_cov", obs_cov, (p.shape[0], 2, 2))
     )
-    return np.asarray(
-        _core.select_neighbours(params.to_core(), p, np.zeros_like(p), cov), dtype=np.int64
-    )
+    return np.asarray(_core.select_neighbours(core, p, np.zeros_like(p), cov), dtype=np.int64)
 
 
 def blind_spot_heading(
@@ -577,9 +583,10 @@ def limit_acceleration(
     params: FlockingParams, v_prev: ArrayLike, v_new: ArrayLike, dt: float
 ) -> NDArray[np.float64]:
     """Rows of ``v_new`` with ``v_new - v_prev`` clamped to ``params.a_max * dt`` in norm."""
+    a_max = _flocking(params).a_max
     a = as_array("v_prev", v_prev, (None, 2), magnitude=True)
     b = as_array("v_new", v_new, (a.shape[0], 2), magnitude=True)
-    lim = params.a_max * check_scalar("dt", dt, nonnegative=True)
+    lim = a_max * check_scalar("dt", dt, nonnegative=True)
     dv = b - a
     norm = np.linalg.norm(dv, axis=1, keepdims=True)
     scale = np.where(norm > lim, lim / np.where(norm > 0, norm, 1.0), 1.0)

@@ -422,6 +422,8 @@ def estimate_desired_velocity(
     focal_added : bool
         The focal UAV was in the ``N^i`` the law used.
     """
+    if not isinstance(params, VelocityEstimatorParams):
+        raise ValueError(f"params: must be a VelocityEstimatorParams, got {type(params).__name__}")
     ids = as_int_array("obs_id", obs_id, (None,))
     m = ids.shape[0]
     p = as_array("obs_p", obs_p, (m, 2))

@@ -140,3 +140,28 @@ def test_focal_rule_maps_to_its_core_rule() -> None:
     for name, core in (("paper", "Paper"), ("candidate", "Candidate")):
         p = sf.VelocityEstimatorParams(focal_rule=name)
         assert p.to_core().focal_rule == getattr(sf._core.FocalRule, core)
+
+
+# ------------------------------------------------------------------ 4. params=None
+
+
+@pytest.mark.parametrize("params", [None, sf.VasarhelyiParams(), {"kp": 0.4}])
+def test_module_functions_need_flocking_params(params: object) -> None:
+    calls = [
+        lambda: sf.group_speed(params, 1.0),  # type: ignore[arg-type]
+        lambda: sf.neighbour_weights(params, [0.1], 0.0),  # type: ignore[arg-type]
+        lambda: sf.select_neighbours(params, [[10.0, 0.0]]),  # type: ignore[arg-type]
+        lambda: sf.limit_acceleration(params, [[0.0, 0.0]], [[1.0, 0.0]], 0.1),  # type: ignore[arg-type]
+    ]
+    for call in calls:
+        with pytest.raises(ValueError, match=r"^params: must be a FlockingParams"):
+            call()
+
+
+def test_estimate_desired_velocity_needs_its_params() -> None:
+    args = ([1], [[13.0, 0.0]], [[0.0, 0.0]], [I2 * 0.1], 0, [0.0, 0.0], [100.0, 0.0])
+    for bad in (None, sf.FlockingParams()):
+        with pytest.raises(ValueError, match=r"^params: must be a VelocityEstimatorParams"):
+            sf.estimate_desired_velocity(bad, *args)  # type: ignore[arg-type]
+    v_d, _, _ = sf.estimate_desired_velocity(sf.VelocityEstimatorParams(), *args)
+    assert np.all(np.isfinite(v_d))
