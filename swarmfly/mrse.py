@@ -281,6 +281,8 @@ def self_position_from_neighbours(
     DerivedMeasurement or None
         None when k = 0.
     """
+    if p is None:
+        raise ValueError("p: the neighbours' modelled positions (k, 2) are required, got None")
     ids, p_, pc, v_, vc, z_, R_ = _neighbour_arrays(z, R, p, p_cov, None, None, None)
     out = _core.self_position_from_neighbours(ids, p_, pc, v_, vc, z_, R_)
     if out is None:

@@ -165,3 +165,15 @@ def test_estimate_desired_velocity_needs_its_params() -> None:
             sf.estimate_desired_velocity(bad, *args)  # type: ignore[arg-type]
     v_d, _, _ = sf.estimate_desired_velocity(sf.VelocityEstimatorParams(), *args)
     assert np.all(np.isfinite(v_d))
+
+
+# ------------------------------------------------------- 5. p of self_position_from_neighbours
+
+
+def test_self_position_needs_p() -> None:
+    with pytest.raises(ValueError, match=r"^p: "):
+        sf.self_position_from_neighbours(None, [[10.0, 0.0]], [I2])  # type: ignore[arg-type]
+    # with p given, x^U = p - z
+    out = sf.self_position_from_neighbours([[3.0, 1.0]], [[10.0, 0.0]], [I2])
+    assert out is not None
+    np.testing.assert_allclose(out.z, [-7.0, 1.0])
