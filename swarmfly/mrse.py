@@ -252,6 +252,14 @@ def _neighbour_arrays(
         return arr
 
     ids_ = as_int_array("ids", ids, (k,)) if ids is not None else np.arange(k, dtype=np.int64)
+    if k > 1:
+        # The same neighbour twice in one update would be applied twice as independent
+        # information (VelocityEstimator.step refuses it too).
+        order = np.argsort(ids_, kind="stable")
+        dup = np.flatnonzero(ids_[order][1:] == ids_[order][:-1])
+        if dup.size:
+            j = int(np.min(order[dup + 1]))
+            raise ValueError(f"ids: duplicate id {int(ids_[j])} at index {j}")
     return ids_, p_, psd("p_cov", p_cov), v_, psd("v_cov", v_cov), z_, R_
 
 

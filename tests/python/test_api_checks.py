@@ -177,3 +177,28 @@ def test_self_position_needs_p() -> None:
     out = sf.self_position_from_neighbours([[3.0, 1.0]], [[10.0, 0.0]], [I2])
     assert out is not None
     np.testing.assert_allclose(out.z, [-7.0, 1.0])
+
+
+# --------------------------------------------------- 6. duplicate ids in one MRSE update
+
+
+@pytest.mark.parametrize("ids", [[1, 1], [4, 2, 4], [0, 7, 7]])
+def test_mrse_refuses_duplicate_ids(ids: list[int]) -> None:
+    k = len(ids)
+    z = np.arange(2 * k, dtype=float).reshape(k, 2) + 1.0
+    R = np.tile(I2 * 0.01, (k, 1, 1))
+    second = next(j for j in range(k) if ids[j] in ids[:j])
+    for f in (sf.VelocityMrse(), sf.EnhancedMrse()):
+        x_before = f.state.copy()
+        with pytest.raises(
+            ValueError, match=rf"^ids: duplicate id {ids[second]} at index {second}"
+        ):
+            f.update_neighbours(0.1, z, R, p=np.zeros((k, 2)), v=np.zeros((k, 2)), ids=ids)
+        np.testing.assert_array_equal(f.state, x_before)
+    # distinct ids are still applied
+    f = sf.VelocityMrse()
+    f.update_neighbours(0.1, z, R, v=np.zeros((k, 2)), ids=list(range(k)))
+    assert (
+        f.update_neighbours(0.8, z + 0.7, R, v=np.zeros((k, 2)), ids=list(range(k))).status.name
+        == "APPLIED"
+    )
