@@ -232,11 +232,16 @@ class TuningLog:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
-    def select(self, runs: ArrayLike) -> TuningLog:
-        """The sub-log of the given run indices (0-based positions, not labels)."""
+    def _run_indices(self, runs: ArrayLike) -> NDArray[np.int64]:
+        """Non-empty run indices in [0, n_runs), as int64 (the check of select and rows_of)."""
         idx = as_int_array("runs", runs, (None,))
         if idx.size == 0 or idx.min() < 0 or idx.max() >= self.n_runs:
             raise ValueError(f"runs: indices must lie in [0, {self.n_runs}), got {idx.tolist()}")
+        return idx
+
+    def select(self, runs: ArrayLike) -> TuningLog:
+        """The sub-log of the given run indices (0-based positions, not labels)."""
+        idx = self._run_indices(runs)
         rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
         return TuningLog(
             t=self.t[rows],
@@ -250,7 +255,7 @@ class TuningLog:
 
     def rows_of(self, runs: ArrayLike) -> NDArray[np.int64]:
         """Row indices of the given run indices (to select matching truth rows)."""
-        idx = as_int_array("runs", runs, (None,))
+        idx = self._run_indices(runs)
         return np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
 
     @classmethod

@@ -202,3 +202,28 @@ def test_mrse_refuses_duplicate_ids(ids: list[int]) -> None:
         f.update_neighbours(0.8, z + 0.7, R, v=np.zeros((k, 2)), ids=list(range(k))).status.name
         == "APPLIED"
     )
+
+
+# ---------------------------------------------------------------- 7. TuningLog.rows_of
+
+
+def _linear_log(n_runs: int = 3, n_steps: int = 5) -> tuple[sf.TuningLog, np.ndarray]:
+    return sf.simulate_linear_runs(
+        [0.01] * 6, [0.25, 0.25], n_runs=n_runs, n_steps=n_steps, rng=np.random.default_rng(3)
+    )
+
+
+@pytest.mark.parametrize("runs", [[-1], [99], [3], [], [0, 3]])
+def test_rows_of_checks_runs_like_select(runs: list[int]) -> None:
+    log, _ = _linear_log()
+    for method in (log.select, log.rows_of):
+        with pytest.raises(ValueError, match=r"^runs: indices must lie in \[0, 3\)"):
+            method(runs)
+
+
+def test_rows_of_gives_the_rows_select_takes() -> None:
+    log, truth = _linear_log()
+    rows = log.rows_of([2, 0])
+    np.testing.assert_array_equal(rows, np.r_[10:15, 0:5])
+    np.testing.assert_array_equal(log.select([2, 0]).t, log.t[rows])
+    assert truth[rows].shape == (10, 6)
