@@ -780,6 +780,7 @@ def evaluate_consistency(
     tr = _as_truth(truth, log)
     p = _as_params(params)
     b = check_int("burn_in", burn_in, 0, INT32_MAX)
+    _check_after_burn_in(log, tr is not None, b)
     pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
     tau_v = check_scalar("tau", tau, positive=True)
     gate = _gate(gate_probability)
@@ -798,6 +799,23 @@ def evaluate_consistency(
         tmo,
     )
     return ConsistencyStats._from(out)
+
+
+def _check_after_burn_in(log: TuningLog, has_truth: bool, burn_in: int) -> None:
+    """Refuse a burn-in that leaves nothing to evaluate (the tuner's check, made here).
+
+    Step k of a run is its k-th row; statistics count from ``k >= burn_in``: NEES at
+    every such row when there is truth, NIS at its measurement rows.
+    """
+    k = np.arange(len(log)) - np.repeat(log.offsets[:-1], np.diff(log.offsets))
+    after = k >= burn_in
+    if not has_truth:
+        after &= log.kind >= 0
+    if not np.any(after):
+        raise ValueError(
+            f"burn_in: no run has a step after the burn-in of {burn_in} rows: nothing to "
+            f"evaluate (longest run: {int(np.diff(log.offsets).max())} rows)"
+        )
 
 
 def simulate_linear_runs(

@@ -227,3 +227,20 @@ def test_rows_of_gives_the_rows_select_takes() -> None:
     np.testing.assert_array_equal(rows, np.r_[10:15, 0:5])
     np.testing.assert_array_equal(log.select([2, 0]).t, log.t[rows])
     assert truth[rows].shape == (10, 6)
+
+
+# ------------------------------------------------------- 8. burn_in of evaluate_consistency
+
+
+def test_evaluate_consistency_refuses_burn_in_past_every_run() -> None:
+    log, truth = _linear_log(n_runs=3, n_steps=5)
+    p = sf.NoiseParams(process_noise=[0.01] * 6, measurement_noise=[0.25, 0.25])
+    for b in (5, 1000):
+        for tr in (truth, None):
+            with pytest.raises(ValueError, match=r"^burn_in: no run has a step after"):
+                sf.evaluate_consistency(log, tr, p, burn_in=b)
+    with pytest.raises(ValueError, match=r"^burn_in: no run has a step after"):
+        sf.tune_neighbour_filter(log, truth, p, burn_in=1000)
+    # one step left after the burn-in: finite statistics
+    stats = sf.evaluate_consistency(log, truth, p, burn_in=4)
+    assert np.isfinite(stats.nees_mean)
