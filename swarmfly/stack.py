@@ -207,6 +207,15 @@ def _finite_where(name: str, a: NDArray[np.float64], mask: NDArray[np.bool_]) ->
         raise ValueError(f"{name}: must be finite at {i}, got {a[i].tolist()}")
 
 
+def _broadcast_goal(goal_L: ArrayLike, shape: tuple[int, int, int]) -> NDArray[np.float64]:
+    """``goal_L`` of :meth:`SensorFrame.blank` broadcast to (B, N, 2); NaN means "target"."""
+    g = as_array("goal_L", goal_L, finite=False)
+    try:
+        return np.broadcast_to(g, shape).copy()
+    except ValueError:
+        raise ValueError(f"goal_L: must broadcast to shape {shape}, got {g.shape}") from None
+
+
 @dataclass
 class SensorFrame:
     """Everything the UAVs sensed during one control period ending at time ``t`` (C3).
@@ -408,9 +417,7 @@ class SensorFrame:
             "comm_sender": e_i,
             "comm_t": np.zeros(0),
             "comm_v": np.zeros((0, 2)),
-            "goal_L": nan2
-            if goal_L is None
-            else np.broadcast_to(np.asarray(goal_L, dtype=float), (B, N, 2)).copy(),
+            "goal_L": nan2 if goal_L is None else _broadcast_goal(goal_L, (B, N, 2)),
             "target_z": nan2,
             "target_R": np.broadcast_to(np.eye(2), (B, N, 2, 2)).copy(),
             "target_seen": np.zeros((B, N), dtype=bool),

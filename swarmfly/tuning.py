@@ -148,9 +148,13 @@ class NoiseParams:
         return dataclasses.replace(self, **changes)
 
     def scaled(self, q: float = 1.0, r: float = 1.0) -> NoiseParams:
-        """A copy with Q multiplied by ``q`` and R by ``r`` (a deliberately wrong start)."""
+        """A copy with Q multiplied by ``q`` and R by ``r`` (a deliberately wrong start).
+
+        ``q`` and ``r`` are finite and > 0 (every entry of Q and R stays > 0)."""
+        qq = check_scalar("q", q, positive=True)
+        rr = check_scalar("r", r, positive=True)
         return self.replace(
-            process_noise=self.process_noise * q, measurement_noise=self.measurement_noise * r
+            process_noise=self.process_noise * qq, measurement_noise=self.measurement_noise * rr
         )
 
 
@@ -262,6 +266,11 @@ class TuningLog:
     def from_runs(cls, runs: Sequence[Mapping[str, Any] | MeasurementLog]) -> TuningLog:
         """Concatenate per-run logs (mappings with t, kind, z and optional R, u, x0, or
         :class:`swarmfly.MeasurementLog` objects of one track each)."""
+        if not isinstance(runs, Sequence) or isinstance(runs, (str, bytes)):
+            raise ValueError(
+                f"logs: must be a sequence of runs (mappings or MeasurementLogs), got "
+                f"{type(runs).__name__}"
+            )
         if len(runs) == 0:
             raise ValueError("logs: no runs")
         cols: dict[str, list[Any]] = {k: [] for k in ("t", "kind", "z", "R", "u", "x0", "run")}
@@ -279,10 +288,17 @@ class TuningLog:
                 if key not in r:
                     raise KeyError(f"logs[{i}]: missing key {key!r}")
             t = as_array(f"logs[{i}].t", r["t"], (None,))
+            m = t.shape[0]
             cols["t"].append(t)
-            cols["run"].append(np.full(t.shape[0], i))
-            for key in ("kind", "z", "R", "u", "x0"):
-                cols[key].append(r.get(key))
+            cols["run"].append(np.full(m, i))
+            # Each run's arrays are converted here, so a bad one is named with its run;
+            # finiteness (NaN allowed on rows without a measurement) is the log's check.
+            cols["kind"].append(as_int_array(f"logs[{i}].kind", r["kind"], (m,)))
+            for key, shape in (("z", (m, 2)), ("R", (m, 2, 2)), ("u", (m, 2)), ("x0", (6,))):
+                v = r.get(key)
+                cols[key].append(
+                    None if v is None else as_array(f"logs[{i}].{key}", v, shape, finite=False)
+                )
         out: dict[str, Any] = {"run": np.concatenate(cols["run"])}
         for key in ("t", "kind", "z"):
             out[key] = np.concatenate([np.asarray(v) for v in cols[key]])
@@ -293,9 +309,9 @@ class TuningLog:
             elif any(v is None for v in vals):
                 raise ValueError(f"logs: {key} given for some runs but not for others")
             elif key == "x0":
-                out[key] = np.stack([np.asarray(v, dtype=float) for v in vals])
+                out[key] = np.stack(vals)
             else:
-                out[key] = np.concatenate([np.asarray(v, dtype=float) for v in vals])
+                out[key] = np.concatenate(vals)
         return cls(**out)
 
 
@@ -607,13 +623,18 @@ def _as_log(logs: Any) -> TuningLog:
 def _as_truth(truth: Any, log: TuningLog) -> NDArray[np.float64] | None:
     if truth is None:
         return None
-    if isinstance(truth, Sequence) and not isinstance(truth, np.ndarray):
+    if isinstance(truth, (str, bytes)) or not isinstance(truth, (Sequence, np.ndarray)):
+        raise ValueError(
+            f"truth: must be an (n, 6) array, a sequence of per-run (n_r, 6) arrays or None, "
+            f"got {type(truth).__name__}"
+        )
+    if isinstance(truth, Sequence):
         if len(truth) != log.n_runs:
             raise ValueError(
                 f"truth: {len(truth)} runs given for a log of {log.n_runs} runs (mismatched lengths)"
             )
-        truth = np.concatenate([np.asarray(x, dtype=float) for x in truth])
-    arr = np.asarray(truth, dtype=float) if not isinstance(truth, np.ndarray) else truth
+        truth = np.concatenate([as_array(f"truth[{j}]", x, (None, 6)) for j, x in enumerate(truth)])
+    arr = as_array("truth", truth)
     if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] != len(log):
         raise ValueError(
             f"truth: must have shape ({len(log)}, 6) (one true state per log row), got "
@@ -842,6 +863,11 @@ def simulate_linear_runs(
     -------
     (TuningLog, truth (n_runs * n_steps, 6))
     """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng: must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+            f"{type(rng).__name__}"
+        )
     q = as_array("process_noise", process_noise, (6,), nonnegative=True)
     r = as_array("measurement_noise", measurement_noise, (2,), positive=True)
     p0 = as_array("initial_covariance", initial_covariance, (6,), positive=True)

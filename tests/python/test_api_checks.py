@@ -244,3 +244,77 @@ def test_evaluate_consistency_refuses_burn_in_past_every_run() -> None:
     # one step left after the burn-in: finite statistics
     stats = sf.evaluate_consistency(log, truth, p, burn_in=4)
     assert np.isfinite(stats.nees_mean)
+
+
+# ---------------------------------------------------------------- 9. unnamed errors
+
+
+def test_simulate_linear_runs_needs_a_generator() -> None:
+    for rng in (None, 7, np.random.RandomState(0)):
+        with pytest.raises(ValueError, match=r"^rng: must be a numpy.random.Generator"):
+            sf.simulate_linear_runs(
+                [0.01] * 6,
+                [0.25, 0.25],
+                n_runs=1,
+                n_steps=2,
+                rng=rng,  # type: ignore[arg-type]
+            )
+
+
+@pytest.mark.parametrize(
+    ("q", "r", "name"),
+    [("x", 1.0, "q"), (1.0, "x", "r"), (0.0, 1.0, "q"), (1.0, np.nan, "r"), (1.0, -2.0, "r")],
+)
+def test_noise_scaled_checks_its_factors(q: object, r: object, name: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{name}: "):
+        sf.NoiseParams().scaled(q, r)  # type: ignore[arg-type]
+    s = sf.NoiseParams().scaled(2.0, 3.0)
+    np.testing.assert_allclose(s.process_noise, 2.0 * sf.NoiseParams().process_noise)
+    np.testing.assert_allclose(s.measurement_noise, 3.0 * np.ones((3, 2)))
+
+
+def _run(m: int = 3, **extra: object) -> dict:
+    return {"t": np.arange(m) * 0.1, "kind": np.zeros(m, int), "z": np.zeros((m, 2)), **extra}
+
+
+@pytest.mark.parametrize(
+    ("runs", "match"),
+    [
+        (5, r"^logs: must be a sequence of runs"),
+        ("ab", r"^logs: must be a sequence of runs"),
+        ([_run(R="ab")], r"^logs\[0\]\.R: "),
+        ([_run(), _run(u=np.zeros((2, 2)))], r"^logs\[1\]\.u: must have shape \(3, 2\)"),
+        ([_run(), _run(kind=["a", "b", "c"])], r"^logs\[1\]\.kind: "),
+        ([_run(z=np.zeros((3, 3)))], r"^logs\[0\]\.z: must have shape \(3, 2\)"),
+        ([_run(x0="abcdef")], r"^logs\[0\]\.x0: "),
+    ],
+)
+def test_from_runs_names_the_run_and_field(runs: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        sf.TuningLog.from_runs(runs)  # type: ignore[arg-type]
+
+
+def test_from_runs_concatenates_valid_runs() -> None:
+    log = sf.TuningLog.from_runs(
+        [_run(2, R=np.tile(I2, (2, 1, 1))), _run(3, R=np.tile(I2, (3, 1, 1)))]
+    )
+    assert log.n_runs == 2 and len(log) == 5
+    np.testing.assert_array_equal(log.offsets, [0, 2, 5])
+
+
+def test_sensor_frame_blank_names_goal_l() -> None:
+    for goal in ("x", [1.0, 2.0, 3.0], [["a", "b"]]):
+        with pytest.raises(ValueError, match=r"^goal_L: "):
+            sf.SensorFrame.blank(0.1, 1, 3, goal_L=goal)
+    f = sf.SensorFrame.blank(0.1, 1, 3, goal_L=[5.0, 6.0])
+    np.testing.assert_array_equal(f.goal_L, np.broadcast_to([5.0, 6.0], (1, 3, 2)))
+
+
+@pytest.mark.parametrize("truth", ["abc", b"abc", 5, [np.zeros((5, 6)), "x", np.zeros((5, 6))]])
+def test_truth_must_be_arrays(truth: object) -> None:
+    log, _ = _linear_log(n_runs=3, n_steps=5)
+    p = sf.NoiseParams(process_noise=[0.01] * 6, measurement_noise=[0.25, 0.25])
+    with pytest.raises(ValueError, match=r"^truth(\[1\])?: must be"):
+        sf.tune_neighbour_filter(log, truth, p)
+    with pytest.raises(ValueError, match=r"^truth(\[1\])?: must be"):
+        sf.evaluate_consistency(log, truth, p)
