@@ -80,6 +80,10 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.runs < 1:
+        ap.error(f"--runs: must be >= 1, got {args.runs}")
+    if args.seed < 0:
+        ap.error(f"--seed: must be >= 0 (a NumPy seed), got {args.seed}")
     params = swarmfly.NeighbourFilterParams(
         process_noise=np.array([1e-3, 1e-3, 1e-3, 1e-3, 0.1, 0.1])
     )

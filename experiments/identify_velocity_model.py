@@ -142,6 +142,15 @@ def main(argv: list[str] | None = None) -> swarmfly.FirstOrderFit:
     ap.add_argument("--disturbance", type=float, default=0.05, help="[m/s/sqrt(s)]")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    for opt, value, lo in (
+        ("--tau", a.tau, None),
+        ("--dt", a.dt, None),
+        ("--disturbance", a.disturbance, 0.0),
+    ):
+        if not math.isfinite(value) or (value <= 0 if lo is None else value < lo):
+            ap.error(f"{opt}: must be finite and {'> 0' if lo is None else '>= 0'}, got {value}")
+    if a.seed < 0:
+        ap.error(f"--seed: must be >= 0 (a NumPy seed), got {a.seed}")
     cfg = LoopConfig(tau=a.tau, dt=a.dt, disturbance=a.disturbance)
     fit, n_series = identify(cfg, a.seed, a.short)
     q1_true = math.exp(-cfg.dt / cfg.tau)

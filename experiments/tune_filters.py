@@ -283,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results", help="directory of the plot")
     ap.add_argument("--seed", type=int, default=2024)
     args = ap.parse_args(argv)
+    if args.seed < 0:
+        ap.error(f"--seed: must be >= 0 (a NumPy seed), got {args.seed}")
     run(quick=args.quick, out=args.out, seed=args.seed)
     return 0
 

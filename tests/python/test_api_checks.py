@@ -6,6 +6,10 @@ a NumPy error or a silently wrong result.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -318,3 +322,36 @@ def test_truth_must_be_arrays(truth: object) -> None:
         sf.tune_neighbour_filter(log, truth, p)
     with pytest.raises(ValueError, match=r"^truth(\[1\])?: must be"):
         sf.evaluate_consistency(log, truth, p)
+
+
+# ------------------------------------------------- 10. experiment scripts: argparse checks
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "option"),
+    [
+        ("filter_bank_demo.py", ["--runs", "0"], "--runs"),
+        ("filter_bank_demo.py", ["--seed", "-1"], "--seed"),
+        ("identify_velocity_model.py", ["--short", "--tau", "0"], "--tau"),
+        ("identify_velocity_model.py", ["--short", "--dt", "-0.1"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--dt", "nan"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--disturbance", "-1"], "--disturbance"),
+        ("identify_velocity_model.py", ["--short", "--seed", "-1"], "--seed"),
+        ("tune_filters.py", ["--quick", "--seed", "-1"], "--seed"),
+    ],
+)
+def test_experiment_options_are_checked_by_argparse(
+    script: str, args: list[str], option: str, tmp_path: Path
+) -> None:
+    out = subprocess.run(
+        [sys.executable, str(EXPERIMENTS / script), *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert out.returncode == 2, out.stderr
+    assert f"error: {option}: must be" in out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
