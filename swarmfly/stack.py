@@ -229,7 +229,7 @@ class SensorFrame:
     Parameters
     ----------
     t : float
-        End of the control period [s].
+        End of the control period [s], finite and >= 0.
     obs_world, obs_observer, obs_observed : int array (M,)
         World, observing agent and observed agent (= the observed UAV's id) of each UVDAR
         row; observer != observed.
@@ -291,7 +291,8 @@ class SensorFrame:
     target_seen: NDArray[np.bool_]
 
     def __post_init__(self) -> None:
-        self.t = check_scalar("t", self.t)
+        # Stamps are >= 0 as in every component (the stack's time is 0 before its first step).
+        self.t = check_scalar("t", self.t, nonnegative=True)
         imu = as_array("imu_acc", self.imu_acc)
         if imu.ndim != 3 or imu.shape[2] != 2 or imu.shape[0] < 1 or imu.shape[1] < 1:
             raise ValueError(f"imu_acc: must have shape (B, N, 2) with B, N >= 1, got {imu.shape}")
@@ -534,7 +535,7 @@ class OnboardStack:
                 f"the stack has {self.n_worlds} x {self.n_agents}"
             )
         d = self._stack.step(
-            frame.t,
+            check_scalar("t", frame.t, nonnegative=True),
             frame.obs_world,
             frame.obs_observer,
             frame.obs_observed,

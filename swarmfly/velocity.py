@@ -250,7 +250,7 @@ class VelocityEstimator:
         Parameters
         ----------
         t : float
-            Time [s]; must not decrease between calls.
+            Time [s], >= 0 (as every component's stamps); must not decrease between calls.
         obs_agent : array (m,) int
             Observer (focal agent index in ``[0, n_agents)``) of each row.
         obs_id : array (m,) int
@@ -273,7 +273,7 @@ class VelocityEstimator:
         -------
         VelocityEstimates
         """
-        tt = check_scalar("t", t)
+        tt = check_scalar("t", t, nonnegative=True)
         agent = as_int_array("obs_agent", obs_agent, (None,))
         m = agent.shape[0]
         ids = as_int_array("obs_id", obs_id, (m,))

@@ -355,3 +355,44 @@ def test_experiment_options_are_checked_by_argparse(
     assert out.returncode == 2, out.stderr
     assert f"error: {option}: must be" in out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+# ---------------------------------------------------------------- 11. negative time
+
+
+def _estimator_step(est: sf.VelocityEstimator, t: float) -> sf.VelocityEstimates:
+    return est.step(
+        t,
+        obs_agent=[0],
+        obs_id=[1],
+        obs_p=[[13.0, 0.0]],
+        obs_v=[[0.0, 0.0]],
+        obs_p_cov=[I2 * 0.25],
+        v_self=[[0.0, 0.0]],
+        goal_rel=[[100.0, 0.0]],
+    )
+
+
+@pytest.mark.parametrize("t", [-1.0, -1e-9])
+def test_negative_time_is_refused_everywhere(t: float) -> None:
+    est = sf.VelocityEstimator(sf.VelocityEstimatorParams(), 1)
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        _estimator_step(est, t)
+    assert est.ids(0) == []  # nothing was stored
+    assert _estimator_step(est, 0.0).v.shape == (1, 2)
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        sf.SensorFrame.blank(t, 1, 2)
+    stack = sf.OnboardStack(1, 2)
+    frame = sf.SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0])
+    frame.t = t
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        stack.step(frame)
+    assert stack.time == 0.0
+    # the components that already refused it, for comparison
+    for call in (
+        lambda: sf.NeighbourBank().predict(t),
+        lambda: sf.EnhancedMrse().predict(t),
+        lambda: sf.EnhancedMrse(t0=t),
+    ):
+        with pytest.raises(ValueError, match=r"^t0?: must be >= 0"):
+            call()
