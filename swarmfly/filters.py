@@ -31,6 +31,7 @@ from ._validate import (
     INT64_MAX,
     INT64_MIN,
     as_array,
+    as_covariance,
     as_covariances,
     as_int_array,
     check_bool,
@@ -132,6 +133,7 @@ class NeighbourFilterParams:
 
     def to_core(self) -> _core.NeighbourFilterParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.NeighbourFilterParams()
         p.process_noise = self.process_noise
         p.initial_covariance = self.initial_covariance
@@ -184,7 +186,7 @@ class NeighbourBank:
     ) -> UpdateResult:
         uid = int(as_int_array("uav_id", uav_id, ()))
         status, nis = self._bank.update(
-            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariances("R", R)
+            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariance("R", R)
         )
         return UpdateResult(UpdateStatus(status), float(nis))
 

@@ -37,6 +37,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     as_array,
+    as_covariance,
     as_covariances,
     as_int_array,
     check_bool,
@@ -148,6 +149,7 @@ class EnhancedMrseParams:
 
     def to_core(self) -> _core.EnhancedMrseParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.EnhancedMrseParams()
         p.tau = self.tau
         p.velocity_from_acceleration = self.velocity_from_acceleration
@@ -204,6 +206,7 @@ class VelocityMrseParams:
 
     def to_core(self) -> _core.VelocityMrseParams:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.VelocityMrseParams()
         p.process_noise = self.process_noise
         p.initial_covariance = self.initial_covariance
@@ -249,6 +252,14 @@ def _neighbour_arrays(
         return arr
 
     ids_ = as_int_array("ids", ids, (k,)) if ids is not None else np.arange(k, dtype=np.int64)
+    if k > 1:
+        # The same neighbour twice in one update would be applied twice as independent
+        # information (VelocityEstimator.step refuses it too).
+        order = np.argsort(ids_, kind="stable")
+        dup = np.flatnonzero(ids_[order][1:] == ids_[order][:-1])
+        if dup.size:
+            j = int(np.min(order[dup + 1]))
+            raise ValueError(f"ids: duplicate id {int(ids_[j])} at index {j}")
     return ids_, p_, psd("p_cov", p_cov), v_, psd("v_cov", v_cov), z_, R_
 
 
@@ -278,6 +289,8 @@ def self_position_from_neighbours(
     DerivedMeasurement or None
         None when k = 0.
     """
+    if p is None:
+        raise ValueError("p: the neighbours' modelled positions (k, 2) are required, got None")
     ids, p_, pc, v_, vc, z_, R_ = _neighbour_arrays(z, R, p, p_cov, None, None, None)
     out = _core.self_position_from_neighbours(ids, p_, pc, v_, vc, z_, R_)
     if out is None:
@@ -315,7 +328,7 @@ class _FilterBase:
     def update_acceleration(self, t: float, a: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """IMU lateral acceleration ``a`` (2,) [m/s^2] with covariance ``R`` (h_a = 1)."""
         s, nis = self._f.update_acceleration(
-            _time(t), as_array("a", a, (2,)), as_covariances("R", R)
+            _time(t), as_array("a", a, (2,)), as_covariance("R", R)
         )
         return MrseUpdate(MrseStatus(s), float(nis))
 
@@ -407,7 +420,7 @@ class EnhancedMrse(_FilterBase):
 
     def update_position(self, t: float, z: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-position measurement x^U ``z`` (2,) [m] with covariance ``R`` (h_p = 1)."""
-        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariances("R", R))
+        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
     @property
@@ -452,7 +465,7 @@ class VelocityMrse(_FilterBase):
 
     def update_velocity(self, t: float, v: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-velocity measurement ``v`` (2,) [m/s] with covariance ``R`` (h_v = 1)."""
-        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariances("R", R))
+        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
 
@@ -672,6 +685,7 @@ class AdaptiveFusionParams:
 
     def to_core(self) -> _core.AdaptiveFusionParams:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.AdaptiveFusionParams()
         p.rate = self.rate
         p.max_features = self.max_features

@@ -132,6 +132,7 @@ class StackParams:
 
     def to_core(self) -> _core.StackParams:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.StackParams()
         p.flocking = self.flocking.to_core()
         p.mrse = self.mrse.to_core()
@@ -206,6 +207,15 @@ def _finite_where(name: str, a: NDArray[np.float64], mask: NDArray[np.bool_]) ->
         raise ValueError(f"{name}: must be finite at {i}, got {a[i].tolist()}")
 
 
+def _broadcast_goal(goal_L: ArrayLike, shape: tuple[int, int, int]) -> NDArray[np.float64]:
+    """``goal_L`` of :meth:`SensorFrame.blank` broadcast to (B, N, 2); NaN means "target"."""
+    g = as_array("goal_L", goal_L, finite=False)
+    try:
+        return np.broadcast_to(g, shape).copy()
+    except ValueError:
+        raise ValueError(f"goal_L: must broadcast to shape {shape}, got {g.shape}") from None
+
+
 @dataclass
 class SensorFrame:
     """Everything the UAVs sensed during one control period ending at time ``t`` (C3).
@@ -219,7 +229,7 @@ class SensorFrame:
     Parameters
     ----------
     t : float
-        End of the control period [s].
+        End of the control period [s], finite and >= 0.
     obs_world, obs_observer, obs_observed : int array (M,)
         World, observing agent and observed agent (= the observed UAV's id) of each UVDAR
         row; observer != observed.
@@ -281,7 +291,8 @@ class SensorFrame:
     target_seen: NDArray[np.bool_]
 
     def __post_init__(self) -> None:
-        self.t = check_scalar("t", self.t)
+        # Stamps are >= 0 as in every component (the stack's time is 0 before its first step).
+        self.t = check_scalar("t", self.t, nonnegative=True)
         imu = as_array("imu_acc", self.imu_acc)
         if imu.ndim != 3 or imu.shape[2] != 2 or imu.shape[0] < 1 or imu.shape[1] < 1:
             raise ValueError(f"imu_acc: must have shape (B, N, 2) with B, N >= 1, got {imu.shape}")
@@ -407,9 +418,7 @@ class SensorFrame:
             "comm_sender": e_i,
             "comm_t": np.zeros(0),
             "comm_v": np.zeros((0, 2)),
-            "goal_L": nan2
-            if goal_L is None
-            else np.broadcast_to(np.asarray(goal_L, dtype=float), (B, N, 2)).copy(),
+            "goal_L": nan2 if goal_L is None else _broadcast_goal(goal_L, (B, N, 2)),
             "target_z": nan2,
             "target_R": np.broadcast_to(np.eye(2), (B, N, 2, 2)).copy(),
             "target_seen": np.zeros((B, N), dtype=bool),
@@ -526,7 +535,7 @@ class OnboardStack:
                 f"the stack has {self.n_worlds} x {self.n_agents}"
             )
         d = self._stack.step(
-            frame.t,
+            check_scalar("t", frame.t, nonnegative=True),
             frame.obs_world,
             frame.obs_observer,
             frame.obs_observed,

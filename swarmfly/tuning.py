@@ -148,9 +148,13 @@ class NoiseParams:
         return dataclasses.replace(self, **changes)
 
     def scaled(self, q: float = 1.0, r: float = 1.0) -> NoiseParams:
-        """A copy with Q multiplied by ``q`` and R by ``r`` (a deliberately wrong start)."""
+        """A copy with Q multiplied by ``q`` and R by ``r`` (a deliberately wrong start).
+
+        ``q`` and ``r`` are finite and > 0 (every entry of Q and R stays > 0)."""
+        qq = check_scalar("q", q, positive=True)
+        rr = check_scalar("r", r, positive=True)
         return self.replace(
-            process_noise=self.process_noise * q, measurement_noise=self.measurement_noise * r
+            process_noise=self.process_noise * qq, measurement_noise=self.measurement_noise * rr
         )
 
 
@@ -232,11 +236,16 @@ class TuningLog:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
-    def select(self, runs: ArrayLike) -> TuningLog:
-        """The sub-log of the given run indices (0-based positions, not labels)."""
+    def _run_indices(self, runs: ArrayLike) -> NDArray[np.int64]:
+        """Non-empty run indices in [0, n_runs), as int64 (the check of select and rows_of)."""
         idx = as_int_array("runs", runs, (None,))
         if idx.size == 0 or idx.min() < 0 or idx.max() >= self.n_runs:
             raise ValueError(f"runs: indices must lie in [0, {self.n_runs}), got {idx.tolist()}")
+        return idx
+
+    def select(self, runs: ArrayLike) -> TuningLog:
+        """The sub-log of the given run indices (0-based positions, not labels)."""
+        idx = self._run_indices(runs)
         rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
         return TuningLog(
             t=self.t[rows],
@@ -250,13 +259,18 @@ class TuningLog:
 
     def rows_of(self, runs: ArrayLike) -> NDArray[np.int64]:
         """Row indices of the given run indices (to select matching truth rows)."""
-        idx = as_int_array("runs", runs, (None,))
+        idx = self._run_indices(runs)
         return np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
 
     @classmethod
     def from_runs(cls, runs: Sequence[Mapping[str, Any] | MeasurementLog]) -> TuningLog:
         """Concatenate per-run logs (mappings with t, kind, z and optional R, u, x0, or
         :class:`swarmfly.MeasurementLog` objects of one track each)."""
+        if not isinstance(runs, Sequence) or isinstance(runs, (str, bytes)):
+            raise ValueError(
+                f"logs: must be a sequence of runs (mappings or MeasurementLogs), got "
+                f"{type(runs).__name__}"
+            )
         if len(runs) == 0:
             raise ValueError("logs: no runs")
         cols: dict[str, list[Any]] = {k: [] for k in ("t", "kind", "z", "R", "u", "x0", "run")}
@@ -274,10 +288,17 @@ class TuningLog:
                 if key not in r:
                     raise KeyError(f"logs[{i}]: missing key {key!r}")
             t = as_array(f"logs[{i}].t", r["t"], (None,))
+            m = t.shape[0]
             cols["t"].append(t)
-            cols["run"].append(np.full(t.shape[0], i))
-            for key in ("kind", "z", "R", "u", "x0"):
-                cols[key].append(r.get(key))
+            cols["run"].append(np.full(m, i))
+            # Each run's arrays are converted here, so a bad one is named with its run;
+            # finiteness (NaN allowed on rows without a measurement) is the log's check.
+            cols["kind"].append(as_int_array(f"logs[{i}].kind", r["kind"], (m,)))
+            for key, shape in (("z", (m, 2)), ("R", (m, 2, 2)), ("u", (m, 2)), ("x0", (6,))):
+                v = r.get(key)
+                cols[key].append(
+                    None if v is None else as_array(f"logs[{i}].{key}", v, shape, finite=False)
+                )
         out: dict[str, Any] = {"run": np.concatenate(cols["run"])}
         for key in ("t", "kind", "z"):
             out[key] = np.concatenate([np.asarray(v) for v in cols[key]])
@@ -288,9 +309,9 @@ class TuningLog:
             elif any(v is None for v in vals):
                 raise ValueError(f"logs: {key} given for some runs but not for others")
             elif key == "x0":
-                out[key] = np.stack([np.asarray(v, dtype=float) for v in vals])
+                out[key] = np.stack(vals)
             else:
-                out[key] = np.concatenate([np.asarray(v, dtype=float) for v in vals])
+                out[key] = np.concatenate(vals)
         return cls(**out)
 
 
@@ -411,6 +432,7 @@ class TuningOptions:
 
     def to_core(self, mode: str) -> _core.TuningOptions:
         """The C++ options struct."""
+        self.__post_init__()  # re-check fields reassigned since construction
         o = _core.TuningOptions()
         o.mode = mode
         o.r_model = self.r_model
@@ -601,13 +623,18 @@ def _as_log(logs: Any) -> TuningLog:
 def _as_truth(truth: Any, log: TuningLog) -> NDArray[np.float64] | None:
     if truth is None:
         return None
-    if isinstance(truth, Sequence) and not isinstance(truth, np.ndarray):
+    if isinstance(truth, (str, bytes)) or not isinstance(truth, (Sequence, np.ndarray)):
+        raise ValueError(
+            f"truth: must be an (n, 6) array, a sequence of per-run (n_r, 6) arrays or None, "
+            f"got {type(truth).__name__}"
+        )
+    if isinstance(truth, Sequence):
         if len(truth) != log.n_runs:
             raise ValueError(
                 f"truth: {len(truth)} runs given for a log of {log.n_runs} runs (mismatched lengths)"
             )
-        truth = np.concatenate([np.asarray(x, dtype=float) for x in truth])
-    arr = np.asarray(truth, dtype=float) if not isinstance(truth, np.ndarray) else truth
+        truth = np.concatenate([as_array(f"truth[{j}]", x, (None, 6)) for j, x in enumerate(truth)])
+    arr = as_array("truth", truth)
     if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] != len(log):
         raise ValueError(
             f"truth: must have shape ({len(log)}, 6) (one true state per log row), got "
@@ -774,6 +801,7 @@ def evaluate_consistency(
     tr = _as_truth(truth, log)
     p = _as_params(params)
     b = check_int("burn_in", burn_in, 0, INT32_MAX)
+    _check_after_burn_in(log, tr is not None, b)
     pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
     tau_v = check_scalar("tau", tau, positive=True)
     gate = _gate(gate_probability)
@@ -792,6 +820,23 @@ def evaluate_consistency(
         tmo,
     )
     return ConsistencyStats._from(out)
+
+
+def _check_after_burn_in(log: TuningLog, has_truth: bool, burn_in: int) -> None:
+    """Refuse a burn-in that leaves nothing to evaluate (the tuner's check, made here).
+
+    Step k of a run is its k-th row; statistics count from ``k >= burn_in``: NEES at
+    every such row when there is truth, NIS at its measurement rows.
+    """
+    k = np.arange(len(log)) - np.repeat(log.offsets[:-1], np.diff(log.offsets))
+    after = k >= burn_in
+    if not has_truth:
+        after &= log.kind >= 0
+    if not np.any(after):
+        raise ValueError(
+            f"burn_in: no run has a step after the burn-in of {burn_in} rows: nothing to "
+            f"evaluate (longest run: {int(np.diff(log.offsets).max())} rows)"
+        )
 
 
 def simulate_linear_runs(
@@ -818,6 +863,11 @@ def simulate_linear_runs(
     -------
     (TuningLog, truth (n_runs * n_steps, 6))
     """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng: must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+            f"{type(rng).__name__}"
+        )
     q = as_array("process_noise", process_noise, (6,), nonnegative=True)
     r = as_array("measurement_noise", measurement_noise, (2,), positive=True)
     p0 = as_array("initial_covariance", initial_covariance, (6,), positive=True)

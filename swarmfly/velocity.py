@@ -53,7 +53,7 @@ __all__ = [
     "fit_first_order",
 ]
 
-_FOCAL_RULES = {"paper": 0, "candidate": 1}
+_FOCAL_RULES = {"paper": "Paper", "candidate": "Candidate"}  # name of the _core.FocalRule
 
 
 @dataclass
@@ -114,7 +114,7 @@ class VelocityEstimatorParams:
             raise ValueError(f"q1: must be < 1 (a stable eq:ve), got {self.q1!r}")
         self.q2 = check_scalar("q2", self.q2, positive=True)
         self.dt_model = check_scalar("dt_model", self.dt_model, positive=True)
-        if self.focal_rule not in _FOCAL_RULES:
+        if not isinstance(self.focal_rule, str) or self.focal_rule not in _FOCAL_RULES:
             raise ValueError(
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
             )
@@ -129,14 +129,13 @@ class VelocityEstimatorParams:
 
     def to_core(self) -> Any:
         """The C++ options struct (validated once more on the C++ side)."""
+        self.__post_init__()  # re-check fields reassigned since construction
         p = _core.VelocityEstimatorParams()
         p.flocking = self.flocking.to_core()
         p.q1 = self.q1
         p.q2 = self.q2
         p.dt_model = self.dt_model
-        p.focal_rule = (
-            _core.FocalRule.Paper if self.focal_rule == "paper" else _core.FocalRule.Candidate
-        )
+        p.focal_rule = getattr(_core.FocalRule, _FOCAL_RULES[self.focal_rule])
         p.limit_acceleration = check_bool("limit_acceleration", self.limit_acceleration)
         p.model_sigma = self.model_sigma
         p.spread_covariance = check_bool("spread_covariance", self.spread_covariance)
@@ -251,7 +250,7 @@ class VelocityEstimator:
         Parameters
         ----------
         t : float
-            Time [s]; must not decrease between calls.
+            Time [s], >= 0 (as every component's stamps); must not decrease between calls.
         obs_agent : array (m,) int
             Observer (focal agent index in ``[0, n_agents)``) of each row.
         obs_id : array (m,) int
@@ -274,7 +273,7 @@ class VelocityEstimator:
         -------
         VelocityEstimates
         """
-        tt = check_scalar("t", t)
+        tt = check_scalar("t", t, nonnegative=True)
         agent = as_int_array("obs_agent", obs_agent, (None,))
         m = agent.shape[0]
         ids = as_int_array("obs_id", obs_id, (m,))
@@ -423,6 +422,8 @@ def estimate_desired_velocity(
     focal_added : bool
         The focal UAV was in the ``N^i`` the law used.
     """
+    if not isinstance(params, VelocityEstimatorParams):
+        raise ValueError(f"params: must be a VelocityEstimatorParams, got {type(params).__name__}")
     ids = as_int_array("obs_id", obs_id, (None,))
     m = ids.shape[0]
     p = as_array("obs_p", obs_p, (m, 2))

@@ -1,0 +1,398 @@
+"""Input checks of the component API: each bad input raises ValueError/KeyError naming its field.
+
+Every case here used to end in a bare pybind11 TypeError, an AttributeError, an IndexError,
+a NumPy error or a silently wrong result.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import swarmfly as sf
+
+I2 = np.eye(2)
+
+
+# --------------------------------------------------------------- 1. one (2, 2) covariance
+
+
+def _single_r_updates() -> list:
+    bank = sf.NeighbourBank()
+    bank.update_position(1, 0.0, [1.0, 2.0], I2)
+    em = sf.EnhancedMrse()
+    vm = sf.VelocityMrse()
+    return [
+        lambda R: bank.update_position(1, 0.1, [1.0, 2.0], R),
+        lambda R: bank.update_velocity(1, 0.1, [1.0, 2.0], R),
+        lambda R: em.update_position(0.1, [1.0, 2.0], R),
+        lambda R: em.update_acceleration(0.1, [1.0, 2.0], R),
+        lambda R: vm.update_velocity(0.1, [1.0, 2.0], R),
+        lambda R: vm.update_acceleration(0.1, [1.0, 2.0], R),
+    ]
+
+
+@pytest.mark.parametrize("R", [I2[None], np.zeros((0, 2, 2)), np.tile(I2, (3, 1, 1))])
+def test_single_covariance_must_be_2x2(R: np.ndarray) -> None:
+    for update in _single_r_updates():
+        with pytest.raises(ValueError, match=r"^R: must have shape \(2, 2\)"):
+            update(R)
+    # and a proper (2, 2) one is still applied
+    for update in _single_r_updates():
+        assert update(I2 * 0.5).status.name == "APPLIED"
+
+
+# --------------------------------------- 3. params reassigned after construction (to_core)
+
+
+def _build(cls: type, params: object) -> object:
+    return cls(params)
+
+
+REASSIGNED = [
+    (sf.FlockingParams, "k_neighbours", 2.5, sf.FlockingController),
+    (sf.FlockingParams, "kp", "x", sf.FlockingController),
+    (sf.FlockingParams, "gabriel", "no", sf.FlockingController),
+    (sf.FlockingParams, "weight_form", "x", sf.FlockingController),
+    (sf.FlockingParams, "weight_form", ["linear"], sf.FlockingController),
+    (sf.VasarhelyiParams, "p_rep", "x", sf.VasarhelyiController),
+    (sf.EnhancedMrseParams, "tau", "x", sf.EnhancedMrse),
+    (sf.EnhancedMrseParams, "velocity_from_acceleration", "no", sf.EnhancedMrse),
+    (sf.VelocityMrseParams, "baseline", "x", sf.VelocityMrse),
+    (sf.AdaptiveFusionParams, "rate", "x", sf.AdaptiveFusion),
+    (sf.NeighbourFilterParams, "timeout", "x", sf.NeighbourBank),
+    (sf.VelocityEstimatorParams, "q1", "x", lambda p: sf.VelocityEstimator(p, 1)),
+    (sf.VelocityEstimatorParams, "self_id", 2**70, lambda p: sf.VelocityEstimator(p, 1)),
+    (sf.StackParams, "imu_sigma", "x", lambda p: sf.OnboardStack(1, 1, p)),
+    (sf.StackParams, "fuse_vio", "no", lambda p: sf.OnboardStack(1, 1, p)),
+]
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "build"), REASSIGNED)
+def test_reassigned_field_is_rechecked_at_to_core(
+    cls: type, name: str, value: object, build: object
+) -> None:
+    p = cls()
+    setattr(p, name, value)
+    with pytest.raises(ValueError, match=f"^{name}: "):
+        p.to_core()
+    with pytest.raises(ValueError, match=f"^{name}: "):
+        build(p)  # type: ignore[operator]
+
+
+def test_nested_reassigned_field_is_rechecked() -> None:
+    p = sf.StackParams()
+    p.flocking.kp = "x"
+    with pytest.raises(ValueError, match=r"^kp: "):
+        sf.OnboardStack(1, 1, p)
+    p = sf.VelocityEstimatorParams()
+    p.flocking.k_neighbours = 2.5
+    with pytest.raises(ValueError, match=r"^k_neighbours: "):
+        sf.VelocityEstimator(p, 1)
+
+
+def test_unhashable_choice_names_field() -> None:
+    with pytest.raises(ValueError, match=r"^weight_form: "):
+        sf.FlockingParams(weight_form=["linear"])  # type: ignore[arg-type]
+
+
+def test_reassigned_sim_params_are_rechecked() -> None:
+    from swarmfly.sim.sensors import ImuParams
+    from swarmfly.sim.world import DynamicsParams
+
+    p = ImuParams()
+    p.rate_hz = "x"  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^imu.rate_hz: "):
+        p.to_core()
+    d = DynamicsParams()
+    d.substeps = 1.5  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^dynamics.substeps: "):
+        d.to_core()
+
+
+def test_valid_params_survive_the_recheck() -> None:
+    # re-running the checks must not change valid values (idempotent)
+    p = sf.StackParams()
+    p.to_core()
+    p.to_core()
+    assert p.flocking == sf.FlockingParams() and p.velocity.focal_rule == "paper"
+    assert isinstance(p.flocking.k_neighbours, int) and p.flocking.weight_form == "von_mises"
+
+
+# ------------------------------------------------------------------ 2. focal_rule
+
+
+@pytest.mark.parametrize("rule", ["papr", "Paper", ["paper"], None])
+def test_focal_rule_is_refused_by_name(rule: object) -> None:
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.VelocityEstimatorParams(focal_rule=rule)  # type: ignore[arg-type]
+    p = sf.VelocityEstimatorParams()
+    p.focal_rule = rule  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.VelocityEstimator(p, 1)
+    s = sf.StackParams()
+    s.velocity.focal_rule = rule  # type: ignore[assignment]
+    with pytest.raises(ValueError, match=r"^focal_rule: "):
+        sf.OnboardStack(1, 1, s)
+
+
+def test_focal_rule_maps_to_its_core_rule() -> None:
+    for name, core in (("paper", "Paper"), ("candidate", "Candidate")):
+        p = sf.VelocityEstimatorParams(focal_rule=name)
+        assert p.to_core().focal_rule == getattr(sf._core.FocalRule, core)
+
+
+# ------------------------------------------------------------------ 4. params=None
+
+
+@pytest.mark.parametrize("params", [None, sf.VasarhelyiParams(), {"kp": 0.4}])
+def test_module_functions_need_flocking_params(params: object) -> None:
+    calls = [
+        lambda: sf.group_speed(params, 1.0),  # type: ignore[arg-type]
+        lambda: sf.neighbour_weights(params, [0.1], 0.0),  # type: ignore[arg-type]
+        lambda: sf.select_neighbours(params, [[10.0, 0.0]]),  # type: ignore[arg-type]
+        lambda: sf.limit_acceleration(params, [[0.0, 0.0]], [[1.0, 0.0]], 0.1),  # type: ignore[arg-type]
+    ]
+    for call in calls:
+        with pytest.raises(ValueError, match=r"^params: must be a FlockingParams"):
+            call()
+
+
+def test_estimate_desired_velocity_needs_its_params() -> None:
+    args = ([1], [[13.0, 0.0]], [[0.0, 0.0]], [I2 * 0.1], 0, [0.0, 0.0], [100.0, 0.0])
+    for bad in (None, sf.FlockingParams()):
+        with pytest.raises(ValueError, match=r"^params: must be a VelocityEstimatorParams"):
+            sf.estimate_desired_velocity(bad, *args)  # type: ignore[arg-type]
+    v_d, _, _ = sf.estimate_desired_velocity(sf.VelocityEstimatorParams(), *args)
+    assert np.all(np.isfinite(v_d))
+
+
+# ------------------------------------------------------- 5. p of self_position_from_neighbours
+
+
+def test_self_position_needs_p() -> None:
+    with pytest.raises(ValueError, match=r"^p: "):
+        sf.self_position_from_neighbours(None, [[10.0, 0.0]], [I2])  # type: ignore[arg-type]
+    # with p given, x^U = p - z
+    out = sf.self_position_from_neighbours([[3.0, 1.0]], [[10.0, 0.0]], [I2])
+    assert out is not None
+    np.testing.assert_allclose(out.z, [-7.0, 1.0])
+
+
+# --------------------------------------------------- 6. duplicate ids in one MRSE update
+
+
+@pytest.mark.parametrize("ids", [[1, 1], [4, 2, 4], [0, 7, 7]])
+def test_mrse_refuses_duplicate_ids(ids: list[int]) -> None:
+    k = len(ids)
+    z = np.arange(2 * k, dtype=float).reshape(k, 2) + 1.0
+    R = np.tile(I2 * 0.01, (k, 1, 1))
+    second = next(j for j in range(k) if ids[j] in ids[:j])
+    for f in (sf.VelocityMrse(), sf.EnhancedMrse()):
+        x_before = f.state.copy()
+        with pytest.raises(
+            ValueError, match=rf"^ids: duplicate id {ids[second]} at index {second}"
+        ):
+            f.update_neighbours(0.1, z, R, p=np.zeros((k, 2)), v=np.zeros((k, 2)), ids=ids)
+        np.testing.assert_array_equal(f.state, x_before)
+    # distinct ids are still applied
+    f = sf.VelocityMrse()
+    f.update_neighbours(0.1, z, R, v=np.zeros((k, 2)), ids=list(range(k)))
+    assert (
+        f.update_neighbours(0.8, z + 0.7, R, v=np.zeros((k, 2)), ids=list(range(k))).status.name
+        == "APPLIED"
+    )
+
+
+# ---------------------------------------------------------------- 7. TuningLog.rows_of
+
+
+def _linear_log(n_runs: int = 3, n_steps: int = 5) -> tuple[sf.TuningLog, np.ndarray]:
+    return sf.simulate_linear_runs(
+        [0.01] * 6, [0.25, 0.25], n_runs=n_runs, n_steps=n_steps, rng=np.random.default_rng(3)
+    )
+
+
+@pytest.mark.parametrize("runs", [[-1], [99], [3], [], [0, 3]])
+def test_rows_of_checks_runs_like_select(runs: list[int]) -> None:
+    log, _ = _linear_log()
+    for method in (log.select, log.rows_of):
+        with pytest.raises(ValueError, match=r"^runs: indices must lie in \[0, 3\)"):
+            method(runs)
+
+
+def test_rows_of_gives_the_rows_select_takes() -> None:
+    log, truth = _linear_log()
+    rows = log.rows_of([2, 0])
+    np.testing.assert_array_equal(rows, np.r_[10:15, 0:5])
+    np.testing.assert_array_equal(log.select([2, 0]).t, log.t[rows])
+    assert truth[rows].shape == (10, 6)
+
+
+# ------------------------------------------------------- 8. burn_in of evaluate_consistency
+
+
+def test_evaluate_consistency_refuses_burn_in_past_every_run() -> None:
+    log, truth = _linear_log(n_runs=3, n_steps=5)
+    p = sf.NoiseParams(process_noise=[0.01] * 6, measurement_noise=[0.25, 0.25])
+    for b in (5, 1000):
+        for tr in (truth, None):
+            with pytest.raises(ValueError, match=r"^burn_in: no run has a step after"):
+                sf.evaluate_consistency(log, tr, p, burn_in=b)
+    with pytest.raises(ValueError, match=r"^burn_in: no run has a step after"):
+        sf.tune_neighbour_filter(log, truth, p, burn_in=1000)
+    # one step left after the burn-in: finite statistics
+    stats = sf.evaluate_consistency(log, truth, p, burn_in=4)
+    assert np.isfinite(stats.nees_mean)
+
+
+# ---------------------------------------------------------------- 9. unnamed errors
+
+
+def test_simulate_linear_runs_needs_a_generator() -> None:
+    for rng in (None, 7, np.random.RandomState(0)):
+        with pytest.raises(ValueError, match=r"^rng: must be a numpy.random.Generator"):
+            sf.simulate_linear_runs(
+                [0.01] * 6,
+                [0.25, 0.25],
+                n_runs=1,
+                n_steps=2,
+                rng=rng,  # type: ignore[arg-type]
+            )
+
+
+@pytest.mark.parametrize(
+    ("q", "r", "name"),
+    [("x", 1.0, "q"), (1.0, "x", "r"), (0.0, 1.0, "q"), (1.0, np.nan, "r"), (1.0, -2.0, "r")],
+)
+def test_noise_scaled_checks_its_factors(q: object, r: object, name: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{name}: "):
+        sf.NoiseParams().scaled(q, r)  # type: ignore[arg-type]
+    s = sf.NoiseParams().scaled(2.0, 3.0)
+    np.testing.assert_allclose(s.process_noise, 2.0 * sf.NoiseParams().process_noise)
+    np.testing.assert_allclose(s.measurement_noise, 3.0 * np.ones((3, 2)))
+
+
+def _run(m: int = 3, **extra: object) -> dict:
+    return {"t": np.arange(m) * 0.1, "kind": np.zeros(m, int), "z": np.zeros((m, 2)), **extra}
+
+
+@pytest.mark.parametrize(
+    ("runs", "match"),
+    [
+        (5, r"^logs: must be a sequence of runs"),
+        ("ab", r"^logs: must be a sequence of runs"),
+        ([_run(R="ab")], r"^logs\[0\]\.R: "),
+        ([_run(), _run(u=np.zeros((2, 2)))], r"^logs\[1\]\.u: must have shape \(3, 2\)"),
+        ([_run(), _run(kind=["a", "b", "c"])], r"^logs\[1\]\.kind: "),
+        ([_run(z=np.zeros((3, 3)))], r"^logs\[0\]\.z: must have shape \(3, 2\)"),
+        ([_run(x0="abcdef")], r"^logs\[0\]\.x0: "),
+    ],
+)
+def test_from_runs_names_the_run_and_field(runs: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        sf.TuningLog.from_runs(runs)  # type: ignore[arg-type]
+
+
+def test_from_runs_concatenates_valid_runs() -> None:
+    log = sf.TuningLog.from_runs(
+        [_run(2, R=np.tile(I2, (2, 1, 1))), _run(3, R=np.tile(I2, (3, 1, 1)))]
+    )
+    assert log.n_runs == 2 and len(log) == 5
+    np.testing.assert_array_equal(log.offsets, [0, 2, 5])
+
+
+def test_sensor_frame_blank_names_goal_l() -> None:
+    for goal in ("x", [1.0, 2.0, 3.0], [["a", "b"]]):
+        with pytest.raises(ValueError, match=r"^goal_L: "):
+            sf.SensorFrame.blank(0.1, 1, 3, goal_L=goal)
+    f = sf.SensorFrame.blank(0.1, 1, 3, goal_L=[5.0, 6.0])
+    np.testing.assert_array_equal(f.goal_L, np.broadcast_to([5.0, 6.0], (1, 3, 2)))
+
+
+@pytest.mark.parametrize("truth", ["abc", b"abc", 5, [np.zeros((5, 6)), "x", np.zeros((5, 6))]])
+def test_truth_must_be_arrays(truth: object) -> None:
+    log, _ = _linear_log(n_runs=3, n_steps=5)
+    p = sf.NoiseParams(process_noise=[0.01] * 6, measurement_noise=[0.25, 0.25])
+    with pytest.raises(ValueError, match=r"^truth(\[1\])?: must be"):
+        sf.tune_neighbour_filter(log, truth, p)
+    with pytest.raises(ValueError, match=r"^truth(\[1\])?: must be"):
+        sf.evaluate_consistency(log, truth, p)
+
+
+# ------------------------------------------------- 10. experiment scripts: argparse checks
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "option"),
+    [
+        ("filter_bank_demo.py", ["--runs", "0"], "--runs"),
+        ("filter_bank_demo.py", ["--seed", "-1"], "--seed"),
+        ("identify_velocity_model.py", ["--short", "--tau", "0"], "--tau"),
+        ("identify_velocity_model.py", ["--short", "--dt", "-0.1"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--dt", "nan"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--disturbance", "-1"], "--disturbance"),
+        ("identify_velocity_model.py", ["--short", "--seed", "-1"], "--seed"),
+        ("tune_filters.py", ["--quick", "--seed", "-1"], "--seed"),
+    ],
+)
+def test_experiment_options_are_checked_by_argparse(
+    script: str, args: list[str], option: str, tmp_path: Path
+) -> None:
+    out = subprocess.run(
+        [sys.executable, str(EXPERIMENTS / script), *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert out.returncode == 2, out.stderr
+    assert f"error: {option}: must be" in out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+# ---------------------------------------------------------------- 11. negative time
+
+
+def _estimator_step(est: sf.VelocityEstimator, t: float) -> sf.VelocityEstimates:
+    return est.step(
+        t,
+        obs_agent=[0],
+        obs_id=[1],
+        obs_p=[[13.0, 0.0]],
+        obs_v=[[0.0, 0.0]],
+        obs_p_cov=[I2 * 0.25],
+        v_self=[[0.0, 0.0]],
+        goal_rel=[[100.0, 0.0]],
+    )
+
+
+@pytest.mark.parametrize("t", [-1.0, -1e-9])
+def test_negative_time_is_refused_everywhere(t: float) -> None:
+    est = sf.VelocityEstimator(sf.VelocityEstimatorParams(), 1)
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        _estimator_step(est, t)
+    assert est.ids(0) == []  # nothing was stored
+    assert _estimator_step(est, 0.0).v.shape == (1, 2)
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        sf.SensorFrame.blank(t, 1, 2)
+    stack = sf.OnboardStack(1, 2)
+    frame = sf.SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0])
+    frame.t = t
+    with pytest.raises(ValueError, match=r"^t: must be >= 0"):
+        stack.step(frame)
+    assert stack.time == 0.0
+    # the components that already refused it, for comparison
+    for call in (
+        lambda: sf.NeighbourBank().predict(t),
+        lambda: sf.EnhancedMrse().predict(t),
+        lambda: sf.EnhancedMrse(t0=t),
+    ):
+        with pytest.raises(ValueError, match=r"^t0?: must be >= 0"):
+            call()
