@@ -4,7 +4,11 @@ Five neighbours manoeuvre around a focal UAV for 60 s; mutual perception gives t
 relative positions at 10 Hz with distance-dependent noise (radial 10 % of distance,
 lateral 1.2 %, as UVDAR with three markers visible) and 5 % dropouts; in the
 "with velocities" scenario their velocities also arrive at 10 Hz (communication).
-Prints RMS errors and the average NEES against its 95 % chi-square interval.
+Prints RMS errors, the mean NEES and the share of samples whose NEES lies in the 95 %
+chi-square(6) interval of one sample, and what they say: "conservative" when the mean NEES is
+below 6 (the covariance is larger than the error: this hand-set Q errs on the safe side),
+"optimistic" above it. ``swarmfly.tune_neighbour_filter`` fits a consistent Q and R
+(experiments/tune_filters.py, docs/model/tuning.md).
 
 Usage: python experiments/filter_bank_demo.py [--runs 40] [--seed 0]
 """
@@ -92,7 +96,8 @@ def main() -> None:
         f"Neighbour filter bank, {args.runs} runs x 5 neighbours x 60 s, UVDAR-like noise at 10 Hz"
     )
     print(
-        f"{'scenario':18s} {'RMS pos [m]':>11s} {'RMS vel [m/s]':>13s} {'mean NEES':>9s} {'NEES in 95%':>11s} {'gated':>6s}"
+        f"{'scenario':18s} {'RMS pos [m]':>11s} {'RMS vel [m/s]':>13s} {'mean NEES':>9s} "
+        f"{'NEES in 95%':>11s} {'gated':>6s}  verdict"
     )
     for name, with_v in (("positions only", False), ("with velocities", True)):
         rng = np.random.default_rng(args.seed)
@@ -106,7 +111,16 @@ def main() -> None:
         rms_p = np.sqrt(np.mean(np.sum(e[:, :2] ** 2, 1)))
         rms_v = np.sqrt(np.mean(np.sum(e[:, 2:4] ** 2, 1)))
         inside = np.mean((n >= lo) & (n <= hi))
-        print(f"{name:18s} {rms_p:11.3f} {rms_v:13.3f} {n.mean():9.2f} {inside:11.1%} {gated:6d}")
+        # the mean of N independent chi-square(6) samples lies in this interval 95 % of the time
+        # (the samples of one track are correlated, so it is narrower than the truth: a hint)
+        m_lo, m_hi = chi2.ppf([0.025, 0.975], df=6 * n.size) / n.size
+        verdict = (
+            "conservative" if n.mean() < m_lo else "optimistic" if n.mean() > m_hi else "consistent"
+        )
+        print(
+            f"{name:18s} {rms_p:11.3f} {rms_v:13.3f} {n.mean():9.2f} {inside:11.1%} {gated:6d}"
+            f"  {verdict}"
+        )
     print(f"(NEES of a consistent 6-state filter: mean 6, 95% of samples in [{lo:.2f}, {hi:.2f}])")
 
 

@@ -11,7 +11,7 @@ of the average NEES over time with the two-sided 95 % chi-square band.
 
 Usage::
 
-    python experiments/tune_filters.py            # full run (~1-2 min)
+    python experiments/tune_filters.py            # full run (~10 s)
     python experiments/tune_filters.py --quick    # the short run the tests execute
 """
 
