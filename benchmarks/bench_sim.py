@@ -212,7 +212,10 @@ def main() -> None:
             )
         print(
             f"   comm {'on ' if comm else 'off'} ratio N=6000 / N=60: "
-            f"{costs[6000] / costs[60]:.2f} (goal <= 2); N=60 / N=6: {costs[60] / costs[6]:.2f}"
+            f"{costs[6000] / costs[60]:.2f} "
+            # --quick times N = 6000 over 2 periods: one host hiccup flips the ratio
+            f"({'quick: too few periods to judge; ' if args.quick else ''}goal <= 2); "
+            f"N=60 / N=6: {costs[60] / costs[6]:.2f}"
         )
 
     print("\n4. Vasarhelyi controller, perfect sensing (robotsim's model), agent-steps per second")
