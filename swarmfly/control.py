@@ -356,12 +356,38 @@ def _output(d: dict[str, Any]) -> ControlOutput:
 
 
 class FlockingController:
-    """The paper's flocking law, evaluated for many agents at once.
+    """The paper's flocking law (eq:control), evaluated for many agents at once.
+
+    For each agent, ``v_d = -kp e_p - kv e_v + v_G`` with ``e_p = -r_d`` and
+    ``e_v = -dr_d/dt`` (eq:control): ``r_d`` is the weighted sum of the geometric rules
+    over the neighbourhood N (eq:position_error, weights of eq:weight, N chosen by
+    :func:`select_neighbours`), and ``v_G`` has the magnitude of eq:vg along the group
+    heading Psi (centroid of N -> goal). On top of the paper's law (docs/model.md): the
+    emergency separation (``safety_distance``), the rule that no command closes on a
+    target inside ``d_min``, the speed limit ``v_max`` and the blind-spot heading
+    (:func:`blind_spot_heading`). The acceleration limit is a separate step,
+    :meth:`limit_acceleration`.
 
     Parameters
     ----------
     params : FlockingParams, optional
         Defaults to ``FlockingParams()``.
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`FlockingParams` (message names ``params``), or one of
+        its fields is invalid (message names the field).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> ctl = swarmfly.FlockingController()
+    >>> out = ctl.command(obs_agent=[0], obs_p=[[13.0, 0.0]], goal_rel=[[0.0, 100.0]])
+    >>> out.selected.tolist(), out.rule.tolist()  # one neighbour at d_des: distance rule
+    ([True], [0])
+    >>> out.r_d.round(12).tolist()  # already at d_des from it: no position error
+    [[0.0, 0.0]]
     """
 
     def __init__(self, params: FlockingParams | None = None) -> None:
@@ -400,7 +426,10 @@ class FlockingController:
     def limit_acceleration(
         self, v_prev: ArrayLike, v_new: ArrayLike, dt: float
     ) -> NDArray[np.float64]:
-        """Clamp ``v_new - v_prev`` (rows of (n, 2) arrays) to ``a_max * dt`` in norm."""
+        """Clamp ``v_new - v_prev`` (rows of (n, 2) arrays) to ``a_max * dt`` in norm.
+
+        :func:`limit_acceleration` with this controller's params (see there).
+        """
         return limit_acceleration(self.params, v_prev, v_new, dt)
 
 
@@ -527,13 +556,79 @@ def _flocking(params: Any) -> FlockingParams:
 
 
 def group_speed(params: FlockingParams, r: float) -> float:
-    """|v_G| of eq:vg at distance ``r`` to the goal or target."""
+    """|v_G| of eq:vg at distance ``r`` to the goal or target.
+
+    eq:vg: ``|v_G| = 0`` for ``r <= d_min``, ``v_D`` for ``r > d_max`` and
+    ``v_D (r - d_min) / (d_max - d_min)`` between (continuous at both ends); ``r`` is the
+    paper's ``||r_T||``.
+
+    Parameters
+    ----------
+    params : FlockingParams
+        Supplies ``d_min``, ``d_max`` [m] and ``v_D`` [m/s].
+    r : float
+        Distance to the goal or target [m], finite and >= 0.
+
+    Returns
+    -------
+    float
+        The group speed [m/s], in ``[0, v_D]``.
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`FlockingParams` (names ``params``); ``r`` is negative
+        or not finite (names ``r``).
+
+    Examples
+    --------
+    >>> import swarmfly
+    >>> p = swarmfly.FlockingParams()  # d_min = 13 m, d_max = 33 m, v_D = 5 m/s
+    >>> swarmfly.group_speed(p, 10.0), swarmfly.group_speed(p, 23.0), swarmfly.group_speed(p, 50.0)
+    (0.0, 2.5, 5.0)
+    """
     core = _flocking(params).to_core()
     return float(_core.group_speed(core, check_scalar("r", r, nonnegative=True)))
 
 
 def neighbour_weights(params: FlockingParams, phi: ArrayLike, psi: float) -> NDArray[np.float64]:
-    """Weights of eq:weight for bearings ``phi`` (k,) and group heading ``psi`` [rad]."""
+    """Weights of eq:weight for bearings ``phi`` (k,) and group heading ``psi`` [rad].
+
+    The raw weight of ``theta_i = |wrap(phi_i - Psi)|`` in [0, pi] is
+    ``exp(kappa (cos theta - 1))`` (``weight_form="von_mises"``) or
+    ``1 - (1 - weight_rear_ratio) theta / pi`` (``"linear"``); the weights are normalised
+    to sum 1, so they satisfy eq:weight: ``sum_i w = 1`` and ``w_i < w_j`` whenever
+    ``theta_i > theta_j``. Angles are wrapped before the absolute value, so bearings on
+    either side of the +-pi cut get the same theta.
+
+    Parameters
+    ----------
+    params : FlockingParams
+        Supplies ``weight_form``, ``weight_kappa`` and ``weight_rear_ratio``.
+    phi : array_like (k,)
+        Bearings of the neighbours in N [rad], finite (any real value; wrapped). ``k = 0``
+        is allowed.
+    psi : float
+        Group heading Psi [rad], finite.
+
+    Returns
+    -------
+    ndarray (k,)
+        The weights w_i, positive and summing to 1 (empty for ``k = 0``).
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`FlockingParams` (names ``params``); ``phi`` is not
+        1-D or not finite (names ``phi``); ``psi`` not finite (names ``psi``).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> w = swarmfly.neighbour_weights(swarmfly.FlockingParams(), [0.0, np.pi], psi=0.0)
+    >>> w.round(4).tolist()  # ahead vs straight behind: exp(0) : exp(-2), normalised
+    [0.8808, 0.1192]
+    """
     core = _flocking(params).to_core()
     ph = as_array("phi", phi, (None,))
     return np.asarray(_core.neighbour_weights(core, ph.tolist(), check_scalar("psi", psi)))
@@ -542,7 +637,53 @@ def neighbour_weights(params: FlockingParams, phi: ArrayLike, psi: float) -> NDA
 def select_neighbours(
     params: FlockingParams, obs_p: ArrayLike, obs_cov: ArrayLike | None = None
 ) -> NDArray[np.int64]:
-    """Indices of N among the rows of one agent's observations ``obs_p`` (m, 2)."""
+    """Indices of N among the rows of one agent's observations ``obs_p`` (m, 2).
+
+    The neighbourhood N of eq:position_error (the sum over ``i = 1..|N|``), taken from the
+    observable UAVs O; the paper takes the rule from horyna2022sar without details, the one
+    here is documented in docs/model.md ("Neighbour selection N from O"): drop rows whose
+    largest position standard deviation ``sqrt(lambda_max(obs_cov))`` exceeds
+    ``max_position_sigma``, that lie farther than ``perception_radius`` or at zero
+    distance; with ``gabriel``, drop a row j when another candidate lies strictly inside
+    the disc with diameter self..p_j; then walk the rest by increasing distance, skipping
+    any within ``min_angular_separation_deg`` of one already taken, until
+    ``k_neighbours`` are taken. Rows at equal distance (relative 1e-9) are judged and
+    taken together, so N does not depend on the row order and ``|N|`` may exceed
+    ``k_neighbours`` on such a tie.
+
+    Parameters
+    ----------
+    params : FlockingParams
+        Supplies the selection fields named above.
+    obs_p : array_like (m, 2)
+        Relative positions of the observed UAVs (neighbour minus self, axes of frame L)
+        [m], finite, each coordinate at most 1e150 in magnitude. ``m = 0`` is allowed.
+    obs_cov : array_like (m, 2, 2), optional
+        Position covariances [m^2], finite, symmetric positive semi-definite. Default
+        zeros (exactly known positions).
+
+    Returns
+    -------
+    ndarray of int64 (|N|,)
+        Row indices into ``obs_p``, sorted by increasing distance.
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`FlockingParams` (names ``params``); ``obs_p`` or
+        ``obs_cov`` has the wrong shape or non-finite entries (names it); a covariance is
+        not symmetric PSD or a position exceeds the magnitude bound (names the row, e.g.
+        ``obs[1].p_cov``).
+
+    Examples
+    --------
+    >>> import swarmfly
+    >>> obs = [[13.0, 0.0], [26.0, 0.0], [0.0, 13.0], [40.0, 0.0]]
+    >>> swarmfly.select_neighbours(swarmfly.FlockingParams(), obs).tolist()
+    [0, 2]
+
+    Row 1 is behind row 0 (Gabriel rule), row 3 beyond the 30 m perception radius.
+    """
     core = _flocking(params).to_core()
     p = as_array("obs_p", obs_p, (None, 2))
     cov = (
@@ -556,7 +697,48 @@ def select_neighbours(
 def blind_spot_heading(
     preferred: float, bearings: ArrayLike, fov_deg: float = 320.0, margin_deg: float = 5.0
 ) -> float:
-    """Heading closest to ``preferred`` keeping every bearing out of the rear blind spot."""
+    """Heading closest to ``preferred`` keeping every bearing out of the rear blind spot.
+
+    Not an equation of the paper: it implements the heading control the paper describes
+    against the ``360 - fov_deg`` blind spot of mutual perception (docs/model.md, "Limits
+    and heading"). A heading h is admissible when every bearing lies at least
+    ``half = (360 - fov_deg) / 2 + margin_deg`` [deg] away from ``h + pi`` (the direction
+    straight behind). The result is the admissible heading nearest ``preferred`` (it is
+    ``preferred`` itself or the edge of a forbidden interval ``bearing + pi +- half``); when
+    no heading is admissible, the one that maximises the smallest clearance.
+
+    Parameters
+    ----------
+    preferred : float
+        Preferred heading [rad], finite (the controller passes the group heading Psi).
+    bearings : array_like (k,)
+        Bearings of the tracked UAVs to keep in view [rad], finite. ``k = 0`` is allowed.
+    fov_deg : float
+        Horizontal field of view [deg], in (0, 360] (paper: 320, a 40 deg blind spot).
+    margin_deg : float
+        Clearance kept on each side of the blind spot [deg], finite and >= 0.
+
+    Returns
+    -------
+    float
+        The heading command [rad], wrapped to (-pi, pi]. With no bearings, or a blind spot
+        of zero half-width, it is ``wrap(preferred)``.
+
+    Raises
+    ------
+    ValueError
+        A non-finite or out-of-range argument (names ``preferred``, ``bearings``,
+        ``fov_deg`` or ``margin_deg``).
+
+    Examples
+    --------
+    >>> import math, swarmfly
+    >>> swarmfly.blind_spot_heading(0.0, [math.pi / 2])  # already in view: no turn
+    0.0
+    >>> h = swarmfly.blind_spot_heading(0.0, [math.pi])  # straight behind: turn 20 + 5 deg
+    >>> round(math.degrees(h), 9)
+    25.0
+    """
     b = as_array("bearings", bearings, (None,))
     return float(
         _core.blind_spot_heading(
@@ -569,7 +751,39 @@ def blind_spot_heading(
 
 
 def braking_curve(r: float, a: float, p: float) -> float:
-    """The braking curve D(r, a, p) of Vásárhelyi et al. 2018."""
+    """The braking curve D(r, a, p) of Vásárhelyi et al. 2018 (used by the baseline).
+
+    Not an equation of the paper (Horyna et al. 2024): it is the alignment term's allowed
+    velocity slack of the reactive baseline :class:`VasarhelyiController`,
+    ``D = 0`` for ``r <= 0``, ``r p`` for ``0 < r p < a / p``, and
+    ``sqrt(2 a r - a^2 / p^2)`` otherwise (constant deceleration ``a`` with a linear part
+    of gain ``p`` near zero).
+
+    Parameters
+    ----------
+    r : float
+        Distance argument [m], finite (any sign; the baseline passes ``d - r0_frict``).
+    a : float
+        Preferred deceleration [m/s^2], finite and > 0.
+    p : float
+        Gain of the linear part [1/s], finite and > 0.
+
+    Returns
+    -------
+    float
+        D [m/s], >= 0 and non-decreasing in ``r``.
+
+    Raises
+    ------
+    ValueError
+        A non-finite value or ``a <= 0`` / ``p <= 0`` (names ``r``, ``a`` or ``p``).
+
+    Examples
+    --------
+    >>> import swarmfly
+    >>> swarmfly.braking_curve(-1.0, 4.16, 3.2), round(swarmfly.braking_curve(0.1, 4.16, 3.2), 12)
+    (0.0, 0.32)
+    """
     return float(
         _core.braking_curve(
             check_scalar("r", r),
@@ -582,7 +796,44 @@ def braking_curve(r: float, a: float, p: float) -> float:
 def limit_acceleration(
     params: FlockingParams, v_prev: ArrayLike, v_new: ArrayLike, dt: float
 ) -> NDArray[np.float64]:
-    """Rows of ``v_new`` with ``v_new - v_prev`` clamped to ``params.a_max * dt`` in norm."""
+    """Rows of ``v_new`` with ``v_new - v_prev`` clamped to ``params.a_max * dt`` in norm.
+
+    The acceleration limit applied to the command ``v_d`` of eq:control after the law
+    (not an equation of the paper; docs/model.md, "Limits and heading"): row-wise
+    ``v_prev + dv * min(1, a_max dt / |dv|)`` with ``dv = v_new - v_prev``, i.e. the change
+    keeps its direction and its norm is at most ``a_max * dt``. It is a separate step so
+    that the law itself stays stateless (Algorithm 1 re-runs it for other UAVs).
+
+    Parameters
+    ----------
+    params : FlockingParams
+        Supplies ``a_max`` [m/s^2].
+    v_prev : array_like (n, 2)
+        Previous commands [m/s], finite, each entry at most 1e150 in magnitude.
+    v_new : array_like (n, 2)
+        New commands [m/s] (e.g. ``ControlOutput.v_d``), same shape and bounds.
+    dt : float
+        Control period [s], finite and >= 0 (``dt = 0`` returns ``v_prev``).
+
+    Returns
+    -------
+    ndarray (n, 2)
+        The limited commands [m/s].
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`FlockingParams` (names ``params``); a wrong shape or a
+        non-finite / too large entry (names ``v_prev`` or ``v_new``); ``dt`` negative or not
+        finite (names ``dt``).
+
+    Examples
+    --------
+    >>> import swarmfly
+    >>> p = swarmfly.FlockingParams()  # a_max = 3 m/s^2
+    >>> swarmfly.limit_acceleration(p, [[0.0, 0.0]], [[5.0, 0.0]], dt=0.1).round(12).tolist()
+    [[0.3, 0.0]]
+    """
     a_max = _flocking(params).a_max
     a = as_array("v_prev", v_prev, (None, 2), magnitude=True)
     b = as_array("v_new", v_new, (a.shape[0], 2), magnitude=True)

@@ -316,10 +316,25 @@ def replay(
 ) -> ReplayResult:
     """Run a whole measurement log through a fresh bank in one C++ call (GIL released).
 
+    Row i is applied as :meth:`NeighbourBank.update_position` (kind 0, ``h_p = 1``) or
+    :meth:`NeighbourBank.update_velocity` (kind 1, ``h_v = 1``) of eq:meas_matrix would
+    apply it: the track of ``uav_id[i]`` is predicted to ``t[i]`` by eq:pred
+    (``x = A x``, ``P = A P A^T + diag(process_noise) dt`` with A of eq:model_info), then
+    corrected by eq:corr1 .. eq:corr3 (``K = P H^T (H P H^T + R)^-1``, ``x += K (z - H x)``,
+    ``P -= K H P``), unless the update is gated, out of order, the track is new (created
+    from the position, no correction) or missing (a velocity of an unknown id). A track
+    whose last position is more than ``params.timeout`` older than the row is dropped
+    first.
+
     Parameters
     ----------
     params : NeighbourFilterParams
+        The bank's Q, initial covariance, timeout and gate.
     log : MeasurementLog or mapping with keys t, uav_id, kind, z, R
+        n rows: ``t`` (n,) [s], finite, >= 0, non-decreasing; ``uav_id`` (n,) int64;
+        ``kind`` (n,) 0 (position) or 1 (velocity); ``z`` (n, 2) relative position [m] or
+        velocity [m/s] in frame L, finite; ``R`` (n, 2, 2) covariances, SPD. A mapping is
+        turned into a :class:`MeasurementLog` (same checks).
     store_covariance : bool
         Keep the (n, 6, 6) covariance history; ``False`` returns an empty (0, 6, 6)
         array and saves memory and time on long logs.
@@ -327,7 +342,29 @@ def replay(
     Returns
     -------
     ReplayResult
-        State, covariance, NIS and status after every row, and the bank's counters.
+        State (n, 6) and covariance (n, 6, 6) of the row's track after the row (NaN where
+        the id had no track), NIS (n,) (NaN where not computed), status (n,)
+        (:class:`UpdateStatus`), and the bank's counters.
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`NeighbourFilterParams` (names ``params``), ``log`` is
+        neither a log nor a dict (names ``log``), or a field of the log is invalid (names
+        it: ``t``, ``uav_id``, ``kind``, ``z``, ``R``, ``store_covariance``).
+    KeyError
+        A mapping ``log`` with an unknown key.
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> log = {"t": [0.0, 0.1], "uav_id": [3, 3], "kind": [0, 0],
+    ...        "z": [[10.0, 0.0], [10.5, 0.0]], "R": np.stack([np.eye(2)] * 2)}
+    >>> out = swarmfly.replay(swarmfly.NeighbourFilterParams(), log)
+    >>> [swarmfly.UpdateStatus(s).name for s in out.status]
+    ['CREATED', 'APPLIED']
+    >>> out.covariance.shape
+    (2, 6, 6)
     """
     if not isinstance(params, NeighbourFilterParams):
         raise ValueError(f"params: must be a NeighbourFilterParams, got {type(params).__name__}")

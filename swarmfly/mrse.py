@@ -437,6 +437,40 @@ class VelocityMrse(_FilterBase):
     window ``T >= baseline``), combined by information and fused with the IMU acceleration
     in a constant-acceleration LKF. No input model, no position measurement: the position
     is the integral of the velocity estimate. ``v_d`` is accepted and ignored.
+
+    Equations: the neighbour model of sec. II-A applied to the focal UAV, i.e. the
+    transition A of eq:model_info, the prediction of the neighbour filters (the first
+    eq:pred: ``x = A x``, ``P = A P A^T + diag(process_noise) dt``), the rows ``h_v = 1``
+    of eq:meas_matrix for the self-velocity and ``h_a = 1`` of H^f for the IMU, and the
+    correction eq:corr1 .. eq:corr3. Self-velocity updates pass the chi-square(2) gate of
+    ``gate_probability``; IMU updates are not gated.
+
+    Parameters
+    ----------
+    params : VelocityMrseParams, optional
+        Defaults to ``VelocityMrseParams()``.
+    t0 : float
+        Stamp of the initial state [s], finite and >= 0.
+    x0 : array (6,), optional
+        Initial state ``[x, y, vx, vy, ax, ay]`` in L, finite (default: at rest at the
+        origin of L).
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`VelocityMrseParams` (names ``params``), or a bad
+        ``t0`` / ``x0`` (names it).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> f = swarmfly.VelocityMrse()  # at rest, velocity variance 0.01 (m/s)^2
+    >>> f.update_velocity(0.1, v=[5.0, 0.0], R=np.eye(2) * 0.01).status.name
+    'GATED'
+    >>> f.update_velocity(0.2, v=[0.2, 0.0], R=np.eye(2) * 0.01).status.name
+    'APPLIED'
+    >>> bool(0.0 < f.state[2] < 0.2)  # vx pulled from 0 towards the measured 0.2 m/s
+    True
     """
 
     _params_type = VelocityMrseParams
@@ -566,7 +600,52 @@ def replay_mrse(
     """Run an event log through a fresh filter in one C++ call (GIL released).
 
     The filter is :class:`EnhancedMrse` for :class:`EnhancedMrseParams` and
-    :class:`VelocityMrse` for :class:`VelocityMrseParams`.
+    :class:`VelocityMrse` for :class:`VelocityMrseParams`. Rows are applied in order as
+    the single-step methods would: an INPUT row predicts to ``t`` and then holds
+    ``u = v_d = z`` (eq:focal_model; the second eq:pred, ``x = A x + B u``); every
+    measurement row predicts to its stamp and corrects by eq:corr1 .. eq:corr3 with the
+    rows of H^f (POSITION ``h_p = 1``, ACCELERATION ``h_a = 1``) or, for the velocity
+    MRSE, ``h_v = 1`` (VELOCITY); consecutive NEIGHBOUR rows with equal ``t`` form one
+    :meth:`EnhancedMrse.update_neighbours` / :meth:`VelocityMrse.update_neighbours` call.
+
+    Parameters
+    ----------
+    params : EnhancedMrseParams or VelocityMrseParams
+        Picks the filter and its parameters.
+    log : MrseEventLog
+        n rows, stamps non-decreasing; see :class:`MrseEventLog` for the fields.
+    t0 : float
+        Stamp of the initial state [s], finite, >= 0 and <= ``log.t[0]``.
+    x0 : array (6,), optional
+        Initial state ``[x, y, vx, vy, ax, ay]`` in L, finite (default zeros).
+
+    Returns
+    -------
+    MrseReplayResult
+        ``state`` (n, 6) and ``covariance`` (n, 6, 6) just after each row (rows of a
+        neighbour group before its last hold the state before the group's update); ``nis``
+        (n,), NaN where no update was computed; ``status`` (n,) :class:`MrseStatus`,
+        SKIPPED on input rows and on the non-last rows of a neighbour group.
+
+    Raises
+    ------
+    ValueError
+        ``log`` is not an :class:`MrseEventLog` (names ``log``); ``params`` of another type
+        (names ``params``); the first stamp before ``t0`` (names ``t``); VELOCITY rows for
+        the Enhanced MRSE or POSITION rows for the velocity MRSE (names ``kind``); a bad
+        ``x0`` or ``t0`` (names it), or an input the filter refuses (names the field).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> K = swarmfly.MrseEventKind
+    >>> log = swarmfly.MrseEventLog(t=[0.0, 0.1], kind=[K.INPUT, K.POSITION],
+    ...                             z=[[5.0, 0.0], [0.05, 0.0]], R=np.stack([np.eye(2)] * 2))
+    >>> out = swarmfly.replay_mrse(swarmfly.EnhancedMrseParams(), log)
+    >>> [swarmfly.MrseStatus(s).name for s in out.status]
+    ['SKIPPED', 'APPLIED']
+    >>> out.state.shape, out.covariance.shape
+    ((2, 6), (2, 6, 6))
     """
     if not isinstance(log, MrseEventLog):
         raise ValueError(f"log: must be an MrseEventLog, got {type(log).__name__}")
@@ -633,7 +712,40 @@ def lambda_estimate(c_f: float, C_f: float, age_sum: float, t_A: float) -> float
 def lambda_step(lambda_prev: float, lambda_e: float, q: float, dt: float) -> float:
     """eq:lambda: move ``lambda_prev`` by ``q dt`` towards ``lambda_e``, stopping at it.
 
-    The result is clipped to [0, 1]. ``q > 0``, ``dt >= 0``.
+    eq:lambda steps ``lambda_{k-1} -+ q dt`` towards ``lambda_e``; its cases would jump
+    past lambda_e and chatter around it, so the step is shortened to land on it:
+    ``lambda_k = clip(lambda_prev + clip(lambda_e - lambda_prev, -q dt, q dt), 0, 1)``
+    (docs/model.md).
+
+    Parameters
+    ----------
+    lambda_prev : float
+        lambda_{k-1}, finite (any value; the result is clipped).
+    lambda_e : float
+        lambda_e of eq:lambdat, finite (not clipped here).
+    q : float
+        Rate of change [1/s], finite and > 0.
+    dt : float
+        Time step [s], finite and >= 0.
+
+    Returns
+    -------
+    float
+        lambda_k, in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        A non-finite value, ``q <= 0`` or ``dt < 0`` (names ``lambda_prev``,
+        ``lambda_e``, ``q`` or ``dt``).
+
+    Examples
+    --------
+    >>> import swarmfly
+    >>> round(swarmfly.lambda_step(1.0, 0.2, q=0.5, dt=0.1), 12)  # one step of q dt
+    0.95
+    >>> swarmfly.lambda_step(0.25, 0.2, q=0.5, dt=0.1)  # lands on lambda_e, no overshoot
+    0.2
     """
     return float(
         _core.lambda_step(
@@ -837,9 +949,53 @@ def fuse_replay(
 ) -> FusionResult:
     """Run n fusion steps of one agent in one C++ call (GIL released).
 
-    Arrays: ``dt`` (n,), ``vio_p``/``vio_v``/``vio_a`` (n, 2), ``count`` (n,) int in [0, C_f],
-    ``age_sum`` (n,), ``mrse_state`` (n, 6), ``ok`` (n,) bool (default all True). Rows
-    where ``ok`` is False may hold NaN VIO values.
+    Row k is one :meth:`AdaptiveFusion.step` of a fresh :class:`AdaptiveFusion`: lambda_e
+    by eq:lambdat (clipped to [0, 1]; 0 where ``ok`` is False), lambda by eq:lambda (rate
+    q = ``params.rate``, stopping at lambda_e) and the fused state by eq:fusion,
+    ``p_F += lambda dp_V + (1 - lambda) dp_M``, ``v_F = lambda v_V + (1 - lambda) v_M``,
+    ``a_F`` likewise. The first row ignores ``dt``: lambda is ``params.initial_lambda``
+    and ``p_F = lambda p_V + (1 - lambda) p_M``.
+
+    Parameters
+    ----------
+    params : AdaptiveFusionParams
+        q, C_f, the t_A average and the initial lambda.
+    dt : array (n,)
+        Time since the previous row [s], finite, >= 0 (ignored on the first row).
+    vio_p, vio_v, vio_a : array (n, 2)
+        VIO position [m], velocity [m/s] and acceleration [m/s^2] in L; finite where
+        ``ok`` is True, anything (e.g. NaN) where it is False.
+    count : int array (n,)
+        c_f, tracked features, integers in [0, floor(C_f)].
+    age_sum : array (n,)
+        ``sum_i t_i`` of the tracked features [s], finite, >= 0.
+    mrse_state : array (n, 6)
+        The Enhanced MRSE state ``[x, y, vx, vy, ax, ay]`` at each row, finite.
+    ok : bool array (n,), optional
+        False where VIO is declared failed (its output unused). Default all True.
+
+    Returns
+    -------
+    FusionResult
+        ``p``, ``v``, ``a`` (n, 2): fused state; ``lam`` (n,): lambda_k; ``lam_e`` (n,):
+        lambda_e clipped to [0, 1]; ``t_A`` (n,): running average track age [s].
+
+    Raises
+    ------
+    ValueError
+        ``params`` of another type (names ``params``), or a wrong shape, dtype, sign or
+        non-finite value (names the array: ``dt``, ``ok``, ``vio_p``, ``vio_v``,
+        ``vio_a``, ``count``, ``age_sum``, ``mrse_state``).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> n = 3
+    >>> out = swarmfly.fuse_replay(swarmfly.AdaptiveFusionParams(), dt=np.full(n, 0.1),
+    ...     vio_p=np.zeros((n, 2)), vio_v=np.zeros((n, 2)), vio_a=np.zeros((n, 2)),
+    ...     count=np.zeros(n, int), age_sum=np.zeros(n), mrse_state=np.zeros((n, 6)))
+    >>> out.lam.round(12).tolist()  # no features: lambda_e = 0, lambda falls at q = 0.5/s
+    [1.0, 0.95, 0.9]
     """
     if not isinstance(params, AdaptiveFusionParams):
         raise ValueError(f"params: must be an AdaptiveFusionParams, got {type(params).__name__}")
