@@ -789,9 +789,74 @@ def evaluate_consistency(
 ) -> ConsistencyStats:
     """Run the filter with ``params`` over the runs and return NEES/NIS statistics.
 
-    Use it on held-out runs to check a tuning result. Parameters as in
-    :func:`tune_neighbour_filter`; ``model`` picks the neighbour or focal model and
-    ``gate_probability`` and ``timeout`` the bank's gate and track timeout (None: none).
+    Use it on held-out runs to check a tuning result. Each run is filtered by the model's
+    equations (neighbour: eq:model_info, eq:pred, eq:meas_matrix, eq:corr1 .. eq:corr3;
+    focal: eq:focal_model with H^f) with Q = ``diag(process_noise) dt`` and R from
+    ``measurement_noise``; the NEES of the full state (6 dof) is evaluated after every
+    row with truth, the 2-D NIS at every applied correction, and both are averaged over
+    the runs at every step and compared with the chi-square interval of
+    :func:`chi2_interval` (the NEES test of sec. II-A, "set using the NEES metric ... to
+    ensure consistency").
+
+    Parameters
+    ----------
+    logs : TuningLog, MeasurementLog, mapping, or sequence of per-run logs
+        The Monte Carlo runs (see :class:`TuningLog`; a mapping takes its field names).
+    truth : array (n, 6), sequence of per-run (n_r, 6) arrays, or None
+        True state at every log row, finite; None: NIS statistics only (the NEES fields
+        are NaN).
+    params : NoiseParams, NeighbourFilterParams or mapping
+        The Q, R and initial covariance to evaluate (a NeighbourFilterParams gives R =
+        ones, see :meth:`NoiseParams.from_filter_params`).
+    model : {"neighbour", "focal"}
+        The filter model.
+    tau : float
+        Velocity time constant of the focal model [s], finite and > 0 (unused by the
+        neighbour model).
+    r_model : {"diagonal", "scaled"}
+        How R of a row is formed from ``measurement_noise`` (see :class:`NoiseParams`).
+    burn_in : int
+        Rows of every run left out of the fractions and means, in [0, 2**31 - 1]; at least
+        one row (with truth) or one measurement row (without) must remain after it.
+    probability : float
+        Coverage of the chi-square interval, in (0, 1).
+    gate_probability : float or None
+        Mahalanobis gate as ``NeighbourFilterParams.gate_probability``, in (0, 1); None:
+        no gate.
+    timeout : float or None
+        As :class:`TuningOptions` ``timeout`` [s], > 0; None: tracks are never re-created.
+
+    Returns
+    -------
+    ConsistencyStats
+        Per-step average NEES / NIS (arrays of the longest run's length) with their
+        intervals and counts, the fractions of steps >= ``burn_in`` inside, the means
+        (expectations 6 and 2), and the gated and re-created counts.
+
+    Raises
+    ------
+    ValueError
+        A bad ``model``, ``r_model``, ``burn_in``, ``probability``, ``tau``,
+        ``gate_probability`` or ``timeout`` (names it); logs or truth that cannot be
+        evaluated (no rows, mismatched lengths, NaN in a measurement; names ``logs``,
+        ``truth`` or the log field); a burn-in that leaves nothing (names ``burn_in``).
+    KeyError
+        Unknown keys in a mapping ``logs`` or ``params``.
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> q, r = [0.01, 0.01, 0.1, 0.1, 1.0, 1.0], [0.25, 0.25]
+    >>> log, truth = swarmfly.simulate_linear_runs(
+    ...     q, r, n_runs=50, n_steps=40, rng=np.random.default_rng(0))
+    >>> right = swarmfly.evaluate_consistency(
+    ...     log, truth, swarmfly.NoiseParams(process_noise=q, measurement_noise=r))
+    >>> bool(5.0 < right.nees_mean < 7.0)  # the true Q and R: mean NEES near 6
+    True
+    >>> wrong = swarmfly.evaluate_consistency(
+    ...     log, truth, swarmfly.NoiseParams(process_noise=q, measurement_noise=[2.5, 2.5]))
+    >>> bool(wrong.nis_mean < 1.0)  # R ten times too large: NIS far below 2
+    True
     """
     if model not in ("neighbour", "focal"):
         raise ValueError(f"model: must be 'neighbour' or 'focal', got {model!r}")
@@ -851,17 +916,54 @@ def simulate_linear_runs(
 ) -> tuple[TuningLog, NDArray[np.float64]]:
     """Gaussian Monte Carlo runs of exactly the neighbour filter's model (for testing).
 
-    The true state follows eq:model with ``w ~ N(0, diag(process_noise) dt)`` and the
-    position is measured every ``dt`` with ``v ~ N(0, diag(measurement_noise))``. The
-    initial velocity and acceleration are drawn from ``initial_covariance``, so a filter
-    with the true Q and R is consistent from the first step.
+    The true state follows eq:model (A of eq:model_info) with
+    ``w ~ N(0, diag(process_noise) dt)`` and the position is measured every ``dt``
+    (``h_p = 1`` of eq:meas_matrix) with ``v ~ N(0, diag(measurement_noise))``. The
+    initial velocity and acceleration are drawn from ``initial_covariance`` (zero mean),
+    the initial position uniformly in [-20, 20) m per axis; the first row measures it, so
+    a filter with the true Q and R (and this initial covariance) is consistent from the
+    first step.
 
-    ``n_runs`` and ``n_steps`` are integers in [1, 2**31 - 1]; the ``n_runs * n_steps``
-    rows (about 15 doubles each) must fit in the machine's physical memory.
+    Parameters
+    ----------
+    process_noise : array (6,)
+        Diagonal of Q as a rate for ``[x, y, vx, vy, ax, ay]``, finite and >= 0.
+    measurement_noise : array (2,)
+        Position measurement variances ``(r_x, r_y)`` [m^2], finite and > 0.
+    n_runs, n_steps : int
+        Runs and rows per run, integers in [1, 2**31 - 1]; the ``n_runs * n_steps`` rows
+        (about 15 doubles each) must fit in the machine's physical memory.
+    dt : float
+        Time step [s], finite and > 0.
+    initial_covariance : array (6,)
+        Variances the initial state is drawn with (only the velocity and acceleration
+        entries are used), finite and > 0.
+    rng : numpy.random.Generator
+        Source of randomness (required, for reproducible runs).
 
     Returns
     -------
-    (TuningLog, truth (n_runs * n_steps, 6))
+    log : TuningLog
+        ``n_runs * n_steps`` position rows (kind 0) at ``t = 0, dt, ...``, run labels
+        ``0..n_runs-1``, R = ``diag(measurement_noise)``.
+    truth : ndarray (n_runs * n_steps, 6)
+        The true state at every row.
+
+    Raises
+    ------
+    ValueError
+        ``rng`` is not a Generator (names ``rng``), or a wrong shape, sign or non-finite
+        value (names ``process_noise``, ``measurement_noise``, ``initial_covariance``,
+        ``n_runs``, ``n_steps`` or ``dt``); a simulation too large for memory (names
+        ``n_steps``).
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> log, truth = swarmfly.simulate_linear_runs(
+    ...     [0.01] * 6, [0.25, 0.25], n_runs=3, n_steps=5, rng=np.random.default_rng(1))
+    >>> len(log), log.n_runs, truth.shape
+    (15, 3, (15, 6))
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(
