@@ -290,22 +290,54 @@ class VasarhelyiParams:
 
 
 class ControlOutput(NamedTuple):
-    """Result of a batched controller call: ``n`` agents, ``m`` observation rows."""
+    """Result of a batched controller call: ``n`` agents, ``m`` observation rows.
 
-    v_d: NDArray[np.float64]  #: (n, 2) desired velocity (eq:control), speed-limited [m/s]
-    heading: NDArray[np.float64]  #: (n,) heading command [rad]
-    psi: NDArray[np.float64]  #: (n,) group heading Psi [rad] (baseline: propulsion direction)
-    r_d: NDArray[np.float64]  #: (n, 2) eq:position_error (baseline: sum of repulsion terms)
-    r_d_dot: NDArray[np.float64]  #: (n, 2) d/dt r_d (baseline: sum of alignment terms)
-    v_g: NDArray[np.float64]  #: (n,) |v_G| of eq:vg [m/s]
-    target_in_n: NDArray[np.bool_]  #: (n,) the target joined N (inside d_min)
-    target_weight: NDArray[np.float64]  #: (n,) weight of the target in N (else 0)
-    speed_limited: NDArray[np.bool_]  #: (n,) the speed limit was active
-    safety_active: NDArray[np.bool_]  #: (n,) the emergency separation acted (baseline: never)
-    n_selected: NDArray[np.int32]  #: (n,) |N|
-    selected: NDArray[np.bool_]  #: (m,) the row is in its agent's N
-    weight: NDArray[np.float64]  #: (m,) weight w of the row (0 if not selected)
-    rule: NDArray[np.int8]  #: (m,) 0 distance, 1 triangle, -1 not selected (or baseline)
+    Attributes
+    ----------
+    v_d : ndarray of float64
+        (n, 2) desired velocity (eq:control), speed-limited [m/s]
+    heading : ndarray of float64
+        (n,) heading command [rad]
+    psi : ndarray of float64
+        (n,) group heading Psi [rad] (baseline: propulsion direction)
+    r_d : ndarray of float64
+        (n, 2) eq:position_error (baseline: sum of repulsion terms)
+    r_d_dot : ndarray of float64
+        (n, 2) d/dt r_d (baseline: sum of alignment terms)
+    v_g : ndarray of float64
+        (n,) |v_G| of eq:vg [m/s]
+    target_in_n : ndarray of bool
+        (n,) the target joined N (inside d_min)
+    target_weight : ndarray of float64
+        (n,) weight of the target in N (else 0)
+    speed_limited : ndarray of bool
+        (n,) the speed limit was active
+    safety_active : ndarray of bool
+        (n,) the emergency separation acted (baseline: never)
+    n_selected : ndarray of int32
+        (n,) |N|
+    selected : ndarray of bool
+        (m,) the row is in its agent's N
+    weight : ndarray of float64
+        (m,) weight w of the row (0 if not selected)
+    rule : ndarray of int8
+        (m,) 0 distance, 1 triangle, -1 not selected (or baseline)
+    """
+
+    v_d: NDArray[np.float64]
+    heading: NDArray[np.float64]
+    psi: NDArray[np.float64]
+    r_d: NDArray[np.float64]
+    r_d_dot: NDArray[np.float64]
+    v_g: NDArray[np.float64]
+    target_in_n: NDArray[np.bool_]
+    target_weight: NDArray[np.float64]
+    speed_limited: NDArray[np.bool_]
+    safety_active: NDArray[np.bool_]
+    n_selected: NDArray[np.int32]
+    selected: NDArray[np.bool_]
+    weight: NDArray[np.float64]
+    rule: NDArray[np.int8]
 
 
 def _batch_inputs(

@@ -52,38 +52,85 @@ __all__ = [
 
 
 class MeasurementKind(enum.IntEnum):
-    """Which rows of eq:meas_matrix a measurement observes."""
+    """Which rows of eq:meas_matrix a measurement observes.
 
-    POSITION = 0  #: h_p = 1: relative position (UVDAR)
-    VELOCITY = 1  #: h_v = 1: velocity (communicated or estimated)
+    Attributes
+    ----------
+    POSITION : int
+        0: h_p = 1: relative position (UVDAR)
+    VELOCITY : int
+        1: h_v = 1: velocity (communicated or estimated)
+    """
+
+    POSITION = 0
+    VELOCITY = 1
 
 
 class UpdateStatus(enum.IntEnum):
-    """What the bank did with one measurement."""
+    """What the bank did with one measurement.
 
-    APPLIED = 0  #: predicted to the stamp, then corrected (eq:corr1 .. eq:corr3)
-    CREATED = 1  #: first position of an id: a track was created from it
-    GATED = 2  #: NIS beyond the Mahalanobis gate: rejected
-    OUT_OF_ORDER = 3  #: older than its track's stamp: rejected, state unchanged
-    NO_TRACK = 4  #: velocity for an id without a track: ignored
+    Attributes
+    ----------
+    APPLIED : int
+        0: predicted to the stamp, then corrected (eq:corr1 .. eq:corr3)
+    CREATED : int
+        1: first position of an id: a track was created from it
+    GATED : int
+        2: NIS beyond the Mahalanobis gate: rejected
+    OUT_OF_ORDER : int
+        3: older than its track's stamp: rejected, state unchanged
+    NO_TRACK : int
+        4: velocity for an id without a track: ignored
+    """
+
+    APPLIED = 0
+    CREATED = 1
+    GATED = 2
+    OUT_OF_ORDER = 3
+    NO_TRACK = 4
 
 
 class UpdateResult(NamedTuple):
-    """Outcome of one update: its :class:`UpdateStatus` and NIS (NaN if not computed)."""
+    """Outcome of one update: its :class:`UpdateStatus` and NIS (NaN if not computed).
+
+    Attributes
+    ----------
+    status : UpdateStatus
+        What the bank did with the measurement.
+    nis : float
+        Normalised innovation squared (2 dof) of the update; NaN if not computed
+        (created, out of order, no track).
+    """
 
     status: UpdateStatus
     nis: float
 
 
 class BankStats(NamedTuple):
-    """Counters of a bank (or of one replay)."""
+    """Counters of a bank (or of one replay).
 
-    updates: int  #: corrections applied
-    created: int  #: tracks created
-    gated: int  #: measurements rejected by the gate
-    rejected: int  #: out-of-order measurements rejected
-    dropped: int  #: tracks dropped after ``timeout`` without a position
-    no_track: int  #: velocity measurements of unknown ids
+    Attributes
+    ----------
+    updates : int
+        Corrections applied
+    created : int
+        Tracks created
+    gated : int
+        Measurements rejected by the gate
+    rejected : int
+        Out-of-order measurements rejected
+    dropped : int
+        Tracks dropped after ``timeout`` without a position
+    no_track : int
+        Velocity measurements of unknown ids
+    """
+
+    updates: int
+    created: int
+    gated: int
+    rejected: int
+    dropped: int
+    no_track: int
 
 
 def _vec6(name: str, value: Any) -> NDArray[np.float64]:
@@ -299,12 +346,27 @@ class MeasurementLog:
 
 
 class ReplayResult(NamedTuple):
-    """History of a :func:`replay`: row i is the track of ``log.uav_id[i]`` after row i."""
+    """History of a :func:`replay`: row i is the track of ``log.uav_id[i]`` after row i.
 
-    state: NDArray[np.float64]  #: (n, 6), NaN where the id had no track
-    covariance: NDArray[np.float64]  #: (n, 6, 6)
-    nis: NDArray[np.float64]  #: (n,), NaN where not computed
-    status: NDArray[np.int8]  #: (n,), :class:`UpdateStatus`
+    Attributes
+    ----------
+    state : ndarray of float64
+        (n, 6) state ``[x, y, vx, vy, ax, ay]`` in L, NaN where the id had no track
+    covariance : ndarray of float64
+        (n, 6, 6) state covariance (NaN likewise); (0, 6, 6) without
+        ``store_covariance``
+    nis : ndarray of float64
+        (n,), NaN where not computed
+    status : ndarray of int8
+        (n,), :class:`UpdateStatus`
+    stats : BankStats
+        The bank's counters at the end of the replay.
+    """
+
+    state: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    nis: NDArray[np.float64]
+    status: NDArray[np.int8]
     stats: BankStats
 
 

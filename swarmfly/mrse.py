@@ -71,26 +71,55 @@ Array = NDArray[np.float64]
 
 
 class MrseStatus(enum.IntEnum):
-    """What an MRSE update did."""
+    """What an MRSE update did.
 
-    APPLIED = 0  #: predicted to the stamp and corrected (eq:corr1 .. eq:corr3)
-    GATED = 1  #: NIS beyond the Mahalanobis gate: rejected
-    SKIPPED = 2  #: nothing to apply (no usable neighbour; an input row of a replay)
+    Attributes
+    ----------
+    APPLIED : int
+        0: predicted to the stamp and corrected (eq:corr1 .. eq:corr3)
+    GATED : int
+        1: NIS beyond the Mahalanobis gate: rejected
+    SKIPPED : int
+        2: nothing to apply (no usable neighbour; an input row, or a neighbour row before the
+        last of its group, in a replay)
+    """
+
+    APPLIED = 0
+    GATED = 1
+    SKIPPED = 2
 
 
 class MrseUpdate(NamedTuple):
-    """Outcome of one update: its :class:`MrseStatus` and NIS (NaN if not computed)."""
+    """Outcome of one update: its :class:`MrseStatus` and NIS (NaN if not computed).
+
+    Attributes
+    ----------
+    status : MrseStatus
+        What the filter did with the measurement.
+    nis : float
+        Normalised innovation squared (2 dof); NaN if not computed.
+    """
 
     status: MrseStatus
     nis: float
 
 
 class DerivedMeasurement(NamedTuple):
-    """A pseudo-measurement combined from several neighbours."""
+    """A pseudo-measurement combined from several neighbours.
 
-    z: Array  #: (2,) the estimate
-    R: Array  #: (2, 2) its covariance
-    used: int  #: neighbours combined
+    Attributes
+    ----------
+    z : ndarray of float64
+        (2,) the estimate
+    R : ndarray of float64
+        (2, 2) its covariance
+    used : int
+        Neighbours combined
+    """
+
+    z: Array
+    R: Array
+    used: int
 
 
 def _gate(p: float | None) -> float | None:
@@ -507,13 +536,27 @@ class VelocityMrse(_FilterBase):
 
 
 class MrseEventKind(enum.IntEnum):
-    """Row kinds of an :class:`MrseEventLog`."""
+    """Row kinds of an :class:`MrseEventLog`.
 
-    INPUT = 0  #: z = v_d: predict to t, then hold v_d
-    POSITION = 1  #: self-position x^U (z, R); EnhancedMrse only
-    ACCELERATION = 2  #: IMU acceleration (z, R)
-    VELOCITY = 3  #: self-velocity (z, R); VelocityMrse only
-    NEIGHBOUR = 4  #: one observed neighbour; rows with equal t form one update
+    Attributes
+    ----------
+    INPUT : int
+        0: z = v_d: predict to t, then hold v_d
+    POSITION : int
+        1: self-position x^U (z, R); EnhancedMrse only
+    ACCELERATION : int
+        2: IMU acceleration (z, R)
+    VELOCITY : int
+        3: self-velocity (z, R); VelocityMrse only
+    NEIGHBOUR : int
+        4: one observed neighbour; rows with equal t form one update
+    """
+
+    INPUT = 0
+    POSITION = 1
+    ACCELERATION = 2
+    VELOCITY = 3
+    NEIGHBOUR = 4
 
 
 @dataclass
@@ -583,12 +626,24 @@ class MrseEventLog:
 
 
 class MrseReplayResult(NamedTuple):
-    """History of a :func:`replay_mrse`: row i is the filter just after log row i."""
+    """History of a :func:`replay_mrse`: row i is the filter just after log row i.
 
-    state: Array  #: (n, 6)
-    covariance: Array  #: (n, 6, 6)
-    nis: Array  #: (n,), NaN where no update was computed
-    status: NDArray[np.int8]  #: (n,), :class:`MrseStatus`
+    Attributes
+    ----------
+    state : ndarray of float64
+        (n, 6) state ``[x, y, vx, vy, ax, ay]`` in L
+    covariance : ndarray of float64
+        (n, 6, 6) state covariance
+    nis : ndarray of float64
+        (n,), NaN where no update was computed
+    status : ndarray of int8
+        (n,), :class:`MrseStatus`
+    """
+
+    state: Array
+    covariance: Array
+    nis: Array
+    status: NDArray[np.int8]
 
 
 def replay_mrse(
@@ -813,14 +868,30 @@ class AdaptiveFusionParams:
 
 
 class FusedState(NamedTuple):
-    """Output of one :meth:`AdaptiveFusion.step` (eq:fusion)."""
+    """Output of one :meth:`AdaptiveFusion.step` (eq:fusion).
 
-    p: Array  #: (2,) fused position in L [m]
-    v: Array  #: (2,) fused velocity [m/s]
-    a: Array  #: (2,) fused acceleration [m/s^2]
-    lam: float  #: lambda_k of eq:lambda
-    lam_e: float  #: lambda_e of eq:lambdat, clipped to [0, 1]
-    t_A: float  #: running average track age [s]
+    Attributes
+    ----------
+    p : ndarray of float64
+        (2,) fused position in L [m]
+    v : ndarray of float64
+        (2,) fused velocity [m/s]
+    a : ndarray of float64
+        (2,) fused acceleration [m/s^2]
+    lam : float
+        lambda_k of eq:lambda
+    lam_e : float
+        lambda_e of eq:lambdat, clipped to [0, 1]
+    t_A : float
+        Running average track age [s]
+    """
+
+    p: Array
+    v: Array
+    a: Array
+    lam: float
+    lam_e: float
+    t_A: float
 
 
 def _fused(d: dict[str, Any]) -> FusedState:
@@ -926,14 +997,30 @@ class AdaptiveFusion:
 
 
 class FusionResult(NamedTuple):
-    """History of a :func:`fuse_replay` (n steps)."""
+    """History of a :func:`fuse_replay` (n steps).
 
-    p: Array  #: (n, 2)
-    v: Array  #: (n, 2)
-    a: Array  #: (n, 2)
-    lam: Array  #: (n,)
-    lam_e: Array  #: (n,)
-    t_A: Array  #: (n,)
+    Attributes
+    ----------
+    p : ndarray of float64
+        (n, 2) fused position in L after each step [m] (eq:fusion)
+    v : ndarray of float64
+        (n, 2) fused velocity [m/s]
+    a : ndarray of float64
+        (n, 2) fused acceleration [m/s^2]
+    lam : ndarray of float64
+        (n,) lambda_k of eq:lambda
+    lam_e : ndarray of float64
+        (n,) lambda_e of eq:lambdat, clipped to [0, 1]
+    t_A : ndarray of float64
+        (n,) running average track age [s]
+    """
+
+    p: Array
+    v: Array
+    a: Array
+    lam: Array
+    lam_e: Array
+    t_A: Array
 
 
 def fuse_replay(

@@ -70,12 +70,24 @@ __all__ = [
 
 
 class TuningKind:
-    """Row kinds of a :class:`TuningLog` (rows of eq:meas_matrix and of ``H^f``)."""
+    """Row kinds of a :class:`TuningLog` (rows of eq:meas_matrix and of ``H^f``).
 
-    NONE = -1  #: no measurement: predict only, NEES still evaluated
-    POSITION = 0  #: h_p = 1
-    VELOCITY = 1  #: h_v = 1 (neighbour model)
-    ACCELERATION = 2  #: h_a = 1 (focal model)
+    Attributes
+    ----------
+    NONE : int
+        -1: no measurement: predict only, NEES still evaluated
+    POSITION : int
+        0: h_p = 1
+    VELOCITY : int
+        1: h_v = 1 (neighbour model)
+    ACCELERATION : int
+        2: h_a = 1 (focal model)
+    """
+
+    NONE = -1
+    POSITION = 0
+    VELOCITY = 1
+    ACCELERATION = 2
 
 
 @dataclass
@@ -466,22 +478,53 @@ class ConsistencyStats:
     For step k with N runs, the average of N independent chi-square(d) variables lies in
     ``[chi2.ppf((1-p)/2, d N) / N, chi2.ppf((1+p)/2, d N) / N]`` with probability p when
     the filter is consistent; d = 6 for the NEES of the full state, 2 for the NIS.
+
+    Attributes
+    ----------
+    nees : ndarray of float64
+        (steps,) average NEES, NaN where no truth
+    nees_count : ndarray of int64
+        (steps,) runs contributing
+    nees_lo : ndarray of float64
+        (steps,) lower bound of the interval
+    nees_hi : ndarray of float64
+        (steps,) upper bound
+    nis : ndarray of float64
+        (steps,) average 2-D NIS, NaN where no update
+    nis_count : ndarray of int64
+        (steps,) runs with an applied update at the step
+    nis_lo : ndarray of float64
+        (steps,) lower bound of the NIS interval
+    nis_hi : ndarray of float64
+        (steps,) upper bound of the NIS interval
+    nees_fraction_inside : float
+        Fraction of steps >= burn_in inside the NEES interval
+    nis_fraction_inside : float
+        The same for the NIS
+    nees_mean : float
+        Mean NEES over all rows >= burn_in (expectation 6)
+    nis_mean : float
+        Mean NIS over all applied updates >= burn_in (expectation 2)
+    gated : int
+        Updates rejected by the gate
+    recreated : int
+        Tracks re-created after the timeout
     """
 
-    nees: NDArray[np.float64]  #: (steps,) average NEES, NaN where no truth
-    nees_count: NDArray[np.int64]  #: (steps,) runs contributing
-    nees_lo: NDArray[np.float64]  #: (steps,) lower bound of the interval
-    nees_hi: NDArray[np.float64]  #: (steps,) upper bound
-    nis: NDArray[np.float64]  #: (steps,) average 2-D NIS, NaN where no update
+    nees: NDArray[np.float64]
+    nees_count: NDArray[np.int64]
+    nees_lo: NDArray[np.float64]
+    nees_hi: NDArray[np.float64]
+    nis: NDArray[np.float64]
     nis_count: NDArray[np.int64]
     nis_lo: NDArray[np.float64]
     nis_hi: NDArray[np.float64]
-    nees_fraction_inside: float  #: fraction of steps >= burn_in inside the NEES interval
-    nis_fraction_inside: float  #: the same for the NIS
-    nees_mean: float  #: mean NEES over all rows >= burn_in (expectation 6)
-    nis_mean: float  #: mean NIS over all applied updates >= burn_in (expectation 2)
-    gated: int  #: updates rejected by the gate
-    recreated: int  #: tracks re-created after the timeout
+    nees_fraction_inside: float
+    nis_fraction_inside: float
+    nees_mean: float
+    nis_mean: float
+    gated: int
+    recreated: int
 
     @classmethod
     def _from(cls, d: Mapping[str, Any]) -> ConsistencyStats:
@@ -490,11 +533,43 @@ class ConsistencyStats:
 
 @dataclass(frozen=True)
 class SolverSummary:
-    """The Ceres summary as plain fields."""
+    """The Ceres summary as plain fields.
 
-    converged: bool  #: Ceres terminated with CONVERGENCE
-    usable: bool  #: the solution is usable (converged or stopped at max_iterations)
-    termination: str  #: CONVERGENCE, NO_CONVERGENCE, FAILURE, ...
+    Attributes
+    ----------
+    converged : bool
+        Ceres terminated with CONVERGENCE
+    usable : bool
+        The solution is usable (converged or stopped at max_iterations)
+    termination : str
+        CONVERGENCE, NO_CONVERGENCE, FAILURE, ...
+    message : str
+        Ceres' message on termination.
+    initial_cost : float
+        Cost at the initial parameters.
+    final_cost : float
+        Cost at the solution.
+    iterations : int
+        Iterations run.
+    successful_steps : int
+        Accepted steps.
+    unsuccessful_steps : int
+        Rejected steps.
+    num_residuals : int
+        Residuals of the problem.
+    num_parameters : int
+        Free parameters
+    num_threads_used : int
+        Threads Ceres used.
+    time_s : float
+        Wall time of the solve [s].
+    brief_report : str
+        Ceres' one-line report.
+    """
+
+    converged: bool
+    usable: bool
+    termination: str
     message: str
     initial_cost: float
     final_cost: float
@@ -502,7 +577,7 @@ class SolverSummary:
     successful_steps: int
     unsuccessful_steps: int
     num_residuals: int
-    num_parameters: int  #: free parameters
+    num_parameters: int
     num_threads_used: int
     time_s: float
     brief_report: str
@@ -514,12 +589,29 @@ class TuningResult:
 
     ``converged`` is False when Ceres did not report convergence (e.g. it hit
     ``max_iterations``); ``summary.termination`` and ``summary.message`` say why.
+
+    Attributes
+    ----------
+    params : NoiseParams
+        The tuned parameters
+    initial_params : NoiseParams
+        The starting point given to the tuner.
+    before : ConsistencyStats
+        On the tuning data, with initial_params
+    after : ConsistencyStats
+        On the tuning data, with params
+    summary : SolverSummary
+        The Ceres summary of the solve.
+    mode : str
+        ``"nees"`` or ``"nis"``: the objective used.
+    r_model : str
+        ``"diagonal"`` or ``"scaled"``: how R was formed (see :class:`NoiseParams`).
     """
 
-    params: NoiseParams  #: the tuned parameters
+    params: NoiseParams
     initial_params: NoiseParams
-    before: ConsistencyStats  #: on the tuning data, with initial_params
-    after: ConsistencyStats  #: on the tuning data, with params
+    before: ConsistencyStats
+    after: ConsistencyStats
     summary: SolverSummary
     mode: str
     r_model: str

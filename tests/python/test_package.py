@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -59,3 +60,38 @@ def test_readme_quickstart_runs_and_estimates_the_velocity(capsys):
     vx, vy, sx, sy = (float(v) for v in printed)
     assert abs(vx - 5.0) < 3 * sx and abs(vy) < 3 * sy
     assert max(sx, sy) < 1.0
+
+
+def _has_section(doc: str, *names: str) -> bool:
+    lines = doc.splitlines()
+    return any(
+        a.strip() in names and b.strip() and set(b.strip()) == {"-"}
+        for a, b in itertools.pairwise(lines)
+    )
+
+
+def test_every_public_function_and_class_has_a_numpydoc_parameters_or_attributes_section():
+    # Functions document their Parameters; classes their constructor Parameters or, for
+    # records (dataclasses, NamedTuples, enums), their Attributes. A one-line docstring
+    # says what a name is, not what it takes or holds (the audit of the numpydoc sections).
+    missing = []
+    for name in swarmfly.__all__:
+        obj = getattr(swarmfly, name)
+        doc = inspect.getdoc(obj) or ""
+        if inspect.isfunction(obj):
+            if not _has_section(doc, "Parameters"):
+                missing.append(name)
+        elif inspect.isclass(obj) and not _has_section(doc, "Parameters", "Attributes"):
+            missing.append(name)
+    assert not missing, f"public names without a Parameters/Attributes section: {missing}"
+
+
+def test_the_doctest_examples_of_the_documented_modules_pass():
+    import doctest
+
+    from swarmfly import control, filters, mrse, tuning
+
+    for module in (control, mrse, tuning, filters):
+        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert result.attempted > 0, f"{module.__name__}: no examples found"
+        assert result.failed == 0, f"{module.__name__}: {result.failed} examples failed"
