@@ -487,8 +487,9 @@ class VelocityMrse(_FilterBase):
     Raises
     ------
     ValueError
-        ``params`` is not a :class:`VelocityMrseParams` (names ``params``), or a bad
-        ``t0`` / ``x0`` (names it).
+        ``params`` is not a :class:`VelocityMrseParams` (names ``params``); ``t0``
+        negative or not finite (the message names ``t``); ``x0`` of the wrong shape or not
+        finite (names ``x0``).
 
     Examples
     --------
@@ -687,8 +688,9 @@ def replay_mrse(
     ValueError
         ``log`` is not an :class:`MrseEventLog` (names ``log``); ``params`` of another type
         (names ``params``); the first stamp before ``t0`` (names ``t``); VELOCITY rows for
-        the Enhanced MRSE or POSITION rows for the velocity MRSE (names ``kind``); a bad
-        ``x0`` or ``t0`` (names it), or an input the filter refuses (names the field).
+        the Enhanced MRSE or POSITION rows for the velocity MRSE (names ``kind``); ``t0``
+        negative or not finite (names ``t``); ``x0`` of the wrong shape or not finite
+        (names ``x0``); a row the filter refuses (names the field).
 
     Examples
     --------

@@ -929,9 +929,11 @@ def evaluate_consistency(
     ------
     ValueError
         A bad ``model``, ``r_model``, ``burn_in``, ``probability``, ``tau``,
-        ``gate_probability`` or ``timeout`` (names it); logs or truth that cannot be
-        evaluated (no rows, mismatched lengths, NaN in a measurement; names ``logs``,
-        ``truth`` or the log field); a burn-in that leaves nothing (names ``burn_in``).
+        ``gate_probability`` or ``timeout`` (names it); ``params`` of another type (the
+        message names ``initial_params``, the tuners' name for it); logs or truth that
+        cannot be evaluated (no rows, mismatched lengths, NaN in a measurement; names
+        ``logs``, ``truth`` or the log field); a burn-in that leaves nothing (names
+        ``burn_in``).
     KeyError
         Unknown keys in a mapping ``logs`` or ``params``.
 
