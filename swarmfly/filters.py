@@ -52,38 +52,85 @@ __all__ = [
 
 
 class MeasurementKind(enum.IntEnum):
-    """Which rows of eq:meas_matrix a measurement observes."""
+    """Which rows of eq:meas_matrix a measurement observes.
 
-    POSITION = 0  #: h_p = 1: relative position (UVDAR)
-    VELOCITY = 1  #: h_v = 1: velocity (communicated or estimated)
+    Attributes
+    ----------
+    POSITION : int
+        0: h_p = 1: relative position (UVDAR)
+    VELOCITY : int
+        1: h_v = 1: velocity (communicated or estimated)
+    """
+
+    POSITION = 0
+    VELOCITY = 1
 
 
 class UpdateStatus(enum.IntEnum):
-    """What the bank did with one measurement."""
+    """What the bank did with one measurement.
 
-    APPLIED = 0  #: predicted to the stamp, then corrected (eq:corr1 .. eq:corr3)
-    CREATED = 1  #: first position of an id: a track was created from it
-    GATED = 2  #: NIS beyond the Mahalanobis gate: rejected
-    OUT_OF_ORDER = 3  #: older than its track's stamp: rejected, state unchanged
-    NO_TRACK = 4  #: velocity for an id without a track: ignored
+    Attributes
+    ----------
+    APPLIED : int
+        0: predicted to the stamp, then corrected (eq:corr1 .. eq:corr3)
+    CREATED : int
+        1: first position of an id: a track was created from it
+    GATED : int
+        2: NIS beyond the Mahalanobis gate: rejected
+    OUT_OF_ORDER : int
+        3: older than its track's stamp: rejected, state unchanged
+    NO_TRACK : int
+        4: velocity for an id without a track: ignored
+    """
+
+    APPLIED = 0
+    CREATED = 1
+    GATED = 2
+    OUT_OF_ORDER = 3
+    NO_TRACK = 4
 
 
 class UpdateResult(NamedTuple):
-    """Outcome of one update: its :class:`UpdateStatus` and NIS (NaN if not computed)."""
+    """Outcome of one update: its :class:`UpdateStatus` and NIS (NaN if not computed).
+
+    Attributes
+    ----------
+    status : UpdateStatus
+        What the bank did with the measurement.
+    nis : float
+        Normalised innovation squared (2 dof) of the update; NaN if not computed
+        (created, out of order, no track).
+    """
 
     status: UpdateStatus
     nis: float
 
 
 class BankStats(NamedTuple):
-    """Counters of a bank (or of one replay)."""
+    """Counters of a bank (or of one replay).
 
-    updates: int  #: corrections applied
-    created: int  #: tracks created
-    gated: int  #: measurements rejected by the gate
-    rejected: int  #: out-of-order measurements rejected
-    dropped: int  #: tracks dropped after ``timeout`` without a position
-    no_track: int  #: velocity measurements of unknown ids
+    Attributes
+    ----------
+    updates : int
+        Corrections applied
+    created : int
+        Tracks created
+    gated : int
+        Measurements rejected by the gate
+    rejected : int
+        Out-of-order measurements rejected
+    dropped : int
+        Tracks dropped after ``timeout`` without a position
+    no_track : int
+        Velocity measurements of unknown ids
+    """
+
+    updates: int
+    created: int
+    gated: int
+    rejected: int
+    dropped: int
+    no_track: int
 
 
 def _vec6(name: str, value: Any) -> NDArray[np.float64]:
@@ -299,12 +346,27 @@ class MeasurementLog:
 
 
 class ReplayResult(NamedTuple):
-    """History of a :func:`replay`: row i is the track of ``log.uav_id[i]`` after row i."""
+    """History of a :func:`replay`: row i is the track of ``log.uav_id[i]`` after row i.
 
-    state: NDArray[np.float64]  #: (n, 6), NaN where the id had no track
-    covariance: NDArray[np.float64]  #: (n, 6, 6)
-    nis: NDArray[np.float64]  #: (n,), NaN where not computed
-    status: NDArray[np.int8]  #: (n,), :class:`UpdateStatus`
+    Attributes
+    ----------
+    state : ndarray of float64
+        (n, 6) state ``[x, y, vx, vy, ax, ay]`` in L, NaN where the id had no track
+    covariance : ndarray of float64
+        (n, 6, 6) state covariance (NaN likewise); (0, 6, 6) without
+        ``store_covariance``
+    nis : ndarray of float64
+        (n,), NaN where not computed
+    status : ndarray of int8
+        (n,), :class:`UpdateStatus`
+    stats : BankStats
+        The bank's counters at the end of the replay.
+    """
+
+    state: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    nis: NDArray[np.float64]
+    status: NDArray[np.int8]
     stats: BankStats
 
 
@@ -316,10 +378,25 @@ def replay(
 ) -> ReplayResult:
     """Run a whole measurement log through a fresh bank in one C++ call (GIL released).
 
+    Row i is applied as :meth:`NeighbourBank.update_position` (kind 0, ``h_p = 1``) or
+    :meth:`NeighbourBank.update_velocity` (kind 1, ``h_v = 1``) of eq:meas_matrix would
+    apply it: the track of ``uav_id[i]`` is predicted to ``t[i]`` by eq:pred
+    (``x = A x``, ``P = A P A^T + diag(process_noise) dt`` with A of eq:model_info), then
+    corrected by eq:corr1 .. eq:corr3 (``K = P H^T (H P H^T + R)^-1``, ``x += K (z - H x)``,
+    ``P -= K H P``), unless the update is gated, out of order, the track is new (created
+    from the position, no correction) or missing (a velocity of an unknown id). A track
+    whose last position is more than ``params.timeout`` older than the row is dropped
+    first.
+
     Parameters
     ----------
     params : NeighbourFilterParams
+        The bank's Q, initial covariance, timeout and gate.
     log : MeasurementLog or mapping with keys t, uav_id, kind, z, R
+        n rows: ``t`` (n,) [s], finite, >= 0, non-decreasing; ``uav_id`` (n,) int64;
+        ``kind`` (n,) 0 (position) or 1 (velocity); ``z`` (n, 2) relative position [m] or
+        velocity [m/s] in frame L, finite; ``R`` (n, 2, 2) covariances, SPD. A mapping is
+        turned into a :class:`MeasurementLog` (same checks).
     store_covariance : bool
         Keep the (n, 6, 6) covariance history; ``False`` returns an empty (0, 6, 6)
         array and saves memory and time on long logs.
@@ -327,7 +404,29 @@ def replay(
     Returns
     -------
     ReplayResult
-        State, covariance, NIS and status after every row, and the bank's counters.
+        State (n, 6) and covariance (n, 6, 6) of the row's track after the row (NaN where
+        the id had no track), NIS (n,) (NaN where not computed), status (n,)
+        (:class:`UpdateStatus`), and the bank's counters.
+
+    Raises
+    ------
+    ValueError
+        ``params`` is not a :class:`NeighbourFilterParams` (names ``params``), ``log`` is
+        neither a log nor a dict (names ``log``), or a field of the log is invalid (names
+        it: ``t``, ``uav_id``, ``kind``, ``z``, ``R``, ``store_covariance``).
+    KeyError
+        A mapping ``log`` with an unknown key.
+
+    Examples
+    --------
+    >>> import numpy as np, swarmfly
+    >>> log = {"t": [0.0, 0.1], "uav_id": [3, 3], "kind": [0, 0],
+    ...        "z": [[10.0, 0.0], [10.5, 0.0]], "R": np.stack([np.eye(2)] * 2)}
+    >>> out = swarmfly.replay(swarmfly.NeighbourFilterParams(), log)
+    >>> [swarmfly.UpdateStatus(s).name for s in out.status]
+    ['CREATED', 'APPLIED']
+    >>> out.covariance.shape
+    (2, 6, 6)
     """
     if not isinstance(params, NeighbourFilterParams):
         raise ValueError(f"params: must be a NeighbourFilterParams, got {type(params).__name__}")
