@@ -95,3 +95,48 @@ def test_the_doctest_examples_of_the_documented_modules_pass():
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0, f"{module.__name__}: no examples found"
         assert result.failed == 0, f"{module.__name__}: {result.failed} examples failed"
+
+
+DOCS = ["README.md", "docs/usage.md", "docs/model.md"]
+
+
+def _tracked_files() -> list[str]:
+    out = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=False
+    ).stdout.split()
+    if not out:  # not a git checkout (e.g. an sdist): every file on disk
+        out = [str(p.relative_to(ROOT)) for p in ROOT.rglob("*") if p.is_file()]
+    return out
+
+
+def test_docs_name_only_files_and_python_names_that_exist():
+    # docs/model.md maps each equation to code: a renamed file or function must not leave
+    # it pointing at nothing. Every `path.ext` the docs quote is a project file (or the
+    # tail of one's path), and every `swarmfly.x.y` resolves.
+    import importlib
+    import re
+
+    files = _tracked_files()
+    missing, unresolved = [], []
+    for doc in DOCS:
+        text = (ROOT / doc).read_text(encoding="utf-8")
+        for path in set(re.findall(r"`([A-Za-z0-9_./-]+\.(?:py|cpp|hpp|md|toml|ipynb))`", text)):
+            if not any(f == path or f.endswith("/" + path) for f in files):
+                missing.append(f"{doc}: {path}")
+        for name in set(re.findall(r"`(swarmfly(?:\.[A-Za-z_]\w*)+)", text)):
+            parts = name.split(".")
+            for i in range(len(parts), 0, -1):
+                try:
+                    obj = importlib.import_module(".".join(parts[:i]))
+                except ImportError:
+                    continue
+                try:
+                    for attr in parts[i:]:
+                        obj = getattr(obj, attr)
+                except AttributeError:
+                    unresolved.append(f"{doc}: {name}")
+                break
+            else:
+                unresolved.append(f"{doc}: {name}")
+    assert not missing, missing
+    assert not unresolved, unresolved
