@@ -535,7 +535,7 @@ class OnboardStack:
                 f"the stack has {self.n_worlds} x {self.n_agents}"
             )
         d = self._stack.step(
-            check_scalar("t", frame.t, nonnegative=True),
+            frame.t,
             frame.obs_world,
             frame.obs_observer,
             frame.obs_observed,

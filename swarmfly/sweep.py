@@ -118,21 +118,13 @@ def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
-def _same(a: Any, b: Any) -> bool:
-    try:
-        return bool(a == b)
-    except ValueError:  # NumPy arrays compare elementwise
-        return bool(np.array_equal(a, b))
-
-
 def check_unique_values(name: str, values: list[Any]) -> list[Any]:
     """Return a grid key's ``values`` when none repeats: a repeated value is the same runs
-    twice, which would count double in the sweep's means (as a repeated seed would, see
-    :func:`swarmfly.sim._common.check_unique_seeds`). Raises ValueError naming ``name``."""
-    for i, v in enumerate(values):
-        if any(_same(v, w) for w in values[:i]):
-            raise ValueError(f"{name}: value {v!r} given twice")
-    return values
+    twice, which would count double in the sweep's means (the rule of repeated seeds,
+    :func:`swarmfly.sim._common.check_unique`). Raises ValueError naming ``name``."""
+    from .sim._common import check_unique
+
+    return check_unique(name, values, "value")
 
 
 def run_task(task: SweepTask) -> list[dict[str, Any]]:

@@ -22,6 +22,7 @@ __all__ = [
     "check_range",
     "check_seed",
     "check_table_types",
+    "check_unique",
     "check_unique_seeds",
     "pair_search",
     "wrap_angle",
@@ -83,15 +84,35 @@ def check_seed(name: str, value: Any) -> int:
     return v
 
 
+def check_unique(name: str, values: list[Any], what: str = "value") -> list[Any]:
+    """Return ``values`` when none repeats (by ``==``; arrays compared whole): a repeated
+    seed or grid value is the same run twice, which would count double in a sweep's means.
+    Raises ValueError naming ``name``: ``"<name>: <what> <v> given twice"``. Hashable values
+    are checked through a set, so 100 000 seeds cost one pass."""
+    seen: set[Any] = set()
+    unhashable: list[Any] = []
+    for v in values:
+        try:
+            repeated = v in seen
+            seen.add(v)
+        except TypeError:  # lists, arrays: compared with the earlier unhashable ones
+            repeated = any(_same(v, w) for w in unhashable)
+            unhashable.append(v)
+        if repeated:
+            raise ValueError(f"{name}: {what} {v!r} given twice")
+    return values
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(a == b)
+    except ValueError:  # NumPy arrays compare elementwise
+        return bool(np.array_equal(a, b))
+
+
 def check_unique_seeds(name: str, seeds: list[int]) -> list[int]:
-    """Return ``seeds`` when no seed repeats: a repeated seed is the same run twice, which
-    would count double in a sweep's means."""
-    seen: set[int] = set()
-    for s in seeds:
-        if s in seen:
-            raise ValueError(f"{name}: seed {s} given twice")
-        seen.add(s)
-    return seeds
+    """:func:`check_unique` for seeds (``"<name>: seed <s> given twice"``)."""
+    return check_unique(name, seeds, "seed")
 
 
 def _hint_kinds(hint: Any) -> set[Any]:
