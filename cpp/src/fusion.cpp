@@ -90,9 +90,13 @@ const FusedState& AdaptiveFusion::step_unchecked(double dt, const VioFrame& vio,
   if (vio.ok && vio.count > 0) {
     const double mean_age = vio.age_sum / vio.count;
     // The prior initial_age_average counts as the average's first sample.
-    const double w = std::isinf(params_.age_average_time)
-                         ? 1.0 / (age_weight_ += 1.0)
-                         : -std::expm1(-dt / params_.age_average_time);
+    // The exponential weight is kept for the last dt: the onboard stack's dt is the control
+    // period nearly every step, and expm1 of the same argument is the same double.
+    if (!std::isinf(params_.age_average_time) && dt != w_dt_) {
+      w_dt_ = dt;
+      w_ = -std::expm1(-dt / params_.age_average_time);
+    }
+    const double w = std::isinf(params_.age_average_time) ? 1.0 / (age_weight_ += 1.0) : w_;
     out.t_A += w * (mean_age - out.t_A);
   }
   const double t_A = std::max(out.t_A, 1e-3 * params_.initial_age_average);

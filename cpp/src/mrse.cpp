@@ -73,39 +73,51 @@ struct InfoSum {
 };
 
 // x = A x + B u, P = A P A^T + diag(q) dt, then symmetrized, with A and B of
-// eq:focal_model (focal_transition, focal_input) used through their structure: A is the
-// identity plus the dt, dt^2/2 and e_d entries, B has only 1 - e_d. The sums are those of
-// the dense Eigen expressions (x_ = A x_ + B u_; P_ = A P_ A^T) term by term in the same
-// order, the terms left out being exact zeros, so the result is bit for bit the dense one
-// at a quarter of the multiplications: A x, B u and A P add k = 0..5 in turn; the outer
-// product (A P) A^T is evaluated coefficient-wise and adds pairwise,
-// (t0 + (t1 + t2)) + (t3 + (t4 + t5)), which differs from in-turn only in column 1.
-void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, double tau,
-                   bool velocity_from_acceleration) {
-  const double ed = std::exp(-dt / tau);
+// eq:focal_model for e_d = ed = exp(-dt / tau) (the caller keeps it, see
+// EnhancedMrse::predict_to) used through their structure: A is the identity plus the dt,
+// dt^2/2 and e_d entries, B has only 1 - e_d. The sums are those of the dense Eigen
+// expressions (x_ = A x_ + B u_; P_ = A P_ A^T) term by term in the same order, the terms
+// left out being exact zeros, so the result is bit for bit the dense one at a quarter of the
+// multiplications: A x, B u and A P add k = 0..5 in turn; the outer product (A P) A^T is
+// evaluated coefficient-wise and adds pairwise, (t0 + (t1 + t2)) + (t3 + (t4 + t5)), which
+// differs from in-turn only in column 1. kVfa is velocity_from_acceleration (A(2,4) = A(3,5)
+// = dt), a template argument so that the column loop has no branch.
+template <bool kVfa>
+void focal_predict(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, double ed) {
   const double h = dt, h2 = 0.5 * dt * dt;
   const double b = 1.0 - ed;
   // Rows 0, 1 of A: position from (p, v, a); rows 2, 3: velocity from (v, a) (x and y at once).
-  const Vec2 v = velocity_from_acceleration ? Vec2(ed * x.segment<2>(2) + h * x.segment<2>(4))
-                                            : Vec2(ed * x.segment<2>(2));
+  const Vec2 v =
+      kVfa ? Vec2(ed * x.segment<2>(2) + h * x.segment<2>(4)) : Vec2(ed * x.segment<2>(2));
   x.head<2>() = x.head<2>() + h * x.segment<2>(2) + h2 * x.segment<2>(4);
   x.segment<2>(2) = v + b * u;
-  Mat6 M;  // A P
-  M.middleRows<2>(0) = P.middleRows<2>(0) + h * P.middleRows<2>(2) + h2 * P.middleRows<2>(4);
-  if (velocity_from_acceleration)
-    M.middleRows<2>(2) = ed * P.middleRows<2>(2) + h * P.middleRows<2>(4);
-  else
-    M.middleRows<2>(2) = ed * P.middleRows<2>(2);
-  M.middleRows<2>(4) = P.middleRows<2>(4);
-  // (A P) A^T: column j of the result is row j of A applied to the columns of M.
-  P.col(0) = M.col(0) + h * M.col(2) + h2 * M.col(4);
-  P.col(1) = M.col(1) + (h * M.col(3) + h2 * M.col(5));  // pairwise, see above
-  if (velocity_from_acceleration)
-    P.middleCols<2>(2) = ed * M.middleCols<2>(2) + h * M.rightCols<2>();
-  else
-    P.middleCols<2>(2) = ed * M.middleCols<2>(2);
-  P.rightCols<2>() = M.rightCols<2>();
-  P.diagonal() += q * dt;
+  const Vec6 qdt = q * dt;  // before P is written: q cannot alias it then
+  // Column c of M = A P (rows 0, 1 read the old rows 2, 3).
+  auto rows_of_A = [&](int c) {
+    Vec6 m = P.col(c);
+    m.segment<2>(0) = m.segment<2>(0) + h * m.segment<2>(2) + h2 * m.segment<2>(4);
+    if (kVfa)
+      m.segment<2>(2) = ed * m.segment<2>(2) + h * m.segment<2>(4);
+    else
+      m.segment<2>(2) = ed * m.segment<2>(2);
+    return m;
+  };
+  // (A P) A^T: column j of the result is row j of A applied to the columns of M; columns
+  // j, j + 2, j + 4 of M make the same columns of the result, so M is formed three columns
+  // at a time and never stored.
+  {
+    const Vec6 m4 = rows_of_A(4), m2 = rows_of_A(2), m0 = rows_of_A(0);
+    P.col(4) = m4;
+    P.col(2) = kVfa ? Vec6(ed * m2 + h * m4) : Vec6(ed * m2);
+    P.col(0) = m0 + h * m2 + h2 * m4;
+  }
+  {
+    const Vec6 m5 = rows_of_A(5), m3 = rows_of_A(3), m1 = rows_of_A(1);
+    P.col(5) = m5;
+    P.col(3) = kVfa ? Vec6(ed * m3 + h * m5) : Vec6(ed * m3);
+    P.col(1) = m1 + (h * m3 + h2 * m5);  // pairwise, see above
+  }
+  P.diagonal() += qdt;
   // Exactly symmetric: the lower triangle mirrored onto the upper one (as the neighbour
   // model's predict and correct do; P enters symmetric, so this is A P A^T + Q up to rounding).
   detail::mirror_lower(P);
@@ -225,8 +237,17 @@ void EnhancedMrse::predict_to(double t) {
   const double dt = t - t_;
   if (dt <= 0.0) return;
   // eq:focal_model prediction: x = A x + B u, P = A P A^T + Q (Q = diag(q) dt).
-  focal_predict(x_, P_, u_, params_.process_noise, dt, params_.tau,
-                params_.velocity_from_acceleration);
+  // e_d = exp(-dt / tau) is kept for the last dt: the onboard stack's steps repeat the same
+  // few dt values (control period, UVDAR stamp offsets), and exp of the same argument is
+  // the same double, so the cache changes no bit and saves most exp calls.
+  if (dt != ed_dt_) {
+    ed_dt_ = dt;
+    ed_ = std::exp(-dt / params_.tau);
+  }
+  if (params_.velocity_from_acceleration)
+    focal_predict<true>(x_, P_, u_, params_.process_noise, dt, ed_);
+  else
+    focal_predict<false>(x_, P_, u_, params_.process_noise, dt, ed_);
   t_ = t;
 }
 

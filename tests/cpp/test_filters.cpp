@@ -96,6 +96,87 @@ TEST(Kalman, QIsARateSoSplittingTheIntervalDoesNotMatterForPureProcessNoise) {
   EXPECT_NEAR(P2(0, 0), 0.5, 1e-12);
 }
 
+namespace {
+// predict() as it was first written (kept here as the reference of its faster form): M = A P
+// by position_rows_AP and two block rows into a temporary, then M A^T column blocks.
+void predict_two_pass(Vec6& x, Mat6& P, const Vec6& q, double dt) {
+  detail::apply_transition_rows<double>(x, dt);
+  const double h = dt, h2 = 0.5 * dt * dt;
+  Mat6 M;
+  M.middleRows<2>(0) = detail::position_rows_AP<double>(P, h, h2);
+  M.middleRows<2>(2) = P.middleRows<2>(2) + h * P.middleRows<2>(4);
+  M.middleRows<2>(4) = P.middleRows<2>(4);
+  P.leftCols<2>() = M.leftCols<2>() + (h * M.middleCols<2>(2) + h2 * M.rightCols<2>());
+  P.middleCols<2>(2) = M.middleCols<2>(2) + h * M.rightCols<2>();
+  P.rightCols<2>() = M.rightCols<2>();
+  for (int i = 0; i < 6; ++i) P(i, i) += q(i) * dt;
+  detail::mirror_lower(P);
+}
+}  // namespace
+
+TEST(Kalman, PredictIsBitForBitTheTwoPassForm) {
+  // The column-at-a-time predict must give the very doubles of the two-pass form (the
+  // closed loop's outputs are pinned bit for bit), also for a P that is not exactly
+  // symmetric (a track created from a measurement R within the 1e-9 symmetry tolerance).
+  std::mt19937 gen(5);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (int trial = 0; trial < 500; ++trial) {
+    Mat6 L;
+    for (int i = 0; i < 36; ++i) L.data()[i] = n01(gen) * std::pow(10.0, 2.0 * u01(gen) - 1.0);
+    Mat6 P = L * L.transpose();
+    if (trial % 3 == 0) P(1, 0) += 1e-10 * P(0, 0);
+    Vec6 x, q;
+    for (int i = 0; i < 6; ++i) {
+      x(i) = 10.0 * n01(gen);
+      q(i) = u01(gen);
+    }
+    const double dt = trial % 7 == 0 ? 0.0 : 0.3 * u01(gen);
+    Vec6 x_ref = x;
+    Mat6 P_ref = P;
+    predict_two_pass(x_ref, P_ref, q, dt);
+    predict(x, P, q, dt);
+    ASSERT_TRUE(x == x_ref) << "trial " << trial;
+    ASSERT_TRUE(P == P_ref) << "trial " << trial;
+  }
+}
+
+TEST(Bank, PredictTrackThenUpdateIsBitForBitUpdateAlone) {
+  // predict_track_unchecked gives the prior the onboard stack reads; the update after it must
+  // be bit for bit the update alone, and the prior the position block
+  // predicted_position_covariance computes without touching the track.
+  std::mt19937 gen(9);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  NeighbourBank a, b;
+  double t = 0.0;
+  for (int k = 0; k < 300; ++k) {
+    t += 0.05 * u01(gen);
+    const std::int64_t id = k % 3;
+    const Observed rows = k % 4 == 3 ? Observed::Velocity : Observed::Position;
+    // Static neighbours at (id, 2 id): positions there, velocities about zero.
+    const double c = rows == Observed::Position ? static_cast<double>(id) : 0.0;
+    const Vec2 z(c + 0.1 * n01(gen), 2.0 * c + 0.1 * n01(gen));
+    const Mat2 R = iso(0.01 + 0.05 * u01(gen));
+    if (const Track* tr = a.find(id)) {
+      const Track before = *tr;
+      const Track& prior = a.predict_track_unchecked(tr, t);
+      ASSERT_EQ(&prior, tr);
+      ASSERT_EQ(prior.t, t);
+      const Mat2 C =
+          predicted_position_covariance(before.P, a.params().process_noise, t - before.t);
+      ASSERT_TRUE(C == Mat2(prior.P.topLeftCorner<2, 2>())) << "k " << k;
+    }
+    const UpdateResult ra = a.update_unchecked(id, t, rows, z, R, a.find(id));
+    const UpdateResult rb = b.update_unchecked(id, t, rows, z, R);
+    ASSERT_EQ(ra.status, rb.status) << "k " << k;
+    const Track& ta = a.track(id);
+    const Track& tb = b.track(id);
+    ASSERT_TRUE(ta.x == tb.x && ta.P == tb.P && ta.t == tb.t) << "k " << k;
+  }
+  EXPECT_GT(a.stats().updates, 200u);
+}
+
 TEST(Bank, TrackCreatedOnFirstPositionNotOnVelocity) {
   NeighbourBank bank;
   EXPECT_EQ(bank.update_velocity(4, 0.0, Vec2(1, 0), iso(0.1)).status, UpdateStatus::NoTrack);

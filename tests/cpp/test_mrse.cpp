@@ -72,6 +72,97 @@ TEST(FocalModel, VelocityFollowsTheFirstOrderResponseForAnyStepSplit) {
   EXPECT_NEAR((fine.state().segment<2>(2) - expect).norm(), 0.0, 1e-12);
 }
 
+// The focal prediction as it was first written, with a dense temporary M = A P (the
+// reference of its faster form in mrse.cpp).
+void focal_predict_two_pass(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, double dt, double tau,
+                            bool vfa) {
+  const double ed = std::exp(-dt / tau);
+  const double h = dt, h2 = 0.5 * dt * dt;
+  const double b = 1.0 - ed;
+  const Vec2 v =
+      vfa ? Vec2(ed * x.segment<2>(2) + h * x.segment<2>(4)) : Vec2(ed * x.segment<2>(2));
+  x.head<2>() = x.head<2>() + h * x.segment<2>(2) + h2 * x.segment<2>(4);
+  x.segment<2>(2) = v + b * u;
+  Mat6 M;
+  M.middleRows<2>(0) = P.middleRows<2>(0) + h * P.middleRows<2>(2) + h2 * P.middleRows<2>(4);
+  if (vfa)
+    M.middleRows<2>(2) = ed * P.middleRows<2>(2) + h * P.middleRows<2>(4);
+  else
+    M.middleRows<2>(2) = ed * P.middleRows<2>(2);
+  M.middleRows<2>(4) = P.middleRows<2>(4);
+  P.col(0) = M.col(0) + h * M.col(2) + h2 * M.col(4);
+  P.col(1) = M.col(1) + (h * M.col(3) + h2 * M.col(5));
+  if (vfa)
+    P.middleCols<2>(2) = ed * M.middleCols<2>(2) + h * M.rightCols<2>();
+  else
+    P.middleCols<2>(2) = ed * M.middleCols<2>(2);
+  P.rightCols<2>() = M.rightCols<2>();
+  P.diagonal() += q * dt;
+  detail::mirror_lower(P);
+}
+
+TEST(FocalModel, PredictionIsBitForBitTheTwoPassFormWithTheExpCache) {
+  // EnhancedMrse predicts column by column and keeps e_d for the last dt; over a sequence of
+  // repeated and changing dt (as the stack's are) and both A variants, state and covariance
+  // must be the very doubles of the two-pass form with exp evaluated at every step.
+  std::mt19937_64 rng(17);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (const bool vfa : {true, false}) {
+    EnhancedMrseParams p;
+    p.tau = 0.37;
+    p.velocity_from_acceleration = vfa;
+    Mat6 L;
+    for (int i = 0; i < 36; ++i) L.data()[i] = n01(rng);
+    Mat6 P = L * L.transpose() + Mat6::Identity();
+    Vec6 x;
+    for (int i = 0; i < 6; ++i) x(i) = n01(rng);
+    EnhancedMrse f(p, 0.0, x);
+    f.reset(0.0, x, P);
+    P = f.covariance();
+    double t = 0.0;
+    // Binary fractions: t stays exact, so the steps t - stamp() repeat to the bit.
+    const double dts[] = {0.125, 0.125, 0.03125, 0.0625, 0.125, 0.125, 0.125};
+    for (int k = 0; k < 200; ++k) {
+      const double dt = k % 9 == 8 ? std::floor(1.0 + 200.0 * u01(rng)) / 1024.0 : dts[k % 7];
+      const Vec2 u(n01(rng), n01(rng));
+      t += dt;
+      const double step = t - f.stamp();
+      f.predict(t, u);
+      focal_predict_two_pass(x, P, u, p.process_noise, step, p.tau, vfa);
+      ASSERT_TRUE(f.state() == x) << "vfa " << vfa << " k " << k;
+      ASSERT_TRUE(f.covariance() == P) << "vfa " << vfa << " k " << k;
+      if (k % 5 == 0) {  // a correction in between, applied to both
+        const Mat2 R = Mat2::Identity() * 0.04;
+        const Vec2 a(n01(rng), n01(rng));
+        f.update_acceleration(t, a, R);
+        correct(x, P, Observed::Acceleration, innovation(x, P, Observed::Acceleration, a, R));
+        ASSERT_TRUE(f.state() == x && f.covariance() == P) << "k " << k;
+      }
+    }
+  }
+}
+
+TEST(Fusion, TrackAgeAverageWeightIsExpm1OfEachStepsDt) {
+  // step() keeps -expm1(-dt / T) for the last dt; with dt changing and repeating, t_A must be
+  // the recursion t_A += w (mean_age - t_A) with w evaluated at every step.
+  AdaptiveFusionParams p;
+  p.age_average_time = 3.0;
+  AdaptiveFusion f(p);
+  VioFrame vio;
+  vio.count = 100;
+  double t_A = p.initial_age_average;
+  const double dts[] = {0.0, 0.1, 0.1, 0.25, 0.1, 0.1, 0.05, 0.05, 0.1};
+  int k = 0;
+  for (const double dt : dts) {
+    vio.age_sum = 50.0 + 30.0 * k++;
+    const FusedState s = f.step(dt, vio, Vec6::Zero());
+    const double w = -std::expm1(-(k > 1 ? dt : 0.0) / p.age_average_time);  // 1st: no dt
+    t_A += w * (vio.age_sum / vio.count - t_A);
+    ASSERT_EQ(s.t_A, t_A) << "step " << k;
+  }
+}
+
 TEST(SelfPosition, RecoversTheFocalPositionAndCombinesByInformation) {
   const Vec2 self(3.0, -4.0);
   std::vector<NeighbourObservation> obs(2);

@@ -78,6 +78,8 @@ class AdaptiveFusion {
   double age_weight_ = 1.0;  ///< samples in the plain mean so far (the prior is one)
   Vec2 prev_vio_p_ = Vec2::Zero();
   Vec2 prev_mrse_p_ = Vec2::Zero();
+  double w_dt_ = std::numeric_limits<double>::quiet_NaN();  ///< dt of w_ (NaN: none yet)
+  double w_ = 0.0;  ///< t_A's weight -expm1(-w_dt_ / age_average_time)
   FusedState out_;
 };
 

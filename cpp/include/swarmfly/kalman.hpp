@@ -81,18 +81,28 @@ template <typename T, typename Tq>
 void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   detail::apply_transition_rows<T>(x, dt);
   const T h(dt), h2(0.5 * dt * dt);
-  // M = A P: the rows of A on every column of P (the x and y rows of a block at once).
-  Mat6T<T> M;
-  M.template middleRows<2>(0) = detail::position_rows_AP<T>(P, h, h2);
-  M.template middleRows<2>(2) = P.template middleRows<2>(2) + h * P.template middleRows<2>(4);
-  M.template middleRows<2>(4) = P.template middleRows<2>(4);
-  // P = M A^T: column j of the result is M applied to row j of A (contiguous columns, no
-  // transpose).
-  P.template leftCols<2>() =
-      M.template leftCols<2>() + (h * M.template middleCols<2>(2) + h2 * M.template rightCols<2>());
-  P.template middleCols<2>(2) = M.template middleCols<2>(2) + h * M.template rightCols<2>();
-  P.template rightCols<2>() = M.template rightCols<2>();
-  for (int i = 0; i < 6; ++i) P(i, i) += T(q(i)) * T(dt);
+  // Q dt first, into a local: the compiler then need not assume q aliases P.
+  T qdt[6];
+  for (int i = 0; i < 6; ++i) qdt[i] = T(q(i)) * T(dt);
+  // Column c of M = A P: the rows of A on column c of P (rows 0, 1 read the old rows 2, 3).
+  auto rows_of_A = [&](int c) {
+    Vec6T<T> m = P.col(c);
+    m.template segment<2>(0) += h * m.template segment<2>(2) + h2 * m.template segment<2>(4);
+    m.template segment<2>(2) += h * m.template segment<2>(4);
+    return m;
+  };
+  // P = M A^T: column j of the result is M applied to row j of A. Columns j, j + 2, j + 4
+  // of M make columns j, j + 2, j + 4 of the result, so M is formed three columns at a time
+  // and never stored (each coefficient is the same expression as with M as a whole matrix).
+  for (int j = 0; j < 2; ++j) {
+    const Vec6T<T> m4 = rows_of_A(j + 4);
+    const Vec6T<T> m2 = rows_of_A(j + 2);
+    const Vec6T<T> m0 = rows_of_A(j);
+    P.col(j + 4) = m4;
+    P.col(j + 2) = m2 + h * m4;
+    P.col(j) = m0 + (h * m2 + h2 * m4);
+  }
+  for (int i = 0; i < 6; ++i) P(i, i) += qdt[i];
   detail::mirror_lower(P);
 }
 

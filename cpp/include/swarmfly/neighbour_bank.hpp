@@ -89,6 +89,21 @@ class NeighbourBank {
   UpdateResult update_unchecked(std::int64_t id, double t, Observed rows, const Vec2& z,
                                 const Mat2& R, const Track* found);
 
+  /// Predict the track `found` (find(id) of an id with a track, non-null) to t >= its stamp,
+  /// in place, and return it: the prior of a measurement at t. No check, no timeout and no
+  /// counter; update_unchecked(id, t, ..., found) afterwards finds the track at t and does
+  /// not predict it again, so the pair is bit for bit update_unchecked alone. For the onboard
+  /// stack, which reads each neighbour's prior before its update: its position block is then
+  /// read off the track instead of computed a second time (predicted_position_covariance).
+  const Track& predict_track_unchecked(const Track* found, double t) {
+    Track* tr = const_cast<Track*>(found);  // one of tracks_ (find's result)
+    if (t > tr->t) {
+      swarmfly::predict(tr->x, tr->P, params_.process_noise, t - tr->t);
+      tr->t = t;
+    }
+    return *tr;
+  }
+
   std::vector<std::int64_t> ids() const;
   bool contains(std::int64_t id) const { return find(id) != nullptr; }
   /// The track of id, nullptr when there is none (one binary search, never throws).
