@@ -73,9 +73,8 @@ struct InfoSum {
 };
 
 // x = A x + B u, P = A P A^T + diag(q) dt, then symmetrized, with A and B of
-// eq:focal_model for e_d = ed = exp(-dt / tau) (the caller keeps it, see
-// EnhancedMrse::predict_to) used through their structure: A is the identity plus the dt,
-// dt^2/2 and e_d entries, B has only 1 - e_d. The sums are those of the dense Eigen
+// eq:focal_model for e_d = ed = exp(-dt / tau) used through their structure: A is the identity plus
+// the dt, dt^2/2 and e_d entries, B has only 1 - e_d. The sums are those of the dense Eigen
 // expressions (x_ = A x_ + B u_; P_ = A P_ A^T) term by term in the same order, the terms
 // left out being exact zeros, so the result is bit for bit the dense one at a quarter of the
 // multiplications: A x, B u and A P add k = 0..5 in turn; the outer product (A P) A^T is
@@ -237,17 +236,13 @@ void EnhancedMrse::predict_to(double t) {
   const double dt = t - t_;
   if (dt <= 0.0) return;
   // eq:focal_model prediction: x = A x + B u, P = A P A^T + Q (Q = diag(q) dt).
-  // e_d = exp(-dt / tau) is kept for the last dt: the onboard stack's steps repeat the same
-  // few dt values (control period, UVDAR stamp offsets), and exp of the same argument is
-  // the same double, so the cache changes no bit and saves most exp calls.
-  if (dt != ed_dt_) {
-    ed_dt_ = dt;
-    ed_ = std::exp(-dt / params_.tau);
-  }
+  // (No cache of e_d for a repeated dt: the stack's MRSE steps, stamp - stamp, repeat no
+  // double; measured, every call missed.)
+  const double ed = std::exp(-dt / params_.tau);
   if (params_.velocity_from_acceleration)
-    focal_predict<true>(x_, P_, u_, params_.process_noise, dt, ed_);
+    focal_predict<true>(x_, P_, u_, params_.process_noise, dt, ed);
   else
-    focal_predict<false>(x_, P_, u_, params_.process_noise, dt, ed_);
+    focal_predict<false>(x_, P_, u_, params_.process_noise, dt, ed);
   t_ = t;
 }
 

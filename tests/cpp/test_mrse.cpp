@@ -101,10 +101,9 @@ void focal_predict_two_pass(Vec6& x, Mat6& P, const Vec2& u, const Vec6& q, doub
   detail::mirror_lower(P);
 }
 
-TEST(FocalModel, PredictionIsBitForBitTheTwoPassFormWithTheExpCache) {
-  // EnhancedMrse predicts column by column and keeps e_d for the last dt; over a sequence of
-  // repeated and changing dt (as the stack's are) and both A variants, state and covariance
-  // must be the very doubles of the two-pass form with exp evaluated at every step.
+TEST(FocalModel, PredictionIsBitForBitTheTwoPassForm) {
+  // EnhancedMrse predicts column by column; over a sequence of repeated and changing dt and
+  // both A variants, state and covariance must be the very doubles of the two-pass form.
   std::mt19937_64 rng(17);
   std::normal_distribution<double> n01;
   std::uniform_real_distribution<double> u01(0.0, 1.0);

@@ -142,8 +142,6 @@ class EnhancedMrse {
   Vec6 x_ = Vec6::Zero();
   Mat6 P_ = Mat6::Identity();
   Vec2 u_ = Vec2::Zero();
-  double ed_dt_ = std::numeric_limits<double>::quiet_NaN();  ///< dt of ed_ (NaN: none yet)
-  double ed_ = 1.0;                                          ///< exp(-ed_dt_ / tau)
 };
 
 /// A and B of eq:focal_model for a step dt (exposed for tests and the NumPy reference).
