@@ -268,14 +268,27 @@ inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
   refresh_cosines(prm, ws);
 }
 
-// The selection on precomputed geometry (flocking_geometry): ws.dist, ws.u and ws.trusted of
-// every entry. The angular separation is a dot product of unit vectors against cos(min_sep).
-void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>& obs,
-                 FlockingWorkspace& ws, std::vector<int>& sel) {
-  const std::size_t m = obs.size();
-  const double* dist = ws.dist.data();
-  const Vec2* u = ws.u.data();
-  const unsigned char* trusted = ws.trusted.data();
+// How the cores read the positions and velocities of obs: from a NeighbourEstimate list (the
+// public entries) or from plain arrays (FlockingObsArrays: Algorithm 1's pair table, with no
+// NeighbourEstimate built per view). The same values either way, so the same results.
+struct ListAccess {
+  const NeighbourEstimate* o;
+  const Vec2& p(std::size_t j) const { return o[j].p; }
+  const Vec2& v(std::size_t j) const { return o[j].v; }
+};
+struct ArrayAccess {
+  const Vec2* pp;
+  const Vec2* vv;
+  const Vec2& p(std::size_t j) const { return pp[j]; }
+  const Vec2& v(std::size_t j) const { return vv[j]; }
+};
+
+// The selection on precomputed geometry (flocking_geometry) of the m entries of obs: dist, u
+// and trusted. The angular separation is a dot product of unit vectors against cos(min_sep).
+template <class Access>
+void select_core(const FlockingParams& prm, std::size_t m, const Access& obs, const double* dist,
+                 const Vec2* u, const unsigned char* trusted, FlockingWorkspace& ws,
+                 std::vector<int>& sel) {
   // The candidates sorted by distance, with their distances and positions alongside.
   if (ws.cand.size() < m) grow_selection_buffers(ws, m);
   int* cand = ws.cand.data();
@@ -296,7 +309,7 @@ void select_core(const FlockingParams& prm, const std::vector<NeighbourEstimate>
     }
     cand[b] = static_cast<int>(i);
     cd[b] = d;
-    cp[b] = obs[i].p;
+    cp[b] = obs.p(i);
   }
   // Sorted first: the Gabriel filter keeps the order, and only a nearer candidate can block.
   if (prm.gabriel && nc > 1) {
@@ -463,7 +476,14 @@ void select_neighbours_unchecked(const FlockingParams& prm,
                                  std::vector<int>& sel, bool geometry_given) {
   if (!geometry_given) flocking_geometry(prm, obs, ws);
   cache_cosines(prm, ws);
-  select_core(prm, obs, ws, sel);
+  select_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(),
+              ws.trusted.data(), ws, sel);
+}
+
+void select_neighbours_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
+                                 FlockingWorkspace& ws, std::vector<int>& sel) {
+  cache_cosines(prm, ws);
+  select_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, ws, sel);
 }
 
 std::vector<int> select_neighbours(const FlockingParams& prm,
@@ -486,22 +506,23 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
   });
 }
 
-void flocking_command_unchecked(const FlockingParams& prm,
-                                const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
-                                bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
-                                unsigned flags) {
+namespace {
+
+// flocking_command_unchecked on the m entries of o with their geometry (dist, u_all, trusted;
+// phi_all: the bearings once computed, NaN before, or nullptr: computed where needed, not kept).
+// cache_cosines has run on ws.
+template <class Access>
+void law_core(const FlockingParams& prm, std::size_t m, const Access& o, const double* dist,
+              const Vec2* u_all, const unsigned char* trusted, double* phi_all,
+              const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
+              unsigned flags) {
   const bool heading = (flags & kFlockingNoHeading) == 0u;
-  if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
-  cache_cosines(prm, ws);
   // Plain arrays and local copies of the params: the stores into out and ws below would
   // otherwise make the compiler reload every field and data pointer after each of them.
-  const std::size_t m = obs.size();
-  const NeighbourEstimate* o = obs.data();
-  const double* dist = ws.dist.data();
-  const Vec2* u_all = ws.u.data();
   const double d_des = prm.d_des, d_min = prm.d_min;
   std::vector<int>& sel_v = out.selected;
-  if ((flags & kFlockingSelectionGiven) == 0u) select_core(prm, obs, ws, sel_v);
+  if ((flags & kFlockingSelectionGiven) == 0u)
+    select_core(prm, m, o, dist, u_all, trusted, ws, sel_v);
   const std::size_t n = sel_v.size();
   const int* sel = sel_v.data();
   out.target_weight = 0.0;
@@ -528,7 +549,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
   Vec2 centroid = Vec2::Zero();
   for (std::size_t a = 0; a < n; ++a) {
     const std::size_t j = static_cast<std::size_t>(sel[a]);
-    centroid += o[j].p;
+    centroid += o.p(j);
     un[a] = u_all[j];
     const double ka = pseudo_angle(un[a]);
     key[a] = ka;
@@ -611,15 +632,16 @@ void flocking_command_unchecked(const FlockingParams& prm,
     const std::size_t a = static_cast<std::size_t>(order[e]);
     const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
     if (!tri_all && !(un[b].dot(un[a]) >= cos_tri)) continue;
-    const NeighbourEstimate& oa = o[static_cast<std::size_t>(sel[a])];
-    const NeighbourEstimate& ob = o[static_cast<std::size_t>(sel[b])];
+    const std::size_t ja = static_cast<std::size_t>(sel[a]);
+    const std::size_t jb = static_cast<std::size_t>(sel[b]);
+    const Vec2 &pa = o.p(ja), &va = o.v(ja), &pb = o.p(jb), &vb = o.v(jb);
     Vec2 q, q_dot;
     bool sym = true;
-    if (!triangle_rule(d_des, oa.p, oa.v, ob.p, ob.v, q, q_dot, &sym)) continue;
+    if (!triangle_rule(d_des, pa, va, pb, vb, q, q_dot, &sym)) continue;
     g_sum[a] += q;
     g_dot_sum[a] += q_dot;
     ++used[a];
-    if (!sym) triangle_rule(d_des, ob.p, ob.v, oa.p, oa.v, q, q_dot);  // passes too: same |b|
+    if (!sym) triangle_rule(d_des, pb, vb, pa, va, q, q_dot);  // passes too: same |b|
     g_sum[b] += q;
     g_dot_sum[b] += q_dot;
     ++used[b];
@@ -634,7 +656,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
       g_dot = g_dot_sum[i] / static_cast<double>(used[i]);
     } else {
       const std::size_t j = static_cast<std::size_t>(sel[i]);
-      distance_rule(d_des, o[j].p, dist[j], o[j].v, g, g_dot);
+      distance_rule(d_des, o.p(j), dist[j], o.v(j), g, g_dot);
       rule = Rule::Distance;
     }
     r_d += w[i] * g;
@@ -658,7 +680,7 @@ void flocking_command_unchecked(const FlockingParams& prm,
   for (std::size_t j = 0; j < m; ++j) {
     const double d = dist[j];
     if (d > kTinyDistance && d < safety_distance) {
-      v -= safety_gain * (safety_distance - d) * o[j].p / d;
+      v -= safety_gain * (safety_distance - d) * o.p(j) / d;
       safety_active = true;
     }
   }
@@ -696,18 +718,41 @@ void flocking_command_unchecked(const FlockingParams& prm,
       return;
     }
   }
-  std::vector<double>& phi_all = ws.phi;
   std::vector<double>& bearings = ws.bearings;
   bearings.clear();
   for (std::size_t j = 0; j < m; ++j) {
     const double d = dist[j];
     if (d > kTinyDistance && d <= heading_radius) {
-      if (std::isnan(phi_all[j])) phi_all[j] = bearing(o[j].p);
+      if (phi_all == nullptr) {
+        bearings.push_back(bearing(o.p(j)));
+        continue;
+      }
+      if (std::isnan(phi_all[j])) phi_all[j] = bearing(o.p(j));
       bearings.push_back(phi_all[j]);
     }
   }
   if (goal_tracked) bearings.push_back(bearing(goal_rel));
   out.heading = blind_spot_core(psi, bearings, prm.fov_deg, prm.blind_margin_deg, ws);
+}
+
+}  // namespace
+
+void flocking_command_unchecked(const FlockingParams& prm,
+                                const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
+                                bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
+                                unsigned flags) {
+  if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
+  cache_cosines(prm, ws);
+  law_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(), ws.trusted.data(),
+           ws.phi.data(), goal_rel, goal_is_target, ws, out, flags);
+}
+
+void flocking_command_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
+                                const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws,
+                                FlockingOutput& out, unsigned flags) {
+  cache_cosines(prm, ws);
+  law_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, nullptr,
+           goal_rel, goal_is_target, ws, out, flags);
 }
 
 FlockingOutput flocking_command(const FlockingParams& prm,

@@ -105,110 +105,139 @@ void VelocityEstimator::pair_geometry(const std::vector<NeighbourEstimate>& obs)
   // relative_to and flocking_geometry give them. The j -> i entry is the negated i -> j one:
   // IEEE subtraction, negation and division are sign-symmetric, so -(p_j - p_i) IS p_i - p_j,
   // its norm the same and -(u) its unit vector, bit for bit: half the square roots and
-  // divisions.
+  // divisions. Column n: f seen from i as focal_seen_from gives it, its geometry from N^f's
+  // (|-p_i| = |p_i|, and the unit vector of -p_i is -(p_i / |p_i|)).
   Scratch& sc = scratch_;
-  const std::size_t n = obs.size();
-  sc.pair_p.resize(n * n);
-  sc.pair_v.resize(n * n);
-  sc.pair_u.resize(n * n);
-  sc.pair_d.resize(n * n);
-  for (std::size_t i = 0; i < n; ++i)
+  const FlockingWorkspace& fw = sc.focal_ws;
+  const std::size_t n = obs.size(), s = n + 1;
+  if (sc.pair_p.size() < n * s) {
+    sc.pair_p.resize(n * s);
+    sc.pair_v.resize(n * s);
+    sc.pair_u.resize(n * s);
+    sc.pair_d.resize(n * s);
+  }
+  Vec2* pp = sc.pair_p.data();
+  Vec2* pv = sc.pair_v.data();
+  Vec2* pu = sc.pair_u.data();
+  double* pd = sc.pair_d.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t ii = i * s + i, in = i * s + n;
+    pp[ii] = Vec2::Zero();
+    pv[ii] = Vec2::Zero();
+    pu[ii] = Vec2::Zero();
+    pd[ii] = 0.0;
+    pp[in] = -obs[i].p;
+    pv[in] = -obs[i].v;
+    pd[in] = fw.dist[i];
+    pu[in] = fw.dist[i] > 1e-9 ? Vec2(-fw.u[i]) : Vec2::Zero();
     for (std::size_t j = i + 1; j < n; ++j) {
       const Vec2 p = obs[j].p - obs[i].p;
       const Vec2 v = obs[j].v - obs[i].v;
       const double d = p.norm();
       const bool ok = d > 1e-9;
-      const std::size_t ij = i * n + j, ji = j * n + i;
-      sc.pair_p[ij] = p;
-      sc.pair_p[ji] = -p;
-      sc.pair_v[ij] = v;
-      sc.pair_v[ji] = -v;
-      sc.pair_d[ij] = d;
-      sc.pair_d[ji] = d;
+      const std::size_t ij = i * s + j, ji = j * s + i;
+      pp[ij] = p;
+      pp[ji] = -p;
+      pv[ij] = v;
+      pv[ji] = -v;
+      pd[ij] = d;
+      pd[ji] = d;
       const Vec2 u = ok ? Vec2(p / d) : Vec2::Zero();
-      sc.pair_u[ij] = u;
-      sc.pair_u[ji] = ok ? Vec2(-u) : Vec2::Zero();
+      pu[ij] = u;
+      pu[ji] = ok ? Vec2(-u) : Vec2::Zero();
     }
+  }
+  sc.trow.resize(s);
+  for (std::size_t j = 0; j < n; ++j) sc.trow[j] = fw.trusted[j];
 }
 
 void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i,
                                const Vec2& goal_i, bool goal_is_target) {
   // neighbourhood_of + flocking_command as desired_velocity, unchecked (params_ validated at
   // construction, obs by check_inputs or the caller of step_unchecked) and on the scratch
-  // buffers, the relative geometry read from pair_geometry's table.
+  // buffers, the relative states and their geometry read from pair_geometry's table (no
+  // NeighbourEstimate is built: the selection and the law read positions, velocities and
+  // the geometry only, the very values relative_to and flocking_geometry would give).
   Scratch& sc = scratch_;
   const FlockingParams& fp = params_.flocking;
-  const NeighbourEstimate& oi = obs[i];
-  const std::size_t n = obs.size();
-  // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
-  // Their geometry: the trust test depends on p_cov only, which each entry keeps from obs
-  // (f: that of i), so it is taken from N^f's selection (sc.focal_ws) instead of redone.
-  // The bearings (ws.phi) are never read: the law runs without the heading.
-  FlockingWorkspace& gw = sc.sel_ws;
-  const FlockingWorkspace& fw = sc.focal_ws;
+  const std::size_t n = obs.size(), s = n + 1, row = i * s;
+  // get_nbhd: the candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate)
+  // are row i: i's own entry (distance 0) is dropped by the selection's distance filter
+  // before anything else reads it, so the others are judged in the same order as in the list
+  // without it, f last. The trust test depends on p_cov only, which each entry keeps from
+  // obs (f: that of i), so it is N^f's (sc.focal_ws). The bearings are never needed: the law
+  // runs without the heading.
   const bool candidate_rule = params_.focal_rule == FocalRule::Candidate;
-  const std::size_t nc = n - 1 + (candidate_rule ? 1 : 0);
-  sc.cand.resize(nc);
-  gw.dist.resize(nc);
-  gw.u.resize(nc);
-  gw.trusted.resize(nc);
-  std::size_t c = 0;
-  for (std::size_t j = 0; j < n; ++j) {
-    if (j == i) continue;
-    const std::size_t ij = i * n + j;
-    NeighbourEstimate& e = sc.cand[c];
-    e.id = obs[j].id;
-    e.p = sc.pair_p[ij];
-    e.v = sc.pair_v[ij];
-    e.p_cov = obs[j].p_cov;
-    gw.dist[c] = sc.pair_d[ij];
-    gw.u[c] = sc.pair_u[ij];
-    gw.trusted[c] = fw.trusted[j];
-    ++c;
-  }
-  // f seen from i: -p_i, whose norm is |p_i| and unit vector -(p_i / |p_i|) (see above).
-  auto focal_geometry = [&](double& d, Vec2& u) {
-    d = fw.dist[i];
-    u = d > 1e-9 ? Vec2(-fw.u[i]) : Vec2::Zero();
-  };
-  if (candidate_rule) {
-    sc.cand[c] = focal_seen_from(oi, params_.self_id);
-    focal_geometry(gw.dist[c], gw.u[c]);
-    gw.trusted[c] = fw.trusted[i];
-  }
-  select_neighbours_unchecked(fp, sc.cand, gw, sc.sel, /*geometry_given=*/true);
-  // N^i with its geometry: the selected entries are the candidates' very positions, so their
-  // norms, unit bearings and trust flags are copied, not redone.
+  const unsigned char f_trusted = sc.focal_ws.trusted[i];
+  sc.trow[n] = f_trusted;
+  const Vec2* rp = sc.pair_p.data() + row;
+  const Vec2* rv = sc.pair_v.data() + row;
+  const Vec2* ru = sc.pair_u.data() + row;
+  const double* rd = sc.pair_d.data() + row;
+  const FlockingObsArrays cand{candidate_rule ? n + 1 : n, rp, rv, rd, ru, sc.trow.data()};
+  select_neighbours_unchecked(fp, cand, sc.sel_ws, sc.sel);
+  // N^i with its geometry gathered from the row (the selected entries are the candidates'
+  // very values).
   const std::size_t m = sc.sel.size();
   const bool add_focal =
       params_.focal_rule == FocalRule::Paper && contains(sc.nf, static_cast<int>(i));
   const std::size_t nn = m + (add_focal ? 1 : 0);
-  sc.nb.resize(nn);
-  FlockingWorkspace& lw = sc.law_ws;
-  lw.dist.resize(nn);
-  lw.u.resize(nn);
-  lw.trusted.resize(nn);
+  if (sc.nb_p.size() < nn) {
+    sc.nb_p.resize(nn);
+    sc.nb_v.resize(nn);
+    sc.nb_u.resize(nn);
+    sc.nb_d.resize(nn);
+    sc.nb_t.resize(nn);
+    sc.nb_src.resize(nn);
+  }
+  Vec2* np = sc.nb_p.data();
+  Vec2* nv = sc.nb_v.data();
+  Vec2* nu = sc.nb_u.data();
+  double* nd = sc.nb_d.data();
+  unsigned char* nt = sc.nb_t.data();
+  int* src = sc.nb_src.data();
+  sc.nb_focal = -1;
   for (std::size_t k = 0; k < m; ++k) {
-    const std::size_t s = static_cast<std::size_t>(sc.sel[k]);
-    sc.nb[k] = sc.cand[s];
-    lw.dist[k] = gw.dist[s];
-    lw.u[k] = gw.u[s];
-    lw.trusted[k] = gw.trusted[s];
+    const int c = sc.sel[k];
+    const std::size_t cs = static_cast<std::size_t>(c);
+    np[k] = rp[cs];
+    nv[k] = rv[cs];
+    nu[k] = ru[cs];
+    nd[k] = rd[cs];
+    nt[k] = sc.trow[cs];
+    src[k] = c;
+    if (cs == n) sc.nb_focal = static_cast<int>(k);
   }
   // The paper's rule: f joins N^i iff i is in N^f.
   if (add_focal) {
-    sc.nb[m] = focal_seen_from(oi, params_.self_id);
-    focal_geometry(lw.dist[m], lw.u[m]);
-    lw.trusted[m] = fw.trusted[i];
+    np[m] = rp[n];
+    nv[m] = rv[n];
+    nu[m] = ru[n];
+    nd[m] = rd[n];
+    nt[m] = f_trusted;
+    src[m] = static_cast<int>(n);
+    sc.nb_focal = static_cast<int>(m);
+  }
+  if (params_.spread_covariance) {
+    // The divided differences perturb N^i as a NeighbourEstimate list (ids and p_cov too).
+    std::vector<NeighbourEstimate>& nb = sc.nb;
+    nb.resize(nn);
+    for (std::size_t k = 0; k < nn; ++k) {
+      const std::size_t c = static_cast<std::size_t>(src[k]);
+      nb[k].id = c == n ? params_.self_id : obs[c].id;
+      nb[k].p = np[k];
+      nb[k].v = nv[k];
+      nb[k].p_cov = obs[c == n ? i : c].p_cov;
+    }
   }
   // The law re-selects N from N^i. Without f added that returns N^i itself whenever no two
   // of its distances tie (relative 1e-9, the selection's tie rule): every entry passed the
   // filters and the Gabriel test against a superset, and, each in a group of its own, is
   // checked against the same nearer entries as in the selection that took it. Then skip it.
   // With f added, reselect_with_focal derives the selection the same way (or declines).
-  unsigned flags = kFlockingGeometryGiven | kFlockingNoHeading;  // only v_d^i and N^i are used
+  unsigned flags = kFlockingNoHeading;  // only v_d^i and N^i are used
   bool ties = false;
-  for (std::size_t k = 1; k < m; ++k) ties |= distances_tie(lw.dist[k - 1], lw.dist[k]);
+  for (std::size_t k = 1; k < m; ++k) ties |= distances_tie(nd[k - 1], nd[k]);
   if (!ties && !add_focal) {
     std::vector<int>& all = sc.fo.selected;
     all.clear();
@@ -217,7 +246,8 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   } else if (!ties && reselect_with_focal(m)) {
     flags |= kFlockingSelectionGiven;
   }
-  flocking_command_unchecked(fp, sc.nb, goal_i, goal_is_target, lw, sc.fo, flags);
+  const FlockingObsArrays nbv{nn, np, nv, nd, nu, nt};
+  flocking_command_unchecked(fp, nbv, goal_i, goal_is_target, sc.law_ws, sc.fo, flags);
 }
 
 bool VelocityEstimator::reselect_with_focal(std::size_t m) {
@@ -236,21 +266,23 @@ bool VelocityEstimator::reselect_with_focal(std::size_t m) {
   // The booleans are the same expressions on the same values as select_core's, bit for bit.
   Scratch& sc = scratch_;
   const FlockingParams& fp = params_.flocking;
-  const FlockingWorkspace& lw = sc.law_ws;
-  const double df = lw.dist[m];
-  const bool f_in = df > 1e-9 && df <= fp.perception_radius && lw.trusted[m] != 0;
+  const Vec2* np = sc.nb_p.data();
+  const Vec2* nu = sc.nb_u.data();
+  const double* nd = sc.nb_d.data();
+  const double df = nd[m];
+  const bool f_in = df > 1e-9 && df <= fp.perception_radius && sc.nb_t[m] != 0;
   std::size_t r = m;  // f's rank among the entries of N^i
   if (f_in) {
     r = 0;
-    while (r < m && lw.dist[r] <= df) ++r;
-    if ((r > 0 && distances_tie(lw.dist[r - 1], df)) || (r < m && distances_tie(df, lw.dist[r])))
+    while (r < m && nd[r] <= df) ++r;
+    if ((r > 0 && distances_tie(nd[r - 1], df)) || (r < m && distances_tie(df, nd[r])))
       return false;
   }
   const bool gabriel = fp.gabriel && m + (f_in ? 1 : 0) > 1;
   const bool separate = fp.min_angular_separation_deg > 0.0;
   const double cos_sep = sc.sel_ws.cos_sep;  // cache_cosines ran on sel_ws for these params
-  const Vec2& pf = sc.nb[m].p;
-  const Vec2& uf = lw.u[m];
+  const Vec2& pf = np[m];
+  const Vec2& uf = nu[m];
   std::vector<int>& out = sc.fo.selected;
   out.clear();
   const std::size_t k_max = static_cast<std::size_t>(fp.k_neighbours);
@@ -261,19 +293,19 @@ bool VelocityEstimator::reselect_with_focal(std::size_t m) {
     bool drop = false;
     if (gabriel) {
       const double tol = -1e-9 * pf.squaredNorm();
-      for (std::size_t k = 0; k < r; ++k) drop |= sc.nb[k].p.dot(sc.nb[k].p - pf) < tol;
+      for (std::size_t k = 0; k < r; ++k) drop |= np[k].dot(np[k] - pf) < tol;
     }
     if (!drop && separate)
-      for (int k : out) drop |= lw.u[static_cast<std::size_t>(k)].dot(uf) > cos_sep;
+      for (int k : out) drop |= nu[static_cast<std::size_t>(k)].dot(uf) > cos_sep;
     if (!drop) {
       out.push_back(static_cast<int>(m));
       f_taken = true;
     }
   }
   for (std::size_t k = r; k < m && out.size() < k_max; ++k) {
-    const Vec2& pk = sc.nb[k].p;
+    const Vec2& pk = np[k];
     if (f_in && gabriel && pf.dot(pf - pk) < -1e-9 * pk.squaredNorm()) continue;
-    if (f_taken && separate && uf.dot(lw.u[k]) > cos_sep) continue;
+    if (f_taken && separate && uf.dot(nu[k]) > cos_sep) continue;
     out.push_back(static_cast<int>(k));
   }
   return true;
@@ -387,12 +419,12 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     // get_nbhd + tf_to_nb once; estimate_desired_velocity on it.
     const Vec2 goal_i = goal_rel - obs[i].p;  // tf_to_nb(r^f_t, i)
     law_of(obs, i, goal_i, goal_is_target);
-    const std::vector<NeighbourEstimate>& nb = sc.nb;
+    const std::vector<NeighbourEstimate>& nb = sc.nb;  // spread_covariance only
     const FlockingOutput& fo = sc.fo;
     Vec2 vd = fo.v_d;
     m.focal_added = false;
-    for (int sidx : fo.selected)
-      if (nb[static_cast<std::size_t>(sidx)].id == params_.self_id) m.focal_added = true;
+    if (sc.nb_focal >= 0)
+      for (int sidx : fo.selected) m.focal_added |= sidx == sc.nb_focal;
     m.n_neighbourhood = static_cast<int>(fo.selected.size());
 
     // Covariance of v_d^i: first-order divided differences over the position uncertainty

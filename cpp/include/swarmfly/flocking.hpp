@@ -196,6 +196,25 @@ void select_neighbours_unchecked(const FlockingParams& params,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given = false);
 
+/// A surroundings O held as plain arrays with its geometry, for a caller that has them so
+/// (Algorithm 1's table of relative states, which needs no NeighbourEstimate per view): entry
+/// j is at p[j] (relative position), v[j] (relative velocity), with dist[j] = |p[j]|, u[j] and
+/// trusted[j] exactly as flocking_geometry computes them from that entry (u zero when
+/// dist <= 1e-9; trusted from its p_cov). v is read by the law only.
+struct FlockingObsArrays {
+  std::size_t size = 0;
+  const Vec2* p = nullptr;
+  const Vec2* v = nullptr;
+  const double* dist = nullptr;
+  const Vec2* u = nullptr;
+  const unsigned char* trusted = nullptr;
+};
+
+/// select_neighbours_unchecked on arrays (their geometry given): the same N, bit for bit, as
+/// on the NeighbourEstimate list of the same entries.
+void select_neighbours_unchecked(const FlockingParams& params, const FlockingObsArrays& obs,
+                                 FlockingWorkspace& ws, std::vector<int>& sel);
+
 /// Options of flocking_command_unchecked (bit flags).
 enum FlockingFlags : unsigned {
   /// ws.dist, ws.u, ws.trusted and ws.phi already hold obs' geometry as flocking_geometry fills
@@ -223,6 +242,13 @@ void flocking_command_unchecked(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags = 0u);
+
+/// flocking_command_unchecked on arrays: the geometry is the arrays' (kFlockingGeometryGiven is
+/// implied; the bearings of a heading search are computed where needed, ws.phi is not used).
+/// The same output, bit for bit, as on the NeighbourEstimate list of the same entries.
+void flocking_command_unchecked(const FlockingParams& params, const FlockingObsArrays& obs,
+                                const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws,
+                                FlockingOutput& out, unsigned flags = 0u);
 
 /// limit_acceleration without its checks (finite velocities, dt >= 0, validated params).
 Vec2 limit_acceleration_unchecked(const FlockingParams& params, const Vec2& v_prev,

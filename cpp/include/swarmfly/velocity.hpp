@@ -148,23 +148,37 @@ class VelocityEstimator {
     FlockingWorkspace sel_ws;    ///< get_nbhd of an oUAV (geometry of its candidates)
     FlockingWorkspace law_ws;    ///< the control law from the oUAV's point of view
     std::vector<int> nf, sel;
-    std::vector<NeighbourEstimate> cand, nb, pert;
+    std::vector<NeighbourEstimate> nb, pert;  ///< N^i and its perturbation (spread_covariance)
     FlockingOutput fo, fo_pert;
     std::vector<State> next;
     std::vector<VelocityMeasurement> out;  ///< step_unchecked's results
-    /// pair_geometry: entry i * n + j is p_j - p_i, v_j - v_i, |p_j - p_i| and its unit
-    /// vector (zero when |p_j - p_i| <= 1e-9), for the n entries of obs.
+    /// pair_geometry, for the n entries of obs: row i (n + 1 entries from i * (n + 1)) is O^f
+    /// seen from obs[i] as the selection reads it: entry j is p_j - p_i, v_j - v_i,
+    /// |p_j - p_i| and its unit vector (zero when |p_j - p_i| <= 1e-9; on the diagonal j = i
+    /// all zero, so the selection's distance filter drops it), entry n is f itself seen from
+    /// i (-p_i, -v_i, |p_i|, -(p_i / |p_i|)). trow: the trust flags of a row (obs', then f's:
+    /// those of i, whose p_cov f carries; entry n set per row).
     std::vector<Vec2> pair_p, pair_v, pair_u;
     std::vector<double> pair_d;
+    std::vector<unsigned char> trow;
+    /// N^i gathered from its row (f appended under the paper's rule) as the law reads it:
+    /// positions, velocities, distances, unit bearings, trust flags, and the column of the
+    /// row each came from (n: f); nb_focal is f's index in it, or -1.
+    std::vector<Vec2> nb_p, nb_v, nb_u;
+    std::vector<double> nb_d;
+    std::vector<unsigned char> nb_t;
+    std::vector<int> nb_src;
+    int nb_focal = -1;
   };
-  /// Fill the pair table of scratch_ for obs (before law_of).
+  /// Fill the pair table of scratch_ for obs (after N^f's selection, before law_of).
   void pair_geometry(const std::vector<NeighbourEstimate>& obs);
-  /// v_d^i (unlimited) from i's point of view, through the scratch: nb = N^i in
-  /// scratch_.nb, the law's output in scratch_.fo.
+  /// v_d^i (unlimited) from i's point of view, through the scratch: N^i in scratch_.nb_*
+  /// (and, with spread_covariance, as NeighbourEstimates in scratch_.nb), the law's output in
+  /// scratch_.fo.
   void law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i, const Vec2& goal_i,
               bool goal_is_target);
-  /// After law_of's N^i (m entries in scratch_.nb, f appended as entry m): the law's own
-  /// selection on that nb into scratch_.fo.selected, without re-running it; false (nothing
+  /// After law_of's N^i (m entries in scratch_.nb_*, f appended as entry m): the law's own
+  /// selection on it into scratch_.fo.selected, without re-running it; false (nothing
   /// derived) when two of the distances tie, the case the selection treats in groups.
   bool reselect_with_focal(std::size_t m);
   /// The eq:ve coefficients (q1', q2') for a step of length dt > 0 (see dt_model).
