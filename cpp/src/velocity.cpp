@@ -121,11 +121,9 @@ void VelocityEstimator::pair_geometry(const std::vector<NeighbourEstimate>& obs)
   Vec2* pu = sc.pair_u.data();
   double* pd = sc.pair_d.data();
   for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t ii = i * s + i, in = i * s + n;
-    pp[ii] = Vec2::Zero();
-    pv[ii] = Vec2::Zero();
-    pu[ii] = Vec2::Zero();
-    pd[ii] = 0.0;
+    const std::size_t in = i * s + n;
+    // The diagonal: distance 0 is all the selection reads of an entry it drops by distance.
+    pd[i * s + i] = 0.0;
     pp[in] = -obs[i].p;
     pv[in] = -obs[i].v;
     pd[in] = fw.dist[i];

@@ -244,6 +244,67 @@ TEST(FlockingFast, UncheckedNearLegacyAndEqualsChecked) {
   EXPECT_GT(ties, 20);
 }
 
+// The array entries (FlockingObsArrays: what Algorithm 1 hands the law from its pair table)
+// equal the NeighbourEstimate-list entries bit for bit on the same scenes: every output
+// field, with and without the heading (the blind-spot search computes the bearings itself
+// there), with and without a given selection; the arrays are padded with entries that must
+// not matter (read through the size only).
+TEST(FlockingFast, ArrayEntriesEqualListEntries) {
+  std::mt19937_64 rng(4242);
+  FlockingWorkspace ws_list, ws_arr, geo;
+  FlockingOutput a, b;
+  std::vector<int> sel_list, sel_arr;
+  int searches = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    const FlockingParams prm = random_params(rng);
+    const auto obs = random_scene(rng, static_cast<int>(rng() % 10));
+    const bool target = rng() % 3 == 0;
+    const Vec2 goal = random_goal(rng, target);
+    flocking_geometry(prm, obs, geo);
+    std::vector<Vec2> p, v;
+    for (const auto& o : obs) {
+      p.push_back(o.p);
+      v.push_back(o.v);
+    }
+    std::vector<double> dist = geo.dist;
+    std::vector<Vec2> u = geo.u;
+    std::vector<unsigned char> trusted = geo.trusted;
+    p.emplace_back(1.0, 1.0);  // padding beyond size: never read
+    v.emplace_back(1.0, 1.0);
+    dist.push_back(std::sqrt(2.0));
+    u.emplace_back(1.0, 0.0);
+    trusted.push_back(1);
+    const FlockingObsArrays arr{obs.size(), p.data(), v.data(), dist.data(), u.data(),
+                                trusted.data()};
+    select_neighbours_unchecked(prm, obs, ws_list, sel_list);
+    select_neighbours_unchecked(prm, arr, ws_arr, sel_arr);
+    EXPECT_EQ(sel_list, sel_arr) << "trial " << trial;
+    for (unsigned flags : {0u, static_cast<unsigned>(kFlockingNoHeading)}) {
+      const bool no_heading = flags != 0u;
+      // Without the heading both give NaN there (NaN != NaN): checked, then set equal.
+      auto same = [&](FlockingOutput& x, FlockingOutput& y) {
+        if (no_heading) {
+          EXPECT_TRUE(std::isnan(x.heading) && std::isnan(x.psi)) << "trial " << trial;
+          EXPECT_TRUE(std::isnan(y.heading) && std::isnan(y.psi)) << "trial " << trial;
+          x.heading = y.heading = x.psi = y.psi = 0.0;
+        }
+        expect_same(x, y, trial);
+      };
+      flocking_command_unchecked(prm, obs, goal, target, ws_list, a, flags);
+      flocking_command_unchecked(prm, arr, goal, target, ws_arr, b, flags);
+      if (!no_heading) searches += std::abs(wrap_angle(a.heading - a.psi)) > 0.0;
+      FlockingOutput a2 = a;  // for the second comparison (same() zeroes the NaNs)
+      same(a, b);
+      // The selection handed over (kFlockingSelectionGiven): the law on it alone.
+      b.selected = a.selected;
+      flocking_command_unchecked(prm, arr, goal, target, ws_arr, b,
+                                 flags | kFlockingSelectionGiven);
+      same(a2, b);
+    }
+  }
+  EXPECT_GT(searches, 100);  // the heading search (bearings computed there) was reached
+}
+
 TEST(FlockingFast, BlindSpotHeadingEqualsLegacy) {
   std::mt19937_64 rng(77);
   std::uniform_real_distribution<double> ang(-3.0 * kPi, 3.0 * kPi), fov(90.0, 360.0);

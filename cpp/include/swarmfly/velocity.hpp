@@ -155,7 +155,8 @@ class VelocityEstimator {
     /// pair_geometry, for the n entries of obs: row i (n + 1 entries from i * (n + 1)) is O^f
     /// seen from obs[i] as the selection reads it: entry j is p_j - p_i, v_j - v_i,
     /// |p_j - p_i| and its unit vector (zero when |p_j - p_i| <= 1e-9; on the diagonal j = i
-    /// all zero, so the selection's distance filter drops it), entry n is f itself seen from
+    /// the distance is 0, so the selection's distance filter drops it before reading anything
+    /// else of it, and nothing else is written there), entry n is f itself seen from
     /// i (-p_i, -v_i, |p_i|, -(p_i / |p_i|)). trow: the trust flags of a row (obs', then f's:
     /// those of i, whose p_cov f carries; entry n set per row).
     std::vector<Vec2> pair_p, pair_v, pair_u;
