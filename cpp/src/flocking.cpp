@@ -286,9 +286,11 @@ struct ArrayAccess {
 // The selection on precomputed geometry (flocking_geometry) of the m entries of obs: dist, u
 // and trusted. The angular separation is a dot product of unit vectors against cos(min_sep).
 template <class Access>
-void select_core(const FlockingParams& prm, std::size_t m, const Access& obs, const double* dist,
-                 const Vec2* u, const unsigned char* trusted, FlockingWorkspace& ws,
-                 std::vector<int>& sel) {
+__attribute__((always_inline)) inline void select_core(const FlockingParams& prm, std::size_t m,
+                                                       const Access& obs, const double* dist,
+                                                       const Vec2* u, const unsigned char* trusted,
+                                                       FlockingWorkspace& ws,
+                                                       std::vector<int>& sel) {
   // The candidates sorted by distance, with their distances and positions alongside.
   if (ws.cand.size() < m) grow_selection_buffers(ws, m);
   int* cand = ws.cand.data();
@@ -512,10 +514,12 @@ namespace {
 // phi_all: the bearings once computed, NaN before, or nullptr: computed where needed, not kept).
 // cache_cosines has run on ws.
 template <class Access>
-void law_core(const FlockingParams& prm, std::size_t m, const Access& o, const double* dist,
-              const Vec2* u_all, const unsigned char* trusted, double* phi_all,
-              const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
-              unsigned flags) {
+__attribute__((always_inline)) inline void law_core(const FlockingParams& prm, std::size_t m,
+                                                    const Access& o, const double* dist,
+                                                    const Vec2* u_all, const unsigned char* trusted,
+                                                    double* phi_all, const Vec2& goal_rel,
+                                                    bool goal_is_target, FlockingWorkspace& ws,
+                                                    FlockingOutput& out, unsigned flags) {
   const bool heading = (flags & kFlockingNoHeading) == 0u;
   // Plain arrays and local copies of the params: the stores into out and ws below would
   // otherwise make the compiler reload every field and data pointer after each of them.
@@ -775,15 +779,6 @@ Vec2 limit_acceleration(const FlockingParams& prm, const Vec2& v_prev, const Vec
   check_nonnegative("dt", dt);
   check_positive("a_max", prm.a_max);
   return limit_acceleration_unchecked(prm, v_prev, v_new, dt);
-}
-
-Vec2 limit_acceleration_unchecked(const FlockingParams& prm, const Vec2& v_prev, const Vec2& v_new,
-                                  double dt) {
-  const Vec2 dv = v_new - v_prev;
-  const double lim = prm.a_max * dt;
-  const double n = dv.norm();
-  if (n <= lim) return v_new;
-  return v_prev + dv * (lim / n);
 }
 
 }  // namespace swarmfly

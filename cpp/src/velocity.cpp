@@ -483,7 +483,15 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     if (have) {
       const double dt = t - it->t;
       double a = 1.0, b = 0.0;
-      if (dt > 0.0) coefficients(dt, a, b);
+      // coefficients' common case inline (the step at dt_model: q1, q2 as they are).
+      if (dt > 0.0) {
+        if (std::abs(dt - params_.dt_model) <= 1e-12 * params_.dt_model) {
+          a = params_.q1;
+          b = params_.q2;
+        } else {
+          coefficients(dt, a, b);
+        }
+      }
       const double gain = params_.q2 / (1.0 - params_.q1);
       s.v_e = a * it->v_e + b * it->v_d;
       // v_d^i errors persist over many periods (a hidden neighbour stays hidden), so they

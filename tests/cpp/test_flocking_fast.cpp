@@ -274,8 +274,8 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
     dist.push_back(std::sqrt(2.0));
     u.emplace_back(1.0, 0.0);
     trusted.push_back(1);
-    const FlockingObsArrays arr{obs.size(), p.data(), v.data(), dist.data(), u.data(),
-                                trusted.data()};
+    const FlockingObsArrays arr{obs.size(),  p.data(), v.data(),
+                                dist.data(), u.data(), trusted.data()};
     select_neighbours_unchecked(prm, obs, ws_list, sel_list);
     select_neighbours_unchecked(prm, arr, ws_arr, sel_arr);
     EXPECT_EQ(sel_list, sel_arr) << "trial " << trial;

@@ -251,8 +251,15 @@ void flocking_command_unchecked(const FlockingParams& params, const FlockingObsA
                                 FlockingOutput& out, unsigned flags = 0u);
 
 /// limit_acceleration without its checks (finite velocities, dt >= 0, validated params).
-Vec2 limit_acceleration_unchecked(const FlockingParams& params, const Vec2& v_prev,
-                                  const Vec2& v_new, double dt);
+/// Inline: Algorithm 1 applies it once per oUAV and period.
+inline Vec2 limit_acceleration_unchecked(const FlockingParams& params, const Vec2& v_prev,
+                                         const Vec2& v_new, double dt) {
+  const Vec2 dv = v_new - v_prev;
+  const double lim = params.a_max * dt;
+  const double n = dv.norm();
+  if (n <= lim) return v_new;
+  return v_prev + dv * (lim / n);
+}
 
 /// Fill ws.dist (|p|), ws.u (p / |p|, zero when |p| <= 1e-9), ws.trusted (position sigma <=
 /// max_position_sigma) and ws.phi (NaN: the angles are computed on demand) for obs.
