@@ -610,8 +610,14 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     w[n] = weight_of(u_goal);
     sum += w[n];
   }
-  // Normalised as they are written out (set_small calls its f once per index, in order).
-  set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
+  // Normalised as they are written out (set_small calls its f once per index, in order);
+  // with kFlockingCommandOnly normalised in place only (the same divisions, in the same order).
+  const bool lists = (flags & kFlockingCommandOnly) == 0u;
+  if (lists) {
+    set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
+  } else {
+    for (std::size_t i = 0; i < n; ++i) w[i] /= sum;
+  }
   double target_weight = 0.0;
   if (target_in_n) {
     w[n] /= sum;
@@ -650,9 +656,10 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     g_dot_sum[b] += q_dot;
     ++used[b];
   }
-  // r_d and r_d_dot of eq:position_error, and each member's rule, written out as it is found.
+  // r_d and r_d_dot of eq:position_error, and each member's rule, written out as it is found
+  // (with kFlockingCommandOnly not written: the same sums in the same order).
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
-  set_small(out.rules, n, [&](std::size_t i) {
+  auto rule_of = [&](std::size_t i) {
     Vec2 g, g_dot;
     Rule rule = Rule::Triangle;
     if (used[i] > 0) {
@@ -666,7 +673,12 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     r_d += w[i] * g;
     r_d_dot += w[i] * g_dot;
     return static_cast<int>(rule);
-  });
+  };
+  if (lists) {
+    set_small(out.rules, n, rule_of);
+  } else {
+    for (std::size_t i = 0; i < n; ++i) rule_of(i);
+  }
   Vec2 u_t = Vec2::Zero();
   if (target_in_n) {
     // The target keeps the UAV at d_min; its velocity is unknown here, so g_dot = 0.

@@ -233,7 +233,7 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   // filters and the Gabriel test against a superset, and, each in a group of its own, is
   // checked against the same nearer entries as in the selection that took it. Then skip it.
   // With f added, reselect_with_focal derives the selection the same way (or declines).
-  unsigned flags = kFlockingNoHeading;  // only v_d^i and N^i are used
+  unsigned flags = kFlockingNoHeading | kFlockingCommandOnly;  // only v_d^i and N^i are used
   bool ties = false;
   for (std::size_t k = 1; k < m; ++k) ties |= distances_tie(nd[k - 1], nd[k]);
   if (!ties && !add_focal) {

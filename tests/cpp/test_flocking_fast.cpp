@@ -293,13 +293,25 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
       flocking_command_unchecked(prm, obs, goal, target, ws_list, a, flags);
       flocking_command_unchecked(prm, arr, goal, target, ws_arr, b, flags);
       if (!no_heading) searches += std::abs(wrap_angle(a.heading - a.psi)) > 0.0;
-      FlockingOutput a2 = a;  // for the second comparison (same() zeroes the NaNs)
+      const FlockingOutput a0 = a;  // for the later comparisons (same() zeroes the NaNs)
+      FlockingOutput a2 = a0;
       same(a, b);
       // The selection handed over (kFlockingSelectionGiven): the law on it alone.
       b.selected = a.selected;
       flocking_command_unchecked(prm, arr, goal, target, ws_arr, b,
                                  flags | kFlockingSelectionGiven);
       same(a2, b);
+      // Command only (Algorithm 1): weights and rules left as they were, the rest the same.
+      FlockingOutput c;
+      c.weights = {-1.0};
+      c.rules = {-1, -1};
+      flocking_command_unchecked(prm, arr, goal, target, ws_arr, c, flags | kFlockingCommandOnly);
+      EXPECT_EQ(c.weights, std::vector<double>{-1.0}) << "trial " << trial;
+      EXPECT_EQ(c.rules, (std::vector<int>{-1, -1})) << "trial " << trial;
+      FlockingOutput a3 = a0;
+      c.weights = a3.weights;
+      c.rules = a3.rules;
+      same(a3, c);
     }
   }
   EXPECT_GT(searches, 100);  // the heading search (bearings computed there) was reached

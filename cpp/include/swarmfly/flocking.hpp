@@ -229,6 +229,9 @@ enum FlockingFlags : unsigned {
   /// it (the caller proved it, as Algorithm 1 does for its N^i, with or without the focal
   /// UAV): the selection is not re-run.
   kFlockingSelectionGiven = 4u,
+  /// Only v_d and N are needed (Algorithm 1): out.weights and out.rules are not written (left
+  /// as they were); every other field as without it, bit for bit.
+  kFlockingCommandOnly = 8u,
 };
 
 /// The selection's tie rule: distances lo <= hi are judged as one group (taken together,
