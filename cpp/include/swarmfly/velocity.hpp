@@ -145,7 +145,7 @@ class VelocityEstimator {
   /// control law run unchecked on params_, validated once by the constructor.
   struct Scratch {
     FlockingWorkspace focal_ws;  ///< N^f of the focal UAV
-    FlockingWorkspace sel_ws;    ///< get_nbhd of an oUAV (geometry of its candidates)
+    FlockingWorkspace sel_ws;    ///< get_nbhd of an oUAV (geometry: the pair table's)
     FlockingWorkspace law_ws;    ///< the control law from the oUAV's point of view
     std::vector<int> nf, sel;
     std::vector<NeighbourEstimate> nb, pert;  ///< N^i and its perturbation (spread_covariance)
