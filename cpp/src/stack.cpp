@@ -40,16 +40,22 @@ Vec2 vec2_at(const double* v, std::size_t i) {
        "index " + std::to_string(v) + " out of range [0, " + std::to_string(n) + ")");
 }
 
-void check_cov_row(const char* field, const double* R, std::size_t i) {
+// The full check and its message: only when the fast test below fails (out of line, so
+// that the fast test inlines into the validation loops).
+__attribute__((noinline, cold)) void cov_row_error(const char* field, const double* R,
+                                                   std::size_t i) {
+  const std::string name = row(field, i);
+  check_covariance2(name.c_str(), mat2_at(R, i));
+}
+
+inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   const double* r = R + 4 * i;
   // Fast path for the common case; the full check (and its message) only when it may fail.
   const bool ok = std::isfinite(r[0]) && std::isfinite(r[1]) && std::isfinite(r[2]) &&
                   std::isfinite(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
                   std::abs(r[1] - r[2]) <= 1e-9 * std::max({1.0, std::abs(r[0]), std::abs(r[1]),
                                                             std::abs(r[2]), std::abs(r[3])});
-  if (ok) return;
-  const std::string name = row(field, i);
-  check_covariance2(name.c_str(), mat2_at(R, i));
+  if (!ok) cov_row_error(field, R, i);
 }
 
 /// Position block of a track predicted from its stamp by dt >= 0 (eq:pred), without
@@ -61,13 +67,57 @@ void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P)
   P = predicted_position_covariance(tr.P, q, dt);
 }
 
-/// One bank event of an agent's period: a UVDAR row or a velocity message.
-struct Event {
+/// One sparse row of an agent's period (a UVDAR row or a velocity message) and its stamp.
+struct StampedRow {
   double t;
-  std::size_t rowi;
-  bool velocity;
+  std::size_t row;
 };
+
+/// Stamp order, ties by row (rows are unique within a list, so the order is total and any
+/// correct sort gives the same sequence).
+inline bool before(const StampedRow& x, const StampedRow& y) {
+  return x.t < y.t || (x.t == y.t && x.row < y.row);
+}
+
+/// Copy the rows order[lo, hi) with their stamps into out, sorted by before(). Insertion
+/// sort: an agent has a handful of rows per period, and its UVDAR rows usually come in
+/// stamp order already (one comparison each); std::sort beyond a few dozen rows.
+void sorted_rows(const std::vector<std::size_t>& order, std::size_t lo, std::size_t hi,
+                 const double* stamps, std::vector<StampedRow>& out) {
+  out.resize(hi - lo);
+  StampedRow* r = out.data();
+  for (std::size_t k = lo; k < hi; ++k) r[k - lo] = {stamps[order[k]], order[k]};
+  const std::size_t n = hi - lo;
+  constexpr std::size_t kInsertionSortMax = 32;
+  if (n > kInsertionSortMax) {
+    std::sort(out.begin(), out.end(), before);
+    return;
+  }
+  for (std::size_t i = 1; i < n; ++i) {
+    if (!before(r[i], r[i - 1])) continue;
+    const StampedRow v = r[i];
+    std::size_t j = i;
+    do {
+      r[j] = r[j - 1];
+      --j;
+    } while (j > 0 && before(v, r[j - 1]));
+    r[j] = v;
+  }
+}
+
 }  // namespace
+
+/// Per-thread scratch of a step (nothing in it outlives one agent's period): reused across
+/// agents and periods, so that a step does not allocate in steady state. One per worker,
+/// owned by the stack (no thread_local lookups per agent).
+struct StackScratch {
+  std::vector<StampedRow> obs_rows, comm_rows;  ///< one agent's rows in stamp order
+  std::vector<NeighbourObservation> nb_obs;     ///< the x^U samples of one stamp
+  std::vector<NeighbourEstimate> rel;           ///< relative states (track - fused self)
+  std::vector<Mat2> v_cov;                      ///< the tracks' velocity covariances
+  FlockingWorkspace flocking_ws;
+  FlockingOutput fo;
+};
 
 void StackParams::validate() const {
   bank.validate();
@@ -97,17 +147,12 @@ struct AgentState {
   NeighbourBank target;  ///< one track (id 0) for a moving target
   EnhancedMrse mrse;
   AdaptiveFusion fusion;
-  VelocityEstimator velest;  ///< Algorithm 1 with the eq:ve state of every oUAV
-  std::vector<Mat2> v_cov;
+  VelocityEstimator velest;   ///< Algorithm 1 with the eq:ve state of every oUAV
   FusedState fused;           ///< after the last period
   Vec2 v_cmd = Vec2::Zero();  ///< last command (the MRSE input v_d)
   double heading = 0.0;
   double t = 0.0;  ///< end of the last period
   bool started = false;
-  // Scratch, reused across periods so that a step does not allocate in steady state.
-  std::vector<Event> events;
-  std::vector<NeighbourObservation> nb_obs;
-  std::vector<NeighbourEstimate> rel;
 };
 
 OnboardStack::OnboardStack(int n_worlds, int n_agents, const StackParams& params, bool comm,
@@ -154,9 +199,13 @@ std::size_t OnboardStack::memory_bytes() const {
   for (const auto& a : agents_) {
     n += sizeof(AgentState);
     n += (a->bank.size() + a->target.size()) * sizeof(Track);
-    n += a->events.capacity() * sizeof(Event);
-    n += a->nb_obs.capacity() * sizeof(NeighbourObservation);
-    n += a->rel.capacity() * sizeof(NeighbourEstimate);
+  }
+  for (const auto& w : scratch_) {
+    n += sizeof(StackScratch);
+    n += (w->obs_rows.capacity() + w->comm_rows.capacity()) * sizeof(StampedRow);
+    n += w->nb_obs.capacity() * sizeof(NeighbourObservation);
+    n += w->rel.capacity() * sizeof(NeighbourEstimate);
+    n += w->v_cov.capacity() * sizeof(Mat2);
   }
   n += (obs_offsets_.capacity() + obs_order_.capacity() + comm_offsets_.capacity() +
         comm_order_.capacity() + index_fill_.capacity()) *
@@ -185,8 +234,9 @@ void OnboardStack::validate(const SensorFrameView& f) const {
   auto need = [](const void* p, const char* field) {
     if (p == nullptr) fail(field, "missing array");
   };
+  // One unsigned comparison per index: a negative v wraps beyond any n.
   auto index = [](const char* field, std::size_t i, std::int32_t v, int n) {
-    if (v < 0 || v >= n) index_error(field, i, v, n);
+    if (static_cast<std::uint32_t>(v) >= static_cast<std::uint32_t>(n)) index_error(field, i, v, n);
   };
   if (f.n_obs > 0) {
     need(f.obs_world, "obs_world");
@@ -202,12 +252,15 @@ void OnboardStack::validate(const SensorFrameView& f) const {
                          const char* agent_f, const std::int32_t* agent, const char* other_f,
                          const std::int32_t* other, const char* self_msg, const char* t_f,
                          const double* stamp, const char* v_f, const double* v) {
+    // Locals: read once, not again per row (the calls on the failure paths would force that).
+    const int nw = n_worlds_, na = n_agents_;
+    const double t = f.t;
     for (std::size_t i = 0; i < n; ++i) {
-      index(world_f, i, world[i], n_worlds_);
-      index(agent_f, i, agent[i], n_agents_);
-      index(other_f, i, other[i], n_agents_);
+      index(world_f, i, world[i], nw);
+      index(agent_f, i, agent[i], na);
+      index(other_f, i, other[i], na);
       if (other[i] == agent[i]) fail(row(other_f, i), self_msg);
-      if (!std::isfinite(stamp[i]) || stamp[i] > f.t)
+      if (!std::isfinite(stamp[i]) || stamp[i] > t)
         fail(row(t_f, i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(stamp[i]));
       if (!within_magnitude(v[2 * i]) || !within_magnitude(v[2 * i + 1]))
         fail(row(v_f, i), magnitude_message());
@@ -276,9 +329,21 @@ void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32
                  std::vector<std::size_t>& order, std::vector<std::size_t>& fill) {
   offsets.assign(total + 1, 0);
   order.resize(n_rows);
-  for (std::size_t i = 0; i < n_rows; ++i)
-    ++offsets[static_cast<std::size_t>(world[i]) * n_agents + agent[i] + 1];
+  // Rows already grouped by agent in increasing order (the sensor suite writes its UVDAR
+  // rows so): the stable order is the identity, no scatter pass.
+  bool grouped = true;
+  std::size_t prev = 0;
+  for (std::size_t i = 0; i < n_rows; ++i) {
+    const std::size_t key = static_cast<std::size_t>(world[i]) * n_agents + agent[i];
+    grouped = grouped && key >= prev;
+    prev = key;
+    ++offsets[key + 1];
+  }
   for (std::size_t a = 0; a < total; ++a) offsets[a + 1] += offsets[a];
+  if (grouped) {
+    for (std::size_t i = 0; i < n_rows; ++i) order[i] = i;
+    return;
+  }
   fill.assign(offsets.begin(), offsets.end() - 1);
   for (std::size_t i = 0; i < n_rows; ++i)
     order[fill[static_cast<std::size_t>(world[i]) * n_agents + agent[i]]++] = i;
@@ -295,7 +360,7 @@ struct StepContext {
   const std::vector<std::size_t>& comm_order;
 };
 
-void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
+void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext& c) {
   const StackParams& P = c.params;
   const SensorFrameView& f = c.f;
   const double t = f.t;
@@ -331,47 +396,41 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
   auto self_at = [&](double stamp) -> Vec2 { return p_prev + v_prev * (stamp - t_prev); };
 
   // --- 1.-4. bank and MRSE events in stamp order ---
-  s.events.clear();
-  auto add_events = [&](const std::vector<std::size_t>& offsets,
-                        const std::vector<std::size_t>& order, const double* stamps,
-                        bool velocity) {
-    for (std::size_t k = offsets[a]; k < offsets[a + 1]; ++k)
-      s.events.push_back({stamps[order[k]], order[k], velocity});
-  };
-  add_events(c.obs_offsets, c.obs_order, f.obs_t, false);
-  if (c.comm) add_events(c.comm_offsets, c.comm_order, f.comm_t, true);
-  // Stamp order; at equal stamps positions before velocities, then by row (deterministic).
-  std::sort(s.events.begin(), s.events.end(), [](const Event& x, const Event& y) {
-    if (x.t != y.t) return x.t < y.t;
-    if (x.velocity != y.velocity) return !x.velocity;
-    return x.rowi < y.rowi;
-  });
+  // The UVDAR rows and the messages, each list in stamp order (ties by row), are walked
+  // together: per stamp the UVDAR rows, then the messages, i.e. the order of one list of
+  // all events sorted by (stamp, positions before velocities, row), without sorting one.
+  sorted_rows(c.obs_order, c.obs_offsets[a], c.obs_offsets[a + 1], f.obs_t, w.obs_rows);
+  if (c.comm)
+    sorted_rows(c.comm_order, c.comm_offsets[a], c.comm_offsets[a + 1], f.comm_t, w.comm_rows);
+  else
+    w.comm_rows.clear();
   const Mat2 R_comm = Mat2::Identity() * (P.comm_velocity_sigma * P.comm_velocity_sigma);
   const Mat2 R_imu = Mat2::Identity() * (P.imu_sigma * P.imu_sigma);
   const Vec6& q = P.bank.process_noise;
-  std::size_t e = 0;
-  while (e < s.events.size()) {
-    const double stamp = s.events[e].t;
-    s.nb_obs.clear();
-    std::size_t end = e;
-    while (end < s.events.size() && s.events[end].t == stamp) ++end;
+  const StampedRow* obs = w.obs_rows.data();
+  const StampedRow* comm = w.comm_rows.data();
+  const std::size_t n_obs = w.obs_rows.size(), n_comm = w.comm_rows.size();
+  std::size_t io = 0, ic = 0;
+  while (io < n_obs || ic < n_comm) {
+    const double stamp =
+        (io < n_obs && (ic == n_comm || obs[io].t <= comm[ic].t)) ? obs[io].t : comm[ic].t;
+    // w.nb_obs keeps its size between stamps (and agents): entries [0, n_nb) are written
+    // whole below, a new entry is appended only past the end, and the vector is cut to
+    // n_nb before the MRSE reads it. (clear() + emplace_back() would zero ~20 words per
+    // entry only to overwrite them.)
+    std::size_t n_nb = 0;
     const bool mrse_ok = stamp >= s.mrse.stamp();
-    for (std::size_t k = e; k < end; ++k) {
-      const Event& ev = s.events[k];
-      const std::size_t i = ev.rowi;
-      // The rows were validated with the frame: the bank and the MRSE skip their checks.
-      if (ev.velocity) {
-        s.bank.update_unchecked(f.comm_sender[i], stamp, Observed::Velocity, vec2_at(f.comm_v, i),
-                                R_comm);
-        continue;
-      }
+    // The rows were validated with the frame: the bank and the MRSE skip their checks.
+    for (; io < n_obs && obs[io].t == stamp; ++io) {
+      const std::size_t i = obs[io].row;
       const std::int64_t id = f.obs_observed[i];
       const Vec2 z = vec2_at(f.obs_z, i);
       const Mat2 R = mat2_at(f.obs_R, i);
       const Track* tr = s.bank.find(id);
       if (mrse_ok && tr != nullptr && stamp >= tr->t &&
           stamp - tr->t_last_position <= P.bank.timeout) {
-        NeighbourObservation& o = s.nb_obs.emplace_back();
+        if (n_nb == w.nb_obs.size()) w.nb_obs.emplace_back();
+        NeighbourObservation& o = w.nb_obs[n_nb++];
         o.id = id;
         prior_position(*tr, q, stamp - tr->t, o.p, o.p_cov);
         o.v = tr->x.segment<2>(2);
@@ -381,11 +440,16 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
       }
       s.bank.update_unchecked(id, stamp, Observed::Position, z + self_at(stamp), R, tr);
     }
-    if (!s.nb_obs.empty()) {
-      s.mrse.predict_unchecked(stamp, s.v_cmd);
-      s.mrse.update_neighbours_unchecked(stamp, s.nb_obs);
+    for (; ic < n_comm && comm[ic].t == stamp; ++ic) {
+      const std::size_t i = comm[ic].row;
+      s.bank.update_unchecked(f.comm_sender[i], stamp, Observed::Velocity, vec2_at(f.comm_v, i),
+                              R_comm);
     }
-    e = end;
+    if (n_nb > 0) {
+      w.nb_obs.resize(n_nb);  // only ever shrinks here: no construction
+      s.mrse.predict_unchecked(stamp, s.v_cmd);
+      s.mrse.update_neighbours_unchecked(stamp, w.nb_obs);
+    }
   }
   s.mrse.predict_unchecked(t, s.v_cmd);
   s.mrse.update_acceleration_unchecked(t, vec2_at(f.imu_acc, a), R_imu);
@@ -405,18 +469,25 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
 
   // --- 6. bank to t, goal or target, relative states ---
   s.bank.predict(t);
-  auto build_rel = [&]() {
-    s.rel.clear();
-    for (const Track& tr : s.bank.tracks()) {
-      NeighbourEstimate ne;
+  const bool run_velest = !c.comm && P.velocity_estimator;
+  // In place over the scratch (resize keeps the capacity: no allocation, no per-entry
+  // push_back); with_v_cov: also the tracks' velocity covariances, in the same pass.
+  auto build_rel = [&](bool with_v_cov) {
+    const std::vector<Track>& tracks = s.bank.tracks();
+    const std::size_t n = tracks.size();
+    w.rel.resize(n);
+    if (with_v_cov) w.v_cov.resize(n);
+    for (std::size_t k = 0; k < n; ++k) {
+      const Track& tr = tracks[k];
+      NeighbourEstimate& ne = w.rel[k];
       ne.id = tr.id;
       ne.p = tr.x.head<2>() - p_self;
       ne.v = tr.x.segment<2>(2) - v_self;
       ne.p_cov = tr.P.topLeftCorner<2, 2>();
-      s.rel.push_back(ne);
+      if (with_v_cov) w.v_cov[k] = tr.P.block<2, 2>(2, 2);
     }
   };
-  build_rel();
+  build_rel(run_velest);
 
   Vec2 goal_rel = Vec2::Zero();
   bool goal_is_target = false;
@@ -437,25 +508,23 @@ void step_agent(AgentState& s, std::size_t a, const StepContext& c) {
 
   // Velocities without communication: Algorithm 1 (eq:ve) on the relative states, its
   // estimates update the bank (h_v), and the relative states are rebuilt from the bank.
-  if (!c.comm && P.velocity_estimator) {
-    s.v_cov.clear();
-    for (const Track& tr : s.bank.tracks()) s.v_cov.push_back(tr.P.block<2, 2>(2, 2));
-    // Unchecked: s.rel and s.v_cov come from the bank (unique ids, Kalman covariances), t
+  if (run_velest) {
+    // Unchecked: w.rel and w.v_cov come from the bank (unique ids, Kalman covariances), t
     // increases; eq:ve's v and R are finite and R symmetric positive definite. The ids are
     // agents' indices, never velocity.self_id (the constructor rejects one in that range).
     const std::vector<VelocityMeasurement>& ms =
-        s.velest.step_unchecked(t, s.rel, v_self, goal_rel, goal_is_target, &s.v_cov);
+        s.velest.step_unchecked(t, w.rel, v_self, goal_rel, goal_is_target, &w.v_cov);
     for (const VelocityMeasurement& m : ms)
       s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R);
-    if (!ms.empty()) build_rel();
+    if (!ms.empty()) build_rel(false);
   }
 
   // --- 7. selection + controller, 8. acceleration limit ---
-  // Unchecked: P.flocking was validated with the stack's params, s.rel comes from the bank.
-  thread_local FlockingWorkspace flocking_ws;
-  thread_local FlockingOutput fo;
-  flocking_command_unchecked(P.flocking, s.rel, goal_rel, goal_is_target, flocking_ws, fo);
-  const Vec2 v_cmd = limit_acceleration(P.flocking, s.v_cmd, fo.v_d, dt);
+  // Unchecked: P.flocking was validated with the stack's params, w.rel comes from the bank;
+  // the acceleration limit gets finite speed-limited commands and dt >= 0 (t increases).
+  FlockingOutput& fo = w.fo;
+  flocking_command_unchecked(P.flocking, w.rel, goal_rel, goal_is_target, w.flocking_ws, fo);
+  const Vec2 v_cmd = limit_acceleration_unchecked(P.flocking, s.v_cmd, fo.v_d, dt);
   s.v_cmd = v_cmd;
   s.heading = fo.heading;
   s.t = t;
@@ -495,11 +564,13 @@ void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
   const std::size_t nt = std::max<std::size_t>(
       1, std::min<std::size_t>(static_cast<std::size_t>(threads_),
                                (total + kMinAgentsPerThread - 1) / kMinAgentsPerThread));
+  while (scratch_.size() < nt) scratch_.push_back(std::make_unique<StackScratch>());
   std::vector<std::exception_ptr> errors(nt);
   auto run = [&](std::size_t k) {
     const std::size_t lo = total * k / nt, hi = total * (k + 1) / nt;
     try {
-      for (std::size_t a = lo; a < hi; ++a) step_agent(*agents_[a], a, ctx);
+      StackScratch& w = *scratch_[k];
+      for (std::size_t a = lo; a < hi; ++a) step_agent(*agents_[a], w, a, ctx);
     } catch (...) {
       errors[k] = std::current_exception();
     }

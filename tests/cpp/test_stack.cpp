@@ -294,6 +294,83 @@ TEST(Stack, ThreadCountDoesNotChangeABit) {
   }
 }
 
+/// The frame with its UVDAR rows and its messages each permuted by perm_obs / perm_comm
+/// (row r of the result is row perm[r] of f).
+Frame permuted(const Frame& f, const std::vector<std::size_t>& perm_obs,
+               const std::vector<std::size_t>& perm_comm) {
+  Frame g = f;
+  for (std::size_t r = 0; r < perm_obs.size(); ++r) {
+    const std::size_t q = perm_obs[r];
+    g.obs_world[r] = f.obs_world[q];
+    g.obs_observer[r] = f.obs_observer[q];
+    g.obs_observed[r] = f.obs_observed[q];
+    g.obs_t[r] = f.obs_t[q];
+    for (int k = 0; k < 2; ++k) g.obs_z[2 * r + k] = f.obs_z[2 * q + k];
+    for (int k = 0; k < 4; ++k) g.obs_R[4 * r + k] = f.obs_R[4 * q + k];
+  }
+  for (std::size_t r = 0; r < perm_comm.size(); ++r) {
+    const std::size_t q = perm_comm[r];
+    g.comm_world[r] = f.comm_world[q];
+    g.comm_receiver[r] = f.comm_receiver[q];
+    g.comm_sender[r] = f.comm_sender[q];
+    g.comm_t[r] = f.comm_t[q];
+    for (int k = 0; k < 2; ++k) g.comm_v[2 * r + k] = f.comm_v[2 * q + k];
+  }
+  return g;
+}
+
+TEST(Stack, RowOrderDoesNotMatterWhenStampsAreDistinct) {
+  // With every stamp distinct, the documented order of events (by stamp) fixes the result
+  // whatever the order of the rows in the frame: rows grouped by agent in order (the CSR
+  // index's identity path) or not (its scatter path), and each agent's rows in stamp order
+  // or reversed/shuffled (its per-agent sort: insertion sort for a few rows, std::sort
+  // beyond 32; N = 40 in range gives 39 UVDAR rows per agent).
+  for (int N : {5, 40}) {
+    for (bool comm : {true, false}) {
+      const int B = 2;
+      Scenario sc{B, N};
+      sc.range = 1e4;
+      std::mt19937_64 shuffle_rng(7);
+      std::vector<OnboardStack> stacks;
+      for (int v = 0; v < 3; ++v) stacks.emplace_back(B, N, test_params(), comm, 1);
+      for (int k = 0; k < 6; ++k) {
+        Frame f = sc.frame(k);
+        // distinct stamps, all in (t - 0.1, t]
+        for (std::size_t r = 0; r < f.obs_t.size(); ++r)
+          f.obs_t[r] -= 1e-6 * static_cast<double>(r + 1);
+        for (std::size_t r = 0; r < f.comm_t.size(); ++r)
+          f.comm_t[r] -= 1e-6 * static_cast<double>(r + 1);
+        std::vector<std::size_t> po(f.obs_t.size()), pc(f.comm_t.size());
+        for (std::size_t r = 0; r < po.size(); ++r) po[r] = po.size() - 1 - r;  // reversed
+        for (std::size_t r = 0; r < pc.size(); ++r) pc[r] = r;
+        std::shuffle(pc.begin(), pc.end(), shuffle_rng);
+        std::vector<std::size_t> so(po.size());
+        for (std::size_t r = 0; r < so.size(); ++r) so[r] = r;
+        std::shuffle(so.begin(), so.end(), shuffle_rng);
+        const Frame frames[3] = {f, permuted(f, po, pc), permuted(f, so, pc)};
+        std::vector<StackOutput> outs;
+        for (int v = 0; v < 3; ++v) outs.push_back(stacks[v].step(frames[v].view()));
+        for (int v = 1; v < 3; ++v) {
+          const std::string where = "N " + std::to_string(N) + " comm " + std::to_string(comm) +
+                                    " k " + std::to_string(k);
+          EXPECT_EQ(outs[v].v_cmd, outs[0].v_cmd) << where;
+          EXPECT_EQ(outs[v].heading_cmd, outs[0].heading_cmd) << where;
+          EXPECT_EQ(outs[v].p_est, outs[0].p_est) << where;
+          EXPECT_EQ(outs[v].v_est, outs[0].v_est) << where;
+          EXPECT_EQ(outs[v].lam, outs[0].lam) << where;
+          EXPECT_EQ(outs[v].n_neighbours, outs[0].n_neighbours) << where;
+        }
+      }
+      for (int w = 0; w < B; ++w)
+        for (int i = 0; i < N; ++i) {
+          const Vec6 m = stacks[0].mrse_state(w, i);
+          for (int v = 1; v < 3; ++v) EXPECT_TRUE(stacks[v].mrse_state(w, i) == m);
+        }
+      EXPECT_GT(stacks[0].total_tracks(), static_cast<std::size_t>(B * N));
+    }
+  }
+}
+
 TEST(Stack, LoneAgentFliesToGoalAtGroupSpeed) {
   StackParams P = test_params();
   OnboardStack stack(1, 1, P, false, 1);

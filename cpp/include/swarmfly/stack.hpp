@@ -122,6 +122,8 @@ struct StackOutput {
 
 /// Everything one agent carries between periods (the state of its onboard computer).
 struct AgentState;
+/// Scratch of one worker thread during a step (no state between periods).
+struct StackScratch;
 
 class OnboardStack {
  public:
@@ -184,6 +186,7 @@ class OnboardStack {
   double t_;
   bool started_ = false;
   std::vector<std::unique_ptr<AgentState>> agents_;
+  std::vector<std::unique_ptr<StackScratch>> scratch_;  ///< one per worker, grown on demand
   // CSR index of the sparse rows by agent (rebuilt each step, reused memory).
   std::vector<std::size_t> obs_offsets_, obs_order_, comm_offsets_, comm_order_, index_fill_;
 };
