@@ -67,6 +67,18 @@ void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P)
   P = predicted_position_covariance(tr.P, q, dt);
 }
 
+/// bank.find(id) (the same track or nullptr), by a linear scan while the bank is small: its
+/// tracks are sorted by id and an agent tracks a handful of neighbours, for which a few
+/// sequential comparisons beat the binary search's arithmetic on 368-byte strides.
+inline const Track* find_track(const NeighbourBank& bank, std::int64_t id) {
+  const std::vector<Track>& tracks = bank.tracks();
+  constexpr std::size_t kLinearMax = 16;
+  if (tracks.size() > kLinearMax) return bank.find(id);
+  for (const Track& tr : tracks)
+    if (tr.id >= id) return tr.id == id ? &tr : nullptr;
+  return nullptr;
+}
+
 /// One sparse row of an agent's period (a UVDAR row or a velocity message) and its stamp.
 struct StampedRow {
   double t;
@@ -82,8 +94,8 @@ inline bool before(const StampedRow& x, const StampedRow& y) {
 /// Copy the rows order[lo, hi) with their stamps into out, sorted by before(). Insertion
 /// sort: an agent has a handful of rows per period, and its UVDAR rows usually come in
 /// stamp order already (one comparison each); std::sort beyond a few dozen rows.
-void sorted_rows(const std::vector<std::size_t>& order, std::size_t lo, std::size_t hi,
-                 const double* stamps, std::vector<StampedRow>& out) {
+inline void sorted_rows(const std::vector<std::size_t>& order, std::size_t lo, std::size_t hi,
+                        const double* stamps, std::vector<StampedRow>& out) {
   out.resize(hi - lo);
   StampedRow* r = out.data();
   for (std::size_t k = lo; k < hi; ++k) r[k - lo] = {stamps[order[k]], order[k]};
@@ -426,7 +438,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
       const std::int64_t id = f.obs_observed[i];
       const Vec2 z = vec2_at(f.obs_z, i);
       const Mat2 R = mat2_at(f.obs_R, i);
-      const Track* tr = s.bank.find(id);
+      const Track* tr = find_track(s.bank, id);
       if (mrse_ok && tr != nullptr && stamp >= tr->t &&
           stamp - tr->t_last_position <= P.bank.timeout) {
         if (n_nb == w.nb_obs.size()) w.nb_obs.emplace_back();
@@ -442,8 +454,9 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     }
     for (; ic < n_comm && comm[ic].t == stamp; ++ic) {
       const std::size_t i = comm[ic].row;
-      s.bank.update_unchecked(f.comm_sender[i], stamp, Observed::Velocity, vec2_at(f.comm_v, i),
-                              R_comm);
+      const std::int64_t id = f.comm_sender[i];
+      s.bank.update_unchecked(id, stamp, Observed::Velocity, vec2_at(f.comm_v, i), R_comm,
+                              find_track(s.bank, id));
     }
     if (n_nb > 0) {
       w.nb_obs.resize(n_nb);  // only ever shrinks here: no construction
@@ -515,7 +528,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     const std::vector<VelocityMeasurement>& ms =
         s.velest.step_unchecked(t, w.rel, v_self, goal_rel, goal_is_target, &w.v_cov);
     for (const VelocityMeasurement& m : ms)
-      s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R);
+      s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R, find_track(s.bank, m.id));
     if (!ms.empty()) build_rel(false);
   }
 
