@@ -93,9 +93,12 @@ inline bool before(const StampedRow& x, const StampedRow& y) {
 
 /// Copy the rows order[lo, hi) with their stamps into out, sorted by before(). Insertion
 /// sort: an agent has a handful of rows per period, and its UVDAR rows usually come in
-/// stamp order already (one comparison each); std::sort beyond a few dozen rows.
-inline void sorted_rows(const std::vector<std::size_t>& order, std::size_t lo, std::size_t hi,
-                        const double* stamps, std::vector<StampedRow>& out) {
+/// stamp order already (one comparison each); std::sort beyond a few dozen rows. Inlined
+/// into the agent's step (called twice per agent: the call itself was a third of its cost).
+__attribute__((always_inline)) inline void sorted_rows(const std::vector<std::size_t>& order,
+                                                       std::size_t lo, std::size_t hi,
+                                                       const double* stamps,
+                                                       std::vector<StampedRow>& out) {
   out.resize(hi - lo);
   StampedRow* r = out.data();
   for (std::size_t k = lo; k < hi; ++k) r[k - lo] = {stamps[order[k]], order[k]};
