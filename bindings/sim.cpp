@@ -8,6 +8,8 @@
 #include <cstring>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "bindings.hpp"
 #include "swarmfly/sensors.hpp"
@@ -23,6 +25,20 @@ py::array_t<T> copy_out(const std::vector<T>& v, std::vector<py::ssize_t> shape)
   if (n > v.size()) throw std::logic_error("copy_out: buffer shorter than its rows");
   if (n > 0) std::memcpy(a.mutable_data(), v.data(), n * sizeof(T));
   return a;
+}
+
+/// The first `rows` entries of `shape`'s size of a row buffer as a NumPy array that owns the
+/// buffer (moved into a capsule, freed with the array): the frame's row arrays without a copy.
+template <typename T>
+py::array_t<T> hand_over(RowVector<T>&& v, std::vector<py::ssize_t> shape) {
+  py::ssize_t n = 1;
+  for (const py::ssize_t d : shape) n *= d;
+  if (static_cast<std::size_t>(n) > v.size())
+    throw std::logic_error("hand_over: buffer shorter than its rows");
+  if (n == 0) return py::array_t<T>(shape);  // no rows: nothing to hand over
+  auto* owner = new RowVector<T>(std::move(v));
+  const py::capsule base(owner, [](void* b) { delete static_cast<RowVector<T>*>(b); });
+  return py::array_t<T>(shape, owner->data(), base);
 }
 
 /// The frame's field names, created once (and never freed: no Python call at exit).
@@ -246,17 +262,20 @@ void bind_sim(py::module_& m) {
               py::gil_scoped_release release;
               s.sense(view, out);
             }
-            const UvdarRows& u = s.uvdar();
-            const CommRows& c = s.comm();
+            // the rows' buffers become the frame's arrays (the suite allocates new ones at
+            // the next call), so a frame never aliases the suite's memory and no row is copied
+            UvdarRows u;
+            CommRows c;
+            s.release_rows(u, c);
             const auto M = static_cast<py::ssize_t>(u.size());
             const auto K = static_cast<py::ssize_t>(c.size());
             py::dict d;
-            d[key(kObsWorld)] = copy_out(u.world, {M});
-            d[key(kObsObserver)] = copy_out(u.observer, {M});
-            d[key(kObsObserved)] = copy_out(u.observed, {M});
-            d[key(kObsT)] = copy_out(u.t, {M});
-            d[key(kObsZ)] = copy_out(u.z, {M, 2});
-            d[key(kObsR)] = copy_out(u.R, {M, 2, 2});
+            d[key(kObsWorld)] = hand_over(std::move(u.world), {M});
+            d[key(kObsObserver)] = hand_over(std::move(u.observer), {M});
+            d[key(kObsObserved)] = hand_over(std::move(u.observed), {M});
+            d[key(kObsT)] = hand_over(std::move(u.t), {M});
+            d[key(kObsZ)] = hand_over(std::move(u.z), {M, 2});
+            d[key(kObsR)] = hand_over(std::move(u.R), {M, 2, 2});
             d[key(kImuAcc)] = imu_acc;
             d[key(kVioP)] = vio_p;
             d[key(kVioV)] = vio_v;
@@ -264,11 +283,11 @@ void bind_sim(py::module_& m) {
             d[key(kVioCount)] = vio_count;
             d[key(kVioAgeSum)] = vio_age_sum;
             d[key(kVioOk)] = vio_ok;
-            d[key(kCommWorld)] = copy_out(c.world, {K});
-            d[key(kCommReceiver)] = copy_out(c.receiver, {K});
-            d[key(kCommSender)] = copy_out(c.sender, {K});
-            d[key(kCommT)] = copy_out(c.t, {K});
-            d[key(kCommV)] = copy_out(c.v, {K, 2});
+            d[key(kCommWorld)] = hand_over(std::move(c.world), {K});
+            d[key(kCommReceiver)] = hand_over(std::move(c.receiver), {K});
+            d[key(kCommSender)] = hand_over(std::move(c.sender), {K});
+            d[key(kCommT)] = hand_over(std::move(c.t), {K});
+            d[key(kCommV)] = hand_over(std::move(c.v), {K, 2});
             d[key(kTargetZ)] = target_z;
             d[key(kTargetR)] = target_R;
             d[key(kTargetSeen)] = target_seen;

@@ -19,8 +19,12 @@ void DynamicsParams::validate() const {
 double wrap_angle_numpy(double a) {
   constexpr double pi = 3.141592653589793;
   constexpr double two_pi = 2.0 * pi;
-  // NumPy's float remainder: fmod, moved to the divisor's sign (npy_divmod).
-  double m = std::fmod(a + pi, two_pi);
+  // NumPy's float remainder: fmod, moved to the divisor's sign (npy_divmod). For x = a + pi
+  // in [0, 2 pi), fmod(x, 2 pi) is x exactly (fmod is exact), so the call is skipped there,
+  // where a heading and a heading error nearly always are.
+  const double x = a + pi;
+  if (x >= 0.0 && x < two_pi) return x - pi;  // x = +0 included: m = 0 below as well
+  double m = std::fmod(x, two_pi);
   if (m != 0.0) {
     if (m < 0.0) m += two_pi;
   } else {
@@ -46,6 +50,19 @@ inline void clip_norm(double& x, double& y, double limit) {
 void step_dynamics(const DynamicsParams& prm, std::size_t n, double dt, const double* v_cmd,
                    const double* heading_cmd, const double* tau, const double* gust_noise,
                    DynamicsState s) {
+  const DynamicsStart from{s.p, s.v, s.u, s.gust, s.heading};
+  step_dynamics(prm, n, dt, v_cmd, heading_cmd, tau, nullptr, gust_noise, from, s);
+}
+
+void dynamics_decay(const DynamicsParams& prm, std::size_t n, double dt, const double* tau,
+                    double* out) {
+  const double h = dt / prm.substeps;
+  for (std::size_t k = 0; k < n; ++k) out[k] = std::exp(-h / tau[k]);
+}
+
+void step_dynamics(const DynamicsParams& prm, std::size_t n, double dt, const double* v_cmd,
+                   const double* heading_cmd, const double* tau, const double* decay,
+                   const double* gust_noise, const DynamicsStart& from, DynamicsState s) {
   if (!(dt > 0.0) || !std::isfinite(dt)) fail("dt", "must be finite and > 0, got " + fmt(dt));
   const double h = dt / prm.substeps;
   const bool gusty = prm.gust_sigma > 0.0;
@@ -59,16 +76,18 @@ void step_dynamics(const DynamicsParams& prm, std::size_t n, double dt, const do
     if (std::isinf(heading_cmd[k]))
       fail("heading_cmd", "must be finite or NaN, agent " + std::to_string(k) + " is inf");
     if (!(tau[k] > 0.0)) fail("tau", "must be > 0, agent " + std::to_string(k) + " is not");
+    if (decay != nullptr && !(decay[k] >= 0.0 && decay[k] <= 1.0))
+      fail("decay", "must be in [0, 1], agent " + std::to_string(k) + " is not");
   }
   for (std::size_t k = 0; k < n; ++k) {
     double vcx = v_cmd[2 * k], vcy = v_cmd[2 * k + 1];
     clip_norm(vcx, vcy, prm.v_max);
-    const double ed = std::exp(-h / tau[k]);
-    double px = s.p[2 * k], py = s.p[2 * k + 1];
-    double vx = s.v[2 * k], vy = s.v[2 * k + 1];
-    double ux = s.u[2 * k], uy = s.u[2 * k + 1];
-    double gx = s.gust[2 * k], gy = s.gust[2 * k + 1];
-    double psi = s.heading[k];
+    const double ed = decay != nullptr ? decay[k] : std::exp(-h / tau[k]);
+    double px = from.p[2 * k], py = from.p[2 * k + 1];
+    double vx = from.v[2 * k], vy = from.v[2 * k + 1];
+    double ux = from.u[2 * k], uy = from.u[2 * k + 1];
+    double gx = from.gust[2 * k], gy = from.gust[2 * k + 1];
+    double psi = from.heading[k];
     const double v0x = vx, v0y = vy;
     const double hc = std::isnan(heading_cmd[k]) ? psi : heading_cmd[k];
     for (int sub = 0; sub < prm.substeps; ++sub) {

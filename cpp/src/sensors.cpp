@@ -572,9 +572,20 @@ void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
   sense_target(view, out);
 }
 
+void SensorSuite::release_rows(UvdarRows& uvdar, CommRows& comm) {
+  uvdar_capacity_ = std::max(uvdar_capacity_, uvdar_.t.size());
+  comm_capacity_ = std::max(comm_capacity_, comm_.t.size());
+  uvdar = std::move(uvdar_);
+  comm = std::move(comm_);
+  uvdar_ = UvdarRows();
+  comm_ = CommRows();
+}
+
 void SensorSuite::sense_uvdar(const WorldView& v) {
-  // rows are written in place into buffers grown geometrically (no push_back per value)
+  // rows are written in place into buffers grown geometrically (no push_back per value),
+  // after release_rows() first to the capacity the released ones had
   uvdar_.clear();
+  grow_rows(uvdar_capacity_);
   std::size_t rows = 0;
   const UvdarParams& up = prm_.uvdar;
   const double dt = v.t - v.t_prev;
@@ -724,6 +735,7 @@ void SensorSuite::sense_comm(const WorldView& v) {
   comm_.clear();
   const CommParams& p = prm_.comm;
   if (!p.enabled) return;
+  grow_comm(comm_capacity_);  // after release_rows(): the released buffers' capacity
   // Delivered: every pending message that has arrived, in the order sent. The messages of
   // earlier periods come first in that order, so they are delivered (or kept) first and
   // this period's go straight to the rows when they arrive within it (latency < the rest

@@ -390,6 +390,10 @@ class World:
         self.acc_mean = np.zeros((B, N, 2))
         self._tau_flat = np.ascontiguousarray(self.tau_i[..., 0])
         self._core_params = dynamics.to_core()
+        # exp(-h / tau_i) of the kernel for the last dt (the same bits as the kernel's own):
+        # tau_i is fixed, so one exp per UAV per run instead of per period
+        self._decay_dt: float | None = None
+        self._decay: NDArray[np.float64] | None = None
 
     # ------------------------------------------------------------------ stepping
     def step(self, v_cmd: ArrayLike, heading_cmd: ArrayLike, dt: float) -> None:
@@ -429,6 +433,9 @@ class World:
         noise = self._rng.standard_normal((dyn.substeps, B, N, 2)) if dyn.gust_sigma > 0 else None
         self.p_prev, self.v_prev, self.heading_prev = self.p, self.v, self.heading
         self.target_p_prev = self.target_p.copy()
+        if dt != self._decay_dt:
+            self._decay = _core.dynamics_decay(self._core_params, float(dt), self._tau_flat)
+            self._decay_dt = dt
         # C++ kernel (value checks before any change); the NumPy loop it replaces is
         # swarmfly.reference.world.step_dynamics, equal to it to 1e-12 (tests/python/test_sim.py).
         self.p, self.v, self.u, self.gust, self.heading, self.acc_mean = _core.step_dynamics(
@@ -443,6 +450,7 @@ class World:
             self.u,
             self.gust,
             self.heading,
+            self._decay,
         )
         if self.is_target:
             self._step_target(dt)

@@ -306,6 +306,61 @@ TEST(SensorSuiteTest, UvdarRowsSortedAndStampedInsideThePeriod) {
   }
 }
 
+TEST(SensorSuiteTest, ReleasedRowsEqualTheRowsOfASuiteThatKeepsThem) {
+  // release_rows hands the buffers over and the next period regrows them without
+  // zero-filling: the rows must be those of a twin suite that never releases, period by period
+  SensorParams sp;
+  sp.comm.enabled = true;
+  sp.comm.max_range = 40.0;
+  const int b = 2, n = 30;
+  const auto bn = static_cast<std::size_t>(b * n);
+  SensorSuite kept(b, n, sp, SensorSeeds::from_seed(5)),
+      released(b, n, sp, SensorSeeds::from_seed(5));
+  WorldBuffers tr(bn);
+  Rng r(13);
+  for (std::size_t a = 0; a < bn; ++a) {
+    tr.p[2 * a] = r.uniform(0, 60);
+    tr.p[2 * a + 1] = r.uniform(0, 60);
+  }
+  AgentOutputBuffers o1(bn), o2(bn);
+  std::size_t total = 0;
+  for (int k = 0; k < 12; ++k) {
+    tr.p_prev = tr.p;
+    for (std::size_t a = 0; a < bn; ++a) {
+      tr.v[2 * a] = tr.v_send[2 * a] = r.uniform(-3, 3);
+      tr.p[2 * a] += 0.1 * tr.v[2 * a];
+    }
+    kept.sense(tr.view(0.1 * k, 0.1 * (k + 1)), o1.out());
+    released.sense(tr.view(0.1 * k, 0.1 * (k + 1)), o2.out());
+    UvdarRows u;
+    CommRows c;
+    released.release_rows(u, c);
+    EXPECT_EQ(released.uvdar().size(), 0u);
+    EXPECT_EQ(released.comm().size(), 0u);
+    const UvdarRows& ku = kept.uvdar();
+    const CommRows& kc = kept.comm();
+    ASSERT_EQ(u.size(), ku.size());
+    ASSERT_EQ(c.size(), kc.size());
+    for (std::size_t q = 0; q < u.size(); ++q) {
+      EXPECT_EQ(u.world[q], ku.world[q]);
+      EXPECT_EQ(u.observer[q], ku.observer[q]);
+      EXPECT_EQ(u.observed[q], ku.observed[q]);
+      EXPECT_EQ(u.t[q], ku.t[q]);
+      for (int d = 0; d < 2; ++d) EXPECT_EQ(u.z[2 * q + d], ku.z[2 * q + d]);
+      for (int d = 0; d < 4; ++d) EXPECT_EQ(u.R[4 * q + d], ku.R[4 * q + d]);
+    }
+    for (std::size_t q = 0; q < c.size(); ++q) {
+      EXPECT_EQ(c.world[q], kc.world[q]);
+      EXPECT_EQ(c.receiver[q], kc.receiver[q]);
+      EXPECT_EQ(c.sender[q], kc.sender[q]);
+      EXPECT_EQ(c.t[q], kc.t[q]);
+      for (int d = 0; d < 2; ++d) EXPECT_EQ(c.v[2 * q + d], kc.v[2 * q + d]);
+    }
+    total += u.size() + c.size();
+  }
+  EXPECT_GT(total, 1000u);  // the scene produced rows to compare
+}
+
 TEST(SensorSuiteTest, BadParamsNameTheField) {
   const auto message = [](SensorParams p) {
     try {

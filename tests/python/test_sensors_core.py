@@ -422,3 +422,25 @@ def test_bad_params_raise_naming_the_field():
         suite.sense(0.0, 0.1, np.zeros((1, 2, 2)), z, z, z[..., 0], z[..., 0], z, z)
     with pytest.raises(ValueError, match=r"^t:"):
         suite.sense(0.1, 0.1, z, z, z, z[..., 0], z[..., 0], z, z)
+
+
+def test_frames_kept_across_periods_stay_as_they_were():
+    # The row arrays are the suite's buffers handed over (no copy) and the suite allocates
+    # new ones: a frame kept while later periods are sensed must not change, and must not
+    # share memory with any later frame.
+    suite = _suite(2, 30, seed=4, comm=CommParams(enabled=True, max_range=60.0))
+    kin = Kinematics(2, 30, 60.0, np.random.default_rng(8))
+    kept, copies = [], []
+    for _ in range(8):
+        kin.step(0.1)
+        f = kin.sense(suite, 0.1, v_send=kin.v)
+        assert f["obs_world"].shape[0] > 0 and f["comm_world"].shape[0] > 0
+        for earlier in kept:
+            for k in ("obs_z", "obs_R", "obs_t", "obs_observer", "comm_v", "comm_sender"):
+                assert not np.shares_memory(earlier[k], f[k]), k
+        kept.append(f)
+        copies.append({k: np.array(a, copy=True) for k, a in f.items()})
+    for f, c in zip(kept, copies):
+        for k in c:
+            assert np.array_equal(f[k], c[k], equal_nan=True), k
+            assert f[k].flags.writeable and f[k].flags.c_contiguous, k

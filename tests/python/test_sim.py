@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import swarmfly.sim as sim
+from swarmfly import _core
 from swarmfly.sim.frames import StackOutput
 from swarmfly.sim.sensors import (
     Comm,
@@ -113,6 +114,33 @@ def test_dynamics_kernel_equals_numpy_reference(substeps):
         for got, want in zip((w.p, w.v, w.u, w.gust, w.heading, w.acc_mean), out):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     assert np.abs(w.v).max() > 1.0  # the scene moved
+
+
+def test_dynamics_decay_is_the_kernels_own_and_checked():
+    """The per-UAV decay the world computes once gives the kernel's results bit for bit."""
+    dyn = sim.DynamicsParams(substeps=2)
+    core = dyn.to_core()
+    rng = np.random.default_rng(4)
+    n = 9
+    tau = rng.uniform(0.2, 1.0, n)
+    state = [rng.normal(0, 3, (n, 2)), rng.normal(0, 3, (n, 2)), rng.normal(0, 3, (n, 2))]
+    state += [rng.normal(0, 0.3, (n, 2)), rng.uniform(-3, 3, n)]
+    vc, hc = rng.normal(0, 5, (n, 2)), rng.uniform(-4, 4, n)
+    noise = rng.standard_normal((2, n, 2))
+    decay = _core.dynamics_decay(core, 0.1, tau)
+    np.testing.assert_allclose(decay, np.exp(-0.05 / tau), rtol=1e-15)  # h = dt / substeps
+    plain = _core.step_dynamics(core, 0.1, vc, hc, tau, noise, *state)
+    fast = _core.step_dynamics(core, 0.1, vc, hc, tau, noise, *state, decay)
+    for a, b in zip(plain, fast):
+        assert a.tobytes() == b.tobytes()
+    with pytest.raises(ValueError, match=r"^decay"):
+        _core.step_dynamics(core, 0.1, vc, hc, tau, noise, *state, decay[:-1])
+    with pytest.raises(ValueError, match=r"^decay"):
+        _core.step_dynamics(core, 0.1, vc, hc, tau, noise, *state, decay + 1.0)
+    with pytest.raises(ValueError, match=r"^tau"):
+        _core.dynamics_decay(core, 0.1, -tau)
+    with pytest.raises(ValueError, match=r"^dt"):
+        _core.dynamics_decay(core, 0.0, tau)
 
 
 @pytest.mark.parametrize(

@@ -30,6 +30,15 @@ struct DynamicsState {
   double* acc_mean;  ///< (n, 2) output: mean acceleration over the period [m/s^2]
 };
 
+/// The state a period starts from, read only (DynamicsState's first five arrays).
+struct DynamicsStart {
+  const double* p;
+  const double* v;
+  const double* u;
+  const double* gust;
+  const double* heading;
+};
+
 /// Advance ``n`` UAVs by one period ``dt`` (> 0) under ``v_cmd`` (n, 2, finite) and
 /// ``heading_cmd`` (n,; NaN keeps the heading), each with its own time constant ``tau``
 /// (n,). ``gust_noise`` holds ``substeps * n * 2`` unit normals (substep-major), or is null
@@ -40,6 +49,20 @@ struct DynamicsState {
 void step_dynamics(const DynamicsParams& params, std::size_t n, double dt, const double* v_cmd,
                    const double* heading_cmd, const double* tau, const double* gust_noise,
                    DynamicsState state);
+
+/// The same period from ``from`` into ``to`` (other arrays, or the same: each agent is read
+/// before it is written). ``decay``: ``exp(-h / tau)`` per UAV for this ``dt``
+/// (dynamics_decay, values in [0, 1]), or null to compute it here; the exponential of a
+/// UAV's fixed time constant is the same every period, so a caller stepping with one ``dt``
+/// computes it once.
+void step_dynamics(const DynamicsParams& params, std::size_t n, double dt, const double* v_cmd,
+                   const double* heading_cmd, const double* tau, const double* decay,
+                   const double* gust_noise, const DynamicsStart& from, DynamicsState to);
+
+/// ``out[k] = exp(-h / tau[k])``, ``h = dt / substeps``: step_dynamics' per-UAV decay of the
+/// velocity response (the same expression, so the same bits).
+void dynamics_decay(const DynamicsParams& params, std::size_t n, double dt, const double* tau,
+                    double* out);
 
 /// Wrap an angle to [-pi, pi) exactly as NumPy's ``(a + pi) % (2 pi) - pi``.
 double wrap_angle_numpy(double a);

@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "swarmfly/cell_grid.hpp"
@@ -303,15 +304,39 @@ struct AgentOutputBuffers {
   }
 };
 
+/// std::allocator whose value-initialisation leaves trivial types uninitialised: a row
+/// buffer grown by resize() is written before it is read, so zero-filling it would be wasted.
+template <typename T>
+struct RowAllocator : std::allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = RowAllocator<U>;
+  };
+  RowAllocator() = default;
+  template <typename U>
+  RowAllocator(const RowAllocator<U>&) noexcept {}  // NOLINT: converting, as std::allocator
+  template <typename U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;  // default-, not value-initialised
+  }
+  template <typename U, typename... A>
+  void construct(U* p, A&&... a) {
+    ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
+  }
+};
+/// A row buffer: a std::vector that resize() grows without zero-filling.
+template <typename T>
+using RowVector = std::vector<T, RowAllocator<T>>;
+
 /// UVDAR rows of one period, sorted by (world, observer, time, observed). The buffers keep
 /// their largest size across periods (no zero-filling per period): only the first size()
 /// rows are this period's.
 struct UvdarRows {
-  std::vector<std::int32_t> world, observer, observed;
-  std::vector<double> t;
-  std::vector<double> z;  ///< 2 per row
-  std::vector<double> R;  ///< 4 per row (row-major 2x2)
-  std::size_t rows = 0;   ///< rows of this period
+  RowVector<std::int32_t> world, observer, observed;
+  RowVector<double> t;
+  RowVector<double> z;   ///< 2 per row
+  RowVector<double> R;   ///< 4 per row (row-major 2x2)
+  std::size_t rows = 0;  ///< rows of this period
   std::size_t size() const { return rows; }
   void clear();
 };
@@ -319,10 +344,10 @@ struct UvdarRows {
 /// Messages delivered in one period, in the order sent. Like UvdarRows, the buffers keep
 /// their largest size: only the first size() rows are this period's.
 struct CommRows {
-  std::vector<std::int32_t> world, receiver, sender;
-  std::vector<double> t;
-  std::vector<double> v;  ///< 2 per row
-  std::size_t rows = 0;   ///< rows of this period
+  RowVector<std::int32_t> world, receiver, sender;
+  RowVector<double> t;
+  RowVector<double> v;   ///< 2 per row
+  std::size_t rows = 0;  ///< rows of this period
   std::size_t size() const { return rows; }
   void clear();
 };
@@ -400,6 +425,12 @@ class SensorSuite {
 
   const UvdarRows& uvdar() const { return uvdar_; }
   const CommRows& comm() const { return comm_; }
+  /// Move this period's rows out into `uvdar` and `comm` (their buffers, not copies; the
+  /// previous contents of the two are dropped), leaving uvdar() and comm() empty. The next
+  /// sense() allocates buffers of the capacity the released ones had, without zero-filling,
+  /// so a caller that hands every period's rows on (the Python binding: they become the
+  /// frame's arrays) never copies them.
+  void release_rows(UvdarRows& uvdar, CommRows& comm);
   int n_worlds() const { return B_; }
   int n_agents() const { return N_; }
   const SensorParams& params() const { return prm_; }
@@ -438,6 +469,8 @@ class SensorSuite {
   std::vector<Pending> pending_;
   UvdarRows uvdar_;
   CommRows comm_;
+  // row capacities before the last release_rows() (0: none), regrown at the next sense()
+  std::size_t uvdar_capacity_ = 0, comm_capacity_ = 0;
   PairSearch search_;
   std::vector<std::uint8_t> fires_;
   std::vector<double> k_hi_;
