@@ -18,6 +18,7 @@ Needs valgrind; two counts of about 40 s each per comm mode at the defaults.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -62,6 +63,11 @@ else:
 """
 
 
+#: OpenBLAS's idle worker threads and Python's string-hash seed would make the totals vary
+#: from run to run by ~1 % (callgrind counts every thread): one thread, a fixed seed
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+
+
 def total(child: Path, comm: str, periods: int, worlds: int, rec: Path, out: Path) -> int:
     """Instructions of one replay run of ``periods`` periods (callgrind's collected total)."""
     res = subprocess.run(
@@ -80,6 +86,7 @@ def total(child: Path, comm: str, periods: int, worlds: int, rec: Path, out: Pat
         capture_output=True,
         text=True,
         check=True,
+        env=ENV,
     )
     m = re.search(r"Collected : (\d+)", res.stderr)
     if m is None:
@@ -112,6 +119,7 @@ def main() -> None:
             subprocess.run(
                 [sys.executable, str(child), "record", comm, str(n_all), str(a.worlds), str(rec)],
                 check=True,
+                env=ENV,
             )
             lo = total(child, comm, a.skip, a.worlds, rec, tmp / "cg.lo")
             hi = total(child, comm, n_all, a.worlds, rec, tmp / "cg.hi")

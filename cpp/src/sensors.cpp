@@ -616,6 +616,16 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
           const double adx = v.p[2 * a] - ax, ady = v.p[2 * a + 1] - ay;
           const double psi0 = v.heading_prev[a];
           const double dpsi = wrap_pi(v.heading[a] - psi0);
+          // room for every row this observer can give (n_samp x n_js), so that the row loop
+          // writes through pointers taken once, without a capacity test per row
+          const std::size_t most = rows + static_cast<std::size_t>(n_samp) * n_js;
+          if (most > uvdar_.t.size()) grow_rows(std::max(most, 2 * rows + 64));
+          std::int32_t* const row_world = uvdar_.world.data();
+          std::int32_t* const row_observer = uvdar_.observer.data();
+          std::int32_t* const row_observed = uvdar_.observed.data();
+          double* const row_t = uvdar_.t.data();
+          double* const row_z = uvdar_.z.data();
+          double* const row_R = uvdar_.R.data();
           for (int slot = 0; slot < n_samp; ++slot) {
             const double s = ph + (k_lo + 1.0 + slot) / rate;
             const double f = (s - v.t_prev) / dt;
@@ -630,13 +640,14 @@ void SensorSuite::sense_uvdar(const WorldView& v) {
               if (rx * rx + ry * ry > r_max2) continue;  // the sensor would see none beyond
               const UvdarSample m = measure_row(up, th, rng, rx, ry, psi, cpsi, spsi, cfov);
               if (!m.visible) continue;
-              if (rows == uvdar_.t.size()) grow_rows(2 * rows + 64);
-              uvdar_.world[rows] = w;
-              uvdar_.observer[rows] = i;
-              uvdar_.observed[rows] = js[q];
-              uvdar_.t[rows] = s;
-              std::memcpy(&uvdar_.z[2 * rows], m.z, sizeof(m.z));
-              std::memcpy(&uvdar_.R[4 * rows], m.R, sizeof(m.R));
+              row_world[rows] = w;
+              row_observer[rows] = i;
+              row_observed[rows] = js[q];
+              row_t[rows] = s;
+              // element by element (not memcpy), so the sample can stay in registers
+              row_z[2 * rows] = m.z[0];
+              row_z[2 * rows + 1] = m.z[1];
+              for (int e = 0; e < 4; ++e) row_R[4 * rows + static_cast<std::size_t>(e)] = m.R[e];
               ++rows;
             }
           }
