@@ -58,15 +58,6 @@ inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   if (!ok) cov_row_error(field, R, i);
 }
 
-/// Position block of a track predicted from its stamp by dt >= 0 (eq:pred), without
-/// touching the track: the neighbour model's prior at a measurement stamp (bit for bit the
-/// position block of the full prediction).
-void prior_position(const Track& tr, const Vec6& q, double dt, Vec2& p, Mat2& P) {
-  const double h2 = 0.5 * dt * dt;
-  p = tr.x.head<2>() + (dt * tr.x.segment<2>(2) + h2 * tr.x.segment<2>(4));
-  P = predicted_position_covariance(tr.P, q, dt);
-}
-
 /// bank.find(id) (the same track or nullptr), by a linear scan while the bank is small: its
 /// tracks are sorted by id and an agent tracks a handful of neighbours, for which a few
 /// sequential comparisons beat the binary search's arithmetic on 368-byte strides.
@@ -421,7 +412,6 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     w.comm_rows.clear();
   const Mat2 R_comm = Mat2::Identity() * (P.comm_velocity_sigma * P.comm_velocity_sigma);
   const Mat2 R_imu = Mat2::Identity() * (P.imu_sigma * P.imu_sigma);
-  const Vec6& q = P.bank.process_noise;
   const StampedRow* obs = w.obs_rows.data();
   const StampedRow* comm = w.comm_rows.data();
   const std::size_t n_obs = w.obs_rows.size(), n_comm = w.comm_rows.size();
@@ -447,9 +437,15 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
         if (n_nb == w.nb_obs.size()) w.nb_obs.emplace_back();
         NeighbourObservation& o = w.nb_obs[n_nb++];
         o.id = id;
-        prior_position(*tr, q, stamp - tr->t, o.p, o.p_cov);
+        // The velocity block before the prediction (the MRSE's h_v term reads the track as
+        // it stood); the position prior is the track predicted to the stamp in place, which
+        // the update below then finds at the stamp and does not predict again (bit for bit
+        // the position block of the update's own prediction, computed once instead of twice).
         o.v = tr->x.segment<2>(2);
         o.v_cov = tr->P.block<2, 2>(2, 2);
+        const Track& prior = s.bank.predict_track_unchecked(tr, stamp);
+        o.p = prior.x.head<2>();
+        o.p_cov = prior.P.topLeftCorner<2, 2>();
         o.z = z;
         o.R = R;
       }
