@@ -17,12 +17,12 @@ docs/model/sim.md did.
 from __future__ import annotations
 
 import argparse
-import re
 import shutil
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from _callgrind import callgrind_total
 
 COUNTED = {
     "stack": "swarmfly::OnboardStack::step(*",
@@ -45,26 +45,9 @@ def count(function: str, comm: str, periods: int, worlds: int, tmp: Path) -> int
     """Instructions executed inside ``function`` over the run (callgrind's collected total)."""
     child = tmp / "child.py"
     child.write_text(CHILD)
-    out = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            f"--callgrind-out-file={tmp / 'cg.out'}",
-            f"--toggle-collect={function}",
-            sys.executable,
-            str(child),
-            comm,
-            str(periods),
-            str(worlds),
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
+    return callgrind_total(
+        [str(child), comm, str(periods), str(worlds)], tmp / "cg.out", toggle_collect=function
     )
-    m = re.search(r"Collected : (\d+)", out.stderr)
-    if m is None:
-        raise RuntimeError(f"no callgrind total in valgrind's output:\n{out.stderr[-2000:]}")
-    return int(m.group(1))
 
 
 def main() -> None:

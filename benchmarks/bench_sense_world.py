@@ -7,7 +7,7 @@ The batched loop of issue 6 (``paper-static-goal``, B worlds x 6 UAVs, seed 0, r
 60 m) is first run natively with the real stack, recording its outputs; then, under
 ``valgrind --tool=callgrind``, a ``Simulation`` whose stack is a stub replaying those outputs
 (so the world flies exactly the same flight and the sensors see exactly the same truth) is
-stepped ``--periods`` and ``2 x --periods`` periods: the difference of the two totals over
+stepped ``--skip`` and ``--skip + --periods`` periods: the difference of the two totals over
 ``--periods x B x 6`` UAV-periods is the count per UAV-period, start-up and imports cancelled::
 
     .venv/bin/python benchmarks/bench_sense_world.py              # 40 periods after 20, B = 100
@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from _callgrind import callgrind_total
 
 CHILD = """
 import sys, types
@@ -70,28 +71,9 @@ ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
 
 def total(child: Path, comm: str, periods: int, worlds: int, rec: Path, out: Path) -> int:
     """Instructions of one replay run of ``periods`` periods (callgrind's collected total)."""
-    res = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            f"--callgrind-out-file={out}",
-            sys.executable,
-            str(child),
-            "replay",
-            comm,
-            str(periods),
-            str(worlds),
-            str(rec),
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
-        env=ENV,
+    return callgrind_total(
+        [str(child), "replay", comm, str(periods), str(worlds), str(rec)], out, env=ENV
     )
-    m = re.search(r"Collected : (\d+)", res.stderr)
-    if m is None:
-        raise RuntimeError(f"no callgrind total in valgrind's output:\n{res.stderr[-2000:]}")
-    return int(m.group(1))
 
 
 def main() -> None:

@@ -36,12 +36,7 @@ void NeighbourBank::predict(double t) {
                      [&](const Track& tr) { return t - tr.t_last_position > params_.timeout; }),
       tracks_.end());
   stats_.dropped += before - tracks_.size();
-  for (Track& tr : tracks_) {
-    if (t > tr.t) {
-      swarmfly::predict(tr.x, tr.P, params_.process_noise, t - tr.t);
-      tr.t = t;
-    }
-  }
+  for (Track& tr : tracks_) advance(tr, t);
 }
 
 UpdateResult NeighbourBank::update_position(std::int64_t id, double t, const Vec2& z,
@@ -92,10 +87,7 @@ UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed
     ++stats_.rejected;
     return {UpdateStatus::OutOfOrder, kNaN};
   }
-  if (t > tr->t) {
-    swarmfly::predict(tr->x, tr->P, params_.process_noise, t - tr->t);
-    tr->t = t;
-  }
+  advance(*tr, t);
   const Innovation<double> in = innovation(tr->x, tr->P, rows, z, R);
   if (gate_ > 0.0 && in.nis > gate_) {
     ++stats_.gated;

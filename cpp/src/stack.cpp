@@ -58,18 +58,6 @@ inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   if (!ok) cov_row_error(field, R, i);
 }
 
-/// bank.find(id) (the same track or nullptr), by a linear scan while the bank is small: its
-/// tracks are sorted by id and an agent tracks a handful of neighbours, for which a few
-/// sequential comparisons beat the binary search's arithmetic on 368-byte strides.
-inline const Track* find_track(const NeighbourBank& bank, std::int64_t id) {
-  const std::vector<Track>& tracks = bank.tracks();
-  constexpr std::size_t kLinearMax = 16;
-  if (tracks.size() > kLinearMax) return bank.find(id);
-  for (const Track& tr : tracks)
-    if (tr.id >= id) return tr.id == id ? &tr : nullptr;
-  return nullptr;
-}
-
 /// One sparse row of an agent's period (a UVDAR row or a velocity message) and its stamp.
 struct StampedRow {
   double t;
@@ -431,7 +419,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
       const std::int64_t id = f.obs_observed[i];
       const Vec2 z = vec2_at(f.obs_z, i);
       const Mat2 R = mat2_at(f.obs_R, i);
-      const Track* tr = find_track(s.bank, id);
+      const Track* tr = s.bank.find(id);
       if (mrse_ok && tr != nullptr && stamp >= tr->t &&
           stamp - tr->t_last_position <= P.bank.timeout) {
         if (n_nb == w.nb_obs.size()) w.nb_obs.emplace_back();
@@ -455,7 +443,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
       const std::size_t i = comm[ic].row;
       const std::int64_t id = f.comm_sender[i];
       s.bank.update_unchecked(id, stamp, Observed::Velocity, vec2_at(f.comm_v, i), R_comm,
-                              find_track(s.bank, id));
+                              s.bank.find(id));
     }
     if (n_nb > 0) {
       w.nb_obs.resize(n_nb);  // only ever shrinks here: no construction
@@ -527,7 +515,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     const std::vector<VelocityMeasurement>& ms =
         s.velest.step_unchecked(t, w.rel, v_self, goal_rel, goal_is_target, &w.v_cov);
     for (const VelocityMeasurement& m : ms)
-      s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R, find_track(s.bank, m.id));
+      s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R, s.bank.find(m.id));
     if (!ms.empty()) build_rel(false);
   }
 

@@ -96,18 +96,24 @@ class NeighbourBank {
   /// stack, which reads each neighbour's prior before its update: its position block is then
   /// read off the track instead of computed a second time (predicted_position_covariance).
   const Track& predict_track_unchecked(const Track* found, double t) {
-    Track* tr = const_cast<Track*>(found);  // one of tracks_ (find's result)
-    if (t > tr->t) {
-      swarmfly::predict(tr->x, tr->P, params_.process_noise, t - tr->t);
-      tr->t = t;
-    }
-    return *tr;
+    Track& tr = *const_cast<Track*>(found);  // one of tracks_ (find's result)
+    advance(tr, t);
+    return tr;
   }
 
   std::vector<std::int64_t> ids() const;
   bool contains(std::int64_t id) const { return find(id) != nullptr; }
-  /// The track of id, nullptr when there is none (one binary search, never throws).
+  /// The track of id, nullptr when there is none (never throws). The tracks are sorted by id:
+  /// a linear scan while the bank is small (a UAV tracks a handful of neighbours, for which a
+  /// few sequential comparisons beat a binary search's arithmetic on 368-byte strides; the
+  /// onboard stack looks a track up per UVDAR row and message), a binary search beyond.
   const Track* find(std::int64_t id) const {
+    constexpr std::size_t kLinearMax = 16;
+    if (tracks_.size() <= kLinearMax) {
+      for (const Track& tr : tracks_)
+        if (tr.id >= id) return tr.id == id ? &tr : nullptr;
+      return nullptr;
+    }
     auto it = std::lower_bound(tracks_.begin(), tracks_.end(), id,
                                [](const Track& a, std::int64_t b) { return a.id < b; });
     return (it != tracks_.end() && it->id == id) ? &*it : nullptr;
@@ -121,6 +127,15 @@ class NeighbourBank {
   void reset();
 
  private:
+  /// The prediction of eq:pred of one track to t, when t is past its stamp (the one place a
+  /// track is predicted: predict, update_unchecked and predict_track_unchecked).
+  void advance(Track& tr, double t) const {
+    if (t > tr.t) {
+      swarmfly::predict(tr.x, tr.P, params_.process_noise, t - tr.t);
+      tr.t = t;
+    }
+  }
+
   NeighbourFilterParams params_;
   double gate_ = 0.0;  ///< NIS threshold; <= 0 means no gate
   double time_ = -std::numeric_limits<double>::infinity();
