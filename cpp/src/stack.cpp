@@ -51,10 +51,13 @@ __attribute__((noinline, cold)) void cov_row_error(const char* field, const doub
 inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   const double* r = R + 4 * i;
   // Fast path for the common case; the full check (and its message) only when it may fail.
+  // An exactly symmetric R (r[1] == r[2], the usual one) passes the tolerance test without
+  // its scale: |r[1] - r[2]| = 0 <= 1e-9 * max(1, ...).
   const bool ok = std::isfinite(r[0]) && std::isfinite(r[1]) && std::isfinite(r[2]) &&
                   std::isfinite(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
-                  std::abs(r[1] - r[2]) <= 1e-9 * std::max({1.0, std::abs(r[0]), std::abs(r[1]),
-                                                            std::abs(r[2]), std::abs(r[3])});
+                  (r[1] == r[2] ||
+                   std::abs(r[1] - r[2]) <= 1e-9 * std::max({1.0, std::abs(r[0]), std::abs(r[1]),
+                                                             std::abs(r[2]), std::abs(r[3])}));
   if (!ok) cov_row_error(field, R, i);
 }
 
@@ -74,6 +77,9 @@ inline bool before(const StampedRow& x, const StampedRow& y) {
 /// sort: an agent has a handful of rows per period, and its UVDAR rows usually come in
 /// stamp order already (one comparison each); std::sort beyond a few dozen rows. Inlined
 /// into the agent's step (called twice per agent: the call itself was a third of its cost).
+/// order[lo, hi) is increasing (build_index's counting sort is stable), so a row is in
+/// place after its predecessor when its stamp is not smaller: before() then needs only the
+/// stamps for that test.
 __attribute__((always_inline)) inline void sorted_rows(const std::vector<std::size_t>& order,
                                                        std::size_t lo, std::size_t hi,
                                                        const double* stamps,
@@ -88,7 +94,7 @@ __attribute__((always_inline)) inline void sorted_rows(const std::vector<std::si
     return;
   }
   for (std::size_t i = 1; i < n; ++i) {
-    if (!before(r[i], r[i - 1])) continue;
+    if (r[i].t >= r[i - 1].t) continue;  // !before(r[i], r[i - 1]): r[i].row > r[i - 1].row
     const StampedRow v = r[i];
     std::size_t j = i;
     do {
@@ -404,15 +410,27 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
   const StampedRow* comm = w.comm_rows.data();
   const std::size_t n_obs = w.obs_rows.size(), n_comm = w.comm_rows.size();
   std::size_t io = 0, ic = 0;
-  while (io < n_obs || ic < n_comm) {
-    const double stamp =
-        (io < n_obs && (ic == n_comm || obs[io].t <= comm[ic].t)) ? obs[io].t : comm[ic].t;
+  // A message only updates the bank: the messages stamped before the next UVDAR stamp (all
+  // of them after the last one) are applied in their order without a stamp of their own in
+  // the walk, which is the same sequence of updates as walking their stamps one by one.
+  auto apply_messages_while = [&](auto in_turn) {
+    for (; ic < n_comm && in_turn(comm[ic].t); ++ic) {
+      const std::size_t i = comm[ic].row;
+      const std::int64_t id = f.comm_sender[i];
+      s.bank.update_unchecked(id, comm[ic].t, Observed::Velocity, vec2_at(f.comm_v, i), R_comm,
+                              s.bank.find(id));
+    }
+  };
+  while (io < n_obs) {
+    const double stamp = obs[io].t;
+    apply_messages_while([stamp](double tc) { return tc < stamp; });
     // w.nb_obs keeps its size between stamps (and agents): entries [0, n_nb) are written
     // whole below, a new entry is appended only past the end, and the vector is cut to
     // n_nb before the MRSE reads it. (clear() + emplace_back() would zero ~20 words per
     // entry only to overwrite them.)
     std::size_t n_nb = 0;
     const bool mrse_ok = stamp >= s.mrse.stamp();
+    const Vec2 self = self_at(stamp);  // the same for every row of the stamp
     // The rows were validated with the frame: the bank and the MRSE skip their checks.
     for (; io < n_obs && obs[io].t == stamp; ++io) {
       const std::size_t i = obs[io].row;
@@ -437,20 +455,16 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
         o.z = z;
         o.R = R;
       }
-      s.bank.update_unchecked(id, stamp, Observed::Position, z + self_at(stamp), R, tr);
+      s.bank.update_unchecked(id, stamp, Observed::Position, z + self, R, tr);
     }
-    for (; ic < n_comm && comm[ic].t == stamp; ++ic) {
-      const std::size_t i = comm[ic].row;
-      const std::int64_t id = f.comm_sender[i];
-      s.bank.update_unchecked(id, stamp, Observed::Velocity, vec2_at(f.comm_v, i), R_comm,
-                              s.bank.find(id));
-    }
+    apply_messages_while([stamp](double tc) { return tc == stamp; });  // after the rows
     if (n_nb > 0) {
       w.nb_obs.resize(n_nb);  // only ever shrinks here: no construction
       s.mrse.predict_unchecked(stamp, s.v_cmd);
       s.mrse.update_neighbours_unchecked(stamp, w.nb_obs);
     }
   }
+  apply_messages_while([](double) { return true; });
   s.mrse.predict_unchecked(t, s.v_cmd);
   s.mrse.update_acceleration_unchecked(t, vec2_at(f.imu_acc, a), R_imu);
 

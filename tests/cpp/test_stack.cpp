@@ -30,6 +30,8 @@ using Frame = test_support::StackFrame;
 struct Scenario {
   int B, N;
   double range = 30.0;
+  /// Messages stamped before, at and between the UVDAR stamps too (not only after them).
+  bool mixed_comm = false;
   std::mt19937_64 rng{12345};
 
   Frame frame(int k) {
@@ -50,7 +52,9 @@ struct Scenario {
           f.obs_world.push_back(w);
           f.obs_observer.push_back(i);
           f.obs_observed.push_back(j);
-          f.obs_t.push_back(f.t - 0.05 + 0.01 * ((i + j) % 3));
+          // One expression for both lists: equal slots are equal doubles.
+          auto slot_stamp = [&](int slot) { return f.t - 0.05 + 0.01 * slot; };
+          f.obs_t.push_back(slot_stamp((i + j) % 3));
           const double s = 0.05 * rel.norm();
           f.obs_z.push_back(rel(0) + s * n01(rng));
           f.obs_z.push_back(rel(1) + s * n01(rng));
@@ -60,7 +64,7 @@ struct Scenario {
             f.comm_world.push_back(w);
             f.comm_receiver.push_back(i);
             f.comm_sender.push_back(j);
-            f.comm_t.push_back(f.t - 0.02);
+            f.comm_t.push_back(mixed_comm ? slot_stamp((i * j + k) % 5 - 1) : f.t - 0.02);
             f.comm_v.push_back(4.0 + 0.1 * n01(rng));
             f.comm_v.push_back(0.1 * n01(rng));
           }
@@ -231,15 +235,13 @@ struct ByHand {
   }
 };
 
-class StackByHand : public ::testing::TestWithParam<bool> {};
-
-TEST_P(StackByHand, EqualsComponentsComposedByHand) {
-  const bool comm = GetParam();  // with messages, or with Algorithm 1 instead
+void expect_equals_by_hand(bool comm, bool mixed_comm) {
   const int B = 2, N = 4;
   const StackParams P = test_params();
   OnboardStack stack(B, N, P, comm, 1);
   std::vector<ByHand> hand(B * N, ByHand(P, comm));
   Scenario sc{B, N};
+  sc.mixed_comm = mixed_comm;
   int total_neighbours = 0;
   for (int k = 0; k < 12; ++k) {
     const Frame f = sc.frame(k);
@@ -269,7 +271,20 @@ TEST_P(StackByHand, EqualsComponentsComposedByHand) {
   EXPECT_GT(total_neighbours, 0);  // the comparison exercised the controller with neighbours
 }
 
+class StackByHand : public ::testing::TestWithParam<bool> {};
+
+TEST_P(StackByHand, EqualsComponentsComposedByHand) {
+  expect_equals_by_hand(GetParam(), false);  // with messages, or with Algorithm 1 instead
+}
+
 INSTANTIATE_TEST_SUITE_P(CommOnOff, StackByHand, ::testing::Bool());
+
+TEST(Stack, MessagesBeforeAtAndBetweenUvdarStampsKeepTheOrderOfEvents) {
+  // The stack applies the messages stamped before a UVDAR stamp without walking their
+  // stamps, those at a UVDAR stamp after its rows (and after the MRSE's priors are read),
+  // and the rest after the last one: the by-hand composition walks one sorted list.
+  expect_equals_by_hand(true, true);
+}
 
 TEST(Stack, ThreadCountDoesNotChangeABit) {
   const int B = 3, N = 7;
