@@ -8,6 +8,17 @@
 #include <Eigen/Core>
 #include <cmath>
 
+// predict and correct are inlined into their callers (a handful each: the bank's update and
+// prediction, the MRSE's update, the tuner): GCC leaves these ~160-instruction bodies out of
+// line, and the call then costs the argument set-up and, for correct, the innovation spilled
+// to memory and read back. Inlining changes no result (the same operations on the same
+// operands; no contraction without -march).
+#if defined(__GNUC__)
+#define SWARMFLY_KALMAN_INLINE inline __attribute__((always_inline))
+#else
+#define SWARMFLY_KALMAN_INLINE inline
+#endif
+
 namespace swarmfly {
 
 template <typename T>
@@ -78,7 +89,7 @@ Eigen::Matrix<T, 2, 6> position_rows_AP(const Mat6T<T>& P, const T& h, const T& 
 /// P is taken symmetric and returned exactly symmetric: the lower triangle of A P A^T is
 /// mirrored onto the upper one (correct does the same, so a bank's P is always symmetric).
 template <typename T, typename Tq>
-void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
+SWARMFLY_KALMAN_INLINE void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt) {
   detail::apply_transition_rows<T>(x, dt);
   const T h(dt), h2(0.5 * dt * dt);
   // Q dt first, into a local: the compiler then need not assume q aliases P.
@@ -151,7 +162,8 @@ Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows, co
 /// and is symmetric in exact arithmetic; its lower triangle is mirrored onto the upper one,
 /// so P stays exactly symmetric (predict relies on it).
 template <typename T>
-void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows, const Innovation<T>& in) {
+SWARMFLY_KALMAN_INLINE void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows,
+                                    const Innovation<T>& in) {
   const int o = static_cast<int>(rows);
   const Mat62T<T> PHt = P.template middleCols<2>(o);
   const Mat62T<T> K = PHt * in.Sinv;
