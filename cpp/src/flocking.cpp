@@ -259,11 +259,23 @@ __attribute__((noinline)) void refresh_cosines(const FlockingParams& prm, Flocki
   ws.cos_clear = ws.clear_usable ? std::cos(clear) : -1.0;
 }
 
-// The check is inline (four compares per call), the recomputation out of line.
-inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
-  if (prm.min_angular_separation_deg == ws.cached_deg[0] &&
-      prm.triangle_angle_deg == ws.cached_deg[1] && prm.fov_deg == ws.cached_deg[2] &&
-      prm.blind_margin_deg == ws.cached_deg[3])
+// Which of the cached cosines a call reads (cache_cosines compares only their thresholds).
+enum CosineNeed : unsigned {
+  kNeedSep = 1u,    ///< cos_sep (the selection)
+  kNeedTri = 2u,    ///< cos_tri (the triangle pairs)
+  kNeedClear = 4u,  ///< cos_clear, clear_usable (the heading)
+};
+
+// The check is inline (one compare per threshold the call reads), the recomputation out of
+// line. Each cosine is a function of its own threshold(s) only and refresh_cosines sets all
+// of them with all of cached_deg, so when the thresholds a call reads match cached_deg, the
+// cosines it reads are current, whatever the others are (a later call that reads those
+// compares them itself). Algorithm 1's views read cos_sep (selection) or cos_tri (law) only.
+inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws, unsigned need) {
+  if (((need & kNeedSep) == 0u || prm.min_angular_separation_deg == ws.cached_deg[0]) &&
+      ((need & kNeedTri) == 0u || prm.triangle_angle_deg == ws.cached_deg[1]) &&
+      ((need & kNeedClear) == 0u ||
+       (prm.fov_deg == ws.cached_deg[2] && prm.blind_margin_deg == ws.cached_deg[3])))
     return;
   refresh_cosines(prm, ws);
 }
@@ -464,12 +476,22 @@ void flocking_geometry(const FlockingParams& prm, const std::vector<NeighbourEst
   ws.dist.resize(m);
   ws.u.resize(m);
   ws.trusted.resize(m);
-  ws.phi.assign(m, std::numeric_limits<double>::quiet_NaN());
+  ws.phi.resize(m);
+  // Plain pointers and a local threshold: the unsigned char store (trusted) may alias
+  // anything, so vector indexing would reload every data pointer and the params field after
+  // it; phi is set to NaN in the same pass (no out-of-line assign).
+  const NeighbourEstimate* o = obs.data();
+  double* dist = ws.dist.data();
+  Vec2* u = ws.u.data();
+  unsigned char* trusted = ws.trusted.data();
+  double* phi = ws.phi.data();
+  const double max_sigma_ok = prm.max_position_sigma;
   for (std::size_t j = 0; j < m; ++j) {
-    const double d = obs[j].p.norm();
-    ws.dist[j] = d;
-    ws.u[j] = d > kTinyDistance ? Vec2(obs[j].p / d) : Vec2::Zero();
-    ws.trusted[j] = max_sigma(obs[j].p_cov) <= prm.max_position_sigma ? 1 : 0;
+    const double d = o[j].p.norm();
+    dist[j] = d;
+    u[j] = d > kTinyDistance ? Vec2(o[j].p / d) : Vec2::Zero();
+    trusted[j] = max_sigma(o[j].p_cov) <= max_sigma_ok ? 1 : 0;
+    phi[j] = std::numeric_limits<double>::quiet_NaN();
   }
 }
 
@@ -477,14 +499,14 @@ void select_neighbours_unchecked(const FlockingParams& prm,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given) {
   if (!geometry_given) flocking_geometry(prm, obs, ws);
-  cache_cosines(prm, ws);
+  cache_cosines(prm, ws, kNeedSep);
   select_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(),
               ws.trusted.data(), ws, sel);
 }
 
 void select_neighbours_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
                                  FlockingWorkspace& ws, std::vector<int>& sel) {
-  cache_cosines(prm, ws);
+  cache_cosines(prm, ws, kNeedSep);
   select_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, ws, sel);
 }
 
@@ -510,16 +532,30 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
 
 namespace {
 
+// The cosines a law call reads: cos_tri always, cos_sep when it runs the selection, cos_clear
+// when it computes the heading.
+inline void law_cosines(const FlockingParams& prm, FlockingWorkspace& ws, unsigned flags) {
+  unsigned need = kNeedTri;
+  if ((flags & kFlockingSelectionGiven) == 0u) need |= kNeedSep;
+  if ((flags & kFlockingNoHeading) == 0u) need |= kNeedClear;
+  cache_cosines(prm, ws, need);
+}
+
 // flocking_command_unchecked on the m entries of o with their geometry (dist, u_all, trusted;
 // phi_all: the bearings once computed, NaN before, or nullptr: computed where needed, not kept).
-// cache_cosines has run on ws.
-template <class Access>
+// cache_cosines has run on ws (law_cosines). kFixed: kRuntimeFlags, or the flags themselves
+// known at compile time (the controller's 0, Algorithm 1's combinations), so that the
+// branches and the work a flag discards are compiled out of that instantiation (the same
+// operations on what is kept).
+constexpr unsigned kRuntimeFlags = ~0u;
+template <class Access, unsigned kFixed = kRuntimeFlags>
 __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, std::size_t m,
                                                     const Access& o, const double* dist,
                                                     const Vec2* u_all, const unsigned char* trusted,
                                                     double* phi_all, const Vec2& goal_rel,
                                                     bool goal_is_target, FlockingWorkspace& ws,
                                                     FlockingOutput& out, unsigned flags) {
+  if (kFixed != kRuntimeFlags) flags = kFixed;
   const bool heading = (flags & kFlockingNoHeading) == 0u;
   // Plain arrays and local copies of the params: the stores into out and ws below would
   // otherwise make the compiler reload every field and data pointer after each of them.
@@ -584,8 +620,8 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
                               : 0.0;
   out.psi = psi;
   const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
+  // The goal's unit bearing (target weight, heading) is formed where it is read.
   const bool goal_bearing_ok = r_t > kTinyDistance;
-  const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
 
   // Weights of eq:weight over N (the target last when it joined N), from the unit bearings:
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
@@ -607,17 +643,14 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     sum += w[i];
   }
   if (target_in_n) {
-    w[n] = weight_of(u_goal);
+    w[n] = weight_of(Vec2(goal_rel / r_t));  // target_in_n: r_t > kTinyDistance
     sum += w[n];
   }
   // Normalised as they are written out (set_small calls its f once per index, in order);
-  // with kFlockingCommandOnly normalised in place only (the same divisions, in the same order).
+  // with kFlockingCommandOnly each is normalised where r_d reads it (rule_of, below: the
+  // same division w[i] / sum, one loop fewer).
   const bool lists = (flags & kFlockingCommandOnly) == 0u;
-  if (lists) {
-    set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
-  } else {
-    for (std::size_t i = 0; i < n; ++i) w[i] /= sum;
-  }
+  if (lists) set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
   double target_weight = 0.0;
   if (target_in_n) {
     w[n] /= sum;
@@ -670,8 +703,9 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
       distance_rule(d_des, o.p(j), dist[j], o.v(j), g, g_dot);
       rule = Rule::Distance;
     }
-    r_d += w[i] * g;
-    r_d_dot += w[i] * g_dot;
+    const double wi = lists ? w[i] : w[i] / sum;  // normalised above, or here
+    r_d += wi * g;
+    r_d_dot += wi * g_dot;
     return static_cast<int>(rule);
   };
   if (lists) {
@@ -724,7 +758,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   const bool goal_tracked = goal_is_target && goal_bearing_ok && r_t <= heading_radius;
   if (ws.clear_usable) {
     const double cos_clear = ws.cos_clear;
-    bool clear = !goal_tracked || -u_goal.dot(u_psi) <= cos_clear;
+    bool clear = !goal_tracked || -Vec2(goal_rel / r_t).dot(u_psi) <= cos_clear;
     for (std::size_t j = 0; j < m && clear; ++j) {
       const double d = dist[j];
       if (d > kTinyDistance && d <= heading_radius) clear = -u_all[j].dot(u_psi) <= cos_clear;
@@ -758,17 +792,39 @@ void flocking_command_unchecked(const FlockingParams& prm,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags) {
   if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
-  cache_cosines(prm, ws);
-  law_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(), ws.trusted.data(),
-           ws.phi.data(), goal_rel, goal_is_target, ws, out, flags);
+  const ListAccess o{obs.data()};
+  if (flags == 0u) {  // the onboard stack's controller: its own instantiation
+    law_cosines(prm, ws, 0u);
+    law_core<ListAccess, 0u>(prm, obs.size(), o, ws.dist.data(), ws.u.data(), ws.trusted.data(),
+                             ws.phi.data(), goal_rel, goal_is_target, ws, out, flags);
+  } else {
+    law_cosines(prm, ws, flags);
+    law_core(prm, obs.size(), o, ws.dist.data(), ws.u.data(), ws.trusted.data(), ws.phi.data(),
+             goal_rel, goal_is_target, ws, out, flags);
+  }
 }
 
 void flocking_command_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
                                 const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws,
                                 FlockingOutput& out, unsigned flags) {
-  cache_cosines(prm, ws);
-  law_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, nullptr,
-           goal_rel, goal_is_target, ws, out, flags);
+  flags &= ~kFlockingGeometryGiven;  // implied here
+  const ArrayAccess o{obs.p, obs.v};
+  // Algorithm 1's two combinations get their own instantiation (see law_core's kFixed).
+  constexpr unsigned kView = kFlockingNoHeading | kFlockingCommandOnly;
+  constexpr unsigned kViewGiven = kView | kFlockingSelectionGiven;
+  if (flags == kViewGiven) {
+    law_cosines(prm, ws, kViewGiven);
+    law_core<ArrayAccess, kViewGiven>(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr,
+                                      goal_rel, goal_is_target, ws, out, flags);
+  } else if (flags == kView) {
+    law_cosines(prm, ws, kView);
+    law_core<ArrayAccess, kView>(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr, goal_rel,
+                                 goal_is_target, ws, out, flags);
+  } else {
+    law_cosines(prm, ws, flags);
+    law_core(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr, goal_rel, goal_is_target, ws,
+             out, flags);
+  }
 }
 
 FlockingOutput flocking_command(const FlockingParams& prm,

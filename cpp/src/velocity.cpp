@@ -146,7 +146,11 @@ void VelocityEstimator::pair_geometry(const std::vector<NeighbourEstimate>& obs)
     }
   }
   sc.trow.resize(s);
-  for (std::size_t j = 0; j < n; ++j) sc.trow[j] = fw.trusted[j];
+  // Through plain pointers: a store of an unsigned char may alias anything, so indexing the
+  // vectors would reload both data pointers on every entry.
+  unsigned char* tr = sc.trow.data();
+  const unsigned char* ft = fw.trusted.data();
+  for (std::size_t j = 0; j < n; ++j) tr[j] = ft[j];
 }
 
 void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::size_t i,
@@ -167,12 +171,13 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   // runs without the heading.
   const bool candidate_rule = params_.focal_rule == FocalRule::Candidate;
   const unsigned char f_trusted = sc.focal_ws.trusted[i];
-  sc.trow[n] = f_trusted;
+  unsigned char* trow = sc.trow.data();
+  trow[n] = f_trusted;
   const Vec2* rp = sc.pair_p.data() + row;
   const Vec2* rv = sc.pair_v.data() + row;
   const Vec2* ru = sc.pair_u.data() + row;
   const double* rd = sc.pair_d.data() + row;
-  const FlockingObsArrays cand{candidate_rule ? n + 1 : n, rp, rv, rd, ru, sc.trow.data()};
+  const FlockingObsArrays cand{candidate_rule ? n + 1 : n, rp, rv, rd, ru, trow};
   select_neighbours_unchecked(fp, cand, sc.sel_ws, sc.sel);
   // N^i with its geometry gathered from the row (the selected entries are the candidates'
   // very values).
@@ -194,17 +199,27 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   double* nd = sc.nb_d.data();
   unsigned char* nt = sc.nb_t.data();
   int* src = sc.nb_src.data();
-  sc.nb_focal = -1;
+  // Whether two of N^i's distances tie (relative 1e-9, the selection's tie rule), found as
+  // they are gathered (in increasing order: only neighbours can tie first). Locals and plain
+  // pointers throughout: the unsigned char stores (nt) may alias anything, so a member or a
+  // vector read inside the loop would be reloaded after each of them.
+  const int* sel = sc.sel.data();
+  int nb_focal = -1;
+  bool ties = false;
+  double d_prev = 0.0;
   for (std::size_t k = 0; k < m; ++k) {
-    const int c = sc.sel[k];
+    const int c = sel[k];
     const std::size_t cs = static_cast<std::size_t>(c);
+    const double d = rd[cs];
     np[k] = rp[cs];
     nv[k] = rv[cs];
     nu[k] = ru[cs];
-    nd[k] = rd[cs];
-    nt[k] = sc.trow[cs];
+    nd[k] = d;
+    if (k > 0) ties |= distances_tie(d_prev, d);
+    d_prev = d;
+    nt[k] = trow[cs];
     src[k] = c;
-    if (cs == n) sc.nb_focal = static_cast<int>(k);
+    if (cs == n) nb_focal = static_cast<int>(k);
   }
   // The paper's rule: f joins N^i iff i is in N^f.
   if (add_focal) {
@@ -214,8 +229,9 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
     nd[m] = rd[n];
     nt[m] = f_trusted;
     src[m] = static_cast<int>(n);
-    sc.nb_focal = static_cast<int>(m);
+    nb_focal = static_cast<int>(m);
   }
+  sc.nb_focal = nb_focal;
   if (params_.spread_covariance) {
     // The divided differences perturb N^i as a NeighbourEstimate list (ids and p_cov too).
     std::vector<NeighbourEstimate>& nb = sc.nb;
@@ -233,14 +249,20 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
   // filters and the Gabriel test against a superset, and, each in a group of its own, is
   // checked against the same nearer entries as in the selection that took it. Then skip it.
   // With f added, reselect_with_focal derives the selection the same way (or declines).
+  // focal_sel: whether the law's N^i holds f, when known without a scan (-1: scan it).
   unsigned flags = kFlockingNoHeading | kFlockingCommandOnly;  // only v_d^i and N^i are used
-  bool ties = false;
-  for (std::size_t k = 1; k < m; ++k) ties |= distances_tie(nd[k - 1], nd[k]);
+  sc.focal_sel = -1;
   if (!ties && !add_focal) {
+    // 0..m-1 written over the entries the vector has, the rest appended (no clear and a
+    // push_back with its capacity test per entry).
     std::vector<int>& all = sc.fo.selected;
-    all.clear();
-    for (std::size_t k = 0; k < m; ++k) all.push_back(static_cast<int>(k));
+    const std::size_t keep = std::min(all.size(), m);
+    int* a = all.data();
+    for (std::size_t k = 0; k < keep; ++k) a[k] = static_cast<int>(k);
+    if (all.size() > m) all.resize(m);
+    for (std::size_t k = keep; k < m; ++k) all.push_back(static_cast<int>(k));
     flags |= kFlockingSelectionGiven;
+    sc.focal_sel = sc.nb_focal >= 0 ? 1 : 0;  // every entry is selected
   } else if (!ties && reselect_with_focal(m)) {
     flags |= kFlockingSelectionGiven;
   }
@@ -281,31 +303,46 @@ bool VelocityEstimator::reselect_with_focal(std::size_t m) {
   const double cos_sep = sc.sel_ws.cos_sep;  // cache_cosines ran on sel_ws for these params
   const Vec2& pf = np[m];
   const Vec2& uf = nu[m];
-  std::vector<int>& out = sc.fo.selected;
-  out.clear();
+  // Built in a grow-only buffer with a local count (no push_back with its capacity test and
+  // size reload per entry), then copied into fo.selected. The entries taken in order are 0,
+  // 1, ... up to f's rank, then f (index m) and the farther ones that pass, so `taken` is
+  // also the next nearer index while k < r.
+  if (sc.resel.size() < m + 1) sc.resel.resize(m + 1);
+  int* buf = sc.resel.data();
   const std::size_t k_max = static_cast<std::size_t>(fp.k_neighbours);
+  std::size_t taken = 0;
   bool f_taken = false;
   // The nearer entries (rank < r) first: f cannot block or drop them.
-  for (std::size_t k = 0; k < r && out.size() < k_max; ++k) out.push_back(static_cast<int>(k));
-  if (f_in && out.size() < k_max) {
+  const std::size_t nearer = std::min(r, k_max);
+  for (; taken < nearer; ++taken) buf[taken] = static_cast<int>(taken);
+  if (f_in && taken < k_max) {
     bool drop = false;
     if (gabriel) {
       const double tol = -1e-9 * pf.squaredNorm();
       for (std::size_t k = 0; k < r; ++k) drop |= np[k].dot(np[k] - pf) < tol;
     }
+    // Against the nearer ones taken (0 .. taken - 1).
     if (!drop && separate)
-      for (int k : out) drop |= nu[static_cast<std::size_t>(k)].dot(uf) > cos_sep;
+      for (std::size_t k = 0; k < taken; ++k) drop |= nu[k].dot(uf) > cos_sep;
     if (!drop) {
-      out.push_back(static_cast<int>(m));
+      buf[taken++] = static_cast<int>(m);
       f_taken = true;
     }
   }
-  for (std::size_t k = r; k < m && out.size() < k_max; ++k) {
+  sc.focal_sel = f_taken ? 1 : 0;  // f is entry m (nb_focal): selected iff taken here
+  for (std::size_t k = r; k < m && taken < k_max; ++k) {
     const Vec2& pk = np[k];
     if (f_in && gabriel && pf.dot(pf - pk) < -1e-9 * pk.squaredNorm()) continue;
     if (f_taken && separate && uf.dot(nu[k]) > cos_sep) continue;
-    out.push_back(static_cast<int>(k));
+    buf[taken++] = static_cast<int>(k);
   }
+  // Into fo.selected: the elements it has overwritten, a surplus cut, the tail appended.
+  std::vector<int>& out = sc.fo.selected;
+  const std::size_t keep = std::min(out.size(), taken);
+  int* o = out.data();
+  for (std::size_t k = 0; k < keep; ++k) o[k] = buf[k];
+  if (out.size() > taken) out.resize(taken);
+  for (std::size_t k = keep; k < taken; ++k) out.push_back(buf[k]);
   return true;
 }
 
@@ -420,8 +457,8 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     const std::vector<NeighbourEstimate>& nb = sc.nb;  // spread_covariance only
     const FlockingOutput& fo = sc.fo;
     Vec2 vd = fo.v_d;
-    m.focal_added = false;
-    if (sc.nb_focal >= 0)
+    m.focal_added = sc.focal_sel > 0;
+    if (sc.focal_sel < 0 && sc.nb_focal >= 0)
       for (int sidx : fo.selected) m.focal_added |= sidx == sc.nb_focal;
     m.n_neighbourhood = static_cast<int>(fo.selected.size());
 

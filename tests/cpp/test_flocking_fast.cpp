@@ -317,6 +317,70 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
   EXPECT_GT(searches, 100);  // the heading search (bearings computed there) was reached
 }
 
+// One workspace kept across calls whose params (thresholds) and flags change from call to
+// call equals a fresh workspace per call, bit for bit: a call compares only the cached
+// thresholds it reads (a call without the heading leaves a stale cos_clear behind, which the
+// next call with the heading must refresh), and the array entry's compiled-in flag
+// combinations of Algorithm 1 (no heading + command only, with and without a given
+// selection) equal the general path (the list entry) on the same flags.
+TEST(FlockingFast, SharedWorkspaceAndFixedFlagPathsEqualFresh) {
+  std::mt19937_64 rng(777);
+  FlockingWorkspace shared_sel, shared_law, geo;
+  FlockingOutput a, b;
+  std::vector<int> sel_shared, sel_fresh;
+  const unsigned combos[] = {
+      0u,
+      kFlockingNoHeading,
+      kFlockingNoHeading | kFlockingCommandOnly,
+      kFlockingNoHeading | kFlockingCommandOnly | kFlockingSelectionGiven,
+      kFlockingCommandOnly | kFlockingSelectionGiven,
+      kFlockingSelectionGiven,
+  };
+  int given_runs = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    // A few params sets reused in random order, so that calls with stale and with current
+    // caches interleave.
+    std::mt19937_64 prm_rng(static_cast<unsigned>(rng() % 4));
+    const FlockingParams prm = random_params(prm_rng);
+    const auto obs = random_scene(rng, static_cast<int>(rng() % 10));
+    const bool target = rng() % 3 == 0;
+    const Vec2 goal = random_goal(rng, target);
+    flocking_geometry(prm, obs, geo);
+    std::vector<Vec2> p, v;
+    for (const auto& o : obs) {
+      p.push_back(o.p);
+      v.push_back(o.v);
+    }
+    const FlockingObsArrays arr{obs.size(),      p.data(),     v.data(),
+                                geo.dist.data(), geo.u.data(), geo.trusted.data()};
+    {
+      FlockingWorkspace fresh;
+      select_neighbours_unchecked(prm, arr, shared_sel, sel_shared);
+      select_neighbours_unchecked(prm, arr, fresh, sel_fresh);
+      EXPECT_EQ(sel_shared, sel_fresh) << "trial " << trial;
+    }
+    const unsigned flags = combos[rng() % 6];
+    FlockingWorkspace fresh;
+    a.weights = b.weights = {-1.0};
+    a.rules = b.rules = {-1};
+    if ((flags & kFlockingSelectionGiven) != 0u) {
+      a.selected = b.selected = sel_fresh;
+      ++given_runs;
+    }
+    // The shared workspace on the arrays (the fixed paths), the fresh one on the list (the
+    // general path, geometry computed anew).
+    flocking_command_unchecked(prm, arr, goal, target, shared_law, a, flags);
+    flocking_command_unchecked(prm, obs, goal, target, fresh, b, flags);
+    if ((flags & kFlockingNoHeading) != 0u) {
+      EXPECT_TRUE(std::isnan(a.heading) && std::isnan(a.psi)) << "trial " << trial;
+      EXPECT_TRUE(std::isnan(b.heading) && std::isnan(b.psi)) << "trial " << trial;
+      a.heading = b.heading = a.psi = b.psi = 0.0;
+    }
+    expect_same(a, b, trial);
+  }
+  EXPECT_GT(given_runs, 1000);
+}
+
 TEST(FlockingFast, BlindSpotHeadingEqualsLegacy) {
   std::mt19937_64 rng(77);
   std::uniform_real_distribution<double> ang(-3.0 * kPi, 3.0 * kPi), fov(90.0, 360.0);

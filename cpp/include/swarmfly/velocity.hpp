@@ -170,6 +170,10 @@ class VelocityEstimator {
     std::vector<unsigned char> nb_t;
     std::vector<int> nb_src;
     int nb_focal = -1;
+    /// Whether the law's selection (fo.selected) holds f, when law_of knows it without a scan
+    /// (1 / 0; -1: the law re-ran the selection, scan fo.selected for nb_focal).
+    int focal_sel = -1;
+    std::vector<int> resel;  ///< reselect_with_focal's selection as it is built (grow-only)
   };
   /// Fill the pair table of scratch_ for obs (after N^f's selection, before law_of).
   void pair_geometry(const std::vector<NeighbourEstimate>& obs);
