@@ -79,8 +79,8 @@ double raw_weight(const FlockingParams& prm, double theta) {
 
 // Distance rule: keep d_des to neighbour at p; returns g and its time derivative for p' = v.
 // d = |p| (given: computed once per entry).
-inline void distance_rule(double d_keep, const Vec2& p, double d, const Vec2& v, Vec2& g,
-                          Vec2& g_dot) {
+__attribute__((always_inline)) inline void distance_rule(double d_keep, const Vec2& p, double d,
+                                                         const Vec2& v, Vec2& g, Vec2& g_dot) {
   const Vec2 u = p / d;
   g = (d - d_keep) * u;
   // d/dt [p - d_keep p/|p|] = v - d_keep (v - u (u.v)) / |p|
@@ -109,8 +109,12 @@ constexpr double kAngleTie = 1e-9;
 // `symmetric` (if given) tells whether swapping i and j gives the very same q and q_dot, bit for
 // bit: every term flips sign exactly in pairs, except the side test when the origin lies
 // exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
-inline bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
-                          const Vec2& vj, Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
+// always_inline: with the law's several instantiations GCC would otherwise call it out of
+// line (results through memory), as it would the lambdas below.
+__attribute__((always_inline)) inline bool triangle_rule(double d_des, const Vec2& pi,
+                                                         const Vec2& vi, const Vec2& pj,
+                                                         const Vec2& vj, Vec2& q, Vec2& q_dot,
+                                                         bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
   if (!(L > kTinyDistance) || L >= kTriangleMaxBaseRatio * d_des) return false;
@@ -225,7 +229,7 @@ __attribute__((noinline)) void grow_law_buffers(FlockingWorkspace& ws, std::size
 // out of line). Cheaper than clear + n push_backs, resize (value-initialises through an
 // out-of-line call whenever it grows) or assign (memmove calls) for the handful of entries here.
 template <class T, class F>
-inline void set_small(std::vector<T>& v, std::size_t n, F&& f) {
+__attribute__((always_inline)) inline void set_small(std::vector<T>& v, std::size_t n, F&& f) {
   const std::size_t keep = std::min(v.size(), n);
   T* d = v.data();
   for (std::size_t i = 0; i < keep; ++i) d[i] = f(i);
@@ -627,7 +631,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
   const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
   const double kappa = prm.weight_kappa;
-  auto weight_of = [&](const Vec2& ub) {
+  auto weight_of = [&](const Vec2& ub) __attribute__((always_inline)) {
     const double c = ub.dot(u_psi);
     if (von_mises) {
       const double wv = std::exp(kappa * (c - 1.0));
@@ -692,7 +696,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   // r_d and r_d_dot of eq:position_error, and each member's rule, written out as it is found
   // (with kFlockingCommandOnly not written: the same sums in the same order).
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
-  auto rule_of = [&](std::size_t i) {
+  auto rule_of = [&](std::size_t i) __attribute__((always_inline)) {
     Vec2 g, g_dot;
     Rule rule = Rule::Triangle;
     if (used[i] > 0) {

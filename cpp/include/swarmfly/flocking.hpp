@@ -117,11 +117,10 @@ struct FlockingWorkspace {
   std::vector<Vec2> sorted_p;  ///< their positions
   std::vector<Vec2> sel_u;     ///< unit bearings of the members of N taken so far
   // --- the law's group (sized by N; w one more, for the target) ---
-  std::vector<double>
-      w;  ///< raw weights of N (+ the target), normalised in place unless kFlockingCommandOnly
-  std::vector<Vec2> un;                ///< unit bearings of N, contiguous
-  std::vector<int> order;              ///< bearing order of N
-  std::vector<double> key;             ///< pseudo-angle of each member of N (monotone in bearing)
+  std::vector<double> w;    ///< raw weights of N (+ target), normalised unless CommandOnly
+  std::vector<Vec2> un;     ///< unit bearings of N, contiguous
+  std::vector<int> order;   ///< bearing order of N
+  std::vector<double> key;  ///< pseudo-angle of each member of N (monotone in bearing)
   std::vector<Vec2> g_sum, g_dot_sum;  ///< per member of N: sum of its triangle apexes
   std::vector<int> used;               ///< per member of N: number of its triangles
   // --- the blind-spot heading search ---
