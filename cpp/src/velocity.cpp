@@ -449,7 +449,9 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   std::int64_t prev_id = std::numeric_limits<std::int64_t>::min();
   bool increasing = true;  // next is then built sorted by id
   for (std::size_t i = 0; i < obs.size(); ++i) {
-    VelocityMeasurement m;
+    // The measurement and the state are written in place (every field below; no copy of a
+    // local into the vectors). next is not states_, so `it` below stays valid.
+    VelocityMeasurement& m = out.emplace_back();
     m.id = obs[i].id;
     // get_nbhd + tf_to_nb once; estimate_desired_velocity on it.
     const Vec2 goal_i = goal_rel - obs[i].p;  // tf_to_nb(r^f_t, i)
@@ -514,7 +516,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     prev_id = m.id;
     const State* it = cursor < states_.size() ? &states_[cursor] : nullptr;
     const bool have = it != nullptr && it->id == m.id && t - it->t <= params_.max_gap;
-    State s;
+    State& s = next.emplace_back();
     s.id = m.id;
     s.t = t;
     if (have) {
@@ -551,8 +553,6 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     m.v = s.v_e;
     m.R = 0.5 * (s.P + s.P.transpose());
     m.v_d = vd;
-    next.push_back(s);
-    out.push_back(m);
   }
   const auto by_id = [](const State& x, const State& y) { return x.id < y.id; };
   if (!increasing) std::sort(next.begin(), next.end(), by_id);

@@ -134,6 +134,9 @@ class VelocityEstimator {
 
  private:
   struct State {
+    /// Every field is set where a State is made (step_unchecked writes one in place): no
+    /// zero-initialisation by emplace_back.
+    State() {}  // NOLINT(modernize-use-equals-default): = default would value-initialise
     std::int64_t id;
     double t;  ///< stamp of v_e
     Vec2 v_e;  ///< eq:ve state (absolute, L)
