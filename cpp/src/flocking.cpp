@@ -111,16 +111,23 @@ constexpr double kAngleTie = 1e-9;
 // exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
 // always_inline: with the law's several instantiations GCC would otherwise call it out of
 // line (results through memory), as it would the lambdas below.
-__attribute__((always_inline)) inline bool triangle_rule(double d_des, const Vec2& pi,
+// d_des_sq = d_des * d_des and base_max = kTriangleMaxBaseRatio * d_des (TriangleConsts),
+// formed once per call of the law rather than once per pair (GCC did not hoist them).
+struct TriangleConsts {
+  double d_des_sq, base_max;
+  explicit TriangleConsts(double d_des)
+      : d_des_sq(d_des * d_des), base_max(kTriangleMaxBaseRatio * d_des) {}
+};
+__attribute__((always_inline)) inline bool triangle_rule(const TriangleConsts& tc, const Vec2& pi,
                                                          const Vec2& vi, const Vec2& pj,
                                                          const Vec2& vj, Vec2& q, Vec2& q_dot,
                                                          bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
-  if (!(L > kTinyDistance) || L >= kTriangleMaxBaseRatio * d_des) return false;
+  if (!(L > kTinyDistance) || L >= tc.base_max) return false;
   const Vec2 m = 0.5 * (pi + pj);
   const Vec2 n0 = perp(b) / L;
-  const double h = std::sqrt(d_des * d_des - 0.25 * L * L);
+  const double h = std::sqrt(tc.d_des_sq - 0.25 * L * L);
   // The apex on the side of the base where the focal UAV (the origin) is.
   const double side = m.dot(n0);
   if (symmetric) *symmetric = side != 0.0;
@@ -675,6 +682,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   // edges to the previous and the next in bearing), so the order they are added in does not
   // matter: x + y = y + x exactly.
   const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
+  const TriangleConsts tc(d_des);
   for (std::size_t e = 0; e < n_edges; ++e) {
     const std::size_t a = static_cast<std::size_t>(order[e]);
     const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
@@ -684,11 +692,11 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     const Vec2 &pa = o.p(ja), &va = o.v(ja), &pb = o.p(jb), &vb = o.v(jb);
     Vec2 q, q_dot;
     bool sym = true;
-    if (!triangle_rule(d_des, pa, va, pb, vb, q, q_dot, &sym)) continue;
+    if (!triangle_rule(tc, pa, va, pb, vb, q, q_dot, &sym)) continue;
     g_sum[a] += q;
     g_dot_sum[a] += q_dot;
     ++used[a];
-    if (!sym) triangle_rule(d_des, pb, vb, pa, va, q, q_dot);  // passes too: same |b|
+    if (!sym) triangle_rule(tc, pb, vb, pa, va, q, q_dot);  // passes too: same |b|
     g_sum[b] += q;
     g_dot_sum[b] += q_dot;
     ++used[b];
