@@ -338,8 +338,10 @@ __attribute__((always_inline)) inline void select_core(const FlockingParams& prm
   }
   // Sorted first: the Gabriel filter keeps the order, and only a nearer candidate can block.
   if (prm.gabriel && nc > 1) {
-    std::size_t nk = 0;  // the kept ones are compacted in place (nk <= a); cp stays whole
-    for (std::size_t a = 0; a < nc; ++a) {
+    // The kept ones are compacted in place (nk <= a); cp stays whole. The nearest has no
+    // nearer candidate: it is kept where it is, untested.
+    std::size_t nk = 1;
+    for (std::size_t a = 1; a < nc; ++a) {
       const Vec2 pj = cp[a];
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;

@@ -441,8 +441,10 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
 
   std::vector<State>& next = sc.next;
   next.clear();
+  // One measurement per obs entry, every field written below: resized, not cleared (resize
+  // value-initialises only entries beyond the last step's count).
   std::vector<VelocityMeasurement>& out = sc.out;
-  out.clear();
+  out.resize(obs.size());
   // The state of obs[i] is found by a forward walk over states_ (sorted by id) while the ids
   // increase (the bank's order), else by a binary search: either gives lower_bound.
   std::size_t cursor = 0;
@@ -451,7 +453,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   for (std::size_t i = 0; i < obs.size(); ++i) {
     // The measurement and the state are written in place (every field below; no copy of a
     // local into the vectors). next is not states_, so `it` below stays valid.
-    VelocityMeasurement& m = out.emplace_back();
+    VelocityMeasurement& m = out[i];
     m.id = obs[i].id;
     // get_nbhd + tf_to_nb once; estimate_desired_velocity on it.
     const Vec2 goal_i = goal_rel - obs[i].p;  // tf_to_nb(r^f_t, i)
