@@ -191,14 +191,12 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
     sc.nb_u.resize(nn);
     sc.nb_d.resize(nn);
     sc.nb_t.resize(nn);
-    sc.nb_src.resize(nn);
   }
   Vec2* np = sc.nb_p.data();
   Vec2* nv = sc.nb_v.data();
   Vec2* nu = sc.nb_u.data();
   double* nd = sc.nb_d.data();
   unsigned char* nt = sc.nb_t.data();
-  int* src = sc.nb_src.data();
   // Whether two of N^i's distances tie (relative 1e-9, the selection's tie rule), found as
   // they are gathered (in increasing order: only neighbours can tie first). Locals and plain
   // pointers throughout: the unsigned char stores (nt) may alias anything, so a member or a
@@ -218,7 +216,6 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
     if (k > 0) ties |= distances_tie(d_prev, d);
     d_prev = d;
     nt[k] = trow[cs];
-    src[k] = c;
     if (cs == n) nb_focal = static_cast<int>(k);
   }
   // The paper's rule: f joins N^i iff i is in N^f.
@@ -228,16 +225,16 @@ void VelocityEstimator::law_of(const std::vector<NeighbourEstimate>& obs, std::s
     nu[m] = ru[n];
     nd[m] = rd[n];
     nt[m] = f_trusted;
-    src[m] = static_cast<int>(n);
     nb_focal = static_cast<int>(m);
   }
   sc.nb_focal = nb_focal;
   if (params_.spread_covariance) {
     // The divided differences perturb N^i as a NeighbourEstimate list (ids and p_cov too).
+    // Entry k came from column sel[k] of the row, f (added) from column n.
     std::vector<NeighbourEstimate>& nb = sc.nb;
     nb.resize(nn);
     for (std::size_t k = 0; k < nn; ++k) {
-      const std::size_t c = static_cast<std::size_t>(src[k]);
+      const std::size_t c = k < m ? static_cast<std::size_t>(sel[k]) : n;
       nb[k].id = c == n ? params_.self_id : obs[c].id;
       nb[k].p = np[k];
       nb[k].v = nv[k];

@@ -166,12 +166,11 @@ class VelocityEstimator {
     std::vector<double> pair_d;
     std::vector<unsigned char> trow;
     /// N^i gathered from its row (f appended under the paper's rule) as the law reads it:
-    /// positions, velocities, distances, unit bearings, trust flags, and the column of the
-    /// row each came from (n: f); nb_focal is f's index in it, or -1.
+    /// positions, velocities, distances, unit bearings, trust flags (entry k from column
+    /// sel[k] of the row, an added f from column n); nb_focal is f's index in it, or -1.
     std::vector<Vec2> nb_p, nb_v, nb_u;
     std::vector<double> nb_d;
     std::vector<unsigned char> nb_t;
-    std::vector<int> nb_src;
     int nb_focal = -1;
     /// Whether the law's selection (fo.selected) holds f, when law_of knows it without a scan
     /// (1 / 0; -1: the law re-ran the selection, scan fo.selected for nb_focal).
