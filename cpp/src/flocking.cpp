@@ -79,8 +79,8 @@ double raw_weight(const FlockingParams& prm, double theta) {
 
 // Distance rule: keep d_des to neighbour at p; returns g and its time derivative for p' = v.
 // d = |p| (given: computed once per entry).
-inline void distance_rule(double d_keep, const Vec2& p, double d, const Vec2& v, Vec2& g,
-                          Vec2& g_dot) {
+__attribute__((always_inline)) inline void distance_rule(double d_keep, const Vec2& p, double d,
+                                                         const Vec2& v, Vec2& g, Vec2& g_dot) {
   const Vec2 u = p / d;
   g = (d - d_keep) * u;
   // d/dt [p - d_keep p/|p|] = v - d_keep (v - u (u.v)) / |p|
@@ -109,14 +109,25 @@ constexpr double kAngleTie = 1e-9;
 // `symmetric` (if given) tells whether swapping i and j gives the very same q and q_dot, bit for
 // bit: every term flips sign exactly in pairs, except the side test when the origin lies
 // exactly on the base line (m.n0 = 0 picks +n0 in both orders, so opposite apexes).
-inline bool triangle_rule(double d_des, const Vec2& pi, const Vec2& vi, const Vec2& pj,
-                          const Vec2& vj, Vec2& q, Vec2& q_dot, bool* symmetric = nullptr) {
+// always_inline: with the law's several instantiations GCC would otherwise call it out of
+// line (results through memory), as it would the lambdas below.
+// d_des_sq = d_des * d_des and base_max = kTriangleMaxBaseRatio * d_des (TriangleConsts),
+// formed once per call of the law rather than once per pair (GCC did not hoist them).
+struct TriangleConsts {
+  double d_des_sq, base_max;
+  explicit TriangleConsts(double d_des)
+      : d_des_sq(d_des * d_des), base_max(kTriangleMaxBaseRatio * d_des) {}
+};
+__attribute__((always_inline)) inline bool triangle_rule(const TriangleConsts& tc, const Vec2& pi,
+                                                         const Vec2& vi, const Vec2& pj,
+                                                         const Vec2& vj, Vec2& q, Vec2& q_dot,
+                                                         bool* symmetric = nullptr) {
   const Vec2 b = pj - pi;
   const double L = b.norm();
-  if (!(L > kTinyDistance) || L >= kTriangleMaxBaseRatio * d_des) return false;
+  if (!(L > kTinyDistance) || L >= tc.base_max) return false;
   const Vec2 m = 0.5 * (pi + pj);
   const Vec2 n0 = perp(b) / L;
-  const double h = std::sqrt(d_des * d_des - 0.25 * L * L);
+  const double h = std::sqrt(tc.d_des_sq - 0.25 * L * L);
   // The apex on the side of the base where the focal UAV (the origin) is.
   const double side = m.dot(n0);
   if (symmetric) *symmetric = side != 0.0;
@@ -225,7 +236,7 @@ __attribute__((noinline)) void grow_law_buffers(FlockingWorkspace& ws, std::size
 // out of line). Cheaper than clear + n push_backs, resize (value-initialises through an
 // out-of-line call whenever it grows) or assign (memmove calls) for the handful of entries here.
 template <class T, class F>
-inline void set_small(std::vector<T>& v, std::size_t n, F&& f) {
+__attribute__((always_inline)) inline void set_small(std::vector<T>& v, std::size_t n, F&& f) {
   const std::size_t keep = std::min(v.size(), n);
   T* d = v.data();
   for (std::size_t i = 0; i < keep; ++i) d[i] = f(i);
@@ -259,11 +270,23 @@ __attribute__((noinline)) void refresh_cosines(const FlockingParams& prm, Flocki
   ws.cos_clear = ws.clear_usable ? std::cos(clear) : -1.0;
 }
 
-// The check is inline (four compares per call), the recomputation out of line.
-inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws) {
-  if (prm.min_angular_separation_deg == ws.cached_deg[0] &&
-      prm.triangle_angle_deg == ws.cached_deg[1] && prm.fov_deg == ws.cached_deg[2] &&
-      prm.blind_margin_deg == ws.cached_deg[3])
+// Which of the cached cosines a call reads (cache_cosines compares only their thresholds).
+enum CosineNeed : unsigned {
+  kNeedSep = 1u,    ///< cos_sep (the selection)
+  kNeedTri = 2u,    ///< cos_tri (the triangle pairs)
+  kNeedClear = 4u,  ///< cos_clear, clear_usable (the heading)
+};
+
+// The check is inline (one compare per threshold the call reads), the recomputation out of
+// line. Each cosine is a function of its own threshold(s) only and refresh_cosines sets all
+// of them with all of cached_deg, so when the thresholds a call reads match cached_deg, the
+// cosines it reads are current, whatever the others are (a later call that reads those
+// compares them itself). Algorithm 1's views read cos_sep (selection) or cos_tri (law) only.
+inline void cache_cosines(const FlockingParams& prm, FlockingWorkspace& ws, unsigned need) {
+  if (((need & kNeedSep) == 0u || prm.min_angular_separation_deg == ws.cached_deg[0]) &&
+      ((need & kNeedTri) == 0u || prm.triangle_angle_deg == ws.cached_deg[1]) &&
+      ((need & kNeedClear) == 0u ||
+       (prm.fov_deg == ws.cached_deg[2] && prm.blind_margin_deg == ws.cached_deg[3])))
     return;
   refresh_cosines(prm, ws);
 }
@@ -315,8 +338,10 @@ __attribute__((always_inline)) inline void select_core(const FlockingParams& prm
   }
   // Sorted first: the Gabriel filter keeps the order, and only a nearer candidate can block.
   if (prm.gabriel && nc > 1) {
-    std::size_t nk = 0;  // the kept ones are compacted in place (nk <= a); cp stays whole
-    for (std::size_t a = 0; a < nc; ++a) {
+    // The kept ones are compacted in place (nk <= a); cp stays whole. The nearest has no
+    // nearer candidate: it is kept where it is, untested.
+    std::size_t nk = 1;
+    for (std::size_t a = 1; a < nc; ++a) {
       const Vec2 pj = cp[a];
       const double tol = -1e-9 * pj.squaredNorm();
       bool blocked = false;
@@ -464,12 +489,22 @@ void flocking_geometry(const FlockingParams& prm, const std::vector<NeighbourEst
   ws.dist.resize(m);
   ws.u.resize(m);
   ws.trusted.resize(m);
-  ws.phi.assign(m, std::numeric_limits<double>::quiet_NaN());
+  ws.phi.resize(m);
+  // Plain pointers and a local threshold: the unsigned char store (trusted) may alias
+  // anything, so vector indexing would reload every data pointer and the params field after
+  // it; phi is set to NaN in the same pass (no out-of-line assign).
+  const NeighbourEstimate* o = obs.data();
+  double* dist = ws.dist.data();
+  Vec2* u = ws.u.data();
+  unsigned char* trusted = ws.trusted.data();
+  double* phi = ws.phi.data();
+  const double max_sigma_ok = prm.max_position_sigma;
   for (std::size_t j = 0; j < m; ++j) {
-    const double d = obs[j].p.norm();
-    ws.dist[j] = d;
-    ws.u[j] = d > kTinyDistance ? Vec2(obs[j].p / d) : Vec2::Zero();
-    ws.trusted[j] = max_sigma(obs[j].p_cov) <= prm.max_position_sigma ? 1 : 0;
+    const double d = o[j].p.norm();
+    dist[j] = d;
+    u[j] = d > kTinyDistance ? Vec2(o[j].p / d) : Vec2::Zero();
+    trusted[j] = max_sigma(o[j].p_cov) <= max_sigma_ok ? 1 : 0;
+    phi[j] = std::numeric_limits<double>::quiet_NaN();
   }
 }
 
@@ -477,14 +512,14 @@ void select_neighbours_unchecked(const FlockingParams& prm,
                                  const std::vector<NeighbourEstimate>& obs, FlockingWorkspace& ws,
                                  std::vector<int>& sel, bool geometry_given) {
   if (!geometry_given) flocking_geometry(prm, obs, ws);
-  cache_cosines(prm, ws);
+  cache_cosines(prm, ws, kNeedSep);
   select_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(),
               ws.trusted.data(), ws, sel);
 }
 
 void select_neighbours_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
                                  FlockingWorkspace& ws, std::vector<int>& sel) {
-  cache_cosines(prm, ws);
+  cache_cosines(prm, ws, kNeedSep);
   select_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, ws, sel);
 }
 
@@ -510,16 +545,30 @@ double blind_spot_heading(double preferred, const std::vector<double>& bearings,
 
 namespace {
 
+// The cosines a law call reads: cos_tri always, cos_sep when it runs the selection, cos_clear
+// when it computes the heading.
+inline void law_cosines(const FlockingParams& prm, FlockingWorkspace& ws, unsigned flags) {
+  unsigned need = kNeedTri;
+  if ((flags & kFlockingSelectionGiven) == 0u) need |= kNeedSep;
+  if ((flags & kFlockingNoHeading) == 0u) need |= kNeedClear;
+  cache_cosines(prm, ws, need);
+}
+
 // flocking_command_unchecked on the m entries of o with their geometry (dist, u_all, trusted;
 // phi_all: the bearings once computed, NaN before, or nullptr: computed where needed, not kept).
-// cache_cosines has run on ws.
-template <class Access>
+// cache_cosines has run on ws (law_cosines). kFixed: kRuntimeFlags, or the flags themselves
+// known at compile time (the controller's 0, Algorithm 1's combinations), so that the
+// branches and the work a flag discards are compiled out of that instantiation (the same
+// operations on what is kept).
+constexpr unsigned kRuntimeFlags = ~0u;
+template <class Access, unsigned kFixed = kRuntimeFlags>
 __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, std::size_t m,
                                                     const Access& o, const double* dist,
                                                     const Vec2* u_all, const unsigned char* trusted,
                                                     double* phi_all, const Vec2& goal_rel,
                                                     bool goal_is_target, FlockingWorkspace& ws,
                                                     FlockingOutput& out, unsigned flags) {
+  if (kFixed != kRuntimeFlags) flags = kFixed;
   const bool heading = (flags & kFlockingNoHeading) == 0u;
   // Plain arrays and local copies of the params: the stores into out and ws below would
   // otherwise make the compiler reload every field and data pointer after each of them.
@@ -584,14 +633,14 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
                               : 0.0;
   out.psi = psi;
   const Vec2 u_psi = psi_ok ? Vec2(to_goal / to_goal_n) : Vec2(1.0, 0.0);
+  // The goal's unit bearing (target weight, heading) is formed where it is read.
   const bool goal_bearing_ok = r_t > kTinyDistance;
-  const Vec2 u_goal = goal_bearing_ok ? Vec2(goal_rel / r_t) : Vec2::Zero();
 
   // Weights of eq:weight over N (the target last when it joined N), from the unit bearings:
   // cos(theta) = u . u_psi (VonMises: no angle at all), theta = atan2(|u x u_psi|, u . u_psi).
   const bool von_mises = !prm.weight_function && prm.weight_form == WeightForm::VonMises;
   const double kappa = prm.weight_kappa;
-  auto weight_of = [&](const Vec2& ub) {
+  auto weight_of = [&](const Vec2& ub) __attribute__((always_inline)) {
     const double c = ub.dot(u_psi);
     if (von_mises) {
       const double wv = std::exp(kappa * (c - 1.0));
@@ -607,17 +656,14 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     sum += w[i];
   }
   if (target_in_n) {
-    w[n] = weight_of(u_goal);
+    w[n] = weight_of(Vec2(goal_rel / r_t));  // target_in_n: r_t > kTinyDistance
     sum += w[n];
   }
   // Normalised as they are written out (set_small calls its f once per index, in order);
-  // with kFlockingCommandOnly normalised in place only (the same divisions, in the same order).
+  // with kFlockingCommandOnly each is normalised where r_d reads it (rule_of, below: the
+  // same division w[i] / sum, one loop fewer).
   const bool lists = (flags & kFlockingCommandOnly) == 0u;
-  if (lists) {
-    set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
-  } else {
-    for (std::size_t i = 0; i < n; ++i) w[i] /= sum;
-  }
+  if (lists) set_small(out.weights, n, [w, sum](std::size_t i) { return w[i] /= sum; });
   double target_weight = 0.0;
   if (target_in_n) {
     w[n] /= sum;
@@ -638,6 +684,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   // edges to the previous and the next in bearing), so the order they are added in does not
   // matter: x + y = y + x exactly.
   const std::size_t n_edges = n >= 3 ? n : (n == 2 ? 1 : 0);
+  const TriangleConsts tc(d_des);
   for (std::size_t e = 0; e < n_edges; ++e) {
     const std::size_t a = static_cast<std::size_t>(order[e]);
     const std::size_t b = static_cast<std::size_t>(order[e + 1 < n ? e + 1 : 0]);
@@ -647,11 +694,11 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     const Vec2 &pa = o.p(ja), &va = o.v(ja), &pb = o.p(jb), &vb = o.v(jb);
     Vec2 q, q_dot;
     bool sym = true;
-    if (!triangle_rule(d_des, pa, va, pb, vb, q, q_dot, &sym)) continue;
+    if (!triangle_rule(tc, pa, va, pb, vb, q, q_dot, &sym)) continue;
     g_sum[a] += q;
     g_dot_sum[a] += q_dot;
     ++used[a];
-    if (!sym) triangle_rule(d_des, pb, vb, pa, va, q, q_dot);  // passes too: same |b|
+    if (!sym) triangle_rule(tc, pb, vb, pa, va, q, q_dot);  // passes too: same |b|
     g_sum[b] += q;
     g_dot_sum[b] += q_dot;
     ++used[b];
@@ -659,7 +706,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   // r_d and r_d_dot of eq:position_error, and each member's rule, written out as it is found
   // (with kFlockingCommandOnly not written: the same sums in the same order).
   Vec2 r_d = Vec2::Zero(), r_d_dot = Vec2::Zero();
-  auto rule_of = [&](std::size_t i) {
+  auto rule_of = [&](std::size_t i) __attribute__((always_inline)) {
     Vec2 g, g_dot;
     Rule rule = Rule::Triangle;
     if (used[i] > 0) {
@@ -670,8 +717,9 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
       distance_rule(d_des, o.p(j), dist[j], o.v(j), g, g_dot);
       rule = Rule::Distance;
     }
-    r_d += w[i] * g;
-    r_d_dot += w[i] * g_dot;
+    const double wi = lists ? w[i] : w[i] / sum;  // normalised above, or here
+    r_d += wi * g;
+    r_d_dot += wi * g_dot;
     return static_cast<int>(rule);
   };
   if (lists) {
@@ -724,7 +772,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   const bool goal_tracked = goal_is_target && goal_bearing_ok && r_t <= heading_radius;
   if (ws.clear_usable) {
     const double cos_clear = ws.cos_clear;
-    bool clear = !goal_tracked || -u_goal.dot(u_psi) <= cos_clear;
+    bool clear = !goal_tracked || -Vec2(goal_rel / r_t).dot(u_psi) <= cos_clear;
     for (std::size_t j = 0; j < m && clear; ++j) {
       const double d = dist[j];
       if (d > kTinyDistance && d <= heading_radius) clear = -u_all[j].dot(u_psi) <= cos_clear;
@@ -758,17 +806,39 @@ void flocking_command_unchecked(const FlockingParams& prm,
                                 bool goal_is_target, FlockingWorkspace& ws, FlockingOutput& out,
                                 unsigned flags) {
   if ((flags & kFlockingGeometryGiven) == 0u) flocking_geometry(prm, obs, ws);
-  cache_cosines(prm, ws);
-  law_core(prm, obs.size(), ListAccess{obs.data()}, ws.dist.data(), ws.u.data(), ws.trusted.data(),
-           ws.phi.data(), goal_rel, goal_is_target, ws, out, flags);
+  const ListAccess o{obs.data()};
+  if (flags == 0u) {  // the onboard stack's controller: its own instantiation
+    law_cosines(prm, ws, 0u);
+    law_core<ListAccess, 0u>(prm, obs.size(), o, ws.dist.data(), ws.u.data(), ws.trusted.data(),
+                             ws.phi.data(), goal_rel, goal_is_target, ws, out, flags);
+  } else {
+    law_cosines(prm, ws, flags);
+    law_core(prm, obs.size(), o, ws.dist.data(), ws.u.data(), ws.trusted.data(), ws.phi.data(),
+             goal_rel, goal_is_target, ws, out, flags);
+  }
 }
 
 void flocking_command_unchecked(const FlockingParams& prm, const FlockingObsArrays& obs,
                                 const Vec2& goal_rel, bool goal_is_target, FlockingWorkspace& ws,
                                 FlockingOutput& out, unsigned flags) {
-  cache_cosines(prm, ws);
-  law_core(prm, obs.size, ArrayAccess{obs.p, obs.v}, obs.dist, obs.u, obs.trusted, nullptr,
-           goal_rel, goal_is_target, ws, out, flags);
+  flags &= ~kFlockingGeometryGiven;  // implied here
+  const ArrayAccess o{obs.p, obs.v};
+  // Algorithm 1's two combinations get their own instantiation (see law_core's kFixed).
+  constexpr unsigned kView = kFlockingNoHeading | kFlockingCommandOnly;
+  constexpr unsigned kViewGiven = kView | kFlockingSelectionGiven;
+  if (flags == kViewGiven) {
+    law_cosines(prm, ws, kViewGiven);
+    law_core<ArrayAccess, kViewGiven>(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr,
+                                      goal_rel, goal_is_target, ws, out, flags);
+  } else if (flags == kView) {
+    law_cosines(prm, ws, kView);
+    law_core<ArrayAccess, kView>(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr, goal_rel,
+                                 goal_is_target, ws, out, flags);
+  } else {
+    law_cosines(prm, ws, flags);
+    law_core(prm, obs.size, o, obs.dist, obs.u, obs.trusted, nullptr, goal_rel, goal_is_target, ws,
+             out, flags);
+  }
 }
 
 FlockingOutput flocking_command(const FlockingParams& prm,

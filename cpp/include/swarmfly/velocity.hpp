@@ -134,6 +134,9 @@ class VelocityEstimator {
 
  private:
   struct State {
+    /// Every field is set where a State is made (step_unchecked writes one in place): no
+    /// zero-initialisation by emplace_back.
+    State() {}  // NOLINT(modernize-use-equals-default): = default would value-initialise
     std::int64_t id;
     double t;  ///< stamp of v_e
     Vec2 v_e;  ///< eq:ve state (absolute, L)
@@ -163,13 +166,16 @@ class VelocityEstimator {
     std::vector<double> pair_d;
     std::vector<unsigned char> trow;
     /// N^i gathered from its row (f appended under the paper's rule) as the law reads it:
-    /// positions, velocities, distances, unit bearings, trust flags, and the column of the
-    /// row each came from (n: f); nb_focal is f's index in it, or -1.
+    /// positions, velocities, distances, unit bearings, trust flags (entry k from column
+    /// sel[k] of the row, an added f from column n); nb_focal is f's index in it, or -1.
     std::vector<Vec2> nb_p, nb_v, nb_u;
     std::vector<double> nb_d;
     std::vector<unsigned char> nb_t;
-    std::vector<int> nb_src;
     int nb_focal = -1;
+    /// Whether the law's selection (fo.selected) holds f, when law_of knows it without a scan
+    /// (1 / 0; -1: the law re-ran the selection, scan fo.selected for nb_focal).
+    int focal_sel = -1;
+    std::vector<int> resel;  ///< reselect_with_focal's selection as it is built (grow-only)
   };
   /// Fill the pair table of scratch_ for obs (after N^f's selection, before law_of).
   void pair_geometry(const std::vector<NeighbourEstimate>& obs);
