@@ -12,6 +12,12 @@ run alternately against another build to compare two versions on this noisy host
 With ``--repeat K`` the timed stretch is stepped K times in a row (K x periods periods; the
 flight continues, so each stretch is as far into it as the last) and the rate of each is
 reported: on a shared host the spread shows the noise, the maximum the undisturbed rate.
+
+The baseline in the same run: right after each stretch a fixed C++ kernel, the Vasarhelyi
+rollout at N = 6 (B = 200 as in section 4 of bench_sim.py, 1500 steps), is timed the same way,
+and the loop's rate is also given as a ratio to it: the host's speed of the moment printed beside
+each rate, for comparing runs made at different hours (whether the two move exactly alike on a
+shared host is itself a measurement: look at the ratio's spread over the stretches).
 """
 
 from __future__ import annotations
@@ -21,7 +27,19 @@ import time
 
 import numpy as np
 
+import swarmfly
 import swarmfly.sim as sim
+
+
+def reference_rate(steps: int = 1500) -> float:
+    """Agent-steps per CPU-second of the C++ Vasarhelyi rollout at N = 6, B = 200."""
+    rng = np.random.default_rng(0)
+    xy = np.array([[0.0, 0.0], [13.0, 0.0], [26.0, 0.0], [0.0, 13.0], [13.0, 13.0], [26.0, 13.0]])
+    p0 = np.tile(xy, (200, 1, 1)) + rng.normal(0.0, 1.0, (200, 6, 2))
+    ctrl = swarmfly.VasarhelyiController()
+    t0 = time.process_time()
+    ctrl.rollout(p0, np.zeros_like(p0), np.tile([1e5, 0.0], (200, 1)), steps, record_every=steps)
+    return 200 * 6 * steps / (time.process_time() - t0)
 
 
 def main() -> None:
@@ -46,7 +64,8 @@ def main() -> None:
     for _ in range(100):
         s.step()
     n = cfg.n_worlds * cfg.n_agents * a.periods
-    rates = []
+    rates: list[float] = []
+    ratios: list[float] = []
     for _ in range(a.repeat):
         s.timing = dict.fromkeys(s.timing, 0.0)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -54,17 +73,22 @@ def main() -> None:
             s.step()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         rates.append(n / cpu)
+        ref = reference_rate()
+        ratios.append(n / cpu / ref)
         split = " ".join(f"{k} {100 * v / wall:.0f}%" for k, v in s.timing.items())
         print(
             f"comm {a.comm} B={cfg.n_worlds} x N={cfg.n_agents}: {n / cpu / 1e3:.1f} k "
             f"UAV-periods/s per core ({n / wall / 1e3:.1f} k/s wall; {split}); "
-            "goal >= 500 k/s per core"
+            "goal >= 500 k/s per core; "
+            f"baseline: Vasarhelyi rollout {ref / 1e6:.1f} M agent-steps/s, "
+            f"ratio {1e3 * ratios[-1]:.1f} k UAV-periods per M agent-steps"
         )
     if a.repeat > 1:
         lo, med, hi = np.percentile(rates, [0, 50, 100]) / 1e3
         print(
             f"comm {a.comm}: {a.repeat} stretches, per core min {lo:.1f} / median {med:.1f} / "
-            f"max {hi:.1f} k UAV-periods/s"
+            f"max {hi:.1f} k UAV-periods/s; median ratio to the baseline "
+            f"{1e3 * float(np.median(ratios)):.1f} k per M"
         )
 
 
