@@ -26,20 +26,14 @@ import argparse
 import time
 
 import numpy as np
+from _rollout import rollout_rate
 
-import swarmfly
 import swarmfly.sim as sim
 
 
-def reference_rate(steps: int = 1500) -> float:
-    """Agent-steps per CPU-second of the C++ Vasarhelyi rollout at N = 6, B = 200."""
-    rng = np.random.default_rng(0)
-    xy = np.array([[0.0, 0.0], [13.0, 0.0], [26.0, 0.0], [0.0, 13.0], [13.0, 13.0], [26.0, 13.0]])
-    p0 = np.tile(xy, (200, 1, 1)) + rng.normal(0.0, 1.0, (200, 6, 2))
-    ctrl = swarmfly.VasarhelyiController()
-    t0 = time.process_time()
-    ctrl.rollout(p0, np.zeros_like(p0), np.tile([1e5, 0.0], (200, 1)), steps, record_every=steps)
-    return 200 * 6 * steps / (time.process_time() - t0)
+def reference_rate() -> float:
+    """Agent-steps per CPU-second of the C++ Vasarhelyi rollout at N = 6, B = 200, 1500 steps."""
+    return rollout_rate(6, 200, 1500, np.random.default_rng(0))
 
 
 def main() -> None:

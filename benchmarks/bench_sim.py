@@ -27,8 +27,8 @@ import argparse
 import time
 
 import numpy as np
+from _rollout import rollout_rate
 
-import swarmfly
 import swarmfly.sim as sim
 from swarmfly.sim.sensors import Comm, Imu, TargetSensor, Uvdar, Vio, uvdar_rows
 
@@ -239,17 +239,10 @@ def main() -> None:
     )
     print(f"   (paper's flocking law, perfect sensing, B=100 x N=6: {r['rate'] / 1e6:.3f} M/s)")
     print("   the same model and loop entirely in C++ (VasarhelyiController.rollout, CPU time):")
-    ctrl = swarmfly.VasarhelyiController()
     rng = np.random.default_rng(0)
     for N in (6, 100, 400):
         B = max(1, 1200 // N)
-        side = int(np.ceil(np.sqrt(N)))
-        xy = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:N] * 13.0
-        p0 = np.tile(xy, (B, 1, 1)) + rng.normal(0, 1, (B, N, 2))
-        steps = max(20, int(300 * q))
-        t0 = time.process_time()
-        ctrl.rollout(p0, np.zeros_like(p0), np.tile([1e5, 0.0], (B, 1)), steps, record_every=steps)
-        rate = B * N * steps / (time.process_time() - t0)
+        rate = rollout_rate(N, B, max(20, int(300 * q)), rng)
         print(
             f"   N={N:4d}: C++ rollout (B={B:3d}) {rate / 1e6:6.2f} M/s; robotsim "
             f"{ROBOTSIM[N] / 1e6:.2f} M/s -> ratio {rate / ROBOTSIM[N]:.1f}"

@@ -80,6 +80,16 @@ Vec2 random_goal(std::mt19937_64& rng, bool target) {
   return Vec2(d * std::cos(a), d * std::sin(a));
 }
 
+// The positions and velocities of a list as the array entries read them.
+void split_states(const std::vector<NeighbourEstimate>& obs, std::vector<Vec2>& p,
+                  std::vector<Vec2>& v) {
+  p.clear();
+  v.clear();
+  for (const auto& o : obs) {
+    p.push_back(o.p);
+    v.push_back(o.v);
+  }
+}
 // Why scenes were excluded: at min_sep, at triangle_angle, a bearing-order tie, at the
 // blind-spot bound.
 int g_reasons[4] = {0, 0, 0, 0};
@@ -262,10 +272,7 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
     const Vec2 goal = random_goal(rng, target);
     flocking_geometry(prm, obs, geo);
     std::vector<Vec2> p, v;
-    for (const auto& o : obs) {
-      p.push_back(o.p);
-      v.push_back(o.v);
-    }
+    split_states(obs, p, v);
     std::vector<double> dist = geo.dist;
     std::vector<Vec2> u = geo.u;
     std::vector<unsigned char> trusted = geo.trusted;
@@ -347,10 +354,7 @@ TEST(FlockingFast, SharedWorkspaceAndFixedFlagPathsEqualFresh) {
     const Vec2 goal = random_goal(rng, target);
     flocking_geometry(prm, obs, geo);
     std::vector<Vec2> p, v;
-    for (const auto& o : obs) {
-      p.push_back(o.p);
-      v.push_back(o.v);
-    }
+    split_states(obs, p, v);
     const FlockingObsArrays arr{obs.size(),      p.data(),     v.data(),
                                 geo.dist.data(), geo.u.data(), geo.trusted.data()};
     {
