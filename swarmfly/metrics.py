@@ -19,6 +19,7 @@ agents, xy), scalars per agent ``(B, T, N)``; every metric returns one value per
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -46,12 +47,21 @@ __all__ = [
 
 def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[np.float64]:
     """``p`` as a ``(B, T, N, 2)`` array (a ``(T, N, 2)`` one is one world), with at least
-    ``min_t`` samples and ``min_n`` agents: a mean or an extreme over none has no value."""
+    ``min_t`` samples and ``min_n`` agents: a mean or an extreme over none has no value.
+
+    Every entry must be finite: these are truth (or a stack's estimates, which are always
+    finite), and a NaN would not propagate alike through every metric (a distance compared
+    with NaN is never below the collision distance, so a collision would go uncounted)."""
     arr = as_array(name, p, finite=False)
     if arr.ndim == 3:
         arr = arr[None]
     if arr.ndim != 4 or arr.shape[-1] != 2:
         raise ValueError(f"{name}: must have shape (B, T, N, 2), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = tuple(int(k) for k in np.argwhere(~np.isfinite(arr))[0])
+        raise ValueError(
+            f"{name}: must be finite, got {arr[bad]!r} at index {bad} (world, sample, agent, axis)"
+        )
     if arr.shape[1] < min_t:
         raise ValueError(
             f"{name}: needs at least {min_t} time sample{'s' * (min_t > 1)} (T), got shape {arr.shape}"
@@ -153,9 +163,15 @@ def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool
 
     ``(i, j)`` is an edge iff ``|p_i - p_k|^2 + |p_j - p_k|^2 >= |p_i - p_j|^2`` for every
     other ``k`` (no UAV inside the circle on diameter ``ij``) and ``|p_i - p_j| <=
-    max_distance``. Symmetric, false on the diagonal. Computed in time chunks (``O(N^3)``).
+    max_distance`` (> 0; default inf, no bound). Symmetric, false on the diagonal. Computed in time chunks (``O(N^3)``).
     """
     p = _pos("p", p)
+    # inf (the default): no distance bound; otherwise a positive finite distance.
+    r = (
+        math.inf
+        if isinstance(max_distance, (float, np.floating)) and max_distance == math.inf
+        else check_scalar("max_distance", max_distance, positive=True)
+    )
     B, T, N, _ = p.shape
     out = np.zeros((B, T, N, N), dtype=bool)
     chunk = max(1, int(4_000_000 // max(1, B * N**3)))
@@ -167,7 +183,7 @@ def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool
         # blocked[i, j] = any_k d2[i, k] + d2[j, k] < d2[i, j]
         s2 = d2[..., :, None, :] + d2[..., None, :, :]  # (B, t, i, j, k)
         blocked = (s2 < d2[..., None] * (1.0 - 1e-12)).any(axis=-1)
-        edge = ~blocked & ~eye & (d2 <= max_distance**2)
+        edge = ~blocked & ~eye & (d2 <= r**2)
         out[:, s : s + chunk] = edge
     return out
 
@@ -257,7 +273,7 @@ def lambda_stats(
 
     ``lam`` is ``(B, T, N)`` (or ``(T, N)``, one world) with T, N >= 1; ``mask`` selects time
     samples ``(B, T)`` or ``(T,)``. NaN entries (no estimate) are left out; a world left with
-    none gives NaN.
+    none gives NaN. Any other entry must lie in [0, 1].
     """
     lam = as_array("lam", lam, finite=False)
     if lam.ndim == 2:
@@ -267,6 +283,13 @@ def lambda_stats(
     if lam.shape[1] == 0 or lam.shape[2] == 0:
         raise ValueError(f"lam: needs at least 1 time sample and 1 agent, got shape {lam.shape}")
     valid = ~np.isnan(lam)
+    # lambda lies in [0, 1] (eq:lambda); inf or a value outside is not a fusion coefficient.
+    out = valid & ~((lam >= 0.0) & (lam <= 1.0))
+    if out.any():
+        bad = tuple(int(k) for k in np.argwhere(out)[0])
+        raise ValueError(
+            f"lam: must lie in [0, 1] (NaN: no estimate), got {lam[bad]!r} at index {bad}"
+        )
     if mask is not None:
         m = _time_mask(mask, *lam.shape[:2])
         if np.any(m.sum(axis=1) == 0):
@@ -316,7 +339,8 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
     err : (..., d)
         Estimate minus truth (e.g. a neighbour filter's position minus the true relative position).
     P : (..., d, d)
-        The filter's covariance for that estimate.
+        The filter's covariance for that estimate: symmetric positive definite, or all NaN
+        where there is no estimate (that entry's NEES is NaN, and its ``err`` is not read).
 
     Returns
     -------
@@ -329,8 +353,15 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
         raise ValueError("err: must have shape (..., d), got ()")
     if P_.shape != (*e.shape, e.shape[-1]):
         raise ValueError(f"P: must have shape {(*e.shape, e.shape[-1])}, got {P_.shape}")
-    # A covariance is symmetric positive definite; a NaN one (no estimate) gives NaN.
+    # A covariance is symmetric positive definite; a NaN one (no estimate) gives NaN. Where
+    # there is one, the error must be finite too (else the NEES would be NaN unannounced).
     ok = np.isfinite(P_).all(axis=(-2, -1))
+    e_bad = ok & ~np.isfinite(e).all(axis=-1)
+    if e_bad.any():
+        where_e = tuple(int(k) for k in np.argwhere(e_bad)[0])
+        raise ValueError(
+            f"err: must be finite where P is (NaN in both: no estimate), entry {where_e} is not"
+        )
     Pf = P_[ok]
     where = np.argwhere(ok)
     if Pf.size:

@@ -186,3 +186,60 @@ def test_lambda_stats_leaves_out_missing_samples_and_gives_nan_for_a_world_witho
     assert math.isnan(mean[1]) and math.isnan(low[1])
     mean, low = M.lambda_stats(lam[:1], mask=[False, True])
     np.testing.assert_allclose([mean[0], low[0]], [0.75, 0.5])
+
+
+def test_non_finite_truth_is_refused_rather_than_counted_silently():
+    # Two UAVs 0.5 m apart for three samples: one collision onset. A NaN or inf at the middle
+    # sample would compare as "not close" and split the episode into two onsets. Every
+    # position metric refuses it instead, naming the array and the entry.
+    p = np.zeros((1, 3, 2, 2))
+    p[:, :, 1, 0] = 0.5
+    assert M.collision_count(p).tolist() == [1]
+    for bad in (np.nan, np.inf):
+        q = p.copy()
+        q[0, 1, 1, 1] = bad
+        for f in (
+            M.collision_count,
+            M.min_pair_distance,
+            M.nearest_neighbour_distance,
+            M.pair_distances,
+            M.gabriel_pairs,
+            M.neighbour_distance_stats,
+            M.trajectory_length,
+        ):
+            with pytest.raises(ValueError, match=r"p: must be finite, .* at index \(0, 1, 1, 1\)"):
+                f(q)
+        with pytest.raises(ValueError, match=r"v_est: must be finite"):
+            M.velocity_error(q, p)
+        with pytest.raises(ValueError, match=r"p_true: must be finite"):
+            M.final_position_error(p, q)
+        with pytest.raises(ValueError, match=r"v: must be finite"):
+            M.cvr(q, 5.0)
+
+
+def test_nees_refuses_a_non_finite_error_where_there_is_a_covariance():
+    e = np.array([[1.0, 2.0], [np.nan, 0.0], [np.nan, np.nan]])
+    P = np.array([np.eye(2), np.eye(2), np.full((2, 2), np.nan)])
+    with pytest.raises(ValueError, match=r"err: must be finite where P is .* entry \(1,\)"):
+        M.nees(e, P)
+    e[1] = [0.0, 3.0]  # entry 2 has no estimate: its NaN error is not read
+    n = M.nees(e, P)
+    np.testing.assert_allclose(n[:2], [5.0, 9.0])
+    assert math.isnan(n[2])
+
+
+def test_lambda_outside_its_interval_and_a_negative_max_distance_are_refused():
+    lam = np.array([[0.5, 0.9], [np.nan, 1.0]])
+    assert M.lambda_stats(lam)[1].tolist() == [0.5]
+    for bad in (1.5, -0.1, np.inf):
+        lam2 = lam.copy()
+        lam2[1, 1] = bad
+        with pytest.raises(ValueError, match=r"lam: must lie in \[0, 1\] .* at index \(0, 1, 1\)"):
+            M.lambda_stats(lam2)
+    p = np.zeros((1, 1, 2, 2))
+    p[0, 0, 1] = [3.0, 4.0]
+    assert M.gabriel_pairs(p)[0, 0, 0, 1]  # no bound by default
+    assert not M.gabriel_pairs(p, 4.9)[0, 0, 0, 1] and M.gabriel_pairs(p, 5.0)[0, 0, 0, 1]
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="max_distance"):
+            M.gabriel_pairs(p, bad)
