@@ -529,6 +529,22 @@ class OnboardStack:
         """
         if not isinstance(frame, SensorFrame):
             raise ValueError(f"frame: must be a SensorFrame, got {type(frame).__name__}")
+        try:
+            return self._step(frame)
+        except (TypeError, AttributeError):
+            # A field reassigned after construction with a value the core cannot take (a
+            # string, None, a list): pybind11 would answer with its signature dump. Convert
+            # and check the fields again as the constructor does (a ValueError naming the
+            # field, or a frame the core takes); on this failure path only, so a valid frame
+            # costs nothing more.
+            fields = {f.name: getattr(frame, f.name) for f in dataclasses.fields(SensorFrame)}
+            try:
+                checked = SensorFrame(**fields)
+            except ValueError as bad:
+                raise bad from None
+            return self._step(checked)
+
+    def _step(self, frame: SensorFrame) -> StackOutput:
         if (frame.n_worlds, frame.n_agents) != (self.n_worlds, self.n_agents):
             raise ValueError(
                 f"imu_acc: frame is for {frame.n_worlds} worlds x {frame.n_agents} agents, "

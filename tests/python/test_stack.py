@@ -374,3 +374,22 @@ def test_vio_count_is_range_checked_before_the_int32_cast():
     f["vio_count"] = np.full((1, 2), 2**31)
     with pytest.raises(ValueError, match=r"^vio_count: must lie in .*got 2147483648"):
         SensorFrame(**f)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("t", "0.1"), ("t", None), ("obs_z", "x"), ("vio_ok", "yes"), ("imu_acc", None)],
+)
+def test_a_field_reassigned_with_a_wrong_type_raises_naming_it(field, value):
+    # used to be pybind11's signature dump (a TypeError) or an AttributeError
+    stack = OnboardStack(1, 2)
+    frame = SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0])
+    setattr(frame, field, value)
+    with pytest.raises(ValueError, match=rf"^{field}: "):
+        stack.step(frame)
+    assert stack.time == 0.0  # nothing was stepped
+    # a convertible value (a list, as the constructor takes) steps as the array would
+    ref = OnboardStack(1, 2).step(SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0]))
+    frame = SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0])
+    frame.imu_acc = frame.imu_acc.tolist()
+    assert stack.step(frame).v_cmd.tobytes() == ref.v_cmd.tobytes()
