@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from ._validate import check_bool
+
 __all__ = [
     "SweepTask",
     "check_out_path",
@@ -204,9 +206,11 @@ def check_logged(config: Any, what: str) -> None:
 
 def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> Any:
     from . import sim
+    from .sim.config import check_source
 
     if isinstance(scenario, sim.SimConfig):
         return sim.SimConfig.from_dict(sim.apply_overrides(scenario.to_dict(), overrides))
+    check_source("scenario", scenario)
     return sim.load_config(scenario, overrides or None)
 
 
@@ -272,6 +276,9 @@ def run_sweep(
         isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
     ):
         raise ValueError(f"workers: must be an int >= 1, got {workers!r}")
+    progress = check_bool("progress", progress)
+    if not callable(task_fn):
+        raise ValueError(f"task_fn: must be callable, got {type(task_fn).__name__}")
     points = expand_grid(grid)
     seed_list = parse_seeds(seeds)
     if out is not None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -552,6 +553,8 @@ def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any] | None) -
     """Return ``data`` with dotted-key overrides applied (``{"comm.enabled": True}``)."""
     import copy
 
+    if not isinstance(data, dict):
+        raise ValueError(f"data: must be a dict (a parsed scenario), got {type(data).__name__}")
     if overrides is None:
         overrides = {}
     if not isinstance(overrides, Mapping):
@@ -567,6 +570,16 @@ def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any] | None) -
     return out
 
 
+def check_source(name: str, source: Any) -> None:
+    """Refuse a scenario ``source`` that is neither a preset name, a path nor a dict (it
+    would be looked up as a preset called ``str(source)``); the ValueError names ``name``."""
+    if not isinstance(source, (str, os.PathLike, dict)):
+        raise ValueError(
+            f"{name}: must be a preset name, a path to a TOML file or a dict, "
+            f"got {type(source).__name__}"
+        )
+
+
 def load_config(
     source: str | Path | dict[str, Any], overrides: dict[str, Any] | None = None
 ) -> SimConfig:
@@ -579,6 +592,7 @@ def load_config(
     overrides : dict, optional
         Dotted keys to set, e.g. ``{"comm.enabled": True, "n_worlds": 4}``.
     """
+    check_source("source", source)
     if isinstance(source, dict):
         data = source
     else:

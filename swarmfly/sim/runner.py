@@ -35,8 +35,8 @@ from numpy.typing import NDArray
 from .. import _core
 from .. import metrics as M
 from .._validate import dataclass_from_dict
-from ._common import check_seed
-from .config import SimConfig, load_config, n_logged
+from ._common import check_bool, check_seed
+from .config import SimConfig, check_source, load_config, n_logged
 from .frames import SensorFrame, StackLike
 from .sensors import core_params
 from .world import World
@@ -121,7 +121,7 @@ class Simulation:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
         self.config = config.validate()
-        self.validate_frames = bool(validate_frames)
+        self.validate_frames = check_bool("validate_frames", validate_frames)
         self.seed = config.seed if seed is None else check_seed("seed", seed)
         ss_world, ss_uvdar, ss_imu, ss_vio, ss_comm, ss_target, ss_phase = np.random.SeedSequence(
             self.seed
@@ -148,6 +148,11 @@ class Simulation:
             ),
             seeds,
         )
+        if stack is not None and not callable(getattr(stack, "step", None)):
+            # else the first period fails with an AttributeError from inside run()
+            raise ValueError(
+                f"stack: must have a step(frame) -> StackOutput method, got {type(stack).__name__}"
+            )
         self.stack = make_stack(config, self.world) if stack is None else stack
         self.k = 0
         self._v_est = np.zeros((B, N, 2))
@@ -262,6 +267,7 @@ class Simulation:
         """Run ``config.n_steps`` periods; return the log (empty arrays when logging is off)."""
         from .._progress import tqdm
 
+        progress = check_bool("progress", progress)
         cfg = self.config
         B, N = cfg.n_worlds, cfg.n_agents
         T = cfg.n_steps
@@ -521,5 +527,6 @@ def run(
 
             config = SimConfig.from_dict(apply_overrides(config.to_dict(), overrides))
         else:
+            check_source("config", config)
             config = load_config(config, overrides)
     return Simulation(config, seed=seed, stack=stack).run(progress=progress)

@@ -450,3 +450,42 @@ def test_show_spells_out_the_read_table_and_loads_back_equal(preset, mode, capsy
     other = "perfect" if mode == "stack" else "stack"
     with pytest.raises(ValueError, match=r"^(stack|control): only used when mode"):
         sim.SimConfig.from_dict({**shown, "mode": other})
+
+
+@pytest.mark.parametrize("source", [3, None, 2.5, [PRESET]])
+def test_a_scenario_that_is_no_name_path_or_dict_names_its_argument(source):
+    # str(source) used to be looked up as a preset: "preset '3': unknown" (a KeyError)
+    with pytest.raises(ValueError, match=r"^source: must be a preset name, a path .* or a dict"):
+        sim.load_config(source)
+    with pytest.raises(ValueError, match=r"^config: must be a preset name"):
+        sim.run(source)
+    with pytest.raises(ValueError, match=r"^scenario: must be a preset name"):
+        sweep.run_sweep(source, seeds=[0], progress=False)
+    with pytest.raises(ValueError, match=r"^data: must be a dict"):
+        sim.apply_overrides(source, {"duration": 1.0})  # used to be a bare TypeError
+
+
+@pytest.mark.parametrize("flag", ["no", 0, None])
+def test_progress_and_validate_frames_must_be_bools(flag):
+    # bool("no") is True: these flags used to take any object
+    cfg = _load()
+    with pytest.raises(ValueError, match=r"^validate_frames: must be a bool"):
+        sim.Simulation(cfg, seed=0, validate_frames=flag)
+    with pytest.raises(ValueError, match=r"^progress: must be a bool"):
+        sim.Simulation(cfg, seed=0).run(progress=flag)
+    with pytest.raises(ValueError, match=r"^progress: must be a bool"):
+        sim.run(cfg, progress=flag)
+    with pytest.raises(ValueError, match=r"^progress: must be a bool"):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[0], progress=flag)
+
+
+@pytest.mark.parametrize("stack", [3, "stack", object()])
+def test_a_stack_without_step_is_refused_at_construction(stack):
+    # it used to fail inside run() with an AttributeError
+    with pytest.raises(ValueError, match=r"^stack: must have a step\(frame\)"):
+        sim.Simulation(_load(), seed=0, stack=stack)
+
+
+def test_a_sweep_task_fn_must_be_callable():
+    with pytest.raises(ValueError, match=r"^task_fn: must be callable"):
+        sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[0], progress=False, task_fn=3)
