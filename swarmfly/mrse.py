@@ -250,8 +250,8 @@ class VelocityMrseParams:
         return dataclasses.replace(self, **changes)
 
 
-def _time(t: Any) -> float:
-    return check_scalar("t", t, nonnegative=True)
+def _time(t: Any, name: str = "t") -> float:
+    return check_scalar(name, t, nonnegative=True)
 
 
 def _neighbour_arrays(
@@ -341,7 +341,7 @@ class _FilterBase:
                 f"params: must be a {self._params_type.__name__}, got {type(self.params).__name__}"
             )
         x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
-        self._f = self._core_type(self.params.to_core(), _time(t0), x)
+        self._f = self._core_type(self.params.to_core(), _time(t0, "t0"), x)
 
     def set_input(self, v_d: ArrayLike) -> None:
         """Hold the input ``u = v_d`` (2,) [m/s] from now on (zero-order hold)."""
@@ -400,7 +400,7 @@ class _FilterBase:
 
     def reset(self, t0: float, x0: ArrayLike, P0: ArrayLike) -> None:
         """Restart at stamp ``t0`` with state ``x0`` (6,) and covariance ``P0`` (6, 6)."""
-        self._f.reset(_time(t0), as_array("x0", x0, (6,)), as_array("P0", P0, (6, 6)))
+        self._f.reset(_time(t0, "t0"), as_array("x0", x0, (6,)), as_array("P0", P0, (6, 6)))
 
     def __repr__(self) -> str:
         x = np.array2string(self.state, precision=3)
@@ -488,7 +488,7 @@ class VelocityMrse(_FilterBase):
     ------
     ValueError
         ``params`` is not a :class:`VelocityMrseParams` (names ``params``); ``t0``
-        negative or not finite (the message names ``t``); ``x0`` of the wrong shape or not
+        negative or not finite (names ``t0``); ``x0`` of the wrong shape or not
         finite (names ``x0``).
 
     Examples
@@ -689,7 +689,7 @@ def replay_mrse(
         ``log`` is not an :class:`MrseEventLog` (names ``log``); ``params`` of another type
         (names ``params``); the first stamp before ``t0`` (names ``t``); VELOCITY rows for
         the Enhanced MRSE or POSITION rows for the velocity MRSE (names ``kind``); ``t0``
-        negative or not finite (names ``t``); ``x0`` of the wrong shape or not finite
+        negative or not finite (names ``t0``); ``x0`` of the wrong shape or not finite
         (names ``x0``); a row the filter refuses (names the field).
 
     Examples
@@ -707,7 +707,7 @@ def replay_mrse(
     if not isinstance(log, MrseEventLog):
         raise ValueError(f"log: must be an MrseEventLog, got {type(log).__name__}")
     x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
-    t0 = _time(t0)
+    t0 = _time(t0, "t0")
     if len(log) and log.t[0] < t0:
         raise ValueError(f"t: first stamp {log.t[0]} is before t0 = {t0}")
     if isinstance(params, EnhancedMrseParams):
@@ -748,7 +748,7 @@ def lambda_estimate(c_f: float, C_f: float, age_sum: float, t_A: float) -> float
     Parameters
     ----------
     c_f : float
-        Current number of tracked features (>= 0).
+        Current number of tracked features, in ``[0, C_f]`` (as for :class:`AdaptiveFusion`).
     C_f : float
         Maximum number of features (> 0).
     age_sum : float
@@ -756,10 +756,15 @@ def lambda_estimate(c_f: float, C_f: float, age_sum: float, t_A: float) -> float
     t_A : float
         Average track age [s] (> 0).
     """
+    C = check_scalar("C_f", C_f, positive=True)
+    # eq:lambdat: 0 <= c_f <= C_f; a larger count would give a plausible, wrong lambda_e.
+    c = check_scalar("c_f", c_f, nonnegative=True)
+    if c > C:
+        raise ValueError(f"c_f: must be <= C_f = {C!r}, got {c_f!r}")
     return float(
         _core.lambda_estimate(
-            check_scalar("c_f", c_f, nonnegative=True),
-            check_scalar("C_f", C_f, positive=True),
+            c,
+            C,
             check_scalar("age_sum", age_sum, nonnegative=True),
             check_scalar("t_A", t_A, positive=True),
         )

@@ -713,3 +713,25 @@ def test_fusion_ok_must_be_a_bool(ok):
 def test_mrse_params_flag_must_be_a_bool():
     with pytest.raises(ValueError, match=r"^velocity_from_acceleration: must be a bool"):
         swarmfly.EnhancedMrseParams(velocity_from_acceleration="no")
+
+
+@pytest.mark.parametrize("t0", [np.nan, -1.0, "0"])
+def test_a_bad_initial_stamp_names_t0(t0):
+    # the message used to name ``t``, a parameter none of these calls has
+    for cls in (swarmfly.EnhancedMrse, swarmfly.VelocityMrse):
+        with pytest.raises(ValueError, match=r"^t0: "):
+            cls(t0=t0)
+        with pytest.raises(ValueError, match=r"^t0: "):
+            cls().reset(t0, np.zeros(6), np.eye(6))
+    K = swarmfly.MrseEventKind
+    log = swarmfly.MrseEventLog(t=[0.1], kind=[K.INPUT], z=[[1.0, 0.0]], R=[np.eye(2)])
+    with pytest.raises(ValueError, match=r"^t0: "):
+        swarmfly.replay_mrse(swarmfly.EnhancedMrseParams(), log, t0=t0)
+
+
+def test_lambda_estimate_refuses_more_features_than_C_f():
+    # eq:lambdat has 0 <= c_f <= C_f (AdaptiveFusion.step refuses count > C_f); a larger
+    # count gave a plausible lambda_e (300 of 200 features: 0.075) instead of an error
+    with pytest.raises(ValueError, match=r"^c_f: must be <= C_f = 200"):
+        swarmfly.lambda_estimate(300, 200, 10.0, 1.0)
+    assert swarmfly.lambda_estimate(200, 200, 400.0, 2.0) == pytest.approx(1.0)  # the bound
