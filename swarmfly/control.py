@@ -536,9 +536,10 @@ class VasarhelyiController:
         Parameters
         ----------
         p0, v0 : array (B, N, 2)
-            Initial positions [m] and velocities [m/s] of B worlds of N agents.
+            Initial positions [m] and velocities [m/s] of B worlds of N agents, finite
+            and at most 1e150 in magnitude (as every position and velocity).
         goal : array (B, 2)
-            Goal position of each world [m].
+            Goal position of each world [m], bounded as ``p0``.
         steps : int
             Control periods to simulate, in [0, 2**31 - 1] (the core's ``int``). The
             recorded positions, ``(steps // record_every + 1) * B * N * 2`` doubles, must
@@ -555,9 +556,10 @@ class VasarhelyiController:
         velocity : array (B, N, 2)
             Final velocities.
         """
-        p = as_array("p0", p0, (None, None, 2))
-        v = as_array("v0", v0, p.shape)
-        g = as_array("goal", goal, (p.shape[0], 2))
+        # bounded as the controller's inputs: beyond 1e150 a squared distance overflows
+        p = as_array("p0", p0, (None, None, 2), magnitude=True)
+        v = as_array("v0", v0, p.shape, magnitude=True)
+        g = as_array("goal", goal, (p.shape[0], 2), magnitude=True)
         if p.shape[0] < 1 or p.shape[1] < 1:
             raise ValueError(f"p0: needs at least one world and one agent, got shape {p.shape}")
         n_steps = check_int("steps", steps, 0, INT32_MAX)

@@ -797,3 +797,15 @@ def test_rollout_steps_are_bounded_by_the_core_int_and_by_memory(monkeypatch) ->
         c.rollout(p0, v0, g, 10**5)
     hist, _ = c.rollout(p0, v0, g, 10**3, record_every=100)
     assert hist.shape == (11, 1, 2, 2)
+
+
+@pytest.mark.parametrize("field", ["p0", "v0", "goal"])
+def test_rollout_bounds_positions_and_velocities_as_the_controller_does(field: str) -> None:
+    """Beyond 1e150 a squared distance overflows to inf; command() refuses such inputs, the
+    rollout used to fly them (agents at 1e200 m silently saw no one)."""
+    c = swarmfly.VasarhelyiController()
+    args = {"p0": np.zeros((1, 2, 2)), "v0": np.zeros((1, 2, 2)), "goal": np.full((1, 2), 100.0)}
+    args["p0"][0, 1, 0] = 10.0
+    args[field].flat[0] = 1e200
+    with pytest.raises(ValueError, match=rf"^{field}: must be finite and at most 1e150"):
+        c.rollout(steps=5, **args)
