@@ -150,6 +150,8 @@ class NoiseParams:
     def to_filter_params(self, base: NeighbourFilterParams | None = None) -> NeighbourFilterParams:
         """A :class:`NeighbourFilterParams` with this Q and initial covariance."""
         base = base if base is not None else NeighbourFilterParams()
+        if not isinstance(base, NeighbourFilterParams):
+            raise ValueError(f"base: must be a NeighbourFilterParams, got {type(base).__name__}")
         return base.replace(
             process_noise=self.process_noise.copy(),
             initial_covariance=self.initial_covariance.copy(),

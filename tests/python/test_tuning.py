@@ -303,3 +303,12 @@ def test_simulated_run_counts_are_checked_before_allocating(monkeypatch) -> None
     log, truth = sf.simulate_linear_runs(**args, n_runs=2, n_steps=5)
     assert len(log) == 10
     assert truth.shape == (10, 6)
+
+
+def test_to_filter_params_base_must_be_neighbour_filter_params() -> None:
+    # a wrong base used to end in an AttributeError ('int' object has no attribute 'replace')
+    with pytest.raises(ValueError, match=r"^base: must be a NeighbourFilterParams, got int"):
+        sf.NoiseParams().to_filter_params(base=3)
+    base = sf.NeighbourFilterParams(timeout=1.5)
+    out = sf.NoiseParams(process_noise=np.full(6, 0.3)).to_filter_params(base=base)
+    assert out.timeout == 1.5 and np.all(out.process_noise == 0.3)
