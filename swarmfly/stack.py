@@ -530,7 +530,7 @@ class OnboardStack:
         if not isinstance(frame, SensorFrame):
             raise ValueError(f"frame: must be a SensorFrame, got {type(frame).__name__}")
         try:
-            return self._step(frame)
+            d = self._core_step(frame)
         except (TypeError, AttributeError):
             # A field reassigned after construction with a value the core cannot take (a
             # string, None, a list): pybind11 would answer with its signature dump. Convert
@@ -542,9 +542,11 @@ class OnboardStack:
                 checked = SensorFrame(**fields)
             except ValueError as bad:
                 raise bad from None
-            return self._step(checked)
+            d = self._core_step(checked)
+        # Outside the try: only a call the core refused before stepping is retried.
+        return StackOutput(**d)
 
-    def _step(self, frame: SensorFrame) -> StackOutput:
+    def _core_step(self, frame: SensorFrame) -> dict[str, Any]:
         if (frame.n_worlds, frame.n_agents) != (self.n_worlds, self.n_agents):
             raise ValueError(
                 f"imu_acc: frame is for {frame.n_worlds} worlds x {frame.n_agents} agents, "
@@ -575,7 +577,7 @@ class OnboardStack:
             frame.target_R,
             frame.target_seen,
         )
-        return StackOutput(**d)
+        return d
 
     def total_tracks(self) -> int:
         """Live neighbour (and target) tracks summed over all agents."""
