@@ -249,9 +249,11 @@ def check_allocation(name: str, n_bytes: int, what: str) -> None:
 def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
     """Check a stack of 2x2 (or one 2x2) symmetric positive-definite covariances.
 
-    Returns an ``(n, 2, 2)`` array (or ``(2, 2)`` for a single matrix).
+    Returns an ``(n, 2, 2)`` array (or ``(2, 2)`` for a single matrix). Entries are bounded
+    by :data:`MAGNITUDE_MAX` as positions are (beyond it the determinant overflows, and the
+    positive-definite test would be decided by an inf or a NaN).
     """
-    arr = as_array(name, value)
+    arr = as_array(name, value, magnitude=True)
     single = arr.ndim == 2
     stack = arr[None] if single else arr
     if stack.ndim != 3 or stack.shape[1:] != (2, 2) or (n is not None and stack.shape[0] != n):

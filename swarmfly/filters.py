@@ -233,7 +233,11 @@ class NeighbourBank:
     ) -> UpdateResult:
         uid = int(as_int_array("uav_id", uav_id, ()))
         status, nis = self._bank.update(
-            uid, _time("t", t), int(kind), as_array("z", z, (2,)), as_covariance("R", R)
+            uid,
+            _time("t", t),
+            int(kind),
+            as_array("z", z, (2,), magnitude=True),
+            as_covariance("R", R),
         )
         return UpdateResult(UpdateStatus(status), float(nis))
 
@@ -333,7 +337,7 @@ class MeasurementLog:
                 f"kind: must be 0 (position) or 1 (velocity), got {kind[(kind != 0) & (kind != 1)][0]}"
             )
         self.kind = kind.astype(np.int8)
-        self.z = as_array("z", self.z, (n, 2))
+        self.z = as_array("z", self.z, (n, 2), magnitude=True)
         self.R = as_covariances("R", self.R, n)
         if n > 1 and np.any(np.diff(self.t) < 0):
             i = int(np.argmax(np.diff(self.t) < 0)) + 1

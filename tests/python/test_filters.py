@@ -205,6 +205,9 @@ def bank():
         (dict(R=-np.eye(2)), "R"),
         (dict(R=np.eye(3)), "R"),
         (dict(R=[[np.nan, 0], [0, 1]]), "R"),
+        # beyond the core's 1e150 bound a squared norm (and R's determinant) overflows
+        (dict(z=[1e200, 0.0]), "z"),
+        (dict(R=np.eye(2) * 1e300), "R"),
         (dict(uav_id=1.5), "uav_id"),
         (dict(uav_id="x"), "uav_id"),
     ],
@@ -252,6 +255,7 @@ def test_bad_params_raise(kwargs, field):
         (lambda log: log.update(z=log["z"][:, :1]), "z"),
         (lambda log: log.__setitem__("R", np.zeros_like(log["R"])), "R"),
         (lambda log: log["z"].__setitem__((3, 0), np.nan), "z"),
+        (lambda log: log["z"].__setitem__((3, 0), -1e200), "z"),
     ],
 )
 def test_bad_replay_log_raises(change, field):
