@@ -234,7 +234,7 @@ class SensorFrame:
         World, observing agent and observed agent (= the observed UAV's id) of each UVDAR
         row; observer != observed.
     obs_t : array (M,)
-        Stamps, finite and ``<= t``.
+        Stamps, finite, ``>= 0`` and ``<= t``.
     obs_z : array (M, 2)
         Measured relative position, observed minus observer [m].
     obs_R : array (M, 2, 2)
@@ -252,7 +252,7 @@ class SensorFrame:
     comm_world, comm_receiver, comm_sender : int array (K,)
         World, receiving and sending agent of each velocity message.
     comm_t : array (K,)
-        Stamp of each message (<= t).
+        Stamp of each message, finite, ``>= 0`` and ``<= t``.
     comm_v : array (K, 2)
         The sender's velocity [m/s].
     goal_L : array (B, N, 2)
@@ -311,7 +311,7 @@ class SensorFrame:
         if np.any(self.obs_observer == self.obs_observed):
             i = int(np.argmax(self.obs_observer == self.obs_observed))
             raise ValueError(f"obs_observed: row {i}: an agent cannot observe itself")
-        self.obs_t = as_array("obs_t", self.obs_t, (M,))
+        self.obs_t = as_array("obs_t", self.obs_t, (M,), nonnegative=True)
         if np.any(self.obs_t > self.t):
             i = int(np.argmax(self.obs_t > self.t))
             raise ValueError(f"obs_t: row {i} is {self.obs_t[i]!r}, after t = {self.t!r}")
@@ -349,7 +349,7 @@ class SensorFrame:
         if np.any(self.comm_receiver == self.comm_sender):
             i = int(np.argmax(self.comm_receiver == self.comm_sender))
             raise ValueError(f"comm_sender: row {i}: an agent does not message itself")
-        self.comm_t = as_array("comm_t", self.comm_t, (K,))
+        self.comm_t = as_array("comm_t", self.comm_t, (K,), nonnegative=True)
         if np.any(self.comm_t > self.t):
             i = int(np.argmax(self.comm_t > self.t))
             raise ValueError(f"comm_t: row {i} is {self.comm_t[i]!r}, after t = {self.t!r}")

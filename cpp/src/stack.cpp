@@ -260,8 +260,9 @@ void OnboardStack::validate(const SensorFrameView& f) const {
       index(agent_f, i, agent[i], na);
       index(other_f, i, other[i], na);
       if (other[i] == agent[i]) fail(row(other_f, i), self_msg);
-      if (!std::isfinite(stamp[i]) || stamp[i] > t)
-        fail(row(t_f, i), "must be finite and <= t = " + fmt(f.t) + ", got " + fmt(stamp[i]));
+      // >= 0 as every stamp (the frame's t, a NeighbourBank's), and not after the frame.
+      if (!(stamp[i] >= 0.0 && stamp[i] <= t))
+        fail(row(t_f, i), "must be finite, >= 0 and <= t = " + fmt(f.t) + ", got " + fmt(stamp[i]));
       if (!within_magnitude(v[2 * i]) || !within_magnitude(v[2 * i + 1]))
         fail(row(v_f, i), magnitude_message());
     }

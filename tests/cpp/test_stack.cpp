@@ -461,6 +461,16 @@ TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {
     f.comm_sender[0] = f.comm_receiver[0];
     expect_field_error(stack, f.view(), "comm_sender[0]");
   }
+  {
+    Frame f = good;
+    f.obs_t[1] = -0.01;  // before time 0, as no stamp may be
+    expect_field_error(stack, f.view(), "obs_t[1]");
+  }
+  {
+    Frame f = good;
+    f.comm_t[0] = std::nan("");
+    expect_field_error(stack, f.view(), "comm_t[0]");
+  }
   EXPECT_EQ(stack.total_tracks(), 0u);  // nothing was applied
   stack.step(good.view());
   EXPECT_GT(stack.total_tracks(), 0u);

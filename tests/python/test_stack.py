@@ -254,6 +254,8 @@ BAD = [
     _bad("obs_R", lambda a: a * np.where(np.arange(len(a)) == 1, -1.0, 1.0)[:, None, None]),
     _bad("obs_R", lambda a: a + np.array([[0.0, 1.0], [0.0, 0.0]])),  # not symmetric
     _bad("obs_t", lambda a: a + 1.0),  # after t
+    _bad("obs_t", lambda a: a - 10.0),  # before time 0
+    _bad("comm_t", lambda a: a - 10.0),
     _bad("imu_acc", lambda a: _nan_at(a, (0, 1, 0))),
     _bad("imu_acc", lambda a: a.astype(str)),  # wrong dtype
     _bad("vio_p", lambda a: _nan_at(a, (0, 2, 1))),  # NaN where vio_ok
@@ -288,6 +290,22 @@ def test_step_refuses_magnitudes_a_squared_norm_cannot_carry(field):
     stack = OnboardStack(2, 4, StackParams(), comm=True)
     with pytest.raises(ValueError, match=rf"^{field}\b.*must be finite and at most 1e150"):
         stack.step(SensorFrame(**d))
+
+
+@pytest.mark.parametrize("field", ["obs_t", "comm_t"])
+def test_step_refuses_a_row_stamp_before_time_zero_set_after_construction(field):
+    # SensorFrame refuses it when built; the core checks the frame it is given again (a field
+    # reassigned afterwards), as a NeighbourBank refuses a stamp below 0.
+    rng = np.random.default_rng(5)
+    frame = line_frame(0, 2, 4, rng)
+    stamps = np.array(getattr(frame, field), dtype=float)
+    assert stamps.size > 1
+    stamps[1] = -0.01
+    setattr(frame, field, stamps)
+    stack = OnboardStack(2, 4, StackParams(), comm=True)
+    with pytest.raises(ValueError, match=rf"^{field}\[1\]: must be finite, >= 0 and <= t"):
+        stack.step(frame)
+    assert stack.total_tracks() == 0
 
 
 def test_bad_step_leaves_state_untouched():

@@ -77,7 +77,7 @@ struct SensorFrameView {
   const std::int32_t* obs_world = nullptr;     ///< (M,)
   const std::int32_t* obs_observer = nullptr;  ///< (M,)
   const std::int32_t* obs_observed = nullptr;  ///< (M,) = the observed UAV's id
-  const double* obs_t = nullptr;               ///< (M,) stamps, <= t
+  const double* obs_t = nullptr;               ///< (M,) stamps, in [0, t]
   const double* obs_z = nullptr;               ///< (M,2) observed - observer, axes of L
   const double* obs_R = nullptr;               ///< (M,2,2) claimed covariance
   // IMU: latest lateral acceleration per agent
@@ -94,7 +94,7 @@ struct SensorFrameView {
   const std::int32_t* comm_world = nullptr;     ///< (K,)
   const std::int32_t* comm_receiver = nullptr;  ///< (K,)
   const std::int32_t* comm_sender = nullptr;    ///< (K,)
-  const double* comm_t = nullptr;               ///< (K,)
+  const double* comm_t = nullptr;               ///< (K,) stamps, in [0, t]
   const double* comm_v = nullptr;               ///< (K,2) the sender's velocity (its own L axes)
   // goal / target
   const double* goal_L = nullptr;     ///< (B,N,2) static goal in the agent's L, NaN: target
