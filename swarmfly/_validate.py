@@ -272,6 +272,34 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
     return arr
 
 
+def as_psd_covariances(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
+    """Check a stack of ``n`` 2x2 symmetric positive SEMI-definite covariances (a position
+    known exactly has a zero one); returns an ``(n, 2, 2)`` array.
+
+    The tolerances are the core's (``check_obs`` in ``cpp/src/flocking.cpp``): symmetric to
+    1e-9 relative, non-negative diagonal, determinant >= -1e-12 scale^2 with ``scale =
+    max(1, max |entry|)``; entries bounded by :data:`MAGNITUDE_MAX`. The ValueError names
+    ``name`` and the first bad row.
+    """
+    c = as_array(name, value, (n, 2, 2), magnitude=True)
+    if n == 0:
+        return c
+    scale = np.maximum(1.0, np.abs(c).max(axis=(1, 2)))
+    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
+    bad = (
+        (np.abs(c[:, 0, 1] - c[:, 1, 0]) > 1e-9 * scale)
+        | (c[:, 0, 0] < 0)
+        | (c[:, 1, 1] < 0)
+        | (det < -1e-12 * scale**2)
+    )
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"{name}: must be symmetric positive semi-definite, row {i} is {c[i].tolist()}"
+        )
+    return c
+
+
 def as_covariance(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """Check ONE 2x2 symmetric positive-definite covariance; returns a (2, 2) array.
 

@@ -53,6 +53,7 @@ from ._validate import (
     INT32_MAX,
     as_array,
     as_int_array,
+    as_psd_covariances,
     check_allocation,
     check_bool,
     check_int,
@@ -359,20 +360,7 @@ def _batch_inputs(
             f"obs_agent: entries must lie in [0, {n}), got {agent.min()}..{agent.max()}"
         )
     v = np.zeros((m, 2)) if obs_v is None else as_array("obs_v", obs_v, (m, 2))
-    if obs_cov is None:
-        cov = np.zeros((m, 2, 2))
-    else:
-        cov = as_array("obs_cov", obs_cov, (m, 2, 2))
-        asym = np.abs(cov[:, 0, 1] - cov[:, 1, 0]) > 1e-9 * np.maximum(
-            1.0, np.abs(cov).max(axis=(1, 2)) if m else 1.0
-        )
-        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-        bad = asym | (cov[:, 0, 0] < 0) | (cov[:, 1, 1] < 0) | (det < -1e-12)
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            raise ValueError(
-                f"obs_cov: must be symmetric positive semi-definite, row {i} is {cov[i].tolist()}"
-            )
+    cov = np.zeros((m, 2, 2)) if obs_cov is None else as_psd_covariances("obs_cov", obs_cov, m)
     ids = np.arange(m, dtype=np.int64) if obs_id is None else as_int_array("obs_id", obs_id, (m,))
     tgt = np.asarray(goal_is_target)
     if tgt.dtype != bool:
@@ -705,9 +693,9 @@ def select_neighbours(
     ------
     ValueError
         ``params`` is not a :class:`FlockingParams` (names ``params``); ``obs_p`` or
-        ``obs_cov`` has the wrong shape or non-finite entries (names it); a covariance is
-        not symmetric PSD or a position exceeds the magnitude bound (names the row, e.g.
-        ``obs[1].p_cov``).
+        ``obs_cov`` has the wrong shape or non-finite entries, or a covariance is not
+        symmetric positive semi-definite (names the array, and the row); a position
+        exceeds the magnitude bound (names the row, e.g. ``obs[1].p``).
 
     Examples
     --------
@@ -720,11 +708,8 @@ def select_neighbours(
     """
     core = _flocking(params).to_core()
     p = as_array("obs_p", obs_p, (None, 2))
-    cov = (
-        np.zeros((p.shape[0], 2, 2))
-        if obs_cov is None
-        else as_array("obs_cov", obs_cov, (p.shape[0], 2, 2))
-    )
+    m = p.shape[0]
+    cov = np.zeros((m, 2, 2)) if obs_cov is None else as_psd_covariances("obs_cov", obs_cov, m)
     return np.asarray(_core.select_neighbours(core, p, np.zeros_like(p), cov), dtype=np.int64)
 
 

@@ -40,6 +40,7 @@ from ._validate import (
     as_covariance,
     as_covariances,
     as_int_array,
+    as_psd_covariances,
     check_bool,
     check_int,
     check_scalar,
@@ -272,13 +273,7 @@ def _neighbour_arrays(
     def psd(name: str, c: ArrayLike | None) -> Array:
         if c is None:
             return np.zeros((k, 2, 2))
-        arr = as_array(name, c, (k, 2, 2))
-        if np.any(np.abs(arr[:, 0, 1] - arr[:, 1, 0]) > 1e-9 * np.maximum(1, np.abs(arr).max())):
-            raise ValueError(f"{name}: must be symmetric")
-        det = arr[:, 0, 0] * arr[:, 1, 1] - arr[:, 0, 1] ** 2
-        if np.any(arr[:, 0, 0] < 0) or np.any(arr[:, 1, 1] < 0) or np.any(det < -1e-12):
-            raise ValueError(f"{name}: must be positive semi-definite")
-        return arr
+        return as_psd_covariances(name, c, k)
 
     ids_ = as_int_array("ids", ids, (k,)) if ids is not None else np.arange(k, dtype=np.int64)
     if k > 1:

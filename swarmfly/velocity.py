@@ -38,6 +38,7 @@ from ._validate import (
     as_array,
     as_covariances,
     as_int_array,
+    as_psd_covariances,
     check_bool,
     check_int,
     check_scalar,
@@ -281,8 +282,7 @@ class VelocityEstimator:
             raise ValueError(f"obs_agent: entries must lie in [0, {self._n}), got {agent.tolist()}")
         p = as_array("obs_p", obs_p, (m, 2))
         v = as_array("obs_v", obs_v, (m, 2))
-        p_cov = as_array("obs_p_cov", obs_p_cov, (m, 2, 2))
-        _check_psd("obs_p_cov", p_cov)
+        p_cov = as_psd_covariances("obs_p_cov", obs_p_cov, m)
         v_cov = None if obs_v_cov is None else as_covariances("obs_v_cov", obs_v_cov, m)
         if v_cov is not None and v_cov.ndim == 2:
             v_cov = v_cov[None]
@@ -428,8 +428,7 @@ def estimate_desired_velocity(
     m = ids.shape[0]
     p = as_array("obs_p", obs_p, (m, 2))
     v = as_array("obs_v", obs_v, (m, 2))
-    c = as_array("obs_p_cov", obs_p_cov, (m, 2, 2))
-    _check_psd("obs_p_cov", c)
+    c = as_psd_covariances("obs_p_cov", obs_p_cov, m)
     ii = check_int("i", i, 0, max(m - 1, 0))
     if m == 0:
         raise ValueError("obs_id: needs at least one oUAV")
@@ -438,25 +437,6 @@ def estimate_desired_velocity(
     tgt = check_bool("goal_is_target", goal_is_target)
     vd, nb, added = _core.velocity_desired(params.to_core(), ids, p, v, c, ii, vs, g, tgt)
     return np.asarray(vd), [int(k) for k in nb], bool(added)
-
-
-def _check_psd(name: str, c: NDArray[np.float64]) -> None:
-    """Every (2, 2) matrix symmetric (1e-9 relative) and positive semi-definite."""
-    if c.shape[0] == 0:
-        return
-    scale = np.maximum(1.0, np.abs(c).max(axis=(1, 2)))
-    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
-    bad = (
-        (np.abs(c[:, 0, 1] - c[:, 1, 0]) > 1e-9 * scale)
-        | (c[:, 0, 0] < 0)
-        | (c[:, 1, 1] < 0)
-        | (det < -1e-12 * scale**2)
-    )
-    if np.any(bad):
-        i = int(np.argmax(bad))
-        raise ValueError(
-            f"{name}: must be symmetric positive semi-definite, row {i} is {c[i].tolist()}"
-        )
 
 
 def _series(name: str, value: Any) -> list[NDArray[np.float64]]:

@@ -396,3 +396,49 @@ def test_negative_time_is_refused_everywhere(t: float) -> None:
     ):
         with pytest.raises(ValueError, match=r"^t0?: must be >= 0"):
             call()
+
+
+# ------------------------------------------- positive semi-definite position covariances
+
+
+def _psd_entries() -> list:
+    """Every entry that takes a stack of (2, 2) position covariances of observed UAVs (a zero
+    one allowed), as (name of the array, call on two covariances)."""
+    p = np.array([[13.0, 0.0], [0.0, 13.0]])
+    v = np.zeros((2, 2))
+    ve = sf.VelocityEstimator(sf.VelocityEstimatorParams(), 1)
+    fc = sf.FlockingController(sf.FlockingParams())
+    return [
+        ("obs_cov", lambda c: sf.select_neighbours(sf.FlockingParams(), p, c)),
+        ("obs_cov", lambda c: fc.command([0, 0], p, v, c, goal_rel=[[50.0, 0.0]])),
+        (
+            "obs_p_cov",
+            lambda c: sf.estimate_desired_velocity(
+                sf.VelocityEstimatorParams(), [1, 2], p, v, c, 0, [0.0, 0.0], [50.0, 0.0]
+            ),
+        ),
+        (
+            "obs_p_cov",
+            lambda c: ve.step(0.1, [0, 0], [1, 2], p, v, c, [[0.0, 0.0]], [[50.0, 0.0]]),
+        ),
+        ("p_cov", lambda c: sf.self_position_from_neighbours(p, p, np.tile(I2, (2, 1, 1)), c)),
+    ]
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [[1.0, 0.5], [0.2, 1.0]],  # not symmetric
+        [[-1.0, 0.0], [0.0, 1.0]],  # negative variance
+        [[1.0, 2.0], [2.0, 1.0]],  # indefinite
+        [[1e200, 0.0], [0.0, 1.0]],  # beyond the magnitude bound
+    ],
+)
+def test_position_covariances_are_checked_alike_naming_the_array_and_row(bad) -> None:
+    # One check (as_psd_covariances) for every entry: the message names the argument the
+    # caller passed and the row, where the core would name its own row field (obs[1].p_cov).
+    for name, call in _psd_entries():
+        call(np.zeros((2, 2, 2)))  # exact positions are fine
+        c = np.stack([I2, np.asarray(bad)])
+        with pytest.raises(ValueError, match=rf"^{name}: must be .*(row 1|index \(1,)"):
+            call(c)
