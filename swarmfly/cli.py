@@ -80,6 +80,8 @@ def _parse_set(items: list[str], option: str = "--set", unique: bool = False) ->
             raise ValueError(f"{option}: expected KEY=VALUE, got {item!r}")
         key, val = item.split("=", 1)
         key = key.strip()
+        if not key:
+            raise ValueError(f"{option}: expected KEY=VALUE with a non-empty KEY, got {item!r}")
         if unique and key in out:
             raise ValueError(f"{option}: {key} given twice")
         try:

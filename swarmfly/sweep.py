@@ -109,8 +109,8 @@ def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
     keys = list(grid)
     values = []
     for k in keys:
-        if not isinstance(k, str):
-            raise ValueError(f"grid: keys must be dotted key strings, got {k!r}")
+        if not isinstance(k, str) or not k.strip():
+            raise ValueError(f"grid: keys must be non-empty dotted key strings, got {k!r}")
         if k == "seed":
             raise ValueError("seed: use seeds=, not the grid (the grid's seed would be ignored)")
         v = grid[k]

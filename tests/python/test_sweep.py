@@ -33,6 +33,7 @@ def test_expand_grid_and_parse_seeds():
         (dict(grid={"uvdar.rate_hz": [-1.0]}), ValueError, "uvdar.rate_hz"),
         (dict(grid={"comm.enabled": []}), ValueError, "comm.enabled"),
         (dict(grid={"comm.enabled": "yes"}), ValueError, "comm.enabled"),
+        (dict(grid={"": [1, 2]}), ValueError, "^grid: keys must be non-empty"),
         (dict(seeds="3-1"), ValueError, "seeds"),
         (dict(seeds=0), ValueError, "seeds"),
         (dict(seeds=[-1]), ValueError, "seeds"),
@@ -102,3 +103,15 @@ def test_cli_sweep_rejects_a_non_array_grid(capsys):
 
     assert main(["sweep", SCENARIO, "--grid", "comm.enabled=true", "--quiet"]) == 2
     assert "--grid" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("command", "option", "item"), [("sweep", "--grid", "=[1,2]"), ("run", "--set", " =3")]
+)
+def test_cli_names_the_option_of_an_empty_key(capsys, command, option, item):
+    from swarmfly.cli import main
+
+    assert main([command, SCENARIO, option, item, "--quiet"]) == 2
+    assert f"swarmfly: error: {option}: expected KEY=VALUE with a non-empty KEY" in (
+        capsys.readouterr().err
+    )
