@@ -50,8 +50,9 @@ def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[
     ``min_t`` samples and ``min_n`` agents: a mean or an extreme over none has no value.
 
     Every entry must be finite: these are truth (or a stack's estimates, which are always
-    finite), and a NaN would not propagate alike through every metric (a distance compared
-    with NaN is never below the collision distance, so a collision would go uncounted)."""
+    finite), and a NaN would not act alike in every metric (a distance compared with NaN is
+    never below the collision distance, so a collision running through a NaN sample would
+    count as two onsets)."""
     arr = as_array(name, p, finite=False)
     if arr.ndim == 3:
         arr = arr[None]
@@ -163,7 +164,8 @@ def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool
 
     ``(i, j)`` is an edge iff ``|p_i - p_k|^2 + |p_j - p_k|^2 >= |p_i - p_j|^2`` for every
     other ``k`` (no UAV inside the circle on diameter ``ij``) and ``|p_i - p_j| <=
-    max_distance`` (> 0; default inf, no bound). Symmetric, false on the diagonal. Computed in time chunks (``O(N^3)``).
+    max_distance`` (> 0; default inf, no bound). Symmetric, false on the diagonal.
+    Computed in time chunks (``O(N^3)``).
     """
     p = _pos("p", p)
     # inf (the default): no distance bound; otherwise a positive finite distance.
@@ -339,8 +341,9 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
     err : (..., d)
         Estimate minus truth (e.g. a neighbour filter's position minus the true relative position).
     P : (..., d, d)
-        The filter's covariance for that estimate: symmetric positive definite, or all NaN
-        where there is no estimate (that entry's NEES is NaN, and its ``err`` is not read).
+        The filter's covariance for that estimate: symmetric positive definite, or with a
+        NaN entry where there is no estimate (that entry's NEES is NaN, and its ``err`` is
+        not read).
 
     Returns
     -------
