@@ -309,7 +309,10 @@ def run_sweep(
                 n_workers=workers or os.cpu_count() or 1,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                # A free port of the OS's choice: with None the scheduler's HTTP server
+                # still takes 8787, and a second sweep (or any dask cluster) running at the
+                # same time made it warn and move (an error under -W error).
+                dashboard_address=":0",
             )
             client = Client(cluster)
         try:

@@ -71,6 +71,22 @@ def test_backends_agree_bit_for_bit():
     pd.testing.assert_frame_equal(serial, dask)
 
 
+def test_dask_backend_starts_beside_another_cluster_on_the_default_port():
+    # Two test runs (or two sweeps) on one machine: the first holds 8787, dask's default
+    # HTTP port. The sweep's own cluster takes a free port instead, without the "Port 8787
+    # is already in use" warning (an error here: pytest runs with -W error).
+    import socket
+
+    with socket.socket() as other:
+        try:
+            other.bind(("127.0.0.1", 8787))
+        except OSError:
+            pytest.skip("port 8787 is taken on this machine already")
+        other.listen()
+        df = sweep.run_sweep(SCENARIO, short_grid(), seeds=[0], backend="dask", workers=1)
+    assert len(df) == len(sweep.expand_grid(short_grid()))
+
+
 def test_cli_sweep_prints_grouped_table_and_writes_csv(tmp_path, capsys):
     from swarmfly.cli import main
 
