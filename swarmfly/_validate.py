@@ -321,11 +321,14 @@ def check_scalar(
     lo: float | None = None,
     hi: float | None = None,
     integer: bool = False,
+    allow_inf: bool = False,
 ) -> float:
     """Check a real scalar; returns it as float (or int when ``integer``).
 
     With ``integer`` the value goes through :func:`check_int` (exact, int64 range), and
-    the sign and ``lo``/``hi`` bounds are checked on the exact integer.
+    the sign and ``lo``/``hi`` bounds are checked on the exact integer. With ``allow_inf``
+    +inf passes the finiteness test (a parameter whose inf means "no bound"); the sign and
+    bounds still apply, and NaN and -inf are still refused.
     """
     v: float
     if integer:
@@ -337,7 +340,7 @@ def check_scalar(
             v = float(value)
         except OverflowError:  # a Python int beyond the float range
             raise ValueError(f"{name}: must be finite, got {value!r}") from None
-        if not math.isfinite(v):
+        if not math.isfinite(v) and not (allow_inf and v == math.inf):
             raise ValueError(f"{name}: must be finite, got {value!r}")
     if positive and not v > 0:
         raise ValueError(f"{name}: must be > 0, got {value!r}")

@@ -19,7 +19,6 @@ agents, xy), scalars per agent ``(B, T, N)``; every metric returns one value per
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -168,12 +167,7 @@ def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool
     Computed in time chunks (``O(N^3)``).
     """
     p = _pos("p", p)
-    # inf (the default): no distance bound; otherwise a positive finite distance.
-    r = (
-        math.inf
-        if isinstance(max_distance, (float, np.floating)) and max_distance == math.inf
-        else check_scalar("max_distance", max_distance, positive=True)
-    )
+    r = check_scalar("max_distance", max_distance, positive=True, allow_inf=True)  # inf: no bound
     B, T, N, _ = p.shape
     out = np.zeros((B, T, N, N), dtype=bool)
     chunk = max(1, int(4_000_000 // max(1, B * N**3)))

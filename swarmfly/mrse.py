@@ -842,11 +842,9 @@ class AdaptiveFusionParams:
     def __post_init__(self) -> None:
         self.rate = check_scalar("rate", self.rate, positive=True)
         self.max_features = check_scalar("max_features", self.max_features, positive=True)
-        a = self.age_average_time
-        if isinstance(a, (int, float)) and not isinstance(a, bool) and math.isinf(a) and a > 0:
-            self.age_average_time = math.inf
-        else:
-            self.age_average_time = check_scalar("age_average_time", a, positive=True)
+        self.age_average_time = check_scalar(
+            "age_average_time", self.age_average_time, positive=True, allow_inf=True
+        )
         self.initial_age_average = check_scalar(
             "initial_age_average", self.initial_age_average, positive=True
         )
