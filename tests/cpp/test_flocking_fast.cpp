@@ -80,15 +80,33 @@ Vec2 random_goal(std::mt19937_64& rng, bool target) {
   return Vec2(d * std::cos(a), d * std::sin(a));
 }
 
-// The positions and velocities of a list as the array entries read them.
-void split_states(const std::vector<NeighbourEstimate>& obs, std::vector<Vec2>& p,
-                  std::vector<Vec2>& v) {
-  p.clear();
-  v.clear();
-  for (const auto& o : obs) {
-    p.push_back(o.p);
-    v.push_back(o.v);
+// A random scene and goal for the law under prm, with its geometry (flocking_geometry into
+// geo) and the positions and velocities of the list as the array entries read them. Draws
+// the scene, the target flag and the goal from rng, in that order.
+struct LawCase {
+  std::vector<NeighbourEstimate> obs;
+  bool target = false;
+  Vec2 goal;
+  std::vector<Vec2> p, v;
+};
+LawCase random_case(const FlockingParams& prm, std::mt19937_64& rng, FlockingWorkspace& geo) {
+  LawCase c;
+  c.obs = random_scene(rng, static_cast<int>(rng() % 10));
+  c.target = rng() % 3 == 0;
+  c.goal = random_goal(rng, c.target);
+  flocking_geometry(prm, c.obs, geo);
+  for (const auto& o : c.obs) {
+    c.p.push_back(o.p);
+    c.v.push_back(o.v);
   }
+  return c;
+}
+
+// Without the heading both outputs give NaN there (NaN != NaN): checked, then set equal.
+void expect_nan_heading_then_clear(FlockingOutput& x, FlockingOutput& y, int trial) {
+  EXPECT_TRUE(std::isnan(x.heading) && std::isnan(x.psi)) << "trial " << trial;
+  EXPECT_TRUE(std::isnan(y.heading) && std::isnan(y.psi)) << "trial " << trial;
+  x.heading = y.heading = x.psi = y.psi = 0.0;
 }
 // Why scenes were excluded: at min_sep, at triangle_angle, a bearing-order tie, at the
 // blind-spot bound.
@@ -267,12 +285,12 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
   int searches = 0;
   for (int trial = 0; trial < 3000; ++trial) {
     const FlockingParams prm = random_params(rng);
-    const auto obs = random_scene(rng, static_cast<int>(rng() % 10));
-    const bool target = rng() % 3 == 0;
-    const Vec2 goal = random_goal(rng, target);
-    flocking_geometry(prm, obs, geo);
-    std::vector<Vec2> p, v;
-    split_states(obs, p, v);
+    LawCase lc = random_case(prm, rng, geo);
+    const auto& obs = lc.obs;
+    const bool target = lc.target;
+    const Vec2 goal = lc.goal;
+    std::vector<Vec2>& p = lc.p;
+    std::vector<Vec2>& v = lc.v;
     std::vector<double> dist = geo.dist;
     std::vector<Vec2> u = geo.u;
     std::vector<unsigned char> trusted = geo.trusted;
@@ -288,13 +306,8 @@ TEST(FlockingFast, ArrayEntriesEqualListEntries) {
     EXPECT_EQ(sel_list, sel_arr) << "trial " << trial;
     for (unsigned flags : {0u, static_cast<unsigned>(kFlockingNoHeading)}) {
       const bool no_heading = flags != 0u;
-      // Without the heading both give NaN there (NaN != NaN): checked, then set equal.
       auto same = [&](FlockingOutput& x, FlockingOutput& y) {
-        if (no_heading) {
-          EXPECT_TRUE(std::isnan(x.heading) && std::isnan(x.psi)) << "trial " << trial;
-          EXPECT_TRUE(std::isnan(y.heading) && std::isnan(y.psi)) << "trial " << trial;
-          x.heading = y.heading = x.psi = y.psi = 0.0;
-        }
+        if (no_heading) expect_nan_heading_then_clear(x, y, trial);
         expect_same(x, y, trial);
       };
       flocking_command_unchecked(prm, obs, goal, target, ws_list, a, flags);
@@ -349,13 +362,11 @@ TEST(FlockingFast, SharedWorkspaceAndFixedFlagPathsEqualFresh) {
     // caches interleave.
     std::mt19937_64 prm_rng(static_cast<unsigned>(rng() % 4));
     const FlockingParams prm = random_params(prm_rng);
-    const auto obs = random_scene(rng, static_cast<int>(rng() % 10));
-    const bool target = rng() % 3 == 0;
-    const Vec2 goal = random_goal(rng, target);
-    flocking_geometry(prm, obs, geo);
-    std::vector<Vec2> p, v;
-    split_states(obs, p, v);
-    const FlockingObsArrays arr{obs.size(),      p.data(),     v.data(),
+    const LawCase lc = random_case(prm, rng, geo);
+    const auto& obs = lc.obs;
+    const bool target = lc.target;
+    const Vec2 goal = lc.goal;
+    const FlockingObsArrays arr{obs.size(),      lc.p.data(),  lc.v.data(),
                                 geo.dist.data(), geo.u.data(), geo.trusted.data()};
     {
       FlockingWorkspace fresh;
@@ -375,11 +386,7 @@ TEST(FlockingFast, SharedWorkspaceAndFixedFlagPathsEqualFresh) {
     // general path, geometry computed anew).
     flocking_command_unchecked(prm, arr, goal, target, shared_law, a, flags);
     flocking_command_unchecked(prm, obs, goal, target, fresh, b, flags);
-    if ((flags & kFlockingNoHeading) != 0u) {
-      EXPECT_TRUE(std::isnan(a.heading) && std::isnan(a.psi)) << "trial " << trial;
-      EXPECT_TRUE(std::isnan(b.heading) && std::isnan(b.psi)) << "trial " << trial;
-      a.heading = b.heading = a.psi = b.psi = 0.0;
-    }
+    if ((flags & kFlockingNoHeading) != 0u) expect_nan_heading_then_clear(a, b, trial);
     expect_same(a, b, trial);
   }
   EXPECT_GT(given_runs, 1000);
