@@ -1,7 +1,11 @@
 // Bindings of the batched onboard stack. Thin: swarmfly/stack.py checks shapes, dtypes and
 // names the fields; here every array's size is checked once more (so a direct call can never
 // read out of bounds) and the core validates the values. The step runs with the GIL released
-// after the inputs are pinned as C-contiguous arrays and the outputs allocated.
+// after the inputs are pinned as C-contiguous arrays and the outputs allocated. Its arrays are
+// taken as they are (noconvert: C-contiguous, of the exact dtype), never converted: a frame
+// field reassigned after construction with a list or another dtype would be cast (0.5 to
+// True), so it is a TypeError here, and OnboardStack.step checks the frame again, naming the
+// field. The simulation's frames are of the exact dtypes, so they are never converted.
 #include "swarmfly/stack.hpp"
 
 #include <pybind11/eigen.h>
@@ -97,12 +101,17 @@ void bind_stack(py::module_& m) {
             d["n_neighbours"] = n_nb;
             return d;
           },
-          py::arg("t"), py::arg("obs_world"), py::arg("obs_observer"), py::arg("obs_observed"),
-          py::arg("obs_t"), py::arg("obs_z"), py::arg("obs_R"), py::arg("imu_acc"),
-          py::arg("vio_p"), py::arg("vio_v"), py::arg("vio_a"), py::arg("vio_count"),
-          py::arg("vio_age_sum"), py::arg("vio_ok"), py::arg("comm_world"),
-          py::arg("comm_receiver"), py::arg("comm_sender"), py::arg("comm_t"), py::arg("comm_v"),
-          py::arg("goal_L"), py::arg("target_z"), py::arg("target_R"), py::arg("target_seen"))
+          py::arg("t"), py::arg("obs_world").noconvert(), py::arg("obs_observer").noconvert(),
+          py::arg("obs_observed").noconvert(), py::arg("obs_t").noconvert(),
+          py::arg("obs_z").noconvert(), py::arg("obs_R").noconvert(),
+          py::arg("imu_acc").noconvert(), py::arg("vio_p").noconvert(),
+          py::arg("vio_v").noconvert(), py::arg("vio_a").noconvert(),
+          py::arg("vio_count").noconvert(), py::arg("vio_age_sum").noconvert(),
+          py::arg("vio_ok").noconvert(), py::arg("comm_world").noconvert(),
+          py::arg("comm_receiver").noconvert(), py::arg("comm_sender").noconvert(),
+          py::arg("comm_t").noconvert(), py::arg("comm_v").noconvert(),
+          py::arg("goal_L").noconvert(), py::arg("target_z").noconvert(),
+          py::arg("target_R").noconvert(), py::arg("target_seen").noconvert())
       .def_property_readonly("n_worlds", &OnboardStack::n_worlds)
       .def_property_readonly("n_agents", &OnboardStack::n_agents)
       .def_property("threads", &OnboardStack::threads, &OnboardStack::set_threads)

@@ -532,11 +532,12 @@ class OnboardStack:
         try:
             d = self._core_step(frame)
         except (TypeError, AttributeError):
-            # A field reassigned after construction with a value the core cannot take (a
-            # string, None, a list): pybind11 would answer with its signature dump. Convert
-            # and check the fields again as the constructor does (a ValueError naming the
-            # field, or a frame the core takes); on this failure path only, so a valid frame
-            # costs nothing more.
+            # A field reassigned after construction with a value the core does not take as it
+            # is (a string, None, a list, an array of another dtype or layout): the core
+            # converts nothing, since a cast would turn a list of 0.5 into True, and pybind11
+            # would answer with its signature dump. Convert and check the fields again as the
+            # constructor does (a ValueError naming the field, or a frame the core takes); on
+            # this failure path only, so a valid frame costs nothing more.
             fields = {f.name: getattr(frame, f.name) for f in dataclasses.fields(SensorFrame)}
             try:
                 checked = SensorFrame(**fields)

@@ -411,3 +411,54 @@ def test_a_field_reassigned_with_a_wrong_type_raises_naming_it(field, value):
     frame = SensorFrame.blank(0.1, 1, 2, goal_L=[50.0, 0.0])
     frame.imu_acc = frame.imu_acc.tolist()
     assert stack.step(frame).v_cmd.tobytes() == ref.v_cmd.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("field", "mutate", "message"),
+    [
+        ("vio_ok", lambda a: np.where(a, 0.5, 0.0), "must be a bool array"),
+        ("vio_ok", lambda a: np.where(a, 0.5, 0.0).tolist(), "must be a bool array"),
+        ("vio_count", lambda a: (a + 0.5).tolist(), "must hold whole numbers"),
+        ("vio_count", lambda a: a + 0.5, "must hold whole numbers"),
+        ("obs_observed", lambda a: a + 0.25, "must hold whole numbers"),
+    ],
+)
+def test_a_field_reassigned_with_values_a_cast_would_change_raises_naming_it(
+    field, mutate, message
+):
+    # The core took its arrays through pybind11's forcecast: 0.5 became True and 2.5 became 2,
+    # and the frame was stepped on the changed values. It now takes them only as they are.
+    frame = line_frame(0, 1, 3, np.random.default_rng(11))
+    assert frame.vio_ok.all() and len(frame.obs_world) > 0  # the cast values would have been taken
+    setattr(frame, field, mutate(getattr(frame, field)))
+    stack = OnboardStack(1, 3)
+    with pytest.raises(ValueError, match=rf"^{field}: {message}"):
+        stack.step(frame)
+    assert stack.time == 0.0  # nothing was stepped
+
+
+def test_a_field_reassigned_with_the_same_values_in_another_form_steps_as_the_array():
+    # Another dtype holding the same values, or a non-contiguous view: converted by the
+    # frame's own checks, and the step is bit for bit that of the original frame.
+    def frame() -> SensorFrame:
+        return line_frame(0, 1, 3, np.random.default_rng(12))
+
+    def strided(a: np.ndarray) -> np.ndarray:
+        wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))
+        wide[..., ::2] = a
+        return wide[..., ::2]
+
+    ref = OnboardStack(1, 3).step(frame())
+    for field, other in [
+        ("obs_world", lambda a: a.astype(np.int64)),
+        ("obs_observed", lambda a: a.astype(float)),
+        ("vio_ok", lambda a: a.astype(np.int8)),
+        ("imu_acc", lambda a: a.tolist()),
+        ("imu_acc", strided),
+        ("obs_z", strided),
+    ]:
+        f = frame()
+        setattr(f, field, other(getattr(f, field)))
+        out = OnboardStack(1, 3).step(f)
+        assert out.v_cmd.tobytes() == ref.v_cmd.tobytes(), field
+        assert out.p_est.tobytes() == ref.p_est.tobytes(), field
