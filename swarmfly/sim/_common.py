@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -24,6 +24,10 @@ __all__ = [
     "check_table_types",
     "check_unique",
     "check_unique_seeds",
+    "libm_atan2",
+    "libm_cos",
+    "libm_exp",
+    "libm_sin",
     "pair_search",
     "wrap_angle",
 ]
@@ -157,6 +161,32 @@ def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> No
             and not -INT32_MAX - 1 <= int(val) <= INT32_MAX
         ):
             raise ValueError(f"{path}: must be an integer in [-2**31, 2**31 - 1], got {val!r}")
+
+
+def _elementwise(f: Callable[..., float], nin: int) -> Callable[..., NDArray[np.float64]]:
+    u = np.frompyfunc(f, nin, 1)
+
+    def g(*args: Any) -> NDArray[np.float64]:
+        return np.asarray(u(*args), dtype=np.float64)
+
+    g.__name__ = g.__qualname__ = f"libm_{f.__name__}"
+    g.__doc__ = (
+        f"``math.{f.__name__}`` elementwise over arrays (broadcast as a ufunc): the C "
+        "library's function, on every CPU, as the C++ core calls it."
+    )
+    return g
+
+
+# The world's transcendental functions go through the C library (Python's math), not NumPy's
+# ufuncs: on a CPU with AVX-512, np.exp, np.sin, np.cos and np.arctan2 run NumPy's own vector
+# kernels, whose last bits differ from the C library's (numpy/numpy#23523), so one seed would
+# fly differently, bit for bit, on another kind of CPU (a sweep on a mixed cluster would not
+# give one table). They are called on B x N values at the start and on B per substep (the
+# target), where the cost of a Python call per value is small.
+libm_exp = _elementwise(math.exp, 1)
+libm_sin = _elementwise(math.sin, 1)
+libm_cos = _elementwise(math.cos, 1)
+libm_atan2 = _elementwise(math.atan2, 2)
 
 
 def wrap_angle(a: NDArray[np.float64] | float) -> Any:

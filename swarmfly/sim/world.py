@@ -21,7 +21,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from .._validate import check_scalar
-from ._common import check_choice, check_pair, check_positive_int, wrap_angle
+from ._common import (
+    check_choice,
+    check_pair,
+    check_positive_int,
+    libm_atan2,
+    libm_cos,
+    libm_exp,
+    libm_sin,
+    wrap_angle,
+)
 
 __all__ = [
     "ACCELERATION_MAX",
@@ -286,7 +295,7 @@ def initial_positions(
             for _ in range(1000):
                 r = radius * np.sqrt(rng.random(n_agents))
                 a = rng.uniform(-math.pi, math.pi, n_agents)
-                q = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+                q = np.stack([r * libm_cos(a), r * libm_sin(a)], axis=1)
                 d = np.linalg.norm(q[:, None] - q[None], axis=2) + np.eye(n_agents) * 1e9
                 if d.min() >= params.min_separation:
                     break
@@ -359,7 +368,9 @@ class World:
         self.u = np.zeros((B, N, 2))  # the first-order response (v = u + gust)
         self.gust = np.zeros((B, N, 2))
         with np.errstate(over="ignore"):  # an overflow is refused just below, naming the keys
-            self.tau_i = dynamics.tau * np.exp(dynamics.tau_spread * rng.standard_normal((B, N, 1)))
+            self.tau_i = dynamics.tau * libm_exp(
+                dynamics.tau_spread * rng.standard_normal((B, N, 1))
+            )
         if not (np.isfinite(self.tau_i).all() and (self.tau_i > 0).all()):
             raise ValueError(
                 "dynamics.tau, dynamics.tau_spread: a UAV's time constant "
@@ -374,7 +385,7 @@ class World:
             self.target_p = np.tile(rot @ np.asarray(tp.start), (B, 1))
             self.target_heading = np.full(B, tp.heading + math.atan2(s, c))
             self.target_v = tp.speed * np.stack(
-                [np.cos(self.target_heading), np.sin(self.target_heading)], axis=1
+                [libm_cos(self.target_heading), libm_sin(self.target_heading)], axis=1
             )
             self._target_goal_heading = self.target_heading.copy()
             self._next_evasion = rng.exponential(tp.evasive_period, B)
@@ -474,12 +485,14 @@ class World:
                 away = self.target_p - self.p.mean(axis=1)
                 near = np.hypot(away[:, 0], away[:, 1]) < tp.flee_distance
                 if np.any(near):
-                    self._target_goal_heading[near] = np.arctan2(away[near, 1], away[near, 0])
+                    self._target_goal_heading[near] = libm_atan2(away[near, 1], away[near, 0])
             err = wrap_angle(self._target_goal_heading - self.target_heading)
             self.target_heading = wrap_angle(
                 self.target_heading + np.clip(err, -tp.turn_rate_max * h, tp.turn_rate_max * h)
             )
-            vel = tp.speed * np.stack([np.cos(self.target_heading), np.sin(self.target_heading)], 1)
+            vel = tp.speed * np.stack(
+                [libm_cos(self.target_heading), libm_sin(self.target_heading)], 1
+            )
             self.target_p = self.target_p + 0.5 * (self.target_v + vel) * h
             self.target_v = vel
 

@@ -392,6 +392,29 @@ def test_same_seed_bit_identical_different_seeds_differ(tmp_path):
         assert np.array_equal(a[k], back[k], equal_nan=True), k
 
 
+@pytest.mark.parametrize(
+    ("preset", "over"),
+    [
+        ("paper-static-goal", {"formation.layout": "random"}),  # tau spread, random discs
+        ("paper-interception", {}),  # the evasive target: heading, flee bearing
+    ],
+)
+def test_a_flight_does_not_depend_on_numpys_transcendental_kernels(monkeypatch, preset, over):
+    # On a CPU with AVX-512, NumPy's exp, sin, cos and arctan2 run vector kernels whose last
+    # bits differ from the C library's (numpy/numpy#23523): a seed flew differently, bit for
+    # bit, on another kind of CPU. Here NumPy's results are moved by one ulp, as such a CPU
+    # would move some of them; the flight must not change.
+    cfg = _short(preset, n_worlds=2, duration=3.0, **over)
+    ref = sim.Simulation(cfg, seed=5).run()
+    for name in ("exp", "sin", "cos", "arctan2"):
+        f = getattr(np, name)
+        monkeypatch.setattr(np, name, lambda *a, f=f, **k: np.nextafter(f(*a, **k), np.inf))
+    assert np.exp(0.0) != 1.0  # the patch is in force
+    moved = sim.Simulation(cfg, seed=5).run()
+    for k in ref.arrays:
+        assert np.array_equal(ref[k], moved[k], equal_nan=True), k
+
+
 def test_frames_hold_sensor_data_not_truth():
     cfg = _short(duration=1.0)
     s = sim.Simulation(cfg, seed=0, stack=StandIn(1, 6))
