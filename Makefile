@@ -14,9 +14,15 @@ JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 export CMAKE_BUILD_PARALLEL_LEVEL ?= $(JOBS)
 CPP_BUILD := build/cpp
 PYTEST_ARGS ?=
+# The Python packages the README's commands install, at the versions last tested together
+# (every package, dependencies included): a fresh machine gets the environment CI passed with,
+# not whatever PyPI holds that day. To upgrade: `make test LOCK=` (the newest releases), then
+# `make lock`, which rewrites the file from .venv.
+LOCK ?= constraints.txt
+PIP_LOCK := $(if $(LOCK),-c $(LOCK))
 CPP_SOURCES = $(wildcard cpp/include/swarmfly/*.hpp cpp/src/*.cpp bindings/*.hpp bindings/*.cpp tests/cpp/*.cpp benchmarks/cpp/*.cpp)
 
-.PHONY: demo test deps venv install test-cpp test-py lint format stubs bench clean
+.PHONY: demo test deps venv install test-cpp test-py lint format stubs bench lock clean
 
 demo: install
 	$(PY) experiments/flagship.py
@@ -40,14 +46,14 @@ deps:
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q "scikit-build-core>=0.10" "pybind11>=2.12" "cmake>=3.18" ninja setuptools wheel
+	$(PIP) install -q $(PIP_LOCK) --upgrade pip
+	$(PIP) install -q $(PIP_LOCK) "scikit-build-core>=0.10" "pybind11>=2.12" "cmake>=3.18" ninja setuptools wheel
 	touch $@
 
 venv: $(VENV)/.created
 
 install: deps venv
-	$(PIP) install -q --no-build-isolation -Ccmake.define.SWARMFLY_WERROR=$(WERROR) -e ".[test,bench]"
+	$(PIP) install -q $(PIP_LOCK) --no-build-isolation -Ccmake.define.SWARMFLY_WERROR=$(WERROR) -e ".[test,bench]"
 
 test-cpp: deps venv
 	$(VENV)/bin/cmake -S . -B $(CPP_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release \
@@ -72,6 +78,12 @@ format: venv
 # Regenerate the committed stubs from the built module (tests fail when they drift).
 stubs: install
 	$(PY) scripts/gen_stubs.py
+
+# Rewrite constraints.txt from the packages in .venv (after `make test` passed with them).
+lock:
+	@test -x $(PY) || { echo "no $(VENV): run make test first"; exit 1; }
+	{ echo "# Written by \`make lock\` from a .venv that passed \`make test\` (see the Makefile's LOCK)."; \
+	  $(PIP) freeze --all --exclude-editable; } > constraints.txt
 
 bench: install test-cpp
 	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2
