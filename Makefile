@@ -18,7 +18,8 @@ PYTEST_ARGS ?=
 # (every package, dependencies included): a fresh machine gets the environment CI passed with,
 # not whatever PyPI holds that day. To upgrade: `make test LOCK=` (the newest releases), then
 # `make lock`, which rewrites the file from .venv.
-LOCK ?= constraints.txt
+LOCK_FILE := constraints.txt
+LOCK ?= $(LOCK_FILE)
 PIP_LOCK := $(if $(LOCK),-c $(LOCK))
 CPP_SOURCES = $(wildcard cpp/include/swarmfly/*.hpp cpp/src/*.cpp bindings/*.hpp bindings/*.cpp tests/cpp/*.cpp benchmarks/cpp/*.cpp)
 
@@ -79,11 +80,11 @@ format: venv
 stubs: install
 	$(PY) scripts/gen_stubs.py
 
-# Rewrite constraints.txt from the packages in .venv (after `make test` passed with them).
+# Rewrite the lock from the packages in .venv (after `make test` passed with them).
 lock:
 	@test -x $(PY) || { echo "no $(VENV): run make test first"; exit 1; }
 	{ echo "# Written by \`make lock\` from a .venv that passed \`make test\` (see the Makefile's LOCK)."; \
-	  $(PIP) freeze --all --exclude-editable; } > constraints.txt
+	  $(PIP) freeze --all --exclude-editable; } > $(LOCK_FILE)
 
 bench: install test-cpp
 	$(CPP_BUILD)/bench_filters --benchmark_min_time=0.2

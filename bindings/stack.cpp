@@ -18,6 +18,14 @@
 
 namespace swarmfly::py_bindings {
 
+namespace {
+// An array argument taken as it is, never converted (see the comment at the top): CArr's
+// forcecast flag then never acts, since pybind11 converts only in its second, converting pass.
+py::arg exact(const char* name) {
+  return py::arg(name).noconvert();
+}
+}  // namespace
+
 void bind_stack(py::module_& m) {
   py::class_<StackParams>(m, "StackParams")
       .def(py::init<>())
@@ -101,17 +109,12 @@ void bind_stack(py::module_& m) {
             d["n_neighbours"] = n_nb;
             return d;
           },
-          py::arg("t"), py::arg("obs_world").noconvert(), py::arg("obs_observer").noconvert(),
-          py::arg("obs_observed").noconvert(), py::arg("obs_t").noconvert(),
-          py::arg("obs_z").noconvert(), py::arg("obs_R").noconvert(),
-          py::arg("imu_acc").noconvert(), py::arg("vio_p").noconvert(),
-          py::arg("vio_v").noconvert(), py::arg("vio_a").noconvert(),
-          py::arg("vio_count").noconvert(), py::arg("vio_age_sum").noconvert(),
-          py::arg("vio_ok").noconvert(), py::arg("comm_world").noconvert(),
-          py::arg("comm_receiver").noconvert(), py::arg("comm_sender").noconvert(),
-          py::arg("comm_t").noconvert(), py::arg("comm_v").noconvert(),
-          py::arg("goal_L").noconvert(), py::arg("target_z").noconvert(),
-          py::arg("target_R").noconvert(), py::arg("target_seen").noconvert())
+          py::arg("t"), exact("obs_world"), exact("obs_observer"), exact("obs_observed"),
+          exact("obs_t"), exact("obs_z"), exact("obs_R"), exact("imu_acc"), exact("vio_p"),
+          exact("vio_v"), exact("vio_a"), exact("vio_count"), exact("vio_age_sum"), exact("vio_ok"),
+          exact("comm_world"), exact("comm_receiver"), exact("comm_sender"), exact("comm_t"),
+          exact("comm_v"), exact("goal_L"), exact("target_z"), exact("target_R"),
+          exact("target_seen"))
       .def_property_readonly("n_worlds", &OnboardStack::n_worlds)
       .def_property_readonly("n_agents", &OnboardStack::n_agents)
       .def_property("threads", &OnboardStack::threads, &OnboardStack::set_threads)

@@ -396,19 +396,30 @@ def test_same_seed_bit_identical_different_seeds_differ(tmp_path):
     ("preset", "over"),
     [
         ("paper-static-goal", {"formation.layout": "random"}),  # tau spread, random discs
-        ("paper-interception", {}),  # the evasive target: heading, flee bearing
+        # the evasive target: heading, and the flee bearing (the swarm starts within 60 m)
+        ("paper-interception", {"goal.target.flee_distance": 60.0}),
     ],
 )
 def test_a_flight_does_not_depend_on_numpys_transcendental_kernels(monkeypatch, preset, over):
     # On a CPU with AVX-512, NumPy's exp, sin, cos and arctan2 run vector kernels whose last
     # bits differ from the C library's (numpy/numpy#23523): a seed flew differently, bit for
-    # bit, on another kind of CPU. Here NumPy's results are moved by one ulp, as such a CPU
-    # would move some of them; the flight must not change.
-    cfg = _short(preset, n_worlds=2, duration=3.0, **over)
+    # bit, on another kind of CPU. Here NumPy's results are moved by 4 ulp (the largest error
+    # of those kernels, numpy/numpy#19478), as such a CPU would move some of them; the flight
+    # must not change. (By 1 ulp a heading's change can vanish in wrap_angle's + pi.)
+    cfg = _short(preset, n_worlds=2, duration=20.0, **over)
     ref = sim.Simulation(cfg, seed=5).run()
+
+    def moved_by_4_ulp(f):
+        def g(*a, **k):
+            r = f(*a, **k)
+            for _ in range(4):
+                r = np.nextafter(r, np.inf)
+            return r
+
+        return g
+
     for name in ("exp", "sin", "cos", "arctan2"):
-        f = getattr(np, name)
-        monkeypatch.setattr(np, name, lambda *a, f=f, **k: np.nextafter(f(*a, **k), np.inf))
+        monkeypatch.setattr(np, name, moved_by_4_ulp(getattr(np, name)))
     assert np.exp(0.0) != 1.0  # the patch is in force
     moved = sim.Simulation(cfg, seed=5).run()
     for k in ref.arrays:
