@@ -86,7 +86,7 @@ class FlockingParams:
     d_des : float
         Desired distance to a neighbour and leg of the triangle sub-formation [m] (paper: 13).
     v_D : float
-        Desired maximal group speed of eq:vg [m/s] (paper: 5).
+        Desired maximal group speed of eq:vg [m/s] (paper: 5), at most ``v_max``.
     kp, kv : float
         Position gain [1/s] and velocity gain [-] of eq:control, >= 0.
     d_min, d_max : float
@@ -121,7 +121,7 @@ class FlockingParams:
     safety_gain : float
         Gain of the emergency separation [1/s], >= 0.
     v_max : float
-        Speed limit of v_d [m/s].
+        Speed limit of v_d [m/s], at least ``v_D``.
     a_max : float
         Acceleration limit used by :meth:`FlockingController.limit_acceleration` [m/s^2].
     fov_deg : float
@@ -192,6 +192,11 @@ class FlockingParams:
         )
         self.safety_gain = check_scalar("safety_gain", self.safety_gain, nonnegative=True)
         self.v_max = check_scalar("v_max", self.v_max, positive=True)
+        if self.v_D > self.v_max:
+            raise ValueError(
+                f"v_D: must be <= v_max ({self.v_max}): the command is clipped to v_max, "
+                f"got {self.v_D}"
+            )
         self.a_max = check_scalar("a_max", self.a_max, positive=True)
         fov = check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
         self.fov_deg = fov

@@ -177,6 +177,11 @@ void FlockingParams::validate() const {
   check_nonnegative("safety_distance", safety_distance);
   check_nonnegative("safety_gain", safety_gain);
   check_positive("v_max", v_max);
+  // v_d is clipped to v_max, so a group speed above it could never be flown (and eq:cvr,
+  // measured against v_D, could never reach 1).
+  if (v_D > v_max)
+    fail("v_D",
+         "must be <= v_max (" + fmt(v_max) + "): the command is clipped to v_max, got " + fmt(v_D));
   check_positive("a_max", a_max);
   check_finite("fov_deg", fov_deg);
   if (!(fov_deg > 0.0 && fov_deg <= 360.0))

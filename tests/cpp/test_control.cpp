@@ -200,6 +200,11 @@ TEST(Flocking, BadInputThrows) {
   prm.fov_deg = 0.0;
   EXPECT_THROW(prm.validate(), std::invalid_argument);
   prm = FlockingParams();
+  prm.v_D = prm.v_max + 0.5;  // above the limit the command is clipped to: never flown
+  EXPECT_THROW(prm.validate(), std::invalid_argument);
+  prm.v_D = prm.v_max;
+  EXPECT_NO_THROW(prm.validate());
+  prm = FlockingParams();
   std::vector<NeighbourEstimate> obs{est(std::nan(""), 0.0)};
   EXPECT_THROW(flocking_command(prm, obs, Vec2(1, 0), false), std::invalid_argument);
   obs = {est(10, 0)};

@@ -508,6 +508,7 @@ def test_heading_keeps_neighbours_out_of_blind_spot() -> None:
         ("gabriel", "yes"),
         ("safety_distance", -1.0),
         ("safety_gain", -0.5),
+        ("v_D", 8.5),  # above the default v_max = 8: the clipped command never reaches it
     ],
 )
 def test_bad_params(field: str, value: object) -> None:
@@ -522,6 +523,14 @@ def test_bad_params_cpp_side_and_unknown_keys() -> None:
         core.validate()
     with pytest.raises(KeyError, match="k_nearest"):
         dataclass_from_dict(swarmfly.FlockingParams, {"k_nearest": 3})
+    core = PRM.to_core()
+    core.v_max = PRM.v_D - 0.5
+    with pytest.raises(ValueError, match="v_D: must be <= v_max"):
+        core.validate()
+    core.v_max = PRM.v_D  # equal is a group flying at its limit: allowed
+    core.validate()
+    with pytest.raises(ValueError, match="v_D"):
+        swarmfly.FlockingParams(v_D=5.0, v_max=4.0)
     with pytest.raises(ValueError, match="p_rep"):
         swarmfly.VasarhelyiParams(p_rep=-1.0)
     with pytest.raises(ValueError, match="d_min"):

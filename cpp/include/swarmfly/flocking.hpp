@@ -43,7 +43,7 @@ using WeightFunction = std::function<double(double theta)>;
 struct FlockingParams {
   // --- formation and group velocity (eq:control, eq:vg) ---
   double d_des = 13.0;  ///< desired distance to a neighbour / triangle leg [m] (paper: 13 m)
-  double v_D = 5.0;     ///< desired maximal group speed of eq:vg [m/s] (paper: 5 m/s)
+  double v_D = 5.0;     ///< desired maximal group speed of eq:vg [m/s] (paper: 5 m/s), <= v_max
   double kp = 0.4;      ///< position gain of eq:control [1/s]
   double kv = 0.5;      ///< velocity gain of eq:control [-]
   double d_min = 13.0;  ///< eq:vg: v_G = 0 within d_min of the goal/target [m]
