@@ -34,6 +34,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -502,11 +503,12 @@ class ConsistencyStats:
     nees_fraction_inside : float
         Fraction of steps >= burn_in inside the NEES interval
     nis_fraction_inside : float
-        The same for the NIS
+        The same for the NIS, over the steps with an applied update (NaN if none)
     nees_mean : float
         Mean NEES over all rows >= burn_in (expectation 6)
     nis_mean : float
-        Mean NIS over all applied updates >= burn_in (expectation 2)
+        Mean NIS over all applied updates >= burn_in (expectation 2); NaN, with a
+        RuntimeWarning from :func:`evaluate_consistency`, when every one was gated
     gated : int
         Updates rejected by the gate
     recreated : int
@@ -939,6 +941,12 @@ def evaluate_consistency(
     KeyError
         Unknown keys in a mapping ``logs`` or ``params``.
 
+    Warns
+    -----
+    RuntimeWarning
+        No update was applied after the burn-in (every measurement gated): the NIS
+        statistics are NaN.
+
     Examples
     --------
     >>> import numpy as np, swarmfly
@@ -980,7 +988,17 @@ def evaluate_consistency(
         0.0 if gate is None else gate,
         tmo,
     )
-    return ConsistencyStats._from(out)
+    stats = ConsistencyStats._from(out)
+    if np.isnan(stats.nis_mean):
+        # Every measurement after the burn-in was gated: NaN is "no data", said aloud.
+        warnings.warn(
+            f"evaluate_consistency: no measurement update was applied after the burn-in of {b} "
+            f"rows ({stats.gated} gated in all), so the NIS statistics are NaN"
+            + ("" if gate is None else f"; is gate_probability={gate_probability} too small?"),
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return stats
 
 
 def _check_after_burn_in(log: TuningLog, has_truth: bool, burn_in: int) -> None:

@@ -53,6 +53,21 @@ def test_true_parameters_are_consistent(gaussian: dict) -> None:
     assert abs(s.nis_mean - 2.0) < 0.1
 
 
+def test_a_gate_that_rejects_every_update_says_so(gaussian: dict) -> None:
+    # A gate of probability 1e-12 rejects every correction (each NIS exceeds its tiny
+    # chi-square bound): no NIS is left, so its statistics are NaN, and the call says why
+    # instead of returning NaN unannounced. The NEES (against truth) is still evaluated.
+    log, truth = gaussian["test"]
+    with pytest.warns(RuntimeWarning, match="gate_probability=1e-12"):
+        s = sf.evaluate_consistency(log, truth, gaussian["true"], gate_probability=1e-12)
+    assert np.isnan(s.nis_mean) and np.isnan(s.nis_fraction_inside)
+    assert np.all(s.nis_count == 0) and s.gated > 0
+    assert np.isfinite(s.nees_mean)
+    # A usual gate keeps most corrections: no warning (warnings are errors in this suite).
+    s = sf.evaluate_consistency(log, truth, gaussian["true"], gate_probability=0.999)
+    assert abs(s.nis_mean - 2.0) < 0.2
+
+
 @pytest.mark.parametrize("factor", [0.1, 10.0])
 def test_nees_mode_recovers_R_and_is_consistent_on_held_out_runs(
     gaussian: dict, factor: float
