@@ -9,7 +9,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .._validate import INT32_MAX, check_bool, check_int, check_scalar
 
@@ -25,9 +25,8 @@ __all__ = [
     "check_unique",
     "check_unique_seeds",
     "libm_atan2",
-    "libm_cos",
+    "libm_direction",
     "libm_exp",
-    "libm_sin",
     "pair_search",
     "wrap_angle",
 ]
@@ -184,9 +183,15 @@ def _elementwise(f: Callable[..., float], nin: int) -> Callable[..., NDArray[np.
 # give one table). They are called on B x N values at the start and on B per substep (the
 # target), where the cost of a Python call per value is small.
 libm_exp = _elementwise(math.exp, 1)
-libm_sin = _elementwise(math.sin, 1)
-libm_cos = _elementwise(math.cos, 1)
 libm_atan2 = _elementwise(math.atan2, 2)
+_cos = np.frompyfunc(math.cos, 1, 1)
+_sin = np.frompyfunc(math.sin, 1, 1)
+
+
+def libm_direction(a: ArrayLike) -> NDArray[np.float64]:
+    """The unit vectors ``[cos a, sin a]`` (shape ``a.shape + (2,)``), by ``math.cos`` and
+    ``math.sin`` elementwise: the C library's functions, as :func:`libm_exp`."""
+    return np.stack([_cos(a), _sin(a)], axis=-1).astype(np.float64)
 
 
 def wrap_angle(a: NDArray[np.float64] | float) -> Any:

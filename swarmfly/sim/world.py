@@ -26,9 +26,8 @@ from ._common import (
     check_pair,
     check_positive_int,
     libm_atan2,
-    libm_cos,
+    libm_direction,
     libm_exp,
-    libm_sin,
     wrap_angle,
 )
 
@@ -295,7 +294,7 @@ def initial_positions(
             for _ in range(1000):
                 r = radius * np.sqrt(rng.random(n_agents))
                 a = rng.uniform(-math.pi, math.pi, n_agents)
-                q = np.stack([r * libm_cos(a), r * libm_sin(a)], axis=1)
+                q = r[:, None] * libm_direction(a)
                 d = np.linalg.norm(q[:, None] - q[None], axis=2) + np.eye(n_agents) * 1e9
                 if d.min() >= params.min_separation:
                     break
@@ -384,9 +383,7 @@ class World:
             self.goal = np.full((B, 2), np.nan)
             self.target_p = np.tile(rot @ np.asarray(tp.start), (B, 1))
             self.target_heading = np.full(B, tp.heading + math.atan2(s, c))
-            self.target_v = tp.speed * np.stack(
-                [libm_cos(self.target_heading), libm_sin(self.target_heading)], axis=1
-            )
+            self.target_v = tp.speed * libm_direction(self.target_heading)
             self._target_goal_heading = self.target_heading.copy()
             self._next_evasion = rng.exponential(tp.evasive_period, B)
         else:
@@ -490,9 +487,7 @@ class World:
             self.target_heading = wrap_angle(
                 self.target_heading + np.clip(err, -tp.turn_rate_max * h, tp.turn_rate_max * h)
             )
-            vel = tp.speed * np.stack(
-                [libm_cos(self.target_heading), libm_sin(self.target_heading)], 1
-            )
+            vel = tp.speed * libm_direction(self.target_heading)
             self.target_p = self.target_p + 0.5 * (self.target_v + vel) * h
             self.target_v = vel
 
