@@ -508,7 +508,8 @@ class ConsistencyStats:
         Mean NEES over all rows >= burn_in (expectation 6)
     nis_mean : float
         Mean NIS over all applied updates >= burn_in (expectation 2); NaN, with a
-        RuntimeWarning from :func:`evaluate_consistency`, when every one was gated
+        RuntimeWarning from :func:`evaluate_consistency` or the tuners, when every one was
+        gated
     gated : int
         Updates rejected by the gate
     recreated : int
@@ -797,11 +798,20 @@ def _tune(
         opt.to_core(mode),
     )
     t = out["tuned"]
+    before, after = ConsistencyStats._from(out["before"]), ConsistencyStats._from(out["after"])
+    # One warning for the two (the gate rejects the same rows before and after, or nearly).
+    _warn_without_nis(
+        f"tune_{model}_filter",
+        before if np.isnan(before.nis_mean) else after,
+        opt.burn_in,
+        opt.gate_probability,
+        stacklevel=3,  # the user's call of tune_neighbour_filter / tune_focal_filter
+    )
     return TuningResult(
         params=NoiseParams(t["process_noise"], t["measurement_noise"], t["initial_covariance"]),
         initial_params=p,
-        before=ConsistencyStats._from(out["before"]),
-        after=ConsistencyStats._from(out["after"]),
+        before=before,
+        after=after,
         summary=SolverSummary(**out["summary"]),
         mode=mode,
         r_model=opt.r_model,
@@ -843,6 +853,12 @@ def tune_neighbour_filter(
         mode, a run without a starting position and without ``x0``, bad options.
     KeyError
         Unknown option or log keys.
+
+    Warns
+    -----
+    RuntimeWarning
+        No update was applied after the burn-in, before or after tuning (every measurement
+        gated): those NIS statistics are NaN.
     """
     return _tune("neighbour", 1.0, logs, truth, initial_params, options, kwargs)
 
@@ -989,16 +1005,25 @@ def evaluate_consistency(
         tmo,
     )
     stats = ConsistencyStats._from(out)
-    if np.isnan(stats.nis_mean):
-        # Every measurement after the burn-in was gated: NaN is "no data", said aloud.
-        warnings.warn(
-            f"evaluate_consistency: no measurement update was applied after the burn-in of {b} "
-            f"rows ({stats.gated} gated in all), so the NIS statistics are NaN"
-            + ("" if gate is None else f"; is gate_probability={gate_probability} too small?"),
-            RuntimeWarning,
-            stacklevel=2,
-        )
+    _warn_without_nis("evaluate_consistency", stats, b, gate, stacklevel=2)
     return stats
+
+
+def _warn_without_nis(
+    where: str, stats: ConsistencyStats, burn_in: int, gate: float | None, stacklevel: int
+) -> None:
+    """Say aloud that the NIS statistics are NaN: no update was applied after the burn-in
+    (every measurement gated). NaN is the value for "no data"; silence would hide why.
+    ``stacklevel`` counts from the caller of this helper (2: that caller's caller)."""
+    if not np.isnan(stats.nis_mean):
+        return
+    warnings.warn(
+        f"{where}: no measurement update was applied after the burn-in of {burn_in} rows "
+        f"({stats.gated} gated in all), so the NIS statistics are NaN"
+        + ("" if gate is None else f"; is gate_probability={gate} too small?"),
+        RuntimeWarning,
+        stacklevel=stacklevel + 1,
+    )
 
 
 def _check_after_burn_in(log: TuningLog, has_truth: bool, burn_in: int) -> None:

@@ -68,6 +68,18 @@ def test_a_gate_that_rejects_every_update_says_so(gaussian: dict) -> None:
     assert abs(s.nis_mean - 2.0) < 0.2
 
 
+def test_a_tuning_whose_gate_rejects_every_update_says_so(gaussian: dict) -> None:
+    # The tuners' before/after statistics come from the same filter run: the same NaN, and
+    # the same warning (once), from the tuner the user called.
+    log, truth = gaussian["train"]
+    with pytest.warns(RuntimeWarning, match="tune_neighbour_filter: .*gate_probability=1e-12"):
+        res = sf.tune_neighbour_filter(
+            log, truth, gaussian["true"], gate_probability=1e-12, max_iterations=5
+        )
+    assert np.isnan(res.before.nis_mean) and np.isnan(res.after.nis_mean)
+    assert res.before.gated > 0
+
+
 @pytest.mark.parametrize("factor", [0.1, 10.0])
 def test_nees_mode_recovers_R_and_is_consistent_on_held_out_runs(
     gaussian: dict, factor: float
