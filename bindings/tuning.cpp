@@ -163,7 +163,8 @@ void bind_tuning(py::module_& m) {
       [](const std::string& model, double tau, const I64Array& offsets, const CArray& t,
          const I8Array& kind, const CArray& z, const CArray& R, const std::optional<CArray>& u,
          const std::optional<CArray>& truth, const std::optional<CArray>& x0, const Vec6& q,
-         const RMat32& r, const Vec6& init_cov, const TuningOptions& options) {
+         const RMat32& r, const Vec6& init_cov, const TuningOptions& options,
+         bool velocity_from_acceleration) {
         if (model != "neighbour" && model != "focal")
           fail("model", "must be 'neighbour' or 'focal', got '" + model + "'");
         const TuningData d = make_data(offsets, t, kind, z, R, u, truth, x0);
@@ -171,7 +172,8 @@ void bind_tuning(py::module_& m) {
         TuningResult res;
         {
           py::gil_scoped_release release;
-          res = model == "focal" ? tune_focal(d, p, tau, options) : tune_neighbour(d, p, options);
+          res = model == "focal" ? tune_focal(d, p, tau, options, velocity_from_acceleration)
+                                 : tune_neighbour(d, p, options);
         }
         py::dict out;
         out["initial"] = params_dict(res.initial);
@@ -198,7 +200,8 @@ void bind_tuning(py::module_& m) {
       },
       py::arg("model"), py::arg("tau"), py::arg("run_offsets"), py::arg("t"), py::arg("kind"),
       py::arg("z"), py::arg("R"), py::arg("u"), py::arg("truth"), py::arg("x0"), py::arg("q"),
-      py::arg("r"), py::arg("initial_covariance"), py::arg("options"));
+      py::arg("r"), py::arg("initial_covariance"), py::arg("options"),
+      py::arg("velocity_from_acceleration") = true);
 
   m.def(
       "evaluate_filter",
@@ -206,7 +209,8 @@ void bind_tuning(py::module_& m) {
          const I8Array& kind, const CArray& z, const CArray& R, const std::optional<CArray>& u,
          const std::optional<CArray>& truth, const std::optional<CArray>& x0, const Vec6& q,
          const RMat32& r, const Vec6& init_cov, const std::string& r_model, int burn_in,
-         double probability, double gate_probability, double timeout) {
+         double probability, double gate_probability, double timeout,
+         bool velocity_from_acceleration) {
         if (model != "neighbour" && model != "focal")
           fail("model", "must be 'neighbour' or 'focal', got '" + model + "'");
         const TuningData d = make_data(offsets, t, kind, z, R, u, truth, x0);
@@ -216,7 +220,8 @@ void bind_tuning(py::module_& m) {
         {
           py::gil_scoped_release release;
           s = model == "focal"
-                  ? evaluate_focal(d, p, tau, rm, burn_in, probability, gate_probability, timeout)
+                  ? evaluate_focal(d, p, tau, rm, burn_in, probability, gate_probability, timeout,
+                                   velocity_from_acceleration)
                   : evaluate_neighbour(d, p, rm, burn_in, probability, gate_probability, timeout);
         }
         return stats_dict(s);
@@ -224,7 +229,8 @@ void bind_tuning(py::module_& m) {
       py::arg("model"), py::arg("tau"), py::arg("run_offsets"), py::arg("t"), py::arg("kind"),
       py::arg("z"), py::arg("R"), py::arg("u"), py::arg("truth"), py::arg("x0"), py::arg("q"),
       py::arg("r"), py::arg("initial_covariance"), py::arg("r_model"), py::arg("burn_in"),
-      py::arg("probability"), py::arg("gate_probability"), py::arg("timeout"));
+      py::arg("probability"), py::arg("gate_probability"), py::arg("timeout"),
+      py::arg("velocity_from_acceleration") = true);
 
   m.def("chi2_quantile", &chi2_quantile, py::arg("p"), py::arg("dof"),
         "Quantile of the chi-square distribution with dof degrees of freedom.");

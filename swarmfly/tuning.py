@@ -48,6 +48,7 @@ from ._validate import (
     as_array,
     as_int_array,
     check_allocation,
+    check_bool,
     check_int,
     check_scalar,
     dataclass_from_dict,
@@ -780,6 +781,7 @@ def _tune(
     initial_params: Any,
     options: TuningOptions | Mapping[str, Any] | None,
     kw: dict[str, Any],
+    velocity_from_acceleration: bool = True,
 ) -> TuningResult:
     log = _as_log(logs)
     tr = _as_truth(truth, log)
@@ -796,6 +798,7 @@ def _tune(
         p.measurement_noise,
         p.initial_covariance,
         opt.to_core(mode),
+        velocity_from_acceleration,
     )
     t = out["tuned"]
     before, after = ConsistencyStats._from(out["before"]), ConsistencyStats._from(out["after"])
@@ -869,6 +872,8 @@ def tune_focal_filter(
     initial_params: NoiseParams | Mapping[str, Any],
     tau: float,
     options: TuningOptions | Mapping[str, Any] | None = None,
+    *,
+    velocity_from_acceleration: bool = True,
     **kwargs: Any,
 ) -> TuningResult:
     """Tune Q and R of the focal MRSE filter (eq:focal_model) for consistency.
@@ -881,9 +886,21 @@ def tune_focal_filter(
     ----------
     tau : float
         Velocity time constant of the focal model [s], > 0.
+    velocity_from_acceleration : bool
+        The A the filter to be tuned runs, as :class:`MrseParams`
+        ``velocity_from_acceleration``: True, the paper's A (``A[2,4] = A[3,5] = dt``);
+        False, the consistent discretisation (those entries 0). Tune with the value the
+        stack will fly: Q and R tuned for one A are not consistent for the other.
+
+    Raises
+    ------
+    ValueError
+        As :func:`tune_neighbour_filter`; a ``tau`` that is not finite and > 0, a
+        ``velocity_from_acceleration`` that is not a bool (names it).
     """
     tau_v = check_scalar("tau", tau, positive=True)
-    return _tune("focal", tau_v, logs, truth, initial_params, options, kwargs)
+    vfa = check_bool("velocity_from_acceleration", velocity_from_acceleration)
+    return _tune("focal", tau_v, logs, truth, initial_params, options, kwargs, vfa)
 
 
 def evaluate_consistency(
@@ -898,6 +915,7 @@ def evaluate_consistency(
     probability: float = 0.95,
     gate_probability: float | None = None,
     timeout: float | None = None,
+    velocity_from_acceleration: bool = True,
 ) -> ConsistencyStats:
     """Run the filter with ``params`` over the runs and return NEES/NIS statistics.
 
@@ -937,6 +955,9 @@ def evaluate_consistency(
         no gate.
     timeout : float or None
         As :class:`TuningOptions` ``timeout`` [s], > 0; None: tracks are never re-created.
+    velocity_from_acceleration : bool
+        The focal model's A, as :func:`tune_focal_filter` takes it (unused by the
+        neighbour model).
 
     Returns
     -------
@@ -949,7 +970,7 @@ def evaluate_consistency(
     ------
     ValueError
         A bad ``model``, ``r_model``, ``burn_in``, ``probability``, ``tau``,
-        ``gate_probability`` or ``timeout`` (names it); ``params`` of another type (the
+        ``gate_probability``, ``timeout`` or ``velocity_from_acceleration`` (names it); ``params`` of another type (the
         message names ``initial_params``, the tuners' name for it); logs or truth that
         cannot be evaluated (no rows, mismatched lengths, NaN in a measurement; names
         ``logs``, ``truth`` or the log field); a burn-in that leaves nothing (names
@@ -991,6 +1012,7 @@ def evaluate_consistency(
     tau_v = check_scalar("tau", tau, positive=True)
     gate = _gate(gate_probability)
     tmo = float("inf") if timeout is None else check_scalar("timeout", timeout, positive=True)
+    vfa = check_bool("velocity_from_acceleration", velocity_from_acceleration)
     out = _core.evaluate_filter(
         model,
         tau_v,
@@ -1003,6 +1025,7 @@ def evaluate_consistency(
         pr,
         0.0 if gate is None else gate,
         tmo,
+        vfa,
     )
     stats = ConsistencyStats._from(out)
     _warn_without_nis("evaluate_consistency", stats, b, gate, stacklevel=2)

@@ -633,10 +633,12 @@ ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, R
 
 ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
                                 RModel r_model, int burn_in, double probability,
-                                double gate_probability, double timeout) {
+                                double gate_probability, double timeout,
+                                bool velocity_from_acceleration) {
   check_positive("tau", tau);
   FocalModel m;
   m.tau = tau;
+  m.velocity_from_acceleration = velocity_from_acceleration;
   return evaluate_checked(m, "focal", "velocity", d, p, r_model, burn_in, probability,
                           gate_probability, timeout);
 }
@@ -647,10 +649,11 @@ TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,
 }
 
 TuningResult tune_focal(const TuningData& d, const NoiseParams& initial, double tau,
-                        const TuningOptions& options) {
+                        const TuningOptions& options, bool velocity_from_acceleration) {
   check_positive("tau", tau);
   FocalModel m;
   m.tau = tau;
+  m.velocity_from_acceleration = velocity_from_acceleration;
   return tune_impl(m, d, initial, options);
 }
 

@@ -160,20 +160,23 @@ TEST(FocalModel, VelocityRelaxesToTheInputWithTimeConstantTau) {
 }
 
 TEST(FocalModel, PredictionEqualsTheMrseTransitionAndInput) {
-  // The tuner's templated focal prediction against the MRSE's A and B (eq:focal_model).
+  // The tuner's templated focal prediction against the MRSE's A and B (eq:focal_model),
+  // with the paper's A and with the consistent one (velocity_from_acceleration false).
   const double dt = 0.07, tau = 0.4;
-  const Mat6 A = focal_transition(dt, tau);
-  const Eigen::Matrix<double, 6, 2> B = focal_input(dt, tau);
-  Vec6 x = Vec6::LinSpaced(6, -1.0, 2.0);
-  Mat6 M = Mat6::Random();
-  Mat6 P = M * M.transpose() + Mat6::Identity();
-  const Vec6 q = Vec6::LinSpaced(6, 0.1, 0.6);
-  const Vec2 u(1.5, -0.5);
-  const Vec6 x_ref = A * x + B * u;
-  const Mat6 P_ref = A * P * A.transpose() + Mat6(q.asDiagonal()) * dt;
-  focal_predict(x, P, q, dt, u, tau);
-  EXPECT_LT((x - x_ref).norm(), 1e-11);
-  EXPECT_LT((P - P_ref).norm(), 1e-11);
+  for (const bool vfa : {true, false}) {
+    const Mat6 A = focal_transition(dt, tau, vfa);
+    const Eigen::Matrix<double, 6, 2> B = focal_input(dt, tau);
+    Vec6 x = Vec6::LinSpaced(6, -1.0, 2.0);
+    Mat6 M = Mat6::Random();
+    Mat6 P = M * M.transpose() + Mat6::Identity();
+    const Vec6 q = Vec6::LinSpaced(6, 0.1, 0.6);
+    const Vec2 u(1.5, -0.5);
+    const Vec6 x_ref = A * x + B * u;
+    const Mat6 P_ref = A * P * A.transpose() + Mat6(q.asDiagonal()) * dt;
+    focal_predict(x, P, q, dt, u, tau, vfa);
+    EXPECT_LT((x - x_ref).norm(), 1e-11) << "velocity_from_acceleration " << vfa;
+    EXPECT_LT((P - P_ref).norm(), 1e-11) << "velocity_from_acceleration " << vfa;
+  }
 }
 
 TEST(Tuner, GateRejectsOutliersAndKeepsTheResidualCount) {

@@ -147,6 +147,7 @@ def _focal_runs(
     r_pos: np.ndarray,
     r_acc: np.ndarray,
     seed: int,
+    velocity_from_acceleration: bool = True,
 ):
     rng = np.random.default_rng(seed)
     dt = 0.1
@@ -162,7 +163,9 @@ def _focal_runs(
         u[:, k] = ud
         if k > 0:
             x[:, 0:2] += dt * x[:, 2:4] + 0.5 * dt * dt * x[:, 4:6]
-            x[:, 2:4] = ed * x[:, 2:4] + dt * x[:, 4:6] + (1 - ed) * ud
+            x[:, 2:4] = ed * x[:, 2:4] + (1 - ed) * ud
+            if velocity_from_acceleration:  # the paper's A: the acceleration adds dt a
+                x[:, 2:4] += dt * x[:, 4:6]
             x += rng.standard_normal((n_runs, 6)) * np.sqrt(q * dt)
         truth[:, k] = x
     kind = np.tile(np.where(np.arange(n_steps) % 2 == 0, 0, 2), n_runs)  # position, IMU, ...
@@ -201,6 +204,41 @@ def test_focal_variant_recovers_position_and_imu_noise() -> None:
     np.testing.assert_allclose(r[2], r_acc, rtol=0.3)
     assert res.after.nees_fraction_inside >= 0.85
     assert res.before.nees_fraction_inside < 0.2
+
+
+def test_focal_tuner_takes_the_a_the_stack_flies() -> None:
+    # Runs of the consistent focal model (MrseParams.velocity_from_acceleration=False, the
+    # stack's recommended setting): the tuner and the evaluation must run that A, or Q
+    # absorbs the model error.
+    tau = 0.6
+    q = np.array([0.01, 0.01, 0.05, 0.05, 0.5, 0.5])
+    r_pos, r_acc = np.array([0.5, 0.3]), np.array([0.04, 0.09])
+    log, truth = _focal_runs(
+        30, 150, tau, q, r_pos, r_acc, seed=3, velocity_from_acceleration=False
+    )
+    p0 = np.array([1e-6, 1e-6, 1.0, 1.0, 1.0, 1.0])
+    true = sf.NoiseParams(q, np.vstack([r_pos, np.ones(2), r_acc]), p0)
+    kw = {"model": "focal", "tau": tau}
+    right = sf.evaluate_consistency(log, truth, true, **kw, velocity_from_acceleration=False)
+    wrong = sf.evaluate_consistency(log, truth, true, **kw)  # the paper's A, the default
+    print(
+        f"\nNEES mean with the true Q/R: right A {right.nees_mean:.2f}, paper's A {wrong.nees_mean:.1f}"
+    )
+    assert 5.0 < right.nees_mean < 7.0
+    assert wrong.nees_mean > 20.0
+    start = sf.NoiseParams(q * 10, np.vstack([r_pos, np.ones(2), r_acc]) * 10, p0)
+    res = sf.tune_focal_filter(log, truth, start, tau=tau, velocity_from_acceleration=False)
+    bent = sf.tune_focal_filter(log, truth, start, tau=tau)
+    qv, qv_bent = res.params.process_noise[2:4] / q[2:4], bent.params.process_noise[2:4] / q[2:4]
+    print(f"velocity Q / true: right A {qv}, paper's A {qv_bent}")
+    assert res.converged
+    assert res.after.nees_fraction_inside >= 0.85
+    assert np.all((qv > 0.5) & (qv < 2.0))
+    assert np.all(qv_bent > 10.0)  # the double-counted dt a, taken for velocity noise
+    with pytest.raises(ValueError, match="velocity_from_acceleration"):
+        sf.tune_focal_filter(log, truth, start, tau=tau, velocity_from_acceleration="False")
+    with pytest.raises(ValueError, match="velocity_from_acceleration"):
+        sf.evaluate_consistency(log, truth, true, **kw, velocity_from_acceleration=0)
 
 
 def test_robust_loss_acts_per_run(gaussian: dict) -> None:

@@ -57,9 +57,12 @@ struct NeighbourModel {
 /// Prediction of the focal model (eq:focal_model and its prediction step):
 /// x <- A_f x + B u, P <- A_f P A_f^T + diag(q) dt, with e_d = exp(-dt / tau) on the
 /// velocity diagonal of A_f and B = (1 - e_d) on the velocity rows.
+/// velocity_from_acceleration: A_f[2,4] = A_f[3,5] = dt (the paper's A), or 0 (the
+/// consistent discretisation), as MrseParams::velocity_from_acceleration and
+/// focal_transition.
 template <typename T, typename Tq>
 void focal_predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, const Vec2& u,
-                   double tau) {
+                   double tau, bool velocity_from_acceleration = true) {
   const double ed = std::exp(-dt / tau);
   // Rows of A_f M without forming A_f (A_f is the neighbour A with e_d on the velocity
   // diagonal); row order matters: positions use the old velocities.
@@ -68,8 +71,13 @@ void focal_predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, cons
     for (int c = 0; c < m.cols(); ++c) {
       m(0, c) += h * m(2, c) + h2 * m(4, c);
       m(1, c) += h * m(3, c) + h2 * m(5, c);
-      m(2, c) = e * m(2, c) + h * m(4, c);
-      m(3, c) = e * m(3, c) + h * m(5, c);
+      if (velocity_from_acceleration) {
+        m(2, c) = e * m(2, c) + h * m(4, c);
+        m(3, c) = e * m(3, c) + h * m(5, c);
+      } else {
+        m(2, c) = e * m(2, c);
+        m(3, c) = e * m(3, c);
+      }
     }
   };
   rows(x);
@@ -86,12 +94,13 @@ void focal_predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, cons
 struct FocalModel {
   static constexpr bool has_input = true;
   double tau = 0.5;
+  bool velocity_from_acceleration = true;  ///< see focal_predict
   static bool allows(TuningKind k) {
     return k == TuningKind::None || k == TuningKind::Position || k == TuningKind::Acceleration;
   }
   template <typename T, typename Tq>
   void predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, const Vec2& u) const {
-    focal_predict(x, P, q, dt, u, tau);
+    focal_predict(x, P, q, dt, u, tau, velocity_from_acceleration);
   }
 };
 
@@ -207,16 +216,18 @@ double log_chi2_var(double dof);
 ConsistencyStats evaluate_neighbour(const TuningData& d, const NoiseParams& p, RModel r_model,
                                     int burn_in, double probability, double gate_probability = 0.0,
                                     double timeout = std::numeric_limits<double>::infinity());
+/// velocity_from_acceleration: see focal_predict.
 ConsistencyStats evaluate_focal(const TuningData& d, const NoiseParams& p, double tau,
                                 RModel r_model, int burn_in, double probability,
                                 double gate_probability = 0.0,
-                                double timeout = std::numeric_limits<double>::infinity());
+                                double timeout = std::numeric_limits<double>::infinity(),
+                                bool velocity_from_acceleration = true);
 
 /// The solve (call without the Python GIL).
 TuningResult tune_neighbour(const TuningData& d, const NoiseParams& initial,
                             const TuningOptions& options);
 TuningResult tune_focal(const TuningData& d, const NoiseParams& initial, double tau,
-                        const TuningOptions& options);
+                        const TuningOptions& options, bool velocity_from_acceleration = true);
 
 // ---------------------------------------------------------------------------------------
 // The filter run shared by the cost (T = ceres::Jet) and the evaluation (T = double).
