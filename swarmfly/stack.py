@@ -478,9 +478,10 @@ class OnboardStack:
     comm : bool
         Velocities are communicated: messages update the bank and Algorithm 1 is not run.
     threads : int
-        Worker threads, in [1, 2**31 - 1] (the core uses at most one per agent range), over
-        contiguous agent ranges; results are bit-identical for any thread count. The GIL
-        is released during the step.
+        Worker threads, in [1, 2**31 - 1] (the core uses at most one per 8 agents: a
+        thread start costs about as much as stepping a few agents), over contiguous agent
+        ranges; results are bit-identical for any thread count. The GIL is released during
+        the step.
     """
 
     def __init__(

@@ -37,8 +37,9 @@ enum class FocalRule : int {
 struct VelocityEstimatorParams {
   /// The swarm's control law, assumed identical on every UAV (homogeneity).
   FlockingParams flocking;
-  /// eq:ve parameters, identified at the period dt_model (fit_first_order). Defaults: the
-  /// fit of experiments/identify_velocity_model.py (see docs/model/velocity.md).
+  /// eq:ve parameters, identified at the period dt_model (fit_first_order). Defaults:
+  /// exp(-dt/tau) and 1 - exp(-dt/tau) of the simulator's first-order response (tau = 0.5 s,
+  /// dt = 0.1 s), confirmed by experiments/identify_velocity_model.py (docs/model/velocity.md).
   double q1 = 0.8187;
   double q2 = 0.1813;
   /// Sampling period at which q1, q2 hold [s]. A step of another length dt uses the same
