@@ -24,6 +24,7 @@ law (``formation.spacing`` would only move the initial lattice):
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence, Sized
@@ -97,10 +98,21 @@ def parse_seeds(seeds: int | str | Iterable[int]) -> list[int]:
     return check_unique_seeds("seeds", out)
 
 
+#: Most runs (grid points x seeds) one sweep takes: each is a whole flight, so more is a
+#: typo or a grid that multiplies out beyond any study (four keys of 100 values are 10^8
+#: points), whose task list alone would exhaust the memory before the first run.
+MAX_TASKS = 100_000
+
+#: Most worker processes a sweep starts (the pool never starts more than it has tasks).
+MAX_WORKERS = 1024
+
+
 def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
     """Cartesian product of a grid ``{key: [values]}``, in key order then value order.
 
-    ``seed`` is not a grid key: a run's seed is the sweep's ``seeds`` argument.
+    ``seed`` is not a grid key: a run's seed is the sweep's ``seeds`` argument. A grid of
+    more than :data:`MAX_TASKS` points raises ValueError naming ``grid`` (before building
+    any of them).
     """
     if grid is None or (isinstance(grid, Mapping) and not grid):
         return [{}]
@@ -117,6 +129,12 @@ def expand_grid(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ValueError(f"grid[{k!r}]: must be a non-empty list of values, got {v!r}")
         values.append(check_unique_values(f"grid[{k!r}]", list(v)))
+    n_points = math.prod(len(v) for v in values)
+    if n_points > MAX_TASKS:
+        raise ValueError(
+            f"grid: {' x '.join(str(len(v)) for v in values)} = {n_points} points, "
+            f"more than the {MAX_TASKS} runs a sweep takes: split it"
+        )
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
@@ -248,7 +266,8 @@ def run_sweep(
         Where tasks run: this process, a local process pool, or a Dask cluster
         (``client`` if given, else a ``LocalCluster`` with ``workers`` processes).
     workers : int, optional
-        Pool size for "processes" and for the local Dask cluster (default: CPU count).
+        Pool size for "processes" and for the local Dask cluster, in [1,
+        :data:`MAX_WORKERS`] (default: CPU count); never more than the number of runs.
     client : dask.distributed.Client, optional
         An existing Dask client (e.g. of a cluster); implies ``backend="dask"``.
     progress : bool
@@ -265,6 +284,16 @@ def run_sweep(
     pandas.DataFrame
         One row per (grid point, seed, world): the overrides, ``seed``, ``world`` and
         every metric, in task order (identical for every backend).
+
+    Raises
+    ------
+    ValueError
+        Before any run: a bad ``backend``, ``workers``, ``progress``, ``task_fn`` or
+        ``out``; a bad grid or seeds (see :func:`expand_grid`, :func:`parse_seeds`); more
+        than :data:`MAX_TASKS` runs in all (names ``seeds``); an override that is not a
+        valid value of its key (names the key).
+    KeyError
+        An unknown grid key (names it).
     """
     import pandas as pd
 
@@ -273,9 +302,9 @@ def run_sweep(
     if backend not in BACKENDS:
         raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
     if workers is not None and (
-        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+        isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS
     ):
-        raise ValueError(f"workers: must be an int >= 1, got {workers!r}")
+        raise ValueError(f"workers: must be an int in [1, {MAX_WORKERS}], got {workers!r}")
     progress = check_bool("progress", progress)
     if not callable(task_fn):
         raise ValueError(f"task_fn: must be callable, got {type(task_fn).__name__}")
@@ -286,18 +315,26 @@ def run_sweep(
     if task_fn is run_task:
         for p in points:  # fail fast, in this process, on unknown or ill-typed keys
             check_logged(_check_scenario(scenario, p), "a sweep")
+    if len(points) * len(seed_list) > MAX_TASKS:
+        raise ValueError(
+            f"seeds: {len(points)} grid points x {len(seed_list)} seeds = "
+            f"{len(points) * len(seed_list)} runs, more than the {MAX_TASKS} a sweep takes: "
+            "split it"
+        )
     tasks = [
         SweepTask(i, scenario, dict(p), s)
         for i, (p, s) in enumerate(itertools.product(points, seed_list))
     ]
     n = len(tasks)
+    # Never more processes than tasks: each costs a start-up (an interpreter, an import).
+    pool_size = max(1, min(workers or os.cpu_count() or 1, n))
     results: list[list[dict[str, Any]] | None] = [None] * n
     desc = f"sweep ({backend})"
     if backend == "serial":
         for t in _progress(tasks, n, progress, desc):
             results[t.index] = task_fn(t)
     elif backend == "processes":
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        with ProcessPoolExecutor(max_workers=pool_size) as pool:
             for t, rows in _progress(zip(tasks, pool.map(task_fn, tasks)), n, progress, desc):
                 results[t.index] = rows
     else:
@@ -306,7 +343,7 @@ def run_sweep(
         own = client is None
         if own:
             cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
+                n_workers=pool_size,
                 threads_per_worker=1,
                 processes=True,
                 # A free port of the OS's choice: with None the scheduler's HTTP server

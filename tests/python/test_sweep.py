@@ -39,6 +39,14 @@ def test_expand_grid_and_parse_seeds():
         (dict(seeds=[-1]), ValueError, "seeds"),
         (dict(backend="gpu"), ValueError, "backend"),
         (dict(workers=0), ValueError, "workers"),
+        (dict(workers=sweep.MAX_WORKERS + 1), ValueError, "workers"),
+        # 10^8 points: refused before one is built (the task list would exhaust the memory)
+        (dict(grid={k: list(range(1, 101)) for k in "abcd"}), ValueError, "^grid: .*10000000"),
+        (
+            dict(grid=short_grid(**{"comm.enabled": [True, False]}), seeds=sweep.MAX_TASKS),
+            ValueError,
+            "^seeds: 2 grid points x 100000 seeds",
+        ),
     ],
 )
 def test_bad_sweeps_raise_before_running(kwargs, exc, field):
