@@ -53,11 +53,15 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
   check_positive("tau", tau);
   const std::size_t per_world = 2 * static_cast<std::size_t>(n_agents);
   const std::size_t total = per_world * static_cast<std::size_t>(n_worlds);
+  // The flocking law's bound (check.hpp): beyond 1e150 a squared norm overflows.
+  auto bounded = [](const char* field, double x) {
+    if (!within_magnitude(x)) fail(field, magnitude_message() + ", got " + fmt(x));
+  };
   for (std::size_t i = 0; i < total; ++i) {
-    check_finite("p", p[i]);
-    check_finite("v", v[i]);
+    bounded("p", p[i]);
+    bounded("v", v[i]);
   }
-  for (int b = 0; b < 2 * n_worlds; ++b) check_finite("goal", goal[b]);
+  for (int b = 0; b < 2 * n_worlds; ++b) bounded("goal", goal[b]);
 
   const double alpha = 1.0 - std::exp(-dt / tau);
   const double r2 = prm.interaction_radius * prm.interaction_radius;

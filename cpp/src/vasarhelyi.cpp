@@ -81,15 +81,19 @@ FlockingOutput vasarhelyi_command(const VasarhelyiParams& prm,
                                   const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                   const Vec2& own_velocity, bool goal_is_target) {
   prm.validate();
-  check_finite("goal_rel", goal_rel);
-  check_finite("own_velocity", own_velocity);
+  // The flocking law's bound (check.hpp): beyond 1e150 a squared norm overflows and the
+  // command is NaN or silently zero.
+  check_magnitude("goal_rel", goal_rel);
+  check_magnitude("own_velocity", own_velocity);
   FlockingOutput out;
   Vec2 v_rep = Vec2::Zero(), v_frict = Vec2::Zero();
   std::vector<double> bearings;
   for (std::size_t i = 0; i < obs.size(); ++i) {
     const auto& o = obs[i];
-    if (!o.p.allFinite()) fail("obs[" + std::to_string(i) + "].p", "must be finite");
-    if (!o.v.allFinite()) fail("obs[" + std::to_string(i) + "].v", "must be finite");
+    if (!within_magnitude(o.p.x()) || !within_magnitude(o.p.y()))
+      check_magnitude(("obs[" + std::to_string(i) + "].p").c_str(), o.p);
+    if (!within_magnitude(o.v.x()) || !within_magnitude(o.v.y()))
+      check_magnitude(("obs[" + std::to_string(i) + "].v").c_str(), o.v);
     const double d = o.p.norm();
     if (d <= kTiny || d > prm.interaction_radius) continue;
     out.selected.push_back(static_cast<int>(i));

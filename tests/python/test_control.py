@@ -818,3 +818,30 @@ def test_rollout_bounds_positions_and_velocities_as_the_controller_does(field: s
     args[field].flat[0] = 1e200
     with pytest.raises(ValueError, match=rf"^{field}: must be finite and at most 1e150"):
         c.rollout(steps=5, **args)
+
+
+@pytest.mark.parametrize(
+    "field,where",
+    [
+        ("obs_p", r"obs\[0\]\.p"),
+        ("obs_v", r"obs\[0\]\.v"),
+        ("goal_rel", "goal_rel"),
+        ("own_velocity", "own_velocity"),
+    ],
+)
+def test_vasarhelyi_command_bounds_its_inputs_as_the_flocking_law_does(field: str, where: str):
+    """Beyond 1e150 a squared norm overflows: a neighbour's velocity of 1e160 gave a NaN
+    command, a goal 1e300 m away a zero one (no motion toward it)."""
+    args = {
+        "obs_agent": [0],
+        "obs_p": np.array([[13.0, 0.0]]),
+        "obs_v": np.array([[1.0, 0.0]]),
+        "goal_rel": np.array([[100.0, 0.0]]),
+        "own_velocity": np.zeros((1, 2)),
+    }
+    ok = swarmfly.VasarhelyiController().command(**args).v_d
+    assert np.isfinite(ok).all() and ok[0, 0] > 0.0  # toward the goal, the values in range
+    args[field] = args[field].copy()
+    args[field].flat[0] = 1e160
+    with pytest.raises(ValueError, match=rf"^{where}: must be finite and at most 1e150"):
+        swarmfly.VasarhelyiController().command(**args)
