@@ -41,6 +41,13 @@ INT64_MAX = 2**63 - 1
 #: Largest magnitude of a position, velocity or acceleration (the core's ``kMaxMagnitude``):
 #: beyond it a squared norm overflows a double and geometry built on it silently breaks.
 MAGNITUDE_MAX = 1e150
+#: Largest entry of a filter's noise or initial-covariance diagonal (the core's
+#: ``kMaxVariance``): with stamps up to :data:`TIME_MAX` a prediction's position variance
+#: stays near 1e80 or below, far from overflowing the innovation's determinant.
+VARIANCE_MAX = 1e30
+#: Largest time stamp of the filters and the stack [s] (the core's ``kMaxTime``; 317 years,
+#: so Unix time in seconds fits): beyond it one prediction's dt^5 overflows the variances.
+TIME_MAX = 1e10
 
 T = TypeVar("T")
 
@@ -68,11 +75,14 @@ def as_array(
     nonnegative: bool = False,
     positive: bool = False,
     magnitude: bool = False,
+    hi: float | None = None,
+    why: str = "",
 ) -> NDArray[np.float64]:
     """Convert ``value`` to a C-contiguous float64 array and check it.
 
     ``shape`` may use ``None`` for a free dimension. ``magnitude=True`` also bounds every
-    entry by :data:`MAGNITUDE_MAX` (positions, velocities: the core's bound). Raises
+    entry by :data:`MAGNITUDE_MAX` (positions, velocities: the core's bound); ``hi`` bounds
+    every entry from above (``why``, if given, is the reason the message gives). Raises
     ValueError naming ``name``.
     """
     try:
@@ -102,7 +112,51 @@ def as_array(
         raise ValueError(f"{name}: entries must be > 0, got {arr[arr <= 0].flat[0]!r}")
     if nonnegative and np.any(arr < 0):
         raise ValueError(f"{name}: entries must be >= 0, got {arr[arr < 0].flat[0]!r}")
+    if hi is not None and np.any(arr > hi):
+        i = first_index(arr > hi)
+        raise ValueError(
+            f"{name}: entries must be at most {hi:g}{f' ({why})' if why else ''}, "
+            f"got {arr[i]!r} at index {i}"
+        )
     return arr
+
+
+def as_variances(name: str, value: Any, positive: bool = False) -> NDArray[np.float64]:
+    """Check a filter's (6,) noise or initial-covariance diagonal: finite, >= 0 (> 0 with
+    ``positive``) and at most :data:`VARIANCE_MAX`. Raises ValueError naming ``name``."""
+    return as_array(
+        name,
+        value,
+        (6,),
+        nonnegative=not positive,
+        positive=positive,
+        hi=VARIANCE_MAX,
+        why="a prediction's variance would overflow its innovation's determinant",
+    )
+
+
+def check_time(name: str, t: Any) -> float:
+    """Check a time stamp of a filter or the stack: finite, >= 0 and at most
+    :data:`TIME_MAX` [s]. Raises ValueError naming ``name``."""
+    v = check_scalar(name, t, nonnegative=True)
+    if v > TIME_MAX:
+        raise ValueError(
+            f"{name}: must be at most 1e10 s (a prediction over a longer interval overflows "
+            f"the covariance), got {t!r}"
+        )
+    return v
+
+
+def as_times(name: str, value: Any) -> NDArray[np.float64]:
+    """Check a (n,) array of time stamps as :func:`check_time` checks one."""
+    return as_array(
+        name,
+        value,
+        (None,),
+        nonnegative=True,
+        hi=TIME_MAX,
+        why="a prediction over a longer interval overflows the covariance",
+    )
 
 
 def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:

@@ -34,8 +34,11 @@ from ._validate import (
     as_covariance,
     as_covariances,
     as_int_array,
+    as_times,
+    as_variances,
     check_bool,
     check_scalar,
+    check_time,
 )
 
 __all__ = [
@@ -134,7 +137,7 @@ class BankStats(NamedTuple):
 
 
 def _vec6(name: str, value: Any) -> NDArray[np.float64]:
-    return as_array(name, value, (6,), nonnegative=True)
+    return as_variances(name, value)
 
 
 @dataclass
@@ -168,8 +171,8 @@ class NeighbourFilterParams:
 
     def __post_init__(self) -> None:
         self.process_noise = _vec6("process_noise", self.process_noise)
-        self.initial_covariance = as_array(
-            "initial_covariance", self.initial_covariance, (6,), positive=True
+        self.initial_covariance = as_variances(
+            "initial_covariance", self.initial_covariance, positive=True
         )
         self.timeout = check_scalar("timeout", self.timeout, positive=True)
         if self.gate_probability is not None:
@@ -195,7 +198,7 @@ class NeighbourFilterParams:
 
 
 def _time(name: str, t: Any) -> float:
-    return check_scalar(name, t, nonnegative=True)
+    return check_time(name, t)
 
 
 class NeighbourBank:
@@ -328,7 +331,7 @@ class MeasurementLog:
     R: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        self.t = as_array("t", self.t, (None,), nonnegative=True)
+        self.t = as_times("t", self.t)
         n = self.t.shape[0]
         self.uav_id = as_int_array("uav_id", self.uav_id, (n,))
         kind = as_int_array("kind", self.kind, (n,))

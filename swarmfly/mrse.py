@@ -41,9 +41,12 @@ from ._validate import (
     as_covariances,
     as_int_array,
     as_psd_covariances,
+    as_times,
+    as_variances,
     check_bool,
     check_int,
     check_scalar,
+    check_time,
 )
 
 __all__ = [
@@ -171,9 +174,9 @@ class EnhancedMrseParams:
         self.velocity_from_acceleration = check_bool(
             "velocity_from_acceleration", self.velocity_from_acceleration
         )
-        self.process_noise = as_array("process_noise", self.process_noise, (6,), nonnegative=True)
-        self.initial_covariance = as_array(
-            "initial_covariance", self.initial_covariance, (6,), positive=True
+        self.process_noise = as_variances("process_noise", self.process_noise)
+        self.initial_covariance = as_variances(
+            "initial_covariance", self.initial_covariance, positive=True
         )
         self.gate_probability = _gate(self.gate_probability)
 
@@ -222,9 +225,9 @@ class VelocityMrseParams:
     gate_probability: float | None = 0.9999
 
     def __post_init__(self) -> None:
-        self.process_noise = as_array("process_noise", self.process_noise, (6,), nonnegative=True)
-        self.initial_covariance = as_array(
-            "initial_covariance", self.initial_covariance, (6,), positive=True
+        self.process_noise = as_variances("process_noise", self.process_noise)
+        self.initial_covariance = as_variances(
+            "initial_covariance", self.initial_covariance, positive=True
         )
         self.baseline = check_scalar("baseline", self.baseline, positive=True)
         self.max_baseline = check_scalar("max_baseline", self.max_baseline, positive=True)
@@ -252,7 +255,7 @@ class VelocityMrseParams:
 
 
 def _time(t: Any, name: str = "t") -> float:
-    return check_scalar(name, t, nonnegative=True)
+    return check_time(name, t)
 
 
 def _neighbour_arrays(
@@ -585,7 +588,7 @@ class MrseEventLog:
     nb_v_cov: Array | None = None
 
     def __post_init__(self) -> None:
-        self.t = as_array("t", self.t, (None,), nonnegative=True)
+        self.t = as_times("t", self.t)
         n = self.t.shape[0]
         kind = as_int_array("kind", self.kind, (n,))
         if np.any((kind < 0) | (kind > 4)):

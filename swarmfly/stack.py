@@ -52,6 +52,7 @@ from ._validate import (
     check_bool,
     check_int,
     check_scalar,
+    check_time,
     first_index,
 )
 from .control import FlockingParams
@@ -292,7 +293,7 @@ class SensorFrame:
 
     def __post_init__(self) -> None:
         # Stamps are >= 0 as in every component (the stack's time is 0 before its first step).
-        self.t = check_scalar("t", self.t, nonnegative=True)
+        self.t = check_time("t", self.t)
         imu = as_array("imu_acc", self.imu_acc)
         if imu.ndim != 3 or imu.shape[2] != 2 or imu.shape[0] < 1 or imu.shape[1] < 1:
             raise ValueError(f"imu_acc: must have shape (B, N, 2) with B, N >= 1, got {imu.shape}")

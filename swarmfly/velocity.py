@@ -42,6 +42,7 @@ from ._validate import (
     check_bool,
     check_int,
     check_scalar,
+    check_time,
 )
 from .control import FlockingParams
 
@@ -274,7 +275,7 @@ class VelocityEstimator:
         -------
         VelocityEstimates
         """
-        tt = check_scalar("t", t, nonnegative=True)
+        tt = check_time("t", t)
         agent = as_int_array("obs_agent", obs_agent, (None,))
         m = agent.shape[0]
         ids = as_int_array("obs_id", obs_id, (m,))

@@ -27,7 +27,7 @@ double gate_threshold(const std::optional<double>& gate_probability) {
 }
 
 void check_time(double t, double stamp) {
-  check_finite("t", t);
+  check_time_stamp("t", t);
   if (t < stamp)
     fail("t", "must not go back in time: " + fmt(t) + " < the filter's stamp " + fmt(stamp) +
                   " (negative dt)");
@@ -200,8 +200,8 @@ Eigen::Matrix<double, 6, 2> focal_input(double dt, double tau) {
 
 void EnhancedMrseParams::validate() const {
   check_positive("tau", tau);
-  check_nonnegative("process_noise", process_noise);
-  check_positive("initial_covariance", initial_covariance);
+  check_variances("process_noise", process_noise, false);
+  check_variances("initial_covariance", initial_covariance, true);
   check_gate(gate_probability);
 }
 
@@ -213,7 +213,7 @@ EnhancedMrse::EnhancedMrse(const EnhancedMrseParams& params, double t0, const Ve
 }
 
 void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
-  check_finite("t0", t0);
+  check_time_stamp("t0", t0);
   check_finite("x0", x0);
   check_covariance_psd("P0", P0);
   t_ = t0;
@@ -289,8 +289,8 @@ MrseUpdate EnhancedMrse::update_neighbours(double t, const std::vector<Neighbour
 // ---------------------------------------------------------------- velocity-only MRSE
 
 void VelocityMrseParams::validate() const {
-  check_nonnegative("process_noise", process_noise);
-  check_positive("initial_covariance", initial_covariance);
+  check_variances("process_noise", process_noise, false);
+  check_variances("initial_covariance", initial_covariance, true);
   check_positive("baseline", baseline);
   check_positive("max_baseline", max_baseline);
   if (max_baseline < baseline)
@@ -306,7 +306,7 @@ VelocityMrse::VelocityMrse(const VelocityMrseParams& params, double t0, const Ve
 }
 
 void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
-  check_finite("t0", t0);
+  check_time_stamp("t0", t0);
   check_finite("x0", x0);
   check_covariance_psd("P0", P0);
   t_ = t0;

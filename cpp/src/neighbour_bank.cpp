@@ -10,8 +10,8 @@
 namespace swarmfly {
 
 void NeighbourFilterParams::validate() const {
-  check_nonnegative("process_noise", process_noise);
-  check_positive("initial_covariance", initial_covariance);
+  check_variances("process_noise", process_noise, false);
+  check_variances("initial_covariance", initial_covariance, true);
   check_positive("timeout", timeout);
   if (gate_probability) {
     const double p = *gate_probability;
@@ -26,7 +26,7 @@ NeighbourBank::NeighbourBank(const NeighbourFilterParams& params) : params_(para
 }
 
 void NeighbourBank::predict(double t) {
-  check_finite("t", t);
+  check_time_stamp("t", t);
   if (t < time_)
     fail("t", "must not decrease between predict() calls: " + fmt(t) + " < " + fmt(time_));
   time_ = t;
@@ -51,7 +51,7 @@ UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec
 
 UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, const Vec2& z,
                                    const Mat2& R) {
-  check_finite("t", t);
+  check_time_stamp("t", t);
   check_finite("z", z);
   check_covariance2("R", R);
   if (rows == Observed::Acceleration)

@@ -225,7 +225,7 @@ Vec6 OnboardStack::mrse_state(int world, int agent) const {
 }
 
 void OnboardStack::validate(const SensorFrameView& f) const {
-  check_finite("t", f.t);
+  check_time_stamp("t", f.t);
   // Stamps are >= 0 as in every component (the stack's time is 0 before its first step).
   if (f.t < 0.0) fail("t", "must be >= 0, got " + fmt(f.t));
   if (started_ && !(f.t > t_))

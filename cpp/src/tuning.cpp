@@ -545,7 +545,7 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
                        " starts without a position measurement and no x0 is given: the track "
                        "cannot be created");
     for (std::size_t i = b; i < run_offsets[r + 1]; ++i) {
-      check_finite("t", t[i]);
+      check_time_stamp("t", t[i]);
       if (i > b && t[i] < t[i - 1])
         fail("t", "must be non-decreasing inside a run; run " + std::to_string(r) + " row " +
                       std::to_string(i) + " goes back from " + fmt(t[i - 1]) + " to " + fmt(t[i]));

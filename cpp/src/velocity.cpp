@@ -381,7 +381,7 @@ void VelocityEstimator::reset() {
 void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstimate>& obs,
                                      const Vec2& v_self, const Vec2& goal_rel,
                                      const std::vector<Mat2>* v_cov) const {
-  check_finite("t", t);
+  check_time_stamp("t", t);
   if (t < time_) fail("t", "must not decrease: got " + fmt(t) + " after " + fmt(time_));
   check_magnitude("v_self", v_self);
   check_magnitude("goal_rel", goal_rel);

@@ -306,3 +306,47 @@ def test_replay_ids_out_of_int64_range_raise():
         swarmfly.replay(NeighbourFilterParams(), log)
     with pytest.raises(ValueError, match=r"^store_covariance: must be a bool, got 'no'"):
         swarmfly.replay(NeighbourFilterParams(), log | dict(uav_id=[1, 1]), store_covariance="no")
+
+
+def test_variances_and_stamps_are_bounded_where_the_filters_still_work() -> None:
+    """Beyond 1e30 on Q / P0's diagonal (or 1e10 s of stamps) a prediction's variance
+    overflowed the innovation's determinant: the update came back APPLIED with a zero gain
+    (process_noise 1e160 left a track at its first position) or all NaN (t = 1e80). The
+    bounds are refused naming the field; at the bounds the filters still follow the data."""
+    from swarmfly._validate import TIME_MAX, VARIANCE_MAX
+
+    big = np.full(6, VARIANCE_MAX)
+    bank = NeighbourBank(NeighbourFilterParams(process_noise=big, initial_covariance=big))
+    I2 = np.eye(2)
+    bank.update_position(uav_id=1, t=0.0, z=[10.0, 0.0], R=I2)
+    st = bank.update_position(uav_id=1, t=0.1, z=[11.0, 0.5], R=I2)
+    assert st.status == UpdateStatus.APPLIED
+    np.testing.assert_allclose(bank.state(1)[:2], [11.0, 0.5], atol=1e-6)  # the data wins
+    for cls, update, rows in (
+        (swarmfly.EnhancedMrse, "update_position", slice(0, 2)),
+        (swarmfly.VelocityMrse, "update_velocity", slice(2, 4)),
+    ):
+        f = cls()
+        f.predict(TIME_MAX)
+        getattr(f, update)(TIME_MAX, [1.0, 0.0], I2)
+        assert np.isfinite(f.state).all() and np.isfinite(f.covariance).all(), cls
+        np.testing.assert_allclose(f.state[rows], [1.0, 0.0], atol=1e-3)
+        with pytest.raises(ValueError, match=r"^t: must be at most 1e10 s"):
+            cls().predict(1e11)
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e\+30"):
+        NeighbourFilterParams(process_noise=np.full(6, 1e31))
+    with pytest.raises(ValueError, match=r"^initial_covariance: entries must be at most 1e\+30"):
+        swarmfly.EnhancedMrseParams(initial_covariance=np.full(6, 1e31))
+    with pytest.raises(ValueError, match=r"^t: must be at most 1e10 s"):
+        NeighbourBank(NeighbourFilterParams()).predict(1e80)
+    with pytest.raises(ValueError, match=r"^t: entries must be at most 1e\+10"):
+        swarmfly.MeasurementLog(
+            t=[0.0, 1e11], uav_id=[1, 1], kind=[0, 0], z=np.zeros((2, 2)), R=np.stack([I2] * 2)
+        )
+    # The core's own checks, for C++ users and core objects changed after construction.
+    core = NeighbourFilterParams().to_core()
+    core.process_noise = np.full(6, 1e31)
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e30"):
+        core.validate()
+    with pytest.raises(ValueError, match=r"^t: must be finite and at most 1e10 s"):
+        swarmfly._core.NeighbourBank(NeighbourFilterParams().to_core()).predict(1e80)

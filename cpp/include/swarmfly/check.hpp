@@ -86,6 +86,36 @@ void check_nonnegative(const char* field, const Eigen::MatrixBase<Derived>& m) {
   }
 }
 
+/// Largest entry of a filter's noise or initial-covariance diagonal (a variance or a
+/// variance rate). With stamps up to kMaxTime a prediction grows a position variance by
+/// about q dt^5 / 20 <= 1e80, so the 2x2 innovation determinant stays far below the double
+/// range; above it (1e160 was accepted) the determinant overflowed to inf and every update
+/// was "applied" with a zero gain.
+constexpr double kMaxVariance = 1e30;
+/// Largest magnitude of a time stamp [s] of the filters and the stack (317 years: Unix time
+/// in seconds fits). Beyond it one prediction's dt^5 overflows the variances.
+constexpr double kMaxTime = 1e10;
+
+inline void check_time_stamp(const char* field, double t) {
+  if (!(std::abs(t) <= kMaxTime))
+    fail(field,
+         "must be finite and at most 1e10 s in magnitude (a prediction over a longer "
+         "interval overflows the covariance), got " +
+             fmt(t));
+}
+
+/// Entries finite, >= 0 (> 0 with positive) and at most kMaxVariance.
+template <typename Derived>
+void check_variances(const char* field, const Eigen::MatrixBase<Derived>& m, bool positive) {
+  positive ? check_positive(field, m) : check_nonnegative(field, m);
+  for (Eigen::Index i = 0; i < m.size(); ++i)
+    if (!(m.derived().data()[i] <= kMaxVariance))
+      fail(field,
+           "entries must be at most 1e30 (a prediction's variance would overflow its "
+           "innovation's determinant), entry " +
+               std::to_string(i) + " is " + fmt(m.derived().data()[i]));
+}
+
 /// A 2x2 covariance must be finite, symmetric (to a relative 1e-9) and positive definite.
 inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
   if (!R.allFinite()) fail(field, "must be finite (contains NaN or inf)");
