@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_scalar, dataclass_from_dict
+from .._validate import TIME_MAX, check_scalar, dataclass_from_dict
 from ._common import (
     OWN_CHECK,
     check_bool,
@@ -183,8 +183,9 @@ class SimConfig:
     n_agents : int
         N, UAVs per world (>= 1). Default 6 (the paper's swarm).
     duration : float
-        Simulated time [s]. Default 60 s. ``duration / dt`` is at most ``MAX_PERIODS``
-        (10^7) and the log it makes at most ``MEMORY_LIMIT`` (4 GiB, see ``log.every``).
+        Simulated time [s], at most the filters' ``TIME_MAX`` (1e10 s). Default 60 s.
+        ``duration / dt`` is at most ``MAX_PERIODS`` (10^7) and the log it makes at most
+        ``MEMORY_LIMIT`` (4 GiB, see ``log.every``).
     dt : float
         Control period [s]: one sensor frame and one stack step per period, at least
         ``MIN_STEP`` (0.1 ms) and ``dynamics.substeps`` times that. Default 0.1 s
@@ -247,7 +248,8 @@ class SimConfig:
         self.seed = check_seed("seed", self.seed)
         self.n_worlds = check_positive_int("n_worlds", self.n_worlds)
         self.n_agents = check_positive_int("n_agents", self.n_agents)
-        self.duration = check_scalar("duration", self.duration, positive=True)
+        # The stack's stamps run to duration: at most the filters' TIME_MAX (1e10 s).
+        self.duration = check_scalar("duration", self.duration, positive=True, hi=TIME_MAX)
         self.dt = check_scalar("dt", self.dt, positive=True)
         if self.dt < MIN_STEP:
             raise ValueError(
