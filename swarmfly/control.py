@@ -111,7 +111,8 @@ class FlockingParams:
         Raw weight ``exp(kappa (cos theta - 1))`` or ``1 - (1 - rear_ratio) theta / pi``,
         normalised to sum 1 (eq:weight).
     weight_kappa : float
-        Concentration of the von Mises form (> 0).
+        Concentration of the von Mises form, in (0, 300] (beyond, the weight straight
+        behind, exp(-2 kappa), underflows to 0).
     weight_rear_ratio : float
         Raw weight at theta = pi of the linear form, in (0, 1).
     safety_distance : float
@@ -183,6 +184,11 @@ class FlockingParams:
                 f"weight_form: must be one of {sorted(_WEIGHT_FORMS)}, got {self.weight_form!r}"
             )
         self.weight_kappa = check_scalar("weight_kappa", self.weight_kappa, positive=True)
+        if self.weight_kappa > 300.0:  # exp(-2 kappa) underflows to 0 beyond ~372
+            raise ValueError(
+                "weight_kappa: must be <= 300 (the weight straight behind, exp(-2 kappa), "
+                f"would underflow to 0), got {self.weight_kappa}"
+            )
         r = check_scalar("weight_rear_ratio", self.weight_rear_ratio, positive=True)
         if not r < 1.0:
             raise ValueError(f"weight_rear_ratio: must be < 1, got {r!r}")

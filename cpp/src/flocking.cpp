@@ -170,6 +170,11 @@ void FlockingParams::validate() const {
   if (weight_form != WeightForm::VonMises && weight_form != WeightForm::Linear)
     fail("weight_form", "unknown form " + std::to_string(static_cast<int>(weight_form)));
   check_positive("weight_kappa", weight_kappa);
+  // exp(-2 kappa), the weight straight behind, underflows to 0 beyond kappa ~ 372.
+  if (weight_kappa > 300.0)
+    fail("weight_kappa", "must be <= 300 (the weight straight behind, exp(-2 kappa), would "
+                         "underflow to 0), got " +
+                             fmt(weight_kappa));
   check_positive("weight_rear_ratio", weight_rear_ratio);
   if (!(weight_rear_ratio < 1.0))
     fail("weight_rear_ratio",

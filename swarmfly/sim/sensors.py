@@ -444,15 +444,16 @@ class VioParams:
         above ``min_features`` this long [s]; the displacement flown while failed is lost
         (a position jump). Default 1 s.
     vel_noise : float
-        White velocity noise at full quality [m/s]. Default 0.03 m/s.
+        White velocity noise at full quality [m/s], at most 10. Default 0.03 m/s.
     acc_noise : float
-        White acceleration noise at full quality [m/s^2]. Default 0.15 m/s^2.
+        White acceleration noise at full quality [m/s^2], at most 10. Default 0.15 m/s^2.
     bias_rw : float
-        Velocity-bias random walk at full quality [m/s/sqrt(s)]. Default 0.01.
+        Velocity-bias random walk at full quality [m/s/sqrt(s)], at most 1. Default 0.01.
     bias_tau : float
         Correlation time of the velocity bias (Gauss-Markov) [s]. Default 20 s.
     quality_floor : float
-        Noise and drift scale as ``1 / max(c_f / C_f, quality_floor)``. Default 0.05.
+        Noise and drift scale as ``1 / max(c_f / C_f, quality_floor)``, in [0.001, 1].
+        Default 0.05.
     """
 
     ground: str = "grass"
@@ -493,12 +494,19 @@ class VioParams:
                 f"{n}min_features: must be <= vio.max_features ({self.max_features}), "
                 f"got {self.min_features}"
             )
-        for name in ("footprint", "bias_tau", "quality_floor"):
+        for name in ("footprint", "bias_tau"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), positive=True))
+        # The noise scales up to 1 / quality_floor: at most 1000x its full-quality value.
+        self.quality_floor = check_scalar(n + "quality_floor", self.quality_floor, lo=1e-3, hi=1.0)
         for name in ("birth_fraction", "sudden_loss_fraction"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), lo=0.0, hi=1.0))
-        for name in ("reinit_time", "vel_noise", "acc_noise", "bias_rw"):
-            setattr(self, name, check_scalar(n + name, getattr(self, name), nonnegative=True))
+        self.reinit_time = check_scalar(n + "reinit_time", self.reinit_time, nonnegative=True)
+        # As the IMU's bounds: beyond them the "VIO" is no velocity sensor (and at 1e150 its
+        # output overflowed the stack's input check, which named vio_v, not this key).
+        for name, hi in (("vel_noise", 10.0), ("acc_noise", 10.0), ("bias_rw", 1.0)):
+            setattr(
+                self, name, check_scalar(n + name, getattr(self, name), nonnegative=True, hi=hi)
+            )
 
     def to_core(self) -> Any:
         """The C++ parameter struct (``swarmfly._core.VioParams``; ``ground`` is already

@@ -509,6 +509,7 @@ def test_heading_keeps_neighbours_out_of_blind_spot() -> None:
         ("safety_distance", -1.0),
         ("safety_gain", -0.5),
         ("v_D", 8.5),  # above the default v_max = 8: the clipped command never reaches it
+        ("weight_kappa", 301.0),  # exp(-2 kappa) underflows beyond ~372: a zero rear weight
     ],
 )
 def test_bad_params(field: str, value: object) -> None:
@@ -529,6 +530,12 @@ def test_bad_params_cpp_side_and_unknown_keys() -> None:
         core.validate()
     core.v_max = PRM.v_D  # equal is a group flying at its limit: allowed
     core.validate()
+    core.weight_kappa = 400.0  # the rear weight exp(-800) is 0: refused naming the field
+    with pytest.raises(ValueError, match=r"^weight_kappa: must be <= 300"):
+        core.validate()
+    # At the bound the weights are still eq:weight's: positive, summing to 1, falling with theta.
+    w = swarmfly.neighbour_weights(PRM.replace(weight_kappa=300.0), [0.0, 1.0, np.pi], 0.0)
+    assert np.all(w > 0.0) and abs(w.sum() - 1.0) < 1e-12 and w[0] > w[1] > w[2]
     with pytest.raises(ValueError, match="v_D"):
         swarmfly.FlockingParams(v_D=5.0, v_max=4.0)
     with pytest.raises(ValueError, match="p_rep"):

@@ -192,6 +192,12 @@ def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
         ({"imu.noise_density": 1e300}, "imu.noise_density"),
         ({"imu.bias_random_walk": 2.0}, "imu.bias_random_walk"),
         ({"imu.bias_initial_sigma": 11.0}, "imu.bias_initial_sigma"),
+        # at 1e150 the VIO's output overflowed the stack's check, which named vio_v
+        ({"vio.vel_noise": 1e150}, "vio.vel_noise"),
+        ({"vio.acc_noise": 11.0}, "vio.acc_noise"),
+        ({"vio.bias_rw": 2.0}, "vio.bias_rw"),
+        ({"vio.quality_floor": 1e-300}, "vio.quality_floor"),
+        ({"stack.flocking.weight_kappa": 400.0}, "stack.flocking.weight_kappa"),
         ({"seed": 1.7}, "seed"),
         ({"seed": True}, "seed"),
         ({"seed": -1}, "seed"),
