@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_array, check_scalar
+from ._validate import MAGNITUDE_MAX, as_array, check_scalar
 
 __all__ = [
     "collision_count",
@@ -48,7 +48,7 @@ def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[
     """``p`` as a ``(B, T, N, 2)`` array (a ``(T, N, 2)`` one is one world), with at least
     ``min_t`` samples and ``min_n`` agents: a mean or an extreme over none has no value.
 
-    Every entry must be finite: these are truth (or a stack's estimates, which are always
+    Every entry must be finite and at most :data:`MAGNITUDE_MAX` in magnitude: these are truth (or a stack's estimates, which are always
     finite), and a NaN would not act alike in every metric (a distance compared with NaN is
     never below the collision distance, so a collision running through a NaN sample would
     count as two onsets)."""
@@ -57,10 +57,13 @@ def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[
         arr = arr[None]
     if arr.ndim != 4 or arr.shape[-1] != 2:
         raise ValueError(f"{name}: must have shape (B, T, N, 2), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        bad = tuple(int(k) for k in np.argwhere(~np.isfinite(arr))[0])
+    # At most MAGNITUDE_MAX as everywhere: beyond it a squared distance overflows to inf and
+    # the Gabriel test, which compares sums of them, kept every pair.
+    if not (np.abs(arr) <= MAGNITUDE_MAX).all():
+        bad = tuple(int(k) for k in np.argwhere(~(np.abs(arr) <= MAGNITUDE_MAX))[0])
         raise ValueError(
-            f"{name}: must be finite, got {arr[bad]!r} at index {bad} (world, sample, agent, axis)"
+            f"{name}: must be finite and at most 1e150 in magnitude (a squared norm overflows "
+            f"beyond), got {arr[bad]!r} at index {bad} (world, sample, agent, axis)"
         )
     if arr.shape[1] < min_t:
         raise ValueError(
@@ -179,7 +182,7 @@ def gabriel_pairs(p: ArrayLike, max_distance: float = np.inf) -> NDArray[np.bool
         # blocked[i, j] = any_k d2[i, k] + d2[j, k] < d2[i, j]
         s2 = d2[..., :, None, :] + d2[..., None, :, :]  # (B, t, i, j, k)
         blocked = (s2 < d2[..., None] * (1.0 - 1e-12)).any(axis=-1)
-        edge = ~blocked & ~eye & (d2 <= r**2)
+        edge = ~blocked & ~eye & (d2 <= r * r)  # r * r: inf beyond 1e154, not OverflowError
         out[:, s : s + chunk] = edge
     return out
 
@@ -352,7 +355,14 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
         raise ValueError(f"P: must have shape {(*e.shape, e.shape[-1])}, got {P_.shape}")
     # A covariance is symmetric positive definite; a NaN one (no estimate) gives NaN. Where
     # there is one, the error must be finite too (else the NEES would be NaN unannounced).
-    ok = np.isfinite(P_).all(axis=(-2, -1))
+    ok = ~np.isnan(P_).any(axis=(-2, -1))
+    inf = ok & ~np.isfinite(P_).all(axis=(-2, -1))
+    if inf.any():  # only NaN means "no estimate"; an infinite covariance is no covariance
+        where_p = tuple(int(k) for k in np.argwhere(inf)[0])
+        raise ValueError(
+            f"P: must be finite (or hold a NaN where there is no estimate), matrix {where_p} "
+            "has an infinite entry"
+        )
     e_bad = ok & ~np.isfinite(e).all(axis=-1)
     if e_bad.any():
         where_e = tuple(int(k) for k in np.argwhere(e_bad)[0])

@@ -207,7 +207,7 @@ def test_non_finite_truth_is_refused_rather_than_counted_silently():
             M.neighbour_distance_stats,
             M.trajectory_length,
         ):
-            with pytest.raises(ValueError, match=r"p: must be finite, .* at index \(0, 1, 1, 1\)"):
+            with pytest.raises(ValueError, match=r"p: must be finite.* at index \(0, 1, 1, 1\)"):
                 f(q)
         with pytest.raises(ValueError, match=r"v_est: must be finite"):
             M.velocity_error(q, p)
@@ -243,3 +243,29 @@ def test_lambda_outside_its_interval_and_a_negative_max_distance_are_refused():
     for bad in (0.0, -1.0, np.nan):
         with pytest.raises(ValueError, match="max_distance"):
             M.gabriel_pairs(p, bad)
+
+
+def test_metrics_bound_positions_where_squared_distances_still_hold() -> None:
+    # Three collinear UAVs: the middle one blocks the outer pair, at any scale inside the
+    # bound. At 1e160 every squared distance was inf and the outer pair became an edge.
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])[None]  # (T=1, N=3, 2)
+    unit = M.gabriel_pairs(line)[0, 0]
+    assert not unit[0, 2] and unit[0, 1] and unit[1, 2]
+    np.testing.assert_array_equal(M.gabriel_pairs(line * 1e149)[0, 0], unit)
+    for f in (M.gabriel_pairs, M.min_pair_distance, M.trajectory_length):
+        with pytest.raises(ValueError, match=r"^p: must be finite and at most 1e150"):
+            f(line * 1e160)
+    with pytest.raises(ValueError, match=r"^v: must be finite and at most 1e150"):
+        M.cvr(np.full((1, 2, 3, 2), 1e308), 5.0)
+    # A bound past the float range is no bound (it raised OverflowError from r**2).
+    np.testing.assert_array_equal(M.gabriel_pairs(line, max_distance=1e200)[0, 0], unit)
+
+
+def test_nees_takes_only_nan_for_a_missing_estimate() -> None:
+    e = np.ones((2, 2))
+    P = np.stack([np.eye(2), np.full((2, 2), np.nan)])
+    out = M.nees(e, P)
+    assert out[0] == 2.0 and np.isnan(out[1])
+    for bad in (np.inf, -np.inf):
+        with pytest.raises(ValueError, match=r"^P: must be finite \(or hold a NaN"):
+            M.nees(e, np.stack([np.eye(2), np.diag([bad, 1.0])]))
