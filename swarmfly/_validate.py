@@ -89,10 +89,10 @@ def as_array(
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
         raise ValueError(f"{name}: cannot be read as an array ({exc})") from None
+    # Not bool: True is no position or variance (check_scalar refuses a scalar True alike),
+    # and a mask passed where numbers belong is a mistake to name, not a 0/1 array to use.
     if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating)
-        or np.issubdtype(arr.dtype, np.integer)
-        or arr.dtype == bool
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
     ):
         raise ValueError(f"{name}: must be a real numeric array, got dtype {arr.dtype}")
     arr = np.asarray(arr, dtype=np.float64, order="C")

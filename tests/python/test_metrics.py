@@ -269,3 +269,15 @@ def test_nees_takes_only_nan_for_a_missing_estimate() -> None:
     for bad in (np.inf, -np.inf):
         with pytest.raises(ValueError, match=r"^P: must be finite \(or hold a NaN"):
             M.nees(e, np.stack([np.eye(2), np.diag([bad, 1.0])]))
+
+
+def test_boolean_arrays_are_refused_where_numbers_belong() -> None:
+    # A scalar True was refused (check_scalar) but a bool array passed as 0/1: a mask given
+    # for a position, a velocity or a state is a mistake to name.
+    import swarmfly
+
+    with pytest.raises(ValueError, match=r"^v: must be a real numeric array, got dtype bool"):
+        M.cvr(np.ones((1, 2, 3, 2), bool), 5.0)
+    with pytest.raises(ValueError, match=r"^x0: must be a real numeric array, got dtype bool"):
+        swarmfly.EnhancedMrse(x0=np.ones(6, bool))
+    assert M.cvr(np.ones((1, 2, 3, 2), int), 5.0).shape == (1, 2)  # integers still count
