@@ -614,6 +614,14 @@ class MrseEventLog:
             if self.nb_v_cov is not None
             else zeros22.copy()
         )
+        # The neighbour rows' values as update_neighbours checks them (positions bounded,
+        # covariances symmetric PSD), named by log row; the other rows are not read.
+        nb = (self.kind == MrseEventKind.NEIGHBOUR)[:, None]
+        if nb.any():
+            for name in ("nb_p", "nb_v"):
+                as_array(name, np.where(nb, getattr(self, name), 0.0), (n, 2), magnitude=True)
+            for name in ("nb_p_cov", "nb_v_cov"):
+                as_psd_covariances(name, np.where(nb[:, :, None], getattr(self, name), 0.0), n)
         if n > 1 and np.any(np.diff(self.t) < 0):
             i = int(np.argmax(np.diff(self.t) < 0)) + 1
             raise ValueError(

@@ -591,6 +591,19 @@ def test_bad_input_raises_value_error_naming_the_field():
         swarmfly.MrseEventLog(t=[1.0, 0.5], kind=[0, 0], z=np.zeros((2, 2)), R=np.zeros((2, 2, 2)))
     with pytest.raises(KeyError, match="tau_x"):
         swarmfly._validate.dataclass_from_dict(swarmfly.EnhancedMrseParams, {"tau_x": 1.0})
+    # A log's neighbour rows are checked as update_neighbours checks them, by log row (they
+    # failed inside the replay as "z: must be finite" or "obs.p_cov: must be symmetric").
+    K = swarmfly.MrseEventKind
+    rows = dict(t=[0.0, 0.1], kind=[K.INPUT, K.NEIGHBOUR], z=[[0, 0], [1, 0]], R=[np.eye(2)] * 2)
+    skew = np.array([np.eye(2), [[1.0, 0.5], [0.0, 1.0]]])
+    with pytest.raises(ValueError, match=r"^nb_p_cov: .*row 1"):
+        swarmfly.MrseEventLog(**rows, nb_p_cov=skew)
+    with pytest.raises(ValueError, match=r"^nb_v_cov: must be finite and at most 1e150"):
+        swarmfly.MrseEventLog(**rows, nb_v_cov=np.array([np.eye(2), np.eye(2) * 1e200]))
+    with pytest.raises(ValueError, match=r"^nb_p: must be finite and at most 1e150"):
+        swarmfly.MrseEventLog(**rows, nb_p=[[0.0, 0.0], [1e200, 0.0]])
+    # The input row is not a neighbour row: what it holds there is not read.
+    assert len(swarmfly.MrseEventLog(**rows, nb_p_cov=skew[::-1])) == 2
 
 
 def test_consistent_first_order_variant_beats_the_papers_A_on_a_first_order_truth():
