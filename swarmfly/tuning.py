@@ -45,8 +45,11 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    TIME_MAX,
+    VARIANCE_MAX,
     as_array,
     as_int_array,
+    as_variances,
     check_allocation,
     check_bool,
     check_int,
@@ -1116,8 +1119,9 @@ def simulate_linear_runs(
     ValueError
         ``rng`` is not a Generator (names ``rng``), or a wrong shape, sign or non-finite
         value (names ``process_noise``, ``measurement_noise``, ``initial_covariance``,
-        ``n_runs``, ``n_steps`` or ``dt``); a simulation too large for memory (names
-        ``n_steps``).
+        ``n_runs``, ``n_steps`` or ``dt``); a variance above the filters' 1e30 or a last
+        stamp ``dt (n_steps - 1)`` above their 1e10 s (names it); a simulation too large
+        for memory (names ``n_steps``).
 
     Examples
     --------
@@ -1132,14 +1136,20 @@ def simulate_linear_runs(
             f"rng: must be a numpy.random.Generator (np.random.default_rng(seed)), got "
             f"{type(rng).__name__}"
         )
-    q = as_array("process_noise", process_noise, (6,), nonnegative=True)
-    r = as_array("measurement_noise", measurement_noise, (2,), positive=True)
-    p0 = as_array("initial_covariance", initial_covariance, (6,), positive=True)
+    # The filters' bounds (VARIANCE_MAX, TIME_MAX): the log must be one they can run.
+    q = as_variances("process_noise", process_noise)
+    r = as_array("measurement_noise", measurement_noise, (2,), positive=True, hi=VARIANCE_MAX)
+    p0 = as_variances("initial_covariance", initial_covariance, positive=True)
     nr = check_int("n_runs", n_runs, 1, INT32_MAX)
     ns = check_int("n_steps", n_steps, 1, INT32_MAX)
     # truth (n, 6), z (n, 2), R (n, 2, 2), t, run, kind: about 15 doubles per row.
     check_allocation("n_steps", nr * ns * 15 * 8, f"{nr} x {ns} simulated rows")
     h = check_scalar("dt", dt, positive=True)
+    if h * (ns - 1) > TIME_MAX:
+        raise ValueError(
+            f"dt: the last stamp, dt x (n_steps - 1) = {h * (ns - 1):g} s, must be at most "
+            f"the filters' 1e10 s, got dt = {dt!r}"
+        )
     x = np.zeros((nr, 6))
     x[:, 2:] = rng.standard_normal((nr, 4)) * np.sqrt(p0[2:])
     x[:, :2] = rng.uniform(-20, 20, (nr, 2))

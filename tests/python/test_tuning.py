@@ -368,6 +368,12 @@ def test_simulated_run_counts_are_checked_before_allocating(monkeypatch) -> None
     log, truth = sf.simulate_linear_runs(**args, n_runs=2, n_steps=5)
     assert len(log) == 10
     assert truth.shape == (10, 6)
+    # Stamps and variances past the filters' bounds name the argument (dt = 1e300 had been
+    # blamed on the data: "z: row 1 is a measurement but z is [inf, inf]").
+    with pytest.raises(ValueError, match=r"^dt: the last stamp"):
+        sf.simulate_linear_runs(**args, n_runs=1, n_steps=3, dt=1e300)
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e\+30"):
+        sf.simulate_linear_runs(**(args | {"process_noise": np.full(6, 1e31)}), n_runs=1, n_steps=3)
 
 
 def test_to_filter_params_base_must_be_neighbour_filter_params() -> None:
