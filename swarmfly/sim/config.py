@@ -566,6 +566,9 @@ def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any] | None) -
     for k in overrides:
         if not isinstance(k, str) or not k:
             raise ValueError(f"overrides: keys must be non-empty str, got {k!r}")
+        if not all(part.strip() for part in k.split(".")):
+            # "." or "a..b" would look up an empty key and report "": unknown key
+            raise KeyError(f"{k}: a dotted key with an empty part (expected e.g. comm.enabled)")
     out = copy.deepcopy(data)
     for k, v in overrides.items():
         _set_path(out, k, v)

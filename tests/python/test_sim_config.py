@@ -124,6 +124,9 @@ def test_range_fields_reject_bool_when_built_directly_and_keep_inf():
     ("over", "exc", "match"),
     [
         ({"stack.foo": 1}, KeyError, r"stack\.foo: unknown key"),
+        # an empty part had been looked up as the key "" (": unknown key")
+        ({".": 1}, KeyError, r"^'\.: a dotted key with an empty part"),
+        ({"stack..kp": 1}, KeyError, r"^'stack\.\.kp: a dotted key with an empty part"),
         ({"stack.flocking.foo": 1}, KeyError, r"stack\.flocking\.foo: unknown key"),
         ({"stack.flocking.kp": -1.0}, ValueError, r"^stack\.flocking\.kp: must be >= 0"),
         ({"stack.bank.timeout": -1.0}, ValueError, r"^stack\.bank\.timeout: must be > 0"),
