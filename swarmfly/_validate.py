@@ -45,6 +45,9 @@ MAGNITUDE_MAX = 1e150
 #: ``kMaxVariance``): with stamps up to :data:`TIME_MAX` a prediction's position variance
 #: stays near 1e80 or below, far from overflowing the innovation's determinant.
 VARIANCE_MAX = 1e30
+#: Largest standard deviation a parameter may claim (the core's ``kMaxSigma``): its
+#: square, a variance, is at most :data:`VARIANCE_MAX`.
+SIGMA_MAX = 1e15
 #: Largest time stamp of the filters and the stack [s] (the core's ``kMaxTime``; 317 years,
 #: so Unix time in seconds fits): beyond it one prediction's dt^5 overflows the variances.
 TIME_MAX = 1e10

@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    MAGNITUDE_MAX,
     as_array,
     as_int_array,
     as_psd_covariances,
@@ -75,6 +76,22 @@ __all__ = [
 ]
 
 _WEIGHT_FORMS = {"von_mises": 0, "linear": 1}
+#: FlockingParams fields bounded by MAGNITUDE_MAX (as the core's FlockingParams::validate).
+_BOUNDED_FIELDS = (
+    "d_des",
+    "v_D",
+    "kp",
+    "kv",
+    "d_min",
+    "d_max",
+    "perception_radius",
+    "max_position_sigma",
+    "safety_distance",
+    "safety_gain",
+    "v_max",
+    "a_max",
+    "heading_radius",
+)
 
 
 @dataclass
@@ -210,6 +227,10 @@ class FlockingParams:
             "blind_margin_deg", self.blind_margin_deg, nonnegative=True
         )
         self.heading_radius = check_scalar("heading_radius", self.heading_radius, nonnegative=True)
+        # Lengths, speeds and gains within the inputs' bound: beyond it the law's products
+        # overflow (d_des = 1e300 gave a NaN command).
+        for name in _BOUNDED_FIELDS:
+            check_scalar(name, getattr(self, name), hi=MAGNITUDE_MAX)
 
     def to_core(self) -> _core.FlockingParams:
         """The C++ options struct (validated once more on the C++ side)."""

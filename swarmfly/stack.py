@@ -46,6 +46,8 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    SIGMA_MAX,
+    TIME_MAX,
     as_array,
     as_int_array,
     check_allocation,
@@ -126,8 +128,14 @@ class StackParams:
                 raise ValueError(
                     f"{name}: must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
                 )
-        for name in ("imu_sigma", "nominal_period", "comm_velocity_sigma"):
-            setattr(self, name, check_scalar(name, getattr(self, name), positive=True))
+        # The sigmas' squares are R of the MRSE and the bank (at most VARIANCE_MAX); the
+        # first period's length is a filter interval (at most TIME_MAX).
+        for name, hi in (
+            ("imu_sigma", SIGMA_MAX),
+            ("nominal_period", TIME_MAX),
+            ("comm_velocity_sigma", SIGMA_MAX),
+        ):
+            setattr(self, name, check_scalar(name, getattr(self, name), positive=True, hi=hi))
         for name in ("velocity_estimator", "fuse_vio"):
             setattr(self, name, check_bool(name, getattr(self, name)))
 

@@ -35,6 +35,8 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    SIGMA_MAX,
+    TIME_MAX,
     as_array,
     as_covariances,
     as_int_array,
@@ -115,16 +117,25 @@ class VelocityEstimatorParams:
         if not self.q1 < 1.0:
             raise ValueError(f"q1: must be < 1 (a stable eq:ve), got {self.q1!r}")
         self.q2 = check_scalar("q2", self.q2, positive=True)
-        self.dt_model = check_scalar("dt_model", self.dt_model, positive=True)
+        if not self.q2 <= 10.0 * (1.0 - self.q1):  # q2 = 1e300 sent the estimates to inf
+            raise ValueError(
+                f"q2: must be <= 10 (1 - q1) = {10.0 * (1.0 - self.q1):g} (a DC gain "
+                f"q2 / (1 - q1) of at most 10), got {self.q2!r}"
+            )
+        self.dt_model = check_scalar("dt_model", self.dt_model, positive=True, hi=TIME_MAX)
         if not isinstance(self.focal_rule, str) or self.focal_rule not in _FOCAL_RULES:
             raise ValueError(
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
             )
         for name in ("limit_acceleration", "spread_covariance"):
             setattr(self, name, check_bool(name, getattr(self, name)))
-        self.model_sigma = check_scalar("model_sigma", self.model_sigma, nonnegative=True)
-        self.initial_sigma = check_scalar("initial_sigma", self.initial_sigma, positive=True)
-        self.max_gap = check_scalar("max_gap", self.max_gap, positive=True)
+        self.model_sigma = check_scalar(
+            "model_sigma", self.model_sigma, nonnegative=True, hi=SIGMA_MAX
+        )
+        self.initial_sigma = check_scalar(
+            "initial_sigma", self.initial_sigma, positive=True, hi=SIGMA_MAX
+        )
+        self.max_gap = check_scalar("max_gap", self.max_gap, positive=True, hi=TIME_MAX)
         self.self_id = check_int("self_id", self.self_id)  # an int64 id
         if not isinstance(self.flocking, FlockingParams):
             raise ValueError(f"flocking: must be a FlockingParams, got {self.flocking!r}")

@@ -6,6 +6,7 @@
 #include <limits>
 #include <numeric>
 #include <string>
+#include <utility>
 
 #include "swarmfly/check.hpp"
 
@@ -172,9 +173,10 @@ void FlockingParams::validate() const {
   check_positive("weight_kappa", weight_kappa);
   // exp(-2 kappa), the weight straight behind, underflows to 0 beyond kappa ~ 372.
   if (weight_kappa > 300.0)
-    fail("weight_kappa", "must be <= 300 (the weight straight behind, exp(-2 kappa), would "
-                         "underflow to 0), got " +
-                             fmt(weight_kappa));
+    fail("weight_kappa",
+         "must be <= 300 (the weight straight behind, exp(-2 kappa), would "
+         "underflow to 0), got " +
+             fmt(weight_kappa));
   check_positive("weight_rear_ratio", weight_rear_ratio);
   if (!(weight_rear_ratio < 1.0))
     fail("weight_rear_ratio",
@@ -193,6 +195,25 @@ void FlockingParams::validate() const {
     fail("fov_deg", "must lie in (0, 360], got " + fmt(fov_deg));
   check_nonnegative("blind_margin_deg", blind_margin_deg);
   check_nonnegative("heading_radius", heading_radius);
+  // Lengths, speeds and gains within the inputs' bound: beyond it the law's products
+  // overflow (d_des = 1e300 gave a NaN command).
+  const std::pair<const char*, double> bounded[] = {
+      {"d_des", d_des},
+      {"v_D", v_D},
+      {"kp", kp},
+      {"kv", kv},
+      {"d_min", d_min},
+      {"d_max", d_max},
+      {"perception_radius", perception_radius},
+      {"max_position_sigma", max_position_sigma},
+      {"safety_distance", safety_distance},
+      {"safety_gain", safety_gain},
+      {"v_max", v_max},
+      {"a_max", a_max},
+      {"heading_radius", heading_radius},
+  };
+  for (const auto& [name, v] : bounded)
+    check_at_most(name, v, kMaxMagnitude, "1e150", "the law's products would overflow");
 }
 
 double wrap_angle(double a) {

@@ -19,9 +19,16 @@ void VelocityEstimatorParams::validate() const {
   check_positive("dt_model", dt_model);
   if (focal_rule != FocalRule::Paper && focal_rule != FocalRule::Candidate)
     fail("focal_rule", "must be Paper (0) or Candidate (1)");
-  check_nonnegative("model_sigma", model_sigma);
-  check_positive("initial_sigma", initial_sigma);
-  check_positive("max_gap", max_gap);
+  // eq:ve's DC gain q2 / (1 - q1) is 1 for a velocity that follows its command; at most 10
+  // (q2 = 1e300 sent the estimates to inf).
+  if (!(q2 <= 10.0 * (1.0 - q1)))
+    fail("q2", "must be <= 10 (1 - q1) = " + fmt(10.0 * (1.0 - q1)) +
+                   " (a DC gain q2 / (1 - q1) of at most 10), got " + fmt(q2));
+  check_at_most("dt_model", dt_model, kMaxTime, "1e10 s", "the filters' time bound");
+  check_at_most("model_sigma", model_sigma, kMaxSigma, "1e15", "its square is a variance, <= 1e30");
+  check_at_most("initial_sigma", initial_sigma, kMaxSigma, "1e15",
+                "its square is a variance, <= 1e30");
+  check_at_most("max_gap", max_gap, kMaxTime, "1e10 s", "the filters' time bound");
 }
 
 namespace {

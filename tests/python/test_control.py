@@ -530,6 +530,11 @@ def test_bad_params_cpp_side_and_unknown_keys() -> None:
         core.validate()
     core.v_max = PRM.v_D  # equal is a group flying at its limit: allowed
     core.validate()
+    core = PRM.to_core()
+    core.d_des = 1e300  # the law's products overflow: refused on the core side too
+    with pytest.raises(ValueError, match=r"^d_des: must be <= 1e150"):
+        core.validate()
+    core = PRM.to_core()
     core.weight_kappa = 400.0  # the rear weight exp(-800) is 0: refused naming the field
     with pytest.raises(ValueError, match=r"^weight_kappa: must be <= 300"):
         core.validate()

@@ -201,6 +201,12 @@ def test_sweep_refuses_seed_in_the_grid_and_cli_repeated_grid_keys(capsys):
         ({"vio.bias_rw": 2.0}, "vio.bias_rw"),
         ({"vio.quality_floor": 1e-300}, "vio.quality_floor"),
         ({"stack.flocking.weight_kappa": 400.0}, "stack.flocking.weight_kappa"),
+        # these had flown, and failed in the runner as "stack output v_cmd: not finite"
+        ({"stack.flocking.d_des": 1e300}, "stack.flocking.d_des"),
+        ({"stack.imu_sigma": 1e300}, "stack.imu_sigma"),
+        ({"stack.velocity.q2": 1e300}, "stack.velocity.q2"),
+        ({"stack.velocity.model_sigma": 1e300}, "stack.velocity.model_sigma"),
+        ({"stack.nominal_period": 1e300}, "stack.nominal_period"),
         ({"seed": 1.7}, "seed"),
         ({"seed": True}, "seed"),
         ({"seed": -1}, "seed"),

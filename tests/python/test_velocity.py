@@ -439,6 +439,15 @@ def test_estimator_bad_input_raises() -> None:
         swarmfly.VelocityEstimatorParams(q1=1.0)
     with pytest.raises(ValueError, match="q2"):
         swarmfly.VelocityEstimatorParams(q2=-0.1)
+    # A DC gain q2 / (1 - q1) above 10 (q2 = 1e300 sent the estimates to inf), on both sides;
+    # the boundary itself is a valid eq:ve.
+    with pytest.raises(ValueError, match=r"^q2: must be <= 10 \(1 - q1\)"):
+        swarmfly.VelocityEstimatorParams(q1=0.8, q2=2.5)
+    assert swarmfly.VelocityEstimatorParams(q1=0.5, q2=5.0).q2 == 5.0
+    core = swarmfly.VelocityEstimatorParams().to_core()
+    core.q2 = 1e300
+    with pytest.raises(ValueError, match=r"^q2: must be <= 10 \(1 - q1\)"):
+        core.validate()
     with pytest.raises(ValueError, match="focal_rule"):
         swarmfly.VelocityEstimatorParams(focal_rule="nearest")
     with pytest.raises(ValueError, match="model_sigma"):

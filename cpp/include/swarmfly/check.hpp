@@ -96,6 +96,15 @@ constexpr double kMaxVariance = 1e30;
 /// in seconds fits). Beyond it one prediction's dt^5 overflows the variances.
 constexpr double kMaxTime = 1e10;
 
+/// Largest standard deviation a parameter may claim: its square is at most kMaxVariance.
+constexpr double kMaxSigma = 1e15;
+
+/// v <= hi, hi written as `limit` in the message (fmt would print 1e150 as 17 digits).
+inline void check_at_most(const char* field, double v, double hi, const char* limit,
+                          const char* why) {
+  if (!(v <= hi)) fail(field, std::string("must be <= ") + limit + " (" + why + "), got " + fmt(v));
+}
+
 inline void check_time_stamp(const char* field, double t) {
   if (!(std::abs(t) <= kMaxTime))
     fail(field,
