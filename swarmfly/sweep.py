@@ -312,15 +312,16 @@ def run_sweep(
     seed_list = parse_seeds(seeds)
     if out is not None:
         check_out_path("out", out, directory=False)
-    if task_fn is run_task:
-        for p in points:  # fail fast, in this process, on unknown or ill-typed keys
-            check_logged(_check_scenario(scenario, p), "a sweep")
+    # Before the per-point checks below, which load a scenario each (~10 ms a point).
     if len(points) * len(seed_list) > MAX_TASKS:
         raise ValueError(
             f"seeds: {len(points)} grid points x {len(seed_list)} seeds = "
             f"{len(points) * len(seed_list)} runs, more than the {MAX_TASKS} a sweep takes: "
             "split it"
         )
+    if task_fn is run_task:
+        for p in points:  # fail fast, in this process, on unknown or ill-typed keys
+            check_logged(_check_scenario(scenario, p), "a sweep")
     tasks = [
         SweepTask(i, scenario, dict(p), s)
         for i, (p, s) in enumerate(itertools.product(points, seed_list))
