@@ -183,7 +183,8 @@ class SimConfig:
     n_agents : int
         N, UAVs per world (>= 1). Default 6 (the paper's swarm).
     duration : float
-        Simulated time [s], at most the filters' ``TIME_MAX`` (1e10 s). Default 60 s.
+        Simulated time [s]; the last period, ``round(duration / dt) dt``, ends at most at
+        the filters' ``TIME_MAX`` (1e10 s). Default 60 s.
         ``duration / dt`` is at most ``MAX_PERIODS`` (10^7) and the log it makes at most
         ``MEMORY_LIMIT`` (4 GiB, see ``log.every``).
     dt : float
@@ -248,8 +249,7 @@ class SimConfig:
         self.seed = check_seed("seed", self.seed)
         self.n_worlds = check_positive_int("n_worlds", self.n_worlds)
         self.n_agents = check_positive_int("n_agents", self.n_agents)
-        # The stack's stamps run to duration: at most the filters' TIME_MAX (1e10 s).
-        self.duration = check_scalar("duration", self.duration, positive=True, hi=TIME_MAX)
+        self.duration = check_scalar("duration", self.duration, positive=True)
         self.dt = check_scalar("dt", self.dt, positive=True)
         if self.dt < MIN_STEP:
             raise ValueError(
@@ -387,6 +387,15 @@ class SimConfig:
             raise ValueError(
                 f"duration / dt: {periods:.3g} control periods, more than {MAX_PERIODS:g} "
                 f"(MAX_PERIODS); shorten duration or raise dt"
+            )
+        # The stack's stamps run to the last period's end, round(duration / dt) x dt (up to
+        # dt / 2 past duration): at most the filters' TIME_MAX.
+        last = self.n_steps * self.dt
+        if last > TIME_MAX:
+            raise ValueError(
+                f"duration: the last period ends at {last:.6g} s (round(duration / dt) x dt), "
+                f"past the filters' 1e10 s (TIME_MAX); got duration = {self.duration:g}, "
+                f"dt = {self.dt:g}"
             )
         dyn = self.dynamics
         if self.dt / dyn.substeps < MIN_STEP:
