@@ -55,6 +55,12 @@ TIME_MAX = 1e10
 T = TypeVar("T")
 
 
+def limit_str(x: float) -> str:
+    """A bound as the messages and the core write it: 1e30, 1e10, 300, 2.5 (not 1e+30 or
+    1000000000000000.0)."""
+    return f"{x:g}".replace("e+", "e")
+
+
 def _shape_str(shape: Sequence[int | None]) -> str:
     return (
         "("
@@ -118,7 +124,7 @@ def as_array(
     if hi is not None and np.any(arr > hi):
         i = first_index(arr > hi)
         raise ValueError(
-            f"{name}: entries must be at most {hi:g}{f' ({why})' if why else ''}, "
+            f"{name}: entries must be at most {limit_str(hi)}{f' ({why})' if why else ''}, "
             f"got {arr[i]!r} at index {i}"
         )
     return arr
@@ -379,13 +385,15 @@ def check_scalar(
     hi: float | None = None,
     integer: bool = False,
     allow_inf: bool = False,
+    why: str = "",
 ) -> float:
     """Check a real scalar; returns it as float (or int when ``integer``).
 
     With ``integer`` the value goes through :func:`check_int` (exact, int64 range), and
     the sign and ``lo``/``hi`` bounds are checked on the exact integer. With ``allow_inf``
     +inf passes the finiteness test (a parameter whose inf means "no bound"); the sign and
-    bounds still apply, and NaN and -inf are still refused.
+    bounds still apply, and NaN and -inf are still refused. ``why``, if given, is the
+    reason a bound's message gives (as the core's ``check_at_most``).
     """
     v: float
     if integer:
@@ -403,10 +411,11 @@ def check_scalar(
         raise ValueError(f"{name}: must be > 0, got {value!r}")
     if nonnegative and not v >= 0:
         raise ValueError(f"{name}: must be >= 0, got {value!r}")
+    reason = f" ({why})" if why else ""
     if lo is not None and v < lo:
-        raise ValueError(f"{name}: must be >= {lo}, got {value!r}")
+        raise ValueError(f"{name}: must be >= {limit_str(lo)}{reason}, got {value!r}")
     if hi is not None and v > hi:
-        raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
+        raise ValueError(f"{name}: must be <= {limit_str(hi)}{reason}, got {value!r}")
     return v
 
 

@@ -230,7 +230,9 @@ class FlockingParams:
         # Lengths, speeds and gains within the inputs' bound: beyond it the law's products
         # overflow (d_des = 1e300 gave a NaN command).
         for name in _BOUNDED_FIELDS:
-            check_scalar(name, getattr(self, name), hi=MAGNITUDE_MAX)
+            check_scalar(
+                name, getattr(self, name), hi=MAGNITUDE_MAX, why="the law's products would overflow"
+            )
 
     def to_core(self) -> _core.FlockingParams:
         """The C++ options struct (validated once more on the C++ side)."""
@@ -301,7 +303,17 @@ class VasarhelyiParams:
             setattr(
                 self,
                 f.name,
-                check_scalar(f.name, v, nonnegative=f.name in nonneg, positive=f.name in pos),
+                check_scalar(
+                    f.name,
+                    v,
+                    nonnegative=f.name in nonneg,
+                    positive=f.name in pos,
+                    # as FlockingParams: beyond it the pair terms overflow (v_flock = 1e300
+                    # gave a zero command)
+                    lo=-MAGNITUDE_MAX,
+                    hi=MAGNITUDE_MAX,
+                    why="the law's products would overflow",
+                ),
             )
         check_scalar("goal_weight", self.goal_weight, lo=0.0, hi=1.0)
         check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)

@@ -149,10 +149,13 @@ class NeighbourFilterParams:
     process_noise : array (6,)
         Diagonal of Q as a *rate* for ``[x, y, vx, vy, ax, ay]`` (m^2/s, (m/s)^2/s,
         (m/s^2)^2/s); the prediction adds ``diag(process_noise) * dt`` (eq:pred), so the
-        result does not depend on how often ``predict`` is called. Entries >= 0.
+        result does not depend on how often ``predict`` is called. Entries >= 0 and at
+        most 1e30 (beyond, a prediction's variance overflows the innovation's determinant;
+        time stamps are likewise at most 1e10 s).
     initial_covariance : array (6,)
         Diagonal of P of a new track. Its position block is replaced by the first
         measurement's R; velocity and acceleration start at zero with these variances.
+        Entries > 0 and at most 1e30.
     timeout : float
         Seconds without a position update after which a track is dropped.
     gate_probability : float or None

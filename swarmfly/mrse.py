@@ -152,9 +152,11 @@ class EnhancedMrseParams:
         discretisation of a first-order response (see docs/model.md for measured NEES).
     process_noise : array (6,)
         Diagonal of Q as a rate for ``[x, y, vx, vy, ax, ay]``; the prediction adds
-        ``diag(process_noise) * dt``. Entries >= 0.
+        ``diag(process_noise) * dt``. Entries >= 0 and at most 1e30 (time stamps are at
+        most 1e10 s: beyond either a prediction overflows the covariance).
     initial_covariance : array (6,)
         Diagonal of P at the start (the UAV starts at the origin of its frame L, at rest).
+        Entries > 0 and at most 1e30.
     gate_probability : float or None
         Mahalanobis gate on the self-position updates (chi-square, 2 dof). ``None``: off.
     """
@@ -204,9 +206,10 @@ class VelocityMrseParams:
     Parameters
     ----------
     process_noise : array (6,)
-        Diagonal of Q as a rate of the constant-acceleration model (eq:model_info).
+        Diagonal of Q as a rate of the constant-acceleration model (eq:model_info);
+        entries >= 0 and at most 1e30, as :class:`EnhancedMrseParams`.
     initial_covariance : array (6,)
-        Diagonal of P at the start.
+        Diagonal of P at the start; entries > 0 and at most 1e30.
     baseline : float
         Shortest span [s] between the two relative positions of one neighbour that are
         differenced into its relative velocity.

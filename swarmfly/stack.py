@@ -91,11 +91,14 @@ class StackParams:
     target : NeighbourFilterParams
         The filter that tracks a moving target (default: the bank's, with a 5 s timeout).
     imu_sigma : float
-        Standard deviation [m/s^2] claimed for the IMU lateral acceleration (h_a of H^f).
+        Standard deviation [m/s^2] claimed for the IMU lateral acceleration (h_a of H^f),
+        > 0 and at most 1e15 (its square is a filter variance, at most 1e30).
     nominal_period : float
-        Length [s] assumed for the first period (there is no previous stamp).
+        Length [s] assumed for the first period (there is no previous stamp), > 0 and at
+        most 1e10 s (the filters' time bound).
     comm_velocity_sigma : float
-        Standard deviation [m/s] claimed for a communicated velocity (h_v update).
+        Standard deviation [m/s] claimed for a communicated velocity (h_v update), > 0
+        and at most 1e15.
     velocity_estimator : bool
         Without communication, run Algorithm 1 and feed its estimates to the bank.
         ``False``: no velocity measurements at all without communication.
@@ -130,12 +133,13 @@ class StackParams:
                 )
         # The sigmas' squares are R of the MRSE and the bank (at most VARIANCE_MAX); the
         # first period's length is a filter interval (at most TIME_MAX).
-        for name, hi in (
-            ("imu_sigma", SIGMA_MAX),
-            ("nominal_period", TIME_MAX),
-            ("comm_velocity_sigma", SIGMA_MAX),
+        for name, hi, why in (
+            ("imu_sigma", SIGMA_MAX, "its square is a variance, <= 1e30"),
+            ("nominal_period", TIME_MAX, "the filters' time bound"),
+            ("comm_velocity_sigma", SIGMA_MAX, "its square is a variance, <= 1e30"),
         ):
-            setattr(self, name, check_scalar(name, getattr(self, name), positive=True, hi=hi))
+            v = check_scalar(name, getattr(self, name), positive=True, hi=hi, why=why)
+            setattr(self, name, v)
         for name in ("velocity_estimator", "fuse_vio"):
             setattr(self, name, check_bool(name, getattr(self, name)))
 

@@ -103,7 +103,8 @@ class NoiseParams:
     ----------
     process_noise : array (6,)
         Diagonal of Q as a rate for ``[x, y, vx, vy, ax, ay]``; the prediction adds
-        ``diag(process_noise) * dt`` (eq:pred). Entries > 0.
+        ``diag(process_noise) * dt`` (eq:pred). Entries > 0 and at most 1e30 (the
+        filters' bound, as every entry below).
     measurement_noise : array (3, 2)
         Row k for measurement kind k (position, velocity, acceleration), columns x and y.
         With ``r_model="diagonal"`` these are the variances of ``R = diag(r_x, r_y)``;
@@ -123,15 +124,23 @@ class NoiseParams:
     )
 
     def __post_init__(self) -> None:
-        self.process_noise = as_array("process_noise", self.process_noise, (6,), positive=True)
-        r = as_array("measurement_noise", self.measurement_noise, positive=True)
+        # The filters' bound (VARIANCE_MAX): beyond it the runs' innovations overflow, and
+        # evaluate_consistency returned NEES 1e-159 and NIS 0 for process_noise 1e160.
+        self.process_noise = as_variances("process_noise", self.process_noise, positive=True)
+        r = as_array(
+            "measurement_noise",
+            self.measurement_noise,
+            positive=True,
+            hi=VARIANCE_MAX,
+            why="a filter variance",
+        )
         if r.shape == (2,):  # position only
             r = np.vstack([r, np.ones((2, 2))])
         if r.shape != (3, 2):
             raise ValueError(f"measurement_noise: must have shape (3, 2) or (2,), got {r.shape}")
         self.measurement_noise = r
-        self.initial_covariance = as_array(
-            "initial_covariance", self.initial_covariance, (6,), positive=True
+        self.initial_covariance = as_variances(
+            "initial_covariance", self.initial_covariance, positive=True
         )
 
     @classmethod
@@ -890,7 +899,7 @@ def tune_focal_filter(
     tau : float
         Velocity time constant of the focal model [s], > 0.
     velocity_from_acceleration : bool
-        The A the filter to be tuned runs, as :class:`MrseParams`
+        The A the filter to be tuned runs, as :class:`EnhancedMrseParams`
         ``velocity_from_acceleration``: True, the paper's A (``A[2,4] = A[3,5] = dt``);
         False, the consistent discretisation (those entries 0). Tune with the value the
         stack will fly: Q and R tuned for one A are not consistent for the other.

@@ -48,6 +48,8 @@ from ._validate import (
 )
 from .control import FlockingParams
 
+_SQUARE = "its square is a variance, <= 1e30"
+
 __all__ = [
     "FirstOrderFit",
     "VelocityEstimates",
@@ -72,7 +74,10 @@ class VelocityEstimatorParams:
     q1, q2 : float
         Parameters of eq:ve, ``v_e(k+1) = q1 v_e(k) + q2 v_d(k+1)``, identified at the
         period ``dt_model`` (see :func:`fit_first_order` and
-        ``experiments/identify_velocity_model.py``). ``0 <= q1 < 1``, ``q2 > 0``.
+        ``experiments/identify_velocity_model.py``). ``0 <= q1 < 1``, ``q2 > 0``, and the
+        DC gain ``q2 / (1 - q1)`` at most 10 (1 for a velocity that follows its command).
+        ``model_sigma`` and ``initial_sigma`` are at most 1e15 and ``dt_model`` and
+        ``max_gap`` at most 1e10 s (the filters' bounds).
     dt_model : float
         Period [s] at which ``q1, q2`` hold. A step of another length uses the same
         continuous model: ``q1' = q1 ** (dt / dt_model)``, ``q2' = g (1 - q1')`` with the DC
@@ -122,7 +127,9 @@ class VelocityEstimatorParams:
                 f"q2: must be <= 10 (1 - q1) = {10.0 * (1.0 - self.q1):g} (a DC gain "
                 f"q2 / (1 - q1) of at most 10), got {self.q2!r}"
             )
-        self.dt_model = check_scalar("dt_model", self.dt_model, positive=True, hi=TIME_MAX)
+        self.dt_model = check_scalar(
+            "dt_model", self.dt_model, positive=True, hi=TIME_MAX, why="the filters' time bound"
+        )
         if not isinstance(self.focal_rule, str) or self.focal_rule not in _FOCAL_RULES:
             raise ValueError(
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
@@ -130,12 +137,14 @@ class VelocityEstimatorParams:
         for name in ("limit_acceleration", "spread_covariance"):
             setattr(self, name, check_bool(name, getattr(self, name)))
         self.model_sigma = check_scalar(
-            "model_sigma", self.model_sigma, nonnegative=True, hi=SIGMA_MAX
+            "model_sigma", self.model_sigma, nonnegative=True, hi=SIGMA_MAX, why=_SQUARE
         )
         self.initial_sigma = check_scalar(
-            "initial_sigma", self.initial_sigma, positive=True, hi=SIGMA_MAX
+            "initial_sigma", self.initial_sigma, positive=True, hi=SIGMA_MAX, why=_SQUARE
         )
-        self.max_gap = check_scalar("max_gap", self.max_gap, positive=True, hi=TIME_MAX)
+        self.max_gap = check_scalar(
+            "max_gap", self.max_gap, positive=True, hi=TIME_MAX, why="the filters' time bound"
+        )
         self.self_id = check_int("self_id", self.self_id)  # an int64 id
         if not isinstance(self.flocking, FlockingParams):
             raise ValueError(f"flocking: must be a FlockingParams, got {self.flocking!r}")

@@ -562,9 +562,10 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
 }
 
 void NoiseParams::validate() const {
-  check_positive("process_noise", process_noise);
-  check_positive("measurement_noise", measurement_noise);
-  check_positive("initial_covariance", initial_covariance);
+  // The filters' bound (check.hpp): beyond it the runs' innovations overflow.
+  check_variances("process_noise", process_noise, true);
+  check_variances("measurement_noise", measurement_noise, true);
+  check_variances("initial_covariance", initial_covariance, true);
 }
 
 void TuningOptions::validate() const {
@@ -585,6 +586,9 @@ void TuningOptions::validate() const {
   check_finite("log_lower", log_lower);
   check_finite("log_upper", log_upper);
   if (!(log_lower < log_upper)) fail("log_lower", "must be < log_upper");
+  // A tuned variance exp(log_upper) is a filter's: at most kMaxVariance.
+  check_at_most("log_upper", log_upper, std::log(kMaxVariance), "log(1e30) = 69.08",
+                "a tuned variance is at most the filters' 1e30");
   if (max_iterations < 0)
     fail("max_iterations", "must be >= 0, got " + std::to_string(max_iterations));
   check_nonnegative("function_tolerance", function_tolerance);

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <string>
+#include <utility>
 
 #include "swarmfly/check.hpp"
 
@@ -29,6 +30,18 @@ void VasarhelyiParams::validate() const {
   if (!(fov_deg > 0.0 && fov_deg <= 360.0))
     fail("fov_deg", "must lie in (0, 360], got " + fmt(fov_deg));
   check_nonnegative("blind_margin_deg", blind_margin_deg);
+  // As FlockingParams: beyond the inputs' bound the pair terms overflow (v_flock = 1e300 gave
+  // a zero command).
+  const std::pair<const char*, double> bounded[] = {
+      {"v_flock", v_flock}, {"v_max", v_max},       {"r0_rep", r0_rep},
+      {"p_rep", p_rep},     {"r0_frict", r0_frict}, {"C_frict", C_frict},
+      {"v_frict", v_frict}, {"p_frict", p_frict},   {"a_frict", a_frict},
+      {"d_min", d_min},     {"d_max", d_max},       {"interaction_radius", interaction_radius},
+  };
+  for (const auto& [name, v] : bounded)
+    if (!within_magnitude(v))
+      fail(name,
+           "must be at most 1e150 in magnitude (the law's products would overflow), got " + fmt(v));
 }
 
 double braking_curve(double r, double a, double p) {

@@ -442,3 +442,75 @@ def test_position_covariances_are_checked_alike_naming_the_array_and_row(bad) ->
         c = np.stack([I2, np.asarray(bad)])
         with pytest.raises(ValueError, match=rf"^{name}: must be .*(row 1|index \(1,)"):
             call(c)
+
+
+@pytest.mark.parametrize(
+    "make,field,value,message",
+    [
+        (lambda: sf.StackParams().to_core(), "imu_sigma", 1e16, r"^imu_sigma: must be <= 1e15"),
+        (
+            lambda: sf.StackParams().to_core(),
+            "comm_velocity_sigma",
+            1e16,
+            r"^comm_velocity_sigma: must be <= 1e15",
+        ),
+        (
+            lambda: sf.StackParams().to_core(),
+            "nominal_period",
+            2e10,
+            r"^nominal_period: must be <= 1e10 s",
+        ),
+        (lambda: sf.VelocityEstimatorParams().to_core(), "dt_model", 2e10, r"^dt_model: .*1e10"),
+        (lambda: sf.VelocityEstimatorParams().to_core(), "max_gap", 2e10, r"^max_gap: .*1e10"),
+        (
+            lambda: sf.VelocityEstimatorParams().to_core(),
+            "model_sigma",
+            1e16,
+            r"^model_sigma: must be <= 1e15",
+        ),
+        (
+            lambda: sf.VelocityEstimatorParams().to_core(),
+            "initial_sigma",
+            1e16,
+            r"^initial_sigma: must be <= 1e15",
+        ),
+        (lambda: sf.FlockingParams().to_core(), "kp", 1e151, r"^kp: must be <= 1e150"),
+        (
+            lambda: sf.VasarhelyiParams().to_core(),
+            "v_flock",
+            1e300,
+            r"^v_flock: must be at most 1e150",
+        ),
+        (
+            lambda: sf.VasarhelyiParams().to_core(),
+            "r0_frict",
+            -1e300,
+            r"^r0_frict: must be at most 1e150",
+        ),
+        (
+            lambda: sf.TuningOptions().to_core("nees"),
+            "log_upper",
+            70.0,
+            r"^log_upper: must be <= log\(1e30\)",
+        ),
+    ],
+)
+def test_core_objects_refuse_values_past_their_bounds(make, field, value, message) -> None:
+    """The core's own checks, for C++ users and for core objects changed after
+    construction: the Python dataclasses refuse these first, so only this reaches them."""
+    core = make()
+    core.validate()  # the defaults pass
+    setattr(core, field, value)
+    with pytest.raises(ValueError, match=message):
+        core.validate()
+
+
+def test_python_side_bounds_of_the_tuner_and_the_baseline() -> None:
+    # evaluate_consistency had returned NEES 1e-159 and NIS 0 for process_noise 1e160
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e30"):
+        sf.NoiseParams(process_noise=np.full(6, 1e160))
+    with pytest.raises(ValueError, match=r"^measurement_noise: entries must be at most 1e30"):
+        sf.NoiseParams(measurement_noise=[1e31, 1.0])
+    # VasarhelyiParams(v_flock=1e300) had given a zero command
+    with pytest.raises(ValueError, match=r"^v_flock: must be <= 1e150"):
+        sf.VasarhelyiParams(v_flock=1e300, v_max=1e300)

@@ -322,6 +322,7 @@ def test_variances_and_stamps_are_bounded_where_the_filters_still_work() -> None
     st = bank.update_position(uav_id=1, t=0.1, z=[11.0, 0.5], R=I2)
     assert st.status == UpdateStatus.APPLIED
     np.testing.assert_allclose(bank.state(1)[:2], [11.0, 0.5], atol=1e-6)  # the data wins
+    assert np.isfinite(bank.covariance(1)).all()  # finite; its precision is gone (docs)
     for cls, update, rows in (
         (swarmfly.EnhancedMrse, "update_position", slice(0, 2)),
         (swarmfly.VelocityMrse, "update_velocity", slice(2, 4)),
@@ -333,13 +334,13 @@ def test_variances_and_stamps_are_bounded_where_the_filters_still_work() -> None
         np.testing.assert_allclose(f.state[rows], [1.0, 0.0], atol=1e-3)
         with pytest.raises(ValueError, match=r"^t: must be at most 1e10 s"):
             cls().predict(1e11)
-    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e\+30"):
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e30"):
         NeighbourFilterParams(process_noise=np.full(6, 1e31))
-    with pytest.raises(ValueError, match=r"^initial_covariance: entries must be at most 1e\+30"):
+    with pytest.raises(ValueError, match=r"^initial_covariance: entries must be at most 1e30"):
         swarmfly.EnhancedMrseParams(initial_covariance=np.full(6, 1e31))
     with pytest.raises(ValueError, match=r"^t: must be at most 1e10 s"):
         NeighbourBank(NeighbourFilterParams()).predict(1e80)
-    with pytest.raises(ValueError, match=r"^t: entries must be at most 1e\+10"):
+    with pytest.raises(ValueError, match=r"^t: entries must be at most 1e10"):
         swarmfly.MeasurementLog(
             t=[0.0, 1e11], uav_id=[1, 1], kind=[0, 0], z=np.zeros((2, 2)), R=np.stack([I2] * 2)
         )

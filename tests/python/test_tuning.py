@@ -207,7 +207,7 @@ def test_focal_variant_recovers_position_and_imu_noise() -> None:
 
 
 def test_focal_tuner_takes_the_a_the_stack_flies() -> None:
-    # Runs of the consistent focal model (MrseParams.velocity_from_acceleration=False, the
+    # Runs of the consistent focal model (EnhancedMrseParams.velocity_from_acceleration=False, the
     # stack's recommended setting): the tuner and the evaluation must run that A, or Q
     # absorbs the model error.
     tau = 0.6
@@ -372,7 +372,7 @@ def test_simulated_run_counts_are_checked_before_allocating(monkeypatch) -> None
     # blamed on the data: "z: row 1 is a measurement but z is [inf, inf]").
     with pytest.raises(ValueError, match=r"^dt: the last stamp"):
         sf.simulate_linear_runs(**args, n_runs=1, n_steps=3, dt=1e300)
-    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e\+30"):
+    with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e30"):
         sf.simulate_linear_runs(**(args | {"process_noise": np.full(6, 1e31)}), n_runs=1, n_steps=3)
 
 

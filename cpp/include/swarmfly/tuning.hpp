@@ -58,7 +58,7 @@ struct NeighbourModel {
 /// x <- A_f x + B u, P <- A_f P A_f^T + diag(q) dt, with e_d = exp(-dt / tau) on the
 /// velocity diagonal of A_f and B = (1 - e_d) on the velocity rows.
 /// velocity_from_acceleration: A_f[2,4] = A_f[3,5] = dt (the paper's A), or 0 (the
-/// consistent discretisation), as MrseParams::velocity_from_acceleration and
+/// consistent discretisation), as EnhancedMrseParams::velocity_from_acceleration and
 /// focal_transition.
 template <typename T, typename Tq>
 void focal_predict(Vec6T<T>& x, Mat6T<T>& P, const Vec6T<Tq>& q, double dt, const Vec2& u,
