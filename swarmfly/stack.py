@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    MAGNITUDE_MAX,
     SIGMA_MAX,
     TIME_MAX,
     as_array,
@@ -191,15 +192,19 @@ def _bool(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.boo
 
 
 def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:
-    """Every 2x2 matrix of R (..., 2, 2) selected by mask must be finite, symmetric, SPD."""
+    """Every 2x2 matrix of R (..., 2, 2) selected by mask must be finite, at most
+    MAGNITUDE_MAX in magnitude (beyond, the determinant overflows to inf and passes the
+    positive-definite test: a UVDAR R of 1e160 had flown the stack to NaN), symmetric, SPD."""
     sel = R[mask]
     if sel.size == 0:
         return
     flat_idx = np.argwhere(mask)
-    if not np.all(np.isfinite(sel)):
-        i = int(np.argmax(~np.all(np.isfinite(sel), axis=(1, 2))))
+    ok = np.all(np.abs(sel) <= MAGNITUDE_MAX, axis=(1, 2))
+    if not np.all(ok):
+        i = int(np.argmax(~ok))
         raise ValueError(
-            f"{name}: must be finite, matrix {tuple(flat_idx[i])} is {sel[i].tolist()}"
+            f"{name}: must be finite and at most 1e150 in magnitude (its determinant "
+            f"overflows beyond), matrix {tuple(flat_idx[i])} is {sel[i].tolist()}"
         )
     scale = np.maximum(1.0, np.abs(sel).max(axis=(1, 2)))
     asym = np.abs(sel[:, 0, 1] - sel[:, 1, 0]) > 1e-9 * scale

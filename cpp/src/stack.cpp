@@ -53,8 +53,9 @@ inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   // Fast path for the common case; the full check (and its message) only when it may fail.
   // An exactly symmetric R (r[1] == r[2], the usual one) passes the tolerance test without
   // its scale: |r[1] - r[2]| = 0 <= 1e-9 * max(1, ...).
-  const bool ok = std::isfinite(r[0]) && std::isfinite(r[1]) && std::isfinite(r[2]) &&
-                  std::isfinite(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
+  // within_magnitude: finite and at most 1e150 (beyond, the determinant overflows to inf).
+  const bool ok = within_magnitude(r[0]) && within_magnitude(r[1]) && within_magnitude(r[2]) &&
+                  within_magnitude(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
                   (r[1] == r[2] ||
                    std::abs(r[1] - r[2]) <= 1e-9 * std::max({1.0, std::abs(r[0]), std::abs(r[1]),
                                                              std::abs(r[2]), std::abs(r[3])}));

@@ -462,3 +462,29 @@ def test_a_field_reassigned_with_the_same_values_in_another_form_steps_as_the_ar
         out = OnboardStack(1, 3).step(f)
         assert out.v_cmd.tobytes() == ref.v_cmd.tobytes(), field
         assert out.p_est.tobytes() == ref.p_est.tobytes(), field
+
+
+def test_a_covariance_past_the_magnitude_bound_is_refused_not_flown() -> None:
+    """A UVDAR R of 1e160: its determinant overflowed to inf, which passed the
+    positive-definite test, and the stack flew agent 0 to a NaN command in silence."""
+    import swarmfly
+
+    def frame(k: int, scale: float) -> SensorFrame:
+        return SensorFrame.blank(
+            t=0.1 * k, n_worlds=1, n_agents=2, goal_L=[[100.0, 0.0]],
+            obs_world=[0], obs_observer=[0], obs_observed=[1], obs_t=[0.1 * k - 0.05],
+            obs_z=[[13.0, 0.0]], obs_R=[np.eye(2) * scale],
+        )  # fmt: skip
+
+    ok = OnboardStack(1, 2)
+    for k in (1, 2):
+        out = ok.step(frame(k, 1e149))  # inside the bound: flown, finite
+    assert np.isfinite(out.v_cmd).all()
+    st = OnboardStack(1, 2)
+    st.step(frame(1, 1.0))
+    with pytest.raises(ValueError, match=r"^obs_R: must be finite and at most 1e150"):
+        st.step(frame(2, 1e160))
+    # The core's own check, as a C++ caller reaches it.
+    bank = swarmfly._core.NeighbourBank(swarmfly.NeighbourFilterParams().to_core())
+    with pytest.raises(ValueError, match=r"^R: must be at most 1e150"):
+        bank.update(1, 0.0, 0, np.zeros(2), np.eye(2) * 1e160)

@@ -125,9 +125,15 @@ void check_variances(const char* field, const Eigen::MatrixBase<Derived>& m, boo
                std::to_string(i) + " is " + fmt(m.derived().data()[i]));
 }
 
-/// A 2x2 covariance must be finite, symmetric (to a relative 1e-9) and positive definite.
+/// A 2x2 covariance must be finite, at most kMaxMagnitude in magnitude (beyond, its
+/// determinant overflows to inf and "passes" the positive-definite test: a UVDAR R of 1e160
+/// had flown the stack to NaN), symmetric (to a relative 1e-9) and positive definite.
 inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
   if (!R.allFinite()) fail(field, "must be finite (contains NaN or inf)");
+  for (Eigen::Index i = 0; i < 4; ++i)
+    if (!within_magnitude(R.data()[i]))
+      fail(field, "must be at most 1e150 in magnitude (its determinant overflows beyond), got " +
+                      fmt(R.data()[i]));
   const double scale = std::max(1.0, R.cwiseAbs().maxCoeff());
   if (std::abs(R(0, 1) - R(1, 0)) > 1e-9 * scale)
     fail(field, "must be symmetric, got off-diagonal " + fmt(R(0, 1)) + " and " + fmt(R(1, 0)));
