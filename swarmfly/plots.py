@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import metrics as M
-from ._validate import check_int
+from ._validate import check_bool, check_int, check_scalar
 
 if TYPE_CHECKING:  # matplotlib is imported lazily
     from matplotlib.axes import Axes
@@ -35,6 +35,10 @@ __all__ = ["cvr_over_time", "lambda_over_time", "neighbour_distances", "top_view
 
 def _axes(ax: Axes | None, figsize: tuple[float, float]) -> Axes:
     if ax is not None:
+        from matplotlib.axes import Axes
+
+        if not isinstance(ax, Axes):
+            raise ValueError(f"ax: must be a matplotlib Axes or None, got {type(ax).__name__}")
         return ax
     import matplotlib.pyplot as plt
 
@@ -86,14 +90,16 @@ def top_view(
     ax : matplotlib Axes, optional
         Where to draw (default: a new figure).
     snapshots : int
-        Formation snapshots to draw (0: none).
+        Formation snapshots to draw (0: none), at most the log's number of samples (one
+        line each: 10**9 of them had hung the call).
     title : bool
         Put the metrics in the title.
     """
     w = _checked(log, world)
-    n_snap = check_int("snapshots", snapshots, lo=0)
-    ax = _axes(ax, (9.0, 5.0))
     p = log["p"][w]  # (T, N, 2)
+    n_snap = check_int("snapshots", snapshots, lo=0, hi=p.shape[0])
+    title = check_bool("title", title)
+    ax = _axes(ax, (9.0, 5.0))
     for i in range(p.shape[1]):
         (line,) = ax.plot(p[:, i, 0], p[:, i, 1], lw=1.0)
         ax.plot(*p[0, i], ".", color=line.get_color(), ms=5)
@@ -132,7 +138,19 @@ def cvr_over_time(
     ``logs`` is a sequence of runs, or a mapping from a label (e.g. "with communication") to
     runs: each label gets one colour, its first run drawn solid and the others faint.
     """
+    from .sim import SimLog
+
+    if isinstance(logs, SimLog) or not isinstance(logs, (Mapping, Sequence)):
+        raise ValueError(
+            "logs: must be a sequence of SimLog runs or a mapping of labels to such "
+            f"sequences (wrap one run in a list), got {type(logs).__name__}"
+        )
     groups = logs if isinstance(logs, Mapping) else {"": logs}
+    for label, runs in groups.items():
+        if isinstance(runs, SimLog) or not isinstance(runs, Sequence):
+            raise ValueError(
+                f"logs[{label!r}]: must be a sequence of SimLog runs, got {type(runs).__name__}"
+            )
     if not groups or not all(len(v) for v in groups.values()):
         raise ValueError("logs: needs at least one run (and one per label)")
     ax = _axes(ax, (9.0, 4.0))
@@ -195,7 +213,7 @@ def neighbour_distances(
     ax.plot(t, mean, color="C0", lw=1.2, label="neighbour pairs: mean")
     ax.fill_between(t, mean - std, mean + std, color="C0", alpha=0.25, label="+- std")
     ax.plot(t, closest, color="C3", lw=0.8, label="closest pair")
-    ref = _d_des(log) if d_des is None else d_des
+    ref = _d_des(log) if d_des is None else check_scalar("d_des", d_des, positive=True)
     if ref is not None:
         ax.axhline(ref, color="k", ls="--", lw=0.8, label=f"d_des = {ref:g} m")
     ax.set_xlabel("t [s]")

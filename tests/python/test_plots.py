@@ -91,6 +91,21 @@ def test_bad_input_names_the_argument(log):
         plots.cvr_over_time({"x": [None]})
     with pytest.raises(ValueError, match=r"^snapshots: "):
         plots.top_view(log, snapshots=-1)
+    # one line per snapshot: 10**9 of them had hung the call
+    with pytest.raises(ValueError, match=r"^snapshots: must be an integer in \[0, "):
+        plots.top_view(log, snapshots=10**9)
+    with pytest.raises(ValueError, match=r"^ax: must be a matplotlib Axes"):
+        plots.top_view(log, ax=3)
+    with pytest.raises(ValueError, match=r"^title: must be a bool"):
+        plots.top_view(log, title="no")
+    with pytest.raises(ValueError, match=r"^logs: must be a sequence of SimLog runs"):
+        plots.cvr_over_time(log)  # one run, not wrapped in a list
+    with pytest.raises(ValueError, match=r"^logs: must be a sequence"):
+        plots.cvr_over_time(None)
+    with pytest.raises(ValueError, match=r"^d_des: must be > 0"):
+        plots.neighbour_distances(log, d_des=-1.0)
+    with pytest.raises(ValueError, match=r"^d_des: must be a real number"):
+        plots.neighbour_distances(log, d_des="x")
     off = sim.load_config("paper-static-goal", {"duration": 0.3, "log.enabled": False})
     with pytest.raises(ValueError, match=r"^log: has no logged samples"):
         plots.lambda_over_time(sim.Simulation(off, seed=0).run())
