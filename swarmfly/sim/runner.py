@@ -387,7 +387,11 @@ class SimLog:
             "lost": (nn > mp.lost_distance).any(axis=1).sum(axis=1) * (nn.shape[-1] > 1),
             "v_error": M.velocity_error(a["v_est"], a["v"]),
             "p_error_final": M.final_position_error(a["p_est"], p_true_L),
-            "trajectory_length": M.trajectory_length(a["p"]).mean(axis=1),
+            # from the start positions: the log begins after the first period, whose
+            # stretch (up to v_max dt) had been missing
+            "trajectory_length": M.trajectory_length(
+                np.concatenate([a["start"][:, None], a["p"]], axis=1)
+            ).mean(axis=1),
         }
         if "trk_P" in a and a["trk_P"].shape[0]:
             out["neighbour_nees"] = self.neighbour_nees()

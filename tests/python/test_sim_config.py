@@ -408,6 +408,15 @@ def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
         assert 0.9 * mf["trajectory_length"] < m["trajectory_length"] <= mf["trajectory_length"]
 
 
+def test_trajectory_length_starts_at_the_start_positions() -> None:
+    # The log begins after the first period: one period of 10 s had a length of 0.
+    log = sim.run("paper-static-goal", seed=0, overrides={"duration": 10.0, "dt": 10.0})
+    a = log.arrays
+    moved = np.linalg.norm(a["p"][:, 0] - a["start"], axis=-1).mean(axis=1)
+    assert moved[0] > 0.5
+    np.testing.assert_allclose(log.metrics()["trajectory_length"], moved, rtol=1e-12)
+
+
 # ------------------------------------------------- metrics.v_desired follows the controller
 @pytest.mark.parametrize(
     ("over", "want"),
