@@ -120,6 +120,29 @@ class MetricsParams:
         )
 
 
+def check_file_stem(field: str, n: object) -> str:
+    """A file-name stem of saved logs (``<stem>.npz``, ``.toml``, ``.parquet``): a non-empty
+    str of at most ``NAME_MAX`` characters, without a path separator or NUL, not ``.`` or
+    ``..`` (so the files land in the directory given, under that name). Raises ValueError
+    naming ``field``."""
+    if not isinstance(n, str):
+        raise ValueError(f"{field}: must be a str (it names the saved log files), got {n!r}")
+    bad = None
+    if not n:
+        bad = "must not be empty"
+    elif len(n) > NAME_MAX:
+        bad = f"must be at most {NAME_MAX} characters, got {len(n)}"
+    elif "/" in n or "\\" in n:
+        bad = "must not contain a path separator ('/' or '\\')"
+    elif "\0" in n:
+        bad = "must not contain a NUL character"
+    elif n in (".", ".."):
+        bad = "must not be '.' or '..'"
+    if bad is not None:
+        raise ValueError(f"{field}: {bad} (it names the saved log files), got {n!r}")
+    return n
+
+
 def n_logged(n_steps: int, every: int) -> int:
     """Number of logged periods of a run of ``n_steps`` periods with ``log.every = every``:
     the periods ``k = 0, every, 2 every, ...`` (0-based) and the last, ``k = n_steps - 1``."""
@@ -286,20 +309,7 @@ class SimConfig:
     def _check_name(self) -> None:
         """``name`` becomes the file-name stem of saved logs (``<name>-seed<k>.npz``): refuse
         what no file name can hold, before the run rather than at save time."""
-        n = self.name
-        bad = None
-        if not n:
-            bad = "must not be empty"
-        elif len(n) > NAME_MAX:
-            bad = f"must be at most {NAME_MAX} characters, got {len(n)}"
-        elif "/" in n or "\\" in n:
-            bad = "must not contain a path separator ('/' or '\\')"
-        elif "\0" in n:
-            bad = "must not contain a NUL character"
-        elif n in (".", ".."):
-            bad = "must not be '.' or '..'"
-        if bad is not None:
-            raise ValueError(f"name: {bad} (it names the saved log files), got {n!r}")
+        check_file_stem("name", self.name)
 
     def _check_mode_tables(self) -> None:
         """The tables the mode reads are checked now; those it never reads must be empty.

@@ -36,7 +36,7 @@ from .. import _core
 from .. import metrics as M
 from .._validate import dataclass_from_dict
 from ._common import check_bool, check_seed
-from .config import SimConfig, check_source, load_config, n_logged
+from .config import SimConfig, check_file_stem, check_source, load_config, n_logged
 from .frames import SensorFrame, StackLike
 from .sensors import core_params
 from .world import World
@@ -435,15 +435,17 @@ class SimLog:
         """Write ``<stem>.npz``, ``<stem>.toml`` (the full configuration, with the seed) and,
         when pandas and pyarrow are installed, ``<stem>.parquet`` (one row per world, period
         and agent). Returns the paths written."""
+        seed = check_seed("seed", self.seed)  # it is saved and names the files
+        # A stem is a file name in out_dir, as config.name is ('../../x' had written outside)
+        stem = f"{self.config.name}-seed{seed}" if stem is None else check_file_stem("stem", stem)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        stem = stem or f"{self.config.name}-seed{self.seed}"
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
-        np.savez_compressed(paths[0], seed=np.int64(self.seed), **self.arrays)
+        np.savez_compressed(paths[0], seed=np.int64(seed), **self.arrays)
         cfg = self.config.to_dict()
-        cfg["seed"] = self.seed
+        cfg["seed"] = seed
         paths[1].write_text(
-            f"# swarmfly run configuration (seed {self.seed}); rerun with: swarmfly run {stem}.toml\n"
+            f"# swarmfly run configuration (seed {seed}); rerun with: swarmfly run {stem}.toml\n"
             + _dumps(cfg)
         )
         pq = self.to_parquet(out / f"{stem}.parquet")
@@ -478,13 +480,59 @@ class SimLog:
 
     @classmethod
     def load(cls, npz_path: str | Path) -> SimLog:
-        """Read a log written by :meth:`save` (the ``.toml`` beside it gives the config)."""
+        """Read a log written by :meth:`save` (the ``.toml`` beside it gives the config).
+
+        Raises ValueError naming the file when it is not such a log: not an ``.npz``
+        archive (or corrupt), without its seed or one of its arrays, or with arrays whose
+        shapes are not those of its configuration (worlds, agents, logged periods); the
+        configuration's own errors name its key (KeyError for an unknown one)."""
+        import zipfile
+
         p = Path(npz_path)
-        with np.load(p) as f:
-            arrays = {k: f[k] for k in f.files if k != "seed"}
-            seed = int(f["seed"]) if "seed" in f.files else 0
+        what = f"npz_path: {p}"
+        single = False
+        try:
+            # Our own handle: np.load left the file open when the archive was corrupt.
+            with open(p, "rb") as fh:
+                f = np.load(fh, allow_pickle=False)
+                single = not isinstance(f, np.lib.npyio.NpzFile)
+                if not single:
+                    with f:
+                        arrays = {k: f[k] for k in f.files if k != "seed"}
+                        seed_arr = f["seed"] if "seed" in f.files else None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{what} cannot be read as a saved log ({exc})") from None
+        if single:
+            raise ValueError(f"{what} is a single array, not a log saved by SimLog.save (.npz)")
+        if seed_arr is None or seed_arr.shape != () or seed_arr.dtype.kind not in "iu":
+            raise ValueError(f"{what} has no integer 'seed': not a log saved by SimLog.save")
+        seed = check_seed(f"{what} seed", seed_arr.item())
         cfg = load_config(p.with_suffix(".toml"))
+        _check_arrays(what, arrays, cfg)
         return cls(config=cfg, seed=seed, arrays=arrays)
+
+
+def _check_arrays(what: str, arrays: dict[str, NDArray[Any]], cfg: SimConfig) -> None:
+    """The arrays :meth:`SimLog.save` writes, with the shapes of their configuration."""
+    B, N = cfg.n_worlds, cfg.n_agents
+    missing = sorted({"t", "start", "goal", "target_p", "n_obs", *_LOG_AGENT} - set(arrays))
+    if missing:
+        raise ValueError(f"{what} lacks the arrays {missing}: not a log saved by SimLog.save")
+    T = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+    want = {
+        "t": (T,),
+        "n_obs": (T,),
+        "start": (B, N, 2),
+        "goal": (B, 2),
+        "target_p": (B, T, 2),
+        **{k: (B, T, N, 2) if d else (B, T, N) for k, d in _LOG_AGENT.items()},
+    }
+    for k, shape in want.items():
+        if arrays[k].shape != shape:
+            raise ValueError(
+                f"{what}: array {k!r} has shape {arrays[k].shape}, its configuration "
+                f"({B} worlds x {N} agents, {T} logged periods) gives {shape}"
+            )
 
 
 def _pack_tracks(rows: list[tuple[Any, ...]]) -> dict[str, NDArray[Any]]:

@@ -384,6 +384,48 @@ def test_the_longest_name_saves_and_reloads(tmp_path):
     assert back.config.name == cfg.name
 
 
+def test_save_and_load_refuse_what_is_not_a_log_naming_it(tmp_path):
+    import dataclasses
+
+    log = sim.run("paper-static-goal", seed=0, overrides={"duration": 0.3})
+    npz, toml = log.save(tmp_path)[:2]
+    # a stem is a file name in out_dir ('../../escape' had written beside it, outside)
+    for stem in ("../escape", "", 5):
+        with pytest.raises(ValueError, match=r"^stem: "):
+            log.save(tmp_path, stem=stem)
+    assert not (tmp_path.parent / "escape.npz").exists()
+    with pytest.raises(ValueError, match=r"^seed: must be an integer in \[0, "):
+        dataclasses.replace(log, seed=-5).save(tmp_path)
+
+    def bad(name: str, write) -> str:
+        p = tmp_path / f"{name}.npz"
+        write(p)
+        (tmp_path / f"{name}.toml").write_text(toml.read_text())
+        with pytest.raises(ValueError, match=r"^npz_path: ") as info:
+            sim.SimLog.load(p)
+        return str(info.value)
+
+    data = npz.read_bytes()
+    assert "cannot be read" in bad("truncated", lambda p: p.write_bytes(data[: len(data) // 2]))
+    assert "cannot be read" in bad("text", lambda p: p.write_text("not a log"))
+
+    def npy(p) -> None:
+        with open(p, "wb") as f:
+            np.save(f, np.zeros(3))
+
+    assert "single array" in bad("npy", npy)
+    assert "lacks the arrays" in bad("foreign", lambda p: np.savez(p, seed=np.int64(0), x=[1]))
+    with np.load(npz) as f:
+        arrays = dict(f)
+    arrays["p"] = arrays["p"][:, :, :4]  # 4 agents where the configuration has 6
+    assert "'p' has shape" in bad("shapes", lambda p: np.savez(p, **arrays))
+    arrays["p"], arrays["seed"] = log["p"], np.array("abc")
+    assert "no integer 'seed'" in bad("seed", lambda p: np.savez(p, **arrays))
+    back = sim.SimLog.load(npz)  # the log itself still loads, equal
+    for k in log.arrays:
+        np.testing.assert_array_equal(back[k], log[k])
+
+
 # ------------------------------------------------------- log.every keeps the last period
 def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
     # 53 periods of perfect sensing (logging does not feed back into the flight)
