@@ -206,7 +206,7 @@ class SimConfig:
     n_agents : int
         N, UAVs per world (>= 1). Default 6 (the paper's swarm).
     duration : float
-        Simulated time [s]; the last period, ``round(duration / dt) dt``, ends at most at
+        Simulated time [s], a whole number of periods ``dt`` (to a relative 1e-9), at most
         the filters' ``TIME_MAX`` (1e10 s). Default 60 s.
         ``duration / dt`` is at most ``MAX_PERIODS`` (10^7) and the log it makes at most
         ``MEMORY_LIMIT`` (4 GiB, see ``log.every``).
@@ -398,8 +398,16 @@ class SimConfig:
                 f"duration / dt: {periods:.3g} control periods, more than {MAX_PERIODS:g} "
                 f"(MAX_PERIODS); shorten duration or raise dt"
             )
-        # The stack's stamps run to the last period's end, round(duration / dt) x dt (up to
-        # dt / 2 past duration): at most the filters' TIME_MAX.
+        # A run is a whole number of periods: duration 0.25 at dt 0.1 had flown 0.2 s (and
+        # 0.26 s would fly 0.3 s) in silence. Relative 1e-9 absorbs the decimal rounding of
+        # dt (60 / 0.1 = 599.99999999999994).
+        n = max(1, round(periods))
+        if abs(n * self.dt - self.duration) > 1e-9 * self.duration:
+            raise ValueError(
+                f"duration: must be a whole number of control periods dt = {self.dt:g} s, got "
+                f"{self.duration:g} s = {periods:.6g} periods (use {n * self.dt:.6g} s)"
+            )
+        # The stack's stamps run to the last period's end: at most the filters' TIME_MAX.
         last = self.n_steps * self.dt
         if last > TIME_MAX:
             raise ValueError(
@@ -439,7 +447,7 @@ class SimConfig:
 
     @property
     def n_steps(self) -> int:
-        """Number of control periods, ``round(duration / dt)``."""
+        """Number of control periods, ``duration / dt`` (a whole number, checked at load)."""
         return max(1, round(self.duration / self.dt))
 
     @classmethod

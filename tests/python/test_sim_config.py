@@ -58,6 +58,7 @@ def _key(k: str) -> str:
         ({"duration": 2e10, "dt": 1e4}, "duration"),
         # duration itself inside, the last period (round(1.5) = 2 periods of 6.7e9 s) past it
         ({"duration": 1e10, "dt": 1e10 / 1.5}, "duration"),
+        ({"duration": 0.25}, "duration"),  # 2.5 periods of 0.1 s: had flown 0.2 s
         # one period's gust draws: 1e5 substeps x 3000 agents x 16 B = 4.5 GiB
         (
             {"dt": 10.0, "duration": 10.0, "dynamics.substeps": 10**5, "n_agents": 3000},
