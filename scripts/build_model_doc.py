@@ -5,7 +5,7 @@ Usage: python scripts/build_model_doc.py [--check]
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,9 +31,13 @@ def build() -> str:
 
 
 def main() -> int:
+    # argparse: an unknown flag (a typo of --check, or --help) must not rewrite the file
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="fail if docs/model.md is stale")
+    check = ap.parse_args().check
     text = build()
     target = ROOT / "docs" / "model.md"
-    if "--check" in sys.argv:
+    if check:
         if not target.exists() or target.read_text() != text:
             print("docs/model.md is out of date: run python scripts/build_model_doc.py")
             return 1

@@ -6,6 +6,7 @@ Usage: python scripts/gen_stubs.py [--check]
 
 from __future__ import annotations
 
+import argparse
 import difflib
 import subprocess
 import sys
@@ -36,8 +37,12 @@ def generate() -> str:
 
 
 def main() -> int:
+    # argparse: an unknown flag (a typo of --check, or --help) must not rewrite the stubs
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="fail (with a diff) if stale")
+    check = ap.parse_args().check
     text = generate()
-    if "--check" in sys.argv:
+    if check:
         old = TARGET.read_text() if TARGET.exists() else ""
         if old != text:
             sys.stdout.writelines(

@@ -12,6 +12,7 @@ Scenarios: ``paper-static-goal`` without and with communication (radio range 60 
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 
 import numpy as np
@@ -27,6 +28,7 @@ SCENARIOS = [
 
 def main() -> None:
     """Print one hash prefix per scenario."""
+    argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0]).parse_args()
     for label, preset, over in SCENARIOS:
         cfg = sim.load_config(
             preset, {"log.enabled": False, "duration": 25.0, "n_worlds": 20, **over}

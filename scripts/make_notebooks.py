@@ -114,6 +114,10 @@ def build(cells) -> nbformat.NotebookNode:
 
 
 def main() -> None:
+    import argparse
+
+    # no options: --help (or a typo) prints usage instead of rewriting the notebook
+    argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0]).parse_args()
     out = ROOT / "notebooks" / "01_neighbour_filter_bank.ipynb"
     nbformat.write(build(FILTER_BANK), out)
     print(f"wrote {out}")
