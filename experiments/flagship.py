@@ -25,6 +25,7 @@ import numpy as np
 
 import swarmfly.sim as sim
 from swarmfly.cli import parse_seeds
+from swarmfly.sweep import check_out_path
 
 # The paper's figures (DESIGN.md, "Numbers the paper reports"): Table II (simulation) for
 # d_n and sigma_d with and without communication; Table I (real flights, no communication)
@@ -140,7 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save-logs", action="store_true", help="also write .npz/.toml logs")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    seeds = parse_seeds(args.seeds)
+    try:  # checked before any flight: a bad --seeds or --out fails at once, in one line
+        seeds = parse_seeds(args.seeds)
+        check_out_path("--out", args.out, directory=True)
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.quick:
         seeds = seeds[:1]
     out = Path(args.out)

@@ -137,9 +137,9 @@ def identify(cfg: LoopConfig, seed: int, short: bool = False) -> tuple[swarmfly.
 def main(argv: list[str] | None = None) -> swarmfly.FirstOrderFit:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", action="store_true", help="quarter-length profiles (tests)")
-    ap.add_argument("--tau", type=float, default=0.5, help="velocity time constant [s]")
-    ap.add_argument("--dt", type=float, default=0.1, help="control period [s]")
-    ap.add_argument("--disturbance", type=float, default=0.05, help="[m/s/sqrt(s)]")
+    ap.add_argument("--tau", type=float, default=0.5, help="velocity time constant, (0, 10] s")
+    ap.add_argument("--dt", type=float, default=0.1, help="control period, [0.001, 1] s")
+    ap.add_argument("--disturbance", type=float, default=0.05, help="[0, 10] m/s/sqrt(s)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     for opt, value, lo in (
@@ -149,6 +149,15 @@ def main(argv: list[str] | None = None) -> swarmfly.FirstOrderFit:
     ):
         if not math.isfinite(value) or (value <= 0 if lo is None else value < lo):
             ap.error(f"{opt}: must be finite and {'> 0' if lo is None else '>= 0'}, got {value}")
+    # A control period and a plant a first-order fit can see (--dt 50 outlasted the
+    # profiles, "too short"; --dt 1e-9 asked for 559 GiB; --disturbance 1e200 overflowed).
+    for opt, value, lo, hi in (
+        ("--tau", a.tau, 0.0, 10.0),
+        ("--dt", a.dt, 1e-3, 1.0),
+        ("--disturbance", a.disturbance, 0.0, 10.0),
+    ):
+        if not lo <= value <= hi:
+            ap.error(f"{opt}: must lie in [{lo:g}, {hi:g}], got {value}")
     if a.seed < 0:
         ap.error(f"--seed: must be >= 0 (a NumPy seed), got {a.seed}")
     cfg = LoopConfig(tau=a.tau, dt=a.dt, disturbance=a.disturbance)

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import swarmfly as sf
+from swarmfly.sweep import check_out_path
 
 # ---- the sensor: the simulation's UVDAR model, or a stand-in with its interface -----------
 
@@ -285,6 +286,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seed < 0:
         ap.error(f"--seed: must be >= 0 (a NumPy seed), got {args.seed}")
+    try:  # before the tuning: a file at --out had failed after it
+        check_out_path("--out", args.out, directory=True)
+    except ValueError as exc:
+        ap.error(str(exc))
     run(quick=args.quick, out=args.out, seed=args.seed)
     return 0
 
