@@ -58,6 +58,10 @@ class PerfectSensing:
     needs_frame = False  #: the runner skips sensor simulation for it
 
     def __init__(self, world: World, config: SimConfig) -> None:
+        if not isinstance(world, World):
+            raise ValueError(f"world: must be a swarmfly.sim.World, got {type(world).__name__}")
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
         self.world = world
         self.kind = config.controller
         self.controller = _controller(self.kind, config.control)

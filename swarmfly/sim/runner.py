@@ -72,6 +72,10 @@ def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
     from the ``[stack]`` table. ``mode = "perfect"``: :class:`swarmfly.sim.perfect.PerfectSensing`
     on ``world`` (the controller reads true relative states).
     """
+    if not isinstance(config, SimConfig):
+        raise ValueError(f"config: must be a SimConfig, got {type(config).__name__}")
+    if world is not None and not isinstance(world, World):
+        raise ValueError(f"world: must be a swarmfly.sim.World or None, got {type(world).__name__}")
     if config.mode == "perfect":
         if world is None:
             raise ValueError("mode: 'perfect' needs the world")
@@ -209,9 +213,20 @@ class Simulation:
             ("lam", (B, N)),
             ("n_neighbours", (B, N)),
         ):
-            got = getattr(getattr(out, name, None), "shape", None)
+            arr = getattr(out, name, None)
+            got = getattr(arr, "shape", None)
             if got != shape:
                 raise ValueError(f"stack output {name}: must have shape {shape}, got {got}")
+            kind = getattr(getattr(arr, "dtype", None), "kind", None)
+            if kind not in ("f", "i", "u", "b"):  # strings or objects: no number to log
+                raise ValueError(f"stack output {name}: must be a numeric array, got {arr.dtype}")
+        # A count of neighbours is a whole number >= 0 (NaN had been logged as -2**31,
+        # -7 and 2.7 as given and as 2).
+        nn = np.asarray(out.n_neighbours)
+        if nn.dtype.kind == "f" and not (np.isfinite(nn) & (nn >= 0) & (nn == np.round(nn))).all():
+            raise ValueError("stack output n_neighbours: must be whole numbers >= 0")
+        if nn.dtype.kind == "i" and (nn < 0).any():
+            raise ValueError("stack output n_neighbours: must be >= 0")
         if not np.isfinite(out.v_cmd).all():
             b, n, _ = np.argwhere(~np.isfinite(out.v_cmd))[0]
             raise ValueError(

@@ -650,3 +650,36 @@ def test_flagship_experiment_quick_mode_writes_its_plots(tmp_path):
     for name in ("flagship_trajectories.png", "flagship_cvr.png"):
         assert (tmp_path / name).stat().st_size > 10_000
         assert str(tmp_path / name) in r.stdout
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.nan, "n_neighbours: must be whole numbers >= 0"),  # had been logged as -2**31
+        (2.7, "n_neighbours: must be whole numbers >= 0"),  # had been logged as 2
+        (-7, "n_neighbours: must be >= 0"),
+        ("x", "n_neighbours: must be a numeric array"),
+    ],
+)
+def test_a_custom_stack_output_is_checked_before_it_is_logged(bad, match):
+    class Bent(StandIn):
+        def step(self, f):
+            out = super().step(f)
+            return dataclasses.replace(out, n_neighbours=np.full((self.B, self.N), bad))
+
+    s = sim.Simulation(_short(duration=1.0), seed=0, stack=Bent(1, 6))
+    with pytest.raises(ValueError, match=rf"^stack output {match}"):
+        s.step()
+
+
+def test_make_stack_and_perfect_sensing_name_a_wrong_argument():
+    from swarmfly.sim.perfect import PerfectSensing
+
+    cfg = _short(duration=1.0)
+    with pytest.raises(ValueError, match=r"^config: must be a SimConfig"):
+        sim.make_stack({})
+    with pytest.raises(ValueError, match=r"^world: must be a swarmfly\.sim\.World"):
+        PerfectSensing(None, cfg)
+    world = sim.Simulation(cfg, seed=0).world
+    with pytest.raises(ValueError, match=r"^config: must be a SimConfig"):
+        PerfectSensing(world, {})
