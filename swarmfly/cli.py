@@ -119,7 +119,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.scenario, _parse_set(args.set))
     check_logged(cfg, "swarmfly run")
     seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
-    out = check_out_path("--out", args.out, directory=True) if args.out else None
+    out = None if args.out is None else check_out_path("--out", args.out, directory=True)
     rows: dict[str, list[Any]] = {}
     for seed in seeds:
         log = Simulation(cfg, seed=seed).run(
@@ -147,7 +147,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import check_out_path, check_unique_values, run_sweep, write_table
 
     grid = _parse_set(args.grid, "--grid", unique=True)
-    if args.out:
+    if args.out is not None:
         check_out_path("--out", args.out, directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):

@@ -171,7 +171,10 @@ def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
     parent directory is created, and the file must be creatable (a new file is created
     and removed again, an existing one is left untouched). No parent may be a file.
     Raises ValueError naming ``name``, also for the operating system's refusals
-    (``OSError``: no such place, read-only, permission denied, ...)."""
+    (``OSError``: no such place, read-only, permission denied, ...), and for an empty
+    ``path`` (``--out ''`` had saved nothing in silence)."""
+    if isinstance(path, str) and not path.strip():
+        raise ValueError(f"{name}: must not be empty")
     p = Path(path)
     if directory and p.exists() and not p.is_dir():
         raise ValueError(f"{name}: {p} is a file, not a directory")

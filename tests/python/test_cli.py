@@ -59,6 +59,13 @@ def test_unwritable_out_is_refused_before_any_run(capsys):
         )
 
 
+def test_an_empty_out_is_refused_not_taken_for_no_output(capsys):
+    # `if args.out:` had read --out '' as "no --out": the runs went unsaved in silence
+    assert "must not be empty" in _refused(["run", PRESET, *FAST, "--out", ""], capsys, "--out")
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    assert "must not be empty" in _refused([*grid, "--quiet", "--out", " "], capsys, "--out")
+
+
 def test_out_directory_is_created_before_the_run(tmp_path):
     d = tmp_path / "a" / "b"
     assert sweep.check_out_path("--out", d, directory=True) == d and d.is_dir()
