@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> swarmfly.FirstOrderFit:
         ("--disturbance", a.disturbance, 0.0, 10.0),
     ):
         if not lo <= value <= hi:
-            ap.error(f"{opt}: must lie in [{lo:g}, {hi:g}], got {value}")
+            ap.error(f"{opt}: must be in [{lo:g}, {hi:g}], got {value}")
     if a.seed < 0:
         ap.error(f"--seed: must be >= 0 (a NumPy seed), got {a.seed}")
     cfg = LoopConfig(tau=a.tau, dt=a.dt, disturbance=a.disturbance)

@@ -90,14 +90,14 @@ def top_view(
     ax : matplotlib Axes, optional
         Where to draw (default: a new figure).
     snapshots : int
-        Formation snapshots to draw (0: none), at most the log's number of samples (one
-        line each: 10**9 of them had hung the call).
+        Formation snapshots to draw, in [0, 10000] (0: none; one line each: 10**9 of them
+        had hung the call); a short log draws each of its samples at most once.
     title : bool
         Put the metrics in the title.
     """
     w = _checked(log, world)
     p = log["p"][w]  # (T, N, 2)
-    n_snap = check_int("snapshots", snapshots, lo=0, hi=p.shape[0])
+    n_snap = min(check_int("snapshots", snapshots, lo=0, hi=10_000), p.shape[0])
     title = check_bool("title", title)
     ax = _axes(ax, (9.0, 5.0))
     for i in range(p.shape[1]):
@@ -140,6 +140,8 @@ def cvr_over_time(
     """
     from .sim import SimLog
 
+    if isinstance(logs, np.ndarray) and logs.ndim == 1:  # an object array of runs
+        logs = list(logs)
     if isinstance(logs, SimLog) or not isinstance(logs, (Mapping, Sequence)):
         raise ValueError(
             "logs: must be a sequence of SimLog runs or a mapping of labels to such "

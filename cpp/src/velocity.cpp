@@ -418,7 +418,10 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
     if (v_cov) {
       const Mat2& cv = (*v_cov)[j];
       // check_covariance2 formats its field name: call it only when the matrix looks bad.
-      if (!cv.allFinite() || cv(0, 0) <= 0.0 || cv(1, 1) <= 0.0 || cv(0, 1) != cv(1, 0) ||
+      // within_magnitude: a finite 1e160 overflowed the determinant to inf, which is > 0.
+      if (!within_magnitude(cv(0, 0)) || !within_magnitude(cv(0, 1)) ||
+          !within_magnitude(cv(1, 0)) || !within_magnitude(cv(1, 1)) || cv(0, 0) <= 0.0 ||
+          cv(1, 1) <= 0.0 || cv(0, 1) != cv(1, 0) ||
           cv(0, 0) * cv(1, 1) - cv(0, 1) * cv(1, 0) <= 0.0)
         check_covariance2(("v_cov[" + std::to_string(j) + "]").c_str(), cv);
     }

@@ -164,7 +164,7 @@ class LogParams:
         the logged samples: with ``every > 1`` the time means (mean CVR, d_n, sigma_d, mean
         lambda, v_e) are means over the subsampled periods (the last one included), the
         extremes (min distance, min lambda) and collision onsets only see logged periods,
-        and the trajectory length is the polyline through the logged positions. The log's
+        and the trajectory length is the polyline from the start through the logged positions. The log's
         estimated size, ``n_logged(n_steps, every) x n_worlds x n_agents x
         LOG_BYTES_PER_AGENT`` (113 B), must stay within ``MEMORY_LIMIT`` (4 GiB) while
         ``enabled``.
@@ -411,7 +411,7 @@ class SimConfig:
         last = self.n_steps * self.dt
         if last > TIME_MAX:
             raise ValueError(
-                f"duration: the last period ends at {last:.6g} s (round(duration / dt) x dt), "
+                f"duration: the last period ends at {last:.6g} s (duration / dt periods), "
                 f"past the filters' 1e10 s (TIME_MAX); got duration = {self.duration:g}, "
                 f"dt = {self.dt:g}"
             )

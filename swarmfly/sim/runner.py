@@ -24,6 +24,7 @@ target sensor (each a uint64 seed of one xoshiro256++ stream of the C++ sensor s
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -217,16 +218,16 @@ class Simulation:
             got = getattr(arr, "shape", None)
             if got != shape:
                 raise ValueError(f"stack output {name}: must have shape {shape}, got {got}")
-            kind = getattr(getattr(arr, "dtype", None), "kind", None)
-            if kind not in ("f", "i", "u", "b"):  # strings or objects: no number to log
-                raise ValueError(f"stack output {name}: must be a numeric array, got {arr.dtype}")
+            dtype = np.asarray(arr).dtype
+            if dtype.kind not in ("f", "i", "u", "b"):  # strings or objects: no number to log
+                raise ValueError(f"stack output {name}: must be a numeric array, got {dtype}")
         # A count of neighbours is a whole number >= 0 (NaN had been logged as -2**31,
         # -7 and 2.7 as given and as 2).
         nn = np.asarray(out.n_neighbours)
-        if nn.dtype.kind == "f" and not (np.isfinite(nn) & (nn >= 0) & (nn == np.round(nn))).all():
-            raise ValueError("stack output n_neighbours: must be whole numbers >= 0")
-        if nn.dtype.kind == "i" and (nn < 0).any():
-            raise ValueError("stack output n_neighbours: must be >= 0")
+        whole = (nn == np.round(nn)) if nn.dtype.kind == "f" else np.ones(nn.shape, bool)
+        ok = whole & (nn >= 0) & (nn <= 2**31 - 1)  # logged as int32 (NaN compares False)
+        if not ok.all():
+            raise ValueError("stack output n_neighbours: must be whole numbers in [0, 2**31 - 1]")
         if not np.isfinite(out.v_cmd).all():
             b, n, _ = np.argwhere(~np.isfinite(out.v_cmd))[0]
             raise ValueError(
@@ -449,10 +450,19 @@ class SimLog:
     def save(self, out_dir: str | Path, stem: str | None = None) -> list[Path]:
         """Write ``<stem>.npz``, ``<stem>.toml`` (the full configuration, with the seed) and,
         when pandas and pyarrow are installed, ``<stem>.parquet`` (one row per world, period
-        and agent). Returns the paths written."""
+        and agent). Returns the paths written.
+
+        ``stem`` (default ``<config.name>-seed<seed>``) is a file name in ``out_dir``: a str
+        (or path) of at most 200 characters without a path separator or NUL, not ``.`` or
+        ``..``; the seed must be an integer in [0, 2**63 - 1]. Either is refused with a
+        ValueError naming it, before anything is written."""
         seed = check_seed("seed", self.seed)  # it is saved and names the files
         # A stem is a file name in out_dir, as config.name is ('../../x' had written outside)
-        stem = f"{self.config.name}-seed{seed}" if stem is None else check_file_stem("stem", stem)
+        stem = (
+            f"{self.config.name}-seed{seed}"
+            if stem is None
+            else check_file_stem("stem", os.fspath(stem) if isinstance(stem, os.PathLike) else stem)
+        )
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]

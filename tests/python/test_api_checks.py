@@ -340,6 +340,10 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
         ("identify_velocity_model.py", ["--short", "--disturbance", "-1"], "--disturbance"),
         ("identify_velocity_model.py", ["--short", "--seed", "-1"], "--seed"),
         ("tune_filters.py", ["--quick", "--seed", "-1"], "--seed"),
+        # a plant no fit can see: --dt 50 outlasted the profiles, 1e-9 asked for 559 GiB
+        ("identify_velocity_model.py", ["--short", "--dt", "50"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--dt", "1e-9"], "--dt"),
+        ("identify_velocity_model.py", ["--short", "--disturbance", "1e200"], "--disturbance"),
     ],
 )
 def test_experiment_options_are_checked_by_argparse(
@@ -355,6 +359,48 @@ def test_experiment_options_are_checked_by_argparse(
     assert out.returncode == 2, out.stderr
     assert f"error: {option}: must be" in out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "says"),
+    [
+        ("flagship.py", ["--seeds", "3-1"], "--seeds: expected"),
+        ("flagship.py", ["--out", "a_file"], "--out: "),
+        ("tune_filters.py", ["--quick", "--out", "a_file"], "--out: "),
+    ],
+)
+def test_experiments_refuse_bad_seeds_and_out_before_any_flight(
+    script: str, args: list[str], says: str, tmp_path: Path
+) -> None:
+    # A file at --out had failed after the runs (tune_filters: 11 s in), with a traceback.
+    (tmp_path / "a_file").write_text("")
+    out = subprocess.run(
+        [sys.executable, str(EXPERIMENTS / script), *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert out.returncode == 2, out.stderr
+    assert f"error: {says}" in out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+@pytest.mark.parametrize("script", ["build_model_doc.py", "gen_stubs.py", "make_notebooks.py"])
+def test_a_mistyped_script_flag_rewrites_nothing(script: str) -> None:
+    # Every flag but --check had been ignored: --chek or --help rewrote the file.
+    root = EXPERIMENTS.parent
+    tracked = [root / "docs" / "model.md", root / "swarmfly" / "_core.pyi"]
+    tracked += sorted((root / "notebooks").glob("*.ipynb"))
+    before = {p: p.stat().st_mtime_ns for p in tracked}
+    out = subprocess.run(
+        [sys.executable, str(root / "scripts" / script), "--chek"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2 and "unrecognized arguments: --chek" in out.stderr
+    assert {p: p.stat().st_mtime_ns for p in tracked} == before
 
 
 # ---------------------------------------------------------------- 11. negative time

@@ -92,8 +92,11 @@ def test_bad_input_names_the_argument(log):
     with pytest.raises(ValueError, match=r"^snapshots: "):
         plots.top_view(log, snapshots=-1)
     # one line per snapshot: 10**9 of them had hung the call
-    with pytest.raises(ValueError, match=r"^snapshots: must be an integer in \[0, "):
+    with pytest.raises(ValueError, match=r"^snapshots: must be an integer in \[0, 10000\]"):
         plots.top_view(log, snapshots=10**9)
+    # the default 8 on a log of fewer samples draws each once (a cap at T had refused it)
+    short = sim.run("paper-static-goal", seed=0, overrides={"duration": 0.3})
+    assert len(plots.top_view(short).lines) == 3 * 6 + 3 + 1  # paths, ends, 3 snapshots, goal
     with pytest.raises(ValueError, match=r"^ax: must be a matplotlib Axes"):
         plots.top_view(log, ax=3)
     with pytest.raises(ValueError, match=r"^title: must be a bool"):

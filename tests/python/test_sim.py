@@ -655,9 +655,9 @@ def test_flagship_experiment_quick_mode_writes_its_plots(tmp_path):
 @pytest.mark.parametrize(
     "bad,match",
     [
-        (np.nan, "n_neighbours: must be whole numbers >= 0"),  # had been logged as -2**31
-        (2.7, "n_neighbours: must be whole numbers >= 0"),  # had been logged as 2
-        (-7, "n_neighbours: must be >= 0"),
+        (np.nan, "n_neighbours: must be whole numbers in"),  # had been logged as -2**31
+        (2.7, "n_neighbours: must be whole numbers in"),  # had been logged as 2
+        (-7, "n_neighbours: must be whole numbers in"),
         ("x", "n_neighbours: must be a numeric array"),
     ],
 )

@@ -56,7 +56,8 @@ def _key(k: str) -> str:
         ({"duration": 1e9}, "duration / dt"),
         # few periods, but stamps past the filters' 1e10 s (would fail in the stack's step)
         ({"duration": 2e10, "dt": 1e4}, "duration"),
-        # duration itself inside, the last period (round(1.5) = 2 periods of 6.7e9 s) past it
+        # 1.5 periods: refused as not whole (it had loaded, and its second period, ending at
+        # 1.3e10 s, failed in the stack's step)
         ({"duration": 1e10, "dt": 1e10 / 1.5}, "duration"),
         ({"duration": 0.25}, "duration"),  # 2.5 periods of 0.1 s: had flown 0.2 s
         # one period's gust draws: 1e5 substeps x 3000 agents x 16 B = 4.5 GiB

@@ -484,6 +484,11 @@ def test_a_covariance_past_the_magnitude_bound_is_refused_not_flown() -> None:
     st.step(frame(1, 1.0))
     with pytest.raises(ValueError, match=r"^obs_R: must be finite and at most 1e150"):
         st.step(frame(2, 1e160))
+    # The stack's C++ check on its own: a frame changed in place after it was built.
+    f = frame(2, 1.0)
+    f.obs_R[0] = np.eye(2) * 1e160
+    with pytest.raises(ValueError, match=r"^obs_R\[0\]: must be at most 1e150"):
+        st.step(f)
     # The core's own check, as a C++ caller reaches it.
     bank = swarmfly._core.NeighbourBank(swarmfly.NeighbourFilterParams().to_core())
     with pytest.raises(ValueError, match=r"^R: must be at most 1e150"):

@@ -77,7 +77,8 @@ class NeighbourBank {
   /// Either of the two, by the observed rows.
   UpdateResult update(std::int64_t id, double t, Observed rows, const Vec2& z, const Mat2& R);
   /// update() without its argument checks, for a caller that has validated t, z and R
-  /// (finite t and z, R finite, symmetric and positive definite) and passes rows Position
+  /// (t and z finite, R finite and at most 1e150 in magnitude, symmetric and positive
+  /// definite: check_covariance2) and passes rows Position
   /// or Velocity: the onboard stack validates its whole frame once. Same result as update().
   UpdateResult update_unchecked(std::int64_t id, double t, Observed rows, const Vec2& z,
                                 const Mat2& R) {
