@@ -265,6 +265,14 @@ TEST(VelocityEstimator, BadInputThrows) {
   obs[1].p_cov.setZero();
   EXPECT_NO_THROW(est.step(1.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false));
   EXPECT_THROW(est.step(0.5, obs, Vec2::Zero(), Vec2(100.0, 0.0), false), std::invalid_argument);
+  // A v_cov of 1e160 is finite and its determinant overflows to inf (> 0): the fast
+  // pre-check bounds the entries, so check_covariance2 refuses it.
+  std::vector<Mat2> v_cov(2, Mat2::Identity());
+  v_cov[1] *= 1e160;
+  EXPECT_THROW(est.step(2.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false, &v_cov),
+               std::invalid_argument);
+  v_cov[1] = Mat2::Identity() * 1e149;  // inside the bound
+  EXPECT_NO_THROW(est.step(2.0, obs, Vec2::Zero(), Vec2(100.0, 0.0), false, &v_cov));
   EXPECT_EQ(est.size(), 2u);  // the failed calls changed nothing
 }
 
