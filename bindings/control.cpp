@@ -266,7 +266,7 @@ void bind_control(py::module_& m) {
         std::fill(own.mutable_data(), own.mutable_data() + own.size(), 0.0);
         const Batch b = gather(agent, ids, p, v, cov, goal, is_target, own);
         return run_batch(b, [&](std::size_t i) {
-          return flocking_command(prm, b.obs[i], b.goal[i], b.is_target[i] != 0);
+          return flocking_command_prevalidated(prm, b.obs[i], b.goal[i], b.is_target[i] != 0);
         });
       },
       py::arg("params"), py::arg("obs_agent"), py::arg("obs_id"), py::arg("obs_p"),
@@ -279,7 +279,8 @@ void bind_control(py::module_& m) {
         prm.validate();
         const Batch b = gather(agent, ids, p, v, cov, goal, is_target, own_v);
         return run_batch(b, [&](std::size_t i) {
-          return vasarhelyi_command(prm, b.obs[i], b.goal[i], b.own_v[i], b.is_target[i] != 0);
+          return vasarhelyi_command_prevalidated(prm, b.obs[i], b.goal[i], b.own_v[i],
+                                                 b.is_target[i] != 0);
         });
       },
       py::arg("params"), py::arg("obs_agent"), py::arg("obs_id"), py::arg("obs_p"),

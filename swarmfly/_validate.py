@@ -156,6 +156,25 @@ def check_time(name: str, t: Any) -> float:
     return v
 
 
+def check_sigma(name: str, value: Any, *, positive: bool = True) -> float:
+    """Check a claimed standard deviation: finite, > 0 (>= 0 without ``positive``) and at
+    most :data:`SIGMA_MAX`, its square being a filter variance (the core's ``check_sigma``)."""
+    return check_scalar(
+        name,
+        value,
+        positive=positive,
+        nonnegative=not positive,
+        hi=SIGMA_MAX,
+        why="its square is a variance, <= 1e30",
+    )
+
+
+def check_period(name: str, value: Any) -> float:
+    """Check a period or interval [s] a filter predicts over: finite, > 0 and at most
+    :data:`TIME_MAX` (the core's ``check_period``)."""
+    return check_scalar(name, value, positive=True, hi=TIME_MAX, why="the filters' time bound")
+
+
 def as_times(name: str, value: Any) -> NDArray[np.float64]:
     """Check a (n,) array of time stamps as :func:`check_time` checks one."""
     return as_array(

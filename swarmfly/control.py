@@ -200,12 +200,13 @@ class FlockingParams:
             raise ValueError(
                 f"weight_form: must be one of {sorted(_WEIGHT_FORMS)}, got {self.weight_form!r}"
             )
-        self.weight_kappa = check_scalar("weight_kappa", self.weight_kappa, positive=True)
-        if self.weight_kappa > 300.0:  # exp(-2 kappa) underflows to 0 beyond ~372
-            raise ValueError(
-                "weight_kappa: must be <= 300 (the weight straight behind, exp(-2 kappa), "
-                f"would underflow to 0), got {self.weight_kappa}"
-            )
+        self.weight_kappa = check_scalar(  # exp(-2 kappa) underflows to 0 beyond ~372
+            "weight_kappa",
+            self.weight_kappa,
+            positive=True,
+            hi=300.0,
+            why="the weight straight behind, exp(-2 kappa), would underflow to 0",
+        )
         r = check_scalar("weight_rear_ratio", self.weight_rear_ratio, positive=True)
         if not r < 1.0:
             raise ValueError(f"weight_rear_ratio: must be < 1, got {r!r}")

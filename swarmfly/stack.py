@@ -47,14 +47,13 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
-    SIGMA_MAX,
-    TIME_MAX,
     as_array,
     as_int_array,
     check_allocation,
     check_bool,
     check_int,
-    check_scalar,
+    check_period,
+    check_sigma,
     check_time,
     first_index,
 )
@@ -134,13 +133,9 @@ class StackParams:
                 )
         # The sigmas' squares are R of the MRSE and the bank (at most VARIANCE_MAX); the
         # first period's length is a filter interval (at most TIME_MAX).
-        for name, hi, why in (
-            ("imu_sigma", SIGMA_MAX, "its square is a variance, <= 1e30"),
-            ("nominal_period", TIME_MAX, "the filters' time bound"),
-            ("comm_velocity_sigma", SIGMA_MAX, "its square is a variance, <= 1e30"),
-        ):
-            v = check_scalar(name, getattr(self, name), positive=True, hi=hi, why=why)
-            setattr(self, name, v)
+        self.imu_sigma = check_sigma("imu_sigma", self.imu_sigma)
+        self.nominal_period = check_period("nominal_period", self.nominal_period)
+        self.comm_velocity_sigma = check_sigma("comm_velocity_sigma", self.comm_velocity_sigma)
         for name in ("velocity_estimator", "fuse_vio"):
             setattr(self, name, check_bool(name, getattr(self, name)))
 

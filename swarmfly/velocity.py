@@ -35,20 +35,18 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
-    SIGMA_MAX,
-    TIME_MAX,
     as_array,
     as_covariances,
     as_int_array,
     as_psd_covariances,
     check_bool,
     check_int,
+    check_period,
     check_scalar,
+    check_sigma,
     check_time,
 )
 from .control import FlockingParams
-
-_SQUARE = "its square is a variance, <= 1e30"
 
 __all__ = [
     "FirstOrderFit",
@@ -127,24 +125,16 @@ class VelocityEstimatorParams:
                 f"q2: must be <= 10 (1 - q1) = {10.0 * (1.0 - self.q1):g} (a DC gain "
                 f"q2 / (1 - q1) of at most 10), got {self.q2!r}"
             )
-        self.dt_model = check_scalar(
-            "dt_model", self.dt_model, positive=True, hi=TIME_MAX, why="the filters' time bound"
-        )
+        self.dt_model = check_period("dt_model", self.dt_model)
         if not isinstance(self.focal_rule, str) or self.focal_rule not in _FOCAL_RULES:
             raise ValueError(
                 f"focal_rule: must be one of {sorted(_FOCAL_RULES)}, got {self.focal_rule!r}"
             )
         for name in ("limit_acceleration", "spread_covariance"):
             setattr(self, name, check_bool(name, getattr(self, name)))
-        self.model_sigma = check_scalar(
-            "model_sigma", self.model_sigma, nonnegative=True, hi=SIGMA_MAX, why=_SQUARE
-        )
-        self.initial_sigma = check_scalar(
-            "initial_sigma", self.initial_sigma, positive=True, hi=SIGMA_MAX, why=_SQUARE
-        )
-        self.max_gap = check_scalar(
-            "max_gap", self.max_gap, positive=True, hi=TIME_MAX, why="the filters' time bound"
-        )
+        self.model_sigma = check_sigma("model_sigma", self.model_sigma, positive=False)
+        self.initial_sigma = check_sigma("initial_sigma", self.initial_sigma)
+        self.max_gap = check_period("max_gap", self.max_gap)
         self.self_id = check_int("self_id", self.self_id)  # an int64 id
         if not isinstance(self.flocking, FlockingParams):
             raise ValueError(f"flocking: must be a FlockingParams, got {self.flocking!r}")

@@ -172,11 +172,8 @@ void FlockingParams::validate() const {
     fail("weight_form", "unknown form " + std::to_string(static_cast<int>(weight_form)));
   check_positive("weight_kappa", weight_kappa);
   // exp(-2 kappa), the weight straight behind, underflows to 0 beyond kappa ~ 372.
-  if (weight_kappa > 300.0)
-    fail("weight_kappa",
-         "must be <= 300 (the weight straight behind, exp(-2 kappa), would "
-         "underflow to 0), got " +
-             fmt(weight_kappa));
+  check_at_most("weight_kappa", weight_kappa, 300.0, "300",
+                "the weight straight behind, exp(-2 kappa), would underflow to 0");
   check_positive("weight_rear_ratio", weight_rear_ratio);
   if (!(weight_rear_ratio < 1.0))
     fail("weight_rear_ratio",
@@ -875,8 +872,14 @@ void flocking_command_unchecked(const FlockingParams& prm, const FlockingObsArra
 FlockingOutput flocking_command(const FlockingParams& prm,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target) {
-  check_magnitude("goal_rel", goal_rel);
   prm.validate();
+  return flocking_command_prevalidated(prm, obs, goal_rel, goal_is_target);
+}
+
+FlockingOutput flocking_command_prevalidated(const FlockingParams& prm,
+                                             const std::vector<NeighbourEstimate>& obs,
+                                             const Vec2& goal_rel, bool goal_is_target) {
+  check_magnitude("goal_rel", goal_rel);
   check_obs(obs);
   FlockingOutput out;
   with_workspace([&](FlockingWorkspace& ws) {

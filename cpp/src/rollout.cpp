@@ -54,14 +54,11 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
   const std::size_t per_world = 2 * static_cast<std::size_t>(n_agents);
   const std::size_t total = per_world * static_cast<std::size_t>(n_worlds);
   // The flocking law's bound (check.hpp): beyond 1e150 a squared norm overflows.
-  auto bounded = [](const char* field, double x) {
-    if (!within_magnitude(x)) fail(field, magnitude_message() + ", got " + fmt(x));
-  };
   for (std::size_t i = 0; i < total; ++i) {
-    bounded("p", p[i]);
-    bounded("v", v[i]);
+    check_magnitude("p", p[i]);
+    check_magnitude("v", v[i]);
   }
-  for (int b = 0; b < 2 * n_worlds; ++b) bounded("goal", goal[b]);
+  for (int b = 0; b < 2 * n_worlds; ++b) check_magnitude("goal", goal[b]);
 
   const double alpha = 1.0 - std::exp(-dt / tau);
   const double r2 = prm.interaction_radius * prm.interaction_radius;

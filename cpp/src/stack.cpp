@@ -130,10 +130,9 @@ void StackParams::validate() const {
   check_positive("comm_velocity_sigma", comm_velocity_sigma);
   velocity_params().validate();
   check_positive("nominal_period", nominal_period);
-  check_at_most("imu_sigma", imu_sigma, kMaxSigma, "1e15", "its square is a variance, <= 1e30");
-  check_at_most("comm_velocity_sigma", comm_velocity_sigma, kMaxSigma, "1e15",
-                "its square is a variance, <= 1e30");
-  check_at_most("nominal_period", nominal_period, kMaxTime, "1e10 s", "the filters' time bound");
+  check_sigma("imu_sigma", imu_sigma);
+  check_sigma("comm_velocity_sigma", comm_velocity_sigma);
+  check_period("nominal_period", nominal_period);
 }
 
 StackOutputView StackOutput::view() {

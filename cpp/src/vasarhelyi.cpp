@@ -94,6 +94,13 @@ FlockingOutput vasarhelyi_command(const VasarhelyiParams& prm,
                                   const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                   const Vec2& own_velocity, bool goal_is_target) {
   prm.validate();
+  return vasarhelyi_command_prevalidated(prm, obs, goal_rel, own_velocity, goal_is_target);
+}
+
+FlockingOutput vasarhelyi_command_prevalidated(const VasarhelyiParams& prm,
+                                               const std::vector<NeighbourEstimate>& obs,
+                                               const Vec2& goal_rel, const Vec2& own_velocity,
+                                               bool goal_is_target) {
   // The flocking law's bound (check.hpp): beyond 1e150 a squared norm overflows and the
   // command is NaN or silently zero.
   check_magnitude("goal_rel", goal_rel);

@@ -24,11 +24,10 @@ void VelocityEstimatorParams::validate() const {
   if (!(q2 <= 10.0 * (1.0 - q1)))
     fail("q2", "must be <= 10 (1 - q1) = " + fmt(10.0 * (1.0 - q1)) +
                    " (a DC gain q2 / (1 - q1) of at most 10), got " + fmt(q2));
-  check_at_most("dt_model", dt_model, kMaxTime, "1e10 s", "the filters' time bound");
-  check_at_most("model_sigma", model_sigma, kMaxSigma, "1e15", "its square is a variance, <= 1e30");
-  check_at_most("initial_sigma", initial_sigma, kMaxSigma, "1e15",
-                "its square is a variance, <= 1e30");
-  check_at_most("max_gap", max_gap, kMaxTime, "1e10 s", "the filters' time bound");
+  check_period("dt_model", dt_model);
+  check_sigma("model_sigma", model_sigma);
+  check_sigma("initial_sigma", initial_sigma);
+  check_period("max_gap", max_gap);
 }
 
 namespace {

@@ -218,16 +218,22 @@ class Simulation:
             got = getattr(arr, "shape", None)
             if got != shape:
                 raise ValueError(f"stack output {name}: must have shape {shape}, got {got}")
-            dtype = np.asarray(arr).dtype
+            dtype = getattr(arr, "dtype", None)
+            if not isinstance(dtype, np.dtype):
+                dtype = np.asarray(arr).dtype
             if dtype.kind not in ("f", "i", "u", "b"):  # strings or objects: no number to log
                 raise ValueError(f"stack output {name}: must be a numeric array, got {dtype}")
         # A count of neighbours is a whole number >= 0 (NaN had been logged as -2**31,
         # -7 and 2.7 as given and as 2).
         nn = np.asarray(out.n_neighbours)
-        whole = (nn == np.round(nn)) if nn.dtype.kind == "f" else np.ones(nn.shape, bool)
-        ok = whole & (nn >= 0) & (nn <= 2**31 - 1)  # logged as int32 (NaN compares False)
-        if not ok.all():
-            raise ValueError("stack output n_neighbours: must be whole numbers in [0, 2**31 - 1]")
+        # Every period: the core's own int32 counts take one reduction, others the full test.
+        if nn.dtype != np.int32 or nn.min() < 0:
+            whole = (nn == np.round(nn)) if nn.dtype.kind == "f" else True
+            ok = whole & (nn >= 0) & (nn <= 2**31 - 1)  # logged as int32 (NaN compares False)
+            if not np.all(ok):
+                raise ValueError(
+                    "stack output n_neighbours: must be whole numbers in [0, 2**31 - 1]"
+                )
         if not np.isfinite(out.v_cmd).all():
             b, n, _ = np.argwhere(~np.isfinite(out.v_cmd))[0]
             raise ValueError(

@@ -490,61 +490,36 @@ def test_position_covariances_are_checked_alike_naming_the_array_and_row(bad) ->
             call(c)
 
 
+#: The core objects of the bounds below, as a Python user reaches them.
+CORE = {
+    "stack": lambda: sf.StackParams().to_core(),
+    "velocity": lambda: sf.VelocityEstimatorParams().to_core(),
+    "flocking": lambda: sf.FlockingParams().to_core(),
+    "vasarhelyi": lambda: sf.VasarhelyiParams().to_core(),
+    "tuning": lambda: sf.TuningOptions().to_core("nees"),
+}
+
+
 @pytest.mark.parametrize(
-    "make,field,value,message",
+    "core,field,value,message",
     [
-        (lambda: sf.StackParams().to_core(), "imu_sigma", 1e16, r"^imu_sigma: must be <= 1e15"),
-        (
-            lambda: sf.StackParams().to_core(),
-            "comm_velocity_sigma",
-            1e16,
-            r"^comm_velocity_sigma: must be <= 1e15",
-        ),
-        (
-            lambda: sf.StackParams().to_core(),
-            "nominal_period",
-            2e10,
-            r"^nominal_period: must be <= 1e10 s",
-        ),
-        (lambda: sf.VelocityEstimatorParams().to_core(), "dt_model", 2e10, r"^dt_model: .*1e10"),
-        (lambda: sf.VelocityEstimatorParams().to_core(), "max_gap", 2e10, r"^max_gap: .*1e10"),
-        (
-            lambda: sf.VelocityEstimatorParams().to_core(),
-            "model_sigma",
-            1e16,
-            r"^model_sigma: must be <= 1e15",
-        ),
-        (
-            lambda: sf.VelocityEstimatorParams().to_core(),
-            "initial_sigma",
-            1e16,
-            r"^initial_sigma: must be <= 1e15",
-        ),
-        (lambda: sf.FlockingParams().to_core(), "kp", 1e151, r"^kp: must be <= 1e150"),
-        (
-            lambda: sf.VasarhelyiParams().to_core(),
-            "v_flock",
-            1e300,
-            r"^v_flock: must be at most 1e150",
-        ),
-        (
-            lambda: sf.VasarhelyiParams().to_core(),
-            "r0_frict",
-            -1e300,
-            r"^r0_frict: must be at most 1e150",
-        ),
-        (
-            lambda: sf.TuningOptions().to_core("nees"),
-            "log_upper",
-            70.0,
-            r"^log_upper: must be <= log\(1e30\)",
-        ),
+        ("stack", "imu_sigma", 1e16, r"^imu_sigma: must be <= 1e15"),
+        ("stack", "comm_velocity_sigma", 1e16, r"^comm_velocity_sigma: must be <= 1e15"),
+        ("stack", "nominal_period", 2e10, r"^nominal_period: must be <= 1e10 s"),
+        ("velocity", "dt_model", 2e10, r"^dt_model: .*1e10"),
+        ("velocity", "max_gap", 2e10, r"^max_gap: .*1e10"),
+        ("velocity", "model_sigma", 1e16, r"^model_sigma: must be <= 1e15"),
+        ("velocity", "initial_sigma", 1e16, r"^initial_sigma: must be <= 1e15"),
+        ("flocking", "kp", 1e151, r"^kp: must be <= 1e150"),
+        ("vasarhelyi", "v_flock", 1e300, r"^v_flock: must be at most 1e150"),
+        ("vasarhelyi", "r0_frict", -1e300, r"^r0_frict: must be at most 1e150"),
+        ("tuning", "log_upper", 70.0, r"^log_upper: must be <= log\(1e30\)"),
     ],
 )
-def test_core_objects_refuse_values_past_their_bounds(make, field, value, message) -> None:
+def test_core_objects_refuse_values_past_their_bounds(core, field, value, message) -> None:
     """The core's own checks, for C++ users and for core objects changed after
     construction: the Python dataclasses refuse these first, so only this reaches them."""
-    core = make()
+    core = CORE[core]()
     core.validate()  # the defaults pass
     setattr(core, field, value)
     with pytest.raises(ValueError, match=message):

@@ -61,6 +61,10 @@ inline std::string magnitude_message() {
   return "must be finite and at most 1e150 in magnitude (a squared norm overflows beyond)";
 }
 
+inline void check_magnitude(const char* field, double v) {
+  if (!within_magnitude(v)) fail(field, magnitude_message() + ", got " + fmt(v));
+}
+
 template <typename Derived>
 void check_magnitude(const char* field, const Eigen::MatrixBase<Derived>& m) {
   for (Eigen::Index i = 0; i < m.size(); ++i)
@@ -103,6 +107,16 @@ constexpr double kMaxSigma = 1e15;
 inline void check_at_most(const char* field, double v, double hi, const char* limit,
                           const char* why) {
   if (!(v <= hi)) fail(field, std::string("must be <= ") + limit + " (" + why + "), got " + fmt(v));
+}
+
+/// A claimed standard deviation: its square is a filter variance, at most kMaxVariance.
+inline void check_sigma(const char* field, double v) {
+  check_at_most(field, v, kMaxSigma, "1e15", "its square is a variance, <= 1e30");
+}
+
+/// A period or interval [s] a filter predicts over: at most kMaxTime.
+inline void check_period(const char* field, double v) {
+  check_at_most(field, v, kMaxTime, "1e10 s", "the filters' time bound");
 }
 
 inline void check_time_stamp(const char* field, double t) {

@@ -166,6 +166,11 @@ std::vector<int> select_neighbours(const FlockingParams& params,
 FlockingOutput flocking_command(const FlockingParams& params,
                                 const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                 bool goal_is_target);
+/// flocking_command for params the caller has validated (params.validate() once for a batch
+/// of agents, not once per agent): goal_rel and obs are still checked.
+FlockingOutput flocking_command_prevalidated(const FlockingParams& params,
+                                             const std::vector<NeighbourEstimate>& obs,
+                                             const Vec2& goal_rel, bool goal_is_target);
 
 /// Acceleration limit as a separate step: v_prev + clamp(v_new - v_prev, |.| <= a_max * dt).
 Vec2 limit_acceleration(const FlockingParams& params, const Vec2& v_prev, const Vec2& v_new,

@@ -73,5 +73,11 @@ void vasarhelyi_rollout(const VasarhelyiParams& params, int n_worlds, int n_agen
 FlockingOutput vasarhelyi_command(const VasarhelyiParams& params,
                                   const std::vector<NeighbourEstimate>& obs, const Vec2& goal_rel,
                                   const Vec2& own_velocity, bool goal_is_target = false);
+/// vasarhelyi_command for params the caller has validated (once for a batch of agents):
+/// goal_rel, own_velocity and obs are still checked.
+FlockingOutput vasarhelyi_command_prevalidated(const VasarhelyiParams& params,
+                                               const std::vector<NeighbourEstimate>& obs,
+                                               const Vec2& goal_rel, const Vec2& own_velocity,
+                                               bool goal_is_target = false);
 
 }  // namespace swarmfly
