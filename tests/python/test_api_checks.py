@@ -330,56 +330,44 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
 @pytest.mark.parametrize(
-    ("script", "args", "option"),
+    ("script", "args", "says"),
     [
-        ("filter_bank_demo.py", ["--runs", "0"], "--runs"),
-        ("filter_bank_demo.py", ["--seed", "-1"], "--seed"),
-        ("identify_velocity_model.py", ["--short", "--tau", "0"], "--tau"),
-        ("identify_velocity_model.py", ["--short", "--dt", "-0.1"], "--dt"),
-        ("identify_velocity_model.py", ["--short", "--dt", "nan"], "--dt"),
-        ("identify_velocity_model.py", ["--short", "--disturbance", "-1"], "--disturbance"),
-        ("identify_velocity_model.py", ["--short", "--seed", "-1"], "--seed"),
-        ("tune_filters.py", ["--quick", "--seed", "-1"], "--seed"),
+        ("filter_bank_demo.py", ["--runs", "0"], "--runs: must be"),
+        ("filter_bank_demo.py", ["--seed", "-1"], "--seed: must be"),
+        ("identify_velocity_model.py", ["--short", "--tau", "0"], "--tau: must be"),
+        ("identify_velocity_model.py", ["--short", "--dt", "-0.1"], "--dt: must be"),
+        ("identify_velocity_model.py", ["--short", "--dt", "nan"], "--dt: must be"),
+        (
+            "identify_velocity_model.py",
+            ["--short", "--disturbance", "-1"],
+            "--disturbance: must be",
+        ),
+        ("identify_velocity_model.py", ["--short", "--seed", "-1"], "--seed: must be"),
+        ("tune_filters.py", ["--quick", "--seed", "-1"], "--seed: must be"),
         # a plant no fit can see: --dt 50 outlasted the profiles, 1e-9 asked for 559 GiB
-        ("identify_velocity_model.py", ["--short", "--dt", "50"], "--dt"),
-        ("identify_velocity_model.py", ["--short", "--dt", "1e-9"], "--dt"),
-        ("identify_velocity_model.py", ["--short", "--disturbance", "1e200"], "--disturbance"),
+        ("identify_velocity_model.py", ["--short", "--dt", "50"], "--dt: must be"),
+        ("identify_velocity_model.py", ["--short", "--dt", "1e-9"], "--dt: must be"),
+        (
+            "identify_velocity_model.py",
+            ["--short", "--disturbance", "1e200"],
+            "--disturbance: must be",
+        ),
+        # a file at --out had failed after the runs (tune_filters: 11 s in), with a traceback
+        ("flagship.py", ["--seeds", "3-1"], "--seeds: expected"),
+        ("flagship.py", ["--out", "a_file"], "--out: "),
+        ("tune_filters.py", ["--quick", "--out", "a_file"], "--out: "),
     ],
 )
 def test_experiment_options_are_checked_by_argparse(
-    script: str, args: list[str], option: str, tmp_path: Path
+    script: str, args: list[str], says: str, tmp_path: Path
 ) -> None:
+    (tmp_path / "a_file").write_text("")  # a file where an --out directory is asked for
     out = subprocess.run(
         [sys.executable, str(EXPERIMENTS / script), *args],
         capture_output=True,
         text=True,
         cwd=tmp_path,
         timeout=120,
-    )
-    assert out.returncode == 2, out.stderr
-    assert f"error: {option}: must be" in out.stderr
-    assert "Traceback" not in out.stderr and out.stdout == ""
-
-
-@pytest.mark.parametrize(
-    ("script", "args", "says"),
-    [
-        ("flagship.py", ["--seeds", "3-1"], "--seeds: expected"),
-        ("flagship.py", ["--out", "a_file"], "--out: "),
-        ("tune_filters.py", ["--quick", "--out", "a_file"], "--out: "),
-    ],
-)
-def test_experiments_refuse_bad_seeds_and_out_before_any_flight(
-    script: str, args: list[str], says: str, tmp_path: Path
-) -> None:
-    # A file at --out had failed after the runs (tune_filters: 11 s in), with a traceback.
-    (tmp_path / "a_file").write_text("")
-    out = subprocess.run(
-        [sys.executable, str(EXPERIMENTS / script), *args],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=60,
     )
     assert out.returncode == 2, out.stderr
     assert f"error: {says}" in out.stderr
