@@ -356,6 +356,10 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
         ("flagship.py", ["--seeds", "3-1"], "--seeds: expected"),
         ("flagship.py", ["--out", "a_file"], "--out: "),
         ("tune_filters.py", ["--quick", "--out", "a_file"], "--out: "),
+        ("table2_sensitivity.py", ["--out", "a_file"], "--out: "),
+        ("table2_sensitivity.py", ["--seeds", "x"], "--seeds: expected"),
+        ("table2_sensitivity.py", ["--worlds", "0"], "--worlds: must be"),
+        ("table2_sensitivity.py", ["--workers", "0"], "--workers: must be"),
     ],
 )
 def test_experiment_options_are_checked_by_argparse(

@@ -9,6 +9,7 @@ stand-in stack defined here, so they do not depend on the stack's tuning.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import subprocess
 import sys
@@ -483,6 +484,64 @@ def test_flagship_sigma_d_larger_without_comm(flagship_logs):
     with_comm = flagship_logs[True].metrics()["sigma_d"].mean()
     without = flagship_logs[False].metrics()["sigma_d"].mean()
     assert without > with_comm
+
+
+def _flagship_mean(metric: str, comm: bool, over: dict) -> float:
+    """``metric`` averaged over two worlds of the full flagship flight with ``over`` set."""
+    cfg = sim.load_config(
+        "paper-static-goal", {"comm.enabled": comm, "n_worlds": 2, "log.tracks": False, **over}
+    )
+    return float(np.mean(sim.Simulation(cfg, seed=0).run().metrics()[metric]))
+
+
+@pytest.mark.parametrize("comm", [True, False])
+def test_velocity_disturbance_makes_the_swarm_less_regular(comm):
+    # The claim experiments/table2_sensitivity.py and docs/model/sim.md rest on: the gusts
+    # (velocity-tracking error) are what spreads the neighbour distances, and more so
+    # without communication, where no UAV can know its neighbours' disturbance (32 runs:
+    # sigma_d 1.16 -> 2.33 m with comm, 1.19 -> 3.44 m without, from gust 0 to 1 m/s).
+    calm = _flagship_mean("sigma_d", comm, {"dynamics.gust_sigma": 0.0})
+    gusty = _flagship_mean("sigma_d", comm, {"dynamics.gust_sigma": 1.0})
+    assert gusty > calm + (0.6 if comm else 1.2), (calm, gusty)
+
+
+@pytest.mark.parametrize("comm", [True, False])
+def test_a_uvdar_range_under_estimate_widens_the_swarm(comm):
+    # The paper blames UVDAR ranging for d_n > d_des: a UAV that measures its neighbours
+    # 10 % nearer than they are holds them about 10 % (1.3 m at 13 m) further away
+    # (32 runs: d_n 12.24 -> 13.30 m with comm, 12.30 -> 13.16 m without); a sign error
+    # in the bias would narrow it.
+    unbiased = _flagship_mean("d_n", comm, {"uvdar.radial_bias_rel": 0.0})
+    short = _flagship_mean("d_n", comm, {"uvdar.radial_bias_rel": -0.1})
+    assert short > unbiased + 0.5, (unbiased, short)
+
+
+def test_table2_sensitivity_quick_mode_writes_every_point(tmp_path):
+    import csv
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "experiments" / "table2_sensitivity.py"
+    args = ["--quick", "--backend", "serial", "--no-progress", "--out", str(tmp_path)]
+    r = subprocess.run(
+        [sys.executable, str(script), *args],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "paper Table II" in r.stdout and "combinations" in r.stdout
+    assert (tmp_path / "table2_sensitivity.png").stat().st_size > 10_000
+    with open(tmp_path / "table2_sensitivity.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    # every knob value and every combination, each with comm on and off (2 worlds each)
+    spec = importlib.util.spec_from_file_location("table2", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for key, _, values in mod.KNOBS:
+        got = {(float(x[key]), x["comm.enabled"]) for x in rows if x["study"] == key}
+        assert got == {(float(v), c) for v in values for c in ("True", "False")}, key
+    combos = [x for x in rows if x["study"] == "combination"]
+    assert len(combos) == 2 * 2 * len(mod.COMBOS)
+    assert all(math.isfinite(float(x["sigma_d"])) for x in rows)
 
 
 def test_interception_follows_target_without_collision_or_loss():
