@@ -2,7 +2,8 @@
 world state over 220 control periods.
 
 Equal hashes before and after a change mean the change left every flight bit for bit the
-same (on this machine and build). Run it on both builds and compare::
+same (on this machine and build: glibc's FMA variants of exp, sin, atan2, ... give other
+hashes than its plain ones, docs/model/sim.md). Run it on both builds and compare::
 
     .venv/bin/python scripts/hash_sim.py
 
