@@ -98,7 +98,8 @@ def table(logs: dict[bool, list[sim.SimLog]]) -> str:
         )
     n = {c: len(v) for c, v in logs.items()}
     lines.append(
-        f"(mean +- std over {n[True]} / {n[False]} seeds; paper columns: range over its flights)"
+        f"(mean +- std over {n[True]} / {n[False]} seeds; paper columns: range over its flights;"
+        " what moves d_n and sigma_d toward Table II: experiments/table2_sensitivity.py)"
     )
     return "\n".join(lines)
 
