@@ -132,6 +132,12 @@ void bind_stack(py::module_& m) {
             return Vec6(s.bank(world, agent).track(id).x);
           },
           py::arg("world"), py::arg("agent"), py::arg("uav_id"))
+      .def(
+          "track_covariance",
+          [](const OnboardStack& s, int world, int agent, std::int64_t id) {
+            return Mat6(s.bank(world, agent).track(id).P);
+          },
+          py::arg("world"), py::arg("agent"), py::arg("uav_id"))
       .def("mrse_state", &OnboardStack::mrse_state, py::arg("world"), py::arg("agent"))
       .def("reset", &OnboardStack::reset);
 }

@@ -612,14 +612,23 @@ class OnboardStack:
         """Ids tracked by one agent's bank."""
         return list(self._stack.track_ids(*self._agent(world, agent)))
 
-    def track_state(self, world: int, agent: int, uav_id: int) -> NDArray[np.float64]:
-        """State [x y vx vy ax ay] (agent's L) of one track of one agent's bank."""
+    def _track(self, world: int, agent: int, uav_id: int) -> tuple[int, int, int]:
         w, a = self._agent(world, agent)
         uid = int(as_int_array("uav_id", uav_id, ()))
         ids = self._stack.track_ids(w, a)
         if uid not in ids:  # as NeighbourBank: KeyError naming the key, not the core's IndexError
             raise KeyError(f"uav_id: no track for id {uid}; tracks are {list(ids)}")
-        return np.asarray(self._stack.track_state(w, a, uid))
+        return w, a, uid
+
+    def track_state(self, world: int, agent: int, uav_id: int) -> NDArray[np.float64]:
+        """State [x y vx vy ax ay] (agent's L) of one track of one agent's bank, at the time
+        of the last step (the bank is predicted to it)."""
+        return np.asarray(self._stack.track_state(*self._track(world, agent, uav_id)))
+
+    def track_covariance(self, world: int, agent: int, uav_id: int) -> NDArray[np.float64]:
+        """Covariance (6, 6) of :meth:`track_state`, the same track at the same time: what
+        ``log.tracks`` records for the neighbour-filter NEES (``SimLog.neighbour_nees``)."""
+        return np.asarray(self._stack.track_covariance(*self._track(world, agent, uav_id)))
 
     def mrse_state(self, world: int, agent: int) -> NDArray[np.float64]:
         """Enhanced MRSE state [x y vx vy ax ay] of one agent."""

@@ -170,7 +170,7 @@ class LogParams:
         ``enabled``.
     tracks : bool
         Also record the neighbour tracks of every agent's filter bank (state and, when the
-        stack exposes it, covariance) beside the true relative states, every
+        stack exposes it, as the packaged one does, covariance) beside the true relative states, every
         ``tracks_every`` periods, for the neighbour-filter NEES. Needs a stack with
         ``track_ids``/``track_state``; slow (a Python loop over agents). Default false.
     tracks_every : int

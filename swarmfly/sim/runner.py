@@ -438,6 +438,16 @@ class SimLog:
         position covariance; a consistent filter gives 2 (chi-square, 2 dof).
         """
         a = self.arrays
+        if "trk_x" not in a:
+            raise ValueError(
+                "neighbour_nees: the log has no tracks: run with log.tracks = true "
+                "(--set log.tracks=true)"
+            )
+        if "trk_P" not in a:
+            raise ValueError(
+                "neighbour_nees: the log has tracks but no track covariances: the stack "
+                "has no track_covariance(world, agent, uav_id) to record them from"
+            )
         e = (a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2]
         P = a["trk_P"]
         P2 = P[:, :2, :2] if P.shape[-1] > 2 else P

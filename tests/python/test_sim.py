@@ -20,6 +20,7 @@ import pytest
 
 import swarmfly.sim as sim
 from swarmfly import _core
+from swarmfly import metrics as M
 from swarmfly.sim.frames import StackOutput
 from swarmfly.sim.sensors import (
     Comm,
@@ -670,6 +671,60 @@ def test_neighbour_track_logging_and_nees():
     nees = log.metrics()["neighbour_nees"]
     assert nees.shape == (2,)
     assert np.all((nees > 1.6) & (nees < 2.4)), nees  # chi2(2) mean over 180 rows per world
+
+
+def _track_errors(over: dict) -> tuple[float, float, float]:
+    """Mean neighbour NEES, RMS radial error and RMS claimed radial sigma of the packaged
+    stack's tracks over two worlds of the flagship flight, past take-off (t > 5 s)."""
+    cfg = sim.load_config(
+        "paper-static-goal", {"n_worlds": 2, "log.tracks": True, "log.tracks_every": 5, **over}
+    )
+    log = sim.Simulation(cfg, seed=0).run()
+    a, late = log.arrays, log["trk_t"] > 5.0
+    e = ((a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2])[late]
+    P = a["trk_P"][late][:, :2, :2]
+    u = a["trk_true_rel"][late][:, :2]
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    radial = np.sqrt(np.mean(np.einsum("ki,ki->k", e, u) ** 2))
+    claimed = np.sqrt(np.mean(np.einsum("ki,kij,kj->k", u, P, u)))
+    return float(np.mean(M.nees(e, P))), float(radial), float(claimed)
+
+
+def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
+    # The stack's own covariances, not a stand-in's: Algorithm 1's velocity estimates enter
+    # the bank as independent measurements of a claimed sigma (model_sigma) while their
+    # errors persist, so the tracks claim too small a position covariance without
+    # communication (these 2 worlds: NEES 10.6 at model_sigma 0.3, radial error 0.94 m
+    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 4.1). A
+    # larger model_sigma must raise the claim and lower the NEES while the error itself
+    # stays: were track_covariance another track's, a stale or a constant matrix, NEES and
+    # claim would not follow model_sigma.
+    nees_03, err_03, claim_03 = _track_errors({"comm.enabled": False})
+    nees_15, err_15, claim_15 = _track_errors(
+        {"comm.enabled": False, "stack.velocity.model_sigma": 1.5}
+    )
+    nees_comm, _, _ = _track_errors({"comm.enabled": True})
+    assert claim_15 > 1.4 * claim_03, (claim_03, claim_15)
+    assert nees_15 < 0.5 * nees_03, (nees_03, nees_15)
+    assert abs(err_15 - err_03) < 0.2 * err_03, (err_03, err_15)
+    assert nees_comm < 0.6 * nees_03, (nees_comm, nees_03)
+    assert err_03 > 1.5 * claim_03  # the over-confidence docs/model/sim.md reports
+
+
+def test_neighbour_nees_says_what_the_log_lacks():
+    log = sim.Simulation(_short(duration=1.0), seed=0).run()
+    with pytest.raises(ValueError, match=r"^neighbour_nees: the log has no tracks: run with"):
+        log.neighbour_nees()
+    cfg = _short(duration=1.0, **{"log.tracks": True})
+
+    class NoCovariance(TrackingStandIn):
+        track_covariance = None  # a stack with tracks but no covariances
+
+    s = sim.Simulation(cfg, seed=0, stack=StandIn(1, 6))
+    s.stack = NoCovariance(1, 6, s.world)
+    log = s.run()
+    with pytest.raises(ValueError, match=r"^neighbour_nees: the log has tracks but no track"):
+        log.neighbour_nees()
 
 
 @pytest.mark.parametrize(
