@@ -143,6 +143,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _toml(value: Any) -> str:
+    """A --set / --grid value as the user typed it: TOML, not Python (true, not True)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return repr(value)
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import check_out_path, check_unique_values, run_sweep, write_table
 
@@ -151,7 +160,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         check_out_path("--out", args.out, directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):
-            raise ValueError(f"--grid: {key} needs a TOML array, e.g. {key}=[1, 2], got {values!r}")
+            example = "[true, false]" if isinstance(values, bool) else f"[{_toml(values)}, ...]"
+            raise ValueError(
+                f"--grid: {key} needs a TOML array, e.g. {key}={example}, got {_toml(values)}"
+            )
         check_unique_values(f"--grid: {key}", values)
     table = run_sweep(
         args.scenario,

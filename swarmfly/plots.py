@@ -42,7 +42,9 @@ def _axes(ax: Axes | None, figsize: tuple[float, float]) -> Axes:
         return ax
     import matplotlib.pyplot as plt
 
-    return plt.subplots(figsize=figsize)[1]
+    # constrained: the axis labels stay inside the figure when it is saved (a 3.5 in high
+    # figure had cut its x label off)
+    return plt.subplots(figsize=figsize, layout="constrained")[1]
 
 
 def _checked(log: Any, world: int, name: str = "log") -> int:
@@ -221,7 +223,7 @@ def neighbour_distances(
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance [m]")
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="best", fontsize=8)  # a fixed corner had covered the closest pair
     return ax
 
 

@@ -362,7 +362,13 @@ class SimLog:
     _metrics: dict[str, NDArray[Any]] | None = field(default=None, repr=False)
 
     def __getitem__(self, key: str) -> NDArray[Any]:
-        return self.arrays[key]
+        """One logged array by name; a KeyError lists the names there are."""
+        try:
+            return self.arrays[key]
+        except KeyError:
+            raise KeyError(
+                f"{key!r}: no such array in the log; it has {sorted(self.arrays)}"
+            ) from None
 
     @property
     def real_time_factor(self) -> float:
@@ -480,6 +486,8 @@ class SimLog:
             else check_file_stem("stem", os.fspath(stem) if isinstance(stem, os.PathLike) else stem)
         )
         out = Path(out_dir)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"out_dir: {out} is a file, not a directory (the stem is `stem`)")
         out.mkdir(parents=True, exist_ok=True)
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
         np.savez_compressed(paths[0], seed=np.int64(seed), **self.arrays)
@@ -531,6 +539,8 @@ class SimLog:
 
         p = Path(npz_path)
         what = f"npz_path: {p}"
+        if p.suffix != ".npz":  # the .toml or .parquet beside it: name the file to give
+            raise ValueError(f"{what}: give the log's .npz file ({p.with_suffix('.npz').name})")
         single = False
         try:
             # Our own handle: np.load left the file open when the archive was corrupt.

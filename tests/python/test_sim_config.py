@@ -423,6 +423,14 @@ def test_save_and_load_refuse_what_is_not_a_log_naming_it(tmp_path):
     assert "'p' has shape" in bad("shapes", lambda p: np.savez(p, **arrays))
     arrays["p"], arrays["seed"] = log["p"], np.array("abc")
     assert "no integer 'seed'" in bad("seed", lambda p: np.savez(p, **arrays))
+    # the .toml beside the log (it had said "allow_pickle=False"), and a file as out_dir
+    # (it had raised FileExistsError from mkdir)
+    with pytest.raises(ValueError, match=r"^npz_path: .*: give the log's \.npz file"):
+        sim.SimLog.load(toml)
+    with pytest.raises(ValueError, match=r"^out_dir: .* is a file, not a directory"):
+        log.save(npz)
+    with pytest.raises(KeyError, match=r"'pos': no such array in the log; it has \[.*'p'"):
+        log["pos"]
     back = sim.SimLog.load(npz)  # the log itself still loads, equal
     for k in log.arrays:
         np.testing.assert_array_equal(back[k], log[k])

@@ -126,7 +126,12 @@ def test_cli_sweep_rejects_a_non_array_grid(capsys):
     from swarmfly.cli import main
 
     assert main(["sweep", SCENARIO, "--grid", "comm.enabled=true", "--quiet"]) == 2
-    assert "--grid" in capsys.readouterr().err
+    # in TOML, with an example of the key's own kind (it had said "=[1, 2], got True")
+    err = capsys.readouterr().err
+    assert "comm.enabled=[true, false], got true" in err, err
+    assert main(["sweep", SCENARIO, "--grid", "stack.flocking.d_des=13.0", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "stack.flocking.d_des=[13.0, ...], got 13.0" in err, err
 
 
 @pytest.mark.parametrize(
