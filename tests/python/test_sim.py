@@ -797,3 +797,22 @@ def test_make_stack_and_perfect_sensing_name_a_wrong_argument():
     world = sim.Simulation(cfg, seed=0).world
     with pytest.raises(ValueError, match=r"^config: must be a SimConfig"):
         PerfectSensing(world, {})
+
+
+def test_the_usage_docs_recipe_reproduces_log_metrics():
+    # docs/usage.md: the metric functions on the logged arrays give log.metrics() once the
+    # estimates are compared in frame L and the CVR is masked; run the doc's own lines.
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "usage.md").read_text()
+    recipe = text.split("settles there):\n```python\n", 1)[1].split("```", 1)[0]
+    log = sim.run("paper-static-goal", seed=0, overrides={"n_worlds": 2})  # reaches the goal
+    m = log.metrics()
+    lines = recipe.strip().splitlines()
+    env = {"log": log, "metrics": M, "np": np}
+    exec(lines[0], env)  # p_true_L = ...
+    for line in lines[1:]:
+        expr, want = line.split("  # == ")
+        got = eval(expr, env)
+        assert np.array_equal(got, eval(want, {"m": m})), line
+    assert len(lines) == 3
