@@ -165,8 +165,17 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 f"--grid: {key} needs a TOML array, e.g. {key}={example}, got {_toml(values)}"
             )
         check_unique_values(f"--grid: {key}", values)
+    base = _parse_set(args.set)
+    both = sorted(set(base) & set(grid))
+    if both:
+        raise ValueError(f"--set: {both[0]} is swept by --grid too; give it in one of them")
+    scenario = args.scenario
+    if base:  # the scenario with the overrides, checked (keys, values) before any run
+        from .sim import load_config
+
+        scenario = load_config(args.scenario, base)
     table = run_sweep(
-        args.scenario,
+        scenario,
         grid,
         seeds=args.seeds,
         backend=args.backend,
@@ -250,6 +259,13 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY=[V1,V2,...]",
         help="a dotted key and the TOML array of values to sweep (repeatable)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a dotted key at every grid point, as for run (e.g. n_worlds=8)",
     )
     p.add_argument(
         "--seeds", default="0-3", help=f"e.g. 0-9 or 0,3,7, at most {MAX_SEEDS} seeds (default 0-3)"

@@ -122,6 +122,33 @@ def test_cli_sweep_prints_grouped_table_and_writes_csv(tmp_path, capsys):
     assert len(pd.read_csv(out)) == 4
 
 
+def test_cli_sweep_set_applies_to_every_point_and_is_the_same_as_a_one_value_grid(tmp_path):
+    from swarmfly.cli import main
+
+    common = [SCENARIO, "--grid", "comm.enabled=[true,false]", "--seeds", "0"]
+    common += ["--backend", "serial", "--quiet", "--out"]
+    by_set, by_grid = tmp_path / "set.csv", tmp_path / "grid.csv"
+    assert (
+        main(["sweep", *common, str(by_set), "--set", "duration=3.0", "--set", "n_worlds=2"]) == 0
+    )
+    one = ["--grid", "duration=[3.0]", "--grid", "n_worlds=[2]"]
+    assert main(["sweep", *common, str(by_grid), *one]) == 0
+    a, b = pd.read_csv(by_set), pd.read_csv(by_grid)
+    assert len(a) == 4  # 2 points x 1 seed x 2 worlds: n_worlds=2 reached every point
+    metrics = ["d_n", "sigma_d", "cvr_mean", "min_distance"]
+    np.testing.assert_array_equal(a[metrics].to_numpy(), b[metrics].to_numpy())
+
+
+def test_cli_sweep_refuses_a_key_both_set_and_swept(capsys):
+    from swarmfly.cli import main
+
+    args = ["sweep", SCENARIO, "--grid", "comm.enabled=[true,false]", "--set", "comm.enabled=true"]
+    assert main([*args, "--quiet"]) == 2
+    assert "--set: comm.enabled is swept by --grid too" in capsys.readouterr().err
+    assert main(["sweep", SCENARIO, "--set", "uvdar.nope=1", "--quiet"]) == 2
+    assert "uvdar.nope: unknown key" in capsys.readouterr().err
+
+
 def test_cli_sweep_rejects_a_non_array_grid(capsys):
     from swarmfly.cli import main
 
