@@ -153,11 +153,12 @@ def _toml(value: Any) -> str:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import check_out_path, check_unique_values, run_sweep, write_table
+    from .sweep import check_out_path, check_unique_values, run_sweep, table_format, write_table
 
     grid = _parse_set(args.grid, "--grid", unique=True)
     if args.out is not None:
         check_out_path("--out", args.out, directory=False)
+        table_format("--out", args.out)
     for key, values in grid.items():
         if not isinstance(values, list):
             example = "[true, false]" if isinstance(values, bool) else f"[{_toml(values)}, ...]"
@@ -272,7 +273,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", default="processes", choices=["serial", "processes", "dask"])
     p.add_argument("--workers", type=int, default=None, help="pool size (default: CPU count)")
-    p.add_argument("--out", default=None, help="CSV file for the table (one row per run)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="file for the table, one row per run: CSV, or Parquet for a .parquet path",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
     return ap

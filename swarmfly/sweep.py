@@ -203,12 +203,32 @@ def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
     return p
 
 
+def table_format(name: str, path: str | Path) -> str:
+    """``"parquet"`` for a ``.parquet`` path (checked: pyarrow must be installed), else
+    ``"csv"``; raises ValueError naming ``name`` before any run when parquet cannot be
+    written."""
+    if Path(path).suffix.lower() != ".parquet":
+        return "csv"
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            f"{name}: writing {path} needs pyarrow (pip install pyarrow), or give a .csv path"
+        ) from None
+    return "parquet"
+
+
 def write_table(table: Any, path: str | Path, name: str) -> None:
-    """Write a sweep's table to the CSV file ``path``; an ``OSError`` (disk full, the
-    place removed during the sweep, ...) becomes a ValueError naming ``name``."""
+    """Write a sweep's table to ``path``: Parquet for a ``.parquet`` path, else CSV; an
+    ``OSError`` (disk full, the place removed during the sweep, ...) becomes a ValueError
+    naming ``name``."""
+    fmt = table_format(name, path)
     try:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(path, index=False)
+        if fmt == "parquet":
+            table.to_parquet(path, index=False)
+        else:
+            table.to_csv(path, index=False)
     except OSError as exc:
         raise ValueError(f"{name}: cannot write {path}: {exc.strerror or exc}") from None
 
@@ -279,8 +299,9 @@ def run_sweep(
         The function run per task (default :func:`run_task`); must be picklable for the
         parallel backends.
     out : str or Path, optional
-        Also write the table to this CSV file (checked before any run: it must not be a
-        directory, nor lie under a file).
+        Also write the table to this file, Parquet for a ``.parquet`` path (needs pyarrow)
+        and CSV otherwise (checked before any run: it must not be a directory, nor lie
+        under a file).
 
     Returns
     -------
@@ -315,6 +336,7 @@ def run_sweep(
     seed_list = parse_seeds(seeds)
     if out is not None:
         check_out_path("out", out, directory=False)
+        table_format("out", out)
     # Before the per-point checks below, which load a scenario each (~10 ms a point).
     if len(points) * len(seed_list) > MAX_TASKS:
         raise ValueError(

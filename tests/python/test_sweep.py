@@ -139,6 +139,33 @@ def test_cli_sweep_set_applies_to_every_point_and_is_the_same_as_a_one_value_gri
     np.testing.assert_array_equal(a[metrics].to_numpy(), b[metrics].to_numpy())
 
 
+def test_a_parquet_out_path_writes_parquet(tmp_path, monkeypatch):
+    # It had written CSV text into x.parquet; the same table must come back from Parquet.
+    import swarmfly.sim as sim
+
+    grid = {"comm.enabled": [True, False]}
+    cfg = sim.load_config(SCENARIO, {"duration": 2.0})
+    t = sweep.run_sweep(cfg, grid, seeds=1, progress=False, out=tmp_path / "x.parquet")
+    back = pd.read_parquet(tmp_path / "x.parquet")
+    pd.testing.assert_frame_equal(back, t)
+    # without pyarrow: refused before any run, naming the way out
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pyarrow(name, *a, **k):
+        if name == "pyarrow":
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    calls = []
+    y = tmp_path / "y.parquet"
+    with pytest.raises(ValueError, match=r"^out: writing .*y\.parquet needs pyarrow"):
+        sweep.run_sweep(cfg, grid, seeds=1, progress=False, out=y, task_fn=calls.append)
+    assert calls == [] and not (tmp_path / "y.parquet").exists()
+
+
 def test_cli_sweep_refuses_a_key_both_set_and_swept(capsys):
     from swarmfly.cli import main
 
