@@ -704,6 +704,12 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
         {"comm.enabled": False, "stack.velocity.model_sigma": 1.5}
     )
     nees_comm, _, _ = _track_errors({"comm.enabled": True})
+    # the bank alone (no Algorithm 1, velocities from the UVDAR positions only) is nearly
+    # consistent and less accurate: NEES 2.7, radial error 1.42 m against a claimed 1.12 m
+    nees_none, err_none, _ = _track_errors(
+        {"comm.enabled": False, "stack.velocity_estimator": False}
+    )
+    assert nees_none < 4.0 and err_none > 1.2 * err_03, (nees_none, err_none, err_03)
     assert claim_15 > 1.4 * claim_03, (claim_03, claim_15)
     assert nees_15 < 0.5 * nees_03, (nees_03, nees_15)
     assert abs(err_15 - err_03) < 0.2 * err_03, (err_03, err_15)
