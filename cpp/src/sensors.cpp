@@ -330,6 +330,11 @@ void ImuParams::validate() const {
   check_nonnegative("imu.bias_random_walk", bias_random_walk);
   check_nonnegative("imu.bias_initial_sigma", bias_initial_sigma);
   check_positive("imu.rate_hz", rate_hz);
+  // The Python dataclass's bounds (beyond them the "IMU" is no acceleration sensor), here
+  // for C++ users and core objects changed after construction.
+  check_at_most_plain("imu.noise_density", noise_density, 10.0);
+  check_at_most_plain("imu.bias_random_walk", bias_random_walk, 1.0);
+  check_at_most_plain("imu.bias_initial_sigma", bias_initial_sigma, 10.0);
 }
 
 void VioParams::validate() const {
@@ -350,6 +355,17 @@ void VioParams::validate() const {
   check_nonnegative("vio.vel_noise", vel_noise);
   check_nonnegative("vio.acc_noise", acc_noise);
   check_nonnegative("vio.bias_rw", bias_rw);
+  // The Python dataclass's bounds, as the IMU's: the noise scales up to 1 / quality_floor
+  // (at most 1000x), and beyond these the "VIO" is no velocity sensor.
+  if (min_features > max_features)
+    fail("vio.min_features", "must be <= vio.max_features (" + std::to_string(max_features) +
+                                 "), got " + std::to_string(min_features));
+  if (!(quality_floor >= 1e-3))
+    fail("vio.quality_floor", "must be >= 0.001, got " + fmt(quality_floor));
+  check_at_most_plain("vio.quality_floor", quality_floor, 1.0);
+  check_at_most_plain("vio.vel_noise", vel_noise, 10.0);
+  check_at_most_plain("vio.acc_noise", acc_noise, 10.0);
+  check_at_most_plain("vio.bias_rw", bias_rw, 1.0);
 }
 
 void CommParams::validate() const {

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import swarmfly as sf
+import swarmfly.sim as sim
 
 I2 = np.eye(2)
 
@@ -489,6 +490,8 @@ CORE = {
     "flocking": lambda: sf.FlockingParams().to_core(),
     "vasarhelyi": lambda: sf.VasarhelyiParams().to_core(),
     "tuning": lambda: sf.TuningOptions().to_core("nees"),
+    "imu": lambda: sim.ImuParams().to_core(),
+    "vio": lambda: sim.VioParams().to_core(),
 }
 
 
@@ -506,6 +509,16 @@ CORE = {
         ("vasarhelyi", "v_flock", 1e300, r"^v_flock: must be at most 1e150"),
         ("vasarhelyi", "r0_frict", -1e300, r"^r0_frict: must be at most 1e150"),
         ("tuning", "log_upper", 70.0, r"^log_upper: must be <= log\(1e30\)"),
+        # the Python dataclasses' sensor bounds, on the core side too (had been Python only)
+        ("imu", "noise_density", 11.0, r"^imu\.noise_density: must be <= 10, got 11$"),
+        ("imu", "bias_random_walk", 2.0, r"^imu\.bias_random_walk: must be <= 1, got 2$"),
+        ("imu", "bias_initial_sigma", 11.0, r"^imu\.bias_initial_sigma: must be <= 10, got"),
+        ("vio", "vel_noise", 12.5, r"^vio\.vel_noise: must be <= 10, got 12.5$"),
+        ("vio", "acc_noise", 11.0, r"^vio\.acc_noise: must be <= 10, got 11$"),
+        ("vio", "bias_rw", 2.0, r"^vio\.bias_rw: must be <= 1, got 2$"),
+        ("vio", "quality_floor", 1e-4, r"^vio\.quality_floor: must be >= 0\.001, got"),
+        ("vio", "quality_floor", 2.0, r"^vio\.quality_floor: must be <= 1, got 2$"),
+        ("vio", "min_features", 300, r"^vio\.min_features: must be <= vio\.max_features \(200\)"),
     ],
 )
 def test_core_objects_refuse_values_past_their_bounds(core, field, value, message) -> None:

@@ -109,6 +109,11 @@ inline void check_at_most(const char* field, double v, double hi, const char* li
   if (!(v <= hi)) fail(field, std::string("must be <= ") + limit + " (" + why + "), got " + fmt(v));
 }
 
+/// v <= hi, in the Python dataclasses' words ("must be <= 10, got 11").
+inline void check_at_most_plain(const char* field, double v, double hi) {
+  if (!(v <= hi)) fail(field, "must be <= " + fmt(hi) + ", got " + fmt(v));
+}
+
 /// A claimed standard deviation: its square is a filter variance, at most kMaxVariance.
 inline void check_sigma(const char* field, double v) {
   check_at_most(field, v, kMaxSigma, "1e15", "its square is a variance, <= 1e30");
