@@ -341,7 +341,9 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
     if stack.ndim != 3 or stack.shape[1:] != (2, 2) or (n is not None and stack.shape[0] != n):
         want = "(2, 2)" if n is None else f"({n}, 2, 2)"
         raise ValueError(f"{name}: must have shape {want}, got {arr.shape}")
-    scale = np.maximum(1.0, np.abs(stack).max(axis=(1, 2)))
+    # relative to each matrix's own size: with a floor at 1, [[1e-10, 4e-10], [-4e-10, 1e-10]]
+    # had passed, and the triangle the core keeps made it indefinite
+    scale = np.abs(stack).max(axis=(1, 2))
     asym = np.abs(stack[:, 0, 1] - stack[:, 1, 0]) > 1e-9 * scale
     if np.any(asym):
         i = int(np.argmax(asym))
@@ -360,13 +362,13 @@ def as_psd_covariances(name: str, value: ArrayLike, n: int) -> NDArray[np.float6
 
     The tolerances are the core's (``check_obs`` in ``cpp/src/flocking.cpp``): symmetric to
     1e-9 relative, non-negative diagonal, determinant >= -1e-12 scale^2 with ``scale =
-    max(1, max |entry|)``; entries bounded by :data:`MAGNITUDE_MAX`. The ValueError names
+    max |entry|``; entries bounded by :data:`MAGNITUDE_MAX`. The ValueError names
     ``name`` and the first bad row.
     """
     c = as_array(name, value, (n, 2, 2), magnitude=True)
     if n == 0:
         return c
-    scale = np.maximum(1.0, np.abs(c).max(axis=(1, 2)))
+    scale = np.abs(c).max(axis=(1, 2))
     det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
     bad = (
         (np.abs(c[:, 0, 1] - c[:, 1, 0]) > 1e-9 * scale)

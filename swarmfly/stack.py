@@ -201,7 +201,7 @@ def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> No
             f"{name}: must be finite and at most 1e150 in magnitude (its determinant "
             f"overflows beyond), matrix {tuple(flat_idx[i])} is {sel[i].tolist()}"
         )
-    scale = np.maximum(1.0, np.abs(sel).max(axis=(1, 2)))
+    scale = np.abs(sel).max(axis=(1, 2))  # relative, as the core's check_covariance2
     asym = np.abs(sel[:, 0, 1] - sel[:, 1, 0]) > 1e-9 * scale
     det = sel[:, 0, 0] * sel[:, 1, 1] - sel[:, 0, 1] * sel[:, 1, 0]
     for bad, what in ((asym, "symmetric"), ((sel[:, 0, 0] <= 0) | (det <= 0), "positive definite")):

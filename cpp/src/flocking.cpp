@@ -55,7 +55,7 @@ void check_obs(const std::vector<NeighbourEstimate>& obs) {
     if (!within_magnitude(o.v.x()) || !within_magnitude(o.v.y()))
       check_magnitude(field(i, "v").c_str(), o.v);
     if (!o.p_cov.allFinite()) fail(field(i, "p_cov"), "must be finite (contains NaN or inf)");
-    const double scale = std::max(1.0, o.p_cov.cwiseAbs().maxCoeff());
+    const double scale = o.p_cov.cwiseAbs().maxCoeff();  // relative tolerances
     if (std::abs(o.p_cov(0, 1) - o.p_cov(1, 0)) > 1e-9 * scale)
       fail(field(i, "p_cov"), "must be symmetric");
     const double det = o.p_cov(0, 0) * o.p_cov(1, 1) - o.p_cov(0, 1) * o.p_cov(1, 0);

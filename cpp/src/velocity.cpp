@@ -407,12 +407,11 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
       check_magnitude(f(".v").c_str(), obs[j].v);
     const Mat2& c = obs[j].p_cov;
     // Also every covariance the control law's own check (flocking_command) rejects, since
-    // step runs the law unchecked: its determinant bound -1e-12 max(1, max|c|)^2 is tighter.
-    const double scale = c.allFinite() ? std::max(1.0, c.cwiseAbs().maxCoeff()) : 1.0;
+    // step runs the law unchecked: its determinant bound -1e-12 max|c|^2 is tighter.
+    const double scale = c.allFinite() ? c.cwiseAbs().maxCoeff() : 1.0;
     const double det = c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0);
     if (!c.allFinite() || std::abs(c(0, 1) - c(1, 0)) > 1e-9 * scale || c(0, 0) < 0.0 ||
-        c(1, 1) < 0.0 || det < -1e-12 * std::max(1.0, c.squaredNorm()) ||
-        det < -1e-12 * scale * scale)
+        c(1, 1) < 0.0 || det < -1e-12 * c.squaredNorm() || det < -1e-12 * scale * scale)
       fail(f(".p_cov"), "must be finite, symmetric and positive semi-definite");
     if (v_cov) {
       const Mat2& cv = (*v_cov)[j];

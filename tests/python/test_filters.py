@@ -351,3 +351,19 @@ def test_variances_and_stamps_are_bounded_where_the_filters_still_work() -> None
         core.validate()
     with pytest.raises(ValueError, match=r"^t: must be finite and at most 1e10 s"):
         swarmfly._core.NeighbourBank(NeighbourFilterParams().to_core()).predict(1e80)
+
+
+def test_a_small_asymmetric_covariance_is_refused_on_both_sides():
+    # Symmetry is judged against the matrix's own size: with a floor at 1 this R passed,
+    # its determinant positive, and the triangle the bank keeps made the track indefinite
+    # (eigenvalues -3e-10 and 5e-10).
+    R = np.array([[1e-10, 4e-10], [-4e-10, 1e-10]])
+    with pytest.raises(ValueError, match=r"^R: must be symmetric"):
+        NeighbourBank().update_position(1, 0.0, [1.0, 2.0], R)
+    raw = swarmfly._core.NeighbourBank(NeighbourFilterParams().to_core())
+    with pytest.raises(ValueError, match=r"R.*must be symmetric"):
+        raw.update(1, 0.0, 0, [1.0, 2.0], R)
+    # the same matrix made symmetric, and a symmetric small one, are taken
+    ok = NeighbourBank()
+    ok.update_position(1, 0.0, [1.0, 2.0], np.array([[1e-10, 1e-12], [1e-12, 1e-10]]))
+    assert np.all(np.linalg.eigvalsh(ok.covariance(1)[:2, :2]) > 0)

@@ -153,7 +153,9 @@ inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
     if (!within_magnitude(R.data()[i]))
       fail(field, "must be at most 1e150 in magnitude (its determinant overflows beyond), got " +
                       fmt(R.data()[i]));
-  const double scale = std::max(1.0, R.cwiseAbs().maxCoeff());
+  // Relative to the matrix's own size: with a floor at 1, R = [[1e-10, 4e-10], [-4e-10,
+  // 1e-10]] had passed, and the triangle the filters keep made it indefinite.
+  const double scale = R.cwiseAbs().maxCoeff();
   if (std::abs(R(0, 1) - R(1, 0)) > 1e-9 * scale)
     fail(field, "must be symmetric, got off-diagonal " + fmt(R(0, 1)) + " and " + fmt(R(1, 0)));
   const double det = R(0, 0) * R(1, 1) - R(0, 1) * R(1, 0);
@@ -170,7 +172,7 @@ template <int N>
 void check_covariance_psd(const char* field, const Eigen::Matrix<double, N, N>& P) {
   if (!P.allFinite()) fail(field, "must be finite (contains NaN or inf)");
   const double amax = P.cwiseAbs().maxCoeff();
-  const double scale = std::max(1.0, amax);
+  const double scale = amax;  // relative, as check_covariance2
   for (Eigen::Index i = 0; i < P.rows(); ++i)
     for (Eigen::Index j = i + 1; j < P.cols(); ++j)
       if (std::abs(P(i, j) - P(j, i)) > 1e-9 * scale)
