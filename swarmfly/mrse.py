@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    MAGNITUDE_MAX,
     as_array,
     as_covariance,
     as_covariances,
@@ -270,11 +271,11 @@ def _neighbour_arrays(
     v_cov: ArrayLike | None,
     ids: ArrayLike | None,
 ) -> tuple[Any, ...]:
-    z_ = as_array("z", z, (None, 2))
+    z_ = as_array("z", z, (None, 2), magnitude=True)
     k = z_.shape[0]
     R_ = as_covariances("R", R, k) if k else np.zeros((0, 2, 2))
-    p_ = as_array("p", p, (k, 2)) if p is not None else np.zeros((k, 2))
-    v_ = as_array("v", v, (k, 2)) if v is not None else np.zeros((k, 2))
+    p_ = as_array("p", p, (k, 2), magnitude=True) if p is not None else np.zeros((k, 2))
+    v_ = as_array("v", v, (k, 2), magnitude=True) if v is not None else np.zeros((k, 2))
 
     def psd(name: str, c: ArrayLike | None) -> Array:
         if c is None:
@@ -341,24 +342,24 @@ class _FilterBase:
             raise ValueError(
                 f"params: must be a {self._params_type.__name__}, got {type(self.params).__name__}"
             )
-        x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+        x = as_array("x0", x0, (6,), magnitude=True) if x0 is not None else np.zeros(6)
         self._f = self._core_type(self.params.to_core(), _time(t0, "t0"), x)
 
     def set_input(self, v_d: ArrayLike) -> None:
         """Hold the input ``u = v_d`` (2,) [m/s] from now on (zero-order hold)."""
-        self._f.set_input(as_array("v_d", v_d, (2,)))
+        self._f.set_input(as_array("v_d", v_d, (2,), magnitude=True))
 
     def predict(self, t: float, v_d: ArrayLike | None = None) -> None:
         """Predict to ``t`` (>= :attr:`stamp`). With ``v_d`` it is held over the interval."""
         if v_d is None:
             self._f.predict(_time(t))
         else:
-            self._f.predict(_time(t), as_array("v_d", v_d, (2,)))
+            self._f.predict(_time(t), as_array("v_d", v_d, (2,), magnitude=True))
 
     def update_acceleration(self, t: float, a: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """IMU lateral acceleration ``a`` (2,) [m/s^2] with covariance ``R`` (h_a = 1)."""
         s, nis = self._f.update_acceleration(
-            _time(t), as_array("a", a, (2,)), as_covariance("R", R)
+            _time(t), as_array("a", a, (2,), magnitude=True), as_covariance("R", R)
         )
         return MrseUpdate(MrseStatus(s), float(nis))
 
@@ -401,7 +402,9 @@ class _FilterBase:
 
     def reset(self, t0: float, x0: ArrayLike, P0: ArrayLike) -> None:
         """Restart at stamp ``t0`` with state ``x0`` (6,) and covariance ``P0`` (6, 6)."""
-        self._f.reset(_time(t0, "t0"), as_array("x0", x0, (6,)), as_array("P0", P0, (6, 6)))
+        self._f.reset(
+            _time(t0, "t0"), as_array("x0", x0, (6,), magnitude=True), as_array("P0", P0, (6, 6))
+        )
 
     def __repr__(self) -> str:
         x = np.array2string(self.state, precision=3)
@@ -450,7 +453,8 @@ class EnhancedMrse(_FilterBase):
 
     def update_position(self, t: float, z: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-position measurement x^U ``z`` (2,) [m] with covariance ``R`` (h_p = 1)."""
-        s, nis = self._f.update_position(_time(t), as_array("z", z, (2,)), as_covariance("R", R))
+        z_ = as_array("z", z, (2,), magnitude=True)
+        s, nis = self._f.update_position(_time(t), z_, as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
     @property
@@ -530,7 +534,8 @@ class VelocityMrse(_FilterBase):
 
     def update_velocity(self, t: float, v: ArrayLike, R: ArrayLike) -> MrseUpdate:
         """Self-velocity measurement ``v`` (2,) [m/s] with covariance ``R`` (h_v = 1)."""
-        s, nis = self._f.update_velocity(_time(t), as_array("v", v, (2,)), as_covariance("R", R))
+        v_ = as_array("v", v, (2,), magnitude=True)
+        s, nis = self._f.update_velocity(_time(t), v_, as_covariance("R", R))
         return MrseUpdate(MrseStatus(s), float(nis))
 
 
@@ -597,7 +602,7 @@ class MrseEventLog:
         if np.any((kind < 0) | (kind > 4)):
             raise ValueError(f"kind: must be 0..4, got {kind[(kind < 0) | (kind > 4)][0]}")
         self.kind = kind.astype(np.int8)
-        self.z = as_array("z", self.z, (n, 2))
+        self.z = as_array("z", self.z, (n, 2), magnitude=True)
         R = as_array("R", self.R, (n, 2, 2))
         meas = self.kind != 0
         if np.any(meas):
@@ -715,7 +720,7 @@ def replay_mrse(
     """
     if not isinstance(log, MrseEventLog):
         raise ValueError(f"log: must be an MrseEventLog, got {type(log).__name__}")
-    x = as_array("x0", x0, (6,)) if x0 is not None else np.zeros(6)
+    x = as_array("x0", x0, (6,), magnitude=True) if x0 is not None else np.zeros(6)
     t0 = _time(t0, "t0")
     if len(log) and log.t[0] < t0:
         raise ValueError(f"t: first stamp {log.t[0]} is before t0 = {t0}")
@@ -920,7 +925,7 @@ def _fused(d: dict[str, Any]) -> FusedState:
 
 
 def _vio_vec(name: str, value: ArrayLike, ok: bool, shape: tuple[int | None, ...]) -> Array:
-    return as_array(name, value, shape, finite=ok)
+    return as_array(name, value, shape, finite=ok, magnitude=ok)
 
 
 def _count_bound(params: AdaptiveFusionParams) -> tuple[int, str]:
@@ -992,7 +997,7 @@ class AdaptiveFusion:
             check_int("count", count, 0, hi, why=why),
             check_scalar("age_sum", age_sum, nonnegative=True),
             ok,
-            as_array("mrse_state", mrse_state, (6,)),
+            as_array("mrse_state", mrse_state, (6,), magnitude=True),
         )
         return _fused(out)
 
@@ -1108,8 +1113,10 @@ def fuse_replay(
     vios = []
     for name, val in (("vio_p", vio_p), ("vio_v", vio_v), ("vio_a", vio_a)):
         arr = as_array(name, val, (n, 2), finite=False)
-        if not np.all(np.isfinite(arr[ok_])):
-            raise ValueError(f"{name}: must be finite where ok is True")
+        if not np.all(np.abs(arr[ok_]) <= MAGNITUDE_MAX):  # False for NaN
+            raise ValueError(
+                f"{name}: must be finite and at most 1e150 in magnitude where ok is True"
+            )
         vios.append(np.where(ok_[:, None], arr, 0.0))
     hi, why = _count_bound(params)
     cnt = as_int_array("count", count, (n,), lo=0, hi=hi, why=why)  # so the int32 cast is exact
@@ -1120,6 +1127,6 @@ def fuse_replay(
         cnt.astype(np.int32),
         as_array("age_sum", age_sum, (n,), nonnegative=True),
         np.ascontiguousarray(ok_),
-        as_array("mrse_state", mrse_state, (n, 6)),
+        as_array("mrse_state", mrse_state, (n, 6), magnitude=True),
     )
     return FusionResult(out["p"], out["v"], out["a"], out["lambda"], out["lambda_e"], out["t_A"])

@@ -66,16 +66,16 @@ void AdaptiveFusion::reset() {
 
 FusedState AdaptiveFusion::step(double dt, const VioFrame& vio, const Vec6& mrse) {
   check_nonnegative("dt", dt);
-  check_finite("mrse", mrse);
+  check_magnitude("mrse", mrse);
   if (vio.count < 0) fail("vio.count", "must be >= 0, got " + std::to_string(vio.count));
   if (static_cast<double>(vio.count) > params_.max_features)
     fail("vio.count", "must be <= max_features C_f = " + fmt(params_.max_features) + ", got " +
                           std::to_string(vio.count));
   check_nonnegative("vio.age_sum", vio.age_sum);
   if (vio.ok) {
-    check_finite("vio.p", vio.p);
-    check_finite("vio.v", vio.v);
-    check_finite("vio.a", vio.a);
+    check_magnitude("vio.p", vio.p);
+    check_magnitude("vio.v", vio.v);
+    check_magnitude("vio.a", vio.a);
   }
   // t_A > 0 and the lambdas stay finite by construction, so the checks of lambda_estimate
   // and lambda_step hold.

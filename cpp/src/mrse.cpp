@@ -45,9 +45,9 @@ void check_psd2(const char* field, const Mat2& P) {
 }
 
 void check_observation(const NeighbourObservation& o) {
-  check_finite("obs.p", o.p);
-  check_finite("obs.v", o.v);
-  check_finite("obs.z", o.z);
+  check_magnitude("obs.p", o.p);
+  check_magnitude("obs.v", o.v);
+  check_magnitude("obs.z", o.z);
   check_psd2("obs.p_cov", o.p_cov);
   check_psd2("obs.v_cov", o.v_cov);
   check_covariance2("obs.R", o.R);
@@ -145,7 +145,7 @@ template <typename Filter>
 MrseUpdate checked_update(Filter& f, Vec6& x, Mat6& P, double stamp, double t, Observed rows,
                           const char* z_field, const Vec2& z, const Mat2& R, double gate) {
   check_time(t, stamp);
-  check_finite(z_field, z);
+  check_magnitude(z_field, z);
   check_covariance2("R", R);
   f.predict(t);
   return kalman_update(x, P, rows, z, R, gate);
@@ -214,7 +214,7 @@ EnhancedMrse::EnhancedMrse(const EnhancedMrseParams& params, double t0, const Ve
 
 void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_time_stamp("t0", t0);
-  check_finite("x0", x0);
+  check_magnitude("x0", x0);
   check_covariance_psd("P0", P0);
   t_ = t0;
   x_ = x0;
@@ -223,7 +223,7 @@ void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
 }
 
 void EnhancedMrse::set_input(const Vec2& v_d) {
-  check_finite("v_d", v_d);
+  check_magnitude("v_d", v_d);
   u_ = v_d;
 }
 
@@ -307,7 +307,7 @@ VelocityMrse::VelocityMrse(const VelocityMrseParams& params, double t0, const Ve
 
 void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_time_stamp("t0", t0);
-  check_finite("x0", x0);
+  check_magnitude("x0", x0);
   check_covariance_psd("P0", P0);
   t_ = t0;
   x_ = x0;
@@ -316,7 +316,7 @@ void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
 }
 
 void VelocityMrse::set_input(const Vec2& v_d) {
-  check_finite("v_d", v_d);
+  check_magnitude("v_d", v_d);
 }
 
 void VelocityMrse::predict(double t) {

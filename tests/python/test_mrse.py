@@ -748,3 +748,38 @@ def test_lambda_estimate_refuses_more_features_than_C_f():
     with pytest.raises(ValueError, match=r"^c_f: must be <= C_f = 200"):
         swarmfly.lambda_estimate(300, 200, 10.0, 1.0)
     assert swarmfly.lambda_estimate(200, 200, 400.0, 2.0) == pytest.approx(1.0)  # the bound
+
+
+def test_the_mrse_and_the_fusion_bound_their_vectors_as_the_rest_of_the_core_does():
+    # Beyond 1e150 a squared norm overflows; the bank, the law and the stack refused such
+    # inputs but the MRSE and the fusion took them (two VIO steps of +-1.7e308 gave p = -inf,
+    # an ungated MRSE update of 1e300 was APPLIED with NIS inf).
+    big = 1e300
+    m = swarmfly.EnhancedMrse()
+    calls = [
+        ("z", lambda: m.update_position(0.1, [big, 0.0], np.eye(2))),
+        ("a", lambda: m.update_acceleration(0.1, [0.0, big], np.eye(2))),
+        ("v_d", lambda: m.predict(0.1, [big, 0.0])),
+        ("v_d", lambda: m.set_input([big, 0.0])),
+        ("x0", lambda: m.reset(0.0, np.full(6, big), np.eye(6))),
+        ("vio_p", lambda: swarmfly.AdaptiveFusion().step(0.1, [big, 0], [0, 0], [0, 0], 100, 1.0, np.zeros(6))),
+        ("mrse_state", lambda: swarmfly.AdaptiveFusion().step(0.1, [0, 0], [0, 0], [0, 0], 100, 1.0, np.full(6, big))),
+    ]  # fmt: skip
+    for name, call in calls:
+        with pytest.raises(ValueError, match=rf"^{name}: must be finite and at most 1e150"):
+            call()
+    assert np.all(m.state == 0.0)  # nothing was applied
+    # the core's own checks, reached without the wrappers
+    core = swarmfly._core
+    raw = core.EnhancedMrse(swarmfly.EnhancedMrseParams().to_core(), 0.0, np.zeros(6))
+    with pytest.raises(ValueError, match=r"^z: must be finite and at most 1e150"):
+        raw.update_position(0.1, np.array([big, 0.0]), np.eye(2))
+    fusion = core.AdaptiveFusion(swarmfly.AdaptiveFusionParams().to_core())
+    with pytest.raises(ValueError, match=r"^vio\.p: must be finite and at most 1e150"):
+        fusion.step(
+            0.1, np.array([big, 0.0]), np.zeros(2), np.zeros(2), 100, 1.0, True, np.zeros(6)
+        )
+    with pytest.raises(ValueError, match=r"^mrse: must be finite and at most 1e150"):
+        fusion.step(0.1, np.zeros(2), np.zeros(2), np.zeros(2), 100, 1.0, True, np.full(6, big))
+    # 1e150 itself is taken
+    swarmfly.AdaptiveFusion().step(0.1, [1e150, 0], [0, 0], [0, 0], 100, 1.0, np.zeros(6))
