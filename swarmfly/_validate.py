@@ -473,3 +473,38 @@ def dataclass_from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") 
         if head.partition("[")[0].partition(".")[0] in fields:
             raise ValueError(f"{where}.{msg}") from None
         raise ValueError(f"{where}: {msg}") from None
+
+
+P = TypeVar("P")
+
+
+class BuiltFromParams(typing.Generic[P]):
+    """Base of the objects a core object is built in from a parameter dataclass.
+
+    The core object takes the parameters once, when it is built, so the Python object keeps
+    its own copy of them: ``params`` returns a copy of that, and changing the dataclass given
+    to the constructor (or the copy ``params`` returns) changes nothing. Before, both were
+    the same object as the caller's, changes to them were silently ignored, and ``repr``
+    showed the ignored values. To fly other parameters, build a new object, e.g. with
+    ``dataclasses.replace(obj.params, kp=0.6)``.
+    """
+
+    _params: P
+
+    def _take_params(self, params: P | None, cls: type[P], article: str = "a") -> P:
+        """Check ``params`` (None: the defaults), keep a deep copy and return it."""
+        import copy
+
+        p = cls() if params is None else params
+        if not isinstance(p, cls):
+            raise ValueError(f"params: must be {article} {cls.__name__}, got {type(p).__name__}")
+        self._params = copy.deepcopy(p)
+        return self._params
+
+    @property
+    def params(self) -> P:
+        """A copy of the parameters this object was built with (changing it changes
+        nothing: build a new object, e.g. with ``dataclasses.replace(obj.params, ...)``)."""
+        import copy
+
+        return copy.deepcopy(self._params)

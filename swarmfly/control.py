@@ -52,6 +52,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
+    BuiltFromParams,
     as_array,
     as_int_array,
     as_psd_covariances,
@@ -420,7 +421,7 @@ def _output(d: dict[str, Any]) -> ControlOutput:
     return ControlOutput(**{k: d[k] for k in ControlOutput._fields})
 
 
-class FlockingController:
+class FlockingController(BuiltFromParams[FlockingParams]):
     """The paper's flocking law (eq:control), evaluated for many agents at once.
 
     For each agent, ``v_d = -kp e_p - kv e_v + v_G`` with ``e_p = -r_d`` and
@@ -456,13 +457,10 @@ class FlockingController:
     """
 
     def __init__(self, params: FlockingParams | None = None) -> None:
-        self.params = FlockingParams() if params is None else params
-        if not isinstance(self.params, FlockingParams):
-            raise ValueError(f"params: must be a FlockingParams, got {type(self.params).__name__}")
-        self._core = self.params.to_core()
+        self._core = self._take_params(params, FlockingParams).to_core()
 
     def __repr__(self) -> str:
-        return f"FlockingController({self.params!r})"
+        return f"FlockingController({self._params!r})"
 
     def command(
         self,
@@ -495,10 +493,10 @@ class FlockingController:
 
         :func:`limit_acceleration` with this controller's params (see there).
         """
-        return limit_acceleration(self.params, v_prev, v_new, dt)
+        return limit_acceleration(self._params, v_prev, v_new, dt)
 
 
-class VasarhelyiController:
+class VasarhelyiController(BuiltFromParams[VasarhelyiParams]):
     """The Vásárhelyi et al. 2018 reactive flocking baseline behind the same batched call.
 
     Parameters
@@ -508,15 +506,10 @@ class VasarhelyiController:
     """
 
     def __init__(self, params: VasarhelyiParams | None = None) -> None:
-        self.params = VasarhelyiParams() if params is None else params
-        if not isinstance(self.params, VasarhelyiParams):
-            raise ValueError(
-                f"params: must be a VasarhelyiParams, got {type(self.params).__name__}"
-            )
-        self._core = self.params.to_core()
+        self._core = self._take_params(params, VasarhelyiParams).to_core()
 
     def __repr__(self) -> str:
-        return f"VasarhelyiController({self.params!r})"
+        return f"VasarhelyiController({self._params!r})"
 
     def command(
         self,
@@ -898,7 +891,9 @@ def limit_acceleration(
     >>> swarmfly.limit_acceleration(p, [[0.0, 0.0]], [[5.0, 0.0]], dt=0.1).round(12).tolist()
     [[0.3, 0.0]]
     """
-    a_max = _flocking(params).a_max
+    # through to_core: its checks cover fields reassigned since construction (a_max = -3 had
+    # turned the command around)
+    a_max = _flocking(params).to_core().a_max
     a = as_array("v_prev", v_prev, (None, 2), magnitude=True)
     b = as_array("v_new", v_new, (a.shape[0], 2), magnitude=True)
     lim = a_max * check_scalar("dt", dt, nonnegative=True)

@@ -30,6 +30,7 @@ from . import _core
 from ._validate import (
     INT64_MAX,
     INT64_MIN,
+    BuiltFromParams,
     as_array,
     as_covariance,
     as_covariances,
@@ -204,7 +205,7 @@ def _time(name: str, t: Any) -> float:
     return check_time(name, t)
 
 
-class NeighbourBank:
+class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
     """A bank of neighbour Kalman filters keyed by integer UAV id (eq:model .. eq:pred).
 
     A track is created on an id's first position measurement and dropped after
@@ -220,12 +221,7 @@ class NeighbourBank:
     """
 
     def __init__(self, params: NeighbourFilterParams | None = None) -> None:
-        self.params = params if params is not None else NeighbourFilterParams()
-        if not isinstance(self.params, NeighbourFilterParams):
-            raise ValueError(
-                f"params: must be a NeighbourFilterParams, got {type(self.params).__name__}"
-            )
-        self._bank = _core.NeighbourBank(self.params.to_core())
+        self._bank = _core.NeighbourBank(self._take_params(params, NeighbourFilterParams).to_core())
 
     def predict(self, t: float) -> None:
         """Predict every track to time ``t`` (eq:pred) and drop the timed-out ones.

@@ -37,6 +37,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
+    BuiltFromParams,
     as_array,
     as_covariance,
     as_covariances,
@@ -329,7 +330,7 @@ def self_position_from_neighbours(
     return DerivedMeasurement(np.asarray(out[0]), np.asarray(out[1]), int(out[2]))
 
 
-class _FilterBase:
+class _FilterBase(BuiltFromParams[Any]):
     """Shared wrapper of the two C++ MRSE filters; subclasses name their two types."""
 
     _f: Any
@@ -337,13 +338,9 @@ class _FilterBase:
     _core_type: Any
 
     def __init__(self, params: Any = None, t0: float = 0.0, x0: ArrayLike | None = None) -> None:
-        self.params = params if params is not None else self._params_type()
-        if not isinstance(self.params, self._params_type):
-            raise ValueError(
-                f"params: must be a {self._params_type.__name__}, got {type(self.params).__name__}"
-            )
+        p = self._take_params(params, self._params_type)
         x = as_array("x0", x0, (6,), magnitude=True) if x0 is not None else np.zeros(6)
-        self._f = self._core_type(self.params.to_core(), _time(t0, "t0"), x)
+        self._f = self._core_type(p.to_core(), _time(t0, "t0"), x)
 
     def set_input(self, v_d: ArrayLike) -> None:
         """Hold the input ``u = v_d`` (2,) [m/s] from now on (zero-order hold)."""
@@ -938,7 +935,7 @@ def _count_bound(params: AdaptiveFusionParams) -> tuple[int, str]:
     return hi, f" (C_f = max_features = {params.max_features:g})"
 
 
-class AdaptiveFusion:
+class AdaptiveFusion(BuiltFromParams[AdaptiveFusionParams]):
     """Adaptive fusion of VIO with the Enhanced MRSE for one agent.
 
     Each :meth:`step` updates the running average track age t_A, computes lambda_e by
@@ -951,12 +948,9 @@ class AdaptiveFusion:
     """
 
     def __init__(self, params: AdaptiveFusionParams | None = None) -> None:
-        self.params = params if params is not None else AdaptiveFusionParams()
-        if not isinstance(self.params, AdaptiveFusionParams):
-            raise ValueError(
-                f"params: must be an AdaptiveFusionParams, got {type(self.params).__name__}"
-            )
-        self._f = _core.AdaptiveFusion(self.params.to_core())
+        self._f = _core.AdaptiveFusion(
+            self._take_params(params, AdaptiveFusionParams, "an").to_core()
+        )
 
     def step(
         self,
@@ -988,7 +982,7 @@ class AdaptiveFusion:
             ``numpy.bool_``); anything else raises.
         """
         ok = check_bool("ok", ok)
-        hi, why = _count_bound(self.params)
+        hi, why = _count_bound(self._params)
         out = self._f.step(
             check_scalar("dt", dt, nonnegative=True),
             _vio_vec("vio_p", vio_p, ok, (2,)),

@@ -47,6 +47,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
+    BuiltFromParams,
     as_array,
     as_int_array,
     check_allocation,
@@ -478,7 +479,7 @@ def _agent_bytes() -> int:
     return max(1, int(one.memory_bytes()))
 
 
-class OnboardStack:
+class OnboardStack(BuiltFromParams[StackParams]):
     """The onboard stack of ``n_worlds x n_agents`` UAVs, stepped together in C++.
 
     Parameters
@@ -507,9 +508,7 @@ class OnboardStack:
     ) -> None:
         self.n_worlds = check_int("n_worlds", n_worlds, 1, INT32_MAX)
         self.n_agents = check_int("n_agents", n_agents, 1, INT32_MAX)
-        self.params = params if params is not None else StackParams()
-        if not isinstance(self.params, StackParams):
-            raise ValueError(f"params: must be a StackParams, got {type(self.params).__name__}")
+        core_params = self._take_params(params, StackParams).to_core()
         self.comm = check_bool("comm", comm)
         th = check_int("threads", threads, 1, INT32_MAX)
         check_allocation(
@@ -517,9 +516,7 @@ class OnboardStack:
             self.n_worlds * self.n_agents * _agent_bytes(),
             f"the state of {self.n_worlds} x {self.n_agents} agents",
         )
-        self._stack = _core.OnboardStack(
-            self.n_worlds, self.n_agents, self.params.to_core(), self.comm, th
-        )
+        self._stack = _core.OnboardStack(self.n_worlds, self.n_agents, core_params, self.comm, th)
 
     @property
     def threads(self) -> int:

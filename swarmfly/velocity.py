@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    BuiltFromParams,
     as_array,
     as_covariances,
     as_int_array,
@@ -189,7 +190,7 @@ class VelocityEstimates:
     restarted: NDArray[np.bool_]
 
 
-class VelocityEstimator:
+class VelocityEstimator(BuiltFromParams[VelocityEstimatorParams]):
     """Communication-less velocity estimation of the oUAVs of many focal UAVs (Algorithm 1).
 
     One estimator per agent (``n_agents`` focal UAVs, e.g. ``B * N`` flattened), each keeping
@@ -221,14 +222,9 @@ class VelocityEstimator:
         if not isinstance(params, VelocityEstimatorParams):
             raise ValueError(f"params: must be VelocityEstimatorParams, got {params!r}")
         n = check_int("n_agents", n_agents, 1, INT32_MAX)
-        self._params = params
+        p = self._take_params(params, VelocityEstimatorParams)
         self._n = n
-        self._core = _core.VelocityEstimatorBatch(params.to_core(), n)
-
-    @property
-    def params(self) -> VelocityEstimatorParams:
-        """The parameters (read-only)."""
-        return self._params
+        self._core = _core.VelocityEstimatorBatch(p.to_core(), n)
 
     @property
     def n_agents(self) -> int:

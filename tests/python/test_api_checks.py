@@ -540,3 +540,43 @@ def test_python_side_bounds_of_the_tuner_and_the_baseline() -> None:
     # VasarhelyiParams(v_flock=1e300) had given a zero command
     with pytest.raises(ValueError, match=r"^v_flock: must be <= 1e150"):
         sf.VasarhelyiParams(v_flock=1e300, v_max=1e300)
+
+
+# ----------------------------------------- 12. parameters are taken when the core is built
+
+BUILT = [
+    (lambda p: sf.FlockingController(p), sf.FlockingParams, "kp", 0.0),
+    (lambda p: sf.VasarhelyiController(p), sf.VasarhelyiParams, "v_flock", 1.0),
+    (lambda p: sf.NeighbourBank(p), sf.NeighbourFilterParams, "timeout", 9.0),
+    (lambda p: sf.EnhancedMrse(p), sf.EnhancedMrseParams, "tau", 0.9),
+    (lambda p: sf.VelocityMrse(p), sf.VelocityMrseParams, "baseline", 0.9),
+    (lambda p: sf.AdaptiveFusion(p), sf.AdaptiveFusionParams, "max_features", 1000.0),
+    (lambda p: sf.VelocityEstimator(p, 2), sf.VelocityEstimatorParams, "model_sigma", 0.9),
+    (lambda p: sf.OnboardStack(1, 2, p), sf.StackParams, "imu_sigma", 0.9),
+]
+
+
+@pytest.mark.parametrize(("make", "cls", "field", "value"), BUILT)
+def test_params_are_a_copy_of_what_the_core_was_built_with(make, cls, field, value) -> None:
+    # They had been the caller's own object: a change to it, or to obj.params, was
+    # silently ignored by the core while repr showed it (after params.max_features = 1000
+    # the fusion still refused a count of 500 "> C_f = 200").
+    p = cls()
+    obj = make(p)
+    built = getattr(p, field)
+    setattr(p, field, value)  # the caller's dataclass: not the object's
+    assert getattr(obj.params, field) == built
+    q = obj.params
+    setattr(q, field, value)  # a copy, every time
+    assert getattr(obj.params, field) == built and obj.params is not obj.params
+    assert f"{field}={value!r}" not in repr(obj)
+    with pytest.raises(AttributeError):
+        obj.params = cls()
+
+
+def test_limit_acceleration_checks_a_reassigned_a_max() -> None:
+    # a_max = -3 had turned the limited command around ([[-0.3, 0]] for a command of +5)
+    p = sf.FlockingParams()
+    p.a_max = -3.0
+    with pytest.raises(ValueError, match=r"^a_max: "):
+        sf.limit_acceleration(p, [[0.0, 0.0]], [[5.0, 0.0]], 0.1)
