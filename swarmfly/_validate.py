@@ -508,3 +508,12 @@ class BuiltFromParams(typing.Generic[P]):
         import copy
 
         return copy.deepcopy(self._params)
+
+
+def check_required_keys(name: str, data: Mapping[str, Any], cls: type) -> None:
+    """KeyError naming ``name`` and the first field of dataclass ``cls`` without a default
+    that ``data`` lacks (``cls(**data)`` would raise a TypeError naming ``__init__``)."""
+    for f in dataclasses.fields(cls):
+        no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if f.init and no_default and f.name not in data:
+            raise KeyError(f"{name}: missing key {f.name!r}")

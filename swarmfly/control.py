@@ -59,6 +59,7 @@ from ._validate import (
     check_allocation,
     check_bool,
     check_int,
+    check_period,
     check_scalar,
 )
 
@@ -319,6 +320,11 @@ class VasarhelyiParams:
             )
         check_scalar("goal_weight", self.goal_weight, lo=0.0, hi=1.0)
         check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
+        if self.v_flock > self.v_max:  # as FlockingParams' v_D
+            raise ValueError(
+                f"v_flock: must be <= v_max ({self.v_max}): the command is clipped to v_max, "
+                f"got {self.v_flock}"
+            )
         if not self.d_min < self.d_max:
             raise ValueError(f"d_min: must be < d_max, got d_min={self.d_min}, d_max={self.d_max}")
 
@@ -602,8 +608,8 @@ class VasarhelyiController(BuiltFromParams[VasarhelyiParams]):
             v,
             g,
             n_steps,
-            check_scalar("dt", dt, positive=True),
-            check_scalar("tau", tau, positive=True),
+            check_period("dt", dt),  # dt = 1e300 had flown to 6e300 m with a zero velocity
+            check_period("tau", tau),
             every,
         )
 

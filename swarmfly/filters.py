@@ -38,6 +38,7 @@ from ._validate import (
     as_times,
     as_variances,
     check_bool,
+    check_required_keys,
     check_scalar,
     check_time,
 )
@@ -421,7 +422,8 @@ def replay(
         neither a log nor a dict (names ``log``), or a field of the log is invalid (names
         it: ``t``, ``uav_id``, ``kind``, ``z``, ``R``, ``store_covariance``).
     KeyError
-        A mapping ``log`` with an unknown key.
+        A mapping ``log`` with an unknown key, or without one of ``t``, ``uav_id``, ``kind``,
+        ``z``, ``R``.
 
     Examples
     --------
@@ -442,6 +444,7 @@ def replay(
         unknown = set(log) - {"t", "uav_id", "kind", "z", "R"}
         if unknown:
             raise KeyError(f"log: unknown keys {sorted(unknown)}")
+        check_required_keys("log", log, MeasurementLog)
         log = MeasurementLog(**log)
     out = _core.replay(
         params.to_core(),

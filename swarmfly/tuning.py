@@ -53,6 +53,7 @@ from ._validate import (
     check_allocation,
     check_bool,
     check_int,
+    check_required_keys,
     check_scalar,
     dataclass_from_dict,
 )
@@ -681,6 +682,15 @@ class TuningResult:
         )
 
 
+def _probability(value: float) -> float:
+    """An interval's probability: in (0, 1), at most 1 - 1e-15 (the chi-square quantile of 1
+    is infinite; "must be <= 1, got 1.0" had said the opposite of the rule)."""
+    p = check_scalar("probability", value)
+    if not 0.0 < p <= 1.0 - 1e-15:
+        raise ValueError(f"probability: must lie in (0, 1), at most 1 - 1e-15, got {value!r}")
+    return p
+
+
 def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, float]:
     """Two-sided interval of the mean of ``n`` chi-square(``dof``) variables.
 
@@ -693,7 +703,7 @@ def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, fl
     n : int
         Number of averaged variables (runs).
     """
-    p = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
+    p = _probability(probability)
     d = check_scalar("dof", dof, positive=True)
     m = check_int("n", n, 1, INT32_MAX)
     lo = _core.chi2_quantile(0.5 * (1 - p), d * m) / m
@@ -722,6 +732,7 @@ def _as_log(logs: Any) -> TuningLog:
         unknown = set(logs) - {"t", "run", "kind", "z", "R", "u", "x0"}
         if unknown:
             raise KeyError(f"logs: unknown keys {sorted(unknown)}")
+        check_required_keys("logs", logs, TuningLog)
         return TuningLog(**logs)
     if isinstance(logs, Sequence) and not isinstance(logs, (str, bytes)):
         return TuningLog.from_runs(list(logs))
@@ -1020,7 +1031,7 @@ def evaluate_consistency(
     p = _as_params(params)
     b = check_int("burn_in", burn_in, 0, INT32_MAX)
     _check_after_burn_in(log, tr is not None, b)
-    pr = check_scalar("probability", probability, positive=True, hi=1.0 - 1e-15)
+    pr = _probability(probability)
     tau_v = check_scalar("tau", tau, positive=True)
     gate = _gate(gate_probability)
     tmo = float("inf") if timeout is None else check_scalar("timeout", timeout, positive=True)

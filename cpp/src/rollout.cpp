@@ -51,6 +51,8 @@ void vasarhelyi_rollout(const VasarhelyiParams& prm, int n_worlds, int n_agents,
   if (record_every < 1) fail("record_every", "must be >= 1, got " + std::to_string(record_every));
   check_positive("dt", dt);
   check_positive("tau", tau);
+  check_period("dt", dt);  // dt = 1e300 had flown to 6e300 m with a zero final velocity
+  check_period("tau", tau);
   const std::size_t per_world = 2 * static_cast<std::size_t>(n_agents);
   const std::size_t total = per_world * static_cast<std::size_t>(n_worlds);
   // The flocking law's bound (check.hpp): beyond 1e150 a squared norm overflows.

@@ -42,6 +42,11 @@ void VasarhelyiParams::validate() const {
     if (!within_magnitude(v))
       fail(name,
            "must be at most 1e150 in magnitude (the law's products would overflow), got " + fmt(v));
+  // As FlockingParams' v_D: the command is clipped to v_max, so a faster preferred speed
+  // could never be flown.
+  if (v_flock > v_max)
+    fail("v_flock", "must be <= v_max (" + fmt(v_max) + "): the command is clipped to v_max, got " +
+                        fmt(v_flock));
 }
 
 double braking_curve(double r, double a, double p) {

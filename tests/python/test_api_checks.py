@@ -580,3 +580,28 @@ def test_limit_acceleration_checks_a_reassigned_a_max() -> None:
     p.a_max = -3.0
     with pytest.raises(ValueError, match=r"^a_max: "):
         sf.limit_acceleration(p, [[0.0, 0.0]], [[5.0, 0.0]], 0.1)
+
+
+def test_audit_mends_of_the_building_blocks(tmp_path) -> None:
+    # chi2_interval(1.0) had said "must be <= 1, got 1.0", against the rule it stated
+    for p in (1.0, 1.0 - 1e-16, 0.0):
+        with pytest.raises(ValueError, match=r"^probability: must lie in \(0, 1\)"):
+            sf.chi2_interval(p, 6, 10)
+    # a log without its "R" had raised TypeError naming MeasurementLog.__init__
+    log = {"t": [0.0], "uav_id": [1], "kind": [0], "z": [[1.0, 2.0]]}
+    with pytest.raises(KeyError, match=r"log: missing key 'R'"):
+        sf.replay(sf.NeighbourFilterParams(), log)
+    # a preferred speed above the speed limit could never be flown (as FlockingParams' v_D)
+    with pytest.raises(ValueError, match=r"^v_flock: must be <= v_max \(8\.0\)"):
+        sf.VasarhelyiParams(v_flock=10.0)
+    core = sf.VasarhelyiParams().to_core()
+    core.v_flock = 10.0
+    with pytest.raises(ValueError, match=r"^v_flock: must be <= v_max \(8\)"):
+        core.validate()
+    # the rollout's dt = 1e300 had flown to 6e300 m with a zero final velocity
+    ctl = sf.VasarhelyiController()
+    p0 = np.zeros((1, 2, 2))
+    p0[0, 1, 0] = 10.0
+    for name in ("dt", "tau"):
+        with pytest.raises(ValueError, match=rf"^{name}: must be <= 1e10 \(the filters"):
+            ctl.rollout(p0, np.zeros_like(p0), np.zeros((1, 2)), steps=2, **{name: 1e300})
