@@ -80,13 +80,19 @@ class StackParams:
         Neighbour selection and the flocking law (eq:control .. eq:vg), with the speed
         limit ``v_max`` and the acceleration limit ``a_max`` applied to the command.
     mrse : EnhancedMrseParams
-        The focal-UAV filter of eq:focal_model.
+        The focal-UAV filter of eq:focal_model. Its default keeps the paper's A
+        (``velocity_from_acceleration=True``, for reproduction), which counts a commanded
+        acceleration twice; docs/model/mrse.md recommends ``False`` for a stack that does
+        not reproduce the paper exactly.
     fusion : AdaptiveFusionParams
         The adaptive VIO fusion (eq:lambda, eq:lambdat, eq:fusion).
     velocity : VelocityEstimatorParams
         Algorithm 1 and eq:ve, run without communication. Its ``flocking`` field is
         ignored: the estimator assumes the swarm runs this stack's own law (homogeneity),
-        so ``flocking`` above is used.
+        so ``flocking`` above is used. Its ``model_sigma`` (0.3 m/s) makes the neighbour
+        tracks claim too little (NEES about 11, against 2 for a consistent filter); 1.0
+        brings it to the communicating stack's, about 4.5 (docs/model/sim.md, "What the
+        packaged stack's tracks claim").
     bank : NeighbourFilterParams
         Every agent's neighbour filter bank (eq:model .. eq:pred).
     target : NeighbourFilterParams

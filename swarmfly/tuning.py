@@ -549,6 +549,15 @@ class ConsistencyStats:
     def _from(cls, d: Mapping[str, Any]) -> ConsistencyStats:
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
+    def __repr__(self) -> str:
+        # The summary, not the per-step arrays (thousands of lines for a long log).
+        return (
+            f"ConsistencyStats(steps={self.nees.shape[0]}, nees_mean={self.nees_mean:.3g}, "
+            f"nees_fraction_inside={self.nees_fraction_inside:.3g}, "
+            f"nis_mean={self.nis_mean:.3g}, nis_fraction_inside={self.nis_fraction_inside:.3g}, "
+            f"gated={self.gated}, recreated={self.recreated})"
+        )
+
 
 @dataclass(frozen=True)
 class SolverSummary:

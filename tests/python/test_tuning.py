@@ -383,3 +383,17 @@ def test_to_filter_params_base_must_be_neighbour_filter_params() -> None:
     base = sf.NeighbourFilterParams(timeout=1.5)
     out = sf.NoiseParams(process_noise=np.full(6, 0.3)).to_filter_params(base=base)
     assert out.timeout == 1.5 and np.all(out.process_noise == 0.3)
+
+
+def test_consistency_stats_repr_is_a_summary_not_the_arrays():
+    # The repr had printed every per-step array: thousands of lines for a long log.
+    n = 5000
+    z = np.zeros(n)
+    stats = sf.tuning.ConsistencyStats(
+        nees=z, nees_count=z.astype(np.int64), nees_lo=z, nees_hi=z, nis=z,
+        nis_count=z.astype(np.int64), nis_lo=z, nis_hi=z, nees_fraction_inside=0.95,
+        nis_fraction_inside=0.9, nees_mean=6.1, nis_mean=2.05, gated=3, recreated=0,
+    )  # fmt: skip
+    text = repr(stats)
+    assert len(text) < 300 and "\n" not in text
+    assert "steps=5000" in text and "nees_mean=6.1" in text and "gated=3" in text
