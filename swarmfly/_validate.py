@@ -328,6 +328,15 @@ def check_allocation(name: str, n_bytes: int, what: str) -> None:
         )
 
 
+def det2_kept(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Determinants of the less definite of the two symmetric matrices that the triangles
+    of each 2x2 matrix of ``c`` (..., 2, 2) give, ``a d - max(b^2, c^2)`` (the core's
+    ``det2_kept``): within the symmetry tolerance a covariance then passes whichever
+    triangle the filters keep; for ``b == c`` it is the determinant, bit for bit."""
+    off = np.maximum(c[..., 0, 1] * c[..., 0, 1], c[..., 1, 0] * c[..., 1, 0])
+    return c[..., 0, 0] * c[..., 1, 1] - off
+
+
 def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
     """Check a stack of 2x2 (or one 2x2) symmetric positive-definite covariances.
 
@@ -348,7 +357,7 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
     if np.any(asym):
         i = int(np.argmax(asym))
         raise ValueError(f"{name}: must be symmetric, matrix {i} is {stack[i].tolist()}")
-    det = stack[:, 0, 0] * stack[:, 1, 1] - stack[:, 0, 1] * stack[:, 1, 0]
+    det = det2_kept(stack)
     bad = (stack[:, 0, 0] <= 0) | (det <= 0)
     if np.any(bad):
         i = int(np.argmax(bad))
@@ -369,7 +378,7 @@ def as_psd_covariances(name: str, value: ArrayLike, n: int) -> NDArray[np.float6
     if n == 0:
         return c
     scale = np.abs(c).max(axis=(1, 2))
-    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
+    det = det2_kept(c)
     bad = (
         (np.abs(c[:, 0, 1] - c[:, 1, 0]) > 1e-9 * scale)
         | (c[:, 0, 0] < 0)

@@ -56,6 +56,7 @@ from ._validate import (
     check_period,
     check_sigma,
     check_time,
+    det2_kept,
     first_index,
 )
 from .control import FlockingParams
@@ -210,7 +211,7 @@ def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> No
         )
     scale = np.abs(sel).max(axis=(1, 2))  # relative, as the core's check_covariance2
     asym = np.abs(sel[:, 0, 1] - sel[:, 1, 0]) > 1e-9 * scale
-    det = sel[:, 0, 0] * sel[:, 1, 1] - sel[:, 0, 1] * sel[:, 1, 0]
+    det = det2_kept(sel)
     for bad, what in ((asym, "symmetric"), ((sel[:, 0, 0] <= 0) | (det <= 0), "positive definite")):
         if np.any(bad):
             i = int(np.argmax(bad))

@@ -58,7 +58,7 @@ void check_obs(const std::vector<NeighbourEstimate>& obs) {
     const double scale = o.p_cov.cwiseAbs().maxCoeff();  // relative tolerances
     if (std::abs(o.p_cov(0, 1) - o.p_cov(1, 0)) > 1e-9 * scale)
       fail(field(i, "p_cov"), "must be symmetric");
-    const double det = o.p_cov(0, 0) * o.p_cov(1, 1) - o.p_cov(0, 1) * o.p_cov(1, 0);
+    const double det = det2_kept(o.p_cov(0, 0), o.p_cov(0, 1), o.p_cov(1, 0), o.p_cov(1, 1));
     if (o.p_cov(0, 0) < 0.0 || o.p_cov(1, 1) < 0.0 || det < -1e-12 * scale * scale)
       fail(field(i, "p_cov"), "must be positive semi-definite");
   }

@@ -56,7 +56,7 @@ inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   // within_magnitude: finite and at most 1e150 (beyond, the determinant overflows to inf).
   const bool ok =
       within_magnitude(r[0]) && within_magnitude(r[1]) && within_magnitude(r[2]) &&
-      within_magnitude(r[3]) && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0 &&
+      within_magnitude(r[3]) && r[0] > 0.0 && det2_kept(r[0], r[1], r[2], r[3]) > 0.0 &&
       (r[1] == r[2] || std::abs(r[1] - r[2]) <= 1e-9 * std::max({std::abs(r[0]), std::abs(r[1]),
                                                                  std::abs(r[2]), std::abs(r[3])}));
   if (!ok) cov_row_error(field, R, i);

@@ -409,7 +409,7 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
     // Also every covariance the control law's own check (flocking_command) rejects, since
     // step runs the law unchecked: its determinant bound -1e-12 max|c|^2 is tighter.
     const double scale = c.allFinite() ? c.cwiseAbs().maxCoeff() : 1.0;
-    const double det = c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0);
+    const double det = det2_kept(c(0, 0), c(0, 1), c(1, 0), c(1, 1));
     if (!c.allFinite() || std::abs(c(0, 1) - c(1, 0)) > 1e-9 * scale || c(0, 0) < 0.0 ||
         c(1, 1) < 0.0 || det < -1e-12 * c.squaredNorm() || det < -1e-12 * scale * scale)
       fail(f(".p_cov"), "must be finite, symmetric and positive semi-definite");
@@ -420,7 +420,7 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
       if (!within_magnitude(cv(0, 0)) || !within_magnitude(cv(0, 1)) ||
           !within_magnitude(cv(1, 0)) || !within_magnitude(cv(1, 1)) || cv(0, 0) <= 0.0 ||
           cv(1, 1) <= 0.0 || cv(0, 1) != cv(1, 0) ||
-          cv(0, 0) * cv(1, 1) - cv(0, 1) * cv(1, 0) <= 0.0)
+          det2_kept(cv(0, 0), cv(0, 1), cv(1, 0), cv(1, 1)) <= 0.0)
         check_covariance2(("v_cov[" + std::to_string(j) + "]").c_str(), cv);
     }
   }

@@ -569,7 +569,9 @@ def test_params_are_a_copy_of_what_the_core_was_built_with(make, cls, field, val
     q = obj.params
     setattr(q, field, value)  # a copy, every time
     assert getattr(obj.params, field) == built and obj.params is not obj.params
-    assert f"{field}={value!r}" not in repr(obj)
+    shown = repr(obj)
+    if "Params(" in shown:  # the objects whose repr shows their parameters show the built ones
+        assert f"{field}={built!r}" in shown and f"{field}={value!r}" not in shown
     with pytest.raises(AttributeError):
         obj.params = cls()
 

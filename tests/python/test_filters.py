@@ -363,6 +363,13 @@ def test_a_small_asymmetric_covariance_is_refused_on_both_sides():
     raw = swarmfly._core.NeighbourBank(NeighbourFilterParams().to_core())
     with pytest.raises(ValueError, match=r"R.*must be symmetric"):
         raw.update(1, 0.0, 0, [1.0, 2.0], R)
+    # At unit scale, within the symmetry tolerance but with a positive full determinant
+    # (+1e-10) while the triangle the bank keeps is indefinite: refused as not definite.
+    near = np.array([[1.0, 1.0 - 5e-10], [1.0 + 4e-10, 1.0]])
+    with pytest.raises(ValueError, match=r"^R: must be positive definite"):
+        NeighbourBank().update_position(1, 0.0, [1.0, 2.0], near)
+    with pytest.raises(ValueError, match=r"R.*must be positive definite"):
+        raw.update(1, 0.0, 0, [1.0, 2.0], near)
     # the same matrix made symmetric, and a symmetric small one, are taken
     ok = NeighbourBank()
     ok.update_position(1, 0.0, [1.0, 2.0], np.array([[1e-10, 1e-12], [1e-12, 1e-10]]))

@@ -144,6 +144,15 @@ void check_variances(const char* field, const Eigen::MatrixBase<Derived>& m, boo
                std::to_string(i) + " is " + fmt(m.derived().data()[i]));
 }
 
+/// Determinant of the less definite of the two symmetric matrices that the triangles of
+/// [[a, b], [c, d]] give, a d - max(b^2, c^2): a covariance within the symmetry tolerance
+/// passes the definiteness test whichever triangle a filter keeps (the full determinant
+/// a d - b c had passed [[1, 1 - 5e-10], [1 + 4e-10, 1]], whose kept triangle is
+/// indefinite). For b == c it is the determinant itself, bit for bit.
+inline double det2_kept(double a, double b, double c, double d) {
+  return a * d - std::max(b * b, c * c);
+}
+
 /// A 2x2 covariance must be finite, at most kMaxMagnitude in magnitude (beyond, its
 /// determinant overflows to inf and "passes" the positive-definite test: a UVDAR R of 1e160
 /// had flown the stack to NaN), symmetric (to a relative 1e-9) and positive definite.
@@ -158,7 +167,7 @@ inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
   const double scale = R.cwiseAbs().maxCoeff();
   if (std::abs(R(0, 1) - R(1, 0)) > 1e-9 * scale)
     fail(field, "must be symmetric, got off-diagonal " + fmt(R(0, 1)) + " and " + fmt(R(1, 0)));
-  const double det = R(0, 0) * R(1, 1) - R(0, 1) * R(1, 0);
+  const double det = det2_kept(R(0, 0), R(0, 1), R(1, 0), R(1, 1));
   if (!(R(0, 0) > 0.0) || !(det > 0.0))
     fail(field, "must be positive definite, got diagonal (" + fmt(R(0, 0)) + ", " + fmt(R(1, 1)) +
                     ") and determinant " + fmt(det));
