@@ -80,7 +80,7 @@ def sweep_point(
     overrides: dict[str, Any], grid: dict[str, list[Any]], seeds: list[int], args: Any
 ) -> Any:
     """Every run of the grid (and comm on / off) from the preset with ``overrides``."""
-    base = {"n_worlds": args.worlds, "log.tracks": False, **overrides}
+    base = {"n_worlds": args.worlds, **overrides}
     if args.quick:
         base["duration"] = 12.0
     cfg = sim.load_config(PRESET, base)
@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, over in COMBOS:
         r = sweep_point(over, {}, seeds, args).assign(combination=name)
         combos.append(r)
-        runs.append(r.assign(study="combination", **{k: v for k, v in over.items()}))
+        runs.append(r.assign(study="combination", **over))
     combo_rows = summary(pd.concat(combos), ["combination", "comm.enabled"])
     wall = time.perf_counter() - t0
     print(table(knob_rows, combo_rows))

@@ -337,6 +337,22 @@ def det2_kept(c: NDArray[np.float64]) -> NDArray[np.float64]:
     return c[..., 0, 0] * c[..., 1, 1] - off
 
 
+def spd2_fault(stack: NDArray[np.float64]) -> tuple[int, str] | None:
+    """The first matrix of a finite (k, 2, 2) stack that is not a covariance, and what it
+    fails ("symmetric", judged first over the whole stack, or "positive definite"), or
+    None: the core's check_covariance2. Symmetric to 1e-9 of each matrix's own largest
+    entry (with a floor at 1, [[1e-10, 4e-10], [-4e-10, 1e-10]] had passed, and the
+    triangle the core keeps made it indefinite), definite by :func:`det2_kept`."""
+    scale = np.abs(stack).max(axis=(1, 2))
+    asym = np.abs(stack[:, 0, 1] - stack[:, 1, 0]) > 1e-9 * scale
+    if np.any(asym):
+        return int(np.argmax(asym)), "symmetric"
+    bad = (stack[:, 0, 0] <= 0) | (det2_kept(stack) <= 0)
+    if np.any(bad):
+        return int(np.argmax(bad)), "positive definite"
+    return None
+
+
 def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
     """Check a stack of 2x2 (or one 2x2) symmetric positive-definite covariances.
 
@@ -350,18 +366,10 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
     if stack.ndim != 3 or stack.shape[1:] != (2, 2) or (n is not None and stack.shape[0] != n):
         want = "(2, 2)" if n is None else f"({n}, 2, 2)"
         raise ValueError(f"{name}: must have shape {want}, got {arr.shape}")
-    # relative to each matrix's own size: with a floor at 1, [[1e-10, 4e-10], [-4e-10, 1e-10]]
-    # had passed, and the triangle the core keeps made it indefinite
-    scale = np.abs(stack).max(axis=(1, 2))
-    asym = np.abs(stack[:, 0, 1] - stack[:, 1, 0]) > 1e-9 * scale
-    if np.any(asym):
-        i = int(np.argmax(asym))
-        raise ValueError(f"{name}: must be symmetric, matrix {i} is {stack[i].tolist()}")
-    det = det2_kept(stack)
-    bad = (stack[:, 0, 0] <= 0) | (det <= 0)
-    if np.any(bad):
-        i = int(np.argmax(bad))
-        raise ValueError(f"{name}: must be positive definite, matrix {i} is {stack[i].tolist()}")
+    fault = spd2_fault(stack)
+    if fault is not None:
+        i, what = fault
+        raise ValueError(f"{name}: must be {what}, matrix {i} is {stack[i].tolist()}")
     return arr
 
 

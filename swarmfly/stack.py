@@ -56,8 +56,8 @@ from ._validate import (
     check_period,
     check_sigma,
     check_time,
-    det2_kept,
     first_index,
+    spd2_fault,
 )
 from .control import FlockingParams
 from .filters import NeighbourFilterParams
@@ -209,16 +209,13 @@ def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> No
             f"{name}: must be finite and at most 1e150 in magnitude (its determinant "
             f"overflows beyond), matrix {tuple(flat_idx[i])} is {sel[i].tolist()}"
         )
-    scale = np.abs(sel).max(axis=(1, 2))  # relative, as the core's check_covariance2
-    asym = np.abs(sel[:, 0, 1] - sel[:, 1, 0]) > 1e-9 * scale
-    det = det2_kept(sel)
-    for bad, what in ((asym, "symmetric"), ((sel[:, 0, 0] <= 0) | (det <= 0), "positive definite")):
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            raise ValueError(
-                f"{name}: must be {what}, matrix {tuple(int(k) for k in flat_idx[i])} "
-                f"is {sel[i].tolist()}"
-            )
+    fault = spd2_fault(sel)
+    if fault is not None:
+        i, what = fault
+        raise ValueError(
+            f"{name}: must be {what}, matrix {tuple(int(k) for k in flat_idx[i])} "
+            f"is {sel[i].tolist()}"
+        )
 
 
 def _finite_where(name: str, a: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:

@@ -54,13 +54,7 @@ void check_obs(const std::vector<NeighbourEstimate>& obs) {
       check_magnitude(field(i, "p").c_str(), o.p);
     if (!within_magnitude(o.v.x()) || !within_magnitude(o.v.y()))
       check_magnitude(field(i, "v").c_str(), o.v);
-    if (!o.p_cov.allFinite()) fail(field(i, "p_cov"), "must be finite (contains NaN or inf)");
-    const double scale = o.p_cov.cwiseAbs().maxCoeff();  // relative tolerances
-    if (std::abs(o.p_cov(0, 1) - o.p_cov(1, 0)) > 1e-9 * scale)
-      fail(field(i, "p_cov"), "must be symmetric");
-    const double det = det2_kept(o.p_cov(0, 0), o.p_cov(0, 1), o.p_cov(1, 0), o.p_cov(1, 1));
-    if (o.p_cov(0, 0) < 0.0 || o.p_cov(1, 1) < 0.0 || det < -1e-12 * scale * scale)
-      fail(field(i, "p_cov"), "must be positive semi-definite");
+    if (const char* why = psd2_fault(o.p_cov)) fail(field(i, "p_cov"), why);
   }
 }
 

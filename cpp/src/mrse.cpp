@@ -33,17 +33,6 @@ void check_time(double t, double stamp) {
                   " (negative dt)");
 }
 
-// A covariance that may be singular (zero for an exactly known neighbour): finite,
-// symmetric, positive semi-definite.
-void check_psd2(const char* field, const Mat2& P) {
-  if (!P.allFinite()) fail(field, "must be finite (contains NaN or inf)");
-  const double scale = P.cwiseAbs().maxCoeff();  // relative: a 1e-10 matrix is no exception
-  if (std::abs(P(0, 1) - P(1, 0)) > 1e-9 * scale) fail(field, "must be symmetric");
-  const double det = det2_kept(P(0, 0), P(0, 1), P(1, 0), P(1, 1));
-  if (P(0, 0) < 0.0 || P(1, 1) < 0.0 || det < -1e-12 * scale * scale)
-    fail(field, "must be positive semi-definite");
-}
-
 void check_observation(const NeighbourObservation& o) {
   check_magnitude("obs.p", o.p);
   check_magnitude("obs.v", o.v);

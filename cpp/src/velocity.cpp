@@ -405,13 +405,8 @@ void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstima
       check_magnitude(f(".p").c_str(), obs[j].p);
     if (!within_magnitude(obs[j].v.x()) || !within_magnitude(obs[j].v.y()))
       check_magnitude(f(".v").c_str(), obs[j].v);
-    const Mat2& c = obs[j].p_cov;
-    // Also every covariance the control law's own check (flocking_command) rejects, since
-    // step runs the law unchecked: its determinant bound -1e-12 max|c|^2 is tighter.
-    const double scale = c.allFinite() ? c.cwiseAbs().maxCoeff() : 1.0;
-    const double det = det2_kept(c(0, 0), c(0, 1), c(1, 0), c(1, 1));
-    if (!c.allFinite() || std::abs(c(0, 1) - c(1, 0)) > 1e-9 * scale || c(0, 0) < 0.0 ||
-        c(1, 1) < 0.0 || det < -1e-12 * c.squaredNorm() || det < -1e-12 * scale * scale)
+    // The control law's own rule (check_obs), since step runs the law unchecked.
+    if (psd2_fault(obs[j].p_cov))
       fail(f(".p_cov"), "must be finite, symmetric and positive semi-definite");
     if (v_cov) {
       const Mat2& cv = (*v_cov)[j];

@@ -270,7 +270,7 @@ class Simulation:
         st = self.stack
         if not hasattr(st, "track_ids") or not hasattr(st, "track_state"):
             raise ValueError("log.tracks: the stack has no track_ids/track_state to record")
-        cov_fn = getattr(st, "track_covariance", None) or getattr(st, "track_cov", None)
+        cov_fn = getattr(st, "track_covariance", None)
         w_ = self.world
         rows = []
         for b in range(w_.n_worlds):

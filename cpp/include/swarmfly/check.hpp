@@ -153,6 +153,24 @@ inline double det2_kept(double a, double b, double c, double d) {
   return a * d - std::max(b * b, c * c);
 }
 
+/// Why a 2x2 covariance that may be singular (an exactly known position) is not one, or
+/// nullptr: finite, symmetric to 1e-9 of its own largest entry, a non-negative diagonal and
+/// det2_kept >= -1e-12 max|P|^2. The one rule of the law's, the MRSE's and Algorithm 1's
+/// position-covariance checks (check_psd2, check_obs, VelocityEstimator::check_inputs).
+inline const char* psd2_fault(const Eigen::Matrix2d& P) {
+  if (!P.allFinite()) return "must be finite (contains NaN or inf)";
+  const double scale = P.cwiseAbs().maxCoeff();
+  if (std::abs(P(0, 1) - P(1, 0)) > 1e-9 * scale) return "must be symmetric";
+  const double det = det2_kept(P(0, 0), P(0, 1), P(1, 0), P(1, 1));
+  if (P(0, 0) < 0.0 || P(1, 1) < 0.0 || det < -1e-12 * scale * scale)
+    return "must be positive semi-definite";
+  return nullptr;
+}
+
+inline void check_psd2(const char* field, const Eigen::Matrix2d& P) {
+  if (const char* why = psd2_fault(P)) fail(field, why);
+}
+
 /// A 2x2 covariance must be finite, at most kMaxMagnitude in magnitude (beyond, its
 /// determinant overflows to inf and "passes" the positive-definite test: a UVDAR R of 1e160
 /// had flown the stack to NaN), symmetric (to a relative 1e-9) and positive definite.
