@@ -489,9 +489,7 @@ def test_flagship_sigma_d_larger_without_comm(flagship_logs):
 
 def _flagship_mean(metric: str, comm: bool, over: dict) -> float:
     """``metric`` averaged over two worlds of the full flagship flight with ``over`` set."""
-    cfg = sim.load_config(
-        "paper-static-goal", {"comm.enabled": comm, "n_worlds": 2, "log.tracks": False, **over}
-    )
+    cfg = sim.load_config("paper-static-goal", {"comm.enabled": comm, "n_worlds": 2, **over})
     return float(np.mean(sim.Simulation(cfg, seed=0).run().metrics()[metric]))
 
 
@@ -528,6 +526,7 @@ def test_table2_sensitivity_quick_mode_writes_every_point(tmp_path):
         capture_output=True,
         text=True,
         check=True,
+        timeout=300,  # a hang fails this test, not the whole run
     )
     assert "paper Table II" in r.stdout and "combinations" in r.stdout
     assert (tmp_path / "table2_sensitivity.png").stat().st_size > 10_000
