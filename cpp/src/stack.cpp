@@ -40,8 +40,9 @@ Vec2 vec2_at(const double* v, std::size_t i) {
        "index " + std::to_string(v) + " out of range [0, " + std::to_string(n) + ")");
 }
 
-// The full check and its message: only when the fast test below fails (out of line, so
-// that the fast test inlines into the validation loops).
+// The full check (which refuses with its message, or passes an R symmetric only within its
+// tolerance): only when the fast test below fails (out of line, so that the fast test
+// inlines into the validation loops).
 __attribute__((noinline, cold)) void cov_row_error(const char* field, const double* R,
                                                    std::size_t i) {
   const std::string name = row(field, i);
@@ -50,15 +51,11 @@ __attribute__((noinline, cold)) void cov_row_error(const char* field, const doub
 
 inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   const double* r = R + 4 * i;
-  // Fast path for the common case; the full check (and its message) only when it may fail.
-  // An exactly symmetric R (r[1] == r[2], the usual one) passes the tolerance test without
-  // its scale: |r[1] - r[2]| = 0 <= 1e-9 * max|r|.
+  // Fast path for the usual, exactly symmetric R (r[1] == r[2]): it passes the symmetry
+  // tolerance, and det2_kept is its determinant. Anything else goes to the full check.
   // within_magnitude: finite and at most 1e150 (beyond, the determinant overflows to inf).
-  const bool ok =
-      within_magnitude(r[0]) && within_magnitude(r[1]) && within_magnitude(r[2]) &&
-      within_magnitude(r[3]) && r[0] > 0.0 && det2_kept(r[0], r[1], r[2], r[3]) > 0.0 &&
-      (r[1] == r[2] || std::abs(r[1] - r[2]) <= 1e-9 * std::max({std::abs(r[0]), std::abs(r[1]),
-                                                                 std::abs(r[2]), std::abs(r[3])}));
+  const bool ok = within_magnitude(r[0]) && within_magnitude(r[1]) && within_magnitude(r[3]) &&
+                  r[1] == r[2] && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0;
   if (!ok) cov_row_error(field, R, i);
 }
 
