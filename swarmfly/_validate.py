@@ -172,7 +172,9 @@ def check_sigma(name: str, value: Any, *, positive: bool = True) -> float:
 def check_period(name: str, value: Any) -> float:
     """Check a period or interval [s] a filter predicts over: finite, > 0 and at most
     :data:`TIME_MAX` (the core's ``check_period``)."""
-    return check_scalar(name, value, positive=True, hi=TIME_MAX, why="the filters' time bound")
+    return check_scalar(
+        name, value, positive=True, hi=TIME_MAX, unit="s", why="the filters' time bound"
+    )
 
 
 def as_times(name: str, value: Any) -> NDArray[np.float64]:
@@ -424,6 +426,7 @@ def check_scalar(
     integer: bool = False,
     allow_inf: bool = False,
     why: str = "",
+    unit: str = "",
 ) -> float:
     """Check a real scalar; returns it as float (or int when ``integer``).
 
@@ -431,7 +434,8 @@ def check_scalar(
     the sign and ``lo``/``hi`` bounds are checked on the exact integer. With ``allow_inf``
     +inf passes the finiteness test (a parameter whose inf means "no bound"); the sign and
     bounds still apply, and NaN and -inf are still refused. ``why``, if given, is the
-    reason a bound's message gives (as the core's ``check_at_most``).
+    reason a bound's message gives (as the core's ``check_at_most``), ``unit`` the unit
+    written after the bound ("1e10 s").
     """
     v: float
     if integer:
@@ -449,7 +453,7 @@ def check_scalar(
         raise ValueError(f"{name}: must be > 0, got {value!r}")
     if nonnegative and not v >= 0:
         raise ValueError(f"{name}: must be >= 0, got {value!r}")
-    reason = f" ({why})" if why else ""
+    reason = (f" {unit}" if unit else "") + (f" ({why})" if why else "")
     if lo is not None and v < lo:
         raise ValueError(f"{name}: must be >= {limit_str(lo)}{reason}, got {value!r}")
     if hi is not None and v > hi:

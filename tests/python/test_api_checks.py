@@ -531,6 +531,28 @@ def test_core_objects_refuse_values_past_their_bounds(core, field, value, messag
         core.validate()
 
 
+@pytest.mark.parametrize(
+    "build,core,field",
+    [
+        (sf.VelocityEstimatorParams, "velocity", "dt_model"),
+        (sf.VelocityEstimatorParams, "velocity", "max_gap"),
+        (sf.StackParams, "stack", "nominal_period"),
+    ],
+)
+def test_a_period_past_its_bound_gets_the_same_words_on_both_sides(build, core, field) -> None:
+    """The Python dataclass and the core refuse a period past 1e10 s with one message (the
+    Python side had dropped the unit: "<= 1e10 (the filters' time bound)"). The value
+    itself is printed by each side's own number format (20000000000.0 / 20000000000)."""
+    with pytest.raises(ValueError) as py:
+        build(**{field: 2e10})
+    obj = CORE[core]()
+    setattr(obj, field, 2e10)
+    with pytest.raises(ValueError) as cpp:
+        obj.validate()
+    said = [str(e.value).split(", got ")[0] for e in (py, cpp)]
+    assert said[0] == said[1] == f"{field}: must be <= 1e10 s (the filters' time bound)"
+
+
 def test_python_side_bounds_of_the_tuner_and_the_baseline() -> None:
     # evaluate_consistency had returned NEES 1e-159 and NIS 0 for process_noise 1e160
     with pytest.raises(ValueError, match=r"^process_noise: entries must be at most 1e30"):
@@ -605,5 +627,5 @@ def test_audit_mends_of_the_building_blocks(tmp_path) -> None:
     p0 = np.zeros((1, 2, 2))
     p0[0, 1, 0] = 10.0
     for name in ("dt", "tau"):
-        with pytest.raises(ValueError, match=rf"^{name}: must be <= 1e10 \(the filters"):
+        with pytest.raises(ValueError, match=rf"^{name}: must be <= 1e10 s \(the filters"):
             ctl.rollout(p0, np.zeros_like(p0), np.zeros((1, 2)), steps=2, **{name: 1e300})
