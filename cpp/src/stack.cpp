@@ -311,6 +311,13 @@ void OnboardStack::validate(const SensorFrameView& f) const {
       check_cov_row("target_R", f.target_R, a);
     }
   }
+  // A stack built without communication had dropped the messages it was given: a frame made
+  // for a communicating stack flew as without, silently.
+  if (!comm_ && f.n_comm > 0)
+    fail("comm_world",
+         "the stack was built without communication (comm = false) and takes no "
+         "velocity messages, got " +
+             std::to_string(f.n_comm) + " rows");
   if (f.n_comm > 0) {
     need(f.comm_world, "comm_world");
     need(f.comm_receiver, "comm_receiver");

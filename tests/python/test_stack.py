@@ -350,6 +350,23 @@ def test_bad_construction():
     OnboardStack(1, 3, params, comm=True)  # no Algorithm 1 with messages: fine
 
 
+def test_a_stack_without_communication_refuses_velocity_messages():
+    """A frame made for a communicating stack had flown a stack built without communication
+    as if it carried no messages. The refused frame changes nothing: the same stack then
+    flies the same frame without its messages exactly as a fresh one does."""
+    rng = np.random.default_rng(5)
+    f = line_frame(0, 1, 3, rng, comm=True)
+    K = len(f.comm_world)
+    assert K > 0
+    stack = OnboardStack(1, 3, StackParams(), comm=False)
+    with pytest.raises(ValueError, match=rf"^comm_world: .*comm = false.*got {K} rows$"):
+        stack.step(f)
+    bare = line_frame(0, 1, 3, np.random.default_rng(5), comm=False)
+    fresh = OnboardStack(1, 3, StackParams(), comm=False)
+    for a, b in zip(outputs(stack.step(bare)), outputs(fresh.step(bare))):
+        assert a.tobytes() == b.tobytes()
+
+
 def test_integers_beyond_the_core_int_raise_naming_the_range(monkeypatch):
     """OnboardStack(1, 2**31), threads=10**10 and the threads setter reached pybind11 and
     raised its raw TypeError; world/agent lookups truncated floats with int()."""
