@@ -330,7 +330,8 @@ class FirstOrderFit:
         Ceres least-squares estimates of eq:ve's parameters.
     q1_closed_form, q2_closed_form : float
         The closed-form (Householder QR) least-squares solution of the same
-        overdetermined system; equal to ``q1, q2`` to solver precision.
+        overdetermined system; equal to ``q1, q2`` to solver precision, in any units of
+        the velocities (the fit scales them by a power of two first).
     q1_std, q2_std : float
         Standard errors ``sqrt(diag(sigma^2 (X^T X)^-1))`` with ``sigma = residual_sigma``.
     q_correlation : float

@@ -74,16 +74,26 @@ FirstOrderFit fit_first_order(const std::vector<VelocitySeries>& v_e,
     fail("v_e", "too short: " + std::to_string(m) + " equations (both axes), need at least " +
                     std::to_string(options.min_equations));
 
-  // The stacked system y = X [q1 q2]^T.
+  // The stacked system y = X [q1 q2]^T, in units of 2^e with 2^(e-1) <= max |sample| < 2^e.
+  // eq:ve is homogeneous, so q1 and q2 do not depend on the units, and a power of two scales
+  // every sample exactly (unless it falls below 2^-1022 of the largest). In the caller's units
+  // the fit had depended on the scale: Ceres' absolute gradient tolerance (1e-16) stopped it
+  // at q1 = 0.0885 instead of 0.800 for velocities of 1e-10 m/s and at once (q1 = q2 = 0)
+  // below 1e-12, and at 1e155 the column norms overflowed (a NaN condition number).
+  double big = 0.0;
+  for (std::size_t j = 0; j < v_e.size(); ++j)
+    big = std::max({big, v_e[j].cwiseAbs().maxCoeff(), v_d[j].cwiseAbs().maxCoeff()});
+  int e = 0;
+  if (big > 0.0) std::frexp(big, &e);
   Eigen::MatrixX2d X(m, 2);
   Eigen::VectorXd y(m);
   Eigen::Index r = 0;
   for (std::size_t j = 0; j < v_e.size(); ++j)
     for (Eigen::Index k = 0; k + 1 < v_e[j].rows(); ++k)
       for (int a = 0; a < 2; ++a, ++r) {
-        X(r, 0) = v_e[j](k, a);
-        X(r, 1) = v_d[j](k + 1, a);
-        y(r) = v_e[j](k + 1, a);
+        X(r, 0) = std::ldexp(v_e[j](k, a), -e);
+        X(r, 1) = std::ldexp(v_d[j](k + 1, a), -e);
+        y(r) = std::ldexp(v_e[j](k + 1, a), -e);
       }
 
   // Identifiability. A constant input (one value of v_d over every equation) is refused
@@ -91,7 +101,7 @@ FirstOrderFit fit_first_order(const std::vector<VelocitySeries>& v_e,
   // which no offline identification should rely on.
   const double vd0 = X(0, 1);
   if ((X.col(1).array() == vd0).all())
-    fail("v_d", "constant input (every v_d sample equals " + fmt(vd0) +
+    fail("v_d", "constant input (every v_d sample equals " + fmt(std::ldexp(vd0, e)) +
                     "): q1 and q2 cannot be identified; excite the loop with a varying v_d");
   const Eigen::Vector2d col_norm = X.colwise().norm();
   if (!(col_norm.minCoeff() > 0.0))
@@ -138,25 +148,29 @@ FirstOrderFit fit_first_order(const std::vector<VelocitySeries>& v_e,
   if (!summary.IsSolutionUsable() || !std::isfinite(q[0]) || !std::isfinite(q[1]))
     fail("v_e", "Ceres found no usable solution: " + summary.message);
 
-  // Residual statistics at the Ceres solution.
+  // Residual statistics at the Ceres solution, computed in the units of X (no overflow in
+  // the squares) and given back in the caller's (ldexp: exact, a power of two); q1, q2, their
+  // standard errors and correlation, R^2 and the DC gain have no unit.
   const Eigen::VectorXd res = y - X * Eigen::Vector2d(q[0], q[1]);
   const double ssr = res.squaredNorm();
-  fit.residuals.assign(res.data(), res.data() + m);
-  fit.residual_rms = std::sqrt(ssr / static_cast<double>(m));
-  fit.residual_sigma = std::sqrt(ssr / static_cast<double>(m - 2));
-  fit.residual_mean = res.mean();
-  fit.residual_max_abs = res.cwiseAbs().maxCoeff();
+  fit.residuals.resize(static_cast<std::size_t>(m));
+  for (Eigen::Index i = 0; i < m; ++i)
+    fit.residuals[static_cast<std::size_t>(i)] = std::ldexp(res(i), e);
+  const double sigma = std::sqrt(ssr / static_cast<double>(m - 2));
+  fit.residual_rms = std::ldexp(std::sqrt(ssr / static_cast<double>(m)), e);
+  fit.residual_sigma = std::ldexp(sigma, e);
+  fit.residual_mean = std::ldexp(res.mean(), e);
+  fit.residual_max_abs = std::ldexp(res.cwiseAbs().maxCoeff(), e);
   double ssx = 0.0, ssy = 0.0;
   for (Eigen::Index i = 0; i < m; i += 2) {
     ssx += res(i) * res(i);
     ssy += res(i + 1) * res(i + 1);
   }
-  fit.residual_rms_x = std::sqrt(ssx / static_cast<double>(m / 2));
-  fit.residual_rms_y = std::sqrt(ssy / static_cast<double>(m / 2));
+  fit.residual_rms_x = std::ldexp(std::sqrt(ssx / static_cast<double>(m / 2)), e);
+  fit.residual_rms_y = std::ldexp(std::sqrt(ssy / static_cast<double>(m / 2)), e);
   const double sst = (y.array() - y.mean()).square().sum();
   fit.r_squared = sst > 0.0 ? 1.0 - ssr / sst : 0.0;
-  const Eigen::Matrix2d cov =
-      (X.transpose() * X).inverse() * (fit.residual_sigma * fit.residual_sigma);
+  const Eigen::Matrix2d cov = (X.transpose() * X).inverse() * (sigma * sigma);
   fit.q1_std = std::sqrt(cov(0, 0));
   fit.q2_std = std::sqrt(cov(1, 1));
   const double den = fit.q1_std * fit.q2_std;

@@ -88,6 +88,25 @@ def test_fit_noiseless_is_exact_and_ceres_matches_closed_form() -> None:
     assert fit.r_squared == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.parametrize("scale", [1e-300, 1e-170, 1e-12, 1e-10, 1e-8, 1e80, 1e155, 1e300])
+def test_fit_does_not_depend_on_the_units_of_the_velocities(scale: float) -> None:
+    """eq:ve is homogeneous: the same series in other units give the same q1, q2 and
+    standard errors, and residuals in those units. The fit had stopped at q1 = 0.088 for
+    velocities of 1e-10 m/s and at q1 = q2 = 0 below 1e-12 (an absolute gradient tolerance),
+    and had overflowed at 1e155, each reported as converged."""
+    rng = np.random.default_rng(0)
+    v_e, v_d = simulate_first_order(0.8, 0.2, 0.01, 300, rng)
+    ref = swarmfly.fit_first_order(v_e, v_d)
+    assert ref.q1 == pytest.approx(ref.q1_closed_form, rel=1e-9)
+    fit = swarmfly.fit_first_order(v_e * scale, v_d * scale)
+    for name in ("q1", "q2", "q1_closed_form", "q2_closed_form", "q1_std", "q2_std"):
+        assert getattr(fit, name) == pytest.approx(getattr(ref, name), rel=1e-9), name
+    assert fit.r_squared == pytest.approx(ref.r_squared, rel=1e-12)
+    for name in ("residual_rms", "residual_sigma", "residual_max_abs", "residual_rms_x"):
+        assert getattr(fit, name) / scale == pytest.approx(getattr(ref, name), rel=1e-6), name
+    np.testing.assert_allclose(np.asarray(fit.residuals) / scale, ref.residuals, atol=1e-6)
+
+
 @pytest.mark.parametrize(
     ("v_e", "v_d", "match"),
     [
