@@ -240,6 +240,7 @@ def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> d
         print(
             f"Ceres ({nm} mode): {s.termination}, {s.iterations} iterations, cost "
             f"{s.initial_cost:.4g} -> {s.final_cost:.4g}, {dt_s:.1f} s"
+            + (f"; at a bound of the search: {', '.join(r.at_bounds)}" if r.at_bounds else "")
         )
     path = _plot(rows, Path(out), burn_in)
     print(f"plot: {path}")

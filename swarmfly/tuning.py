@@ -128,17 +128,16 @@ class NoiseParams:
         # The filters' bound (VARIANCE_MAX): beyond it the runs' innovations overflow, and
         # evaluate_consistency returned NEES 1e-159 and NIS 0 for process_noise 1e160.
         self.process_noise = as_variances("process_noise", self.process_noise, positive=True)
+        # The shape first: np.eye(2) (a covariance where variances belong) had been refused
+        # as "entries must be > 0, got 0.0".
+        r = as_array("measurement_noise", self.measurement_noise, finite=False)
+        if r.shape not in ((3, 2), (2,)):
+            raise ValueError(f"measurement_noise: must have shape (3, 2) or (2,), got {r.shape}")
         r = as_array(
-            "measurement_noise",
-            self.measurement_noise,
-            positive=True,
-            hi=VARIANCE_MAX,
-            why="a filter variance",
+            "measurement_noise", r, positive=True, hi=VARIANCE_MAX, why="a filter variance"
         )
         if r.shape == (2,):  # position only
             r = np.vstack([r, np.ones((2, 2))])
-        if r.shape != (3, 2):
-            raise ValueError(f"measurement_noise: must have shape (3, 2) or (2,), got {r.shape}")
         self.measurement_noise = r
         self.initial_covariance = as_variances(
             "initial_covariance", self.initial_covariance, positive=True
@@ -163,7 +162,14 @@ class NoiseParams:
         )
 
     def to_filter_params(self, base: NeighbourFilterParams | None = None) -> NeighbourFilterParams:
-        """A :class:`NeighbourFilterParams` with this Q and initial covariance."""
+        """A :class:`NeighbourFilterParams` with this Q and initial covariance.
+
+        Parameters
+        ----------
+        base : NeighbourFilterParams or None
+            Where every other field (gate, timeout, ...) comes from; None: the defaults.
+            R is not a filter parameter (each measurement brings its own).
+        """
         base = base if base is not None else NeighbourFilterParams()
         if not isinstance(base, NeighbourFilterParams):
             raise ValueError(f"base: must be a NeighbourFilterParams, got {type(base).__name__}")
@@ -213,6 +219,8 @@ class TuningLog:
     x0 : array (runs, 6) or None
         Initial state of each run. Without it every run must start with a position
         row, from which the track is created as :class:`swarmfly.NeighbourBank` does.
+    offsets : int64 array (runs + 1,)
+        Derived, not given: run i is rows ``offsets[i]:offsets[i + 1]``.
     """
 
     t: NDArray[np.float64]
@@ -244,8 +252,13 @@ class TuningLog:
             self.R = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
         else:
             R = as_array("R", self.R, (n, 2, 2), finite=False)
-            # Rows without a measurement may carry NaN; the rest is checked by the core.
+            # Rows without a measurement may carry NaN; the rest is checked by the core
+            # (a non-finite entry here, by row, as z's).
             R[~meas] = np.eye(2)
+            bad = ~np.all(np.isfinite(R), axis=(1, 2))
+            if np.any(bad):
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"R: row {i} is a measurement but R is {R[i].tolist()}")
             self.R = R
         if self.u is not None:
             self.u = as_array("u", self.u, (n, 2))
@@ -273,7 +286,14 @@ class TuningLog:
         return idx
 
     def select(self, runs: ArrayLike) -> TuningLog:
-        """The sub-log of the given run indices (0-based positions, not labels)."""
+        """The sub-log of the given run indices.
+
+        Parameters
+        ----------
+        runs : int array-like
+            0-based positions of runs in this log (not their labels), each in
+            ``[0, n_runs)``, at least one; the sub-log's runs are relabelled 0, 1, ...
+        """
         idx = self._run_indices(runs)
         rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
         return TuningLog(
@@ -287,7 +307,13 @@ class TuningLog:
         )
 
     def rows_of(self, runs: ArrayLike) -> NDArray[np.int64]:
-        """Row indices of the given run indices (to select matching truth rows)."""
+        """Row indices of the given run indices (to select matching truth rows).
+
+        Parameters
+        ----------
+        runs : int array-like
+            As :meth:`select`: 0-based positions in ``[0, n_runs)``.
+        """
         idx = self._run_indices(runs)
         return np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx])
 
@@ -363,10 +389,15 @@ class TuningOptions:
         First rows of every run left out of the objective and of the fractions.
     nis_window : int
         Per-axis NIS is summed over this many consecutive updates (chi-square(window)).
+        With ``nis_weight > 0`` some stream (one measurement kind and axis of a run) must
+        have that many updates after the burn-in, else ValueError naming ``nis_window``.
     whiteness_lags : int
-        Lags of the innovation autocorrelation in the objective (0: none).
+        Lags of the innovation autocorrelation in the objective (0: none). A stream gives
+        these terms only when it has at least ``4 whiteness_lags`` updates after the
+        burn-in (shorter streams give none, silently).
     nees_weight, nis_weight, whiteness_weight : float
-        Weights of the three residual groups (>= 0).
+        Weights of the three residual groups (>= 0). NIS mode needs ``nis_weight > 0``:
+        the whiteness terms do not depend on the scale of Q and R.
     loss : {"none", "huber", "cauchy", "soft_l1"}
         Robust loss applied to each run's residual block.
     loss_scale : float
@@ -443,9 +474,13 @@ class TuningOptions:
         for name in ("function_tolerance", "gradient_tolerance", "parameter_tolerance"):
             setattr(self, name, check_scalar(name, getattr(self, name), nonnegative=True))
         self.threads = check_int("threads", self.threads, 1, INT32_MAX)
-        self.probability = check_scalar("probability", self.probability, positive=True)
-        if not self.probability < 1.0:
-            raise ValueError(f"probability: must lie in (0, 1), got {self.probability!r}")
+        self.probability = _probability(self.probability)
+        if self.mode == "nis" and not self.nis_weight > 0:
+            # the whiteness terms alone had let R collapse to 1e-8 of the truth
+            raise ValueError(
+                "nis_weight: NIS mode needs nis_weight > 0 (the whiteness terms alone leave "
+                f"the scale of Q and R free), got {self.nis_weight!r}"
+            )
         self.gate_probability = _gate(self.gate_probability)
         if self.timeout is not None:
             self.timeout = check_scalar("timeout", self.timeout, positive=True)
@@ -634,6 +669,11 @@ class TuningResult:
         ``"nees"`` or ``"nis"``: the objective used.
     r_model : str
         ``"diagonal"`` or ``"scaled"``: how R was formed (see :class:`NoiseParams`).
+    at_bounds : tuple of str
+        The tuned entries (``"q_vx"``, ``"r_pos_y"``, ...) that ended on a bound of the
+        search, ``exp(-25)`` or ``exp(15)``: the data did not pull them inside (often a
+        variance the objective cannot see, such as q_x in NIS mode), so their value is the
+        bound's, not an estimate. Marked in :meth:`table`.
     """
 
     params: NoiseParams
@@ -643,6 +683,7 @@ class TuningResult:
     summary: SolverSummary
     mode: str
     r_model: str
+    at_bounds: tuple[str, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -661,8 +702,7 @@ class TuningResult:
             ("mean NIS (expect 2)", self.before.nis_mean, self.after.nis_mean),
             ("NIS steps inside", self.before.nis_fraction_inside, self.after.nis_fraction_inside),
         ]
-        names = ["q_x", "q_y", "q_vx", "q_vy", "q_ax", "q_ay"]
-        for i, nm in enumerate(names):
+        for i, nm in enumerate(_Q_NAMES):
             rows.append((nm, self.initial_params.process_noise[i], self.params.process_noise[i]))
         for k, kn in enumerate(("pos", "vel", "acc")):
             for a, ax in enumerate("xy"):
@@ -678,7 +718,11 @@ class TuningResult:
                         )
                     )
         lines = [f"{'':24s} {'before':>12s} {'after':>12s}"]
-        lines += [f"{n:24s} {b:12.5g} {a:12.5g}" for n, b, a in rows]
+        lines += [
+            f"{n:24s} {b:12.5g} {a:12.5g}"
+            + ("  (at a bound of the search)" * (n in self.at_bounds))
+            for n, b, a in rows
+        ]
         lines.append(f"solver: {self.summary.termination}, {self.summary.iterations} iterations")
         return "\n".join(lines)
 
@@ -687,7 +731,9 @@ class TuningResult:
             f"TuningResult(mode={self.mode!r}, converged={self.converged}, "
             f"NEES inside {self.before.nees_fraction_inside:.2f} -> "
             f"{self.after.nees_fraction_inside:.2f}, NIS inside "
-            f"{self.before.nis_fraction_inside:.2f} -> {self.after.nis_fraction_inside:.2f})"
+            f"{self.before.nis_fraction_inside:.2f} -> {self.after.nis_fraction_inside:.2f}"
+            + (f", at bounds: {', '.join(self.at_bounds)}" if self.at_bounds else "")
+            + ")"
         )
 
 
@@ -842,15 +888,33 @@ def _tune(
         opt.gate_probability,
         stacklevel=3,  # the user's call of tune_neighbour_filter / tune_focal_filter
     )
+    tuned = NoiseParams(t["process_noise"], t["measurement_noise"], t["initial_covariance"])
     return TuningResult(
-        params=NoiseParams(t["process_noise"], t["measurement_noise"], t["initial_covariance"]),
+        params=tuned,
         initial_params=p,
         before=before,
         after=after,
         summary=SolverSummary(**out["summary"]),
         mode=mode,
         r_model=opt.r_model,
+        at_bounds=_at_bounds(p, tuned, opt.to_core(mode)),
     )
+
+
+_Q_NAMES = ("q_x", "q_y", "q_vx", "q_vy", "q_ax", "q_ay")
+
+
+def _at_bounds(initial: NoiseParams, tuned: NoiseParams, core: Any) -> tuple[str, ...]:
+    """The names of the entries the solve moved onto a bound of its log-variance search (a
+    fixed entry keeps its initial value and is never listed)."""
+    names = list(_Q_NAMES) + [f"r_{k}_{a}" for k in ("pos", "vel", "acc") for a in "xy"]
+    before = np.concatenate([initial.process_noise, initial.measurement_noise.ravel()])
+    after = np.concatenate([tuned.process_noise, tuned.measurement_noise.ravel()])
+    log_after = np.log(after)
+    hit = (after != before) & (
+        (np.abs(log_after - core.log_lower) <= 1e-6) | (np.abs(log_after - core.log_upper) <= 1e-6)
+    )
+    return tuple(n for n, h in zip(names, hit) if h)
 
 
 def tune_neighbour_filter(
@@ -916,8 +980,17 @@ def tune_focal_filter(
 
     Parameters
     ----------
+    logs : TuningLog, mapping or sequence of per-run logs
+        The runs, with ``u`` (the input v_d) on every row; position (kind 0) and
+        acceleration (kind 2) rows only.
+    truth : array (n, 6), sequence of per-run arrays, or None
+        True focal state per row ``[x, y, vx, vy, ax, ay]``; None: NIS mode.
+    initial_params : NoiseParams or mapping
+        The starting point (and the values of the entries held fixed).
     tau : float
         Velocity time constant of the focal model [s], > 0.
+    options : TuningOptions, mapping or None
+        As :func:`tune_neighbour_filter`; keyword arguments override its fields.
     velocity_from_acceleration : bool
         The A the filter to be tuned runs, as :class:`EnhancedMrseParams`
         ``velocity_from_acceleration``: True, the paper's A (``A[2,4] = A[3,5] = dt``);

@@ -177,6 +177,14 @@ class RunCost {
   }
 
   int num_residuals() const { return total_; }
+  int nis_terms() const { return n_win_; }
+  int whiteness_terms() const { return n_white_; }
+  /// Updates of the longest (kind, axis) stream after the burn-in.
+  int longest_stream() const {
+    int m = 0;
+    for (const auto& k : stream_len_) m = std::max({m, k[0], k[1]});
+    return m;
+  }
 
   template <typename T>
   bool operator()(const T* block, T* res) const {
@@ -355,10 +363,13 @@ void solve(const Model& model, const TuningData& d, const NoiseParams& initial,
   std::array<double, N> block{};
   for (int j = 0; j < nfree; ++j) block[j] = map.theta[map.free[j]];
   ceres::Problem problem;
-  int residuals = 0;
+  int residuals = 0, nis_terms = 0, white_terms = 0, longest = 0;
   for (std::size_t r = 0; r < d.runs(); ++r) {
     auto* f = new RunCost<Model, N>(model, d, r, initial.initial_covariance, s, map);
     const int m = f->num_residuals();
+    nis_terms += f->nis_terms();
+    white_terms += f->whiteness_terms();
+    longest = std::max(longest, f->longest_stream());
     if (m == 0) {
       delete f;
       continue;
@@ -367,6 +378,22 @@ void solve(const Model& model, const TuningData& d, const NoiseParams& initial,
     auto* cost = new ceres::AutoDiffCostFunction<RunCost<Model, N>, ceres::DYNAMIC, N>(f, m);
     problem.AddResidualBlock(cost, make_loss(o.loss, o.loss_scale), block.data());
   }
+  // NIS terms asked for (nis_weight > 0) that the data cannot give are an error naming
+  // nis_window: they had been dropped silently (NIS mode then fell back on the whiteness
+  // terms alone), or blamed on the burn-in when they were the only group. The whiteness terms
+  // come from the streams with at least 4 lags' updates, documented, and may be none.
+  const bool any_nees = s.mode == TuningMode::Nees && residuals > nis_terms + white_terms;
+  if (!any_nees && longest == 0)
+    fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
+                        " rows: nothing to match");
+  const std::string after = " updates after the burn-in of " + std::to_string(o.burn_in) +
+                            " rows (the longest stream, one measurement kind and axis of a "
+                            "run, has " +
+                            std::to_string(longest) + ")";
+  if (s.w_nis > 0.0 && nis_terms == 0)
+    fail("nis_window", "no stream has nis_window = " + std::to_string(o.nis_window) + after +
+                           ": no NIS term; shorten nis_window" +
+                           (s.mode == TuningMode::Nees ? " or set nis_weight = 0" : ""));
   if (residuals == 0)
     fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
                         " rows: nothing to match");
@@ -561,6 +588,18 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
   }
 }
 
+namespace {
+
+// The probability of a two-sided chi-square interval: its upper end (1 + p) / 2 must stay
+// below 1 in double, else the quantile is infinite. 1 - 1e-16 had passed "(0, 1)" and then
+// failed inside chi2_quantile as "p: must lie in (0, 1), got 1" (the rounded (1 + p) / 2).
+void check_interval_probability(double probability) {
+  if (!(probability > 0.0 && probability <= 1.0 - 1e-15))
+    fail("probability", "must lie in (0, 1), at most 1 - 1e-15, got " + fmt(probability));
+}
+
+}  // namespace
+
 void NoiseParams::validate() const {
   // The filters' bound (check.hpp): beyond it the runs' innovations overflow.
   check_variances("process_noise", process_noise, true);
@@ -576,8 +615,13 @@ void TuningOptions::validate() const {
   check_nonnegative("nees_weight", nees_weight);
   check_nonnegative("nis_weight", nis_weight);
   check_nonnegative("whiteness_weight", whiteness_weight);
-  if (mode == TuningMode::Nis && !(nis_weight > 0.0 || whiteness_weight > 0.0))
-    fail("nis_weight", "NIS mode needs nis_weight or whiteness_weight > 0");
+  // The whiteness terms do not depend on the scale of Q and R: alone they had let R collapse
+  // (to 1e-8 of the truth, held-out NEES 3e8), reported as converged.
+  if (mode == TuningMode::Nis && !(nis_weight > 0.0))
+    fail("nis_weight",
+         "NIS mode needs nis_weight > 0 (the whiteness terms alone leave the scale of Q and R "
+         "free), got " +
+             fmt(nis_weight));
   if (mode == TuningMode::Nees && !(nees_weight > 0.0 || nis_weight > 0.0))
     fail("nees_weight", "NEES mode needs nees_weight or nis_weight > 0");
   check_positive("loss_scale", loss_scale);
@@ -595,8 +639,7 @@ void TuningOptions::validate() const {
   check_nonnegative("gradient_tolerance", gradient_tolerance);
   check_nonnegative("parameter_tolerance", parameter_tolerance);
   if (num_threads < 1) fail("num_threads", "must be >= 1, got " + std::to_string(num_threads));
-  if (!(probability > 0.0 && probability < 1.0))
-    fail("probability", "must lie in (0, 1), got " + fmt(probability));
+  check_interval_probability(probability);
   if (!(gate_probability >= 0.0 && gate_probability < 1.0))
     fail("gate_probability", "must lie in [0, 1) (0: no gate), got " + fmt(gate_probability));
   if (!(timeout > 0.0)) fail("timeout", "must be > 0 (infinity: never), got " + fmt(timeout));
@@ -615,7 +658,7 @@ ConsistencyStats evaluate_checked(const Model& model, const char* model_name, co
   p.validate();
   d.validate(false, Model::has_input);
   if (burn_in < 0) fail("burn_in", "must be >= 0");
-  if (!(probability > 0.0 && probability < 1.0)) fail("probability", "must lie in (0, 1)");
+  check_interval_probability(probability);
   if (!(gate_probability >= 0.0 && gate_probability < 1.0))
     fail("gate_probability", "must lie in [0, 1) (0: no gate)");
   if (!(timeout > 0.0)) fail("timeout", "must be > 0");

@@ -286,6 +286,25 @@ def test_uvdar_data_tuning_beats_the_defaults(
     st = out["stats"]
     tuned, defaults = st["tuned, NEES mode"], st["defaults (claimed R)"]
     assert tuned.nees_fraction_inside > defaults.nees_fraction_inside
+    # at_bounds lists exactly the moved entries at exp(-25) or exp(15) (recomputed here from
+    # the values); NIS mode on this data leaves some there, and the script prints them.
+    res = out["nis_result"]
+    names = ["q_x", "q_y", "q_vx", "q_vy", "q_ax", "q_ay"]
+    names += [f"r_{k}_{a}" for k in ("pos", "vel", "acc") for a in "xy"]
+    v0 = np.concatenate(
+        [res.initial_params.process_noise, res.initial_params.measurement_noise.ravel()]
+    )
+    v1 = np.concatenate([res.params.process_noise, res.params.measurement_noise.ravel()])
+    on = (v1 != v0) & (
+        np.isclose(v1, np.exp(-25.0), rtol=1e-5) | np.isclose(v1, np.exp(15.0), rtol=1e-5)
+    )
+    assert res.at_bounds == tuple(n for n, b in zip(names, on) if b)
+    assert res.at_bounds
+    assert f"at a bound of the search: {', '.join(res.at_bounds)}" in printed
+    for n in res.at_bounds:
+        assert any(
+            line.startswith(n) and "(at a bound" in line for line in res.table().splitlines()
+        )
     with pytest.raises(SystemExit) as exc:  # the command line parses
         mod.main(["--help"])
     assert exc.value.code == 0
@@ -314,6 +333,10 @@ def test_bad_input_raises(gaussian: dict) -> None:
     z[3] = np.nan
     with pytest.raises(ValueError, match="z: row 3"):
         sf.tune_neighbour_filter({"t": log.t, "run": log.run, "kind": log.kind, "z": z}, truth, p)
+    R = log.R.copy()
+    R[4, 0, 0] = np.inf  # named by row, as z's (had been "R: must be finite" for the log)
+    with pytest.raises(ValueError, match=r"^R: row 4 is a measurement but R is"):
+        sf.TuningLog(t=log.t, run=log.run, kind=log.kind, z=log.z, R=R)
     with pytest.raises(KeyError, match="no_such_option"):
         sf.tune_neighbour_filter(log, truth, p, no_such_option=1)
     with pytest.raises(ValueError, match="burn_in"):
@@ -341,6 +364,49 @@ def test_bad_input_raises(gaussian: dict) -> None:
     run[-5:] = 99
     with pytest.raises(ValueError, match="contiguous"):
         sf.TuningLog(t=log.t, run=run, kind=log.kind, z=log.z)
+
+
+def test_options_the_data_cannot_serve_name_the_option(gaussian: dict) -> None:
+    """NIS terms asked for but impossible had been dropped silently: NIS mode then fitted the
+    scale-free whiteness terms alone and collapsed R (to 1e-8 of the truth, held-out NEES
+    3e8), reported as converged; with no other group the error had blamed the burn-in."""
+    log, truth = gaussian["train"]  # 150 steps, burn-in 10: 140 position updates per axis
+    p = gaussian["true"]
+    for kw in ({"nis_window": 141}, {"nis_window": 10**6}):
+        with pytest.raises(ValueError, match=r"^nis_window: no stream has nis_window = \d+ "):
+            sf.tune_neighbour_filter(log, None, p, mode="nis", **kw)
+        with pytest.raises(ValueError, match=r"^nis_window: .*has 140\).*or set nis_weight = 0"):
+            sf.tune_neighbour_filter(log, truth, p, **kw)
+    # 140 updates serve a window of 140 (one term): no error
+    sf.tune_neighbour_filter(log, None, p, mode="nis", nis_window=140, max_iterations=1)
+    with pytest.raises(ValueError, match=r"^nis_weight: NIS mode needs nis_weight > 0"):
+        sf.TuningOptions(mode="nis", nis_weight=0.0)
+    with pytest.raises(ValueError, match=r"^nis_weight: NIS mode needs nis_weight > 0"):
+        sf.tune_neighbour_filter(log, None, p, nis_weight=0.0)  # mode picked: no truth
+    # NEES mode without its NIS term stays fine (the NEES anchors the scale)
+    sf.tune_neighbour_filter(log, truth, p, nis_weight=0.0, max_iterations=1)
+    # Short runs: 3 updates after the burn-in, the default window of 4 names nis_window
+    short, _ = sf.simulate_linear_runs(
+        Q_TRUE, R_TRUE, n_runs=20, n_steps=13, rng=np.random.default_rng(1)
+    )
+    with pytest.raises(ValueError, match=r"^nis_window: .*has 3\)"):
+        sf.tune_neighbour_filter(short, None, p)
+
+
+def test_probability_and_shapes_are_named_as_the_rule_says() -> None:
+    # 1 - 1e-16 had passed the options and then failed in the core as "p: ..., got 1"
+    with pytest.raises(ValueError, match=r"^probability: must lie in \(0, 1\), at most"):
+        sf.TuningOptions(probability=0.9999999999999999)
+    core = sf.TuningOptions().to_core("nees")
+    core.probability = 0.9999999999999999
+    with pytest.raises(ValueError, match=r"^probability: must lie in \(0, 1\), at most 1 - 1e-15"):
+        core.validate()
+    sf.TuningOptions(probability=1 - 1e-15)  # the bound itself is fine
+    # a 2x2 covariance where the variances belong: the shape, not "entries must be > 0"
+    with pytest.raises(ValueError, match=r"^measurement_noise: must have shape \(3, 2\) or"):
+        sf.NoiseParams(measurement_noise=np.eye(2))
+    with pytest.raises(ValueError, match=r"^measurement_noise: entries must be > 0"):
+        sf.NoiseParams(measurement_noise=[0.0, 1.0])
 
 
 def test_non_converged_solve_says_so(gaussian: dict) -> None:
