@@ -150,8 +150,9 @@ class NeighbourFilterParams:
     ----------
     process_noise : array (6,)
         Diagonal of Q as a *rate* for ``[x, y, vx, vy, ax, ay]`` (m^2/s, (m/s)^2/s,
-        (m/s^2)^2/s); the prediction adds ``diag(process_noise) * dt`` (eq:pred), so the
-        result does not depend on how often ``predict`` is called. Entries >= 0 and at
+        (m/s^2)^2/s); the prediction adds ``diag(process_noise) * dt`` (eq:pred), so the noise
+        added grows with the time predicted, not with the number of calls (to first order:
+        a split interval gives a slightly larger covariance, docs/model/bank.md). Entries >= 0 and at
         most 1e30 (beyond, a prediction's variance overflows the innovation's determinant;
         time stamps are likewise at most 1e10 s).
     initial_covariance : array (6,)

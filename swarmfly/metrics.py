@@ -1,4 +1,4 @@
-"""Metrics the paper reports, computed from ground truth (sec. IV), vectorized over worlds.
+"""Metrics the paper reports, computed from ground truth (sec. III), vectorized over worlds.
 
 Array conventions: positions and velocities are ``(B, T, N, 2)`` (worlds, time samples,
 agents, xy), scalars per agent ``(B, T, N)``; every metric returns one value per world

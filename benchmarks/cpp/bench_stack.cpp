@@ -108,6 +108,14 @@ Result run(int B, int N, bool comm, int threads, int steps, bool spread) {
   constexpr int kFrames = 4;  // distinct noise draws, cycled
   std::vector<Frame> frames;
   for (int k = 0; k < kFrames; ++k) frames.push_back(make_frame(B, N, k, rng));
+  if (!comm)  // a stack without communication refuses messages (the same draws either way)
+    for (Frame& f : frames) {
+      f.comm_world.clear();
+      f.comm_receiver.clear();
+      f.comm_sender.clear();
+      f.comm_t.clear();
+      f.comm_v.clear();
+    }
   StackParams P;
   P.velocity.spread_covariance = spread;
   OnboardStack stack(B, N, P, comm, threads);

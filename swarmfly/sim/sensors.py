@@ -83,7 +83,7 @@ class UvdarParams:
         needs at least one camera frame); the rows per period grow with it.
     fov_deg : float
         Horizontal field of view [deg], centred on the heading. Default 320: a 40 deg blind
-        spot behind the UAV (the paper's two-camera setup, sec. IV).
+        spot behind the UAV (the paper's two-camera setup, sec. III).
     max_range : float
         Largest distance at which a UAV is detected [m]. Default 30 m. The UVDAR simulator
         uses ~15 m, but the paper's swarm held d_n = 13-16 m with sigma_d up to 5.5 m and a
@@ -746,7 +746,7 @@ def _take(m: CommMessages, mask: NDArray[np.bool_]) -> CommMessages:
 class TargetSensorParams:
     """Relative position of the target UAV as sensed by each swarm UAV.
 
-    The paper emulated this onboard perception with GNSS (sec. IV-A), so by default every
+    The paper emulated this onboard perception with GNSS (sec. III-A), so by default every
     UAV sees the target at every period with small isotropic noise.
 
     Attributes

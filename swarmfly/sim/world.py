@@ -249,7 +249,7 @@ class GoalParams:
         ``"target"``: a moving target UAV (the paper's interception experiment).
     position : (float, float)
         Static goal relative to the swarm centroid at t = 0 [m], world axes (x = east), at
-        most ``DISTANCE_MAX`` = 100 km away. Default (200, 0): "over 200 m" (sec. IV-A).
+        most ``DISTANCE_MAX`` = 100 km away. Default (200, 0): "over 200 m" (sec. III-A).
     target : TargetParams
         The target's trajectory (``kind = "target"``); its ``start`` and ``heading`` are
         expressed in axes whose x points along ``position``.

@@ -83,15 +83,56 @@ TEST(Kalman, PredictAndCorrectKeepPExactlySymmetricAndThePriorIsPredictsBlock) {
   }
 }
 
-TEST(Kalman, QIsARateSoSplittingTheIntervalDoesNotMatterForPureProcessNoise) {
-  // With P = 0 and zero velocity/acceleration noise, the position variance after dt is
-  // q_x dt however the interval is split.
-  Vec6 q = Vec6::Zero();
-  q(0) = 0.5;
+TEST(Kalman, QIsARateAddedPerPredictionARectangleRuleOfContinuousWhiteNoise) {
+  // predict adds diag(q) dt at the end of each interval: n predictions over T from P = 0 give
+  // sum_k Phi(T - k h) diag(q) h Phi(T - k h)^T (h = T / n), a right-rectangle rule of the
+  // continuous white-noise integral int_0^T Phi(s) diag(q) Phi(s)^T ds. So the result depends
+  // on the split (by O(h)) unless only q_x is set, and tends to the integral as n grows.
+  const Vec6 q = (Vec6() << 0.01, 0.02, 0.1, 0.2, 2.0, 1.0).finished();
+  const double T = 1.0;
+  auto phi = [](double s) {
+    Mat6 A = Mat6::Identity();
+    for (int a = 0; a < 2; ++a) {
+      A(a, 2 + a) = s;
+      A(a, 4 + a) = 0.5 * s * s;
+      A(2 + a, 4 + a) = s;
+    }
+    return A;
+  };
+  auto predicted = [&](int n) {
+    Vec6 x = Vec6::Zero();
+    Mat6 P = Mat6::Zero();
+    for (int k = 0; k < n; ++k) predict(x, P, q, T / n);
+    return P;
+  };
+  for (int n : {1, 10}) {
+    const double h = T / n;
+    Mat6 sum = Mat6::Zero();
+    for (int k = 1; k <= n; ++k)
+      sum += phi(T - k * h) * Mat6(q.asDiagonal()) * h * phi(T - k * h).transpose();
+    EXPECT_LT((predicted(n) - sum).cwiseAbs().maxCoeff(), 1e-12) << n;
+  }
+  // The continuous integral, per axis (q_p, q_v, q_a): pp = q_p T + q_v T^3/3 + q_a T^5/20,
+  // vv = q_v T + q_a T^3/3, pa = q_a T^3/6.
+  const double cpp = q(0) * T + q(2) * T * T * T / 3 + q(4) * std::pow(T, 5) / 20;
+  const double cvv = q(2) * T + q(4) * T * T * T / 3, cpa = q(4) * T * T * T / 6;
+  double err_prev = 1e300;
+  for (int n : {1, 10, 100, 1000}) {
+    const Mat6 P = predicted(n);
+    const double err = std::abs(P(0, 0) - cpp) + std::abs(P(2, 2) - cvv) + std::abs(P(0, 4) - cpa);
+    EXPECT_LT(err, err_prev) << n;
+    err_prev = err;
+    if (n == 1000) {
+      EXPECT_LT(err, 2e-3 * (cpp + cvv + cpa));
+    }
+  }
+  // Position noise alone: no propagation within the interval, so the split does not matter.
+  Vec6 qx = Vec6::Zero();
+  qx(0) = 0.5;
   Vec6 x1 = Vec6::Zero(), x2 = Vec6::Zero();
   Mat6 P1 = Mat6::Zero(), P2 = Mat6::Zero();
-  predict(x1, P1, q, 1.0);
-  for (int i = 0; i < 10; ++i) predict(x2, P2, q, 0.1);
+  predict(x1, P1, qx, 1.0);
+  for (int i = 0; i < 10; ++i) predict(x2, P2, qx, 0.1);
   EXPECT_NEAR(P1(0, 0), 0.5, 1e-12);
   EXPECT_NEAR(P2(0, 0), 0.5, 1e-12);
 }

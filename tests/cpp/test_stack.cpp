@@ -32,6 +32,9 @@ struct Scenario {
   double range = 30.0;
   /// Messages stamped before, at and between the UVDAR stamps too (not only after them).
   bool mixed_comm = false;
+  /// Whether the frames carry the messages (a stack without communication refuses them);
+  /// the random draws are the same either way.
+  bool comm = true;
   std::mt19937_64 rng{12345};
 
   Frame frame(int k) {
@@ -87,6 +90,13 @@ struct Scenario {
       f.target_z.push_back(0.0);
       f.target_R.insert(f.target_R.end(), {1.0, 0.0, 0.0, 1.0});
       f.target_seen.push_back(0);
+    }
+    if (!comm) {
+      f.comm_world.clear();
+      f.comm_receiver.clear();
+      f.comm_sender.clear();
+      f.comm_t.clear();
+      f.comm_v.clear();
     }
     return f;
   }
@@ -242,6 +252,7 @@ void expect_equals_by_hand(bool comm, bool mixed_comm) {
   std::vector<ByHand> hand(B * N, ByHand(P, comm));
   Scenario sc{B, N};
   sc.mixed_comm = mixed_comm;
+  sc.comm = comm;
   int total_neighbours = 0;
   for (int k = 0; k < 12; ++k) {
     const Frame f = sc.frame(k);
@@ -293,6 +304,7 @@ TEST(Stack, ThreadCountDoesNotChangeABit) {
     for (int threads : {1, 2, 5}) {
       OnboardStack stack(B, N, test_params(), comm, threads);
       Scenario sc{B, N};
+      sc.comm = comm;
       std::vector<double> all;
       for (int k = 0; k < 8; ++k) {
         const StackOutput o = stack.step(sc.frame(k).view());
@@ -345,6 +357,7 @@ TEST(Stack, RowOrderDoesNotMatterWhenStampsAreDistinct) {
       const int B = 2;
       Scenario sc{B, N};
       sc.range = 1e4;
+      sc.comm = comm;
       std::mt19937_64 shuffle_rng(7);
       std::vector<OnboardStack> stacks;
       for (int v = 0; v < 3; ++v) stacks.emplace_back(B, N, test_params(), comm, 1);
@@ -390,6 +403,7 @@ TEST(Stack, LoneAgentFliesToGoalAtGroupSpeed) {
   StackParams P = test_params();
   OnboardStack stack(1, 1, P, false, 1);
   Scenario sc{1, 1};
+  sc.comm = false;
   const Vec2 goal(300.0, -400.0);  // far beyond d_max: v_G = v_D
   Vec2 v = Vec2::Zero(), p = Vec2::Zero();
   for (int k = 0; k < 60; ++k) {

@@ -85,7 +85,9 @@ Eigen::Matrix<T, 2, 6> position_rows_AP(const Mat6T<T>& P, const T& h, const T& 
 }  // namespace detail
 
 /// Prediction of eq:pred for a variable dt: x <- A x, P <- A P A^T + diag(q) dt.
-/// q is a rate (per second), so the result does not depend on how the interval is split.
+/// q is a rate (per second): the noise added grows with the time predicted, not with the
+/// number of calls. First order (a rectangle rule of continuous white noise): the covariance
+/// depends on how an interval is split by O(dt), unless only position noise is set.
 /// P is taken symmetric and returned exactly symmetric: the lower triangle of A P A^T is
 /// mirrored onto the upper one (correct does the same, so a bank's P is always symmetric).
 template <typename T, typename Tq>
