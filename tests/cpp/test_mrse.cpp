@@ -26,6 +26,32 @@ TEST(FocalModel, MatricesAreThoseOfTheFocalModel) {
   EXPECT_DOUBLE_EQ(B(2, 0), 1.0 - ed);
   EXPECT_DOUBLE_EQ(B(3, 1), 1.0 - ed);
   EXPECT_DOUBLE_EQ(B.row(0).norm() + B.row(4).norm() + B(2, 1) + B(3, 0), 0.0);
+  // The consistent discretisation (velocity_from_acceleration = false): the same A without
+  // the velocity rows' dt on the acceleration, nothing else changed.
+  const Mat6 A0 = focal_transition(dt, tau, false);
+  EXPECT_EQ(A0(2, 4), 0.0);
+  EXPECT_EQ(A0(3, 5), 0.0);
+  Mat6 diff = A - A0;
+  diff(2, 4) -= dt;
+  diff(3, 5) -= dt;
+  EXPECT_EQ(diff.cwiseAbs().maxCoeff(), 0.0);
+  // And the filter flies it: one prediction from an acceleration-only state moves the
+  // velocity by dt a with the paper's A and not at all with the other.
+  for (const bool vfa : {true, false}) {
+    EnhancedMrseParams p;
+    p.tau = tau;
+    p.velocity_from_acceleration = vfa;
+    EnhancedMrse f(p);
+    f.reset(0.0, (Vec6() << 0, 0, 0, 0, 2.0, -1.0).finished(), Mat6::Identity());
+    f.predict(dt, Vec2::Zero());
+    const Vec6 x = f.state();
+    EXPECT_NEAR(x(2), vfa ? 2.0 * dt : 0.0, 1e-15) << vfa;
+    EXPECT_NEAR(x(3), vfa ? -1.0 * dt : 0.0, 1e-15) << vfa;
+    EXPECT_NEAR(x(0), 0.5 * dt * dt * 2.0, 1e-15) << vfa;  // position: dt^2/2 a either way
+    const Mat6 Ak = focal_transition(dt, tau, vfa);
+    const Mat6 P = Ak * Ak.transpose() + Mat6(p.process_noise.asDiagonal()) * dt;
+    EXPECT_LT((f.covariance() - P).cwiseAbs().maxCoeff(), 1e-14) << vfa;
+  }
 }
 
 TEST(FocalModel, CovarianceStaysExactlySymmetric) {

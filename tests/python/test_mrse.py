@@ -781,5 +781,15 @@ def test_the_mrse_and_the_fusion_bound_their_vectors_as_the_rest_of_the_core_doe
         )
     with pytest.raises(ValueError, match=r"^mrse: must be finite and at most 1e150"):
         fusion.step(0.1, np.zeros(2), np.zeros(2), np.zeros(2), 100, 1.0, True, np.full(6, big))
-    # 1e150 itself is taken
-    swarmfly.AdaptiveFusion().step(0.1, [1e150, 0], [0, 0], [0, 0], 100, 1.0, np.zeros(6))
+    # 1e150 itself is taken, and fused as eq:fusion says, without overflow: the first
+    # output is the VIO position, each next one adds lambda times the VIO increment (the
+    # MRSE's increment is 0 here), with the lambda the step reports
+    f = swarmfly.AdaptiveFusion()
+    vio_x = [1e150, 1e150, -1e150, 1e150]
+    o = f.step(0.1, [vio_x[0], 0], [0, 0], [0, 0], 100, 1.0, np.zeros(6))
+    assert o.p.tolist() == [1e150, 0.0]
+    expected = 1e150
+    for k in range(1, len(vio_x)):
+        o = f.step(0.1 * (k + 1), [vio_x[k], 0], [0, 0], [0, 0], 100, 1.0, np.zeros(6))
+        expected += o.lam * (vio_x[k] - vio_x[k - 1])
+        assert np.all(np.isfinite(o.p)) and o.p[0] == pytest.approx(expected, rel=1e-12), k

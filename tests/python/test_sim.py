@@ -536,6 +536,11 @@ def test_table2_sensitivity_quick_mode_writes_every_point(tmp_path):
     spec = importlib.util.spec_from_file_location("table2", script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    # the five effects docs/model/sim.md ("Toward Table II") reports, none dropped
+    studied = ["dynamics.gust_sigma", "uvdar.radial_bias_rel", "uvdar.radial_rel_3"]
+    studied += ["dynamics.tau_spread", "stack.velocity.q1"]
+    assert [k for k, _, _ in mod.KNOBS] == studied
+    assert {x["study"] for x in rows} == {*studied, "combination"}
     for key, _, values in mod.KNOBS:
         got = {(float(x[key]), x["comm.enabled"]) for x in rows if x["study"] == key}
         assert got == {(float(v), c) for v in values for c in ("True", "False")}, key

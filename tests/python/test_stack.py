@@ -510,3 +510,52 @@ def test_a_covariance_past_the_magnitude_bound_is_refused_not_flown() -> None:
     bank = swarmfly._core.NeighbourBank(swarmfly.NeighbourFilterParams().to_core())
     with pytest.raises(ValueError, match=r"^R: must be at most 1e150"):
         bank.update(1, 0.0, 0, np.zeros(2), np.eye(2) * 1e160)
+
+
+@pytest.mark.parametrize(
+    "R,ok",
+    [
+        ([[1.0, 1.0 - 1e-9], [1.0 - 1e-9, 1.0]], True),  # exactly symmetric, near-singular
+        ([[1.0, 1.0], [1.0, 1.0]], False),  # exactly symmetric, singular
+        ([[1.0, 0.5], [0.5 + 1e-12, 1.0]], True),  # symmetric within the tolerance
+        # within the tolerance, det > 0, but a d - max(b^2, c^2) < 0: the kept triangle
+        # of either side is indefinite
+        ([[1.0, 1.0 - 5e-10], [1.0 + 4e-10, 1.0]], False),
+        ([[1.0, 0.0], [1e-6, 1.0]], False),  # asymmetric beyond the tolerance
+    ],
+)
+def test_the_stack_judges_a_covariance_row_as_the_bank_does(R, ok) -> None:
+    """The frame check has a fast path for an exactly symmetric R and the full rule for the
+    rest: both give the verdict of the bank's own check (and of the Python frame), with
+    the same message, in the C++ check reached after the frame was built."""
+    import swarmfly
+
+    bank = swarmfly._core.NeighbourBank(swarmfly.NeighbourFilterParams().to_core())
+    try:
+        bank.update(1, 0.0, 0, np.zeros(2), np.array(R))
+        bank_msg = None
+    except ValueError as e:
+        bank_msg = str(e).split(": ", 1)[1]
+    assert (bank_msg is None) == ok
+    f = SensorFrame.blank(
+        t=0.1, n_worlds=1, n_agents=2, goal_L=[[100.0, 0.0]],
+        obs_world=[0], obs_observer=[0], obs_observed=[1], obs_t=[0.05],
+        obs_z=[[13.0, 0.0]], obs_R=[np.eye(2)],
+    )  # fmt: skip
+    kw = dict(
+        t=0.1, n_worlds=1, n_agents=2, obs_world=[0], obs_observer=[0], obs_observed=[1],
+        obs_t=[0.05], obs_z=[[13.0, 0.0]], obs_R=[R],
+    )  # fmt: skip
+    if ok:
+        SensorFrame.blank(**kw)
+    else:
+        with pytest.raises(ValueError, match=r"^obs_R"):
+            SensorFrame.blank(**kw)
+    f.obs_R[0] = R  # past the Python frame's check: the C++ one judges it
+    st = OnboardStack(1, 2)
+    if ok:
+        assert np.isfinite(st.step(f).v_cmd).all()
+    else:
+        with pytest.raises(ValueError) as e:
+            st.step(f)
+        assert str(e.value) == f"obs_R[0]: {bank_msg}"
