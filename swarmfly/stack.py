@@ -269,7 +269,8 @@ class SensorFrame:
         False: VIO declared failed (lambda_e = 0).
     comm_world, comm_receiver, comm_sender : int array (K,)
         World, receiving and sending agent of each velocity message. A stack built with
-        ``comm=False`` refuses a frame with K > 0.
+        ``comm=False`` refuses a frame with K > 0, and any stack a message repeated in a
+        frame (the same receiver, sender and stamp: it would be applied twice).
     comm_t : array (K,)
         Stamp of each message, finite, ``>= 0`` and ``<= t``.
     comm_v : array (K, 2)

@@ -358,6 +358,27 @@ void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32
     order[fill[static_cast<std::size_t>(world[i]) * n_agents + agent[i]]++] = i;
 }
 
+// The same message twice (receiver, sender and stamp equal) had updated the sender's track
+// twice, as two independent measurements. Checked per receiver on the index (a few rows
+// each), before any state changes. (Two UVDAR rows of one neighbour at one stamp may be two
+// cameras' detections: those are independent and both applied.)
+void check_unique_messages(const SensorFrameView& f, std::size_t total,
+                           const std::vector<std::size_t>& offsets,
+                           const std::vector<std::size_t>& order) {
+  for (std::size_t a = 0; a < total; ++a)
+    for (std::size_t p = offsets[a]; p < offsets[a + 1]; ++p)
+      for (std::size_t q = p + 1; q < offsets[a + 1]; ++q) {
+        const std::size_t i = order[p], j = order[q];
+        if (f.comm_sender[i] == f.comm_sender[j] && f.comm_t[i] == f.comm_t[j])
+          fail(row("comm_t", std::max(i, j)),
+               "a second message from sender " + std::to_string(f.comm_sender[i]) +
+                   " to receiver " + std::to_string(f.comm_receiver[i]) + " of world " +
+                   std::to_string(f.comm_world[i]) + " at the stamp of row " +
+                   std::to_string(std::min(i, j)) + " (" + fmt(f.comm_t[i]) +
+                   "): a message is applied once");
+      }
+}
+
 struct StepContext {
   const StackParams& params;
   bool comm;
@@ -576,6 +597,7 @@ void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
               index_fill_);
   build_index(comm_ ? f.n_comm : 0, f.comm_world, f.comm_receiver, n_agents_, total, comm_offsets_,
               comm_order_, index_fill_);
+  if (comm_ && f.n_comm > 1) check_unique_messages(f, total, comm_offsets_, comm_order_);
   const StepContext ctx{params_,    comm_,         f,          out, obs_offsets_,
                         obs_order_, comm_offsets_, comm_order_};
 

@@ -485,6 +485,23 @@ TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {
     f.comm_t[0] = std::nan("");
     expect_field_error(stack, f.view(), "comm_t[0]");
   }
+  {
+    // the same message twice (appended: the index takes its scatter path)
+    Frame f = good;
+    const std::size_t K = f.comm_world.size();
+    f.comm_world.push_back(f.comm_world[0]);
+    f.comm_receiver.push_back(f.comm_receiver[0]);
+    f.comm_sender.push_back(f.comm_sender[0]);
+    f.comm_t.push_back(f.comm_t[0]);
+    f.comm_v.insert(f.comm_v.end(), {f.comm_v[0], f.comm_v[1]});
+    expect_field_error(stack, f.view(), "comm_t[" + std::to_string(K) + "]");
+  }
+  {
+    // messages to a stack built without communication
+    OnboardStack bare(B, N, test_params(), false, 2);
+    expect_field_error(bare, good.view(), "comm_world");
+    EXPECT_EQ(bare.total_tracks(), 0u);
+  }
   EXPECT_EQ(stack.total_tracks(), 0u);  // nothing was applied
   stack.step(good.view());
   EXPECT_GT(stack.total_tracks(), 0u);

@@ -367,6 +367,30 @@ def test_a_stack_without_communication_refuses_velocity_messages():
         assert a.tobytes() == b.tobytes()
 
 
+def test_the_same_velocity_message_twice_is_refused_and_changes_nothing():
+    """A message repeated in one frame (receiver, sender and stamp equal) had updated the
+    sender's track twice, as two independent measurements. Two messages of one sender at
+    two stamps are two messages."""
+    rng = np.random.default_rng(2)
+    f = line_frame(0, 1, 3, rng, comm=True)
+    i = 1
+    names = ("comm_world", "comm_receiver", "comm_sender", "comm_t", "comm_v")
+    rows = {n: np.concatenate([getattr(f, n), getattr(f, n)[i : i + 1]]) for n in names}
+    dup = dataclasses.replace(f, **rows)
+    K = len(f.comm_world)
+    stack = OnboardStack(1, 3, StackParams(), comm=True)
+    with pytest.raises(
+        ValueError, match=rf"^comm_t\[{K}\]: a second message from sender .* row {i} "
+    ):
+        stack.step(dup)
+    fresh = OnboardStack(1, 3, StackParams(), comm=True)
+    for a, b in zip(outputs(stack.step(f)), outputs(fresh.step(f))):
+        assert a.tobytes() == b.tobytes()  # the refused frame changed nothing
+    stamps = rows["comm_t"].copy()
+    stamps[-1] = f.t + 0.05  # the same sender, another stamp: two messages, both applied
+    stack.step(dataclasses.replace(dup, t=f.t + 0.1, comm_t=stamps))
+
+
 def test_integers_beyond_the_core_int_raise_naming_the_range(monkeypatch):
     """OnboardStack(1, 2**31), threads=10**10 and the threads setter reached pybind11 and
     raised its raw TypeError; world/agent lookups truncated floats with int()."""
