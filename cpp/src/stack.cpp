@@ -365,9 +365,21 @@ void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32
 void check_unique_messages(const SensorFrameView& f, std::size_t total,
                            const std::vector<std::size_t>& offsets,
                            const std::vector<std::size_t>& order) {
-  for (std::size_t a = 0; a < total; ++a)
-    for (std::size_t p = offsets[a]; p < offsets[a + 1]; ++p)
-      for (std::size_t q = p + 1; q < offsets[a + 1]; ++q) {
+  for (std::size_t a = 0; a < total; ++a) {
+    const std::size_t lo = offsets[a], hi = offsets[a + 1];
+    // The pairs are compared only when two of the receiver's messages share a sender bit
+    // (sender mod 64): distinct senders below 64 never do, and the pairs cost 10 per agent.
+    std::uint64_t seen = 0;
+    bool shared = false;
+    for (std::size_t p = lo; p < hi; ++p) {
+      const std::uint64_t bit = std::uint64_t{1}
+                                << (static_cast<unsigned>(f.comm_sender[order[p]]) & 63u);
+      shared |= (seen & bit) != 0;
+      seen |= bit;
+    }
+    if (!shared) continue;
+    for (std::size_t p = lo; p < hi; ++p)
+      for (std::size_t q = p + 1; q < hi; ++q) {
         const std::size_t i = order[p], j = order[q];
         if (f.comm_sender[i] == f.comm_sender[j] && f.comm_t[i] == f.comm_t[j])
           fail(row("comm_t", std::max(i, j)),
@@ -377,6 +389,7 @@ void check_unique_messages(const SensorFrameView& f, std::size_t total,
                    std::to_string(std::min(i, j)) + " (" + fmt(f.comm_t[i]) +
                    "): a message is applied once");
       }
+  }
 }
 
 struct StepContext {

@@ -583,3 +583,19 @@ def test_the_stack_judges_a_covariance_row_as_the_bank_does(R, ok) -> None:
         with pytest.raises(ValueError) as e:
             st.step(f)
         assert str(e.value) == f"obs_R[0]: {bank_msg}"
+
+
+def test_messages_of_senders_64_apart_are_two_messages_and_their_repeat_is_refused():
+    """The repeat check compares pairs only when two senders share a bit (sender mod 64):
+    senders 1 and 65 do, and are still two messages; 65 twice is one message twice."""
+
+    def frame(senders: list[int]) -> SensorFrame:
+        k = len(senders)
+        return SensorFrame.blank(
+            t=0.1, n_worlds=1, n_agents=70, comm_world=[0] * k, comm_receiver=[0] * k,
+            comm_sender=senders, comm_t=[0.05] * k, comm_v=[[1.0, 0.0]] * k,
+        )  # fmt: skip
+
+    OnboardStack(1, 70, comm=True).step(frame([1, 65, 2]))
+    with pytest.raises(ValueError, match=r"^comm_t\[2\]: a second message from sender 65 .*row 1 "):
+        OnboardStack(1, 70, comm=True).step(frame([1, 65, 65]))
