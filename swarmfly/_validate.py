@@ -104,11 +104,13 @@ def as_array(
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
     ):
         raise ValueError(f"{name}: must be a real numeric array, got dtype {arr.dtype}")
-    arr = np.asarray(arr, dtype=np.float64, order="C")
+    # The shape before the float64 copy: a wrong-shaped broadcast view of 1e9 rows had
+    # raised MemoryError (a 15 GiB copy) instead of naming its shape.
     if shape is not None:
         ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
         if not ok:
             raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+    arr = np.asarray(arr, dtype=np.float64, order="C")
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite, got {_first_bad(arr)}")
     if magnitude and not np.all(np.abs(arr) <= MAGNITUDE_MAX):
@@ -202,6 +204,27 @@ def _range_str(lo: int, hi: int) -> str:
     return f"[{lo}, {hi}]"
 
 
+def as_bool_array(
+    name: str, value: ArrayLike, shape: Sequence[int | None] | None = None
+) -> NDArray[np.bool_]:
+    """Convert ``value`` to a C-contiguous bool array: bools, or integers that are all 0 or 1
+    (a float 0.3 is not a truth value, so floats are refused rather than cast). A ragged
+    list, a wrong dtype or shape raises ValueError naming ``name``."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists: NumPy's message had not named the argument
+        raise ValueError(f"{name}: cannot be read as a bool array ({exc})") from None
+    if arr.dtype != np.bool_ and not (
+        np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1))
+    ):
+        raise ValueError(f"{name}: must be a bool array (or of 0 and 1), got dtype {arr.dtype}")
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
+        if not ok:
+            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+    return np.ascontiguousarray(arr, dtype=np.bool_)
+
+
 def as_int_array(
     name: str,
     value: ArrayLike,
@@ -237,6 +260,10 @@ def as_int_array(
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
+    if shape is not None:  # before the value checks and the copy (as in as_array)
+        ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
+        if not ok:
+            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
     if np.issubdtype(arr.dtype, np.floating):
         bad = ~np.isfinite(arr) | (arr != np.round(arr))
         if np.any(bad):
@@ -250,10 +277,6 @@ def as_int_array(
     elif arr.dtype.kind == "u" and arr.size and int(arr.max()) > INT64_MAX:
         raise ValueError(f"{name}: out of int64 range, got {int(arr.max())}")
     out = np.asarray(arr, dtype=np.int64, order="C")
-    if shape is not None:
-        ok = out.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, out.shape))
-        if not ok:
-            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {out.shape}")
     if (lo > INT64_MIN or hi < INT64_MAX) and out.size:
         bad = (out < lo) | (out > hi)
         if np.any(bad):
@@ -362,6 +385,16 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
     by :data:`MAGNITUDE_MAX` as positions are (beyond it the determinant overflows, and the
     positive-definite test would be decided by an inf or a NaN).
     """
+    # The shape before as_array's float64 copy (a wrong-shaped broadcast view is no memory).
+    try:
+        shp = np.shape(value)
+    except Exception:  # ragged: as_array names it
+        shp = None
+    if shp is not None:
+        st = (1, *shp) if len(shp) == 2 else shp  # as `stack` below
+        if len(st) != 3 or st[1:] != (2, 2) or (n is not None and st[0] != n):
+            want = "(2, 2)" if n is None else f"({n}, 2, 2)"
+            raise ValueError(f"{name}: must have shape {want}, got {shp}")
     arr = as_array(name, value, magnitude=True)
     single = arr.ndim == 2
     stack = arr[None] if single else arr
@@ -409,9 +442,7 @@ def as_covariance(name: str, value: ArrayLike) -> NDArray[np.float64]:
     Unlike :func:`as_covariances` without ``n``, a (1, 2, 2) or (0, 2, 2) stack is refused:
     a single measurement's covariance must be exactly (2, 2).
     """
-    arr = as_array(name, value)
-    if arr.shape != (2, 2):
-        raise ValueError(f"{name}: must have shape (2, 2), got {arr.shape}")
+    arr = as_array(name, value, (2, 2))
     return as_covariances(name, arr)
 
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import MAGNITUDE_MAX, as_array, check_scalar
+from ._validate import MAGNITUDE_MAX, as_array, as_bool_array, check_scalar
 
 __all__ = [
     "collision_count",
@@ -77,14 +77,8 @@ def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[
 
 
 def _bool_array(name: str, value: ArrayLike) -> NDArray[np.bool_]:
-    """``value`` as a bool array: bools, or integers that are all 0 or 1 (a float 0.3 is not
-    a truth value, so floats are refused rather than cast)."""
-    a = np.asarray(value)
-    if a.dtype == bool:
-        return a
-    if np.issubdtype(a.dtype, np.integer) and np.all((a == 0) | (a == 1)):
-        return a.astype(bool)
-    raise ValueError(f"{name}: must be a boolean array (or of 0 and 1), got dtype {a.dtype}")
+    """``value`` as a bool array (:func:`swarmfly._validate.as_bool_array`)."""
+    return as_bool_array(name, value)
 
 
 def _time_mask(mask: ArrayLike, B: int, T: int) -> NDArray[np.bool_]:
@@ -369,6 +363,12 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
         raise ValueError(
             f"err: must be finite where P is (NaN in both: no estimate), entry {where_e} is not"
         )
+    # Beyond 1e150 (the core's bound on positions) the quadratic form overflows: an error of
+    # 1e300 had given NEES inf.
+    e_big = ok & ~(np.abs(e) <= MAGNITUDE_MAX).all(axis=-1)
+    if e_big.any():
+        where_e = tuple(int(k) for k in np.argwhere(e_big)[0])
+        raise ValueError(f"err: must be at most 1e150 in magnitude, entry {where_e} is not")
     Pf = P_[ok]
     where = np.argwhere(ok)
     if Pf.size:

@@ -39,6 +39,7 @@ from ._validate import (
     MAGNITUDE_MAX,
     BuiltFromParams,
     as_array,
+    as_bool_array,
     as_covariance,
     as_covariances,
     as_int_array,
@@ -1101,9 +1102,7 @@ def fuse_replay(
         raise ValueError(f"params: must be an AdaptiveFusionParams, got {type(params).__name__}")
     dt_ = as_array("dt", dt, (None,), nonnegative=True)
     n = dt_.shape[0]
-    ok_ = np.ones(n, bool) if ok is None else np.asarray(ok)
-    if ok_.shape != (n,) or ok_.dtype != bool:
-        raise ValueError(f"ok: must be a bool array of shape ({n},), got {ok_.dtype} {ok_.shape}")
+    ok_ = np.ones(n, bool) if ok is None else as_bool_array("ok", ok, (n,))
     vios = []
     for name, val in (("vio_p", vio_p), ("vio_v", vio_v), ("vio_a", vio_a)):
         arr = as_array(name, val, (n, 2), finite=False)

@@ -49,6 +49,7 @@ from ._validate import (
     MAGNITUDE_MAX,
     BuiltFromParams,
     as_array,
+    as_bool_array,
     as_int_array,
     check_allocation,
     check_bool,
@@ -185,13 +186,7 @@ def _idx(name: str, value: ArrayLike, m: int | None, hi: int) -> NDArray[np.int3
 
 
 def _bool(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-    arr = np.asarray(value)
-    if arr.dtype != np.bool_:
-        if not np.issubdtype(arr.dtype, np.integer) or np.any((arr != 0) & (arr != 1)):
-            raise ValueError(f"{name}: must be a bool array, got dtype {arr.dtype}")
-    if arr.shape != shape:
-        raise ValueError(f"{name}: must have shape {shape}, got {arr.shape}")
-    return np.ascontiguousarray(arr, dtype=np.bool_)
+    return as_bool_array(name, value, shape)
 
 
 def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:

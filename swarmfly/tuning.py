@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from ._validate import (
     INT32_MAX,
+    MAGNITUDE_MAX,
     TIME_MAX,
     VARIANCE_MAX,
     as_array,
@@ -248,10 +249,19 @@ class TuningLog:
         if not np.all(np.isfinite(self.z[meas])):
             i = int(np.flatnonzero(meas & ~np.all(np.isfinite(self.z), axis=1))[0])
             raise ValueError(f"z: row {i} is a measurement but z is {self.z[i].tolist()}")
+        # The core's bound on positions: a z of 1e300 had given NEES and NIS inf.
+        big = meas & ~np.all(np.abs(self.z) <= MAGNITUDE_MAX, axis=1)
+        if np.any(big):
+            i = int(np.flatnonzero(big)[0])
+            raise ValueError(
+                f"z: row {i} must be at most 1e150 in magnitude, got {self.z[i].tolist()}"
+            )
         if self.R is None:
             self.R = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
         else:
-            R = as_array("R", self.R, (n, 2, 2), finite=False)
+            # A copy: the rows without a measurement are overwritten below (the caller's
+            # array had been changed in place, and a read-only one refused by NumPy).
+            R = as_array("R", self.R, (n, 2, 2), finite=False).copy()
             # Rows without a measurement may carry NaN; the rest is checked by the core
             # (a non-finite entry here, by row, as z's).
             R[~meas] = np.eye(2)
@@ -448,15 +458,25 @@ class TuningOptions:
     timeout: float | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in (None, "nees", "nis"):
+        # (isinstance first: an array's `in` had raised NumPy's "truth value ... ambiguous")
+        if not (self.mode is None or isinstance(self.mode, str)) or self.mode not in (
+            None,
+            "nees",
+            "nis",
+        ):
             raise ValueError(f"mode: must be 'nees', 'nis' or None, got {self.mode!r}")
-        if self.r_model not in ("diagonal", "scaled"):
+        if not isinstance(self.r_model, str) or self.r_model not in ("diagonal", "scaled"):
             raise ValueError(f"r_model: must be 'diagonal' or 'scaled', got {self.r_model!r}")
-        if self.statistic not in ("deviance", "log_ratio"):
+        if not isinstance(self.statistic, str) or self.statistic not in ("deviance", "log_ratio"):
             raise ValueError(
                 f"statistic: must be 'deviance' or 'log_ratio', got {self.statistic!r}"
             )
-        if self.loss not in ("none", "huber", "cauchy", "soft_l1"):
+        if not isinstance(self.loss, str) or self.loss not in (
+            "none",
+            "huber",
+            "cauchy",
+            "soft_l1",
+        ):
             raise ValueError(
                 f"loss: must be 'none', 'huber', 'cauchy' or 'soft_l1', got {self.loss!r}"
             )
@@ -816,19 +836,19 @@ def _as_truth(truth: Any, log: TuningLog) -> NDArray[np.float64] | None:
             f"truth: must have shape ({len(log)}, 6) (one true state per log row), got "
             f"{arr.shape} (mismatched lengths)"
         )
-    return as_array("truth", arr, (len(log), 6))
+    return as_array("truth", arr, (len(log), 6), magnitude=True)  # 1e300 had given NEES inf
 
 
-def _as_params(p: Any) -> NoiseParams:
+def _as_params(p: Any, name: str = "initial_params") -> NoiseParams:
+    """``name``: the caller's argument (evaluate_consistency's is ``params``)."""
     if isinstance(p, NoiseParams):
         return p
     if isinstance(p, NeighbourFilterParams):
         return NoiseParams.from_filter_params(p)
     if isinstance(p, Mapping):
-        return dataclass_from_dict(NoiseParams, p, "initial_params")
+        return dataclass_from_dict(NoiseParams, p, name)
     raise ValueError(
-        f"initial_params: must be a NoiseParams, NeighbourFilterParams or mapping, got "
-        f"{type(p).__name__}"
+        f"{name}: must be a NoiseParams, NeighbourFilterParams or mapping, got {type(p).__name__}"
     )
 
 
@@ -1110,7 +1130,7 @@ def evaluate_consistency(
         raise ValueError(f"r_model: must be 'diagonal' or 'scaled', got {r_model!r}")
     log = _as_log(logs)
     tr = _as_truth(truth, log)
-    p = _as_params(params)
+    p = _as_params(params, "params")
     b = check_int("burn_in", burn_in, 0, INT32_MAX)
     _check_after_burn_in(log, tr is not None, b)
     pr = _probability(probability)

@@ -40,6 +40,7 @@ from ._validate import (
     as_covariances,
     as_int_array,
     as_psd_covariances,
+    check_allocation,
     check_bool,
     check_int,
     check_period,
@@ -222,6 +223,9 @@ class VelocityEstimator(BuiltFromParams[VelocityEstimatorParams]):
         if not isinstance(params, VelocityEstimatorParams):
             raise ValueError(f"params: must be VelocityEstimatorParams, got {params!r}")
         n = check_int("n_agents", n_agents, 1, INT32_MAX)
+        # About 2.6 kB per agent's estimator (resident size over 200 000 of them): 2**31 - 1
+        # agents had raised MemoryError (std::bad_alloc) from the core.
+        check_allocation("n_agents", n * 2600, "the estimators (about 2.6 kB each)")
         p = self._take_params(params, VelocityEstimatorParams)
         self._n = n
         self._core = _core.VelocityEstimatorBatch(p.to_core(), n)

@@ -63,10 +63,12 @@ FirstOrderFit fit_first_order(const std::vector<VelocitySeries>& v_e,
       const VelocitySeries& s = (*pair)[j];
       for (Eigen::Index k = 0; k < s.rows(); ++k)
         for (int a = 0; a < 2; ++a)
-          if (!std::isfinite(s(k, a)))
-            fail(pair == &v_e ? name_e : name_d, "must be finite, sample " + std::to_string(k) +
-                                                     " axis " + std::to_string(a) + " is " +
-                                                     fmt(s(k, a)));
+          // At most 1e150 as every velocity of the core: 1e300 in v_d had been refused as
+          // "v_e: all-zero regressor" (the other samples, scaled by it, underflowed).
+          if (!within_magnitude(s(k, a)))
+            fail(pair == &v_e ? name_e : name_d,
+                 "must be finite and at most 1e150 in magnitude, sample " + std::to_string(k) +
+                     " axis " + std::to_string(a) + " is " + fmt(s(k, a)));
     }
     m += 2 * (v_e[j].rows() - 1);
   }

@@ -49,7 +49,7 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
 def check_pair(name: str, value: Any, max_norm: float | None = None) -> tuple[float, float]:
     """Return a finite 2-vector given as a list/tuple of two numbers (of length at most
     ``max_norm`` when given)."""
-    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != 2:
+    if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) != 2:
         raise ValueError(f"{name}: must be a list of two numbers, got {value!r}")
     out = (check_scalar(f"{name}[0]", value[0]), check_scalar(f"{name}[1]", value[1]))
     if max_norm is not None and math.hypot(*out) > max_norm:
@@ -159,7 +159,10 @@ def check_table_types(cls: type, data: Mapping[str, Any], where: str = "") -> No
             and isinstance(val, (int, np.integer))
             and not -INT32_MAX - 1 <= int(val) <= INT32_MAX
         ):
-            raise ValueError(f"{path}: must be an integer in [-2**31, 2**31 - 1], got {val!r}")
+            # The C++ int the value goes to; the field's own (narrower) bounds follow. The
+            # range itself had read as if a negative n_worlds were allowed.
+            bound = "at most 2**31 - 1" if int(val) > 0 else "at least -2**31"
+            raise ValueError(f"{path}: must be an integer {bound} (a C++ int), got {val!r}")
 
 
 def _elementwise(f: Callable[..., float], nin: int) -> Callable[..., NDArray[np.float64]]:

@@ -22,7 +22,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_array, check_scalar
+from .._validate import (
+    MAGNITUDE_MAX,
+    as_array,
+    check_allocation,
+    check_period,
+    check_scalar,
+    check_time,
+)
 from ._common import (
     check_bool,
     check_choice,
@@ -52,6 +59,30 @@ __all__ = [
     "core_params",
     "uvdar_rows",
 ]
+
+
+def _model_args(
+    params: Any, kind: type, rng: Any, n_worlds: Any = 1, n_agents: Any = 1
+) -> tuple[int, int]:
+    """The checks every reference model's constructor shares: its parameter dataclass, a
+    Generator, and batch sizes whose per-agent state fits in memory (a model of 1e9 agents
+    had raised NumPy's MemoryError, a None params an AttributeError)."""
+    if not isinstance(params, kind):
+        raise ValueError(f"params: must be {kind.__name__}, got {type(params).__name__}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng: must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+            f"{type(rng).__name__}"
+        )
+    B = check_positive_int("n_worlds", n_worlds)
+    N = check_positive_int("n_agents", n_agents)
+    check_allocation("n_agents", B * N * 64, "the model's per-agent state (64 bytes each)")
+    return B, N
+
+
+def _batch(name: str, value: ArrayLike, B: int, N: int) -> NDArray[np.float64]:
+    """A (B, N, 2) input of a batched reference model: finite, at most 1e150."""
+    return as_array(name, value, (B, N, 2), magnitude=True)
 
 
 # =============================================================================== UVDAR
@@ -211,8 +242,7 @@ class Uvdar:
     """
 
     def __init__(self, params: UvdarParams, rng: np.random.Generator) -> None:
-        if not isinstance(params, UvdarParams):
-            raise ValueError(f"params: must be UvdarParams, got {type(params).__name__}")
+        _model_args(params, UvdarParams, rng)
         self.params = params
         self.rng = rng
 
@@ -250,8 +280,9 @@ class Uvdar:
         Regimes: 3 markers seen -> radial 0.10 d, lateral 0.012 d; 2 -> radial 0.20 d,
         lateral 0.4 m; 1 -> bearing only at the guessed distance ``distance_guess_1``.
         """
-        rel = as_array("rel", rel, (None, 2))
-        heading = as_array("heading", heading, (rel.shape[0],))
+        # 1e150 as everywhere: a rel of 1e300 had come back as not visible with z = NaN
+        rel = as_array("rel", rel, (None, 2), magnitude=True)
+        heading = as_array("heading", heading, (rel.shape[0],), magnitude=True)
         return self._measure(rel, heading)
 
     def _measure(
@@ -359,12 +390,15 @@ class Imu:
     def __init__(
         self, params: ImuParams, n_worlds: int, n_agents: int, rng: np.random.Generator
     ) -> None:
+        n_worlds, n_agents = _model_args(params, ImuParams, rng, n_worlds, n_agents)
         self.params = params
         self.rng = rng
         self.bias = rng.normal(0.0, params.bias_initial_sigma, (n_worlds, n_agents, 2))
 
     def measure(self, acc_true: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
         """Mean measured acceleration over a period of length ``dt`` given the true mean ``(B,N,2)``."""
+        acc_true = _batch("acc_true", acc_true, *self.bias.shape[:2])
+        dt = check_period("dt", dt)
         p = self.params
         n_samples = max(1, round(p.rate_hz * dt))
         self.bias = self.bias + self.rng.normal(
@@ -542,6 +576,7 @@ class Vio:
     def __init__(
         self, params: VioParams, n_worlds: int, n_agents: int, rng: np.random.Generator
     ) -> None:
+        n_worlds, n_agents = _model_args(params, VioParams, rng, n_worlds, n_agents)
         self.params = params
         self.rng = rng
         shape = (n_worlds, n_agents)
@@ -571,6 +606,11 @@ class Vio:
         dt : float
             Period [s].
         """
+        B, N = self.count.shape
+        dp_true = _batch("dp_true", dp_true, B, N)
+        v_true = _batch("v_true", v_true, B, N)
+        a_true = _batch("a_true", a_true, B, N)
+        dt = check_period("dt", dt)
         p = self.params
         rng = self.rng
         speed = np.hypot(v_true[..., 0], v_true[..., 1])
@@ -675,6 +715,7 @@ class Comm:
     def __init__(
         self, params: CommParams, n_worlds: int, n_agents: int, rng: np.random.Generator
     ) -> None:
+        n_worlds, n_agents = _model_args(params, CommParams, rng, n_worlds, n_agents)
         if params.enabled and not math.isfinite(params.max_range) and n_agents > 1000:
             raise ValueError(
                 f"comm.max_range: set a finite radio range for {n_agents} UAVs "
@@ -693,6 +734,12 @@ class Comm:
         ``v_send`` is each UAV's own velocity estimate (what it would broadcast), ``p`` the
         true positions (for the radio range only).
         """
+        t_prev, t = check_time("t_prev", t_prev), check_time("t", t)
+        if t < t_prev:
+            raise ValueError(f"t: must be >= t_prev = {t_prev!r}, got {t!r}")
+        B, N = self.phase.shape
+        p = _batch("p", p, B, N)
+        v_send = _batch("v_send", v_send, B, N)
         prm = self.params
         if not prm.enabled:
             return CommMessages.empty()
@@ -786,6 +833,7 @@ class TargetSensor:
     """Noisy relative position of the target, batched ``(B, N)``."""
 
     def __init__(self, params: TargetSensorParams, rng: np.random.Generator) -> None:
+        _model_args(params, TargetSensorParams, rng)
         self.params = params
         self.rng = rng
 
@@ -797,6 +845,9 @@ class TargetSensor:
         Unseen rows (and all rows when ``rel`` is NaN: no target) have NaN ``z`` and an
         identity ``R`` (a valid matrix the stack must ignore because ``seen`` is false).
         """
+        rel = as_array("rel", rel, (None, None, 2), finite=False)
+        if not np.all(np.isnan(rel) | (np.abs(rel) <= MAGNITUDE_MAX)):
+            raise ValueError("rel: must be NaN (no target) or finite and at most 1e150")
         p = self.params
         d = np.hypot(rel[..., 0], rel[..., 1])
         finite = np.isfinite(d)

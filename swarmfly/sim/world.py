@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
-from .._validate import check_scalar
+from .._validate import as_array, check_period, check_scalar
 from ._common import (
     check_choice,
     check_pair,
@@ -424,17 +424,12 @@ class World:
         disturbance); position by the trapezoid rule; heading moves toward its command by at
         most ``heading_rate_max h``. ``acc_mean`` is the mean acceleration over the period.
         """
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: must be finite and > 0, got {dt!r}")
+        # At most 1e10 s and 1e150 m/s, the core's bounds: dt = 1e300 or a command of 1e300
+        # had flown the UAVs to 5e299 m (and dt = True had been a step of 1 s).
+        dt = check_period("dt", dt)
         B, N = self.n_worlds, self.n_agents
-        vc = np.ascontiguousarray(v_cmd, dtype=np.float64)
-        hc = np.ascontiguousarray(heading_cmd, dtype=np.float64)
-        if vc.shape != (B, N, 2):
-            raise ValueError(f"v_cmd: must have shape {(B, N, 2)}, got {vc.shape}")
-        if hc.shape != (B, N):
-            raise ValueError(f"heading_cmd: must have shape {(B, N)}, got {hc.shape}")
-        if not np.isfinite(vc).all():
-            raise ValueError("v_cmd: must be finite")
+        vc = as_array("v_cmd", v_cmd, (B, N, 2), magnitude=True)
+        hc = as_array("heading_cmd", heading_cmd, (B, N), finite=False)
         if np.isinf(hc).any():
             raise ValueError("heading_cmd: must be finite or NaN")
         dyn = self.dynamics

@@ -629,3 +629,112 @@ def test_audit_mends_of_the_building_blocks(tmp_path) -> None:
     for name in ("dt", "tau"):
         with pytest.raises(ValueError, match=rf"^{name}: must be <= 1e10 s \(the filters"):
             ctl.rollout(p0, np.zeros_like(p0), np.zeros((1, 2)), steps=2, **{name: 1e300})
+
+
+# ------------------------------------------------------ 13. what a fuzz of the public API found
+
+
+def test_a_wrong_shape_is_named_before_any_copy() -> None:
+    """A wrong-shaped broadcast view (no memory of its own) had been copied to float64 first:
+    MemoryError for 15 GiB instead of the shape."""
+    huge = np.broadcast_to([[1.0, 0.0]], (10**9, 2))
+    with pytest.raises(ValueError, match=r"^R: must have shape \(2, 2\), got \(1000000000, 2\)"):
+        sf.NeighbourBank().update_position(1, 0.0, [1.0, 2.0], huge)
+    cov = np.broadcast_to(np.eye(2), (10**9, 2, 2))
+    with pytest.raises(
+        ValueError, match=r"^R: must have shape \(3, 2, 2\), got \(1000000000, 2, 2\)"
+    ):
+        sf._validate.as_covariances("R", cov, 3)
+    ids = np.broadcast_to(np.int64(1), (10**9, 3))
+    with pytest.raises(ValueError, match=r"^uav_id: must have shape \(3,\)"):
+        sf._validate.as_int_array("uav_id", ids, (3,))
+
+
+def test_the_tuning_log_takes_a_copy_and_bounds_its_values() -> None:
+    q, r = np.array([0.02, 0.05, 0.1, 0.2, 1.0, 0.5]), np.array([0.25, 0.09])
+    log, truth = sf.simulate_linear_runs(q, r, n_runs=3, n_steps=30, rng=np.random.default_rng(7))
+    # R of a row without a measurement is replaced: in the log's copy, not the caller's
+    R = log.R.copy()
+    R[3] = 5.0 * np.eye(2)
+    kind = log.kind.copy()
+    kind[3] = -1
+    mine = R.copy()
+    tl = sf.TuningLog(t=log.t, run=log.run, kind=kind, z=log.z, R=R)
+    assert np.array_equal(R, mine) and tl.R is not R
+    R.setflags(write=False)  # a read-only array is a valid input
+    sf.TuningLog(t=log.t, run=log.run, kind=kind, z=log.z, R=R)
+    # 1e300 had given NEES / NIS inf
+    z = log.z.copy()
+    z[4, 1] = 1e300
+    with pytest.raises(ValueError, match=r"^z: row 4 must be at most 1e150 in magnitude"):
+        sf.TuningLog(t=log.t, run=log.run, kind=log.kind, z=z)
+    tr = truth.copy()
+    tr[20, 0] = 1e300
+    with pytest.raises(ValueError, match=r"^truth: must be finite and at most 1e150"):
+        sf.evaluate_consistency(log, tr, sf.NoiseParams(), burn_in=2)
+    with pytest.raises(ValueError, match=r"^err: must be at most 1e150 in magnitude, entry \(0,\)"):
+        sf.metrics.nees(np.array([[1e300, 0.0]]), np.eye(2)[None])
+    # the argument's own name
+    with pytest.raises(ValueError, match=r"^params: must be a NoiseParams"):
+        sf.evaluate_consistency(log, truth, None)
+
+
+def test_the_world_and_the_reference_sensor_models_check_their_inputs() -> None:
+    rng = np.random.default_rng(0)
+    w = sim.World(1, 3, sim.DynamicsParams(), sim.FormationParams(), sim.GoalParams(), rng)
+    h = np.zeros((1, 3))
+    for v, dt, field in ((1e300, 0.1, "v_cmd"), (1.0, 1e300, "dt"), (1.0, True, "dt")):
+        with pytest.raises(ValueError, match=rf"^{field}: "):
+            w.step(np.full((1, 3, 2), v), h, dt)  # 1e300 had flown the UAVs to 5e299 m
+    nan = np.full((1, 3, 2), np.nan)
+    imu = sim.Imu(sim.ImuParams(), 1, 3, rng)
+    vio = sim.Vio(sim.VioParams(), 1, 3, rng)
+    comm = sim.Comm(sim.CommParams(enabled=True), 1, 3, rng)
+    z3 = np.zeros((1, 3, 2))
+    calls = [
+        ("acc_true", lambda: imu.measure(nan, 0.1)),  # had returned NaN
+        ("dt", lambda: imu.measure(z3, float("inf"))),  # had raised OverflowError
+        ("acc_true", lambda: imu.measure([[0.0, 0.0]], 0.1)),  # had raised AttributeError
+        ("v_true", lambda: vio.step(z3, nan, z3, 0.1)),
+        ("dt", lambda: vio.step(z3, z3, z3, 2.0**70)),
+        ("a_true", lambda: vio.step(z3, z3, np.zeros((1, 2, 2)), 0.1)),  # had been IndexError
+        ("p", lambda: comm.step(0.0, 0.1, np.zeros((2, 3, 2)), z3)),  # had been IndexError
+        ("t", lambda: comm.step(0.2, 0.1, z3, z3)),
+        ("rel", lambda: sim.Uvdar(sim.UvdarParams(), rng).measure([[1e300, 3.0]], [0.0])),
+        ("rel", lambda: sim.TargetSensor(sim.TargetSensorParams(), rng).measure(np.zeros(0))),
+        ("params", lambda: sim.Imu(None, 1, 3, rng)),
+        ("rng", lambda: sim.Vio(sim.VioParams(), 1, 3, 7)),
+        ("n_worlds", lambda: sim.Comm(sim.CommParams(), -1, 3, rng)),
+        ("n_agents", lambda: sim.Imu(sim.ImuParams(), 10**9, 3, rng)),  # had been MemoryError
+        ("n_agents", lambda: sf.VelocityEstimator(sf.VelocityEstimatorParams(), 2**31 - 1)),
+    ]
+    for field, call in calls:
+        with pytest.raises(ValueError, match=rf"^{field}: "):
+            call()
+
+
+def test_odd_values_get_the_fields_name_not_numpys_words() -> None:
+    calls = [
+        # a 0-d array had raised "TypeError: len() of unsized object"
+        ("goal.position", lambda: sim.GoalParams(position=np.array(200.0))),
+        # an array's `in` had raised "The truth value of an empty array is ambiguous"
+        ("mode", lambda: sf.TuningOptions(mode=np.array([]))),
+        ("loss", lambda: sf.TuningOptions(loss=np.array(["none"]))),
+        # ragged masks had given NumPy's "inhomogeneous shape" without the argument
+        ("mask", lambda: sf.metrics.cvr_mean(np.ones((2, 3)), mask=[[True], [True, False]])),
+        ("vio_ok", lambda: sf.SensorFrame.blank(0.1, 1, 2, vio_ok=[[True], [True, False]])),
+    ]
+    for field, call in calls:
+        with pytest.raises(ValueError, match=rf"^{field}: "):
+            call()
+    # the C++ int's bound, not a range that reads as if a negative count were allowed
+    with pytest.raises(ValueError, match=r"^n_worlds: must be an integer at most 2\*\*31 - 1"):
+        sim.load_config("paper-static-goal", {"n_worlds": 2**40})
+    # 0 / 1 integers are truth values for every bool array, fuse_replay's ok too
+    ok = np.array([1, 0, 1])
+    dt = np.full(3, 0.1)
+    z = np.zeros((3, 2))
+    args = (sf.AdaptiveFusionParams(), dt, z, z, z, np.full(3, 100), np.full(3, 1.0))
+    a = sf.fuse_replay(*args, np.zeros((3, 6)), ok=ok)
+    b = sf.fuse_replay(*args, np.zeros((3, 6)), ok=ok == 1)
+    assert np.array_equal(a.lam, b.lam) and a.lam[1] < a.lam[0]  # VIO down in row 1

@@ -139,13 +139,13 @@ def test_nees_refuses_covariances_that_are_not_spd_and_skips_missing_ones():
 
 def test_masks_and_pairs_must_be_boolean_of_the_right_shape():
     c = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
-    with pytest.raises(ValueError, match="mask: must be a boolean"):
+    with pytest.raises(ValueError, match="mask: must be a bool array"):
         M.cvr_mean(c, [0.5, 0.0, 0.0])  # a float is not a truth value
     with pytest.raises(ValueError, match=r"mask: must have shape \(T,\) = \(3,\)"):
         M.cvr_mean(c, np.ones(5, bool))
     np.testing.assert_allclose(M.cvr_mean(c, [1, 0, 1]), [2.0, 5.0])  # 0/1 integers are fine
     p = _still([(0, 0), (13, 0), (26, 0)], T=2)
-    with pytest.raises(ValueError, match="pairs: must be a boolean"):
+    with pytest.raises(ValueError, match="pairs: must be a bool array"):
         M.neighbour_distance_stats(p, pairs=np.full((1, 2, 3, 3), 0.3))
     with pytest.raises(ValueError, match="mask"):
         M.neighbour_distance_stats(p, mask=np.ones(5, bool))

@@ -88,12 +88,14 @@ def test_fit_noiseless_is_exact_and_ceres_matches_closed_form() -> None:
     assert fit.r_squared == pytest.approx(1.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("scale", [1e-300, 1e-170, 1e-12, 1e-10, 1e-8, 1e80, 1e155, 1e300])
+@pytest.mark.parametrize("scale", [1e-300, 1e-170, 1e-12, 1e-10, 1e-8, 1e80, 1e140])
 def test_fit_does_not_depend_on_the_units_of_the_velocities(scale: float) -> None:
     """eq:ve is homogeneous: the same series in other units give the same q1, q2 and
     standard errors, and residuals in those units. The fit had stopped at q1 = 0.088 for
     velocities of 1e-10 m/s and at q1 = q2 = 0 below 1e-12 (an absolute gradient tolerance),
-    and had overflowed at 1e155, each reported as converged."""
+    and had overflowed at 1e155, each reported as converged. Beyond 1e150, the core's bound
+    on every velocity, a sample is refused naming its series (1e300 in v_d had been
+    refused as "v_e: all-zero regressor")."""
     rng = np.random.default_rng(0)
     v_e, v_d = simulate_first_order(0.8, 0.2, 0.01, 300, rng)
     ref = swarmfly.fit_first_order(v_e, v_d)
@@ -105,6 +107,12 @@ def test_fit_does_not_depend_on_the_units_of_the_velocities(scale: float) -> Non
     for name in ("residual_rms", "residual_sigma", "residual_max_abs", "residual_rms_x"):
         assert getattr(fit, name) / scale == pytest.approx(getattr(ref, name), rel=1e-6), name
     np.testing.assert_allclose(np.asarray(fit.residuals) / scale, ref.residuals, atol=1e-6)
+    big = v_d.copy()
+    big[3, 1] = 1e300
+    with pytest.raises(
+        ValueError, match=r"^v_d\[0\]: must be finite and at most 1e150.*sample 3 axis 1"
+    ):
+        swarmfly.fit_first_order(v_e, big)
 
 
 @pytest.mark.parametrize(
