@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
-from .._validate import as_array, check_period, check_scalar
+from .._validate import MAGNITUDE_MAX, TIME_MAX, check_period, check_scalar
 from ._common import (
     check_choice,
     check_pair,
@@ -426,10 +426,21 @@ class World:
         """
         # At most 1e10 s and 1e150 m/s, the core's bounds: dt = 1e300 or a command of 1e300
         # had flown the UAVs to 5e299 m (and dt = True had been a step of 1 s).
-        dt = check_period("dt", dt)
+        # (Lean checks, as before them: this runs every period, and as_array's general ones
+        # had cost 16 us of a 6-UAV world's 11 us step.)
+        if isinstance(dt, bool) or not (
+            isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= TIME_MAX
+        ):
+            dt = check_period("dt", dt)  # raises, naming dt and its bounds
         B, N = self.n_worlds, self.n_agents
-        vc = as_array("v_cmd", v_cmd, (B, N, 2), magnitude=True)
-        hc = as_array("heading_cmd", heading_cmd, (B, N), finite=False)
+        vc = np.ascontiguousarray(v_cmd, dtype=np.float64)
+        hc = np.ascontiguousarray(heading_cmd, dtype=np.float64)
+        if vc.shape != (B, N, 2):
+            raise ValueError(f"v_cmd: must have shape {(B, N, 2)}, got {vc.shape}")
+        if hc.shape != (B, N):
+            raise ValueError(f"heading_cmd: must have shape {(B, N)}, got {hc.shape}")
+        if not (np.abs(vc) <= MAGNITUDE_MAX).all():  # False for NaN too
+            raise ValueError("v_cmd: must be finite and at most 1e150 in magnitude")
         if np.isinf(hc).any():
             raise ValueError("heading_cmd: must be finite or NaN")
         dyn = self.dynamics
