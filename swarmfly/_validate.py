@@ -104,12 +104,7 @@ def as_array(
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
     ):
         raise ValueError(f"{name}: must be a real numeric array, got dtype {arr.dtype}")
-    # The shape before the float64 copy: a wrong-shaped broadcast view of 1e9 rows had
-    # raised MemoryError (a 15 GiB copy) instead of naming its shape.
-    if shape is not None:
-        ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
-        if not ok:
-            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+    _check_shape(name, arr, shape)  # before the float64 copy
     arr = np.asarray(arr, dtype=np.float64, order="C")
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite, got {_first_bad(arr)}")
@@ -200,6 +195,17 @@ def first_index(mask: NDArray[np.bool_]) -> tuple[int, ...]:
     return tuple(int(k) for k in np.argwhere(mask)[0])
 
 
+def _check_shape(name: str, arr: NDArray[Any], shape: Sequence[int | None] | None) -> None:
+    """Raise ValueError naming ``name`` unless ``arr`` has ``shape`` (None: any size). The
+    converters call it before any copy or value test: a wrong-shaped broadcast view of 1e9
+    rows had raised MemoryError instead of naming its shape."""
+    if shape is None:
+        return
+    ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
+    if not ok:
+        raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+
+
 def _range_str(lo: int, hi: int) -> str:
     return f"[{lo}, {hi}]"
 
@@ -214,14 +220,11 @@ def as_bool_array(
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists: NumPy's message had not named the argument
         raise ValueError(f"{name}: cannot be read as a bool array ({exc})") from None
-    if arr.dtype != np.bool_ and not (
-        np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1))
-    ):
+    if arr.dtype != np.bool_ and not np.issubdtype(arr.dtype, np.integer):
         raise ValueError(f"{name}: must be a bool array (or of 0 and 1), got dtype {arr.dtype}")
-    if shape is not None:
-        ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
-        if not ok:
-            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+    _check_shape(name, arr, shape)  # before the 0 / 1 test, which allocates a full-size mask
+    if arr.dtype != np.bool_ and not np.all((arr == 0) | (arr == 1)):
+        raise ValueError(f"{name}: must be a bool array (or of 0 and 1), got dtype {arr.dtype}")
     return np.ascontiguousarray(arr, dtype=np.bool_)
 
 
@@ -260,10 +263,7 @@ def as_int_array(
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise ValueError(f"{name}: must be an integer array, got dtype {arr.dtype}")
-    if shape is not None:  # before the value checks and the copy (as in as_array)
-        ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
-        if not ok:
-            raise ValueError(f"{name}: must have shape {_shape_str(shape)}, got {arr.shape}")
+    _check_shape(name, arr, shape)  # before the value checks and the copy
     if np.issubdtype(arr.dtype, np.floating):
         bad = ~np.isfinite(arr) | (arr != np.round(arr))
         if np.any(bad):
@@ -395,12 +395,9 @@ def as_covariances(name: str, value: ArrayLike, n: int | None = None) -> NDArray
         if len(st) != 3 or st[1:] != (2, 2) or (n is not None and st[0] != n):
             want = "(2, 2)" if n is None else f"({n}, 2, 2)"
             raise ValueError(f"{name}: must have shape {want}, got {shp}")
-    arr = as_array(name, value, magnitude=True)
+    arr = as_array(name, value, magnitude=True)  # a ragged value: as_array names it
     single = arr.ndim == 2
     stack = arr[None] if single else arr
-    if stack.ndim != 3 or stack.shape[1:] != (2, 2) or (n is not None and stack.shape[0] != n):
-        want = "(2, 2)" if n is None else f"({n}, 2, 2)"
-        raise ValueError(f"{name}: must have shape {want}, got {arr.shape}")
     fault = spd2_fault(stack)
     if fault is not None:
         i, what = fault

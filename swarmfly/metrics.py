@@ -363,8 +363,8 @@ def nees(err: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
         raise ValueError(
             f"err: must be finite where P is (NaN in both: no estimate), entry {where_e} is not"
         )
-    # Beyond 1e150 (the core's bound on positions) the quadratic form overflows: an error of
-    # 1e300 had given NEES inf.
+    # The project-wide bound on positions and velocities (an error of 1e300 had given NEES
+    # inf; it keeps err^2 finite, though not every quadratic form with a tiny P).
     e_big = ok & ~(np.abs(e) <= MAGNITUDE_MAX).all(axis=-1)
     if e_big.any():
         where_e = tuple(int(k) for k in np.argwhere(e_big)[0])

@@ -483,7 +483,9 @@ def fit_first_order(
     Parameters
     ----------
     v_e : array (n, 2), array (k, n, 2) or sequence of arrays (n_j, 2)
-        Velocity actually flown [m/s], sampled at the control period.
+        Velocity actually flown [m/s], sampled at the control period. Every sample of
+        both series finite and at most 1e150 in magnitude (the core's bound on every
+        velocity); the fit itself does not depend on their units.
     v_d : same shapes as ``v_e``
         Desired (commanded) velocity [m/s]; ``v_d[k]`` is the command in force between
         samples ``k - 1`` and ``k``.
@@ -499,7 +501,7 @@ def fit_first_order(
     Raises
     ------
     ValueError
-        Naming the field: wrong shape, NaN/inf, mismatched series, too short, a constant
+        Naming the field: wrong shape, NaN/inf or beyond 1e150, mismatched series, too short, a constant
         input ``v_d``, or data that cannot separate ``q1`` from ``q2``.
     """
     ve = _series("v_e", v_e)

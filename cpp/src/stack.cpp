@@ -359,16 +359,25 @@ void build_index(std::size_t n_rows, const std::int32_t* world, const std::int32
 }
 
 // The same message twice (receiver, sender and stamp equal) had updated the sender's track
-// twice, as two independent measurements. Checked per receiver on the index (a few rows
-// each), before any state changes. (Two UVDAR rows of one neighbour at one stamp may be two
-// cameras' detections: those are independent and both applied.)
+// twice, as two independent measurements. Checked per receiver on the index, before any
+// state changes. (Two UVDAR rows of one neighbour at one stamp may be two cameras'
+// detections: those are independent and both applied.)
+[[noreturn]] __attribute__((noinline, cold)) void repeat_error(const SensorFrameView& f,
+                                                               std::size_t i, std::size_t j) {
+  fail(row("comm_t", j), "a second message from sender " + std::to_string(f.comm_sender[i]) +
+                             " to receiver " + std::to_string(f.comm_receiver[i]) + " of world " +
+                             std::to_string(f.comm_world[i]) + " at the stamp of row " +
+                             std::to_string(i) + " (" + fmt(f.comm_t[i]) +
+                             "): a message is applied once");
+}
+
 void check_unique_messages(const SensorFrameView& f, std::size_t total,
                            const std::vector<std::size_t>& offsets,
-                           const std::vector<std::size_t>& order) {
+                           const std::vector<std::size_t>& order, std::vector<std::size_t>& rows) {
   for (std::size_t a = 0; a < total; ++a) {
     const std::size_t lo = offsets[a], hi = offsets[a + 1];
-    // The pairs are compared only when two of the receiver's messages share a sender bit
-    // (sender mod 64): distinct senders below 64 never do, and the pairs cost 10 per agent.
+    // A receiver's messages are sorted only when two of them share a sender bit (sender mod
+    // 64): distinct senders below 64 never do (the simulation's usual case: a few senders).
     std::uint64_t seen = 0;
     bool shared = false;
     for (std::size_t p = lo; p < hi; ++p) {
@@ -378,17 +387,31 @@ void check_unique_messages(const SensorFrameView& f, std::size_t total,
       seen |= bit;
     }
     if (!shared) continue;
-    for (std::size_t p = lo; p < hi; ++p)
-      for (std::size_t q = p + 1; q < hi; ++q) {
-        const std::size_t i = order[p], j = order[q];
-        if (f.comm_sender[i] == f.comm_sender[j] && f.comm_t[i] == f.comm_t[j])
-          fail(row("comm_t", std::max(i, j)),
-               "a second message from sender " + std::to_string(f.comm_sender[i]) +
-                   " to receiver " + std::to_string(f.comm_receiver[i]) + " of world " +
-                   std::to_string(f.comm_world[i]) + " at the stamp of row " +
-                   std::to_string(std::min(i, j)) + " (" + fmt(f.comm_t[i]) +
-                   "): a message is applied once");
+    // By (sender, stamp, row): a repeat is two neighbours with the same sender and stamp,
+    // O(k log k) (comparing every pair had cost k^2 / 2: 0.19 s a step for 1000 UAVs
+    // messaging all-to-all). Reported: among the repeats, the pair of the lowest first row
+    // and then the lowest second row (the rows of a receiver come in row order).
+    rows.assign(order.begin() + static_cast<std::ptrdiff_t>(lo),
+                order.begin() + static_cast<std::ptrdiff_t>(hi));
+    std::sort(rows.begin(), rows.end(), [&f](std::size_t x, std::size_t y) {
+      if (f.comm_sender[x] != f.comm_sender[y]) return f.comm_sender[x] < f.comm_sender[y];
+      if (f.comm_t[x] != f.comm_t[y]) return f.comm_t[x] < f.comm_t[y];
+      return x < y;
+    });
+    constexpr std::size_t kNone = std::numeric_limits<std::size_t>::max();
+    std::size_t first = kNone, second = kNone;
+    for (std::size_t k = 0; k + 1 < rows.size(); ++k) {
+      const std::size_t x = rows[k], y = rows[k + 1];
+      if (f.comm_sender[x] != f.comm_sender[y] || f.comm_t[x] != f.comm_t[y]) continue;
+      if (k > 0 && f.comm_sender[rows[k - 1]] == f.comm_sender[x] &&
+          f.comm_t[rows[k - 1]] == f.comm_t[x])
+        continue;  // not the group's first two rows
+      if (x < first || (x == first && y < second)) {
+        first = x;
+        second = y;
       }
+    }
+    if (first != kNone) repeat_error(f, first, second);
   }
 }
 
@@ -610,7 +633,8 @@ void OnboardStack::step(const SensorFrameView& f, const StackOutputView& out) {
               index_fill_);
   build_index(comm_ ? f.n_comm : 0, f.comm_world, f.comm_receiver, n_agents_, total, comm_offsets_,
               comm_order_, index_fill_);
-  if (comm_ && f.n_comm > 1) check_unique_messages(f, total, comm_offsets_, comm_order_);
+  if (comm_ && f.n_comm > 1)
+    check_unique_messages(f, total, comm_offsets_, comm_order_, repeat_rows_);
   const StepContext ctx{params_,    comm_,         f,          out, obs_offsets_,
                         obs_order_, comm_offsets_, comm_order_};
 

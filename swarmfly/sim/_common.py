@@ -49,7 +49,12 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
 def check_pair(name: str, value: Any, max_norm: float | None = None) -> tuple[float, float]:
     """Return a finite 2-vector given as a list/tuple of two numbers (of length at most
     ``max_norm`` when given)."""
-    if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) != 2:
+    # (ndim only of an array: np.ndim of a ragged list raises NumPy's own words)
+    if (
+        not isinstance(value, (list, tuple, np.ndarray))
+        or (isinstance(value, np.ndarray) and value.ndim != 1)
+        or len(value) != 2
+    ):
         raise ValueError(f"{name}: must be a list of two numbers, got {value!r}")
     out = (check_scalar(f"{name}[0]", value[0]), check_scalar(f"{name}[1]", value[1]))
     if max_norm is not None and math.hypot(*out) > max_norm:

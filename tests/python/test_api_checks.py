@@ -738,3 +738,25 @@ def test_odd_values_get_the_fields_name_not_numpys_words() -> None:
     a = sf.fuse_replay(*args, np.zeros((3, 6)), ok=ok)
     b = sf.fuse_replay(*args, np.zeros((3, 6)), ok=ok == 1)
     assert np.array_equal(a.lam, b.lam) and a.lam[1] < a.lam[0]  # VIO down in row 1
+
+
+def test_the_tuner_rules_written_on_both_sides_say_the_same() -> None:
+    """NIS mode's nis_weight > 0 and the interval probability's bound are checked by the
+    Python options and by the core's (for C++ callers and reassigned fields): one message."""
+    cases = [("nis_weight", 0.0, "nis"), ("probability", 0.9999999999999999, "nees")]
+    for field, value, mode in cases:
+        with pytest.raises(ValueError) as py:
+            sf.TuningOptions(mode=mode, **{field: value})
+        core = sf.TuningOptions(mode=mode).to_core(mode)
+        setattr(core, field, value)
+        with pytest.raises(ValueError) as cpp:
+            core.validate()
+        said = [str(e.value).split(", got ")[0] for e in (py, cpp)]
+        assert said[0] == said[1], said
+    # a ragged goal pair names its key and entry (np.ndim of it had raised NumPy's words)
+    with pytest.raises(ValueError, match=r"^goal\.position"):
+        sim.load_config("paper-static-goal", {"goal.position": [1, [2, 3]]})
+    # the 0 / 1 test of a bool array runs after its shape: no full-size temporary
+    big = np.broadcast_to(np.int64(1), (10**6, 10**5))
+    with pytest.raises(ValueError, match=r"^ok: must have shape \(5,\)"):
+        sf._validate.as_bool_array("ok", big, (5,))

@@ -599,3 +599,26 @@ def test_messages_of_senders_64_apart_are_two_messages_and_their_repeat_is_refus
     OnboardStack(1, 70, comm=True).step(frame([1, 65, 2]))
     with pytest.raises(ValueError, match=r"^comm_t\[2\]: a second message from sender 65 .*row 1 "):
         OnboardStack(1, 70, comm=True).step(frame([1, 65, 65]))
+
+
+def test_a_receiver_of_many_messages_is_checked_by_sorting_and_names_the_first_repeat():
+    """Beyond 64 messages two senders always share a mask bit: every pair had been compared
+    (k^2 / 2, 0.19 s a step for 1000 UAVs messaging all-to-all). 400 distinct messages to one
+    receiver pass; repeats are reported as the pairwise rule would: the lowest first row."""
+    senders = np.repeat(np.arange(1, 201), 2)
+    stamps = np.tile([0.03, 0.05], 200)
+
+    def frame(s: np.ndarray, t: np.ndarray) -> SensorFrame:
+        k = len(s)
+        return SensorFrame.blank(
+            t=0.1, n_worlds=1, n_agents=201, comm_world=np.zeros(k, np.int32),
+            comm_receiver=np.zeros(k, np.int32), comm_sender=s, comm_t=t,
+            comm_v=np.ones((k, 2)),
+        )  # fmt: skip
+
+    OnboardStack(1, 201, comm=True).step(frame(senders, stamps))
+    # rows 400 and 401 repeat rows 7 and 2 (sender 4 at 0.05, sender 2 at 0.03)
+    s2 = np.concatenate([senders, [4, 2]])
+    t2 = np.concatenate([stamps, [0.05, 0.03]])
+    with pytest.raises(ValueError, match=r"^comm_t\[401\]: .* sender 2 .*stamp of row 2 \(0\.0299"):
+        OnboardStack(1, 201, comm=True).step(frame(s2, t2))

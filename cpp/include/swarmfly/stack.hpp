@@ -189,6 +189,7 @@ class OnboardStack {
   std::vector<std::unique_ptr<StackScratch>> scratch_;  ///< one per worker, grown on demand
   // CSR index of the sparse rows by agent (rebuilt each step, reused memory).
   std::vector<std::size_t> obs_offsets_, obs_order_, comm_offsets_, comm_order_, index_fill_;
+  std::vector<std::size_t> repeat_rows_;  ///< scratch of the repeated-message check
 };
 
 }  // namespace swarmfly
