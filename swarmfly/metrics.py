@@ -76,14 +76,9 @@ def _pos(name: str, p: ArrayLike, *, min_t: int = 0, min_n: int = 0) -> NDArray[
     return arr
 
 
-def _bool_array(name: str, value: ArrayLike) -> NDArray[np.bool_]:
-    """``value`` as a bool array (:func:`swarmfly._validate.as_bool_array`)."""
-    return as_bool_array(name, value)
-
-
 def _time_mask(mask: ArrayLike, B: int, T: int) -> NDArray[np.bool_]:
     """A time-sample mask ``(T,)`` (all worlds) or ``(B, T)``, broadcast to ``(B, T)``."""
-    m = _bool_array("mask", mask)
+    m = as_bool_array("mask", mask)
     if m.shape not in ((T,), (1, T), (B, T)):
         raise ValueError(
             f"mask: must have shape (T,) = ({T},) or (B, T) = ({B}, {T}), got {m.shape}"
@@ -203,7 +198,7 @@ def neighbour_distance_stats(
     """
     p = _pos("p", p)
     B, T, N, _ = p.shape
-    prs = gabriel_pairs(p) if pairs is None else _bool_array("pairs", pairs)
+    prs = gabriel_pairs(p) if pairs is None else as_bool_array("pairs", pairs)
     if prs.shape != (B, T, N, N):
         raise ValueError(f"pairs: must have shape {(B, T, N, N)}, got {prs.shape}")
     sel = prs & np.triu(np.ones((N, N), dtype=bool), 1)

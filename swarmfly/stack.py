@@ -185,10 +185,6 @@ def _idx(name: str, value: ArrayLike, m: int | None, hi: int) -> NDArray[np.int3
     return arr.astype(np.int32)
 
 
-def _bool(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-    return as_bool_array(name, value, shape)
-
-
 def _spd_where(name: str, R: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:
     """Every 2x2 matrix of R (..., 2, 2) selected by mask must be finite, at most
     MAGNITUDE_MAX in magnitude (beyond, the determinant overflows to inf and passes the
@@ -335,7 +331,7 @@ class SensorFrame:
         _spd_where("obs_R", self.obs_R, np.ones(M, dtype=bool))
 
         # IMU, VIO
-        self.vio_ok = _bool("vio_ok", self.vio_ok, bn)
+        self.vio_ok = as_bool_array("vio_ok", self.vio_ok, bn)
         for name in ("vio_p", "vio_v", "vio_a"):
             a = as_array(name, getattr(self, name), (B, N, 2), finite=False)
             _finite_where(name, a, self.vio_ok)
@@ -381,7 +377,7 @@ class SensorFrame:
                 f"at {i} got {goal[i].tolist()}"
             )
         self.goal_L = goal
-        self.target_seen = _bool("target_seen", self.target_seen, bn)
+        self.target_seen = as_bool_array("target_seen", self.target_seen, bn)
         self.target_z = as_array("target_z", self.target_z, (B, N, 2), finite=False)
         _finite_where("target_z", self.target_z, self.target_seen)
         self.target_R = as_array("target_R", self.target_R, (B, N, 2, 2), finite=False)

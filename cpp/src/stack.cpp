@@ -398,15 +398,13 @@ void check_unique_messages(const SensorFrameView& f, std::size_t total,
       if (f.comm_t[x] != f.comm_t[y]) return f.comm_t[x] < f.comm_t[y];
       return x < y;
     });
+    // A later pair of a group has a larger first row than the group's first pair, so the
+    // lowest first row over all adjacent repeats is some group's first pair.
     constexpr std::size_t kNone = std::numeric_limits<std::size_t>::max();
     std::size_t first = kNone, second = kNone;
     for (std::size_t k = 0; k + 1 < rows.size(); ++k) {
       const std::size_t x = rows[k], y = rows[k + 1];
-      if (f.comm_sender[x] != f.comm_sender[y] || f.comm_t[x] != f.comm_t[y]) continue;
-      if (k > 0 && f.comm_sender[rows[k - 1]] == f.comm_sender[x] &&
-          f.comm_t[rows[k - 1]] == f.comm_t[x])
-        continue;  // not the group's first two rows
-      if (x < first || (x == first && y < second)) {
+      if (f.comm_sender[x] == f.comm_sender[y] && f.comm_t[x] == f.comm_t[y] && x < first) {
         first = x;
         second = y;
       }

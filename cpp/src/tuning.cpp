@@ -177,8 +177,8 @@ class RunCost {
   }
 
   int num_residuals() const { return total_; }
+  int nees_terms() const { return n_nees_; }
   int nis_terms() const { return n_win_; }
-  int whiteness_terms() const { return n_white_; }
   /// Updates of the longest (kind, axis) stream after the burn-in.
   int longest_stream() const {
     int m = 0;
@@ -363,40 +363,38 @@ void solve(const Model& model, const TuningData& d, const NoiseParams& initial,
   std::array<double, N> block{};
   for (int j = 0; j < nfree; ++j) block[j] = map.theta[map.free[j]];
   ceres::Problem problem;
-  int residuals = 0, nis_terms = 0, white_terms = 0, longest = 0;
+  int nees_terms = 0, nis_terms = 0, longest = 0;
   for (std::size_t r = 0; r < d.runs(); ++r) {
     auto* f = new RunCost<Model, N>(model, d, r, initial.initial_covariance, s, map);
     const int m = f->num_residuals();
+    nees_terms += f->nees_terms();
     nis_terms += f->nis_terms();
-    white_terms += f->whiteness_terms();
     longest = std::max(longest, f->longest_stream());
     if (m == 0) {
       delete f;
       continue;
     }
-    residuals += m;
     auto* cost = new ceres::AutoDiffCostFunction<RunCost<Model, N>, ceres::DYNAMIC, N>(f, m);
     problem.AddResidualBlock(cost, make_loss(o.loss, o.loss_scale), block.data());
   }
-  // NIS terms asked for (nis_weight > 0) that the data cannot give are an error naming
-  // nis_window: they had been dropped silently (NIS mode then fell back on the whiteness
-  // terms alone), or blamed on the burn-in when they were the only group. The whiteness terms
-  // come from the streams with at least 4 lags' updates, documented, and may be none.
-  const bool any_nees = s.mode == TuningMode::Nees && residuals > nis_terms + white_terms;
-  if (!any_nees && longest == 0)
+  // With neither NEES terms nor updates after the burn-in there is nothing to match.
+  if (nees_terms == 0 && longest == 0)
     fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
                         " rows: nothing to match");
   const std::string after = " updates after the burn-in of " + std::to_string(o.burn_in) +
                             " rows (the longest stream, one measurement kind and axis of a "
                             "run, has " +
                             std::to_string(longest) + ")";
+  // NIS terms asked for (nis_weight > 0) that the data cannot give are an error naming
+  // nis_window: they had been dropped silently (NIS mode then fell back on the whiteness
+  // terms alone), or blamed on the burn-in when they were the only group. The whiteness terms
+  // come from the streams with at least 4 lags' updates, documented, and may be none. Past
+  // these two checks some residual exists: NIS mode needs nis_weight > 0, so it has NIS
+  // terms, and NEES mode has a NEES term for every row after the burn-in.
   if (s.w_nis > 0.0 && nis_terms == 0)
     fail("nis_window", "no stream has nis_window = " + std::to_string(o.nis_window) + after +
                            ": no NIS term; shorten nis_window" +
                            (s.mode == TuningMode::Nees ? " or set nis_weight = 0" : ""));
-  if (residuals == 0)
-    fail("burn_in", "no run has a step after the burn-in of " + std::to_string(o.burn_in) +
-                        " rows: nothing to match");
   if (nfree < N) {  // padding entries of the block
     std::vector<int> pad;
     for (int j = nfree; j < N; ++j) pad.push_back(j);
