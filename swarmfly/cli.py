@@ -116,7 +116,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .sim.runner import Simulation
     from .sweep import check_logged, check_out_path
 
-    cfg = load_config(args.scenario, _parse_set(args.set))
+    base = _parse_set(args.set)
+    if args.seeds is not None:
+        _refuse_seed_override(base, "when --seeds is given")
+    cfg = load_config(args.scenario, base)
     check_logged(cfg, "swarmfly run")
     seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
     out = None if args.out is None else check_out_path("--out", args.out, directory=True)
@@ -144,21 +147,45 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _toml(value: Any) -> str:
-    """A --set / --grid value as the user typed it: TOML, not Python (true, not True)."""
+    """A --set / --grid value as the user typed it: TOML, not Python (true, not True),
+    arrays and inline tables included."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
         return f'"{value}"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
     return repr(value)
 
 
+def _grid_summary(table: Any, grid: dict[str, list[Any]], metrics: list[str]) -> str:
+    """Mean and std of the metrics per grid point, in the grid's order. An array or table
+    value (``goal.position=[[100.0,0.0],...]``) is shown, and grouped, by its TOML text:
+    pandas cannot group by a list."""
+    keys = table[list(grid)].copy()
+    for key, values in grid.items():
+        if any(isinstance(v, (list, dict)) for v in values):
+            keys[key] = keys[key].map(_toml)
+    stats = table[metrics].groupby([keys[k] for k in grid], sort=False).agg(["mean", "std"])
+    return str(stats.to_string())
+
+
+def _refuse_seed_override(base: dict[str, Any], why: str) -> None:
+    """``--set seed=...`` where --seeds decides the seeds: it would be ignored in silence."""
+    if "seed" in base:
+        raise ValueError(f"--set: seed is ignored {why}; give the seeds with --seeds")
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import check_out_path, check_unique_values, run_sweep, table_format, write_table
+    from .sweep import check_out_path, check_unique_values, config_path, run_sweep, table_format
 
     grid = _parse_set(args.grid, "--grid", unique=True)
-    if args.out is not None:
+    if args.out is not None:  # the checks run_sweep makes, named as the option
         check_out_path("--out", args.out, directory=False)
         table_format("--out", args.out)
+        check_out_path("--out", config_path(args.out), directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):
             example = "[true, false]" if isinstance(values, bool) else f"[{_toml(values)}, ...]"
@@ -167,6 +194,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             )
         check_unique_values(f"--grid: {key}", values)
     base = _parse_set(args.set)
+    _refuse_seed_override(base, "by a sweep, which runs the seeds of --seeds (default 0-3)")
     both = sorted(set(base) & set(grid))
     if both:
         raise ValueError(f"--set: {both[0]} is swept by --grid too; give it in one of them")
@@ -182,16 +210,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         backend=args.backend,
         workers=args.workers,
         progress=not args.quiet,
+        out=args.out,
     )
-    if args.out:
-        write_table(table, args.out, "--out")
     metrics = [c for c in ("d_n", "sigma_d", "cvr_mean", "lambda_mean", "collisions") if c in table]
     if grid:
-        print(table.groupby(list(grid))[metrics].agg(["mean", "std"]).to_string())
+        print(_grid_summary(table, grid, metrics))
     else:
         print(table[metrics].agg(["mean", "std"]).to_string())
     if args.out:
-        print(f"wrote {args.out}")
+        print(f"wrote {args.out} and the scenario beside it, {config_path(args.out)}")
     return 0
 
 
@@ -276,7 +303,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out",
         default=None,
-        help="file for the table, one row per run: CSV, or Parquet for a .parquet path",
+        help="file for the table, one row per (grid point, seed, world): a .csv path, or .parquet "
+        "for Parquet; the scenario is written beside it as .toml",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)

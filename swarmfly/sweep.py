@@ -40,6 +40,7 @@ from ._validate import check_bool
 __all__ = [
     "SweepTask",
     "check_out_path",
+    "config_path",
     "expand_grid",
     "parse_seeds",
     "run_sweep",
@@ -204,10 +205,17 @@ def check_out_path(name: str, path: str | Path, *, directory: bool) -> Path:
 
 
 def table_format(name: str, path: str | Path) -> str:
-    """``"parquet"`` for a ``.parquet`` path (checked: pyarrow must be installed), else
-    ``"csv"``; raises ValueError naming ``name`` before any run when parquet cannot be
-    written."""
-    if Path(path).suffix.lower() != ".parquet":
+    """``"parquet"`` for a ``.parquet`` path (checked: pyarrow must be installed),
+    ``"csv"`` for a ``.csv`` one (either case); raises ValueError naming ``name`` before
+    any run for any other suffix (``x.xlsx`` had been written as CSV) and when parquet
+    cannot be written."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".csv", ".parquet"):
+        raise ValueError(
+            f"{name}: the table is written as CSV or Parquet: give a .csv or .parquet path, "
+            f"got {os.fspath(path)!r}"
+        )
+    if suffix == ".csv":
         return "csv"
     try:
         import pyarrow  # noqa: F401
@@ -218,19 +226,35 @@ def table_format(name: str, path: str | Path) -> str:
     return "parquet"
 
 
-def write_table(table: Any, path: str | Path, name: str) -> None:
-    """Write a sweep's table to ``path``: Parquet for a ``.parquet`` path, else CSV; an
-    ``OSError`` (disk full, the place removed during the sweep, ...) becomes a ValueError
-    naming ``name``."""
+def config_path(path: str | Path) -> Path:
+    """Where :func:`run_sweep` writes the swept scenario beside its table ``path``: the same
+    name with ``.toml`` (``sweep.csv`` -> ``sweep.toml``)."""
+    return Path(path).with_suffix(".toml")
+
+
+def write_table(
+    table: Any, path: str | Path, name: str, header: str | None = None, config: Any = None
+) -> list[Path]:
+    """Write a sweep's table to ``path``: Parquet for a ``.parquet`` path, CSV for a
+    ``.csv`` one; with ``config`` (a :class:`swarmfly.sim.SimConfig`) also the scenario
+    beside it (:func:`config_path`), after the comment lines of ``header``, so the table
+    says what was run. Returns the paths written. An ``OSError`` (disk full, the place
+    removed during the sweep, ...) becomes a ValueError naming ``name``."""
     fmt = table_format(name, path)
+    written = [Path(path)]
     try:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         if fmt == "parquet":
             table.to_parquet(path, index=False)
         else:
             table.to_csv(path, index=False)
+        if config is not None:
+            comments = "".join(f"# {line}\n" for line in (header or "").splitlines())
+            written.append(config_path(path))
+            written[-1].write_text(comments + config.to_toml())
     except OSError as exc:
         raise ValueError(f"{name}: cannot write {path}: {exc.strerror or exc}") from None
+    return written
 
 
 def check_logged(config: Any, what: str) -> None:
@@ -300,8 +324,10 @@ def run_sweep(
         parallel backends.
     out : str or Path, optional
         Also write the table to this file, Parquet for a ``.parquet`` path (needs pyarrow)
-        and CSV otherwise (checked before any run: it must not be a directory, nor lie
-        under a file).
+        or CSV for a ``.csv`` one, and the scenario (every default spelled out, the grid
+        keys at their values before the sweep) beside it as ``.toml``
+        (:func:`config_path`). Checked before any run: a ``.csv`` or ``.parquet`` path
+        that is not a directory, nor lies under a file.
 
     Returns
     -------
@@ -337,6 +363,7 @@ def run_sweep(
     if out is not None:
         check_out_path("out", out, directory=False)
         table_format("out", out)
+        check_out_path("out", config_path(out), directory=False)
     # Before the per-point checks below, which load a scenario each (~10 ms a point).
     if len(points) * len(seed_list) > MAX_TASKS:
         raise ValueError(
@@ -389,5 +416,25 @@ def run_sweep(
                 cluster.close()
     table = pd.DataFrame([row for rows in results for row in rows or []])
     if out is not None:
-        write_table(table, out, "out")
+        write_table(
+            table,
+            out,
+            "out",
+            header=_sweep_header(out, grid, seed_list),
+            config=_check_scenario(scenario, {}),
+        )
     return table
+
+
+def _sweep_header(
+    out: str | Path, grid: Mapping[str, Sequence[Any]] | None, seeds: list[int]
+) -> str:
+    """The comment lines above a sweep's scenario file: what its table holds and how to
+    re-run a row of it."""
+    name = config_path(out).name
+    keys = ", ".join(grid or {}) or "none"
+    return (
+        f"swarmfly sweep: the scenario of every row of {Path(out).name}; each row overrides\n"
+        f"its grid keys ({keys}) and seed. Seeds: {seeds}.\n"
+        f"Re-run one row with: swarmfly run {name} --seeds SEED --set KEY=VALUE ..."
+    )

@@ -372,13 +372,17 @@ class SimLog:
 
     @property
     def real_time_factor(self) -> float:
-        """Simulated seconds per wall-clock second."""
-        return self.n_steps * self.config.dt / max(self.wall_time, 1e-12)
+        """Simulated seconds per wall-clock second; NaN when the wall time is unknown (a log
+        read by :meth:`load`: files keep no wall time, so a re-run's are identical)."""
+        if not self.wall_time > 0.0:
+            return float("nan")
+        return self.n_steps * self.config.dt / self.wall_time
 
     def cvr_mask(self) -> NDArray[np.bool_]:
         """Samples counted in the mean CVR, ``(B, T)``: before the centroid first comes within
         ``metrics.cvr_goal_distance`` of a static goal (all samples for a target)."""
         a = self.arrays
+        self._check_logged()
         pc = a["p"].mean(axis=2)
         B, T = pc.shape[:2]
         if self.config.goal.kind != "static":
@@ -390,13 +394,16 @@ class SimLog:
         m[:, 0] = True
         return m
 
+    def _check_logged(self) -> None:
+        if self.arrays["t"].shape[0] == 0:
+            raise ValueError("log: logging was disabled for this run, no metrics")
+
     def metrics(self) -> dict[str, NDArray[Any]]:
         """Per-world metrics ``(B,)`` (see :mod:`swarmfly.metrics`), cached."""
         if self._metrics is not None:
             return self._metrics
         a = self.arrays
-        if a["t"].shape[0] == 0:
-            raise ValueError("log: logging was disabled for this run, no metrics")
+        self._check_logged()
         mp = self.config.metrics
         mask = self.cvr_mask()
         c = M.cvr(a["v"], self.config.cvr_v_desired)
@@ -485,10 +492,13 @@ class SimLog:
             if stem is None
             else check_file_stem("stem", os.fspath(stem) if isinstance(stem, os.PathLike) else stem)
         )
+        from ..sweep import check_out_path
+
         out = Path(out_dir)
         if out.exists() and not out.is_dir():
             raise ValueError(f"out_dir: {out} is a file, not a directory (the stem is `stem`)")
-        out.mkdir(parents=True, exist_ok=True)
+        # An empty out_dir, a parent that is a file, no permission: named, before writing.
+        check_out_path("out_dir", out_dir, directory=True)
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
         np.savez_compressed(paths[0], seed=np.int64(seed), **self.arrays)
         cfg = self.config.to_dict()
@@ -512,9 +522,13 @@ class SimLog:
         a = self.arrays
         B, T, N = a["lam"].shape
         wi, ki, ni = np.meshgrid(np.arange(B), np.arange(T), np.arange(N), indexing="ij")
+        cfg = self.config
+        # The control period of each logged row (1-based, t = period * dt): periods 1,
+        # 1 + every, ... and the last (LogParams.every); the row index had been written.
+        period = np.minimum(np.arange(T) * cfg.log.every, cfg.n_steps - 1) + 1
         cols: dict[str, Any] = {
             "world": wi.ravel(),
-            "period": ki.ravel(),
+            "period": period[ki.ravel()],
             "t": a["t"][ki.ravel()],
             "agent": ni.ravel(),
         }
@@ -560,7 +574,9 @@ class SimLog:
         seed = check_seed(f"{what} seed", seed_arr.item())
         cfg = load_config(p.with_suffix(".toml"))
         _check_arrays(what, arrays, cfg)
-        return cls(config=cfg, seed=seed, arrays=arrays)
+        # The run flew its configuration's periods; its wall time is not saved (a re-run's
+        # .npz is bit for bit the same file), so the loaded real_time_factor is NaN.
+        return cls(config=cfg, seed=seed, arrays=arrays, n_steps=cfg.n_steps)
 
 
 def _check_arrays(what: str, arrays: dict[str, NDArray[Any]], cfg: SimConfig) -> None:

@@ -247,3 +247,55 @@ def test_documented_sweep_varies_the_desired_distance(where):
     for v in values:
         cfg = sim.load_config(PRESET, {key: v})
         assert stack_params(StackParams, cfg.stack).flocking.d_des == v, key
+
+
+# ------------------------------------------------------------ 9. what a sweep's files say
+def test_a_sweep_over_array_values_summarises_and_writes_a_rerunnable_scenario(tmp_path, capsys):
+    # A list grid value had ended the CLI in a traceback at its summary (pandas cannot group
+    # by a list), after every run; the table alone had not said what was run.
+    out = tmp_path / "gp.csv"
+    argv = ["sweep", PRESET, "--set", "duration=0.5", "--seeds", "3", "--backend", "serial"]
+    argv += ["--grid", "goal.position=[[100.0,0.0],[150.0,20.0]]", "--quiet", "--out", str(out)]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    rows = [line.split("  ")[0].strip() for line in printed.splitlines()[3:5]]
+    assert rows == ["[100.0, 0.0]", "[150.0, 20.0]"]  # the grid's own order, as TOML
+    import pandas as pd
+
+    table = pd.read_csv(out)
+    side = sweep.config_path(out)
+    assert side == tmp_path / "gp.toml" and str(side) in printed
+    header = [ln for ln in side.read_text().splitlines() if ln.startswith("#")]
+    assert "goal.position" in header[1] and "[3]" in header[1]
+    # The scenario beside the table: the --set applied, the grid key at its base value, and
+    # with the row's override and seed it flies that row again.
+    base = sim.load_config(side)
+    assert base.duration == 0.5 and list(base.goal.position) == [200.0, 0.0]
+    again = sim.load_config(side, {"goal.position": [150.0, 20.0]})
+    m = sim.Simulation(again, seed=3).run().metrics()
+    assert table["seed"].tolist() == [3, 3]
+    assert m["d_n"][0] == table["d_n"][1] and m["cvr_mean"][0] == table["cvr_mean"][1]
+
+
+def test_a_sweep_table_is_csv_or_parquet_by_name(tmp_path, capsys):
+    # x.xlsx had been written as CSV text under an Excel name.
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    for bad in ("x.xlsx", "table", "t.toml"):
+        err = _refused([*grid, "--quiet", "--out", str(tmp_path / bad)], capsys, "--out")
+        assert "give a .csv or .parquet path" in err
+        with pytest.raises(ValueError, match=r"^out: .*give a \.csv or \.parquet path"):
+            sweep.run_sweep(
+                PRESET, {"duration": [0.3]}, 1, progress=False, task_fn=_never_run, out=bad
+            )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_seed_set_where_seeds_decide_is_refused(capsys):
+    # --set seed=5 had been ignored in silence: the runs took --seeds (or the sweep's 0-3).
+    err = _refused(["run", PRESET, *FAST, "--set", "seed=5", "--seeds", "0"], capsys, "--set")
+    assert "--seeds" in err
+    grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--backend", "serial", "--quiet"]
+    _refused([*grid, "--set", "seed=5"], capsys, "--set")
+    # Without --seeds, run flies the scenario's own seed, the one --set gives.
+    assert cli.main(["run", PRESET, *FAST, "--set", "seed=5"]) == 0
+    assert capsys.readouterr().out.startswith("seed 5:")

@@ -826,3 +826,26 @@ def test_the_usage_docs_recipe_reproduces_log_metrics():
         got = eval(expr, env)
         assert np.array_equal(got, eval(want, {"m": m})), line
     assert len(lines) == 3
+
+
+def test_saved_files_say_which_period_and_refuse_bad_places(tmp_path):
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("pyarrow")
+    cfg = sim.load_config("paper-static-goal", {"duration": 2.0, "log.every": 7, "mode": "perfect"})
+    log = sim.Simulation(cfg, seed=0).run()
+    paths = log.save(tmp_path / "run")
+    table = pd.read_parquet(paths[2])
+    # period is the control period of the row (t = period * dt), not the row index.
+    assert sorted(set(table["period"])) == [1, 8, 15, 20]
+    np.testing.assert_allclose(table["t"], table["period"] * cfg.dt, rtol=1e-12)
+    back = sim.SimLog.load(paths[0])
+    assert back.n_steps == cfg.n_steps == log.n_steps
+    assert np.isnan(back.real_time_factor) and log.real_time_factor > 0
+    with pytest.raises(ValueError, match=r"^out_dir: must not be empty"):
+        log.save("")
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(ValueError, match=r"^out_dir: .*f is a file, not a directory"):
+        log.save(tmp_path / "f" / "sub")
+    off = sim.load_config("paper-static-goal", {"duration": 0.3, "log.enabled": False})
+    with pytest.raises(ValueError, match=r"^log: logging was disabled"):
+        sim.Simulation(off, seed=0).run().cvr_mask()
