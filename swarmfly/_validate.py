@@ -566,3 +566,23 @@ def check_required_keys(name: str, data: Mapping[str, Any], cls: type) -> None:
         no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         if f.init and no_default and f.name not in data:
             raise KeyError(f"{name}: missing key {f.name!r}")
+
+
+#: The field metadata that gives how a ``None`` value is written to TOML, which has no
+#: null: ``field(default=..., metadata={TOML_NONE: value})``. Without it a None is left out
+#: of the file and reads back as the default (a gate turned off had come back on).
+TOML_NONE = "toml_none"
+
+
+def check_gate_probability(name: str, value: Any) -> float | None:
+    """A Mahalanobis gate's probability: in (0, 1), or ``None`` or 1 for no gate (returned
+    as None). 1 is the same gate as None: its chi-square quantile is infinite, so every
+    update passes; it is how a scenario file (TOML, no null) writes "off"."""
+    if value is None:
+        return None
+    v = check_scalar(name, value)
+    if v == 1.0:
+        return None
+    if not 0.0 < v < 1.0:
+        raise ValueError(f"{name}: must lie in (0, 1), or be None or 1 (no gate), got {value!r}")
+    return v

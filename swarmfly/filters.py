@@ -30,6 +30,7 @@ from . import _core
 from ._validate import (
     INT64_MAX,
     INT64_MIN,
+    TOML_NONE,
     BuiltFromParams,
     as_array,
     as_covariance,
@@ -38,6 +39,7 @@ from ._validate import (
     as_times,
     as_variances,
     check_bool,
+    check_gate_probability,
     check_required_keys,
     check_scalar,
     check_time,
@@ -163,7 +165,8 @@ class NeighbourFilterParams:
         Seconds without a position update after which a track is dropped.
     gate_probability : float or None
         Mahalanobis gate: an update whose NIS exceeds the chi-square (2 dof) quantile of
-        this probability is rejected and counted. ``None`` disables the gate.
+        this probability is rejected and counted. ``None`` or 1 disables the gate (a scenario
+        file writes 1: TOML has no null).
     """
 
     process_noise: NDArray[np.float64] = field(
@@ -173,7 +176,7 @@ class NeighbourFilterParams:
         default_factory=lambda: np.array([1.0, 1.0, 9.0, 9.0, 4.0, 4.0])
     )
     timeout: float = 2.0
-    gate_probability: float | None = 0.9999
+    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
 
     def __post_init__(self) -> None:
         self.process_noise = _vec6("process_noise", self.process_noise)
@@ -181,11 +184,7 @@ class NeighbourFilterParams:
             "initial_covariance", self.initial_covariance, positive=True
         )
         self.timeout = check_scalar("timeout", self.timeout, positive=True)
-        if self.gate_probability is not None:
-            p = check_scalar("gate_probability", self.gate_probability)
-            if not 0.0 < p < 1.0:
-                raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
-            self.gate_probability = p
+        self.gate_probability = check_gate_probability("gate_probability", self.gate_probability)
 
     def to_core(self) -> _core.NeighbourFilterParams:
         """The C++ options struct (validated once more on the C++ side)."""

@@ -37,6 +37,7 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
+    TOML_NONE,
     BuiltFromParams,
     as_array,
     as_bool_array,
@@ -47,6 +48,7 @@ from ._validate import (
     as_times,
     as_variances,
     check_bool,
+    check_gate_probability,
     check_int,
     check_scalar,
     check_time,
@@ -129,15 +131,6 @@ class DerivedMeasurement(NamedTuple):
     used: int
 
 
-def _gate(p: float | None) -> float | None:
-    if p is None:
-        return None
-    v = check_scalar("gate_probability", p)
-    if not 0.0 < v < 1.0:
-        raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
-    return v
-
-
 @dataclass
 class EnhancedMrseParams:
     """Parameters of :class:`EnhancedMrse` (eq:focal_model).
@@ -161,7 +154,8 @@ class EnhancedMrseParams:
         Diagonal of P at the start (the UAV starts at the origin of its frame L, at rest).
         Entries > 0 and at most 1e30.
     gate_probability : float or None
-        Mahalanobis gate on the self-position updates (chi-square, 2 dof). ``None``: off.
+        Mahalanobis gate on the self-position updates (chi-square, 2 dof). ``None`` or 1:
+        off (a scenario file writes 1: TOML has no null).
     """
 
     tau: float = 0.5
@@ -172,7 +166,7 @@ class EnhancedMrseParams:
     initial_covariance: Array = field(
         default_factory=lambda: np.array([0.01, 0.01, 0.01, 0.01, 0.1, 0.1])
     )
-    gate_probability: float | None = 0.9999
+    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("tau", self.tau, positive=True)
@@ -183,7 +177,7 @@ class EnhancedMrseParams:
         self.initial_covariance = as_variances(
             "initial_covariance", self.initial_covariance, positive=True
         )
-        self.gate_probability = _gate(self.gate_probability)
+        self.gate_probability = check_gate_probability("gate_probability", self.gate_probability)
 
     def to_core(self) -> _core.EnhancedMrseParams:
         """The C++ options struct (validated once more on the C++ side)."""
@@ -219,7 +213,7 @@ class VelocityMrseParams:
     max_baseline : float
         A neighbour's anchor older than this [s] is discarded (>= ``baseline``).
     gate_probability : float or None
-        Mahalanobis gate on the self-velocity updates. ``None``: off.
+        Mahalanobis gate on the self-velocity updates. ``None`` or 1: off.
     """
 
     process_noise: Array = field(default_factory=lambda: np.array([0.0, 0.0, 0.05, 0.05, 1.0, 1.0]))
@@ -228,7 +222,7 @@ class VelocityMrseParams:
     )
     baseline: float = 0.5
     max_baseline: float = 2.0
-    gate_probability: float | None = 0.9999
+    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
 
     def __post_init__(self) -> None:
         self.process_noise = as_variances("process_noise", self.process_noise)
@@ -241,7 +235,7 @@ class VelocityMrseParams:
             raise ValueError(
                 f"max_baseline: must be >= baseline ({self.baseline}), got {self.max_baseline}"
             )
-        self.gate_probability = _gate(self.gate_probability)
+        self.gate_probability = check_gate_probability("gate_probability", self.gate_probability)
 
     def to_core(self) -> _core.VelocityMrseParams:
         """The C++ options struct."""

@@ -258,15 +258,17 @@ def write_table(
 
 
 def check_logged(config: Any, what: str) -> None:
-    """Refuse, before it runs, a configuration whose log is off for a command that needs
-    the log's metrics (``what``, e.g. ``"a sweep"``): it would fly the whole flight, then
-    fail with no metrics. Raises ValueError naming ``log.enabled``."""
+    """Refuse, before it runs, a configuration a command that needs the log's metrics
+    (``what``, e.g. ``"a sweep"``) could not score: it would fly the whole flight, then
+    fail with no metrics. Raises ValueError naming ``log.enabled`` when the log is off, or
+    ``metrics.v_desired`` when CVR's speed is 0 (a controller speed v_D = 0 without it)."""
     if not config.log.enabled:
         raise ValueError(
             f"log.enabled: {what} needs the log for its metrics, so it cannot run with "
             "log.enabled = false; the Python API (swarmfly.sim.Simulation(cfg).run()) "
             "can run without the log"
         )
+    _ = config.cvr_v_desired  # raises naming metrics.v_desired
 
 
 def _check_scenario(scenario: Any, overrides: dict[str, Any]) -> Any:

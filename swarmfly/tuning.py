@@ -53,6 +53,7 @@ from ._validate import (
     as_variances,
     check_allocation,
     check_bool,
+    check_gate_probability,
     check_int,
     check_required_keys,
     check_scalar,
@@ -501,7 +502,7 @@ class TuningOptions:
                 "nis_weight: NIS mode needs nis_weight > 0 (the whiteness terms alone leave "
                 f"the scale of Q and R free), got {self.nis_weight!r}"
             )
-        self.gate_probability = _gate(self.gate_probability)
+        self.gate_probability = check_gate_probability("gate_probability", self.gate_probability)
         if self.timeout is not None:
             self.timeout = check_scalar("timeout", self.timeout, positive=True)
 
@@ -787,15 +788,6 @@ def chi2_interval(probability: float, dof: float, n: int = 1) -> tuple[float, fl
 
 
 # ---- plumbing --------------------------------------------------------------------------
-
-
-def _gate(p: Any) -> float | None:
-    if p is None:
-        return None
-    v = check_scalar("gate_probability", p)
-    if not 0.0 < v < 1.0:
-        raise ValueError(f"gate_probability: must lie in (0, 1) or be None, got {p!r}")
-    return v
 
 
 def _as_log(logs: Any) -> TuningLog:
@@ -1135,7 +1127,7 @@ def evaluate_consistency(
     _check_after_burn_in(log, tr is not None, b)
     pr = _probability(probability)
     tau_v = check_scalar("tau", tau, positive=True)
-    gate = _gate(gate_probability)
+    gate = check_gate_probability("gate_probability", gate_probability)
     tmo = float("inf") if timeout is None else check_scalar("timeout", timeout, positive=True)
     vfa = check_bool("velocity_from_acceleration", velocity_from_acceleration)
     out = _core.evaluate_filter(

@@ -305,8 +305,10 @@ void UvdarParams::validate() const {
   check_positive("uvdar.fov_deg", fov_deg);
   check_range("uvdar.fov_deg", fov_deg, 0.0, 360.0);
   check_positive("uvdar.max_range", max_range);
-  check_nonnegative("uvdar.min_range", min_range);
-  check_range("uvdar.min_range", min_range, 0.0, max_range);
+  // The claimed covariance is evaluated at the measured distance, which min_range floors:
+  // at 0 it had been 0 (a 3-marker row's R of zero, refused by the stack as not positive
+  // definite).
+  check_range("uvdar.min_range", min_range, kUvdarMinRangeLo, max_range);
   check_probability("uvdar.p_three_markers", p_three_markers);
   check_probability("uvdar.p_marker_miss", p_marker_miss);
   check_probability("uvdar.p_dropout", p_dropout);
@@ -342,8 +344,11 @@ void VioParams::validate() const {
   check_positive("vio.blur_speed", blur_speed);
   check_nonnegative("vio.texture_loss_rate", texture_loss_rate);
   check_nonnegative("vio.sudden_loss_rate", sudden_loss_rate);
-  if (max_features < 1)
-    fail("vio.max_features", "must be >= 1, got " + std::to_string(max_features));
+  // At most kVioFeaturesMax: the birth draws' table has max_features + 1 entries per agent
+  // kind (2**31 - 1 had asked for ~16 GiB); a VIO tracker holds hundreds.
+  if (max_features < 1 || max_features > kVioFeaturesMax)
+    fail("vio.max_features", "must lie in [1, " + std::to_string(kVioFeaturesMax) + "], got " +
+                                 std::to_string(max_features));
   if (min_features < 0)
     fail("vio.min_features", "must be >= 0, got " + std::to_string(min_features));
   check_positive("vio.footprint", footprint);
@@ -376,7 +381,9 @@ void CommParams::validate() const {
 }
 
 void TargetSensorParams::validate() const {
-  check_positive("target_sensor.sigma0", sigma0);
+  // From the double epsilon, as the UVDAR sigmas: 1e-160 had squared to an R of zero.
+  if (!(sigma0 >= kSigmaMin && sigma0 <= 1e3))
+    fail("target_sensor.sigma0", "must lie in [2.2e-16, 1000] m, got " + fmt(sigma0));
   check_nonnegative("target_sensor.sigma_rel", sigma_rel);
   if (!(max_range > 0.0)) fail("target_sensor.max_range", "must be > 0, got " + fmt(max_range));
   check_probability("target_sensor.p_miss", p_miss);
@@ -479,7 +486,12 @@ namespace {
     cr = p.radial_sigma_1;
     cl = p.lateral_rel_3 * p.distance_guess_1;
   }
-  const double vr = p.claim_scale * (cr * cr), vl = p.claim_scale * (cl * cl);
+  double vr = p.claim_scale * (cr * cr), vl = p.claim_scale * (cl * cl);
+  // At most kClaimConditionMax between the two: a thinner ellipse, rotated, rounds to an
+  // indefinite R (a 2-marker row with radial_rel_2 = 1e-12 had been refused by the stack).
+  const double floor = std::max(vr, vl) / kClaimConditionMax;
+  vr = std::max(vr, floor);
+  vl = std::max(vl, floor);
   out.visible = true;
   out.z[0] = d_meas * c;
   out.z[1] = d_meas * s;

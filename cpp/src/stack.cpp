@@ -450,7 +450,11 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     s.mrse.reset(t, x0, Mat6(P.mrse.initial_covariance.asDiagonal()));
     s.fused.p = Vec2::Zero();
     s.fused.v = x0.segment<2>(2);
+    // The acceleration limit of the first command starts from this velocity, held to the
+    // speed limit: a VIO velocity above v_max had let the first commands exceed it.
     s.v_cmd = s.fused.v;
+    const double speed = s.v_cmd.norm();
+    if (speed > P.flocking.v_max) s.v_cmd *= P.flocking.v_max / speed;
     s.t = t - P.nominal_period;
   }
   const double t_prev = s.t;

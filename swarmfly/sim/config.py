@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import TIME_MAX, check_scalar, dataclass_from_dict
+from .._validate import TIME_MAX, TOML_NONE, check_scalar, dataclass_from_dict
 from ._common import (
     OWN_CHECK,
     check_bool,
@@ -340,6 +340,7 @@ class SimConfig:
                 # spelling out its defaults would invite edits that change nothing
                 full["velocity"].pop("flocking", None)
             self.stack = full
+            self._check_stack_against_sensors()
         else:
             if self.stack:
                 raise ValueError(
@@ -355,6 +356,27 @@ class SimConfig:
             )
             check_table_types(cls, self.control, "control")
             self.control = config_to_dict(dataclass_from_dict(cls, self.control, "control"))
+
+    def _check_stack_against_sensors(self) -> None:
+        """Values each valid alone that the stack would refuse together, named by their
+        keys at load (they had failed in the first period, naming a frame field)."""
+        c_f = self.stack["fusion"]["max_features"]
+        if self.vio.max_features > c_f:
+            raise ValueError(
+                f"vio.max_features: must be <= stack.fusion.max_features (C_f = {c_f:g}, "
+                "the count eq:lambdat divides by; the stack refuses larger counts), got "
+                f"{self.vio.max_features}"
+            )
+        vel = self.stack["velocity"]
+        if (
+            not self.comm.enabled
+            and self.stack["velocity_estimator"]
+            and 0 <= vel["self_id"] < self.n_agents
+        ):
+            raise ValueError(
+                "stack.velocity.self_id: must not be an agent index in "
+                f"[0, {self.n_agents}) (the tracks' ids), got {vel['self_id']}"
+            )
 
     def _controller_params(self) -> Any:
         """The params dataclass of the controller the mode flies (``[stack.flocking]``, or
@@ -494,10 +516,20 @@ def _read_toml(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"{path}: not UTF-8 text, as TOML must be ({exc})") from None
 
 
+def _field_to_dict(obj: Any, f: dataclasses.Field[Any]) -> Any:
+    """One field of a dataclass as config_to_dict writes it: a None with a TOML spelling
+    (``TOML_NONE`` metadata, e.g. a gate's 1 = off) as that spelling, so it survives a
+    TOML file."""
+    v = getattr(obj, f.name)
+    if v is None and TOML_NONE in f.metadata:
+        return f.metadata[TOML_NONE]
+    return config_to_dict(v)
+
+
 def config_to_dict(obj: Any) -> Any:
     """Recursively turn dataclasses (and tuples) into dicts and lists."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: _field_to_dict(obj, f) for f in dataclasses.fields(obj)}
     if isinstance(obj, (tuple, list)):
         return [config_to_dict(x) for x in obj]
     if isinstance(obj, np.ndarray):

@@ -42,8 +42,11 @@ from ._common import (
 __all__ = [
     "GROUND_PRESETS",
     "UVDAR_CAMERA_HZ",
+    "UVDAR_CLAIM_CONDITION_MAX",
+    "UVDAR_MIN_RANGE_LO",
     "UVDAR_RANGE_MAX",
     "UVDAR_SIGMA_MIN",
+    "VIO_FEATURES_MAX",
     "Comm",
     "CommMessages",
     "CommParams",
@@ -101,6 +104,20 @@ UVDAR_RANGE_MAX = 1000.0
 #: sigmas of the claimed covariance far from underflow.
 UVDAR_SIGMA_MIN = float(np.finfo(np.float64).eps)
 
+#: Smallest ``uvdar.min_range`` [m]: the measured distance, at which the claimed covariance
+#: is evaluated, is at least ``min_range``; at 0 a 3-marker row had claimed R = 0.
+UVDAR_MIN_RANGE_LO = 0.01
+
+#: Largest ratio of the two claimed UVDAR variances (radial, lateral): the smaller is
+#: raised to the larger / this. A thinner ellipse, rotated into L, rounds to an indefinite
+#: R (a 2-marker row with ``radial_rel_2 = 1e-12`` had been refused by the stack); the
+#: defaults' ratio stays below 10^3.
+UVDAR_CLAIM_CONDITION_MAX = 1e12
+
+#: Largest ``vio.max_features``: the birth draws' table has ``max_features + 1`` entries
+#: (2**31 - 1 had asked for ~16 GiB); a VIO tracker holds hundreds (VINS-Mono: 150-200).
+VIO_FEATURES_MAX = 100_000
+
 
 @dataclass
 class UvdarParams:
@@ -123,7 +140,8 @@ class UvdarParams:
         split. 30 m covers d_des + 3 sigma_d of the real flights, which is what the paper's
         experiment needs to be possible at all. At most ``UVDAR_RANGE_MAX`` = 1 km.
     min_range : float
-        Closer than this the markers leave the image [m]. Default 0.5 m.
+        Closer than this the markers leave the image [m]. Default 0.5 m; at least
+        ``UVDAR_MIN_RANGE_LO`` = 0.01 m (the measured distance is floored at it).
     p_three_markers : float
         Probability that three markers face the camera (otherwise two), before misses.
         Default 0.5 (a UAV shows 2 or 3 of its arm markers depending on its yaw).
@@ -195,7 +213,7 @@ class UvdarParams:
             n + "max_range", self.max_range, positive=True, hi=UVDAR_RANGE_MAX
         )
         self.min_range = check_scalar(
-            n + "min_range", self.min_range, nonnegative=True, hi=self.max_range
+            n + "min_range", self.min_range, lo=UVDAR_MIN_RANGE_LO, hi=self.max_range
         )
         for name in ("p_three_markers", "p_marker_miss", "p_dropout", "p_false"):
             setattr(self, name, check_scalar(n + name, getattr(self, name), lo=0.0, hi=1.0))
@@ -330,6 +348,8 @@ class Uvdar:
         c, s = np.cos(b_meas), np.sin(b_meas)
         z = np.stack([d_meas * c, d_meas * s], axis=1)
         vr, vl = p.claim_scale * cr**2, p.claim_scale * cl**2
+        floor = np.maximum(vr, vl) / UVDAR_CLAIM_CONDITION_MAX  # as the core's measure_row
+        vr, vl = np.maximum(vr, floor), np.maximum(vl, floor)
         R = np.empty((M, 2, 2))
         R[:, 0, 0] = vr * c * c + vl * s * s
         R[:, 1, 1] = vr * s * s + vl * c * c
@@ -462,7 +482,9 @@ class VioParams:
         Rate of sudden loss events (light change, glare) [1/s], each killing
         ``sudden_loss_fraction`` of the tracks.
     max_features : int
-        C_f, the tracker's maximum. Default 200 (DESIGN, VINS-Mono ``max_cnt``).
+        C_f, the tracker's maximum. Default 200 (DESIGN, VINS-Mono ``max_cnt``); at most
+        ``VIO_FEATURES_MAX`` = 100,000, and in stack mode at most
+        ``stack.fusion.max_features`` (the stack refuses larger counts).
     min_features : int
         VIO declared failed below this count, at most ``max_features``. Default 5 (DESIGN).
     footprint : float
@@ -521,7 +543,9 @@ class VioParams:
         self.sudden_loss_rate = check_scalar(
             n + "sudden_loss_rate", self.sudden_loss_rate, nonnegative=True
         )
-        self.max_features = check_positive_int(n + "max_features", self.max_features)
+        self.max_features = check_positive_int(
+            n + "max_features", self.max_features, maximum=VIO_FEATURES_MAX
+        )
         self.min_features = check_positive_int(n + "min_features", self.min_features, 0)
         if self.min_features > self.max_features:
             raise ValueError(
@@ -799,7 +823,7 @@ class TargetSensorParams:
     Attributes
     ----------
     sigma0 : float
-        Noise sigma at zero distance [m], at most 1 km. Default 0.3 m.
+        Noise sigma at zero distance [m], in [``UVDAR_SIGMA_MIN``, 1 km]. Default 0.3 m.
     sigma_rel : float
         Noise sigma growth per metre of distance, at most 1 (a sigma equal to the
         distance). Default 0.02.
@@ -815,7 +839,7 @@ class TargetSensorParams:
     p_miss: float = 0.0
 
     def __post_init__(self) -> None:
-        self.sigma0 = check_scalar("target_sensor.sigma0", self.sigma0, positive=True, hi=1e3)
+        self.sigma0 = check_scalar("target_sensor.sigma0", self.sigma0, lo=UVDAR_SIGMA_MIN, hi=1e3)
         self.sigma_rel = check_scalar(
             "target_sensor.sigma_rel", self.sigma_rel, nonnegative=True, hi=1.0
         )

@@ -299,3 +299,13 @@ def test_a_seed_set_where_seeds_decide_is_refused(capsys):
     # Without --seeds, run flies the scenario's own seed, the one --set gives.
     assert cli.main(["run", PRESET, *FAST, "--set", "seed=5"]) == 0
     assert capsys.readouterr().out.startswith("seed 5:")
+
+
+def test_a_run_it_could_not_score_is_refused_before_flying(capsys):
+    # v_D = 0 (documented >= 0) flew the whole run, then failed at the metrics, saving nothing.
+    err = _refused(["run", PRESET, *FAST, "--set", "control.v_D=0.0"], capsys, "metrics.v_desired")
+    assert "control.v_D" in err
+    grid = ["sweep", PRESET, *FAST, "--grid", "n_agents=[3]", "--seeds", "0"]
+    _refused(
+        [*grid, "--backend", "serial", "--set", "control.v_D=0.0"], capsys, "metrics.v_desired"
+    )

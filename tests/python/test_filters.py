@@ -237,7 +237,7 @@ def test_bad_predict_and_lookup(bank):
         (dict(initial_covariance=[np.nan] * 6), "initial_covariance"),
         (dict(timeout=0.0), "timeout"),
         (dict(timeout=np.nan), "timeout"),
-        (dict(gate_probability=1.0), "gate_probability"),
+        (dict(gate_probability=1.5), "gate_probability"),
         (dict(gate_probability=-0.1), "gate_probability"),
     ],
 )

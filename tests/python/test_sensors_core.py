@@ -444,3 +444,41 @@ def test_frames_kept_across_periods_stay_as_they_were():
         for k in c:
             assert np.array_equal(f[k], c[k], equal_nan=True), k
             assert f[k].flags.writeable and f[k].flags.c_contiguous, k
+
+
+@pytest.mark.parametrize("impl", ["cpp", "numpy"])
+@pytest.mark.parametrize("three", [True, False])
+def test_a_thin_sensor_claims_a_positive_definite_covariance(three, impl):
+    # radial_rel = 1e-12 against a lateral sigma of ~1 m: the rotated R had rounded to an
+    # indefinite matrix, which the stack refused (a valid scenario aborted in its first
+    # second). The smaller variance is raised to the larger / UVDAR_CLAIM_CONDITION_MAX.
+    from swarmfly._validate import det2_kept
+    from swarmfly.sim.sensors import UVDAR_CLAIM_CONDITION_MAX
+
+    n = 20000
+    rng = np.random.default_rng(1)
+    d = rng.uniform(0.05, 25.0, n)
+    bearing = rng.uniform(-2, 2, n)
+    rel = d[:, None] * np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
+    prm = UvdarParams(
+        p_dropout=0,
+        p_false=0,
+        p_marker_miss=0,
+        p_three_markers=float(three),
+        radial_rel_3=1e-12,
+        lateral_rel_3=0.05,
+        radial_rel_2=1e-12,
+        lateral_abs_2=1.0,
+        min_range=0.01,
+    )
+    if impl == "cpp":
+        vis, z, R = _core.uvdar_measure(prm.to_core(), 5, rel, bearing)
+    else:
+        vis, z, R = Uvdar(prm, np.random.default_rng(5)).measure(rel, bearing)
+    assert vis.all()
+    assert np.all(R[:, 0, 0] > 0) and np.all(det2_kept(R) > 0)
+    eig = np.linalg.eigvalsh(R)
+    # the larger variance is the model's own lateral one, the smaller its 1e-12 share
+    lateral = 0.05 * np.linalg.norm(z, axis=1) if three else np.full(n, 1.0)
+    np.testing.assert_allclose(eig[:, 1], lateral**2, rtol=1e-6)
+    np.testing.assert_allclose(eig[:, 0] * UVDAR_CLAIM_CONDITION_MAX, lateral**2, rtol=1e-3)

@@ -569,3 +569,81 @@ def test_a_stack_without_step_is_refused_at_construction(stack):
 def test_a_sweep_task_fn_must_be_callable():
     with pytest.raises(ValueError, match=r"^task_fn: must be callable"):
         sweep.run_sweep(PRESET, {"duration": [0.3]}, seeds=[0], progress=False, task_fn=3)
+
+
+# --------------------------------------------------- valid-config fuzz: named at load
+@pytest.mark.parametrize(
+    ("over", "match"),
+    [
+        # a 3-marker row at the floored distance 0 had claimed R = 0 (the run aborted)
+        ({"uvdar.min_range": 0.0}, r"^uvdar\.min_range: "),
+        # the stack refuses counts above C_f: it had failed in the first period on vio_count
+        ({"vio.max_features": 300}, r"^vio\.max_features: must be <= stack\.fusion\.max_"),
+        ({"stack.fusion.max_features": 150.0}, r"^vio\.max_features: must be <= stack\.fus"),
+        # the birth table would have taken ~16 GiB
+        ({"vio.max_features": 2**31 - 1}, r"^vio\.max_features: "),
+        # named as the stack's own field (velocity.self_id) only once the stack was built
+        ({"stack.velocity.self_id": 2}, r"^stack\.velocity\.self_id: must not be an agent"),
+        ({"target_sensor.sigma0": 1e-160}, r"^target_sensor\.sigma0: "),
+    ],
+)
+def test_values_the_flight_would_refuse_are_named_at_load(over, match):
+    with pytest.raises(ValueError, match=match):
+        sim.load_config("paper-static-goal", over)
+
+
+def test_self_id_may_be_an_agent_index_when_algorithm_1_does_not_run():
+    for over in ({"comm.enabled": True}, {"stack.velocity_estimator": False}):
+        sim.load_config("paper-static-goal", {"stack.velocity.self_id": 2, **over})
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"uvdar.radial_rel_2": 1e-12},
+        {"uvdar.radial_rel_3": 1e-12},
+        {"uvdar.lateral_abs_2": 1e-8},
+        {"uvdar.radial_sigma_1": 1e-9},
+        {"uvdar.min_range": 0.01, "uvdar.non_gaussian": True},
+    ],
+)
+def test_thin_or_near_sensors_fly(over):
+    # Each had aborted with "obs_R[k]: must be positive definite" within a second.
+    cfg = sim.load_config("paper-static-goal", {"duration": 2.0, **over})
+    log = sim.Simulation(cfg, seed=0).run()
+    assert np.isfinite(log["v_cmd"]).all()
+
+
+def test_a_gate_turned_off_survives_the_saved_file(tmp_path):
+    # TOML has no null: None had been left out and read back as the default 0.9999 gate, so
+    # `swarmfly run` on the saved file flew another run (d_n 21.9 m against 13.4 m).
+    over = {"duration": 4.0, "uvdar.p_false": 0.3, "stack.bank.gate_probability": None}
+    cfg = sim.load_config("paper-static-goal", {**over, "stack.mrse.gate_probability": None})
+    log = sim.Simulation(cfg, seed=3).run()
+    paths = log.save(tmp_path)
+    assert "gate_probability = 1.0" in paths[1].read_text()
+    again = sim.load_config(paths[1])
+    assert again.stack["bank"]["gate_probability"] == 1.0
+    assert again.stack["target"]["gate_probability"] == 0.9999  # not given: the default
+    from swarmfly.stack import StackParams
+
+    built = C.dataclass_from_dict(StackParams, again.stack, "stack")
+    assert built.bank.gate_probability is None and built.mrse.gate_probability is None
+    rerun = sim.Simulation(again, seed=3).run()
+    for k, a in log.arrays.items():
+        np.testing.assert_array_equal(rerun.arrays[k], a, err_msg=k)
+    # the same gate without the file: off either way
+    ones = {"stack.bank.gate_probability": 1.0, "stack.mrse.gate_probability": 1.0}
+    cfg_1 = sim.load_config("paper-static-goal", {**over, **ones})
+    np.testing.assert_array_equal(sim.Simulation(cfg_1, seed=3).run()["p"], log["p"])
+
+
+def test_the_first_commands_keep_the_speed_limit():
+    # The first period's acceleration limit had started from the (noisy, unlimited) VIO
+    # velocity: commands of 4.8 m/s under v_max = 2 m/s, decaying by a_max dt a period.
+    v_max = 2.0
+    over = {"duration": 1.0, "vio.vel_noise": 3.0, "stack.flocking.v_max": v_max}
+    cfg = sim.load_config("paper-static-goal", {**over, "stack.flocking.v_D": v_max})
+    for seed in range(3):
+        speed = np.linalg.norm(sim.Simulation(cfg, seed=seed).run()["v_cmd"], axis=-1)
+        assert speed.max() <= v_max * (1 + 1e-12)

@@ -134,6 +134,22 @@ class BinomialTable {
 };
 
 // ------------------------------------------------------------------------------ params
+/// Smallest uvdar.min_range [m] (swarmfly.sim.sensors.UVDAR_MIN_RANGE_LO): the measured
+/// distance, at which the claimed covariance is evaluated, is at least min_range, so the
+/// relative sigmas (>= 2.2e-16 per metre) claim a variance far from underflow.
+constexpr double kUvdarMinRangeLo = 0.01;
+/// Largest ratio of the two claimed UVDAR variances (radial, lateral): the smaller is raised
+/// to the larger / this (swarmfly.sim.sensors.UVDAR_CLAIM_CONDITION_MAX). A thinner ellipse,
+/// rotated into L, rounds to an indefinite R; no configuration within the documented bounds
+/// of usable sensors comes near it (the defaults' ratio is below 10^3).
+constexpr double kClaimConditionMax = 1e12;
+/// Largest vio.max_features (swarmfly.sim.sensors.VIO_FEATURES_MAX): the birth draws'
+/// table has max_features + 1 entries.
+constexpr int kVioFeaturesMax = 100000;
+/// Smallest sigma of the sensor models, the double epsilon [m, or per metre]
+/// (swarmfly.sim.sensors.UVDAR_SIGMA_MIN).
+constexpr double kSigmaMin = 2.220446049250313e-16;
+
 /// UVDAR relative-position sensor (defaults and meaning: swarmfly.sim.sensors.UvdarParams).
 struct UvdarParams {
   double rate_hz = 10.0;           ///< output rate [Hz]
