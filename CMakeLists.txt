@@ -41,8 +41,8 @@ if(SWARMFLY_WERROR)
 endif()
 target_compile_options(swarmfly_core PRIVATE ${SWARMFLY_WARNINGS})
 if(SWARMFLY_SANITIZE)
-  target_compile_options(swarmfly_core PUBLIC -fsanitize=address,undefined -fno-omit-frame-pointer)
-  target_link_options(swarmfly_core PUBLIC -fsanitize=address,undefined)
+  target_compile_options(swarmfly_core PUBLIC -fsanitize=address,undefined,float-cast-overflow -fno-omit-frame-pointer)
+  target_link_options(swarmfly_core PUBLIC -fsanitize=address,undefined,float-cast-overflow)
 endif()
 
 # ---- Python module ----

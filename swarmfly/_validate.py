@@ -372,7 +372,8 @@ def spd2_fault(stack: NDArray[np.float64]) -> tuple[int, str] | None:
     asym = np.abs(stack[:, 0, 1] - stack[:, 1, 0]) > 1e-9 * scale
     if np.any(asym):
         return int(np.argmax(asym)), "symmetric"
-    bad = (stack[:, 0, 0] <= 0) | (det2_kept(stack) <= 0)
+    # a normal determinant, as the core's: a subnormal one inverts to inf
+    bad = (stack[:, 0, 0] <= 0) | (det2_kept(stack) < np.finfo(np.float64).tiny)
     if np.any(bad):
         return int(np.argmax(bad)), "positive definite"
     return None

@@ -63,7 +63,11 @@ void dynamics_decay(const DynamicsParams& prm, std::size_t n, double dt, const d
 void step_dynamics(const DynamicsParams& prm, std::size_t n, double dt, const double* v_cmd,
                    const double* heading_cmd, const double* tau, const double* decay,
                    const double* gust_noise, const DynamicsStart& from, DynamicsState s) {
+  // The params as the binding checks them (a C++ caller's gust_tau = -1 had flown to NaN,
+  // substeps = 0 divided by zero), and dt within the filters' time bound (1e308 was taken).
+  prm.validate();
   if (!(dt > 0.0) || !std::isfinite(dt)) fail("dt", "must be finite and > 0, got " + fmt(dt));
+  check_period("dt", dt);
   const double h = dt / prm.substeps;
   const bool gusty = prm.gust_sigma > 0.0;
   if (gusty && gust_noise == nullptr) fail("gust_noise", "required when gust_sigma > 0");

@@ -211,12 +211,20 @@ double wrap_angle(double a) {
   return wrap(a);
 }
 
+// The checked entries validate their params and arguments as flocking_command does: a NaN
+// distance had given a NaN speed, weight_kappa = -5 weights rising with theta, a NaN
+// bearing an error naming weight_function.
 double group_speed(const FlockingParams& prm, double r) {
+  prm.validate();
+  if (!(r >= 0.0) || !std::isfinite(r)) fail("r", "must be finite and >= 0, got " + fmt(r));
   return group_speed_core(prm, r);
 }
 
 std::vector<double> neighbour_weights(const FlockingParams& prm, const std::vector<double>& phi,
                                       double psi) {
+  prm.validate();
+  for (double x : phi) check_finite("phi", x);
+  check_finite("psi", psi);
   std::vector<double> w(phi.size());
   double sum = 0.0;
   for (std::size_t i = 0; i < phi.size(); ++i) {
@@ -557,6 +565,11 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
 double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
                           double margin_deg) {
   check_finite("preferred", preferred);
+  check_finite("preferred", preferred);
+  if (!(fov_deg > 0.0 && fov_deg <= 360.0))
+    fail("fov_deg", "must lie in (0, 360], got " + fmt(fov_deg));
+  if (!(margin_deg >= 0.0) || !std::isfinite(margin_deg))
+    fail("margin_deg", "must be finite and >= 0, got " + fmt(margin_deg));
   const double half = (0.5 * (360.0 - fov_deg) + margin_deg) * kDeg;
   if (bearings.empty() || !(half > 0.0)) return wrap(preferred);
   for (double b : bearings) check_finite("bearings", b);

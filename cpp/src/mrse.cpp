@@ -11,6 +11,19 @@
 namespace swarmfly {
 
 namespace {
+// A filter's state covariance as its initial_covariance: entries at most kMaxVariance (1e30);
+// P0 = 1e300 I had predicted to inf and updated the state to NaN, reported as applied.
+void check_state_covariance(const char* field, const Mat6& P) {
+  const double amax = P.cwiseAbs().maxCoeff();
+  if (!(amax <= kMaxVariance))
+    fail(field,
+         "entries must be at most 1e30 in magnitude (a prediction's variance would overflow "
+         "its innovation's determinant), got " +
+             fmt(amax));
+}
+}  // namespace
+
+namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
@@ -205,6 +218,7 @@ void EnhancedMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_time_stamp("t0", t0);
   check_magnitude("x0", x0);
   check_covariance_psd("P0", P0);
+  check_state_covariance("P0", P0);
   t_ = t0;
   x_ = x0;
   P_ = 0.5 * (P0 + P0.transpose());
@@ -298,6 +312,7 @@ void VelocityMrse::reset(double t0, const Vec6& x0, const Mat6& P0) {
   check_time_stamp("t0", t0);
   check_magnitude("x0", x0);
   check_covariance_psd("P0", P0);
+  check_state_covariance("P0", P0);
   t_ = t0;
   x_ = x0;
   P_ = 0.5 * (P0 + P0.transpose());

@@ -52,10 +52,13 @@ UpdateResult NeighbourBank::update_velocity(std::int64_t id, double t, const Vec
 UpdateResult NeighbourBank::update(std::int64_t id, double t, Observed rows, const Vec2& z,
                                    const Mat2& R) {
   check_time_stamp("t", t);
-  check_finite("z", z);
+  // Within 1e150 as every input of the core: z = 1e300 had given an inf NIS, applied.
+  check_magnitude("z", z);
   check_covariance2("R", R);
-  if (rows == Observed::Acceleration)
-    fail("rows", "the neighbour model observes position or velocity");
+  // Any value but these two: an Observed cast from 5 had read past the track.
+  if (rows != Observed::Position && rows != Observed::Velocity)
+    fail("rows", "the neighbour model observes Position (0) or Velocity (2), got " +
+                     std::to_string(static_cast<int>(rows)));
   return update_unchecked(id, t, rows, z, R);
 }
 

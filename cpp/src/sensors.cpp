@@ -593,6 +593,19 @@ void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
   for (std::size_t k = 0; k < 2 * bn; ++k)
     if (!std::isfinite(view.p[k]) || !std::isfinite(view.p_prev[k]))
       fail("p", "positions must be finite");
+  // The rest of the truth as well: a NaN heading had dropped an agent's detections in
+  // silence, a NaN v_send had become NaN message payloads, an inf acc_mean an inf IMU.
+  const auto finite = [](const char* field, const double* x, std::size_t n) {
+    for (std::size_t k = 0; k < n; ++k)
+      if (!std::isfinite(x[k]))
+        fail(field, "must be finite, entry " + std::to_string(k) + " is not");
+  };
+  finite("v", view.v, 2 * bn);
+  finite("heading", view.heading, bn);
+  finite("heading_prev", view.heading_prev, bn);
+  finite("acc_mean", view.acc_mean, 2 * bn);
+  finite("v_send", view.v_send, 2 * bn);
+  if (view.target_p != nullptr) finite("target_p", view.target_p, 2 * static_cast<std::size_t>(B_));
   sense_uvdar(view);
   sense_imu(view, out.imu_acc);
   sense_vio(view, out);

@@ -55,7 +55,8 @@ inline void check_cov_row(const char* field, const double* R, std::size_t i) {
   // tolerance, and det2_kept is its determinant. Anything else goes to the full check.
   // within_magnitude: finite and at most 1e150 (beyond, the determinant overflows to inf).
   const bool ok = within_magnitude(r[0]) && within_magnitude(r[1]) && within_magnitude(r[3]) &&
-                  r[1] == r[2] && r[0] > 0.0 && r[0] * r[3] - r[1] * r[2] > 0.0;
+                  r[1] == r[2] && r[0] > 0.0 &&
+                  r[0] * r[3] - r[1] * r[2] >= std::numeric_limits<double>::min();
   if (!ok) cov_row_error(field, R, i);
 }
 

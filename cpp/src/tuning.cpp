@@ -562,7 +562,8 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
   if (!x0.empty() && x0.size() != 6 * runs()) fail("x0", "must have 6 entries per run");
   for (double v : x0) check_finite("x0", v);
   for (double v : u) check_finite("u", v);
-  for (double v : truth) check_finite("truth", v);
+  // Within 1e150 as the Python side bounds them: 1e300 had given an inf NEES / NIS.
+  for (double v : truth) check_magnitude("truth", v);
   for (std::size_t r = 0; r < runs(); ++r) {
     const std::size_t b = run_offsets[r];
     if (x0.empty() && kind[b] != static_cast<std::int8_t>(TuningKind::Position))
@@ -578,8 +579,9 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
         fail("kind", "row " + std::to_string(i) + " has kind " + std::to_string(kind[i]) +
                          "; must be -1 (none), 0 (position), 1 (velocity) or 2 (acceleration)");
       if (kind[i] < 0) continue;
-      if (!std::isfinite(z[2 * i]) || !std::isfinite(z[2 * i + 1]))
-        fail("z", "row " + std::to_string(i) + " is a measurement but z is not finite");
+      if (!within_magnitude(z[2 * i]) || !within_magnitude(z[2 * i + 1]))
+        fail("z", "row " + std::to_string(i) +
+                      " is a measurement but z is not finite and at most 1e150 in magnitude");
       check_covariance2("R",
                         Eigen::Map<const Eigen::Matrix<double, 2, 2, Eigen::RowMajor>>(&R[4 * i]));
     }

@@ -68,6 +68,9 @@ Mat2 sqrt_cov(const Mat2& P) {
 std::vector<NeighbourEstimate> VelocityEstimator::neighbourhood_of(
     const VelocityEstimatorParams& params, const std::vector<NeighbourEstimate>& obs,
     const std::vector<int>& focal_neighbourhood, std::size_t i, const Vec2& /*v_self*/) {
+  if (i >= obs.size())  // desired_velocity's too: obs[i] had been read out of bounds
+    throw std::out_of_range("i: " + std::to_string(i) + " is not an index of obs (size " +
+                            std::to_string(obs.size()) + ")");
   const NeighbourEstimate& oi = obs[i];
   // get_nbhd: candidates O^f \ {i} seen from i (and f itself under FocalRule::Candidate).
   std::vector<NeighbourEstimate> cand;

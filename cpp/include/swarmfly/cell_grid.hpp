@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <stdexcept>
 #include <vector>
 
 namespace swarmfly {
@@ -25,20 +26,27 @@ struct CellGrid {
 
   void build(const double* p, int n, double radius) {
     double lx = p[0], hx = p[0], ly = p[1], hy = p[1];
+    // min / max skip a NaN, whose cell index had then been a NaN cast to int64.
+    bool finite = std::isfinite(p[0]) & std::isfinite(p[1]);
     for (int i = 1; i < n; ++i) {
       lx = std::min(lx, p[2 * i]);
       hx = std::max(hx, p[2 * i]);
       ly = std::min(ly, p[2 * i + 1]);
       hy = std::max(hy, p[2 * i + 1]);
+      finite &= std::isfinite(p[2 * i]) & std::isfinite(p[2 * i + 1]);
     }
+    if (!finite) throw std::invalid_argument("p: positions must be finite");
+    // A span beyond the double range has no cell size: the doubling below had looped.
+    if (!std::isfinite(hx - lx) || !std::isfinite(hy - ly))
+      throw std::invalid_argument("p: positions must lie within 1e308 of each other");
     const double max_cells = 4.0 * n + 1024.0;
     cell = std::max({radius, 1e-9, std::sqrt((hx - lx) * (hy - ly) / max_cells)});
-    for (;;) {  // the area bound can still leave too many cells for a thin strip
-      nx = static_cast<std::int64_t>((hx - lx) / cell) + 1;
-      ny = static_cast<std::int64_t>((hy - ly) / cell) + 1;
-      if (static_cast<double>(nx) * static_cast<double>(ny) <= max_cells) break;
+    // The area bound can still leave too many cells for a thin strip. Counted in doubles
+    // and converted only once bounded: an agent 3e20 m away had overflowed the int64 count.
+    while (std::floor((hx - lx) / cell + 1.0) * std::floor((hy - ly) / cell + 1.0) > max_cells)
       cell *= 2.0;
-    }
+    nx = static_cast<std::int64_t>((hx - lx) / cell) + 1;
+    ny = static_cast<std::int64_t>((hy - ly) / cell) + 1;
     x0 = lx;
     y0 = ly;
     start.assign(static_cast<std::size_t>(nx * ny + 1), 0);

@@ -185,8 +185,10 @@ inline void check_covariance2(const char* field, const Eigen::Matrix2d& R) {
   const double scale = R.cwiseAbs().maxCoeff();
   if (std::abs(R(0, 1) - R(1, 0)) > 1e-9 * scale)
     fail(field, "must be symmetric, got off-diagonal " + fmt(R(0, 1)) + " and " + fmt(R(1, 0)));
+  // A normal determinant (>= DBL_MIN, 2.2e-308): a subnormal one (R = 1e-155 I) passed
+  // "> 0" and then inverted to inf, a NaN fix reported as a result.
   const double det = det2_kept(R(0, 0), R(0, 1), R(1, 0), R(1, 1));
-  if (!(R(0, 0) > 0.0) || !(det > 0.0))
+  if (!(R(0, 0) > 0.0) || !(det >= std::numeric_limits<double>::min()))
     fail(field, "must be positive definite, got diagonal (" + fmt(R(0, 0)) + ", " + fmt(R(1, 1)) +
                     ") and determinant " + fmt(det));
 }
