@@ -20,6 +20,9 @@ void AdaptiveFusionParams::validate() const {
 namespace {
 // eq:lambdat: (c_f / C_f) * (sum t_i / (t_A C_f)).
 double lambda_estimate_unchecked(double c_f, double C_f, double age_sum, double t_A) {
+  // No features (or no age) is no confidence: 0, where 0 * inf had given NaN for an
+  // age_sum / (t_A C_f) that overflows (the same value, bit for bit, everywhere else).
+  if (c_f == 0.0 || age_sum == 0.0) return 0.0;
   return (c_f / C_f) * (age_sum / (t_A * C_f));
 }
 

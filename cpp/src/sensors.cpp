@@ -586,6 +586,13 @@ SensorSuite::SensorSuite(int n_worlds, int n_agents, const SensorParams& params,
   k_hi_.resize(static_cast<std::size_t>(N_));
 }
 
+namespace {
+// The message of a non-finite truth entry, out of the checking loops.
+[[noreturn]] __attribute__((noinline, cold)) void not_finite(const char* field, std::size_t k) {
+  fail(field, "must be finite, entry " + std::to_string(k) + " is not");
+}
+}  // namespace
+
 void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
   const double dt = view.t - view.t_prev;
   if (!(dt > 0.0) || !std::isfinite(dt)) fail("t", "must be after t_prev, got dt = " + fmt(dt));
@@ -597,8 +604,7 @@ void SensorSuite::sense(const WorldView& view, const AgentOutputs& out) {
   // silence, a NaN v_send had become NaN message payloads, an inf acc_mean an inf IMU.
   const auto finite = [](const char* field, const double* x, std::size_t n) {
     for (std::size_t k = 0; k < n; ++k)
-      if (!std::isfinite(x[k]))
-        fail(field, "must be finite, entry " + std::to_string(k) + " is not");
+      if (!std::isfinite(x[k])) not_finite(field, k);
   };
   finite("v", view.v, 2 * bn);
   finite("heading", view.heading, bn);

@@ -119,6 +119,8 @@ def lambda_e(c_f: float, C_f: float, t_i: Array | float, t_A: float) -> float:
     ``t_i`` is either the ages of the tracked features or already their sum.
     """
     age_sum = float(np.sum(t_i))
+    if c_f == 0.0 or age_sum == 0.0:  # as the core: no features, no confidence (0 * inf)
+        return 0.0
     return (c_f / C_f) * (age_sum / (t_A * C_f))
 
 

@@ -340,6 +340,8 @@ TEST(Fusion, LambdaEstimateHandComputed) {
   EXPECT_DOUBLE_EQ(lambda_estimate(100, 200, 150, 1.5), 0.25);
   EXPECT_DOUBLE_EQ(lambda_estimate(200, 200, 400, 2.0), 1.0);
   EXPECT_DOUBLE_EQ(lambda_estimate(0, 200, 0, 2.0), 0.0);
+  // no features is no confidence even when the age term overflows (0 * inf had been NaN)
+  EXPECT_EQ(lambda_estimate(0, 200, 1e308, 1e-3), 0.0);
   EXPECT_THROW(lambda_estimate(10, 0, 1, 1), std::invalid_argument);
   EXPECT_THROW(lambda_estimate(10, 200, -1, 1), std::invalid_argument);
   EXPECT_THROW(lambda_estimate(NAN, 200, 1, 1), std::invalid_argument);
