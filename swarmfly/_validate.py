@@ -585,5 +585,7 @@ def check_gate_probability(name: str, value: Any) -> float | None:
     if v == 1.0:
         return None
     if not 0.0 < v < 1.0:
-        raise ValueError(f"{name}: must lie in (0, 1), or be None or 1 (no gate), got {value!r}")
+        raise ValueError(
+            f"{name}: must lie in (0, 1], or be None (1 and None: no gate), got {value!r}"
+        )
     return v

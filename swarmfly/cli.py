@@ -148,16 +148,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _toml(value: Any) -> str:
     """A --set / --grid value as the user typed it: TOML, not Python (true, not True),
-    arrays and inline tables included."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
-    return repr(value)
+    arrays and inline tables included (the scenario writer's own spelling); a value TOML
+    writing does not cover (a date) as Python prints it."""
+    from .sim.config import _toml_value
+
+    try:
+        return _toml_value(value)
+    except ValueError:
+        return repr(value)
 
 
 def _grid_summary(table: Any, grid: dict[str, list[Any]], metrics: list[str]) -> str:
@@ -179,13 +177,21 @@ def _refuse_seed_override(base: dict[str, Any], why: str) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import check_out_path, check_unique_values, config_path, run_sweep, table_format
+    from .sweep import (
+        check_config_path,
+        check_out_path,
+        check_unique_values,
+        config_path,
+        run_sweep,
+        table_format,
+    )
 
     grid = _parse_set(args.grid, "--grid", unique=True)
     if args.out is not None:  # the checks run_sweep makes, named as the option
         check_out_path("--out", args.out, directory=False)
         table_format("--out", args.out)
-        check_out_path("--out", config_path(args.out), directory=False)
+        side = check_config_path("--out", args.out, args.scenario)
+        check_out_path("--out", side, directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):
             example = "[true, false]" if isinstance(values, bool) else f"[{_toml(values)}, ...]"

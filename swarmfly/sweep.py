@@ -39,6 +39,7 @@ from ._validate import check_bool
 
 __all__ = [
     "SweepTask",
+    "check_config_path",
     "check_out_path",
     "config_path",
     "expand_grid",
@@ -232,6 +233,20 @@ def config_path(path: str | Path) -> Path:
     return Path(path).with_suffix(".toml")
 
 
+def check_config_path(name: str, out: str | Path, scenario: Any) -> Path:
+    """The scenario file :func:`run_sweep` writes beside the table ``out``
+    (:func:`config_path`), checked before any run: it must not be the scenario file being
+    swept (``my.toml`` with ``out="my.csv"`` had replaced the user's file, comments lost,
+    the ``--set`` values baked in). Raises ValueError naming ``name``."""
+    side = config_path(out)
+    if isinstance(scenario, (str, os.PathLike)) and Path(scenario).resolve() == side.resolve():
+        raise ValueError(
+            f"{name}: the sweep writes its scenario beside the table as {side}, which is the "
+            f"scenario file being swept ({os.fspath(scenario)}); give the table another name"
+        )
+    return side
+
+
 def write_table(
     table: Any, path: str | Path, name: str, header: str | None = None, config: Any = None
 ) -> list[Path]:
@@ -365,7 +380,7 @@ def run_sweep(
     if out is not None:
         check_out_path("out", out, directory=False)
         table_format("out", out)
-        check_out_path("out", config_path(out), directory=False)
+        check_out_path("out", check_config_path("out", out, scenario), directory=False)
     # Before the per-point checks below, which load a scenario each (~10 ms a point).
     if len(points) * len(seed_list) > MAX_TASKS:
         raise ValueError(

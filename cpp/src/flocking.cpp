@@ -565,7 +565,6 @@ std::vector<int> select_neighbours(const FlockingParams& prm,
 double blind_spot_heading(double preferred, const std::vector<double>& bearings, double fov_deg,
                           double margin_deg) {
   check_finite("preferred", preferred);
-  check_finite("preferred", preferred);
   if (!(fov_deg > 0.0 && fov_deg <= 360.0))
     fail("fov_deg", "must lie in (0, 360], got " + fmt(fov_deg));
   if (!(margin_deg >= 0.0) || !std::isfinite(margin_deg))

@@ -15,8 +15,10 @@ void NeighbourFilterParams::validate() const {
   check_positive("timeout", timeout);
   if (gate_probability) {
     const double p = *gate_probability;
-    if (!(p > 0.0 && p < 1.0))
-      fail("gate_probability", "must lie in (0, 1) or be None, got " + fmt(p));
+    // 1 is no gate as none is: its chi-square quantile is inf, so every update passes.
+    if (!(p > 0.0 && p <= 1.0))
+      fail("gate_probability",
+           "must lie in (0, 1], or be None (1 and None: no gate), got " + fmt(p));
   }
 }
 

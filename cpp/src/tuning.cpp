@@ -581,7 +581,7 @@ void TuningData::validate(bool needs_truth, bool needs_input) const {
       if (kind[i] < 0) continue;
       if (!within_magnitude(z[2 * i]) || !within_magnitude(z[2 * i + 1]))
         fail("z", "row " + std::to_string(i) +
-                      " is a measurement but z is not finite and at most 1e150 in magnitude");
+                      " is a measurement: z must be finite and at most 1e150 in magnitude");
       check_covariance2("R",
                         Eigen::Map<const Eigen::Matrix<double, 2, 2, Eigen::RowMajor>>(&R[4 * i]));
     }

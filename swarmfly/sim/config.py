@@ -361,11 +361,14 @@ class SimConfig:
         """Values each valid alone that the stack would refuse together, named by their
         keys at load (they had failed in the first period, naming a frame field)."""
         c_f = self.stack["fusion"]["max_features"]
-        if self.vio.max_features > c_f:
+        # The count never exceeds min(capacity, max_features): a ground that cannot fill
+        # the tracker is fine with any max_features.
+        reach = min(self.vio.capacity, self.vio.max_features)
+        if reach > c_f:
             raise ValueError(
-                f"vio.max_features: must be <= stack.fusion.max_features (C_f = {c_f:g}, "
-                "the count eq:lambdat divides by; the stack refuses larger counts), got "
-                f"{self.vio.max_features}"
+                f"vio.max_features: the VIO count reaches min(vio.capacity, vio.max_features) "
+                f"= {reach:g}, which must be <= stack.fusion.max_features (C_f = {c_f:g}, the "
+                "count eq:lambdat divides by; the stack refuses larger counts)"
             )
         vel = self.stack["velocity"]
         if (
@@ -556,7 +559,16 @@ def _toml_value(v: Any) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table (a --grid value of a table key)
+        items = (f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items())
+        return "{" + ", ".join(items) + "}"
     raise ValueError(f"cannot write {v!r} to TOML")
+
+
+def _toml_key(k: Any) -> str:
+    """A bare key when TOML allows one, else a quoted one."""
+    s = str(k)
+    return s if s and all(c.isascii() and (c.isalnum() or c in "_-") for c in s) else _toml_value(s)
 
 
 def dumps_toml(data: dict[str, Any], prefix: str = "") -> str:

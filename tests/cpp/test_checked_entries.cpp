@@ -173,3 +173,18 @@ TEST(CheckedEntries, FlockingHelpersValidateParamsAndArguments) {
   const std::vector<double> w = neighbour_weights(prm, {0.1, 2.0}, 0.0);
   EXPECT_GT(w[0], w[1]);
 }
+
+TEST(CheckedEntries, AGateProbabilityOfOneIsNoGate) {
+  // 1 is how a scenario file writes "off" (TOML has no null); the core had refused it.
+  NeighbourFilterParams p;
+  p.gate_probability = 1.0;
+  NeighbourBank bank(p);
+  bank.update_position(1, 0.0, Vec2(0.0, 0.0), Mat2::Identity());
+  const UpdateResult r = bank.update_position(1, 0.1, Vec2(1e6, 0.0), Mat2::Identity());
+  EXPECT_EQ(r.status, UpdateStatus::Applied);  // an outlier no gate would pass, applied
+  p.gate_probability = 1.5;
+  EXPECT_TRUE(starts_with(refusal([&] { NeighbourBank b(p); }), "gate_probability: "));
+  EnhancedMrseParams m;
+  m.gate_probability = 1.0;
+  EnhancedMrse f(m);
+}

@@ -351,7 +351,7 @@ TEST(Bank, BadInputThrowsNamingTheField) {
   p.timeout = -1;
   EXPECT_EQ(msg([&] { NeighbourBank b(p); }).rfind("timeout:", 0), 0u);
   p = {};
-  p.gate_probability = 1.0;
+  p.gate_probability = 1.5;  // 1 is no gate (AGateProbabilityOfOneIsNoGate)
   EXPECT_EQ(msg([&] { NeighbourBank b(p); }).rfind("gate_probability:", 0), 0u);
 }
 

@@ -455,6 +455,13 @@ TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {
     expect_field_error(stack, f.view(), "obs_R[1]");
   }
   {
+    // An exactly symmetric row with a subnormal determinant (1e-155 I): the fast path of the
+    // row check had passed it ("> 0") and the MRSE inverted it to a NaN fix.
+    Frame f = good;
+    for (int k = 0; k < 4; ++k) f.obs_R[4 * 1 + k] = (k == 0 || k == 3) ? 1e-155 : 0.0;
+    expect_field_error(stack, f.view(), "obs_R[1]");
+  }
+  {
     Frame f = good;
     f.imu_acc[3] = INFINITY;
     expect_field_error(stack, f.view(), "imu_acc[1]");

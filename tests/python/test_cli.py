@@ -301,11 +301,28 @@ def test_a_seed_set_where_seeds_decide_is_refused(capsys):
     assert capsys.readouterr().out.startswith("seed 5:")
 
 
-def test_a_run_it_could_not_score_is_refused_before_flying(capsys):
+def test_a_run_it_could_not_score_is_refused_before_flying(capsys, monkeypatch):
     # v_D = 0 (documented >= 0) flew the whole run, then failed at the metrics, saving nothing.
+    def flew(*args, **kwargs):
+        raise AssertionError("the run flew")
+
+    monkeypatch.setattr(sim.Simulation, "run", flew)
     err = _refused(["run", PRESET, *FAST, "--set", "control.v_D=0.0"], capsys, "metrics.v_desired")
     assert "control.v_D" in err
     grid = ["sweep", PRESET, *FAST, "--grid", "n_agents=[3]", "--seeds", "0"]
     _refused(
         [*grid, "--backend", "serial", "--set", "control.v_D=0.0"], capsys, "metrics.v_desired"
     )
+
+
+def test_a_sweep_never_writes_over_the_scenario_it_sweeps(tmp_path, capsys):
+    # my.toml with --out my.csv had replaced the user's file (comments lost, --set baked in).
+    mine = tmp_path / "my.toml"
+    mine.write_text(sim.load_config(PRESET, {"mode": "perfect"}).to_toml() + "# mine\n")
+    before = mine.read_text()
+    argv = ["sweep", str(mine), "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
+    err = _refused([*argv, "--quiet", "--out", str(tmp_path / "my.csv")], capsys, "--out")
+    assert "scenario file being swept" in err
+    with pytest.raises(ValueError, match=r"^out: the sweep writes its scenario beside"):
+        sweep.run_sweep(mine, {"duration": [0.3]}, 1, progress=False, out=tmp_path / "my.csv")
+    assert mine.read_text() == before and not (tmp_path / "my.csv").exists()

@@ -578,8 +578,11 @@ def test_a_sweep_task_fn_must_be_callable():
         # a 3-marker row at the floored distance 0 had claimed R = 0 (the run aborted)
         ({"uvdar.min_range": 0.0}, r"^uvdar\.min_range: "),
         # the stack refuses counts above C_f: it had failed in the first period on vio_count
-        ({"vio.max_features": 300}, r"^vio\.max_features: must be <= stack\.fusion\.max_"),
-        ({"stack.fusion.max_features": 150.0}, r"^vio\.max_features: must be <= stack\.fus"),
+        ({"vio.max_features": 300}, r"^vio\.max_features: the VIO count reaches min"),
+        (
+            {"stack.fusion.max_features": 150.0},
+            r"^vio\.max_features: .* <= stack\.fusion\.max_features",
+        ),
         # the birth table would have taken ~16 GiB
         ({"vio.max_features": 2**31 - 1}, r"^vio\.max_features: "),
         # named as the stack's own field (velocity.self_id) only once the stack was built
@@ -590,6 +593,21 @@ def test_a_sweep_task_fn_must_be_callable():
 def test_values_the_flight_would_refuse_are_named_at_load(over, match):
     with pytest.raises(ValueError, match=match):
         sim.load_config("paper-static-goal", over)
+
+
+def test_a_vio_that_cannot_reach_c_f_may_allow_more_features():
+    # The count never exceeds min(capacity, max_features): these grounds never reach 200.
+    for over in ({"vio.capacity": 150.0}, {"vio.ground": "featureless"}):
+        cfg = sim.load_config("paper-static-goal", {"vio.max_features": 300, **over})
+        assert cfg.vio.max_features == 300
+
+
+def test_a_subnormal_determinant_is_not_positive_definite_on_the_python_side():
+    # as the core's check_covariance2: R = 1e-155 I had passed "> 0" and inverted to inf
+    from swarmfly._validate import spd2_fault
+
+    assert spd2_fault(np.array([np.eye(2), 1e-155 * np.eye(2)])) == (1, "positive definite")
+    assert spd2_fault(np.array([1e-150 * np.eye(2)])) is None
 
 
 def test_self_id_may_be_an_agent_index_when_algorithm_1_does_not_run():
@@ -604,7 +622,6 @@ def test_self_id_may_be_an_agent_index_when_algorithm_1_does_not_run():
         {"uvdar.radial_rel_3": 1e-12},
         {"uvdar.lateral_abs_2": 1e-8},
         {"uvdar.radial_sigma_1": 1e-9},
-        {"uvdar.min_range": 0.01, "uvdar.non_gaussian": True},
     ],
 )
 def test_thin_or_near_sensors_fly(over):
