@@ -111,7 +111,7 @@ UVDAR_MIN_RANGE_LO = 0.01
 #: Largest ratio of the two claimed UVDAR variances (radial, lateral): the smaller is
 #: raised to the larger / this. A thinner ellipse, rotated into L, rounds to an indefinite
 #: R (a 2-marker row with ``radial_rel_2 = 1e-12`` had been refused by the stack); the
-#: defaults' ratio stays below 10^3.
+#: defaults' largest ratio, a single marker's, is about 4,100.
 UVDAR_CLAIM_CONDITION_MAX = 1e12
 
 #: Largest ``vio.max_features``: the birth draws' table has ``max_features + 1`` entries

@@ -140,8 +140,8 @@ class BinomialTable {
 constexpr double kUvdarMinRangeLo = 0.01;
 /// Largest ratio of the two claimed UVDAR variances (radial, lateral): the smaller is raised
 /// to the larger / this (swarmfly.sim.sensors.UVDAR_CLAIM_CONDITION_MAX). A thinner ellipse,
-/// rotated into L, rounds to an indefinite R; no configuration within the documented bounds
-/// of usable sensors comes near it (the defaults' ratio is below 10^3).
+/// rotated into L, rounds to an indefinite R; realistic sensors come nowhere near it
+/// (the defaults' largest, a single marker's, is about 4,100).
 constexpr double kClaimConditionMax = 1e12;
 /// Largest vio.max_features (swarmfly.sim.sensors.VIO_FEATURES_MAX): the birth draws'
 /// table has max_features + 1 entries.
