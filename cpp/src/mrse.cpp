@@ -21,25 +21,8 @@ void check_state_covariance(const char* field, const Mat6& P) {
          "its innovation's determinant), got " +
              fmt(amax));
 }
-}  // namespace
-
-namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-void check_gate(const std::optional<double>& gate_probability) {
-  if (gate_probability) {
-    const double p = *gate_probability;
-    // 1 is no gate as none is: its chi-square quantile is inf, so every update passes.
-    if (!(p > 0.0 && p <= 1.0))
-      fail("gate_probability",
-           "must lie in (0, 1], or be None (1 and None: no gate), got " + fmt(p));
-  }
-}
-
-double gate_threshold(const std::optional<double>& gate_probability) {
-  return gate_probability ? chi2_2dof_quantile(*gate_probability) : 0.0;
-}
 
 void check_time(double t, double stamp) {
   check_time_stamp("t", t);
@@ -206,7 +189,7 @@ void EnhancedMrseParams::validate() const {
   check_positive("tau", tau);
   check_variances("process_noise", process_noise, false);
   check_variances("initial_covariance", initial_covariance, true);
-  check_gate(gate_probability);
+  check_gate_probability(gate_probability);
 }
 
 EnhancedMrse::EnhancedMrse(const EnhancedMrseParams& params, double t0, const Vec6& x0)
@@ -300,7 +283,7 @@ void VelocityMrseParams::validate() const {
   check_positive("max_baseline", max_baseline);
   if (max_baseline < baseline)
     fail("max_baseline", "must be >= baseline (" + fmt(baseline) + "), got " + fmt(max_baseline));
-  check_gate(gate_probability);
+  check_gate_probability(gate_probability);
 }
 
 VelocityMrse::VelocityMrse(const VelocityMrseParams& params, double t0, const Vec6& x0)

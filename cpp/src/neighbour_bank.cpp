@@ -13,18 +13,12 @@ void NeighbourFilterParams::validate() const {
   check_variances("process_noise", process_noise, false);
   check_variances("initial_covariance", initial_covariance, true);
   check_positive("timeout", timeout);
-  if (gate_probability) {
-    const double p = *gate_probability;
-    // 1 is no gate as none is: its chi-square quantile is inf, so every update passes.
-    if (!(p > 0.0 && p <= 1.0))
-      fail("gate_probability",
-           "must lie in (0, 1], or be None (1 and None: no gate), got " + fmt(p));
-  }
+  check_gate_probability(gate_probability);
 }
 
 NeighbourBank::NeighbourBank(const NeighbourFilterParams& params) : params_(params) {
   params_.validate();
-  gate_ = params_.gate_probability ? chi2_2dof_quantile(*params_.gate_probability) : 0.0;
+  gate_ = gate_threshold(params_.gate_probability);
 }
 
 void NeighbourBank::predict(double t) {

@@ -7,6 +7,8 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -169,6 +171,16 @@ inline const char* psd2_fault(const Eigen::Matrix2d& P) {
 
 inline void check_psd2(const char* field, const Eigen::Matrix2d& P) {
   if (const char* why = psd2_fault(P)) fail(field, why);
+}
+
+/// A Mahalanobis gate's probability, as every filter takes it: in (0, 1], or none. 1 is no
+/// gate, as none is: its chi-square quantile is inf, so every update passes (it is how a
+/// scenario file, TOML without a null, writes "off").
+inline void check_gate_probability(const std::optional<double>& gate_probability) {
+  if (!gate_probability) return;
+  const double p = *gate_probability;
+  if (!(p > 0.0 && p <= 1.0))
+    fail("gate_probability", "must lie in (0, 1], or be None (1 and None: no gate), got " + fmt(p));
 }
 
 /// A 2x2 covariance must be finite, at most kMaxMagnitude in magnitude (beyond, its

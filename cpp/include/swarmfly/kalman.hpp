@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <optional>
 
 // predict and correct are inlined into their callers (a handful each: the bank's update and
 // prediction, the MRSE's update, the tuner): GCC leaves these ~160-instruction bodies out of
@@ -177,6 +178,12 @@ SWARMFLY_KALMAN_INLINE void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows,
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
 inline double chi2_2dof_quantile(double p) {
   return -2.0 * std::log1p(-p);
+}
+
+/// The NIS threshold of a gate probability (check_gate_probability), 0 for no gate: the bank's
+/// and the MRSE's. A probability of 1 gives inf, which no NIS exceeds.
+inline double gate_threshold(const std::optional<double>& gate_probability) {
+  return gate_probability ? chi2_2dof_quantile(*gate_probability) : 0.0;
 }
 
 }  // namespace swarmfly
