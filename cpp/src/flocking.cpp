@@ -787,11 +787,7 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
     const double toward = v.dot(u_t);
     if (toward > 0.0) v -= toward * u_t;  // never close on a target inside d_min
   }
-  const double speed = v.norm();
-  if (speed > prm.v_max) {
-    v *= prm.v_max / speed;
-    out.speed_limited = true;
-  }
+  out.speed_limited = clip_speed(v, prm.v_max);
   out.v_d = v;
 
   // Heading: face Psi unless a tracked UAV within heading_radius would fall in the blind spot.

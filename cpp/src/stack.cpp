@@ -454,8 +454,7 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     // The acceleration limit of the first command starts from this velocity, held to the
     // speed limit: a VIO velocity above v_max had let the first commands exceed it.
     s.v_cmd = s.fused.v;
-    const double speed = s.v_cmd.norm();
-    if (speed > P.flocking.v_max) s.v_cmd *= P.flocking.v_max / speed;
+    clip_speed(s.v_cmd, P.flocking.v_max);
     s.t = t - P.nominal_period;
   }
   const double t_prev = s.t;

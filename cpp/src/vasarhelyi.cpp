@@ -91,8 +91,8 @@ double vasarhelyi_self_propulsion(const VasarhelyiParams& prm, const Vec2& goal_
 }
 
 Vec2 vasarhelyi_limit(const VasarhelyiParams& prm, Vec2 v) {
-  const double n = v.norm();
-  return n > prm.v_max ? Vec2(v * (prm.v_max / n)) : v;
+  clip_speed(v, prm.v_max);  // p_rep * r0_rep = 1e200 had been cut to a zero command
+  return v;
 }
 
 FlockingOutput vasarhelyi_command(const VasarhelyiParams& prm,

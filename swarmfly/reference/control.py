@@ -8,6 +8,7 @@ velocities, ``cov`` (m, 2, 2) position covariances, ``goal`` (2,) goal minus sel
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -226,14 +227,25 @@ def flocking_command(
     if target_in:
         u = goal / r_T
         v_d = v_d - max(0.0, v_d @ u) * u
-    speed = np.linalg.norm(v_d)
-    if speed > prm.v_max:
-        v_d = v_d * prm.v_max / speed
+    v_d = clip_speed(v_d, prm.v_max)
     bearings = [bearing(q) for q in p if TINY < np.linalg.norm(q) <= prm.heading_radius]
     if goal_is_target and TINY < r_T <= prm.heading_radius:
         bearings.append(bearing(goal))
     heading = blind_spot_heading(psi, bearings, prm.fov_deg, prm.blind_margin_deg)
     return Command(v_d, heading, psi, r_d, r_d_dot, vg, target_in, tw, sel, list(w), rules)
+
+
+def clip_speed(v: Array, v_max: float) -> Array:
+    """``v`` scaled to length ``v_max`` when longer; a ``v`` whose squared norm overflows is
+    measured after dividing by its larger component (the core's clip_speed)."""
+    with np.errstate(over="ignore"):
+        speed = float(np.sqrt(v @ v))
+    if not speed > v_max:
+        return v
+    if math.isfinite(speed):
+        return v * (v_max / speed)
+    u = v / np.max(np.abs(v))
+    return u * (v_max / float(np.sqrt(u @ u)))
 
 
 def braking(r: float, a: float, p: float) -> float:
@@ -283,8 +295,7 @@ def vasarhelyi_command(
         elif r_T <= prm.d_max:
             speed = prm.v_flock * (r_T - prm.d_min) / (prm.d_max - prm.d_min)
     v_d = speed * direction + v_rep + v_fr
-    if np.linalg.norm(v_d) > prm.v_max:
-        v_d = v_d * prm.v_max / np.linalg.norm(v_d)
+    v_d = clip_speed(v_d, prm.v_max)
     psi = bearing(direction)
     heading = blind_spot_heading(psi, bearings, prm.fov_deg, prm.blind_margin_deg)
     tin = goal_is_target and TINY < r_T < prm.r0_rep

@@ -239,6 +239,32 @@ TEST(Flocking, RefusesMagnitudesASquaredNormCannotCarry) {
   EXPECT_THROW(limit_acceleration(prm, Vec2::Zero(), Vec2(1e160, 0.0), 0.1), std::invalid_argument);
 }
 
+TEST(Flocking, ClipSpeedCutsACommandWhoseSquareOverflows) {
+  // v_max long and in v's direction, as for a command whose square is finite; kp * d_des =
+  // 1e200 had been cut by v_max / inf to zero.
+  for (const Vec2& v0 : {Vec2(3e200, -4e200), Vec2(-1e300, 2e299), Vec2(3.0, 4.0)}) {
+    Vec2 v = v0;
+    EXPECT_TRUE(clip_speed(v, 2.0));
+    EXPECT_NEAR(v.norm(), 2.0, 1e-15);
+    const Vec2 u = v0 / v0.cwiseAbs().maxCoeff();
+    EXPECT_NEAR(v.x() * u.y() - v.y() * u.x(), 0.0, 1e-15);  // parallel
+    EXPECT_GT(v.dot(u), 0.0);                                // and not reversed
+  }
+  Vec2 slow(1.0, -1.0);
+  EXPECT_FALSE(clip_speed(slow, 2.0));
+  EXPECT_EQ(slow, Vec2(1.0, -1.0));
+  FlockingParams prm;
+  prm.kp = 1e100;
+  prm.d_des = 1e100;
+  const FlockingOutput out =
+      flocking_command(prm, {est(3, 1), est(-2, 4), est(8, -6)}, Vec2(100, 5), false);
+  EXPECT_NEAR(out.v_d.norm(), prm.v_max, 1e-12);
+  VasarhelyiParams vp;
+  vp.p_rep = 1e100;
+  vp.r0_rep = 1e100;
+  EXPECT_NEAR(vasarhelyi_limit(vp, Vec2(1e200, 1e200)).norm(), vp.v_max, 1e-12);
+}
+
 TEST(Vasarhelyi, TermsAndBrakingCurve) {
   EXPECT_EQ(braking_curve(-1.0, 4.16, 3.2), 0.0);
   EXPECT_DOUBLE_EQ(braking_curve(0.1, 4.16, 3.2), 0.32);

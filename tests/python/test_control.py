@@ -562,6 +562,45 @@ def test_far_goal_inside_the_magnitude_bound_still_steers_towards_it() -> None:
     assert far[0, 0] > 0.0
 
 
+@pytest.mark.parametrize(
+    "kind, change",
+    [
+        ("flocking", {"kp": 1e100, "d_des": 1e100}),
+        ("flocking", {"kv": 1e100, "d_des": 1e100}),
+        ("flocking", {"safety_gain": 1e100, "safety_distance": 1e100}),
+        ("vasarhelyi", {"p_rep": 1e100, "r0_rep": 1e100}),
+    ],
+)
+def test_a_command_whose_square_overflows_is_still_cut_to_v_max(kind: str, change: dict) -> None:
+    # Two gains each within the 1e150 bound multiply to 1e200: the command's squared norm
+    # overflows, and v * (v_max / inf) had been a zero command in silence. It is v_max long, in
+    # the command's direction (the law's own terms, reported beside it), as in the reference.
+    p = np.array([[3.0, 1.0], [-2.0, 4.0], [8.0, -6.0]])
+    v = np.array([[1.0, 0.0], [0.0, -2.0], [5.0, 3.0]])
+    goal = np.array([100.0, 5.0])
+    if kind == "flocking":
+        prm = PRM.replace(**change)
+        out = swarmfly.FlockingController(prm).command(np.zeros(3, int), p, v, goal_rel=[goal])
+        r = ref.flocking_command(prm, p, v, np.zeros((3, 2, 2)), goal, False)
+        u_psi = np.array([math.cos(out.psi[0]), math.sin(out.psi[0])])
+        unclipped = prm.kp * out.r_d[0] + prm.kv * out.r_d_dot[0] + out.v_g[0] * u_psi
+    else:
+        prm = swarmfly.VasarhelyiParams(**change)
+        own = np.array([1.0, 0.5])
+        out = swarmfly.VasarhelyiController(prm).command(
+            np.zeros(3, int), p, v, goal_rel=[goal], own_velocity=[own]
+        )
+        r = ref.vasarhelyi_command(prm, p, v, goal, own, False)
+        u_psi = np.array([math.cos(out.psi[0]), math.sin(out.psi[0])])
+        unclipped = out.v_g[0] * u_psi + out.r_d[0] + out.r_d_dot[0]
+    v_d = out.v_d[0]
+    assert out.speed_limited[0]
+    np.testing.assert_allclose(np.hypot(*v_d), prm.v_max, rtol=1e-12)
+    np.testing.assert_allclose(r.v_d, v_d, rtol=1e-12)
+    if not out.safety_active[0]:  # else the separation terms are not among the outputs
+        np.testing.assert_allclose(v_d, prm.v_max * unclipped / np.hypot(*unclipped), rtol=1e-9)
+
+
 def test_bad_inputs() -> None:
     p = np.array([[10.0, 0.0], [0.0, 12.0]])
     g = np.array([[50.0, 0.0]])

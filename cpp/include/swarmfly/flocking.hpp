@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <vector>
 
 #include "swarmfly/kalman.hpp"
@@ -171,6 +172,22 @@ FlockingOutput flocking_command(const FlockingParams& params,
 FlockingOutput flocking_command_prevalidated(const FlockingParams& params,
                                              const std::vector<NeighbourEstimate>& obs,
                                              const Vec2& goal_rel, bool goal_is_target);
+
+/// The speed limit of a command: v scaled to length v_max when it is longer (true then). A v
+/// whose squared norm overflows (a product of two parameters within their 1e150 bounds, such as
+/// kp * d_des = 1e200) is measured after dividing by its larger component: its norm had been
+/// inf, and v scaled by v_max / inf to a zero command. NaN is left as it is (false).
+inline bool clip_speed(Vec2& v, double v_max) {
+  const double speed = v.norm();
+  if (!(speed > v_max)) return false;
+  if (speed <= std::numeric_limits<double>::max()) {
+    v *= v_max / speed;
+  } else {
+    const Vec2 u = v / v.cwiseAbs().maxCoeff();
+    v = u * (v_max / u.norm());
+  }
+  return true;
+}
 
 /// Acceleration limit as a separate step: v_prev + clamp(v_new - v_prev, |.| <= a_max * dt).
 Vec2 limit_acceleration(const FlockingParams& params, const Vec2& v_prev, const Vec2& v_new,
