@@ -146,26 +146,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _toml(value: Any) -> str:
-    """A --set / --grid value as the user typed it: TOML, not Python (true, not True),
-    arrays and inline tables included (the scenario writer's own spelling); a value TOML
-    writing does not cover (a date) as Python prints it."""
-    from .sim.config import _toml_value
-
-    try:
-        return _toml_value(value)
-    except ValueError:
-        return repr(value)
-
-
 def _grid_summary(table: Any, grid: dict[str, list[Any]], metrics: list[str]) -> str:
     """Mean and std of the metrics per grid point, in the grid's order. An array or table
     value (``goal.position=[[100.0,0.0],...]``) is shown, and grouped, by its TOML text:
     pandas cannot group by a list."""
+    from .sweep import toml_text
+
     keys = table[list(grid)].copy()
     for key, values in grid.items():
         if any(isinstance(v, (list, dict)) for v in values):
-            keys[key] = keys[key].map(_toml)
+            keys[key] = keys[key].map(toml_text)
     stats = table[metrics].groupby([keys[k] for k in grid], sort=False).agg(["mean", "std"])
     return str(stats.to_string())
 
@@ -184,6 +174,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         config_path,
         run_sweep,
         table_format,
+        toml_text,
     )
 
     grid = _parse_set(args.grid, "--grid", unique=True)
@@ -194,9 +185,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         check_out_path("--out", side, directory=False)
     for key, values in grid.items():
         if not isinstance(values, list):
-            example = "[true, false]" if isinstance(values, bool) else f"[{_toml(values)}, ...]"
+            example = "[true, false]" if isinstance(values, bool) else f"[{toml_text(values)}, ...]"
             raise ValueError(
-                f"--grid: {key} needs a TOML array, e.g. {key}={example}, got {_toml(values)}"
+                f"--grid: {key} needs a TOML array, e.g. {key}={example}, got {toml_text(values)}"
             )
         check_unique_values(f"--grid: {key}", values)
     base = _parse_set(args.set)

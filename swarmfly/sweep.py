@@ -46,6 +46,7 @@ __all__ = [
     "parse_seeds",
     "run_sweep",
     "run_task",
+    "toml_text",
     "write_table",
 ]
 
@@ -247,11 +248,44 @@ def check_config_path(name: str, out: str | Path, scenario: Any) -> Path:
     return side
 
 
+def toml_text(value: Any) -> str:
+    """A --set / --grid value as the user typed it: TOML, not Python (true, not True),
+    arrays and inline tables included (the scenario writer's own spelling); a value TOML
+    writing does not cover (a date) as Python prints it."""
+    from .sim.config import _toml_value
+
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    try:
+        return _toml_value(value)
+    except ValueError:
+        return repr(value)
+
+
+def _csv_cells(table: Any) -> Any:
+    """``table`` with its array and table cells (a --grid over ``goal.position`` or over a
+    whole table) as TOML text, the spelling ``--grid`` and ``--set`` take back; Python's repr
+    (``{'d_des': 11.0}``) had been written. Other columns are left as they are."""
+    nested = [
+        c
+        for c in table.columns
+        if table[c].dtype == object
+        and table[c].map(lambda v: isinstance(v, (list, dict, np.ndarray))).any()
+    ]
+    if not nested:
+        return table
+    out = table.copy()
+    for c in nested:
+        out[c] = out[c].map(toml_text)
+    return out
+
+
 def write_table(
     table: Any, path: str | Path, name: str, header: str | None = None, config: Any = None
 ) -> list[Path]:
-    """Write a sweep's table to ``path``: Parquet for a ``.parquet`` path, CSV for a
-    ``.csv`` one; with ``config`` (a :class:`swarmfly.sim.SimConfig`) also the scenario
+    """Write a sweep's table to ``path``: Parquet for a ``.parquet`` path (array and table
+    values as Parquet lists and structs), CSV for a ``.csv`` one (those as their TOML text,
+    ``[100.0, 0.0]``, ``{d_des = 11.0}``); with ``config`` (a :class:`swarmfly.sim.SimConfig`) also the scenario
     beside it (:func:`config_path`), after the comment lines of ``header``, so the table
     says what was run. Returns the paths written. An ``OSError`` (disk full, the place
     removed during the sweep, ...) becomes a ValueError naming ``name``."""
@@ -262,7 +296,7 @@ def write_table(
         if fmt == "parquet":
             table.to_parquet(path, index=False)
         else:
-            table.to_csv(path, index=False)
+            _csv_cells(table).to_csv(path, index=False)
         if config is not None:
             comments = "".join(f"# {line}\n" for line in (header or "").splitlines())
             written.append(config_path(path))

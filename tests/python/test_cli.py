@@ -277,6 +277,26 @@ def test_a_sweep_over_array_values_summarises_and_writes_a_rerunnable_scenario(t
     assert m["d_n"][0] == table["d_n"][1] and m["cvr_mean"][0] == table["cvr_mean"][1]
 
 
+def test_a_sweep_csv_writes_array_and_table_values_as_the_toml_grid_takes_them(tmp_path):
+    # The cells had been Python's repr ({'d_des': 11.0}), which --grid and --set refuse; each
+    # is now the TOML text that gives the row's value back.
+    import tomllib
+
+    import pandas as pd
+
+    out = tmp_path / "t.csv"
+    argv = ["sweep", PRESET, "--set", "duration=0.3", "--seeds", "0", "--backend", "serial"]
+    argv += ["--grid", "stack.flocking=[{d_des=11.0},{d_des=13.5, kp=0.5}]"]
+    argv += ["--grid", "goal.position=[[100.0,0.0]]", "--quiet", "--out", str(out)]
+    assert cli.main(argv) == 0
+    table = pd.read_csv(out)
+    assert table["stack.flocking"].tolist() == ["{d_des = 11.0}", "{d_des = 13.5, kp = 0.5}"]
+    for cell, want in zip(table["stack.flocking"], [{"d_des": 11.0}, {"d_des": 13.5, "kp": 0.5}]):
+        assert tomllib.loads(f"v = {cell}")["v"] == want
+        assert cli._parse_set([f"stack.flocking={cell}"]) == {"stack.flocking": want}
+    assert tomllib.loads(f"v = {table['goal.position'][0]}")["v"] == [100.0, 0.0]
+
+
 def test_a_sweep_table_is_csv_or_parquet_by_name(tmp_path, capsys):
     # x.xlsx had been written as CSV text under an Excel name.
     grid = ["sweep", PRESET, "--grid", "duration=[0.3]", "--seeds", "0", "--backend", "serial"]
