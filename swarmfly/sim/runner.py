@@ -448,7 +448,8 @@ class SimLog:
 
         The error is relative, as the controller uses it: ``(track position - own estimated
         position) - (true neighbour position - true own position)``, against the track's
-        position covariance; a consistent filter gives 2 (chi-square, 2 dof).
+        position covariance; a consistent filter gives 2 (chi-square, 2 dof). NaN for a world
+        with no track at the recorded instants (no error to average).
         """
         a = self.arrays
         if "trk_x" not in a:
