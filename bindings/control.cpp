@@ -179,37 +179,6 @@ std::vector<NeighbourEstimate> single_obs(CArray p, CArray v, CArray cov) {
 }  // namespace
 
 void bind_control(py::module_& m) {
-  m.def(
-      "vasarhelyi_rollout",
-      [](const VasarhelyiParams& prm, CArray p0, CArray v0, CArray goal, int steps, double dt,
-         double tau, int record_every, int brute_force_max) {
-        need(p0.ndim() == 3 && p0.shape(2) == 2, "p0", "must have shape (B, N, 2)");
-        const auto B = p0.shape(0), N = p0.shape(1);
-        need(v0.ndim() == 3 && v0.shape(0) == B && v0.shape(1) == N && v0.shape(2) == 2, "v0",
-             "must have the shape of p0");
-        need(goal.ndim() == 2 && goal.shape(0) == B && goal.shape(1) == 2, "goal",
-             "must have shape (B, 2)");
-        need(record_every >= 1, "record_every", "must be >= 1");
-        need(steps >= 0, "steps", "must be >= 0");
-        py::array_t<double> p({B, N, py::ssize_t{2}}), v({B, N, py::ssize_t{2}});
-        std::copy(p0.data(), p0.data() + p0.size(), p.mutable_data());
-        std::copy(v0.data(), v0.data() + v0.size(), v.mutable_data());
-        const py::ssize_t n_rec = steps / record_every + 1;
-        py::array_t<double> hist({n_rec, B, N, py::ssize_t{2}});
-        double* pp = p.mutable_data();
-        double* vp = v.mutable_data();
-        double* hp = hist.mutable_data();
-        const double* gp = goal.data();
-        {
-          py::gil_scoped_release release;
-          vasarhelyi_rollout(prm, static_cast<int>(B), static_cast<int>(N), pp, vp, gp, steps, dt,
-                             tau, hp, record_every, brute_force_max);
-        }
-        return py::make_tuple(hist, v);
-      },
-      py::arg("params"), py::arg("p0"), py::arg("v0"), py::arg("goal"), py::arg("steps"),
-      py::arg("dt"), py::arg("tau"), py::arg("record_every") = 1, py::arg("brute_force_max") = 32);
-
   py::class_<FlockingParams>(m, "FlockingParams")
       .def(py::init<>())
       .def_readwrite("d_des", &FlockingParams::d_des)
@@ -256,6 +225,39 @@ void bind_control(py::module_& m) {
       .def_readwrite("fov_deg", &VasarhelyiParams::fov_deg)
       .def_readwrite("blind_margin_deg", &VasarhelyiParams::blind_margin_deg)
       .def("validate", &VasarhelyiParams::validate);
+
+  // After VasarhelyiParams: its signature names the type (registered before it, the
+  // signature and the stub had said `params: ...`).
+  m.def(
+      "vasarhelyi_rollout",
+      [](const VasarhelyiParams& prm, CArray p0, CArray v0, CArray goal, int steps, double dt,
+         double tau, int record_every, int brute_force_max) {
+        need(p0.ndim() == 3 && p0.shape(2) == 2, "p0", "must have shape (B, N, 2)");
+        const auto B = p0.shape(0), N = p0.shape(1);
+        need(v0.ndim() == 3 && v0.shape(0) == B && v0.shape(1) == N && v0.shape(2) == 2, "v0",
+             "must have the shape of p0");
+        need(goal.ndim() == 2 && goal.shape(0) == B && goal.shape(1) == 2, "goal",
+             "must have shape (B, 2)");
+        need(record_every >= 1, "record_every", "must be >= 1");
+        need(steps >= 0, "steps", "must be >= 0");
+        py::array_t<double> p({B, N, py::ssize_t{2}}), v({B, N, py::ssize_t{2}});
+        std::copy(p0.data(), p0.data() + p0.size(), p.mutable_data());
+        std::copy(v0.data(), v0.data() + v0.size(), v.mutable_data());
+        const py::ssize_t n_rec = steps / record_every + 1;
+        py::array_t<double> hist({n_rec, B, N, py::ssize_t{2}});
+        double* pp = p.mutable_data();
+        double* vp = v.mutable_data();
+        double* hp = hist.mutable_data();
+        const double* gp = goal.data();
+        {
+          py::gil_scoped_release release;
+          vasarhelyi_rollout(prm, static_cast<int>(B), static_cast<int>(N), pp, vp, gp, steps, dt,
+                             tau, hp, record_every, brute_force_max);
+        }
+        return py::make_tuple(hist, v);
+      },
+      py::arg("params"), py::arg("p0"), py::arg("v0"), py::arg("goal"), py::arg("steps"),
+      py::arg("dt"), py::arg("tau"), py::arg("record_every") = 1, py::arg("brute_force_max") = 32);
 
   m.def(
       "flocking_batch",

@@ -22,6 +22,25 @@ def test_committed_stubs_match_the_built_module():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def test_every_core_signature_names_its_python_types():
+    # A function bound before the class it takes had the C++ name in its signature (help()
+    # showed `vasarhelyi_rollout(params: swarmfly::VasarhelyiParams, ...)`, the stub
+    # `params: ...`): pybind11 names a type it does not know yet by its C++ name.
+    from swarmfly import _core
+
+    cxx = []
+    for name, obj in vars(_core).items():
+        docs = [getattr(obj, "__doc__", None)]
+        if isinstance(obj, type):
+            docs += [getattr(m, "__doc__", None) for m in vars(obj).values()]
+        for doc in filter(None, docs):
+            sigs = [ln for ln in doc.splitlines() if ln.split("(")[0].strip().isidentifier()]
+            cxx += [f"{name}: {ln[:100]}" for ln in sigs if "(" in ln and "::" in ln]
+    assert not cxx, cxx
+    stub = (ROOT / "swarmfly" / "_core.pyi").read_text()
+    assert ": ...," not in stub and ": ...)" not in stub
+
+
 def test_every_public_name_and_method_has_a_docstring():
     missing = []
     for name in swarmfly.__all__:
