@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "swarmfly/neighbour_bank.hpp"
+
 namespace swarmfly::py_bindings {
 namespace py = pybind11;
 
@@ -25,6 +27,20 @@ const T* data_of(const CArr<T>& a, const char* field, std::size_t expected) {
     throw std::invalid_argument(std::string(field) + ": expected " + std::to_string(expected) +
                                 " entries, got " + std::to_string(a.size()));
   return a.data();
+}
+
+/// A bank's counters as the dict swarmfly.BankStats is built from (NeighbourBank.stats,
+/// replay, OnboardStack.bank_stats).
+inline py::dict stats_dict(const BankStats& s) {
+  py::dict d;
+  d["updates"] = s.updates;
+  d["created"] = s.created;
+  d["gated"] = s.gated;
+  d["rejected"] = s.rejected;
+  d["late"] = s.late;
+  d["dropped"] = s.dropped;
+  d["no_track"] = s.no_track;
+  return d;
 }
 
 void bind_filters(py::module_& m);

@@ -10,16 +10,6 @@ namespace swarmfly::py_bindings {
 namespace {
 using CArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
-py::dict stats_dict(const BankStats& s) {
-  py::dict d;
-  d["updates"] = s.updates;
-  d["created"] = s.created;
-  d["gated"] = s.gated;
-  d["rejected"] = s.rejected;
-  d["dropped"] = s.dropped;
-  d["no_track"] = s.no_track;
-  return d;
-}
 }  // namespace
 
 void bind_filters(py::module_& m) {

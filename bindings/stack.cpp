@@ -138,6 +138,12 @@ void bind_stack(py::module_& m) {
             return Mat6(s.bank(world, agent).track(id).P);
           },
           py::arg("world"), py::arg("agent"), py::arg("uav_id"))
+      .def(
+          "bank_stats",
+          [](const OnboardStack& s, int world, int agent) {
+            return stats_dict(s.bank(world, agent).stats());
+          },
+          py::arg("world"), py::arg("agent"))
       .def("mrse_state", &OnboardStack::mrse_state, py::arg("world"), py::arg("agent"))
       .def("reset", &OnboardStack::reset);
 }

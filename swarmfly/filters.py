@@ -85,7 +85,9 @@ class UpdateStatus(enum.IntEnum):
     GATED : int
         2: NIS beyond the Mahalanobis gate: rejected
     OUT_OF_ORDER : int
-        3: older than its track's stamp: rejected, state unchanged
+        3: a position older than its track's stamp, or a velocity older by more than
+        ``timeout``: rejected, state unchanged (a velocity less late is applied, retrodicted
+        to the track's stamp: APPLIED)
     NO_TRACK : int
         4: velocity for an id without a track: ignored
     """
@@ -126,6 +128,8 @@ class BankStats(NamedTuple):
         Measurements rejected by the gate
     rejected : int
         Out-of-order measurements rejected
+    late : int
+        Late velocities applied at their track's stamp (counted in ``updates`` too)
     dropped : int
         Tracks dropped after ``timeout`` without a position
     no_track : int
@@ -136,6 +140,7 @@ class BankStats(NamedTuple):
     created: int
     gated: int
     rejected: int
+    late: int
     dropped: int
     no_track: int
 
@@ -212,8 +217,11 @@ class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
     A track is created on an id's first position measurement and dropped after
     ``params.timeout`` seconds without one. Every update predicts the track to the
     measurement's stamp and corrects it; two measurements with the same stamp are
-    applied one after the other (the paper's ``h_p != h_v``). Measurements older than
-    their track's stamp are rejected and counted, never applied out of order.
+    applied one after the other (the paper's ``h_p != h_v``). A position older than its
+    track's stamp is rejected and counted; a velocity up to ``timeout`` late (a message
+    whose latency spans the track's last prediction) is applied at the track's stamp
+    through the model, ``v(t - lag) = v - lag a`` with the velocity's process noise over
+    the lag added to R, and counted as ``late``.
 
     Parameters
     ----------
@@ -295,7 +303,7 @@ class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
 
     @property
     def stats(self) -> BankStats:
-        """Counters: updates, created, gated, rejected, dropped, no_track."""
+        """Counters: updates, created, gated, rejected, late, dropped, no_track."""
         return BankStats(**self._bank.stats())
 
     def reset(self) -> None:

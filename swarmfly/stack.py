@@ -61,7 +61,7 @@ from ._validate import (
     spd2_fault,
 )
 from .control import FlockingParams
-from .filters import NeighbourFilterParams
+from .filters import BankStats, NeighbourFilterParams
 from .mrse import AdaptiveFusionParams, EnhancedMrseParams
 from .velocity import VelocityEstimatorParams
 
@@ -623,6 +623,11 @@ class OnboardStack(BuiltFromParams[StackParams]):
         """Covariance (6, 6) of :meth:`track_state`, the same track at the same time: what
         ``log.tracks`` records for the neighbour-filter NEES (``SimLog.neighbour_nees``)."""
         return np.asarray(self._stack.track_covariance(*self._track(world, agent, uav_id)))
+
+    def bank_stats(self, world: int, agent: int) -> BankStats:
+        """Counters of one agent's neighbour bank since the start (or :meth:`reset`): updates,
+        gated, late (velocity messages applied at their track's stamp), rejected, ..."""
+        return BankStats(**self._stack.bank_stats(*self._agent(world, agent)))
 
     def mrse_state(self, world: int, agent: int) -> NDArray[np.float64]:
         """Enhanced MRSE state [x y vx vy ax ay] of one agent."""

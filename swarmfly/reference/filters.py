@@ -59,6 +59,14 @@ class ReferenceBank:
         self.gate = -2.0 * np.log1p(-p) if p is not None else np.inf
         self.tracks: dict[int, ReferenceTrack] = {}
 
+    def predict(self, t: float) -> None:
+        """Every track to ``t``; the tracks without a position for longer than the timeout
+        are dropped."""
+        timeout = self.params.timeout
+        self.tracks = {k: tr for k, tr in self.tracks.items() if t - tr.t_last_position <= timeout}
+        for tr in self.tracks.values():
+            tr.predict(t, self.params.process_noise)
+
     def update(self, uav_id: int, t: float, kind: int, z, R) -> tuple[UpdateStatus, float]:
         z = np.asarray(z, float)
         R = np.asarray(R, float)
@@ -72,9 +80,17 @@ class ReferenceBank:
             self.tracks[uav_id] = ReferenceTrack(t, z, R, self.params.initial_covariance)
             return UpdateStatus.CREATED, np.nan
         if t < tr.t:
-            return UpdateStatus.OUT_OF_ORDER, np.nan
-        tr.predict(t, self.params.process_noise)
-        H = H_matrix(1, 0) if kind == 0 else H_matrix(0, 1)
+            lag = tr.t - t
+            if kind == 0 or lag > self.params.timeout:
+                return UpdateStatus.OUT_OF_ORDER, np.nan
+            # A late velocity, v(t) = v(tr.t) - lag a(tr.t) (eq:model_info backward), with
+            # the velocity's process noise over the lag added to R.
+            H = H_matrix(0, 1)
+            H[0, 4] = H[1, 5] = -lag
+            R = R + np.diag(np.asarray(self.params.process_noise)[2:4]) * lag
+        else:
+            tr.predict(t, self.params.process_noise)
+            H = H_matrix(1, 0) if kind == 0 else H_matrix(0, 1)
         nu = z - H @ tr.x
         S = H @ tr.P @ H.T + R
         nis = float(nu @ np.linalg.solve(S, nu))

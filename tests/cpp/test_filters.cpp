@@ -295,6 +295,44 @@ TEST(Bank, OutOfOrderMeasurementIsRejectedAndStateUnchanged) {
   EXPECT_EQ(bank.stats().rejected, 1u);
 }
 
+TEST(Bank, LateVelocityIsRetrodictedToTheTracksStamp) {
+  // A velocity stamped before its track (a message whose latency spans a predict) is applied
+  // at the track's stamp as a measurement of v - lag a, with diag(q_v) lag added to R: the
+  // result is the dense Kalman update with that H and R.
+  NeighbourFilterParams prm;
+  prm.gate_probability.reset();
+  prm.timeout = 0.3;
+  NeighbourBank bank(prm);
+  bank.update_position(5, 0.0, Vec2(0, 0), iso(0.1));
+  bank.update_velocity(5, 0.1, Vec2(2, 1), iso(0.2));
+  bank.update_position(5, 0.25, Vec2(0.6, 0.2), iso(0.1));
+  bank.predict(0.5);
+  const Vec6 x = bank.track(5).x;
+  const Mat6 P = bank.track(5).P;
+  const double lag = 0.2;
+  const Vec2 z(3.0, -1.0);
+  const UpdateResult r = bank.update_velocity(5, 0.5 - lag, z, iso(0.05));
+  EXPECT_EQ(r.status, UpdateStatus::Applied);
+  EXPECT_EQ(bank.stats().late, 1u);
+  EXPECT_EQ(bank.track(5).t, 0.5);
+  Eigen::Matrix<double, 2, 6> H = Eigen::Matrix<double, 2, 6>::Zero();
+  H(0, 2) = H(1, 3) = 1.0;
+  H(0, 4) = H(1, 5) = -lag;
+  Mat2 R = iso(0.05);
+  R(0, 0) += prm.process_noise(2) * lag;
+  R(1, 1) += prm.process_noise(3) * lag;
+  const Mat2 S = H * P * H.transpose() + R;
+  const Eigen::Matrix<double, 6, 2> K = P * H.transpose() * S.inverse();
+  const Vec2 nu = z - H * x;
+  EXPECT_NEAR(r.nis, nu.dot(S.inverse() * nu), 1e-12);
+  EXPECT_LT((bank.track(5).x - (x + K * nu)).norm(), 1e-12);
+  EXPECT_LT((bank.track(5).P - (P - K * H * P)).norm(), 1e-12);
+  // Later than the timeout: rejected, as any late position.
+  EXPECT_EQ(bank.update_velocity(5, 0.5 - prm.timeout - 0.05, z, iso(0.05)).status,
+            UpdateStatus::OutOfOrder);
+  EXPECT_EQ(bank.stats().rejected, 1u);
+}
+
 TEST(Bank, SameStampMeasurementsAreAppliedSequentially) {
   NeighbourBank a, b;
   for (NeighbourBank* bank : {&a, &b}) bank->update_position(1, 0.0, Vec2(0, 0), iso(1.0));

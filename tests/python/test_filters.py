@@ -168,6 +168,130 @@ def test_out_of_order_measurement_rejected_state_unchanged():
     assert bank.stats.rejected == 1
 
 
+def late_stream(rng, q, runs, steps, dt, lag, r_pos=0.25, r_vel=0.04, p0=None):
+    """Truth from the filter's model on a grid of dt / 2; a position at every even instant
+    k dt, and a velocity stamped lag before it but arriving after the bank was predicted to
+    it: (truth, per run a list of (kind, stamp, z, R) in arrival order, the instants)."""
+    p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0]) if p0 is None else p0
+    h = dt / 2
+    A = A_matrix(h)
+    n = 2 * steps
+    x = np.zeros((runs, n, 6))
+    x[:, 0] = rng.normal(0, np.sqrt(p0), (runs, 6))
+    for k in range(1, n):
+        x[:, k] = x[:, k - 1] @ A.T + rng.normal(0, np.sqrt(q * h), (runs, 6))
+    assert abs(lag - h) < 1e-12  # the velocity's stamp is the grid point before
+    events = []
+    for r in range(runs):
+        ev = []
+        for k in range(steps):
+            tk = 2 * k * h
+            ev.append(
+                (0, tk, x[r, 2 * k, :2] + rng.normal(0, np.sqrt(r_pos), 2), np.eye(2) * r_pos)
+            )
+            if k > 0:
+                zv = x[r, 2 * k - 1, 2:4] + rng.normal(0, np.sqrt(r_vel), 2)
+                ev.append((1, tk - lag, zv, np.eye(2) * r_vel))
+        events.append(ev)
+    return x[:, ::2], events, 2 * h * np.arange(steps)
+
+
+def run_late(params, ev, times, drop_late=False, bank=None):
+    """Feed one run's events: the bank predicted to each instant first, then its position,
+    then the velocity stamped before it (late). Returns the states and covariances."""
+    bank = NeighbourBank(params) if bank is None else bank
+    states, covs = [], []
+    it = iter(ev)
+    pending = next(it)
+    for tk in times:
+        if tk > 0:
+            bank.predict(tk)
+        while pending is not None and (pending[1] <= tk or pending[0] == 1):
+            kind, t, z, R = pending
+            if not (drop_late and kind == 1):
+                r = (bank.update_position if kind == 0 else bank.update_velocity)(0, t, z, R)
+                assert r.status in (UpdateStatus.APPLIED, UpdateStatus.CREATED), r
+            pending = next(it, None)
+            if kind == 1:
+                break
+        states.append(bank.state(0))
+        covs.append(bank.covariance(0))
+    return np.array(states), np.array(covs), bank
+
+
+def test_a_late_velocity_is_applied_at_its_tracks_stamp_as_the_reference_does():
+    # A velocity message stamped before its track's stamp (its latency spans the bank's last
+    # prediction) had been rejected as out of order: 83 % of the default flight's messages.
+    # It is applied through the model, v(t - lag) = v - lag a, in C++ and NumPy alike; a late
+    # position, or a velocity later than the timeout, is still rejected.
+    from swarmfly.reference.filters import ReferenceBank
+
+    rng = np.random.default_rng(31)
+    for _ in range(20):
+        params = NeighbourFilterParams(
+            process_noise=rng.uniform(0.01, 3.0, 6), timeout=1.0, gate_probability=None
+        )
+        bank, ref = NeighbourBank(params), ReferenceBank(params)
+        t = 0.0
+        for k in range(30):
+            z, R = rng.normal(0, 5, 2), np.eye(2) * rng.uniform(0.01, 1.0)
+            if k == 0 or rng.random() < 0.5:
+                args = (0, t, z, R)
+                r, (rs, rn) = bank.update_position(*args), ref.update(0, t, 0, z, R)
+            else:
+                lag = rng.uniform(0.0, min(0.3, t))
+                r, (rs, rn) = (
+                    bank.update_velocity(0, t - lag, z, R),
+                    ref.update(0, t - lag, 1, z, R),
+                )
+                assert r.status == UpdateStatus.APPLIED or (lag == 0.0 and r.status == rs)
+            assert r.status == rs
+            np.testing.assert_allclose(r.nis, rn, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(bank.state(0), ref.tracks[0].x, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(bank.covariance(0), ref.tracks[0].P, rtol=1e-9, atol=1e-12)
+            t += rng.uniform(0.01, 0.2)
+            bank.predict(t)
+            ref.predict(t)
+        assert bank.stats.late > 0 and bank.stats.rejected == 0
+    x, P = bank.state(0), bank.covariance(0)
+    assert (
+        bank.update_position(0, t - 0.05, [0.0, 0.0], np.eye(2)).status == UpdateStatus.OUT_OF_ORDER
+    )
+    assert (
+        bank.update_velocity(0, t - 1.01, [0.0, 0.0], np.eye(2)).status == UpdateStatus.OUT_OF_ORDER
+    )
+    np.testing.assert_array_equal(bank.state(0), x)
+    np.testing.assert_array_equal(bank.covariance(0), P)
+    assert bank.stats.rejected == 2
+
+
+def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity():
+    # Truth from the filter's own model; positions every 0.1 s, velocities measured 0.05 s
+    # before each and delivered after the bank's prediction to it. The average NEES stays in
+    # its chi-square interval, and the velocity error is smaller than with them dropped.
+    rng = np.random.default_rng(2026)
+    q = np.array([0.01, 0.01, 0.1, 0.1, 2.0, 2.0])
+    runs, steps, dt, burn_in = 60, 150, 0.1, 20
+    x, events, times = late_stream(rng, q, runs, steps, dt, lag=dt / 2)
+    p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0])
+    params = NeighbourFilterParams(process_noise=q, initial_covariance=p0, gate_probability=None)
+    nees = np.empty((runs, steps))
+    err_v = {False: [], True: []}
+    for r in range(runs):
+        for drop in (False, True):
+            st, cov, bank = run_late(params, events[r], times, drop_late=drop)
+            e = x[r] - st
+            err_v[drop].append(e[burn_in:, 2:4])
+            if not drop:
+                assert bank.stats.late == steps - 1 and bank.stats.rejected == 0
+                nees[r] = np.einsum("ki,kij,kj->k", e, np.linalg.inv(cov), e)
+    avg = nees[:, burn_in:].mean(axis=0)
+    lo, hi = chi2.ppf([0.025, 0.975], df=6 * runs) / runs
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.90, avg.mean()
+    rms = {d: float(np.sqrt(np.mean(np.square(err_v[d])))) for d in err_v}
+    assert rms[False] < 0.8 * rms[True], rms
+
+
 def test_covariance_stays_spd_over_long_random_stream():
     rng = np.random.default_rng(4)
     log = random_log(rng, 3000, n_ids=1)

@@ -699,7 +699,7 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     # the bank as independent measurements of a claimed sigma (model_sigma) while their
     # errors persist, so the tracks claim too small a position covariance without
     # communication (these 2 worlds: NEES 10.6 at model_sigma 0.3, radial error 0.94 m
-    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 4.1). A
+    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 9.2). A
     # larger model_sigma must raise the claim and lower the NEES while the error itself
     # stays: were track_covariance another track's, a stale or a constant matrix, NEES and
     # claim would not follow model_sigma.
@@ -707,7 +707,11 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     nees_15, err_15, claim_15 = _track_errors(
         {"comm.enabled": False, "stack.velocity.model_sigma": 1.5}
     )
-    nees_comm, _, _ = _track_errors({"comm.enabled": True})
+    # With communication every message now enters the bank (late ones retrodicted): its
+    # tracks are as accurate as Algorithm 1's and over-confident alike (NEES 9.2 at the
+    # default comm_velocity_sigma 0.3, 4.2 at 1.0), the claim following the message's sigma.
+    nees_comm, err_comm, claim_comm = _track_errors({"comm.enabled": True})
+    nees_c10, _, claim_c10 = _track_errors({"comm.enabled": True, "stack.comm_velocity_sigma": 1.0})
     # the bank alone (no Algorithm 1, velocities from the UVDAR positions only) is nearly
     # consistent and less accurate: NEES 2.7, radial error 1.42 m against a claimed 1.12 m
     nees_none, err_none, _ = _track_errors(
@@ -717,7 +721,8 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     assert claim_15 > 1.4 * claim_03, (claim_03, claim_15)
     assert nees_15 < 0.5 * nees_03, (nees_03, nees_15)
     assert abs(err_15 - err_03) < 0.2 * err_03, (err_03, err_15)
-    assert nees_comm < 0.6 * nees_03, (nees_comm, nees_03)
+    assert err_comm < 0.8 * err_none, (err_comm, err_none)
+    assert claim_c10 > 1.3 * claim_comm and nees_c10 < 0.6 * nees_comm, (nees_comm, nees_c10)
     assert err_03 > 1.5 * claim_03  # the over-confidence docs/model/sim.md reports
 
 

@@ -175,6 +175,44 @@ SWARMFLY_KALMAN_INLINE void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows,
   detail::mirror_lower(P);
 }
 
+/// A velocity measured `lag` > 0 before the state's stamp (a message that arrived after the
+/// track had moved on), as a measurement of the state at its stamp: under eq:model_info run
+/// backward, v(t - lag) = v - lag a, so H = [0 I -lag I]; the process noise eq:pred adds to
+/// the velocity over the interval, diag(q_v) lag, is added to R. The noise of the interval
+/// is taken as independent of the state (the approximation of a retrodicted measurement; an
+/// exact out-of-sequence update would also carry their correlation, which at these lags of
+/// about one control period is small). `PHt` receives P H^T for correct_late.
+template <typename T, typename Tq>
+Innovation<T> late_velocity_innovation(const Vec6T<T>& x, const Mat6T<T>& P, const Vec6T<Tq>& q,
+                                       double lag, const Vec2T<T>& z, const Mat2T<T>& R,
+                                       Mat62T<T>& PHt) {
+  const T l(lag);
+  PHt = P.template middleCols<2>(2) - l * P.template middleCols<2>(4);
+  Innovation<T> in;
+  in.nu = z - (x.template segment<2>(2) - l * x.template segment<2>(4));
+  in.S = PHt.template middleRows<2>(2) - l * PHt.template middleRows<2>(4) + R;
+  in.S(0, 0) += T(q(2)) * l;
+  in.S(1, 1) += T(q(3)) * l;
+  in.S(0, 1) = in.S(1, 0) = T(0.5) * (in.S(0, 1) + in.S(1, 0));
+  const T det = in.S(0, 0) * in.S(1, 1) - in.S(0, 1) * in.S(1, 0);
+  in.Sinv(0, 0) = in.S(1, 1) / det;
+  in.Sinv(1, 1) = in.S(0, 0) / det;
+  in.Sinv(0, 1) = -in.S(0, 1) / det;
+  in.Sinv(1, 0) = -in.S(1, 0) / det;
+  in.nis = in.nu.dot(in.Sinv * in.nu);
+  return in;
+}
+
+/// The correction of eq:corr1 .. eq:corr3 for a measurement with P H^T = PHt
+/// (late_velocity_innovation's), P kept exactly symmetric as in correct.
+template <typename T>
+void correct_late(Vec6T<T>& x, Mat6T<T>& P, const Mat62T<T>& PHt, const Innovation<T>& in) {
+  const Mat62T<T> K = PHt * in.Sinv;
+  x += K * in.nu;
+  P.noalias() -= K * PHt.transpose();
+  detail::mirror_lower(P);
+}
+
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
 inline double chi2_2dof_quantile(double p) {
   return -2.0 * std::log1p(-p);

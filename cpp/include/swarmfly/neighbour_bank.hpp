@@ -32,10 +32,11 @@ struct NeighbourFilterParams {
 
 /// What happened to one measurement.
 enum class UpdateStatus : std::int8_t {
-  Applied = 0,     ///< predicted to its stamp and corrected
+  Applied = 0,     ///< predicted to its stamp and corrected (a late velocity: at the track's)
   Created = 1,     ///< first position measurement of an id: a track was created
   Gated = 2,       ///< NIS beyond the gate: rejected, state unchanged (except prediction)
-  OutOfOrder = 3,  ///< older than the track's stamp: rejected, state unchanged
+  OutOfOrder = 3,  ///< a position older than the track's stamp, or a velocity older by more
+                   ///< than the timeout: rejected, state unchanged
   NoTrack = 4,     ///< velocity measurement of an id without a track: ignored
 };
 
@@ -49,6 +50,7 @@ struct BankStats {
   std::uint64_t created = 0;   ///< tracks created
   std::uint64_t gated = 0;     ///< measurements rejected by the gate
   std::uint64_t rejected = 0;  ///< out-of-order measurements rejected
+  std::uint64_t late = 0;      ///< late velocities applied at the track's stamp (in updates)
   std::uint64_t dropped = 0;   ///< tracks dropped after the timeout
   std::uint64_t no_track = 0;  ///< velocity measurements without a track
 };
