@@ -63,6 +63,9 @@ from ._validate import (
     check_scalar,
 )
 
+#: The machine epsilon, the smallest ``weight_rear_ratio``.
+EPSILON = float(np.finfo(float).eps)
+
 __all__ = [
     "ControlOutput",
     "FlockingController",
@@ -133,7 +136,7 @@ class FlockingParams:
         Concentration of the von Mises form, in (0, 300] (beyond, the weight straight
         behind, exp(-2 kappa), underflows to 0).
     weight_rear_ratio : float
-        Raw weight at theta = pi of the linear form, in (0, 1).
+        Raw weight at theta = pi of the linear form, in [2.2e-16 (the machine epsilon), 1).
     safety_distance : float
         Emergency separation (not in the paper): every tracked UAV closer than this adds
         ``safety_gain * (safety_distance - d)`` away from it [m]; 0 disables it. The default
@@ -210,6 +213,11 @@ class FlockingParams:
             why="the weight straight behind, exp(-2 kappa), would underflow to 0",
         )
         r = check_scalar("weight_rear_ratio", self.weight_rear_ratio, positive=True)
+        if r < EPSILON:  # 1 - (1 - r) would round the weight straight behind to 0
+            raise ValueError(
+                f"weight_rear_ratio: must be >= {EPSILON!r} (the machine epsilon: below, "
+                f"1 - (1 - r) rounds the weight straight behind to 0), got {r!r}"
+            )
         if not r < 1.0:
             raise ValueError(f"weight_rear_ratio: must be < 1, got {r!r}")
         self.weight_rear_ratio = r
@@ -825,11 +833,12 @@ def braking_curve(r: float, a: float, p: float) -> float:
     Parameters
     ----------
     r : float
-        Distance argument [m], finite (any sign; the baseline passes ``d - r0_frict``).
+        Distance argument [m], finite, at most 1e150 in magnitude (any sign; the baseline
+        passes ``d - r0_frict``).
     a : float
-        Preferred deceleration [m/s^2], finite and > 0.
+        Preferred deceleration [m/s^2], > 0 and at most 1e150.
     p : float
-        Gain of the linear part [1/s], finite and > 0.
+        Gain of the linear part [1/s], > 0 and at most 1e150.
 
     Returns
     -------
@@ -839,7 +848,8 @@ def braking_curve(r: float, a: float, p: float) -> float:
     Raises
     ------
     ValueError
-        A non-finite value or ``a <= 0`` / ``p <= 0`` (names ``r``, ``a`` or ``p``).
+        A non-finite value, one beyond 1e150, or ``a <= 0`` / ``p <= 0`` (names ``r``, ``a``
+        or ``p``).
 
     Examples
     --------
@@ -847,11 +857,14 @@ def braking_curve(r: float, a: float, p: float) -> float:
     >>> swarmfly.braking_curve(-1.0, 4.16, 3.2), round(swarmfly.braking_curve(0.1, 4.16, 3.2), 12)
     (0.0, 0.32)
     """
+    # Within the 1e150 bound of every input of the core: a = 1e200 had overflowed a^2 to a
+    # NaN, r = 1e308 2 a r to inf (inside the bound the sqrt branch's terms stay finite).
+    m = MAGNITUDE_MAX
     return float(
         _core.braking_curve(
-            check_scalar("r", r),
-            check_scalar("a", a, positive=True),
-            check_scalar("p", p, positive=True),
+            check_scalar("r", r, lo=-m, hi=m),
+            check_scalar("a", a, positive=True, hi=m),
+            check_scalar("p", p, positive=True, hi=m),
         )
     )
 

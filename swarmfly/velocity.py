@@ -61,6 +61,10 @@ __all__ = [
 
 _FOCAL_RULES = {"paper": "Paper", "candidate": "Candidate"}  # name of the _core.FocalRule
 
+#: Smallest ``model_sigma`` [m/s] (the core's kModelSigmaMin): eq:ve's covariance settles at
+#: about q2^2 model_sigma^2 / (1 - q1^2), kept a normal, positive definite R.
+MODEL_SIGMA_MIN = 1e-9
+
 
 @dataclass
 class VelocityEstimatorParams:
@@ -91,7 +95,8 @@ class VelocityEstimatorParams:
         command.
     model_sigma : float
         Std per axis [m/s] of the homogeneity assumption's own error (hidden neighbours),
-        added to the covariance of ``v_d^i``.
+        added to the covariance of ``v_d^i``; at least :data:`MODEL_SIGMA_MIN` (1e-9: at 0
+        the covariance of eq:ve decayed to a subnormal R the bank refuses).
     spread_covariance : bool
         Propagate the position covariances of i and of its estimated neighbours through the
         control law (first-order divided differences). Off by default: about 7x the
@@ -134,7 +139,13 @@ class VelocityEstimatorParams:
             )
         for name in ("limit_acceleration", "spread_covariance"):
             setattr(self, name, check_bool(name, getattr(self, name)))
-        self.model_sigma = check_sigma("model_sigma", self.model_sigma, positive=False)
+        self.model_sigma = check_sigma("model_sigma", self.model_sigma)
+        if self.model_sigma < MODEL_SIGMA_MIN:  # the core's kModelSigmaMin
+            raise ValueError(
+                "model_sigma: must be >= 1e-9 m/s (the error of the homogeneity "
+                f"assumption keeps eq:ve's covariance from decaying to zero), got "
+                f"{self.model_sigma!r}"
+            )
         self.initial_sigma = check_sigma("initial_sigma", self.initial_sigma)
         self.max_gap = check_period("max_gap", self.max_gap)
         self.self_id = check_int("self_id", self.self_id)  # an int64 id

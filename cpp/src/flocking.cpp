@@ -169,6 +169,13 @@ void FlockingParams::validate() const {
   check_at_most("weight_kappa", weight_kappa, 300.0, "300",
                 "the weight straight behind, exp(-2 kappa), would underflow to 0");
   check_positive("weight_rear_ratio", weight_rear_ratio);
+  // 1 - (1 - r) is r only for r >= the machine epsilon: 1e-17 had made the weight straight
+  // behind 0, refused later as a weight_function's (a field the user never set).
+  if (!(weight_rear_ratio >= std::numeric_limits<double>::epsilon()))
+    fail("weight_rear_ratio",
+         "must be >= 2.220446049250313e-16 (the machine epsilon: below, "
+         "1 - (1 - r) rounds the weight straight behind to 0), got " +
+             fmt(weight_rear_ratio));
   if (!(weight_rear_ratio < 1.0))
     fail("weight_rear_ratio",
          "must be < 1 (strictly falling weights), got " + fmt(weight_rear_ratio));

@@ -3,6 +3,7 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <type_traits>
 
@@ -53,7 +54,17 @@ struct InfoSum {
   }
   std::optional<DerivedMeasurement> result() const {
     if (n == 0) return std::nullopt;
-    Mat2 R = info.inverse();
+    // The summed information of tiny covariances (three R = 2e-154 I) has a determinant
+    // beyond the double range, and its inverse had been 0 (x^U at the origin, R_U = 0): then
+    // it is inverted scaled by its largest entry. Otherwise the plain inverse, as before.
+    const double det = info(0, 0) * info(1, 1) - info(0, 1) * info(1, 0);
+    Mat2 R;
+    if (std::isfinite(det) && det >= std::numeric_limits<double>::min()) {
+      R = info.inverse();
+    } else {
+      const double s = info.cwiseAbs().maxCoeff();
+      R = (info / s).inverse() / s;
+    }
     R = (0.5 * (R + R.transpose())).eval();  // eval: R's transpose aliases R
     return DerivedMeasurement{R * vec, R, n};
   }

@@ -26,6 +26,13 @@ void VelocityEstimatorParams::validate() const {
                    " (a DC gain q2 / (1 - q1) of at most 10), got " + fmt(q2));
   check_period("dt_model", dt_model);
   check_sigma("model_sigma", model_sigma);
+  // Without it the covariance of eq:ve decays as q1^(2k) to a subnormal R that the bank
+  // refuses (model_sigma = 0 had reached R = 1e-323 I after 4000 steps).
+  if (!(model_sigma >= kModelSigmaMin))
+    fail("model_sigma", std::string("must be >= 1e-9") +
+                            " m/s (the error of the homogeneity assumption keeps eq:ve's "
+                            "covariance from decaying to zero), got " +
+                            fmt(model_sigma));
   check_sigma("initial_sigma", initial_sigma);
   check_period("max_gap", max_gap);
 }

@@ -334,6 +334,10 @@ class SimConfig:
                 return
             check_table_types(StackParams, self.stack, "stack")
             full = config_to_dict(dataclass_from_dict(StackParams, self.stack, "stack"))
+            if "nominal_period" not in self.stack:
+                # the first period the runner steps is dt long: with dt = 0.01 the first
+                # command's acceleration limit had assumed 0.1 s (35.9 m/s^2 under a_max = 3)
+                full["nominal_period"] = self.dt
             given = self.stack.get("velocity", {})
             if not (isinstance(given, Mapping) and "flocking" in given):
                 # ignored by the stack (Algorithm 1 assumes its own [stack.flocking]):

@@ -25,8 +25,10 @@ from .world import World
 
 __all__ = ["PerfectSensing"]
 
-#: The position covariance reported with perfect estimates [m^2] (tiny, but SPD).
-PERFECT_COV = 1e-4
+#: The position covariance reported with perfect estimates [m^2]: exact (0, which the
+#: controller takes as PSD). It had been 1e-4 (a 0.01 m sigma), and a
+#: ``control.max_position_sigma`` below 0.01 m had then dropped every neighbour.
+PERFECT_COV = 0.0
 
 
 def _controller(kind: str, table: dict[str, Any]) -> Any:
@@ -51,8 +53,10 @@ class PerfectSensing:
     world : World
         The truth it reads (this is the one place besides the metrics that may).
     config : SimConfig
-        ``controller``, ``[control]`` (controller parameters) and ``uvdar.max_range``
-        (the sensing radius) are used.
+        ``controller``, ``[control]`` (controller parameters), ``uvdar.max_range`` (the
+        sensing radius) and ``dt`` are used. The flocking law's command is limited in
+        acceleration (``control.a_max``) as the onboard stack limits its own; the estimates
+        are exact (zero covariances).
     """
 
     needs_frame = False  #: the runner skips sensor simulation for it
@@ -69,6 +73,10 @@ class PerfectSensing:
         B, N = world.n_worlds, world.n_agents
         self._lam = np.ones((B, N))
         self._is_target = np.full(B * N, world.is_target, dtype=bool)
+        self.dt = config.dt
+        #: the last command of each agent, for the flocking law's acceleration limit (as the
+        #: onboard stack applies it); None before the first period
+        self._v_prev: NDArray[np.float64] | None = None
 
     def step(self, frame: Any = None) -> Any:
         """One batched controller call on the true relative states; returns a StackOutput."""
@@ -94,7 +102,19 @@ class PerfectSensing:
         if self.kind == "vasarhelyi":
             kw["own_velocity"] = v
         out = self.controller.command(a, rel_p, rel_v, cov, **kw)
-        v_cmd: NDArray[np.float64] = np.asarray(out.v_d).reshape(B, N, 2)
+        v_d = np.asarray(out.v_d)
+        if self.kind == "flocking":
+            # The law's acceleration limit, as the onboard stack applies it (control.a_max had
+            # been ignored here); the first period starts from the true velocity held to
+            # v_max, as the stack's starts from its own estimate.
+            if self._v_prev is None:
+                v_max = self.controller.params.v_max
+                speed = np.hypot(v[:, 0], v[:, 1])
+                scale = np.minimum(1.0, v_max / np.maximum(speed, 1e-300))
+                self._v_prev = v * scale[:, None]
+            v_d = self.controller.limit_acceleration(self._v_prev, v_d, self.dt)
+            self._v_prev = v_d
+        v_cmd: NDArray[np.float64] = v_d.reshape(B, N, 2)
         heading = np.asarray(out.heading).reshape(B, N)
         return StackOutput(
             v_cmd=v_cmd,

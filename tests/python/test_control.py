@@ -601,6 +601,38 @@ def test_a_command_whose_square_overflows_is_still_cut_to_v_max(kind: str, chang
         np.testing.assert_allclose(v_d, prm.v_max * unclipped / np.hypot(*unclipped), rtol=1e-9)
 
 
+def test_an_infinite_separation_term_still_points_the_command_away():
+    # safety_gain * p overflowed to inf before its division by d, and clip_speed's inf / inf
+    # had made the command NaN: a UAV 1e149 m ahead within a 1e150 m safety distance.
+    prm = PRM.replace(safety_distance=1e150, safety_gain=1e10)
+    out = swarmfly.FlockingController(prm).command([0], [[1e149, 0.0]], goal_rel=[[100.0, 5.0]])
+    np.testing.assert_array_equal(out.v_d[0], [-prm.v_max, 0.0])
+    r = ref.flocking_command(
+        prm,
+        np.array([[1e149, 0.0]]),
+        np.zeros((1, 2)),
+        np.zeros((1, 2, 2)),
+        np.array([100.0, 5.0]),
+        False,
+    )
+    np.testing.assert_array_equal(r.v_d, out.v_d[0])
+
+
+def test_a_rear_ratio_below_the_machine_epsilon_is_refused_naming_it():
+    # 1 - (1 - 1e-17) rounds to 0: the weight straight behind had been 0, refused later as a
+    # "weight_function" value, a field the user never set.
+    for r in (1e-17, 1e-300):
+        with pytest.raises(ValueError, match=r"^weight_rear_ratio: must be >= 2\.22"):
+            swarmfly.FlockingParams(weight_form="linear", weight_rear_ratio=r)
+    core = swarmfly.FlockingParams().to_core()
+    core.weight_rear_ratio = 1e-17
+    with pytest.raises(ValueError, match=r"^weight_rear_ratio: must be >= 2\.22"):
+        core.validate()
+    prm = swarmfly.FlockingParams(weight_form="linear", weight_rear_ratio=2.220446049250313e-16)
+    w = swarmfly.neighbour_weights(prm, [0.0, math.pi], 0.0)
+    assert w[1] > 0.0 and abs(w.sum() - 1.0) < 1e-15
+
+
 def test_bad_inputs() -> None:
     p = np.array([[10.0, 0.0], [0.0, 12.0]])
     g = np.array([[50.0, 0.0]])

@@ -647,6 +647,17 @@ def test_update_neighbours_requires_what_each_filter_uses():
     assert swarmfly.self_position_from_neighbours(np.zeros((0, 2)), np.zeros((0, 2)), []) is None
 
 
+def test_x_u_of_tiny_covariances_is_not_the_origin():
+    # Each R = 2e-154 I passes the determinant check, but their summed information's
+    # determinant overflowed and its inverse was 0: x^U = (0, 0) with R_U = 0.
+    p = np.array([[10.0, 0.0], [0.0, 10.0], [-10.0, 0.0]])
+    z = p - [1.0, 2.0]
+    R = np.array([np.eye(2) * 2e-154] * 3)
+    m = swarmfly.self_position_from_neighbours(p, z, R)
+    np.testing.assert_allclose(m.z, [1.0, 2.0], rtol=1e-12)
+    np.testing.assert_allclose(m.R, np.eye(2) * 2e-154 / 3, rtol=1e-12)
+
+
 def test_self_position_sigma_is_set_by_the_lateral_uvdar_noise():
     """The bound's premise: x^U's per-axis sigma <= the 13 m lateral sigma 0.156 m, and
     its error over the flight is consistent with its covariance (2-dof NEES ~ 2)."""

@@ -726,6 +726,38 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     assert err_03 > 1.5 * claim_03  # the over-confidence docs/model/sim.md reports
 
 
+def test_perfect_sensing_limits_acceleration_and_claims_exact_positions():
+    # Perfect mode had returned the law's command without its acceleration limit (2.8 m/s^2
+    # under control.a_max = 0.5), and claimed a 0.01 m position sigma, so that
+    # control.max_position_sigma = 0.0099 dropped every neighbour.
+    over = {"mode": "perfect", "stack": {}, "duration": 3.0}
+    for a_max in (0.5, 3.0):
+        log = sim.Simulation(
+            sim.load_config("paper-static-goal", {**over, "control.a_max": a_max}), seed=0
+        ).run()
+        acc = np.linalg.norm(np.diff(log["v_cmd"], axis=1), axis=-1) / 0.1
+        assert acc.max() <= a_max * (1 + 1e-9), (a_max, acc.max())
+    log = sim.Simulation(
+        sim.load_config("paper-static-goal", {**over, "control.max_position_sigma": 0.0099}), seed=0
+    ).run()
+    assert log["n_neighbours"][:, 5:].mean() > 2.0
+
+
+def test_the_first_command_is_limited_over_the_scenarios_own_period():
+    # The stack assumed a first period of stack.nominal_period = 0.1 s whatever dt was: at
+    # dt = 0.01 the first command after the hover jumped 0.36 m/s (35.9 m/s^2 under a_max 3).
+    cfg = sim.load_config("paper-static-goal", {"dt": 0.01, "duration": 0.5})
+    assert cfg.stack["nominal_period"] == 0.01
+    log = sim.Simulation(cfg, seed=0).run()
+    v = log["v_cmd"][0]
+    a_max = cfg.stack["flocking"]["a_max"]
+    first = np.linalg.norm(v[0] - log["v"][0, 0], axis=-1) / 0.01
+    steps = np.linalg.norm(np.diff(v, axis=0), axis=-1) / 0.01
+    assert steps.max() <= a_max * (1 + 1e-9) and first.max() < 2 * a_max, (first, steps.max())
+    given = sim.load_config("paper-static-goal", {"dt": 0.01, "stack.nominal_period": 0.2})
+    assert given.stack["nominal_period"] == 0.2  # a value given is kept
+
+
 def test_neighbour_nees_says_what_the_log_lacks():
     log = sim.Simulation(_short(duration=1.0), seed=0).run()
     with pytest.raises(ValueError, match=r"^neighbour_nees: the log has no tracks: run with"):

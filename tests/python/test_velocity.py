@@ -479,6 +479,31 @@ def test_estimator_bad_input_raises() -> None:
         swarmfly.VelocityEstimatorParams(focal_rule="nearest")
     with pytest.raises(ValueError, match="model_sigma"):
         swarmfly.VelocityEstimatorParams(model_sigma=float("nan"))
+    # 0 had been accepted, and eq:ve's covariance decayed to R = 1e-323 I, which the bank
+    # refuses; at the smallest accepted sigma R settles, positive definite, as fed to a bank.
+    for tiny in (0.0, 1e-10):
+        with pytest.raises(ValueError, match=r"^model_sigma: must be (> 0|>= 1e-9)"):
+            swarmfly.VelocityEstimatorParams(model_sigma=tiny)
+    core = swarmfly.VelocityEstimatorParams().to_core()
+    core.model_sigma = 0.0
+    with pytest.raises(ValueError, match=r"^model_sigma: must be >= 1e-9"):
+        core.validate()
+    lo = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(model_sigma=1e-9), n_agents=1)
+    bank = swarmfly.NeighbourBank()
+    bank.update_position(1, 0.0, [10.0, 0.0], np.eye(2))
+    for k in range(1, 4001):
+        r = lo.step(
+            0.1 * k,
+            obs_agent=[0],
+            obs_id=[1],
+            obs_p=[[10.0, 0.0]],
+            obs_v=[[0.0, 0.0]],
+            obs_p_cov=[np.eye(2)],
+            v_self=[[0.0, 0.0]],
+            goal_rel=[[100.0, 0.0]],
+        )
+    assert np.linalg.eigvalsh(r.R[0]).min() > 1e-20
+    bank.update_velocity(1, 400.0, r.v[0], r.R[0])  # accepted
     with pytest.raises(ValueError, match="n_agents"):
         swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=0)
     est = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=2)

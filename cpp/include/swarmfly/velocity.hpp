@@ -34,6 +34,10 @@ enum class FocalRule : int {
   Candidate = 1,
 };
 
+/// Smallest model_sigma [m/s]: eq:ve's covariance settles at about q2^2 model_sigma^2 /
+/// (1 - q1^2), so that R stays a normal, positive definite matrix.
+constexpr double kModelSigmaMin = 1e-9;
+
 struct VelocityEstimatorParams {
   /// The swarm's control law, assumed identical on every UAV (homogeneity).
   FlockingParams flocking;
@@ -50,7 +54,8 @@ struct VelocityEstimatorParams {
   /// own command), keeping the previous v_d^i per oUAV.
   bool limit_acceleration = true;
   /// Standard deviation per axis of the error of the homogeneity assumption itself (hidden
-  /// neighbours of i, its own estimation errors) [m/s]; added to the covariance of v_d^i.
+  /// neighbours of i, its own estimation errors) [m/s], >= kModelSigmaMin; added to the
+  /// covariance of v_d^i.
   double model_sigma = 0.3;
   /// Propagate the oUAVs' position covariances through the control law (first-order
   /// divided differences, 4 extra control-law evaluations per involved UAV). Off: the
