@@ -102,7 +102,9 @@ const FusedState& AdaptiveFusion::step_unchecked(double dt, const VioFrame& vio,
     const double w = std::isinf(params_.age_average_time) ? 1.0 / (age_weight_ += 1.0) : w_;
     out.t_A += w * (mean_age - out.t_A);
   }
-  const double t_A = std::max(out.t_A, 1e-3 * params_.initial_age_average);
+  // Floored only against a division by zero: the floor had been 1e-3 of the prior, which a
+  // prior of 1e4 s pinned at 10 s for good (t_A 2 s gave lambda_e 0.16 for eq:lambdat's 0.81).
+  const double t_A = std::max(out.t_A, kAgeAverageFloor);
 
   // eq:lambdat (0 when VIO is declared failed), clipped to [0, 1]; then eq:lambda.
   out.lambda_e =

@@ -164,7 +164,7 @@ class ReferenceFusion:
             else:
                 w = 1.0 - math.exp(-dt / par.age_average_time)
             self.t_A += w * (mean_age - self.t_A)
-        t_A = max(self.t_A, 1e-3 * par.initial_age_average)
+        t_A = max(self.t_A, 1e-9)  # the core's kAgeAverageFloor
         lam_e = min(max(lambda_e(c_f, par.max_features, age_sum, t_A), 0.0), 1.0) if ok else 0.0
         if self.started:
             self.lam = lambda_next(self.lam, lam_e, par.rate, dt)

@@ -279,6 +279,18 @@ def test_lambda_follows_lambda_e_at_exactly_rate_q_and_stops_at_it():
     assert swarmfly.lambda_step(target, target, q, 0.1) == target
 
 
+@pytest.mark.parametrize("prior", [1.0, 1e4])
+def test_lambda_e_is_eq_lambdat_at_the_reported_t_a_whatever_the_prior(prior):
+    # t_A had been floored at 1e-3 of the prior: a prior of 1e4 s pinned it at 10 s for good,
+    # and with tracks of 2 s lambda_e read 0.16 against eq:lambdat's 0.81.
+    f = swarmfly.AdaptiveFusion(swarmfly.AdaptiveFusionParams(initial_age_average=prior))
+    for _ in range(6000):  # 10 min of frames: 180 of 200 features, mean age 2 s
+        s = f.step(0.1, np.zeros(2), np.zeros(2), np.zeros(2), 180, 360.0, np.zeros(6))
+    assert s.t_A == pytest.approx(2.0, rel=1e-3)
+    # eq:lambdat: (c_f / C_f) * sum t_i / (C_f t_A)
+    assert s.lam_e == pytest.approx(180 / 200 * 360.0 / (200 * s.t_A), rel=1e-12)
+
+
 def test_lambda_never_leaves_the_unit_interval():
     rng = np.random.default_rng(5)
     lam = 0.5

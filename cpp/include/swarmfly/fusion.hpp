@@ -8,6 +8,10 @@
 
 namespace swarmfly {
 
+/// The floor of t_A in eq:lambdat [s], against a division by zero only (a mean track age
+/// below a nanosecond never occurs in a frame with features).
+constexpr double kAgeAverageFloor = 1e-9;
+
 struct AdaptiveFusionParams {
   /// q of eq:lambda: the rate [1/s] at which lambda moves towards lambda_e.
   double rate = 0.5;
