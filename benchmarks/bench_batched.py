@@ -2,7 +2,7 @@
 
 Steps 100 control periods (past take-off, when the tracks have formed), then times 200 more
 and prints UAV-control-periods per CPU-second of the process (the per-core rate) and the
-split of the wall time between sensing, the stack and the world. Short enough (~10 s) to be
+split of the wall time between sensing, the stack and the world. Short enough (a few seconds) to be
 run alternately against another build to compare two versions on this noisy host::
 
     .venv/bin/python benchmarks/bench_batched.py off      # without communication

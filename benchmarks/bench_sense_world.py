@@ -12,7 +12,7 @@ stepped ``--skip`` and ``--skip + --periods`` periods: the difference of the two
 
     .venv/bin/python benchmarks/bench_sense_world.py              # 40 periods after 20, B = 100
 
-Needs valgrind; two counts of about 40 s each per comm mode at the defaults.
+Needs valgrind; two counts per comm mode, about a minute in all at the defaults.
 """
 
 from __future__ import annotations
