@@ -528,9 +528,27 @@ double log_chi2_var(double dof) {
   return trigamma(0.5 * dof);
 }
 
+/// Degrees of freedom beyond which chi2_quantile uses the Wilson-Hilferty approximation.
+constexpr double kChi2WilsonHilfertyDof = 1e7;
+
 double chi2_quantile(double p, double dof) {
   check_positive("dof", dof);
   if (!(p > 0.0 && p < 1.0)) fail("p", "must lie in (0, 1), got " + fmt(p));
+  if (dof > kChi2WilsonHilfertyDof) {
+    // The series and the continued fraction of gamma_p need O(sqrt(dof)) terms and lose the
+    // exponent to cancellation beyond ~1e8 degrees of freedom (chi2_interval(0.95, 6,
+    // 2**31 - 1) had been 0.6 % off in its lower half-width): Wilson-Hilferty's cube of a
+    // normal, whose error falls as 1 / dof, far below the bisection's 1e-14 here. The normal
+    // quantile by bisection on erfc.
+    double zlo = -40.0, zhi = 40.0;
+    for (int i = 0; i < 200 && zhi - zlo > 1e-15; ++i) {
+      const double mid = 0.5 * (zlo + zhi);
+      (0.5 * std::erfc(-mid / std::sqrt(2.0)) < p ? zlo : zhi) = mid;
+    }
+    const double z = 0.5 * (zlo + zhi), c = 2.0 / (9.0 * dof);
+    const double r = 1.0 - c + z * std::sqrt(c);
+    return dof * r * r * r;
+  }
   const double a = 0.5 * dof;
   double lo = 0.0, hi = std::max(1.0, dof);
   while (gamma_p(a, 0.5 * hi) < p) hi *= 2.0;

@@ -316,6 +316,19 @@ def test_chi2_interval_matches_scipy() -> None:
     assert hi == pytest.approx(stats.chi2.ppf(0.975, 300) / 50, rel=1e-10)
 
 
+@pytest.mark.parametrize(
+    "p, dof, n", [(0.95, 6, 2**31 - 1), (0.95, 1e4, 10**8), (0.99, 2, 5 * 10**6), (0.95, 6, 10**6)]
+)
+def test_chi2_interval_of_a_mean_over_very_many_samples_matches_scipy(p, dof, n) -> None:
+    # The series behind the quantile stopped after 1e5 terms and lost its exponent to
+    # cancellation: at n = 2**31 - 1 the lower half-width was 0.6 % off, at dof 1e4 and
+    # n = 1e8 38 %. The half-widths (the interval's width about dof) now agree to 1e-8.
+    lo, hi = sf.chi2_interval(p, dof, n)
+    want = stats.chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * n) / n
+    assert (lo - dof) / (want[0] - dof) == pytest.approx(1.0, abs=1e-8)
+    assert (hi - dof) / (want[1] - dof) == pytest.approx(1.0, abs=1e-8)
+
+
 def test_bad_input_raises(gaussian: dict) -> None:
     log, truth = gaussian["train"]
     p = gaussian["true"]
