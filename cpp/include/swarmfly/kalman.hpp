@@ -144,6 +144,30 @@ struct Innovation {
   T nis;          ///< nu^T S^-1 nu (normalized innovation squared)
 };
 
+namespace detail {
+// S^-1 (the 2x2 inverse by its determinant) and the NIS of an innovation whose nu and S are
+// set: the one place innovation() and late_velocity_innovation() compute them.
+template <typename T>
+SWARMFLY_KALMAN_INLINE void finish_innovation(Innovation<T>& in) {
+  const T det = in.S(0, 0) * in.S(1, 1) - in.S(0, 1) * in.S(1, 0);
+  in.Sinv(0, 0) = in.S(1, 1) / det;
+  in.Sinv(1, 1) = in.S(0, 0) / det;
+  in.Sinv(0, 1) = -in.S(0, 1) / det;
+  in.Sinv(1, 0) = -in.S(1, 0) / det;
+  in.nis = in.nu.dot(in.Sinv * in.nu);
+}
+
+// The correction with a given P H^T (correct's and correct_late's).
+template <typename T>
+SWARMFLY_KALMAN_INLINE void correct_with(Vec6T<T>& x, Mat6T<T>& P, const Mat62T<T>& PHt,
+                                         const Innovation<T>& in) {
+  const Mat62T<T> K = PHt * in.Sinv;
+  x += K * in.nu;
+  P.noalias() -= K * PHt.transpose();
+  mirror_lower(P);
+}
+}  // namespace detail
+
 template <typename T, typename Tz, typename TR>
 Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows, const Vec2T<Tz>& z,
                          const Mat2T<TR>& R) {
@@ -151,12 +175,7 @@ Innovation<T> innovation(const Vec6T<T>& x, const Mat6T<T>& P, Observed rows, co
   Innovation<T> in;
   in.nu = z.template cast<T>() - x.template segment<2>(o);
   in.S = P.template block<2, 2>(o, o) + R.template cast<T>();
-  const T det = in.S(0, 0) * in.S(1, 1) - in.S(0, 1) * in.S(1, 0);
-  in.Sinv(0, 0) = in.S(1, 1) / det;
-  in.Sinv(1, 1) = in.S(0, 0) / det;
-  in.Sinv(0, 1) = -in.S(0, 1) / det;
-  in.Sinv(1, 0) = -in.S(1, 0) / det;
-  in.nis = in.nu.dot(in.Sinv * in.nu);
+  detail::finish_innovation(in);
   return in;
 }
 
@@ -169,10 +188,7 @@ SWARMFLY_KALMAN_INLINE void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows,
                                     const Innovation<T>& in) {
   const int o = static_cast<int>(rows);
   const Mat62T<T> PHt = P.template middleCols<2>(o);
-  const Mat62T<T> K = PHt * in.Sinv;
-  x += K * in.nu;
-  P.noalias() -= K * PHt.transpose();
-  detail::mirror_lower(P);
+  detail::correct_with(x, P, PHt, in);
 }
 
 /// A velocity measured `lag` > 0 before the state's stamp (a message that arrived after the
@@ -194,12 +210,7 @@ Innovation<T> late_velocity_innovation(const Vec6T<T>& x, const Mat6T<T>& P, con
   in.S(0, 0) += T(q(2)) * l;
   in.S(1, 1) += T(q(3)) * l;
   in.S(0, 1) = in.S(1, 0) = T(0.5) * (in.S(0, 1) + in.S(1, 0));
-  const T det = in.S(0, 0) * in.S(1, 1) - in.S(0, 1) * in.S(1, 0);
-  in.Sinv(0, 0) = in.S(1, 1) / det;
-  in.Sinv(1, 1) = in.S(0, 0) / det;
-  in.Sinv(0, 1) = -in.S(0, 1) / det;
-  in.Sinv(1, 0) = -in.S(1, 0) / det;
-  in.nis = in.nu.dot(in.Sinv * in.nu);
+  detail::finish_innovation(in);
   return in;
 }
 
@@ -207,10 +218,7 @@ Innovation<T> late_velocity_innovation(const Vec6T<T>& x, const Mat6T<T>& P, con
 /// (late_velocity_innovation's), P kept exactly symmetric as in correct.
 template <typename T>
 void correct_late(Vec6T<T>& x, Mat6T<T>& P, const Mat62T<T>& PHt, const Innovation<T>& in) {
-  const Mat62T<T> K = PHt * in.Sinv;
-  x += K * in.nu;
-  P.noalias() -= K * PHt.transpose();
-  detail::mirror_lower(P);
+  detail::correct_with(x, P, PHt, in);
 }
 
 /// Chi-square quantile with two degrees of freedom: the gate threshold for probability p.
