@@ -18,6 +18,7 @@ void bind_filters(py::module_& m) {
       .def_readwrite("process_noise", &NeighbourFilterParams::process_noise)
       .def_readwrite("initial_covariance", &NeighbourFilterParams::initial_covariance)
       .def_readwrite("timeout", &NeighbourFilterParams::timeout)
+      .def_readwrite("max_velocity_lag", &NeighbourFilterParams::max_velocity_lag)
       .def_readwrite("gate_probability", &NeighbourFilterParams::gate_probability)
       .def("validate", &NeighbourFilterParams::validate);
 

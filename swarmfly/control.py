@@ -63,6 +63,11 @@ from ._validate import (
     check_scalar,
 )
 
+#: Smallest ``a`` and ``p`` of the braking curve (``VasarhelyiParams.a_frict``, ``p_frict``):
+#: it squares both, and a square below 1e-300 underflows (0 / 0 had been NaN).
+BRAKING_MIN = 1e-150
+_BRAKING_WHY = "the braking curve squares it"
+
 #: The machine epsilon, the smallest ``weight_rear_ratio``.
 EPSILON = float(np.finfo(float).eps)
 
@@ -326,6 +331,8 @@ class VasarhelyiParams:
                     why="the law's products would overflow",
                 ),
             )
+        for name in ("a_frict", "p_frict"):  # the braking curve squares them
+            check_scalar(name, getattr(self, name), lo=BRAKING_MIN, why=_BRAKING_WHY)
         check_scalar("goal_weight", self.goal_weight, lo=0.0, hi=1.0)
         check_scalar("fov_deg", self.fov_deg, positive=True, hi=360.0)
         if self.v_flock > self.v_max:  # as FlockingParams' v_D
@@ -836,9 +843,9 @@ def braking_curve(r: float, a: float, p: float) -> float:
         Distance argument [m], finite, at most 1e150 in magnitude (any sign; the baseline
         passes ``d - r0_frict``).
     a : float
-        Preferred deceleration [m/s^2], > 0 and at most 1e150.
+        Preferred deceleration [m/s^2], in [1e-150, 1e150] (the curve squares it).
     p : float
-        Gain of the linear part [1/s], > 0 and at most 1e150.
+        Gain of the linear part [1/s], in [1e-150, 1e150].
 
     Returns
     -------
@@ -859,12 +866,13 @@ def braking_curve(r: float, a: float, p: float) -> float:
     """
     # Within the 1e150 bound of every input of the core: a = 1e200 had overflowed a^2 to a
     # NaN, r = 1e308 2 a r to inf (inside the bound the sqrt branch's terms stay finite).
+    # and a, p at least 1e-150: a * a and p * p of 1e-300 and 1e-200 had underflowed to 0 / 0
     m = MAGNITUDE_MAX
     return float(
         _core.braking_curve(
             check_scalar("r", r, lo=-m, hi=m),
-            check_scalar("a", a, positive=True, hi=m),
-            check_scalar("p", p, positive=True, hi=m),
+            check_scalar("a", a, lo=BRAKING_MIN, hi=m, why=_BRAKING_WHY),
+            check_scalar("p", p, lo=BRAKING_MIN, hi=m, why=_BRAKING_WHY),
         )
     )
 

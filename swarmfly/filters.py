@@ -30,6 +30,7 @@ from . import _core
 from ._validate import (
     INT64_MAX,
     INT64_MIN,
+    TIME_MAX,
     TOML_NONE,
     BuiltFromParams,
     as_array,
@@ -86,8 +87,8 @@ class UpdateStatus(enum.IntEnum):
         2: NIS beyond the Mahalanobis gate: rejected
     OUT_OF_ORDER : int
         3: a position older than its track's stamp, or a velocity older by more than
-        ``timeout``: rejected, state unchanged (a velocity less late is applied, retrodicted
-        to the track's stamp: APPLIED)
+        ``max_velocity_lag``: rejected, state unchanged (a velocity less late is applied,
+        retrodicted to the track's stamp: APPLIED)
     NO_TRACK : int
         4: velocity for an id without a track: ignored
     """
@@ -128,21 +129,21 @@ class BankStats(NamedTuple):
         Measurements rejected by the gate
     rejected : int
         Out-of-order measurements rejected
-    late : int
-        Late velocities applied at their track's stamp (counted in ``updates`` too)
     dropped : int
         Tracks dropped after ``timeout`` without a position
     no_track : int
         Velocity measurements of unknown ids
+    late : int
+        Late velocities applied at their track's stamp (counted in ``updates`` too)
     """
 
     updates: int
     created: int
     gated: int
     rejected: int
-    late: int
     dropped: int
     no_track: int
+    late: int
 
 
 def _vec6(name: str, value: Any) -> NDArray[np.float64]:
@@ -168,6 +169,14 @@ class NeighbourFilterParams:
         Entries > 0 and at most 1e30.
     timeout : float
         Seconds without a position update after which a track is dropped.
+    max_velocity_lag : float
+        A velocity stamped at most this many seconds before its track's stamp (a message
+        whose latency spans the track's last prediction) is applied at the track's stamp,
+        retrodicted through the model; an older one is rejected (``OUT_OF_ORDER``). The
+        retrodiction leaves out the correlation of the interval's noise with the state,
+        which grows with the lag (a track fed only late velocities: NEES 6.0 / 6.6 / 8.0 of
+        6 at 0.05 / 0.2 / 0.5 s); default 0.2 s (two control periods), 0 applies none. At
+        most 1e10 s.
     gate_probability : float or None
         Mahalanobis gate: an update whose NIS exceeds the chi-square (2 dof) quantile of
         this probability is rejected and counted. ``None`` or 1 disables the gate (a scenario
@@ -181,6 +190,7 @@ class NeighbourFilterParams:
         default_factory=lambda: np.array([1.0, 1.0, 9.0, 9.0, 4.0, 4.0])
     )
     timeout: float = 2.0
+    max_velocity_lag: float = 0.2
     gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
 
     def __post_init__(self) -> None:
@@ -189,6 +199,9 @@ class NeighbourFilterParams:
             "initial_covariance", self.initial_covariance, positive=True
         )
         self.timeout = check_scalar("timeout", self.timeout, positive=True)
+        self.max_velocity_lag = check_scalar(
+            "max_velocity_lag", self.max_velocity_lag, nonnegative=True, hi=TIME_MAX
+        )
         self.gate_probability = check_gate_probability("gate_probability", self.gate_probability)
 
     def to_core(self) -> _core.NeighbourFilterParams:
@@ -198,6 +211,7 @@ class NeighbourFilterParams:
         p.process_noise = self.process_noise
         p.initial_covariance = self.initial_covariance
         p.timeout = self.timeout
+        p.max_velocity_lag = self.max_velocity_lag
         p.gate_probability = self.gate_probability
         p.validate()
         return p
@@ -218,10 +232,10 @@ class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
     ``params.timeout`` seconds without one. Every update predicts the track to the
     measurement's stamp and corrects it; two measurements with the same stamp are
     applied one after the other (the paper's ``h_p != h_v``). A position older than its
-    track's stamp is rejected and counted; a velocity up to ``timeout`` late (a message
-    whose latency spans the track's last prediction) is applied at the track's stamp
-    through the model, ``v(t - lag) = v - lag a`` with the velocity's process noise over
-    the lag added to R, and counted as ``late``.
+    track's stamp is rejected and counted; a velocity up to ``max_velocity_lag`` late (a
+    message whose latency spans the track's last prediction) is applied at the track's stamp
+    through the model, ``v(t - lag) = v - lag a`` with the process noise of the lag added to
+    R, and counted as ``late``.
 
     Parameters
     ----------
@@ -303,7 +317,7 @@ class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
 
     @property
     def stats(self) -> BankStats:
-        """Counters: updates, created, gated, rejected, late, dropped, no_track."""
+        """Counters: updates, created, gated, rejected, dropped, no_track, late."""
         return BankStats(**self._bank.stats())
 
     def reset(self) -> None:

@@ -785,7 +785,13 @@ __attribute__((always_inline)) inline void law_core(const FlockingParams& prm, s
   for (std::size_t j = 0; j < m; ++j) {
     const double d = dist[j];
     if (d > kTinyDistance && d < safety_distance) {
-      v -= safety_gain * (safety_distance - d) * o.p(j) / d;
+      const double push = safety_gain * (safety_distance - d);
+      Vec2 term = push * o.p(j) / d;
+      // push * p can overflow before the division by d (inf, and two such terms from
+      // opposite sides NaN): then the unit vector first, each term at most 1e300. Otherwise
+      // as it always was, the same bits.
+      if (!std::isfinite(term.x()) || !std::isfinite(term.y())) term = push * (o.p(j) / d);
+      v -= term;
       safety_active = true;
     }
   }

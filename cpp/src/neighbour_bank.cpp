@@ -13,6 +13,8 @@ void NeighbourFilterParams::validate() const {
   check_variances("process_noise", process_noise, false);
   check_variances("initial_covariance", initial_covariance, true);
   check_positive("timeout", timeout);
+  check_nonnegative("max_velocity_lag", max_velocity_lag);  // 0: no late velocity applied
+  check_period("max_velocity_lag", max_velocity_lag);
   check_gate_probability(gate_probability);
 }
 
@@ -85,10 +87,11 @@ UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed
   if (t < tr->t) {
     // A velocity that arrived after the track moved on (a message's latency spans the end of
     // a control period, where every track is predicted to the frame) is applied at the
-    // track's stamp, retrodicted (late_velocity_innovation); 83 % of the default messages
-    // had been discarded here. A position, or a velocity older than the timeout, is not.
+    // track's stamp, retrodicted (late_velocity_innovation); most of the default flight's
+    // messages (50-83 % over seeds 0-3) had been discarded here. A position, or a velocity
+    // later than max_velocity_lag, is not.
     const double lag = tr->t - t;
-    if (rows != Observed::Velocity || lag > params_.timeout) {
+    if (rows != Observed::Velocity || lag > params_.max_velocity_lag) {
       ++stats_.rejected;
       return {UpdateStatus::OutOfOrder, kNaN};
     }

@@ -19,6 +19,11 @@ void VasarhelyiParams::validate() const {
   check_nonnegative("v_frict", v_frict);
   check_positive("p_frict", p_frict);
   check_positive("a_frict", a_frict);
+  // braking_curve squares both: 1e-300 and 1e-200 had underflowed to 0 / 0 (NaN).
+  for (const auto& [name, v] :
+       {std::pair<const char*, double>{"p_frict", p_frict}, {"a_frict", a_frict}})
+    if (!(v >= 1e-150))
+      fail(name, "must be >= 1e-150 (the braking curve squares it), got " + fmt(v));
   check_finite("goal_weight", goal_weight);
   check_range("goal_weight", goal_weight, 0.0, 1.0);
   check_nonnegative("d_min", d_min);

@@ -223,8 +223,12 @@ def flocking_command(
     for q in p:  # emergency separation (not in the paper)
         d = np.linalg.norm(q)
         if TINY < d < prm.safety_distance:
-            with np.errstate(over="ignore"):  # the gain times q may pass the double range
-                v_d = v_d - prm.safety_gain * (prm.safety_distance - d) * q / d
+            push = prm.safety_gain * (prm.safety_distance - d)
+            with np.errstate(over="ignore"):
+                term = push * q / d
+            if not np.all(np.isfinite(term)):  # push * q overflowed: the unit vector first
+                term = push * (q / d)
+            v_d = v_d - term
     if target_in:
         u = goal / r_T
         v_d = v_d - max(0.0, v_d @ u) * u
@@ -238,16 +242,14 @@ def flocking_command(
 
 def clip_speed(v: Array, v_max: float) -> Array:
     """``v`` scaled to length ``v_max`` when longer; a ``v`` whose squared norm overflows is
-    measured after dividing by its larger component, one with an infinite component points
-    along that axis (the core's clip_speed)."""
+    measured after dividing by its larger component (the core's clip_speed)."""
     with np.errstate(over="ignore"):
         speed = float(np.sqrt(v @ v))
     if not speed > v_max:
         return v
     if math.isfinite(speed):
         return v * (v_max / speed)
-    big = float(np.max(np.abs(v)))
-    u = np.where(np.isinf(v), np.sign(v), 0.0) if math.isinf(big) else v / big
+    u = v / np.max(np.abs(v))
     return u * (v_max / float(np.sqrt(u @ u)))
 
 

@@ -81,13 +81,14 @@ class ReferenceBank:
             return UpdateStatus.CREATED, np.nan
         if t < tr.t:
             lag = tr.t - t
-            if kind == 0 or lag > self.params.timeout:
+            if kind == 0 or lag > self.params.max_velocity_lag:
                 return UpdateStatus.OUT_OF_ORDER, np.nan
-            # A late velocity, v(t) = v(tr.t) - lag a(tr.t) (eq:model_info backward), with
-            # the velocity's process noise over the lag added to R.
+            # A late velocity, v(t) = v(tr.t) - lag a(tr.t) - w_v + lag w_a (eq:model_info
+            # backward, w ~ N(0, diag(q) lag)): the interval's noise added to R.
             H = H_matrix(0, 1)
             H[0, 4] = H[1, 5] = -lag
-            R = R + np.diag(np.asarray(self.params.process_noise)[2:4]) * lag
+            q = np.asarray(self.params.process_noise)
+            R = R + np.diag(q[2:4] + lag**2 * q[4:6]) * lag
         else:
             tr.predict(t, self.params.process_noise)
             H = H_matrix(1, 0) if kind == 0 else H_matrix(0, 1)

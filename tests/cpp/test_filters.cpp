@@ -297,8 +297,8 @@ TEST(Bank, OutOfOrderMeasurementIsRejectedAndStateUnchanged) {
 
 TEST(Bank, LateVelocityIsRetrodictedToTheTracksStamp) {
   // A velocity stamped before its track (a message whose latency spans a predict) is applied
-  // at the track's stamp as a measurement of v - lag a, with diag(q_v) lag added to R: the
-  // result is the dense Kalman update with that H and R.
+  // at the track's stamp as a measurement of v - lag a, with diag(q_v + lag^2 q_a) lag added
+  // to R: the result is the dense Kalman update with that H and R.
   NeighbourFilterParams prm;
   prm.gate_probability.reset();
   prm.timeout = 0.3;
@@ -319,16 +319,16 @@ TEST(Bank, LateVelocityIsRetrodictedToTheTracksStamp) {
   H(0, 2) = H(1, 3) = 1.0;
   H(0, 4) = H(1, 5) = -lag;
   Mat2 R = iso(0.05);
-  R(0, 0) += prm.process_noise(2) * lag;
-  R(1, 1) += prm.process_noise(3) * lag;
+  R(0, 0) += (prm.process_noise(2) + lag * lag * prm.process_noise(4)) * lag;
+  R(1, 1) += (prm.process_noise(3) + lag * lag * prm.process_noise(5)) * lag;
   const Mat2 S = H * P * H.transpose() + R;
   const Eigen::Matrix<double, 6, 2> K = P * H.transpose() * S.inverse();
   const Vec2 nu = z - H * x;
   EXPECT_NEAR(r.nis, nu.dot(S.inverse() * nu), 1e-12);
   EXPECT_LT((bank.track(5).x - (x + K * nu)).norm(), 1e-12);
   EXPECT_LT((bank.track(5).P - (P - K * H * P)).norm(), 1e-12);
-  // Later than the timeout: rejected, as any late position.
-  EXPECT_EQ(bank.update_velocity(5, 0.5 - prm.timeout - 0.05, z, iso(0.05)).status,
+  // Later than max_velocity_lag: rejected, as any late position.
+  EXPECT_EQ(bank.update_velocity(5, 0.5 - prm.max_velocity_lag - 0.05, z, iso(0.05)).status,
             UpdateStatus::OutOfOrder);
   EXPECT_EQ(bank.stats().rejected, 1u);
 }

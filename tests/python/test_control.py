@@ -601,21 +601,21 @@ def test_a_command_whose_square_overflows_is_still_cut_to_v_max(kind: str, chang
         np.testing.assert_allclose(v_d, prm.v_max * unclipped / np.hypot(*unclipped), rtol=1e-9)
 
 
-def test_an_infinite_separation_term_still_points_the_command_away():
-    # safety_gain * p overflowed to inf before its division by d, and clip_speed's inf / inf
-    # had made the command NaN: a UAV 1e149 m ahead within a 1e150 m safety distance.
+def test_a_huge_separation_term_points_the_command_away_and_cancels_symmetrically():
+    # safety_gain * p overflowed to inf before its division by d: one UAV 1e149 m ahead
+    # within a 1e150 m safety distance gave NaN (inf / inf), two on opposite sides NaN too
+    # (inf - inf). The unit vector is taken first.
     prm = PRM.replace(safety_distance=1e150, safety_gain=1e10)
-    out = swarmfly.FlockingController(prm).command([0], [[1e149, 0.0]], goal_rel=[[100.0, 5.0]])
-    np.testing.assert_array_equal(out.v_d[0], [-prm.v_max, 0.0])
-    r = ref.flocking_command(
-        prm,
-        np.array([[1e149, 0.0]]),
-        np.zeros((1, 2)),
-        np.zeros((1, 2, 2)),
-        np.array([100.0, 5.0]),
-        False,
-    )
-    np.testing.assert_array_equal(r.v_d, out.v_d[0])
+    ctl = swarmfly.FlockingController(prm)
+    goal = np.array([100.0, 5.0])
+    one = ctl.command([0], [[1e149, 0.0]], goal_rel=[goal])
+    np.testing.assert_allclose(one.v_d[0], [-prm.v_max, 0.0], rtol=0, atol=1e-12)
+    p2 = np.array([[1e149, 0.0], [-1e149, 0.0]])
+    two = ctl.command([0, 0], p2, goal_rel=[goal])
+    assert np.all(np.isfinite(two.v_d)) and np.hypot(*two.v_d[0]) <= prm.v_max * (1 + 1e-12)
+    for p, out in ((p2[:1], one), (p2, two)):
+        r = ref.flocking_command(prm, p, np.zeros_like(p), np.zeros((len(p), 2, 2)), goal, False)
+        np.testing.assert_allclose(r.v_d, out.v_d[0], rtol=1e-12, atol=1e-12)
 
 
 def test_a_rear_ratio_below_the_machine_epsilon_is_refused_naming_it():

@@ -169,9 +169,10 @@ def test_out_of_order_measurement_rejected_state_unchanged():
 
 
 def late_stream(rng, q, runs, steps, dt, lag, r_pos=0.25, r_vel=0.04, p0=None):
-    """Truth from the filter's model on a grid of dt / 2; a position at every even instant
-    k dt, and a velocity stamped lag before it but arriving after the bank was predicted to
-    it: (truth, per run a list of (kind, stamp, z, R) in arrival order, the instants)."""
+    """Truth from the filter's model on a grid of dt / 2; a position at every instant k dt,
+    and a velocity stamped lag (a multiple of dt / 2) before it but arriving after the bank
+    was predicted to it: (truth at the instants, per run a list of (kind, stamp, z, R) in
+    arrival order, the instants)."""
     p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0]) if p0 is None else p0
     h = dt / 2
     A = A_matrix(h)
@@ -180,7 +181,8 @@ def late_stream(rng, q, runs, steps, dt, lag, r_pos=0.25, r_vel=0.04, p0=None):
     x[:, 0] = rng.normal(0, np.sqrt(p0), (runs, 6))
     for k in range(1, n):
         x[:, k] = x[:, k - 1] @ A.T + rng.normal(0, np.sqrt(q * h), (runs, 6))
-    assert abs(lag - h) < 1e-12  # the velocity's stamp is the grid point before
+    m = round(lag / h)
+    assert m >= 1 and abs(lag - m * h) < 1e-12  # the velocity's stamp is a grid point
     events = []
     for r in range(runs):
         ev = []
@@ -189,9 +191,9 @@ def late_stream(rng, q, runs, steps, dt, lag, r_pos=0.25, r_vel=0.04, p0=None):
             ev.append(
                 (0, tk, x[r, 2 * k, :2] + rng.normal(0, np.sqrt(r_pos), 2), np.eye(2) * r_pos)
             )
-            if k > 0:
-                zv = x[r, 2 * k - 1, 2:4] + rng.normal(0, np.sqrt(r_vel), 2)
-                ev.append((1, tk - lag, zv, np.eye(2) * r_vel))
+            if 2 * k - m >= 0 and k > 0:
+                zv = x[r, 2 * k - m, 2:4] + rng.normal(0, np.sqrt(r_vel), 2)
+                ev.append((1, tk - m * h, zv, np.eye(2) * r_vel))
         events.append(ev)
     return x[:, ::2], events, 2 * h * np.arange(steps)
 
@@ -221,15 +223,18 @@ def run_late(params, ev, times, drop_late=False, bank=None):
 
 def test_a_late_velocity_is_applied_at_its_tracks_stamp_as_the_reference_does():
     # A velocity message stamped before its track's stamp (its latency spans the bank's last
-    # prediction) had been rejected as out of order: 83 % of the default flight's messages.
+    # prediction) had been rejected as out of order: most of the default flight's messages (50-83 % over seeds 0-3).
     # It is applied through the model, v(t - lag) = v - lag a, in C++ and NumPy alike; a late
-    # position, or a velocity later than the timeout, is still rejected.
+    # position, or a velocity later than max_velocity_lag, is still rejected.
     from swarmfly.reference.filters import ReferenceBank
 
     rng = np.random.default_rng(31)
     for _ in range(20):
         params = NeighbourFilterParams(
-            process_noise=rng.uniform(0.01, 3.0, 6), timeout=1.0, gate_probability=None
+            process_noise=rng.uniform(0.01, 3.0, 6),
+            timeout=1.0,
+            max_velocity_lag=0.5,
+            gate_probability=None,
         )
         bank, ref = NeighbourBank(params), ReferenceBank(params)
         t = 0.0
@@ -265,14 +270,17 @@ def test_a_late_velocity_is_applied_at_its_tracks_stamp_as_the_reference_does():
     assert bank.stats.rejected == 2
 
 
-def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity():
-    # Truth from the filter's own model; positions every 0.1 s, velocities measured 0.05 s
+@pytest.mark.parametrize("lag", [0.05, 0.1])
+def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity(lag):
+    # Truth from the filter's own model; positions every 0.1 s, velocities measured lag
     # before each and delivered after the bank's prediction to it. The average NEES stays in
     # its chi-square interval, and the velocity error is smaller than with them dropped.
+    # Without the acceleration's noise over the lag (q_a lag^3) the NEES grows faster with
+    # the lag (docs/model/bank.md has the figures up to 0.5 s).
     rng = np.random.default_rng(2026)
     q = np.array([0.01, 0.01, 0.1, 0.1, 2.0, 2.0])
     runs, steps, dt, burn_in = 60, 150, 0.1, 20
-    x, events, times = late_stream(rng, q, runs, steps, dt, lag=dt / 2)
+    x, events, times = late_stream(rng, q, runs, steps, dt, lag=lag)
     p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0])
     params = NeighbourFilterParams(process_noise=q, initial_covariance=p0, gate_probability=None)
     nees = np.empty((runs, steps))
@@ -289,7 +297,7 @@ def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity():
     lo, hi = chi2.ppf([0.025, 0.975], df=6 * runs) / runs
     assert np.mean((avg >= lo) & (avg <= hi)) >= 0.90, avg.mean()
     rms = {d: float(np.sqrt(np.mean(np.square(err_v[d])))) for d in err_v}
-    assert rms[False] < 0.8 * rms[True], rms
+    assert rms[False] < 0.5 * rms[True], rms
 
 
 def test_covariance_stays_spd_over_long_random_stream():

@@ -699,7 +699,7 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     # the bank as independent measurements of a claimed sigma (model_sigma) while their
     # errors persist, so the tracks claim too small a position covariance without
     # communication (these 2 worlds: NEES 10.6 at model_sigma 0.3, radial error 0.94 m
-    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 9.2). A
+    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 9.3). A
     # larger model_sigma must raise the claim and lower the NEES while the error itself
     # stays: were track_covariance another track's, a stale or a constant matrix, NEES and
     # claim would not follow model_sigma.
@@ -708,7 +708,7 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
         {"comm.enabled": False, "stack.velocity.model_sigma": 1.5}
     )
     # With communication every message now enters the bank (late ones retrodicted): its
-    # tracks are as accurate as Algorithm 1's and over-confident alike (NEES 9.2 at the
+    # tracks are as accurate as Algorithm 1's and over-confident alike (NEES 9.3 at the
     # default comm_velocity_sigma 0.3, 4.2 at 1.0), the claim following the message's sigma.
     nees_comm, err_comm, claim_comm = _track_errors({"comm.enabled": True})
     nees_c10, _, claim_c10 = _track_errors({"comm.enabled": True, "stack.comm_velocity_sigma": 1.0})

@@ -489,8 +489,6 @@ def test_estimator_bad_input_raises() -> None:
     with pytest.raises(ValueError, match=r"^model_sigma: must be >= 1e-9"):
         core.validate()
     lo = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(model_sigma=1e-9), n_agents=1)
-    bank = swarmfly.NeighbourBank()
-    bank.update_position(1, 0.0, [10.0, 0.0], np.eye(2))
     for k in range(1, 4001):
         r = lo.step(
             0.1 * k,
@@ -503,7 +501,9 @@ def test_estimator_bad_input_raises() -> None:
             goal_rel=[[100.0, 0.0]],
         )
     assert np.linalg.eigvalsh(r.R[0]).min() > 1e-20
-    bank.update_velocity(1, 400.0, r.v[0], r.R[0])  # accepted
+    bank = swarmfly.NeighbourBank()
+    bank.update_position(1, 399.9, [10.0, 0.0], np.eye(2))
+    assert bank.update_velocity(1, 400.0, r.v[0], r.R[0]).status == swarmfly.UpdateStatus.APPLIED
     with pytest.raises(ValueError, match="n_agents"):
         swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=0)
     est = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=2)

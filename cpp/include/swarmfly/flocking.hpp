@@ -177,19 +177,16 @@ FlockingOutput flocking_command_prevalidated(const FlockingParams& params,
 /// The speed limit of a command: v scaled to length v_max when it is longer (true then). A v
 /// whose squared norm overflows (a product of two parameters within their 1e150 bounds, such as
 /// kp * d_des = 1e200) is measured after dividing by its larger component: its norm had been
-/// inf, and v scaled by v_max / inf to a zero command; an infinite component points the cut
-/// command along its axis. NaN is left as it is (false).
+/// inf, and v scaled by v_max / inf to a zero command. The components themselves stay finite
+/// (every term of the laws is a product of two bounded values with a unit vector). NaN is
+/// left as it is (false).
 inline bool clip_speed(Vec2& v, double v_max) {
   const double speed = v.norm();
   if (!(speed > v_max)) return false;
   if (speed <= std::numeric_limits<double>::max()) {
     v *= v_max / speed;
   } else {
-    // An infinite component (a product such as safety_gain * p before its division by d)
-    // gives the direction alone: +-1 where infinite, 0 elsewhere (inf / inf had been NaN).
-    const double s = v.cwiseAbs().maxCoeff();
-    const auto axis = [](double c) { return std::isinf(c) ? std::copysign(1.0, c) : 0.0; };
-    const Vec2 u = std::isinf(s) ? Vec2(axis(v.x()), axis(v.y())) : Vec2(v / s);
+    const Vec2 u = v / v.cwiseAbs().maxCoeff();
     v = u * (v_max / u.norm());
   }
   return true;

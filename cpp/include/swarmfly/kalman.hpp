@@ -193,11 +193,11 @@ SWARMFLY_KALMAN_INLINE void correct(Vec6T<T>& x, Mat6T<T>& P, Observed rows,
 
 /// A velocity measured `lag` > 0 before the state's stamp (a message that arrived after the
 /// track had moved on), as a measurement of the state at its stamp: under eq:model_info run
-/// backward, v(t - lag) = v - lag a, so H = [0 I -lag I]; the process noise eq:pred adds to
-/// the velocity over the interval, diag(q_v) lag, is added to R. The noise of the interval
-/// is taken as independent of the state (the approximation of a retrodicted measurement; an
-/// exact out-of-sequence update would also carry their correlation, which at these lags of
-/// about one control period is small). `PHt` receives P H^T for correct_late.
+/// backward, v(t - lag) = v - lag a - w_v + lag w_a with eq:pred's noise of the interval
+/// (w ~ N(0, diag(q) lag)), so H = [0 I -lag I] and diag(q_v + lag^2 q_a) lag is added to R.
+/// That noise is taken as independent of the state (a retrodicted measurement; an exact
+/// out-of-sequence update would also carry their correlation, which grows with the lag:
+/// NeighbourFilterParams::max_velocity_lag bounds it). `PHt` receives P H^T for correct_late.
 template <typename T, typename Tq>
 Innovation<T> late_velocity_innovation(const Vec6T<T>& x, const Mat6T<T>& P, const Vec6T<Tq>& q,
                                        double lag, const Vec2T<T>& z, const Mat2T<T>& R,
@@ -207,8 +207,8 @@ Innovation<T> late_velocity_innovation(const Vec6T<T>& x, const Mat6T<T>& P, con
   Innovation<T> in;
   in.nu = z - (x.template segment<2>(2) - l * x.template segment<2>(4));
   in.S = PHt.template middleRows<2>(2) - l * PHt.template middleRows<2>(4) + R;
-  in.S(0, 0) += T(q(2)) * l;
-  in.S(1, 1) += T(q(3)) * l;
+  in.S(0, 0) += (T(q(2)) + l * l * T(q(4))) * l;
+  in.S(1, 1) += (T(q(3)) + l * l * T(q(5))) * l;
   in.S(0, 1) = in.S(1, 0) = T(0.5) * (in.S(0, 1) + in.S(1, 0));
   detail::finish_innovation(in);
   return in;

@@ -22,6 +22,13 @@ struct NeighbourFilterParams {
   Vec6 initial_covariance = (Vec6() << 1.0, 1.0, 9.0, 9.0, 4.0, 4.0).finished();
   /// A track without a position update for longer than this (s) is dropped.
   double timeout = 2.0;
+  /// A velocity stamped at most this much (s) before its track's stamp is applied there,
+  /// retrodicted (late_velocity_innovation); an older one is rejected (OutOfOrder). The
+  /// retrodiction leaves out the correlation of the interval's noise with the state, which
+  /// grows with the lag: with every velocity this late, the average NEES of a 6-state track
+  /// is 6.0 / 6.2 / 6.6 / 6.9 / 8.0 at 0.05 / 0.1 / 0.2 / 0.3 / 0.5 s (6 if consistent;
+  /// docs/model/bank.md). Default 0.2 s, two control periods; 0: none is applied.
+  double max_velocity_lag = 0.2;
   /// Mahalanobis gate: an update whose NIS exceeds the chi-square(2) quantile of this
   /// probability is rejected and counted. No value: no gate.
   std::optional<double> gate_probability = 0.9999;
