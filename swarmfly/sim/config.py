@@ -335,9 +335,11 @@ class SimConfig:
             check_table_types(StackParams, self.stack, "stack")
             full = config_to_dict(dataclass_from_dict(StackParams, self.stack, "stack"))
             if "nominal_period" not in self.stack:
-                # the first period the runner steps is dt long: with dt = 0.01 the first
-                # command's acceleration limit had assumed 0.1 s (35.9 m/s^2 under a_max = 3)
-                full["nominal_period"] = self.dt
+                # Not spelled out: make_stack takes it from dt, the length of the first period
+                # the runner steps (with dt = 0.01 the first command's acceleration limit had
+                # assumed 0.1 s, 35.9 m/s^2 under a_max = 3). A value written here would stay
+                # behind when a sweep or a re-run changes dt.
+                full.pop("nominal_period", None)
             given = self.stack.get("velocity", {})
             if not (isinstance(given, Mapping) and "flocking" in given):
                 # ignored by the stack (Algorithm 1 assumes its own [stack.flocking]):

@@ -24,6 +24,7 @@ target sensor (each a uint64 seed of one xoshiro256++ stream of the C++ sensor s
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -91,6 +92,8 @@ def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
             f"this build ({exc}); pass stack= or use mode = 'perfect'"
         ) from None
     params = stack_params(StackParams, config.stack)
+    if "nominal_period" not in config.stack:  # the first period is dt long (config.py)
+        params = dataclasses.replace(params, nominal_period=config.dt)
     return OnboardStack(
         config.n_worlds, config.n_agents, params, comm=config.comm.enabled, threads=config.threads
     )

@@ -746,16 +746,23 @@ def test_perfect_sensing_limits_acceleration_and_claims_exact_positions():
 def test_the_first_command_is_limited_over_the_scenarios_own_period():
     # The stack assumed a first period of stack.nominal_period = 0.1 s whatever dt was: at
     # dt = 0.01 the first command after the hover jumped 0.36 m/s (35.9 m/s^2 under a_max 3).
-    cfg = sim.load_config("paper-static-goal", {"dt": 0.01, "duration": 0.5})
-    assert cfg.stack["nominal_period"] == 0.01
-    log = sim.Simulation(cfg, seed=0).run()
-    v = log["v_cmd"][0]
-    a_max = cfg.stack["flocking"]["a_max"]
-    first = np.linalg.norm(v[0] - log["v"][0, 0], axis=-1) / 0.01
-    steps = np.linalg.norm(np.diff(v, axis=0), axis=-1) / 0.01
-    assert steps.max() <= a_max * (1 + 1e-9) and first.max() < 2 * a_max, (first, steps.max())
+    # Unless set, it follows dt where the flight is built, so a dt changed later (a sweep's
+    # grid, an override of a saved scenario) is followed too.
+    from swarmfly.sim.runner import make_stack
+
+    base = sim.load_config("paper-static-goal", {"duration": 0.5})
+    assert "nominal_period" not in base.stack and "nominal_period" not in base.to_toml()
+    later = sim.SimConfig.from_dict(sim.apply_overrides(base.to_dict(), {"dt": 0.01}))
+    for cfg in (sim.load_config("paper-static-goal", {"dt": 0.01, "duration": 0.5}), later):
+        log = sim.Simulation(cfg, seed=0).run()
+        v = log["v_cmd"][0]
+        a_max = cfg.stack["flocking"]["a_max"]
+        first = np.linalg.norm(v[0] - log["v"][0, 0], axis=-1) / 0.01
+        steps = np.linalg.norm(np.diff(v, axis=0), axis=-1) / 0.01
+        assert steps.max() <= a_max * (1 + 1e-9) and first.max() < 2 * a_max, first
     given = sim.load_config("paper-static-goal", {"dt": 0.01, "stack.nominal_period": 0.2})
     assert given.stack["nominal_period"] == 0.2  # a value given is kept
+    assert make_stack(later).params.nominal_period == 0.01
 
 
 def test_neighbour_nees_says_what_the_log_lacks():
