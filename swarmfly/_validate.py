@@ -575,6 +575,12 @@ def check_required_keys(name: str, data: Mapping[str, Any], cls: type) -> None:
 TOML_NONE = "toml_none"
 
 
+def gate_probability_field(default: float | None = 0.9999) -> Any:
+    """The dataclass field of a filter's ``gate_probability``: ``None`` (no gate) is written
+    to TOML as 1, the same gate (:func:`check_gate_probability`)."""
+    return dataclasses.field(default=default, metadata={TOML_NONE: 1.0})
+
+
 def check_gate_probability(name: str, value: Any) -> float | None:
     """A Mahalanobis gate's probability: in (0, 1), or ``None`` or 1 for no gate (returned
     as None). 1 is the same gate as None: its chi-square quantile is infinite, so every

@@ -150,12 +150,9 @@ def _grid_summary(table: Any, grid: dict[str, list[Any]], metrics: list[str]) ->
     """Mean and std of the metrics per grid point, in the grid's order. An array or table
     value (``goal.position=[[100.0,0.0],...]``) is shown, and grouped, by its TOML text:
     pandas cannot group by a list."""
-    from .sweep import toml_text
+    from .sweep import _csv_cells
 
-    keys = table[list(grid)].copy()
-    for key, values in grid.items():
-        if any(isinstance(v, (list, dict)) for v in values):
-            keys[key] = keys[key].map(toml_text)
+    keys = _csv_cells(table[list(grid)])
     stats = table[metrics].groupby([keys[k] for k in grid], sort=False).agg(["mean", "std"])
     return str(stats.to_string())
 
@@ -168,21 +165,16 @@ def _refuse_seed_override(base: dict[str, Any], why: str) -> None:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import (
-        check_config_path,
-        check_out_path,
+        check_table_out,
         check_unique_values,
         config_path,
         run_sweep,
-        table_format,
         toml_text,
     )
 
     grid = _parse_set(args.grid, "--grid", unique=True)
     if args.out is not None:  # the checks run_sweep makes, named as the option
-        check_out_path("--out", args.out, directory=False)
-        table_format("--out", args.out)
-        side = check_config_path("--out", args.out, args.scenario)
-        check_out_path("--out", side, directory=False)
+        check_table_out("--out", args.out, args.scenario)
     for key, values in grid.items():
         if not isinstance(values, list):
             example = "[true, false]" if isinstance(values, bool) else f"[{toml_text(values)}, ...]"

@@ -31,7 +31,6 @@ from ._validate import (
     INT64_MAX,
     INT64_MIN,
     TIME_MAX,
-    TOML_NONE,
     BuiltFromParams,
     as_array,
     as_covariance,
@@ -44,6 +43,7 @@ from ._validate import (
     check_required_keys,
     check_scalar,
     check_time,
+    gate_probability_field,
 )
 
 __all__ = [
@@ -191,7 +191,7 @@ class NeighbourFilterParams:
     )
     timeout: float = 2.0
     max_velocity_lag: float = 0.2
-    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
+    gate_probability: float | None = gate_probability_field()
 
     def __post_init__(self) -> None:
         self.process_noise = _vec6("process_noise", self.process_noise)

@@ -37,7 +37,6 @@ from . import _core
 from ._validate import (
     INT32_MAX,
     MAGNITUDE_MAX,
-    TOML_NONE,
     BuiltFromParams,
     as_array,
     as_bool_array,
@@ -52,6 +51,7 @@ from ._validate import (
     check_int,
     check_scalar,
     check_time,
+    gate_probability_field,
 )
 
 __all__ = [
@@ -166,7 +166,7 @@ class EnhancedMrseParams:
     initial_covariance: Array = field(
         default_factory=lambda: np.array([0.01, 0.01, 0.01, 0.01, 0.1, 0.1])
     )
-    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
+    gate_probability: float | None = gate_probability_field()
 
     def __post_init__(self) -> None:
         self.tau = check_scalar("tau", self.tau, positive=True)
@@ -222,7 +222,7 @@ class VelocityMrseParams:
     )
     baseline: float = 0.5
     max_baseline: float = 2.0
-    gate_probability: float | None = field(default=0.9999, metadata={TOML_NONE: 1.0})
+    gate_probability: float | None = gate_probability_field()
 
     def __post_init__(self) -> None:
         self.process_noise = as_variances("process_noise", self.process_noise)

@@ -41,6 +41,7 @@ __all__ = [
     "SweepTask",
     "check_config_path",
     "check_out_path",
+    "check_table_out",
     "config_path",
     "expand_grid",
     "parse_seeds",
@@ -280,6 +281,15 @@ def _csv_cells(table: Any) -> Any:
     return out
 
 
+def check_table_out(name: str, out: str | Path, scenario: Any) -> None:
+    """The checks of a sweep's table path before any run, naming ``name``: a writable file
+    path (:func:`check_out_path`) ending in ``.csv`` or ``.parquet`` (:func:`table_format`),
+    and the scenario file written beside it (:func:`check_config_path`), writable too."""
+    check_out_path(name, out, directory=False)
+    table_format(name, out)
+    check_out_path(name, check_config_path(name, out, scenario), directory=False)
+
+
 def write_table(
     table: Any, path: str | Path, name: str, header: str | None = None, config: Any = None
 ) -> list[Path]:
@@ -412,9 +422,10 @@ def run_sweep(
     points = expand_grid(grid)
     seed_list = parse_seeds(seeds)
     if out is not None:
-        check_out_path("out", out, directory=False)
-        table_format("out", out)
-        check_out_path("out", check_config_path("out", out, scenario), directory=False)
+        check_table_out("out", out, scenario)
+        # the scenario written beside the table, loaded now (not after the runs: a file
+        # removed or broken meanwhile would lose the whole table)
+        out_config = _check_scenario(scenario, {})
     # Before the per-point checks below, which load a scenario each (~10 ms a point).
     if len(points) * len(seed_list) > MAX_TASKS:
         raise ValueError(
@@ -472,7 +483,7 @@ def run_sweep(
             out,
             "out",
             header=_sweep_header(out, grid, seed_list),
-            config=_check_scenario(scenario, {}),
+            config=out_config,
         )
     return table
 

@@ -29,10 +29,10 @@ void VelocityEstimatorParams::validate() const {
   // Without it the covariance of eq:ve decays as q1^(2k) to a subnormal R that the bank
   // refuses (model_sigma = 0 had reached R = 1e-323 I after 4000 steps).
   if (!(model_sigma >= kModelSigmaMin))
-    fail("model_sigma", std::string("must be >= 1e-9") +
-                            " m/s (the error of the homogeneity assumption keeps eq:ve's "
-                            "covariance from decaying to zero), got " +
-                            fmt(model_sigma));
+    fail("model_sigma",
+         "must be >= 1e-9 m/s (the error of the homogeneity assumption keeps eq:ve's "
+         "covariance from decaying to zero), got " +
+             fmt(model_sigma));
   check_sigma("initial_sigma", initial_sigma);
   check_period("max_gap", max_gap);
 }

@@ -25,11 +25,6 @@ from .world import World
 
 __all__ = ["PerfectSensing"]
 
-#: The position covariance reported with perfect estimates [m^2]: exact (0, which the
-#: controller takes as PSD). It had been 1e-4 (a 0.01 m sigma), and a
-#: ``control.max_position_sigma`` below 0.01 m had then dropped every neighbour.
-PERFECT_COV = 0.0
-
 
 def _controller(kind: str, table: dict[str, Any]) -> Any:
     """The controller with parameters from the ``[control]`` table (unknown keys raise
@@ -89,8 +84,10 @@ class PerfectSensing:
         rel_p = p[b] - p[a]
         rel_v = v[b] - v[a]
         m = a.shape[0]
+        # Exact estimates: zero covariances (the controller takes them as PSD). It had been
+        # 1e-4 (a 0.01 m sigma), and control.max_position_sigma < 0.01 m had dropped every
+        # neighbour.
         cov = np.zeros((m, 2, 2))
-        cov[:, 0, 0] = cov[:, 1, 1] = PERFECT_COV
         goal = w_.target_p if w_.is_target else w_.goal
         goal_rel = (goal[:, None, :] - w_.p).reshape(-1, 2)
         ids = b - w * N

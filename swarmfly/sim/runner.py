@@ -406,7 +406,6 @@ class SimLog:
         if self._metrics is not None:
             return self._metrics
         a = self.arrays
-        self._check_logged()
         mp = self.config.metrics
         mask = self.cvr_mask()
         c = M.cvr(a["v"], self.config.cvr_v_desired)

@@ -198,10 +198,10 @@ def late_stream(rng, q, runs, steps, dt, lag, r_pos=0.25, r_vel=0.04, p0=None):
     return x[:, ::2], events, 2 * h * np.arange(steps)
 
 
-def run_late(params, ev, times, drop_late=False, bank=None):
+def run_late(params, ev, times, drop_late=False):
     """Feed one run's events: the bank predicted to each instant first, then its position,
     then the velocity stamped before it (late). Returns the states and covariances."""
-    bank = NeighbourBank(params) if bank is None else bank
+    bank = NeighbourBank(params)
     states, covs = [], []
     it = iter(ev)
     pending = next(it)
@@ -280,8 +280,8 @@ def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity(lag
     rng = np.random.default_rng(2026)
     q = np.array([0.01, 0.01, 0.1, 0.1, 2.0, 2.0])
     runs, steps, dt, burn_in = 60, 150, 0.1, 20
-    x, events, times = late_stream(rng, q, runs, steps, dt, lag=lag)
     p0 = np.array([1.0, 1.0, 4.0, 4.0, 1.0, 1.0])
+    x, events, times = late_stream(rng, q, runs, steps, dt, lag=lag, p0=p0)
     params = NeighbourFilterParams(process_noise=q, initial_covariance=p0, gate_probability=None)
     nees = np.empty((runs, steps))
     err_v = {False: [], True: []}
