@@ -69,6 +69,7 @@ test-py: install
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	clang-format --dry-run --Werror $(CPP_SOURCES)
 
 format: venv

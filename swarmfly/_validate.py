@@ -267,23 +267,23 @@ def as_int_array(
     if np.issubdtype(arr.dtype, np.floating):
         bad = ~np.isfinite(arr) | (arr != np.round(arr))
         if np.any(bad):
-            i = first_index(bad)
-            raise ValueError(f"{name}: must hold whole numbers, got {float(arr[i])!r}")
+            at = first_index(bad)
+            raise ValueError(f"{name}: must hold whole numbers, got {float(arr[at])!r}")
         # float64(2**63) is the first float above INT64_MAX; -2**63 is exact.
         out_of_range = (arr < -(2.0**63)) | (arr >= 2.0**63)
         if np.any(out_of_range):
-            i = first_index(out_of_range)
-            raise ValueError(f"{name}: out of int64 range, got {float(arr[i])!r}")
+            at = first_index(out_of_range)
+            raise ValueError(f"{name}: out of int64 range, got {float(arr[at])!r}")
     elif arr.dtype.kind == "u" and arr.size and int(arr.max()) > INT64_MAX:
         raise ValueError(f"{name}: out of int64 range, got {int(arr.max())}")
     out = np.asarray(arr, dtype=np.int64, order="C")
     if (lo > INT64_MIN or hi < INT64_MAX) and out.size:
         bad = (out < lo) | (out > hi)
         if np.any(bad):
-            i = first_index(bad)
-            where = "" if out.ndim == 0 else f" at index {i}"
+            at = first_index(bad)
+            where = "" if out.ndim == 0 else f" at index {at}"
             raise ValueError(
-                f"{name}: must lie in {_range_str(lo, hi)}{why}, got {_orig(arr, i)}{where}"
+                f"{name}: must lie in {_range_str(lo, hi)}{why}, got {_orig(arr, at)}{where}"
             )
     return out
 

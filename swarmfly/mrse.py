@@ -653,6 +653,14 @@ class MrseReplayResult(NamedTuple):
     status: NDArray[np.int8]
 
 
+def _filled(name: str, a: NDArray[Any] | None) -> NDArray[Any]:
+    """A field of :class:`MrseEventLog` that ``__post_init__`` filled (ValueError naming it
+    when it was set to None afterwards)."""
+    if a is None:
+        raise ValueError(f"log.{name}: is None; MrseEventLog fills it with zeros when not given")
+    return a
+
+
 def replay_mrse(
     params: EnhancedMrseParams | VelocityMrseParams,
     log: MrseEventLog,
@@ -716,32 +724,29 @@ def replay_mrse(
     t0 = _time(t0, "t0")
     if len(log) and log.t[0] < t0:
         raise ValueError(f"t: first stamp {log.t[0]} is before t0 = {t0}")
+    rows = (
+        log.t,
+        log.kind,
+        _filled("ids", log.ids),
+        log.z,
+        log.R,
+        _filled("nb_p", log.nb_p),
+        _filled("nb_p_cov", log.nb_p_cov),
+        _filled("nb_v", log.nb_v),
+        _filled("nb_v_cov", log.nb_v_cov),
+    )
     if isinstance(params, EnhancedMrseParams):
-        fn = _core.replay_enhanced
         if np.any(log.kind == MrseEventKind.VELOCITY):
             raise ValueError("kind: VELOCITY rows are not measurements of the EnhancedMrse")
+        out = _core.replay_enhanced(params.to_core(), t0, x, *rows)
     elif isinstance(params, VelocityMrseParams):
-        fn = _core.replay_velocity
         if np.any(log.kind == MrseEventKind.POSITION):
             raise ValueError("kind: POSITION rows are not measurements of the VelocityMrse")
+        out = _core.replay_velocity(params.to_core(), t0, x, *rows)
     else:
         raise ValueError(
             f"params: must be EnhancedMrseParams or VelocityMrseParams, got {type(params).__name__}"
         )
-    out = fn(
-        params.to_core(),
-        t0,
-        x,
-        log.t,
-        log.kind,
-        log.ids,
-        log.z,
-        log.R,
-        log.nb_p,
-        log.nb_p_cov,
-        log.nb_v,
-        log.nb_v_cov,
-    )
     return MrseReplayResult(out["state"], out["covariance"], out["nis"], out["status"])
 
 
@@ -1097,14 +1102,16 @@ def fuse_replay(
     dt_ = as_array("dt", dt, (None,), nonnegative=True)
     n = dt_.shape[0]
     ok_ = np.ones(n, bool) if ok is None else as_bool_array("ok", ok, (n,))
-    vios = []
-    for name, val in (("vio_p", vio_p), ("vio_v", vio_v), ("vio_a", vio_a)):
+
+    def vio(name: str, val: ArrayLike) -> Array:
         arr = as_array(name, val, (n, 2), finite=False)
         if not np.all(np.abs(arr[ok_]) <= MAGNITUDE_MAX):  # False for NaN
             raise ValueError(
                 f"{name}: must be finite and at most 1e150 in magnitude where ok is True"
             )
-        vios.append(np.where(ok_[:, None], arr, 0.0))
+        return np.where(ok_[:, None], arr, 0.0)
+
+    vios = (vio("vio_p", vio_p), vio("vio_v", vio_v), vio("vio_a", vio_a))
     hi, why = _count_bound(params)
     cnt = as_int_array("count", count, (n,), lo=0, hi=hi, why=why)  # so the int32 cast is exact
     out = _core.fuse_replay(

@@ -339,14 +339,14 @@ class SensorFrame:
         # int32 range checked before the cast; C_f is checked by the core where vio_ok.
         count = as_int_array("vio_count", self.vio_count, bn, lo=-INT32_MAX - 1, hi=INT32_MAX)
         if np.any((count < 0) & self.vio_ok):
-            i = first_index((count < 0) & self.vio_ok)
-            raise ValueError(f"vio_count: must be >= 0 where vio_ok, got {count[i]} at {i}")
+            at = first_index((count < 0) & self.vio_ok)
+            raise ValueError(f"vio_count: must be >= 0 where vio_ok, got {count[at]} at {at}")
         self.vio_count = count.astype(np.int32)
         ages = as_array("vio_age_sum", self.vio_age_sum, bn, finite=False)
         bad = self.vio_ok & ~(np.isfinite(ages) & (ages >= 0))
         if np.any(bad):
-            i = first_index(bad)
-            raise ValueError(f"vio_age_sum: must be finite and >= 0 at {i}, got {ages[i]!r}")
+            at = first_index(bad)
+            raise ValueError(f"vio_age_sum: must be finite and >= 0 at {at}, got {ages[at]!r}")
         self.vio_age_sum = ages
 
         # communication
@@ -371,10 +371,10 @@ class SensorFrame:
         fin, nan = np.isfinite(goal), np.isnan(goal)
         bad = ~(np.all(fin, axis=-1) | np.all(nan, axis=-1))
         if np.any(bad):
-            i = first_index(bad)
+            at = first_index(bad)
             raise ValueError(
                 f"goal_L: must be finite, or NaN in both components (goal is the target), "
-                f"at {i} got {goal[i].tolist()}"
+                f"at {at} got {goal[at].tolist()}"
             )
         self.goal_L = goal
         self.target_seen = as_bool_array("target_seen", self.target_seen, bn)

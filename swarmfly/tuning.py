@@ -159,7 +159,9 @@ class NoiseParams:
             )
         return cls(
             process_noise=params.process_noise,
-            measurement_noise=np.ones((3, 2)) if measurement_noise is None else measurement_noise,
+            measurement_noise=np.ones((3, 2))
+            if measurement_noise is None
+            else as_array("measurement_noise", measurement_noise, finite=False),
             initial_covariance=params.initial_covariance,
         )
 
@@ -859,7 +861,9 @@ def _options(
     return dataclass_from_dict(TuningOptions, base, "")
 
 
-def _core_args(log: TuningLog, truth: NDArray[np.float64] | None) -> tuple[Any, ...]:
+def _core_args(
+    log: TuningLog, truth: NDArray[np.float64] | None
+) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:
     return (log.offsets, log.t, log.kind, log.z, log.R, log.u, truth, log.x0)
 
 

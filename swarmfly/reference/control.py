@@ -76,7 +76,7 @@ def select(prm: FlockingParams, p: Array, cov: Array) -> list[int]:
     sel: list[int] = []
     g0 = 0
     while g0 < len(cand) and len(sel) < prm.k_neighbours:
-        d0 = np.linalg.norm(p[cand[g0]])
+        d0 = float(np.linalg.norm(p[cand[g0]]))
         g1 = g0
         while g1 < len(cand) and np.linalg.norm(p[cand[g1]]) - d0 <= 1e-9 * max(1.0, d0):
             g1 += 1

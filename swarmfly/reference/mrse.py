@@ -67,8 +67,9 @@ def self_position(p: Array, p_cov: Array, z: Array, R: Array) -> tuple[Array, Ar
         C_inv = np.linalg.inv(P_i + R_i)
         info += C_inv
         vec += C_inv @ (p_i - z_i)
-    R_U = np.linalg.inv(info)
-    return R_U @ vec, R_U
+    # float64 throughout; asarray (no copy) because the type checker sees floating[Any].
+    R_U = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    return np.asarray(R_U @ vec, dtype=np.float64), R_U
 
 
 class ReferenceEnhancedMrse:

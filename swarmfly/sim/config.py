@@ -300,7 +300,7 @@ class SimConfig:
             "metrics",
             "log",
         ):
-            want = nested[name].default_factory  # type: ignore[misc]
+            want = nested[name].default_factory
             if not isinstance(getattr(self, name), want):  # type: ignore[arg-type]
                 raise ValueError(f"{name}: must be a table, got {getattr(self, name)!r}")
         self._check_mode_tables()
@@ -369,7 +369,7 @@ class SimConfig:
         c_f = self.stack["fusion"]["max_features"]
         # The count never exceeds min(capacity, max_features): a ground that cannot fill
         # the tracker is fine with any max_features.
-        reach = min(self.vio.capacity, self.vio.max_features)
+        reach = min(self.vio._texture()[0], self.vio.max_features)
         if reach > c_f:
             raise ValueError(
                 f"vio.max_features: the VIO count reaches min(vio.capacity, vio.max_features) "

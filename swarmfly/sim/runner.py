@@ -85,7 +85,7 @@ def make_stack(config: SimConfig, world: World | None = None) -> StackLike:
 
         return PerfectSensing(world, config)
     try:
-        from ..stack import OnboardStack, StackParams  # type: ignore[attr-defined]
+        from ..stack import OnboardStack, StackParams
     except ImportError as exc:
         raise RuntimeError(
             "mode = 'stack' needs swarmfly.stack.OnboardStack, which is not available in "
@@ -503,7 +503,8 @@ class SimLog:
         # An empty out_dir, a parent that is a file, no permission: named, before writing.
         check_out_path("out_dir", out_dir, directory=True)
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
-        np.savez_compressed(paths[0], seed=np.int64(seed), **self.arrays)
+        payload: dict[str, Any] = {"seed": np.int64(seed), **self.arrays}
+        np.savez_compressed(paths[0], **payload)
         cfg = self.config.to_dict()
         cfg["seed"] = seed
         paths[1].write_text(

@@ -457,6 +457,14 @@ GROUND_PRESETS: dict[str, dict[str, float]] = {
         "birth_fraction": 0.3,
     },
 }
+#: The fields a ground preset fills, in the order ``VioParams._texture`` returns them.
+_TEXTURE_FIELDS = (
+    "capacity",
+    "blur_speed",
+    "texture_loss_rate",
+    "sudden_loss_rate",
+    "birth_fraction",
+)
 
 
 @dataclass
@@ -566,6 +574,18 @@ class VioParams:
                 self, name, check_scalar(n + name, getattr(self, name), nonnegative=True, hi=hi)
             )
 
+    def _texture(self) -> tuple[float, float, float, float, float]:
+        """``capacity, blur_speed, texture_loss_rate, sudden_loss_rate, birth_fraction``, as
+        ``__post_init__`` resolved them from ``ground`` (ValueError naming a field set to None
+        after construction)."""
+        out = []
+        for name in _TEXTURE_FIELDS:
+            v = getattr(self, name)
+            if v is None:
+                raise ValueError(f"vio.{name}: is None; set it before the VIO model is built")
+            out.append(float(v))
+        return out[0], out[1], out[2], out[3], out[4]
+
     def to_core(self) -> Any:
         """The C++ parameter struct (``swarmfly._core.VioParams``; ``ground`` is already
         resolved into the five texture fields)."""
@@ -604,7 +624,7 @@ class Vio:
         self.params = params
         self.rng = rng
         shape = (n_worlds, n_agents)
-        cap = min(params.capacity, params.max_features)
+        cap = min(params._texture()[0], params.max_features)
         self.count = np.full(shape, int(cap), dtype=np.int64)
         self.age_sum = np.zeros(shape)
         self.p = np.zeros((*shape, 2))
@@ -640,17 +660,18 @@ class Vio:
         speed = np.hypot(v_true[..., 0], v_true[..., 1])
         c = self.count
         self.age_sum = self.age_sum + c * dt
-        hazard = speed / p.footprint + p.texture_loss_rate
+        capacity, blur_speed, texture_loss_rate, sudden_loss_rate, birth_fraction = p._texture()
+        hazard = speed / p.footprint + texture_loss_rate
         survive = np.exp(-hazard * dt)
-        if p.sudden_loss_rate > 0:
-            event = rng.random(c.shape) < 1.0 - math.exp(-p.sudden_loss_rate * dt)
+        if sudden_loss_rate > 0:
+            event = rng.random(c.shape) < 1.0 - math.exp(-sudden_loss_rate * dt)
             survive = np.where(event, survive * (1.0 - p.sudden_loss_fraction), survive)
         alive = rng.binomial(c, survive)
         frac = np.divide(alive, c, out=np.zeros(c.shape), where=c > 0)
         self.age_sum = self.age_sum * frac
-        avail = np.minimum(p.capacity * np.exp(-speed / p.blur_speed), p.max_features)
+        avail = np.minimum(capacity * np.exp(-speed / blur_speed), p.max_features)
         deficit = np.maximum(np.floor(avail).astype(np.int64) - alive, 0)
-        born = rng.binomial(deficit, p.birth_fraction)
+        born = rng.binomial(deficit, birth_fraction)
         self.count = np.minimum(alive + born, p.max_features)
         # failure / re-initialisation
         good = self.count >= p.min_features
@@ -775,8 +796,8 @@ class Comm:
             w, i, j = pair_search(p, prm.max_range)
             keep = fires[w, i]
             w, i, j = w[keep], i[keep], j[keep]
-            keep = self.rng.random(w.shape[0]) >= prm.p_loss
-            w, i, j = w[keep], i[keep], j[keep]
+            sent = self.rng.random(w.shape[0]) >= prm.p_loss
+            w, i, j = w[sent], i[sent], j[sent]
             t_send = self.phase[w, i] + k_hi[w, i] / rate
             msg = CommMessages(
                 world=w.astype(np.int32),

@@ -691,7 +691,10 @@ def test_the_world_and_the_reference_sensor_models_check_their_inputs() -> None:
     vio = sim.Vio(sim.VioParams(), 1, 3, rng)
     comm = sim.Comm(sim.CommParams(enabled=True), 1, 3, rng)
     z3 = np.zeros((1, 3, 2))
+    unset = sim.VioParams()
+    unset.capacity = None  # after construction: the ground preset no longer fills it
     calls = [
+        ("vio.capacity", lambda: sim.Vio(unset, 1, 3, rng)),  # had been TypeError from min()
         ("acc_true", lambda: imu.measure(nan, 0.1)),  # had returned NaN
         ("dt", lambda: imu.measure(z3, float("inf"))),  # had raised OverflowError
         ("acc_true", lambda: imu.measure([[0.0, 0.0]], 0.1)),  # had raised AttributeError

@@ -601,6 +601,10 @@ def test_bad_input_raises_value_error_naming_the_field():
         )
     with pytest.raises(ValueError, match=r"^t: must be non-decreasing"):
         swarmfly.MrseEventLog(t=[1.0, 0.5], kind=[0, 0], z=np.zeros((2, 2)), R=np.zeros((2, 2, 2)))
+    emptied = swarmfly.MrseEventLog(t=[0.0], kind=[0], z=np.zeros((1, 2)), R=[np.eye(2)])
+    emptied.nb_v_cov = None  # after __post_init__ filled it (had been pybind11's TypeError)
+    with pytest.raises(ValueError, match=r"^log.nb_v_cov: is None"):
+        swarmfly.replay_mrse(swarmfly.EnhancedMrseParams(), emptied)
     with pytest.raises(KeyError, match="tau_x"):
         swarmfly._validate.dataclass_from_dict(swarmfly.EnhancedMrseParams, {"tau_x": 1.0})
     # A log's neighbour rows are checked as update_neighbours checks them, by log row (they
