@@ -110,7 +110,7 @@ def make_sensor(rng: np.random.Generator) -> tuple[Any, str]:
 
 
 def make_uvdar_runs(
-    n_runs: int, n_steps: int, seed: int, dt: float = 0.1
+    n_runs: int, n_steps: int, seed: int, dt: float = 0.1, yaw_rate_sigma: float = 0.1
 ) -> tuple[sf.TuningLog, NDArray[np.float64], str]:
     """Monte Carlo runs of one neighbour around a hovering-and-turning observer.
 
@@ -118,7 +118,8 @@ def make_uvdar_runs(
     weak spring towards a random spot 8-15 m away, the swarm's spacing), so the filter's
     constant-acceleration model is only approximately right. Every run starts at its
     first UVDAR detection (the track is created from it) and lasts ``n_steps`` rows of
-    the 10 Hz grid; rows without a detection are prediction-only rows.
+    the 10 Hz grid; rows without a detection are prediction-only rows. Each observer turns
+    at a constant rate drawn from N(0, ``yaw_rate_sigma``^2) [rad/s].
     """
     rng = np.random.default_rng(seed)
     sensor, name = make_sensor(rng)
@@ -129,7 +130,7 @@ def make_uvdar_runs(
     v = rng.normal(0.0, 1.0, (n_runs, 2))
     a = np.zeros((n_runs, 2))
     heading = rng.uniform(-np.pi, np.pi, n_runs)
-    yaw_rate = rng.normal(0.0, 0.1, n_runs)  # the observer turns: blind-spot gaps happen
+    yaw_rate = rng.normal(0.0, yaw_rate_sigma, n_runs)  # turning: blind-spot gaps happen
     truth = np.empty((n_runs, total, 6))
     vis = np.empty((n_runs, total), dtype=bool)
     z = np.empty((n_runs, total, 2))
@@ -169,27 +170,60 @@ def _unit(angle: NDArray[np.float64]) -> NDArray[np.float64]:
 # ---- the experiment -----------------------------------------------------------------------
 
 
-def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> dict[str, Any]:
-    """Generate, tune, evaluate on held-out runs, plot. Returns the figures."""
+@dataclass
+class UvdarStudy:
+    """The data and settings of :func:`run`: training and held-out runs, the bank's defaults
+    (its Q with the claimed R), the deliberately wrong start, and the tuning options."""
+
+    train: tuple[sf.TuningLog, NDArray[np.float64]]
+    test: tuple[sf.TuningLog, NDArray[np.float64]]
+    sensor: str
+    n_steps: int
+    defaults: sf.NoiseParams
+    wrong: sf.NoiseParams
+    options: dict[str, Any]
+
+
+def uvdar_study(quick: bool = False, seed: int = 2024, yaw_rate_sigma: float = 0.1) -> UvdarStudy:
+    """Draw the runs of :func:`run` (``quick``: 40 / 60 runs of 120 steps, else 100 / 100 of
+    300; runs without a detection dropped) and split them into training and held-out."""
     n_train, n_test, n_steps = (40, 60, 120) if quick else (100, 100, 300)
-    log, truth, sensor = make_uvdar_runs(n_train + n_test, n_steps, seed)
+    log, truth, sensor = make_uvdar_runs(
+        n_train + n_test, n_steps, seed, yaw_rate_sigma=yaw_rate_sigma
+    )
     n = log.n_runs
     train, test = np.arange(min(n_train, n // 2)), np.arange(min(n_train, n // 2), n)
-    lt, tt = log.select(train), truth[log.rows_of(train)]
-    lh, th = log.select(test), truth[log.rows_of(test)]
-    burn_in = 10
-
     defaults = sf.NoiseParams.from_filter_params(sf.NeighbourFilterParams())  # claimed R
-    wrong = defaults.scaled(q=0.1, r=10.0)  # deliberately wrong start
     bank = sf.NeighbourFilterParams()  # the bank's gate and timeout, as flown
-    gate, timeout = bank.gate_probability, bank.timeout
-    common = dict(
-        r_model="scaled",
-        burn_in=burn_in,
-        gate_probability=gate,
-        timeout=timeout,
-        max_iterations=60 if quick else 100,
+    return UvdarStudy(
+        train=(log.select(train), truth[log.rows_of(train)]),
+        test=(log.select(test), truth[log.rows_of(test)]),
+        sensor=sensor,
+        n_steps=n_steps,
+        defaults=defaults,
+        wrong=defaults.scaled(q=0.1, r=10.0),  # deliberately wrong start
+        options=dict(
+            r_model="scaled",
+            burn_in=10,
+            gate_probability=bank.gate_probability,
+            timeout=bank.timeout,
+            max_iterations=60 if quick else 100,
+        ),
     )
+
+
+def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> dict[str, Any]:
+    """Generate, tune, evaluate on held-out runs, plot. Returns the figures."""
+    st = uvdar_study(quick, seed)
+    (lt, tt), (lh, th) = st.train, st.test
+    sensor, n_steps, defaults, wrong, common = (
+        st.sensor,
+        st.n_steps,
+        st.defaults,
+        st.wrong,
+        st.options,
+    )
+    burn_in, gate, timeout = common["burn_in"], common["gate_probability"], common["timeout"]
     t0 = time.perf_counter()
     res_nees = sf.tune_neighbour_filter(lt, tt, wrong, mode="nees", **common)
     t1 = time.perf_counter()
