@@ -801,12 +801,12 @@ void SensorSuite::sense_comm(const WorldView& v) {
   const double t_due = v.t + 1e-12;
   std::size_t rows = 0;
   const auto deliver = [&](std::int32_t w, std::int32_t receiver, std::int32_t sender,
-                           double t_send, double vx, double vy) {
+                           double t_stamp, double vx, double vy) {
     if (rows == comm_.t.size()) grow_comm(2 * rows + 64);
     comm_.world[rows] = w;
     comm_.receiver[rows] = receiver;
     comm_.sender[rows] = sender;
-    comm_.t[rows] = t_send;
+    comm_.t[rows] = t_stamp;
     comm_.v[2 * rows] = vx;
     comm_.v[2 * rows + 1] = vy;
     ++rows;
@@ -822,7 +822,10 @@ void SensorSuite::sense_comm(const WorldView& v) {
   const double rate = p.rate_hz;
   const Threshold lost(p.p_loss);
   Rng rng = r_comm_;  // a local copy: its state can stay in registers
-  // one sender's messages to the receivers `js` (ascending), each lost independently
+  // one sender's messages to the receivers `js` (ascending), each lost independently. The
+  // payload is the sender's estimate at t_prev (its stack's last output), and so is the stamp:
+  // the message leaves at the send instant and arrives `latency` later.
+  const double t_stamp = v.t_prev;
   const auto send = [&](int w, std::size_t a, int i, const std::int32_t* js, std::size_t n_js) {
     const double t_send = comm_phase_[a] + k_hi_[static_cast<std::size_t>(i)] / rate;
     const double arrival = t_send + p.latency;
@@ -831,9 +834,9 @@ void SensorSuite::sense_comm(const WorldView& v) {
     for (std::size_t q = 0; q < n_js; ++q) {
       if (lost(rng)) continue;
       if (due)
-        deliver(w, js[q], i, t_send, vx, vy);
+        deliver(w, js[q], i, t_stamp, vx, vy);
       else
-        pending_.push_back(Pending{arrival, w, js[q], i, t_send, vx, vy});
+        pending_.push_back(Pending{arrival, w, js[q], i, t_stamp, vx, vy});
     }
   };
   for (int w = 0; w < B_; ++w) {

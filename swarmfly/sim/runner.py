@@ -8,8 +8,8 @@ Order of events in control period k = 1, 2, ... (``t_k = k dt``), Python side:
    own 10 Hz instants (random phase per UAV) with positions and headings interpolated
    inside the period, stamped with the sample time; IMU mean acceleration over the period;
    one VIO tracker frame; communication messages sent in the period (payload: the
-   sender's own velocity estimate from the stack's previous output) that have arrived
-   by ``t_k``; the static goal in each frame L, or the target's measured relative position.
+   sender's own velocity estimate from the stack's previous output, stamped ``t_{k-1}``)
+   that have arrived by ``t_k``; the static goal in each frame L, or the target's measured relative position.
 2. **Stack**: one :class:`~swarmfly.sim.frames.SensorFrame` stamped ``t_k`` for all B x N
    agents -> ``stack.step`` -> :class:`~swarmfly.sim.frames.StackOutput`.
 3. **Log** truth at ``t_k`` beside the stack's estimates and commands at ``t_k``.

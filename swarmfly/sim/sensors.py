@@ -712,7 +712,9 @@ class CommParams:
     p_loss : float
         Independent loss probability of each packet at each receiver. Default 0.05.
     latency : float
-        Delivery delay [s]; the message is stamped with its send time. Default 0.05 s.
+        Delivery delay [s] after the send instant. Default 0.05 s. A message is stamped
+        with the time of its payload, the sender's estimate at the start of the period it is
+        sent in (the stack's last output), not with its send instant.
     max_range : float
         Radio range [m]. Default inf (a mesh network over a 200 m field).
     """
@@ -776,8 +778,8 @@ class Comm:
     ) -> CommMessages:
         """Send the messages due in ``(t_prev, t]`` and deliver those that have arrived by ``t``.
 
-        ``v_send`` is each UAV's own velocity estimate (what it would broadcast), ``p`` the
-        true positions (for the radio range only).
+        ``v_send`` is each UAV's own velocity estimate at ``t_prev`` (what it would broadcast,
+        stamped ``t_prev``), ``p`` the true positions (for the radio range only).
         """
         t_prev, t = check_time("t_prev", t_prev), check_time("t", t)
         if t < t_prev:
@@ -803,7 +805,7 @@ class Comm:
                 world=w.astype(np.int32),
                 receiver=j.astype(np.int32),
                 sender=i.astype(np.int32),
-                t=t_send,
+                t=np.full(w.shape[0], t_prev),  # the payload's time: the estimate at t_prev
                 v=v_send[w, i].copy(),
             )
             self._pending.append((t_send + prm.latency, msg))

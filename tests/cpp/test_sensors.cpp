@@ -263,12 +263,14 @@ TEST(SensorSuiteTest, CommLatencyLossAndRange) {
     s.sense(tr.view(0.1 * (k - 1), 0.1 * k), o.out());
     const CommRows& c = s.comm();
     for (std::size_t q = 0; q < c.size(); ++q) {
-      EXPECT_LE(c.t[q] + 0.15, 0.1 * k + 1e-9);
-      EXPECT_GT(c.t[q], 0.1 * k - 0.35);
+      // Sent in period s (payload s), stamped with the payload's time t_{s-1}; sent in
+      // (t_{s-1}, t_s] and 0.15 s on the way, it arrives in period s + 1 or s + 2.
+      const double sent = c.v[2 * q];
+      EXPECT_EQ(c.t[q], 0.1 * (sent - 1.0));
+      EXPECT_TRUE(k - sent == 1.0 || k - sent == 2.0) << "sent " << sent << ", k " << k;
       EXPECT_NE(c.sender[q], c.receiver[q]);
       EXPECT_LT(c.sender[q], 4);
       EXPECT_LT(c.receiver[q], 4);
-      EXPECT_LT(c.v[2 * q], k);  // the payload was sent in an earlier period
     }
     total += c.size();
   }

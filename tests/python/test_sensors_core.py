@@ -315,19 +315,28 @@ def test_comm_messages_carry_the_senders_estimate_with_latency():
     kin = Kinematics(2, 4, 20.0, np.random.default_rng(1))
     total = 0
     sent = {}
+    ages = set()
     for k in range(1, 201):
         kin.step(0.1)
         vs = kin.rng.normal(0, 1, (2, 4, 2))
         sent[k] = vs
         f = kin.sense(suite, 0.1, v_send=vs)
         t = f["comm_t"]
-        assert np.all(t + 0.15 <= kin.t + 1e-9) and np.all(t > kin.t - 0.35)
+        # Stamped with the payload's time, the start t_{s-1} of the period s it is sent in
+        # (the estimate is that old; the send instant lies in (t_{s-1}, t_s]): with 0.15 s
+        # latency it arrives in period s + 1 or s + 2, two or three periods after its stamp.
+        periods = np.round(t / 0.1)
+        np.testing.assert_allclose(t, 0.1 * periods, rtol=0, atol=1e-12)
+        age = k - periods
+        assert np.all((age == 2) | (age == 3))
+        ages.update(age.tolist())
         assert np.all(f["comm_sender"] != f["comm_receiver"])
-        for q in range(t.shape[0]):  # the payload is the sender's estimate in its period
-            k_sent = math.ceil(t[q] / 0.1 - 1e-9)
+        for q in range(t.shape[0]):  # the payload is the sender's estimate at its stamp
+            k_sent = int(periods[q]) + 1
             w, i = f["comm_world"][q], f["comm_sender"][q]
             np.testing.assert_array_equal(f["comm_v"][q], sent[k_sent][w, i])
         total += t.shape[0]
+    assert ages == {2, 3}
     assert total == pytest.approx(2 * 4 * 3 * 200 * 0.75, rel=0.05)
 
 

@@ -302,7 +302,10 @@ def test_comm_rate_loss_latency():
     got = []
     for k in range(1, 201):
         m = c.step((k - 1) * 0.1, k * 0.1, p, np.full((1, 4, 2), float(k)))
-        assert np.all(m.t + 0.15 <= k * 0.1 + 1e-9) and np.all(m.t > k * 0.1 - 0.35)
+        # stamped t_{s-1}, the time of the payload sent in period s (here s itself), and
+        # arriving 0.15 s after a send instant in (t_{s-1}, t_s]: in period s + 1 or s + 2
+        np.testing.assert_array_equal(m.t, (m.v[:, 0] - 1.0) * 0.1)
+        assert np.all(np.isin(k - m.v[:, 0], (1.0, 2.0)))
         assert np.all(m.sender != m.receiver)
         got.append(len(m.t))
     # 4 senders x 3 receivers x 10 Hz x 20 s, a quarter lost

@@ -195,10 +195,12 @@ def test_communicated_velocity_reaches_the_tracks():
 
 @pytest.mark.parametrize("latency", [0.05, 0.1])
 def test_messages_that_arrive_after_the_period_ended_still_reach_the_tracks(latency):
-    # Every track is predicted to the frame's time at the end of a period, so a message whose
-    # latency spans it is older than its track: it had been rejected as out of order (most
-    # at the default 0.05 s, 50-83 % over seeds 0-3; at 0.1 s all, and the flight one without
-    # communication). Now none is rejected, and at 0.1 s communication changes the flight.
+    # Every track is predicted to the frame's time at the end of a period, so a message that
+    # arrives in a later period is older than its track (stamped with its payload's time, the
+    # start of the period it was sent in: one period late): it had been rejected as out of
+    # order (most at the default 0.05 s, 50-83 % over seeds 0-3; at 0.1 s all, and the
+    # flight one without communication). Now none is rejected, and at 0.1 s communication
+    # changes the flight.
     from swarmfly import sim
 
     over = {"duration": 6.0, "comm.enabled": True, "comm.latency": latency}

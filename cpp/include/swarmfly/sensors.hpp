@@ -207,7 +207,7 @@ struct CommParams {
   bool enabled = false;
   double rate_hz = 10.0;
   double p_loss = 0.05;
-  double latency = 0.05;                                       ///< [s]
+  double latency = 0.05;  ///< [s] after the send instant; stamped with the payload's t_prev
   double max_range = std::numeric_limits<double>::infinity();  ///< radio range [m]
   void validate() const;
 };
