@@ -171,8 +171,12 @@ class NeighbourFilterParams:
         Seconds without a position update after which a track is dropped.
     max_velocity_lag : float
         A velocity stamped at most this many seconds before its track's stamp (a message
-        whose latency spans the track's last prediction) is applied at the track's stamp,
-        retrodicted through the model; an older one is rejected (``OUT_OF_ORDER``). The
+        that reaches the bank after its track was predicted past the message's stamp: in
+        the onboard stack, one that arrives in a later control period, late by whole
+        periods) is applied at the track's stamp, retrodicted through the model; an older
+        one is rejected (``OUT_OF_ORDER``). The bound admits a relative ``1e-9`` of itself
+        and of the track's stamp (stamps built by adding periods round). Set it to at least
+        the radio latency rounded up to whole periods. The
         retrodiction leaves out the correlation of the interval's noise with the state,
         which grows with the lag (a track fed only late velocities: NEES 6.0 / 6.6 / 8.0 of
         6 at 0.05 / 0.2 / 0.5 s); default 0.2 s (two control periods), 0 applies none. At
@@ -233,7 +237,7 @@ class NeighbourBank(BuiltFromParams[NeighbourFilterParams]):
     measurement's stamp and corrects it; two measurements with the same stamp are
     applied one after the other (the paper's ``h_p != h_v``). A position older than its
     track's stamp is rejected and counted; a velocity up to ``max_velocity_lag`` late (a
-    message whose latency spans the track's last prediction) is applied at the track's stamp
+    message that arrived after its track was predicted past its stamp) is applied at the track's stamp
     through the model, ``v(t - lag) = v - lag a`` with the process noise of the lag added to
     R, and counted as ``late``.
 

@@ -724,6 +724,16 @@ def replay_mrse(
     t0 = _time(t0, "t0")
     if len(log) and log.t[0] < t0:
         raise ValueError(f"t: first stamp {log.t[0]} is before t0 = {t0}")
+    if isinstance(params, EnhancedMrseParams):
+        if np.any(log.kind == MrseEventKind.VELOCITY):
+            raise ValueError("kind: VELOCITY rows are not measurements of the EnhancedMrse")
+    elif isinstance(params, VelocityMrseParams):
+        if np.any(log.kind == MrseEventKind.POSITION):
+            raise ValueError("kind: POSITION rows are not measurements of the VelocityMrse")
+    else:
+        raise ValueError(
+            f"params: must be EnhancedMrseParams or VelocityMrseParams, got {type(params).__name__}"
+        )
     rows = (
         log.t,
         log.kind,
@@ -735,18 +745,11 @@ def replay_mrse(
         _filled("nb_v", log.nb_v),
         _filled("nb_v_cov", log.nb_v_cov),
     )
-    if isinstance(params, EnhancedMrseParams):
-        if np.any(log.kind == MrseEventKind.VELOCITY):
-            raise ValueError("kind: VELOCITY rows are not measurements of the EnhancedMrse")
-        out = _core.replay_enhanced(params.to_core(), t0, x, *rows)
-    elif isinstance(params, VelocityMrseParams):
-        if np.any(log.kind == MrseEventKind.POSITION):
-            raise ValueError("kind: POSITION rows are not measurements of the VelocityMrse")
-        out = _core.replay_velocity(params.to_core(), t0, x, *rows)
-    else:
-        raise ValueError(
-            f"params: must be EnhancedMrseParams or VelocityMrseParams, got {type(params).__name__}"
-        )
+    out = (
+        _core.replay_enhanced(params.to_core(), t0, x, *rows)
+        if isinstance(params, EnhancedMrseParams)
+        else _core.replay_velocity(params.to_core(), t0, x, *rows)
+    )
     return MrseReplayResult(out["state"], out["covariance"], out["nis"], out["status"])
 
 

@@ -1,6 +1,7 @@
 #include "swarmfly/neighbour_bank.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -85,13 +86,17 @@ UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed
     return {UpdateStatus::Created, kNaN};
   }
   if (t < tr->t) {
-    // A velocity that arrived after the track moved on (a message's latency spans the end of
-    // a control period, where every track is predicted to the frame) is applied at the
-    // track's stamp, retrodicted (late_velocity_innovation); most of the default flight's
-    // messages (50-83 % over seeds 0-3) had been discarded here. A position, or a velocity
-    // later than max_velocity_lag, is not.
+    // A velocity that arrived after the track moved on (a message that reaches the stack in a
+    // later control period than its stamp's, where every track was predicted to the frame in
+    // between) is applied at the track's stamp, retrodicted (late_velocity_innovation); most
+    // of the default flight's messages (50-83 % over seeds 0-3) had been discarded here. A
+    // position, or a velocity later than max_velocity_lag, is not. The bound admits the
+    // rounding of stamps built by adding periods (two periods late had come out 0.2 + 1 ulp
+    // against the default 0.2 in most periods): kLagTolerance of the lag and of the stamp.
     const double lag = tr->t - t;
-    if (rows != Observed::Velocity || lag > params_.max_velocity_lag) {
+    const double max_lag =
+        params_.max_velocity_lag + kLagTolerance * (params_.max_velocity_lag + std::abs(tr->t));
+    if (rows != Observed::Velocity || lag > max_lag) {
       ++stats_.rejected;
       return {UpdateStatus::OutOfOrder, kNaN};
     }

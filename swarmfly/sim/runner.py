@@ -503,7 +503,9 @@ class SimLog:
         # An empty out_dir, a parent that is a file, no permission: named, before writing.
         check_out_path("out_dir", out_dir, directory=True)
         paths = [out / f"{stem}.npz", out / f"{stem}.toml"]
-        payload: dict[str, Any] = {"seed": np.int64(seed), **self.arrays}
+        if "seed" in self.arrays:  # the archive's own entry (load() reads it as the seed)
+            raise ValueError("arrays: 'seed' names the run's seed in the archive; rename it")
+        payload: dict[str, Any] = {**self.arrays, "seed": np.int64(seed)}
         np.savez_compressed(paths[0], **payload)
         cfg = self.config.to_dict()
         cfg["seed"] = seed

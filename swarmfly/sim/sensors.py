@@ -582,7 +582,10 @@ class VioParams:
         for name in _TEXTURE_FIELDS:
             v = getattr(self, name)
             if v is None:
-                raise ValueError(f"vio.{name}: is None; set it before the VIO model is built")
+                raise ValueError(
+                    f"vio.{name}: is None; give a number, or leave it out when constructing "
+                    "VioParams so that the ground preset fills it"
+                )
             out.append(float(v))
         return out[0], out[1], out[2], out[3], out[4]
 

@@ -270,6 +270,27 @@ def test_a_late_velocity_is_applied_at_its_tracks_stamp_as_the_reference_does():
     assert bank.stats.rejected == 2
 
 
+def test_the_lag_bound_admits_the_rounding_of_stamps_built_by_adding_periods():
+    # Two periods of 0.1 s after a stamp of 0.1 the track is at 0.1 + 0.1 + 0.1, and the lag
+    # 0.30000000000000004 - 0.1 is one ulp over the default bound 0.2: in the stack every
+    # message two periods late had been rejected that way. C++ and NumPy alike; a lag
+    # clearly over the bound is still rejected.
+    from swarmfly.reference.filters import ReferenceBank
+
+    params = NeighbourFilterParams(gate_probability=None)
+    t_track = 0.1 + 0.1 + 0.1
+    assert t_track - 0.1 > params.max_velocity_lag
+    cases = ((t_track - 0.1, UpdateStatus.APPLIED), (0.2 * (1 + 1e-6), UpdateStatus.OUT_OF_ORDER))
+    for lag, want in cases:
+        bank, ref = NeighbourBank(params), ReferenceBank(params)
+        bank.update_position(0, t_track, [10.0, 0.0], np.eye(2))
+        ref.update(0, t_track, 0, [10.0, 0.0], np.eye(2))
+        r = bank.update_velocity(0, t_track - lag, [1.0, 0.0], np.eye(2))
+        rs, _ = ref.update(0, t_track - lag, 1, [1.0, 0.0], np.eye(2))
+        assert r.status == rs == want, lag
+        np.testing.assert_allclose(bank.state(0), ref.tracks[0].x, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("lag", [0.05, 0.1])
 def test_late_velocities_keep_the_filter_consistent_and_sharpen_its_velocity(lag):
     # Truth from the filter's own model; positions every 0.1 s, velocities measured lag

@@ -893,6 +893,9 @@ def test_saved_files_say_which_period_and_refuse_bad_places(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(ValueError, match=r"^out_dir: .*f is a file, not a directory"):
         log.save(tmp_path / "f" / "sub")
+    log.arrays["seed"] = np.zeros(3)  # load() would read it as the run's seed
+    with pytest.raises(ValueError, match=r"^arrays: 'seed' names the run's seed"):
+        log.save(tmp_path / "seeded")
     off = sim.load_config("paper-static-goal", {"duration": 0.3, "log.enabled": False})
     with pytest.raises(ValueError, match=r"^log: logging was disabled"):
         sim.Simulation(off, seed=0).run().cvr_mask()

@@ -193,14 +193,16 @@ def test_communicated_velocity_reaches_the_tracks():
         assert abs(x[3]) < 0.15
 
 
-@pytest.mark.parametrize("latency", [0.05, 0.1])
+@pytest.mark.parametrize("latency", [0.05, 0.1, 0.15, 0.2])
 def test_messages_that_arrive_after_the_period_ended_still_reach_the_tracks(latency):
     # Every track is predicted to the frame's time at the end of a period, so a message that
     # arrives in a later period is older than its track (stamped with its payload's time, the
     # start of the period it was sent in: one period late): it had been rejected as out of
     # order (most at the default 0.05 s, 50-83 % over seeds 0-3; at 0.1 s all, and the
     # flight one without communication). Now none is rejected, and at 0.1 s communication
-    # changes the flight.
+    # changes the flight. Above 0.1 s a message is two periods late, exactly the default
+    # max_velocity_lag 0.2 s (and, by the rounding of the stamps, 1 ulp over it in most
+    # periods: 640 / 747 rejected at 0.15 / 0.2 s before the bound's tolerance).
     from swarmfly import sim
 
     over = {"duration": 6.0, "comm.enabled": True, "comm.latency": latency}
