@@ -66,13 +66,13 @@ test-cpp: deps venv
 test-py: install
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-lint: venv
+lint: install  # ruff, mypy and the stubs mypy reads come with the test extras
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 	clang-format --dry-run --Werror $(CPP_SOURCES)
 
-format: venv
+format: install
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
 	clang-format -i $(CPP_SOURCES)
