@@ -472,8 +472,13 @@ class World:
 
     def _step_target(self, dt: float) -> None:
         tp = self.goal_params.target
-        h = dt / self.dynamics.substeps
-        for _ in range(self.dynamics.substeps):
+        n_sub = self.dynamics.substeps
+        h = dt / n_sub
+        # The swarm's centroid at each substep's start, where the target decides (linear
+        # between the period's ends): the UAVs have already flown the period, and their end
+        # positions had made it flee a period early.
+        c0, c1 = self.p_prev.mean(axis=1), self.p.mean(axis=1)
+        for s in range(n_sub):
             if tp.trajectory == "turning":
                 self._target_goal_heading = self.target_heading + tp.turn_rate * h
             elif tp.trajectory == "evasive":
@@ -485,7 +490,7 @@ class World:
                     sign = np.where(self._rng.random(k) < 0.5, -1.0, 1.0)
                     self._target_goal_heading[fire] = self.target_heading[fire] + sign * size
                     self._next_evasion[fire] = self._rng.exponential(tp.evasive_period, k)
-                away = self.target_p - self.p.mean(axis=1)
+                away = self.target_p - (c0 if s == 0 else c0 + (c1 - c0) * (s / n_sub))
                 near = np.hypot(away[:, 0], away[:, 1]) < tp.flee_distance
                 if np.any(near):
                     self._target_goal_heading[near] = libm_atan2(away[near, 1], away[near, 0])

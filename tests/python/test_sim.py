@@ -197,6 +197,32 @@ def test_target_trajectories(traj):
     assert np.isnan(w.goal).all() and np.isnan(w.goal_local()).all()
 
 
+def test_the_evasive_target_flees_from_where_the_swarm_is_not_where_it_will_be():
+    # The target decides at the start of each substep, from the swarm's centroid there: in
+    # the period in which the swarm crosses into flee_distance it still flies straight, and it
+    # turns away in the next one (it had used the period's end positions, fleeing a period
+    # early).
+    tp = sim.TargetParams(trajectory="evasive", speed=3.0, flee_distance=20.0, evasive_period=1e9)
+    g = sim.GoalParams(kind="target", position=(1.0, 0.0), target=tp)
+    w = sim.World(1, 3, sim.DynamicsParams(), sim.FormationParams(), g, np.random.default_rng(4))
+    keep = np.full((1, 3), np.nan)
+    crossed = None
+    for k in range(400):
+        c_start, tgt_start, h_start = w.p.mean(axis=1), w.target_p.copy(), w.target_heading.copy()
+        chase = w.target_p[:, None, :] - w.p
+        v = 8.0 * chase / np.linalg.norm(chase, axis=-1, keepdims=True)
+        w.step(v, keep, 0.1)
+        inside_start = np.hypot(*(tgt_start - c_start)[0]) < 20.0
+        inside_end = np.hypot(*(w.target_p - w.p.mean(axis=1))[0]) < 20.0
+        if crossed is None and not inside_start and inside_end:
+            crossed = k
+            np.testing.assert_array_equal(w.target_heading, h_start)  # not yet
+        elif crossed is not None:
+            assert not np.array_equal(w.target_heading, h_start)  # fleeing now
+            break
+    assert crossed is not None
+
+
 # ----------------------------------------------------------------------------- UVDAR
 def _uvdar(**kw):
     base = {"p_dropout": 0.0, "p_false": 0.0, "p_marker_miss": 0.0}
