@@ -62,7 +62,8 @@ __all__ = [
 _FOCAL_RULES = {"paper": "Paper", "candidate": "Candidate"}  # name of the _core.FocalRule
 
 #: Smallest ``model_sigma`` [m/s] (the core's kModelSigmaMin): eq:ve's covariance settles at
-#: about q2^2 model_sigma^2 / (1 - q1^2), kept a normal, positive definite R.
+#: ``(q2 / (1 - q1))^2 model_sigma^2`` (``model_sigma^2`` at a DC gain of 1), kept a normal,
+#: positive definite R.
 MODEL_SIGMA_MIN = 1e-9
 
 
@@ -105,7 +106,8 @@ class VelocityEstimatorParams:
         Std per axis [m/s] of a (re)started eq:ve state, which starts from the bank's
         velocity estimate of the oUAV.
     max_gap : float
-        Seconds an oUAV may be absent before its eq:ve state restarts.
+        Seconds an oUAV may be absent before its eq:ve state restarts (with a relative
+        ``1e-9`` of itself and of the stamp for stamps built by adding periods).
     self_id : int
         Id the focal UAV uses for itself inside ``N^i``; must differ from every oUAV id.
     """

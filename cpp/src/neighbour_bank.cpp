@@ -92,10 +92,10 @@ UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed
     // of the default flight's messages (50-83 % over seeds 0-3) had been discarded here. A
     // position, or a velocity later than max_velocity_lag, is not. The bound admits the
     // rounding of stamps built by adding periods (two periods late had come out 0.2 + 1 ulp
-    // against the default 0.2 in most periods): kLagTolerance of the lag and of the stamp.
+    // against the default 0.2 in most periods): kStampTolerance of the lag and of the stamp.
     const double lag = tr->t - t;
     const double max_lag =
-        params_.max_velocity_lag + kLagTolerance * (params_.max_velocity_lag + std::abs(tr->t));
+        params_.max_velocity_lag + kStampTolerance * (params_.max_velocity_lag + std::abs(tr->t));
     if (rows != Observed::Velocity || lag > max_lag) {
       ++stats_.rejected;
       return {UpdateStatus::OutOfOrder, kNaN};

@@ -448,6 +448,9 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
   pair_geometry(obs);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
+  // max_gap with the rounding of stamps built by adding periods (a gap of 5 periods of 0.1 s
+  // had come out above 0.5 s in most cases): kStampTolerance, as the bank's lag bound.
+  const double max_gap = params_.max_gap + kStampTolerance * (params_.max_gap + std::abs(t));
 
   std::vector<State>& next = sc.next;
   next.clear();
@@ -527,7 +530,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     }
     prev_id = m.id;
     const State* it = cursor < states_.size() ? &states_[cursor] : nullptr;
-    const bool have = it != nullptr && it->id == m.id && t - it->t <= params_.max_gap;
+    const bool have = it != nullptr && it->id == m.id && t - it->t <= max_gap;
     State& s = next.emplace_back();
     s.id = m.id;
     s.t = t;
@@ -575,7 +578,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   std::size_t k = 0;
   for (const State& s : states_) {
     while (k < n_present && next[k].id < s.id) ++k;
-    if (t - s.t <= params_.max_gap && !(k < n_present && next[k].id == s.id)) {
+    if (t - s.t <= max_gap && !(k < n_present && next[k].id == s.id)) {
       next.push_back(s);
       survivors = true;
     }

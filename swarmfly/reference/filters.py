@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 from ..filters import NeighbourFilterParams, UpdateStatus
 
 #: Relative tolerance of ``max_velocity_lag`` (of it and of the track's stamp), as the core's
-#: ``kLagTolerance``.
-LAG_TOLERANCE = 1e-9
+#: ``kStampTolerance``.
+STAMP_TOLERANCE = 1e-9
 
 
 def A_matrix(dt: float) -> NDArray[np.float64]:
@@ -86,7 +86,7 @@ class ReferenceBank:
         if t < tr.t:
             lag = tr.t - t
             max_lag = self.params.max_velocity_lag
-            if kind == 0 or lag > max_lag + LAG_TOLERANCE * (max_lag + abs(tr.t)):
+            if kind == 0 or lag > max_lag + STAMP_TOLERANCE * (max_lag + abs(tr.t)):
                 return UpdateStatus.OUT_OF_ORDER, np.nan
             # A late velocity, v(t) = v(tr.t) - lag a(tr.t) - w_v + lag w_a (eq:model_info
             # backward, w ~ N(0, diag(q) lag)): the interval's noise added to R.

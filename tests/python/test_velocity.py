@@ -461,6 +461,27 @@ def test_estimator_keeps_state_and_handles_appearing_and_disappearing_uavs() -> 
     assert out.restarted.tolist() == [False, True, False]
 
 
+def test_a_gap_of_exactly_max_gap_continues_with_stamps_built_by_adding_periods() -> None:
+    # 0.1 + 0.1 + ... : the gap of 5 periods from the 8th comes out 0.5 + 1 ulp, above the
+    # default max_gap 0.5, and the state had restarted; it continues, and a gap clearly over
+    # max_gap still restarts.
+    t = [0.0]
+    for _ in range(13):
+        t.append(t[-1] + 0.1)
+    assert t[13] - t[8] > 0.5
+    for t_last, t_next, restarted in ((t[8], t[13], False), (t[8], t[8] + 0.5 * (1 + 1e-6), True)):
+        est = swarmfly.VelocityEstimator(swarmfly.VelocityEstimatorParams(), n_agents=1)
+        args = dict(
+            obs_v=np.zeros((1, 2)),
+            obs_p_cov=np.eye(2)[None] * 0.2,
+            v_self=[[5.0, 0.0]],
+            goal_rel=[[900.0, 0.0]],
+        )
+        est.step(t_last, [0], [1], [[13.0, 0.0]], **args)
+        out = est.step(t_next, [0], [1], [[13.0, 0.0]], **args)
+        assert out.restarted.tolist() == [restarted], (t_last, t_next)
+
+
 def test_estimator_bad_input_raises() -> None:
     with pytest.raises(ValueError, match="q1"):
         swarmfly.VelocityEstimatorParams(q1=1.0)

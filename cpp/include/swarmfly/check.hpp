@@ -101,6 +101,9 @@ constexpr double kMaxVariance = 1e30;
 /// Largest magnitude of a time stamp [s] of the filters and the stack (317 years: Unix time
 /// in seconds fits). Beyond it one prediction's dt^5 overflows the variances.
 constexpr double kMaxTime = 1e10;
+/// Relative tolerance of a bound on the difference of two stamps (max_velocity_lag,
+/// max_gap): of the bound and of the later stamp, for stamps built by adding periods.
+constexpr double kStampTolerance = 1e-9;
 
 /// Largest standard deviation a parameter may claim: its square is at most kMaxVariance.
 constexpr double kMaxSigma = 1e15;

@@ -12,9 +12,6 @@
 
 namespace swarmfly {
 
-/// Relative tolerance of NeighbourFilterParams::max_velocity_lag.
-inline constexpr double kLagTolerance = 1e-9;
-
 /// Parameters of every filter of a bank.
 struct NeighbourFilterParams {
   /// Diagonal of Q as a rate (units^2 per second) for [x, y, vx, vy, ax, ay]; eq:pred adds
@@ -31,7 +28,7 @@ struct NeighbourFilterParams {
   /// grows with the lag: with every velocity this late, the average NEES of a 6-state track
   /// is 6.0 / 6.2 / 6.6 / 6.9 / 8.0 at 0.05 / 0.1 / 0.2 / 0.3 / 0.5 s (6 if consistent;
   /// docs/model/bank.md). Default 0.2 s, two control periods; 0: none is applied. A lag
-  /// above it by at most kLagTolerance (max_velocity_lag + |track stamp|) still passes: the
+  /// above it by at most kStampTolerance (max_velocity_lag + |track stamp|) still passes: the
   /// rounding of stamps built by adding periods.
   double max_velocity_lag = 0.2;
   /// Mahalanobis gate: an update whose NIS exceeds the chi-square(2) quantile of this

@@ -34,8 +34,9 @@ enum class FocalRule : int {
   Candidate = 1,
 };
 
-/// Smallest model_sigma [m/s]: eq:ve's covariance settles at about q2^2 model_sigma^2 /
-/// (1 - q1^2), so that R stays a normal, positive definite matrix.
+/// Smallest model_sigma [m/s]: eq:ve's covariance settles at (q2 / (1 - q1))^2 model_sigma^2
+/// (the fully correlated recursion of step_unchecked; model_sigma^2 at a DC gain of 1), so
+/// that R stays a normal, positive definite matrix.
 constexpr double kModelSigmaMin = 1e-9;
 
 struct VelocityEstimatorParams {
@@ -92,8 +93,9 @@ class VelocityEstimator {
   explicit VelocityEstimator(const VelocityEstimatorParams& params = {});
 
   /// One control period ending at time t.
-  /// obs: f's surroundings O^f, RELATIVE to f (the same list the controller gets; ids
-  ///      unique and != self_id); v_self: f's own estimated velocity in L;
+  /// obs: f's surroundings O^f, RELATIVE to f (in the stack: the tracks before this step's
+  ///      velocity updates, which the controller then sees; ids unique and != self_id);
+  ///      v_self: f's own estimated velocity in L;
   /// goal_rel: goal or target minus f's position; goal_is_target as for flocking_command;
   /// v_cov: optional velocity covariance per obs entry (same order), else initial_sigma.
   /// Returns one measurement per obs entry, in the order of obs.
