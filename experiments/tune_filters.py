@@ -183,6 +183,26 @@ class UvdarStudy:
     wrong: sf.NoiseParams
     options: dict[str, Any]
 
+    def tune(self, mode: str = "nees", **changes: Any) -> sf.TuningResult:
+        """Tune from the wrong start on the training runs (their truth in NEES mode only),
+        with the study's options (``changes`` override)."""
+        truth = self.train[1] if mode == "nees" else None
+        return sf.tune_neighbour_filter(
+            self.train[0], truth, self.wrong, mode=mode, **(self.options | changes)
+        )
+
+    def evaluate(self, params: sf.NoiseParams, r_model: str = "scaled") -> sf.ConsistencyStats:
+        """Held-out statistics of ``params`` with the bank's gate and timeout."""
+        o = self.options
+        return sf.evaluate_consistency(
+            *self.test,
+            params,
+            r_model=r_model,
+            burn_in=o["burn_in"],
+            gate_probability=o["gate_probability"],
+            timeout=o["timeout"],
+        )
+
 
 def uvdar_study(quick: bool = False, seed: int = 2024, yaw_rate_sigma: float = 0.1) -> UvdarStudy:
     """Draw the runs of :func:`run` (``quick``: 40 / 60 runs of 120 steps, else 100 / 100 of
@@ -193,8 +213,8 @@ def uvdar_study(quick: bool = False, seed: int = 2024, yaw_rate_sigma: float = 0
     )
     n = log.n_runs
     train, test = np.arange(min(n_train, n // 2)), np.arange(min(n_train, n // 2), n)
-    defaults = sf.NoiseParams.from_filter_params(sf.NeighbourFilterParams())  # claimed R
-    bank = sf.NeighbourFilterParams()  # the bank's gate and timeout, as flown
+    bank = sf.NeighbourFilterParams()  # its Q, the claimed R, its gate and timeout, as flown
+    defaults = sf.NoiseParams.from_filter_params(bank)
     return UvdarStudy(
         train=(log.select(train), truth[log.rows_of(train)]),
         test=(log.select(test), truth[log.rows_of(test)]),
@@ -215,26 +235,14 @@ def uvdar_study(quick: bool = False, seed: int = 2024, yaw_rate_sigma: float = 0
 def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> dict[str, Any]:
     """Generate, tune, evaluate on held-out runs, plot. Returns the figures."""
     st = uvdar_study(quick, seed)
-    (lt, tt), (lh, th) = st.train, st.test
-    sensor, n_steps, defaults, wrong, common = (
-        st.sensor,
-        st.n_steps,
-        st.defaults,
-        st.wrong,
-        st.options,
-    )
-    burn_in, gate, timeout = common["burn_in"], common["gate_probability"], common["timeout"]
+    lt, lh = st.train[0], st.test[0]
+    sensor, defaults, wrong, burn_in = st.sensor, st.defaults, st.wrong, st.options["burn_in"]
     t0 = time.perf_counter()
-    res_nees = sf.tune_neighbour_filter(lt, tt, wrong, mode="nees", **common)
+    res_nees = st.tune("nees")
     t1 = time.perf_counter()
-    res_nis = sf.tune_neighbour_filter(lt, None, wrong, mode="nis", **common)
+    res_nis = st.tune("nis")
     t2 = time.perf_counter()
-
-    def ev(p: sf.NoiseParams) -> sf.ConsistencyStats:
-        return sf.evaluate_consistency(
-            lh, th, p, r_model="scaled", burn_in=burn_in, gate_probability=gate, timeout=timeout
-        )
-
+    ev = st.evaluate
     rows = {
         "defaults (claimed R)": ev(defaults),
         "wrong start": ev(wrong),
@@ -243,7 +251,7 @@ def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> d
     }
     print(f"UVDAR model: {sensor}")
     print(
-        f"runs: {lt.n_runs} for tuning, {lh.n_runs} held out; {n_steps} steps of 0.1 s; "
+        f"runs: {lt.n_runs} for tuning, {lh.n_runs} held out; {st.n_steps} steps of 0.1 s; "
         f"burn-in {burn_in} steps"
     )
     lo, hi = sf.chi2_interval(0.95, 6, lh.n_runs)

@@ -189,35 +189,14 @@ def load_tune_filters() -> ModuleType:
     return mod
 
 
-def uvdar_case(st: Any, **changes: Any) -> sf.ConsistencyStats:
-    """NEES-mode tuning from the wrong start with the study's options (``changes``
-    override), evaluated on the held-out runs."""
-    opts = st.options | changes
-    res = sf.tune_neighbour_filter(*st.train, st.wrong, mode="nees", **opts)
-    return uvdar_eval(st, res.params, opts["r_model"])
-
-
-def uvdar_eval(st: Any, params: sf.NoiseParams, r_model: str) -> sf.ConsistencyStats:
-    """Held-out statistics with the bank's gate and timeout."""
-    o = st.options
-    return sf.evaluate_consistency(
-        *st.test,
-        params,
-        r_model=r_model,
-        burn_in=o["burn_in"],
-        gate_probability=o["gate_probability"],
-        timeout=o["timeout"],
-    )
-
-
 def figure_4(quick: bool) -> None:
     """Yaw-rate sigma 0.02 rad/s: defaults -> NEES mode (--quick and full), other objectives."""
     mod = load_tune_filters()
     for q in [True] if quick else [True, False]:
         t0 = time.perf_counter()
         st = mod.uvdar_study(quick=q, yaw_rate_sigma=0.02)
-        base = uvdar_eval(st, st.defaults, "scaled")
-        tuned = uvdar_case(st)
+        base = st.evaluate(st.defaults)
+        tuned = st.evaluate(st.tune().params)
         print(
             f"4. UVDAR, yaw-rate sigma 0.02, {'--quick' if q else 'full'} "
             f"({st.train[0].n_runs} / {st.test[0].n_runs} runs): held-out NEES inside, "
@@ -234,7 +213,7 @@ def figure_4(quick: bool) -> None:
     ]
     for label, change in others:
         t0 = time.perf_counter()
-        s = uvdar_case(st, **change)
+        s = st.evaluate(st.tune(**change).params, change.get("r_model", "scaled"))
         print(
             f"4. UVDAR, yaw-rate sigma 0.02, {name}, NEES mode, {label}: held-out NEES inside "
             f"{pct(s.nees_fraction_inside)}, mean NEES {s.nees_mean:.2f} (defaults "

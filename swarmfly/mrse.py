@@ -661,6 +661,21 @@ def _filled(name: str, a: NDArray[Any] | None) -> NDArray[Any]:
     return a
 
 
+def _core_rows(log: MrseEventLog) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any]:
+    """The log's arrays in the order of the core's replays."""
+    return (
+        log.t,
+        log.kind,
+        _filled("ids", log.ids),
+        log.z,
+        log.R,
+        _filled("nb_p", log.nb_p),
+        _filled("nb_p_cov", log.nb_p_cov),
+        _filled("nb_v", log.nb_v),
+        _filled("nb_v_cov", log.nb_v_cov),
+    )
+
+
 def replay_mrse(
     params: EnhancedMrseParams | VelocityMrseParams,
     log: MrseEventLog,
@@ -727,29 +742,15 @@ def replay_mrse(
     if isinstance(params, EnhancedMrseParams):
         if np.any(log.kind == MrseEventKind.VELOCITY):
             raise ValueError("kind: VELOCITY rows are not measurements of the EnhancedMrse")
+        out = _core.replay_enhanced(params.to_core(), t0, x, *_core_rows(log))
     elif isinstance(params, VelocityMrseParams):
         if np.any(log.kind == MrseEventKind.POSITION):
             raise ValueError("kind: POSITION rows are not measurements of the VelocityMrse")
+        out = _core.replay_velocity(params.to_core(), t0, x, *_core_rows(log))
     else:
         raise ValueError(
             f"params: must be EnhancedMrseParams or VelocityMrseParams, got {type(params).__name__}"
         )
-    rows = (
-        log.t,
-        log.kind,
-        _filled("ids", log.ids),
-        log.z,
-        log.R,
-        _filled("nb_p", log.nb_p),
-        _filled("nb_p_cov", log.nb_p_cov),
-        _filled("nb_v", log.nb_v),
-        _filled("nb_v_cov", log.nb_v_cov),
-    )
-    out = (
-        _core.replay_enhanced(params.to_core(), t0, x, *rows)
-        if isinstance(params, EnhancedMrseParams)
-        else _core.replay_velocity(params.to_core(), t0, x, *rows)
-    )
     return MrseReplayResult(out["state"], out["covariance"], out["nis"], out["status"])
 
 

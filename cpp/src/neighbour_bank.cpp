@@ -1,7 +1,6 @@
 #include "swarmfly/neighbour_bank.hpp"
 
 #include <algorithm>
-#include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -94,9 +93,7 @@ UpdateResult NeighbourBank::update_unchecked(std::int64_t id, double t, Observed
     // rounding of stamps built by adding periods (two periods late had come out 0.2 + 1 ulp
     // against the default 0.2 in most periods): kStampTolerance of the lag and of the stamp.
     const double lag = tr->t - t;
-    const double max_lag =
-        params_.max_velocity_lag + kStampTolerance * (params_.max_velocity_lag + std::abs(tr->t));
-    if (rows != Observed::Velocity || lag > max_lag) {
+    if (rows != Observed::Velocity || lag > stamp_bound(params_.max_velocity_lag, tr->t)) {
       ++stats_.rejected;
       return {UpdateStatus::OutOfOrder, kNaN};
     }

@@ -449,8 +449,8 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
   pair_geometry(obs);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
   // max_gap with the rounding of stamps built by adding periods (a gap of 5 periods of 0.1 s
-  // had come out above 0.5 s in most cases): kStampTolerance, as the bank's lag bound.
-  const double max_gap = params_.max_gap + kStampTolerance * (params_.max_gap + std::abs(t));
+  // had come out above 0.5 s in most cases), as the bank's lag bound.
+  const double max_gap = stamp_bound(params_.max_gap, t);
 
   std::vector<State>& next = sc.next;
   next.clear();

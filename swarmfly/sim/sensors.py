@@ -458,13 +458,7 @@ GROUND_PRESETS: dict[str, dict[str, float]] = {
     },
 }
 #: The fields a ground preset fills, in the order ``VioParams._texture`` returns them.
-_TEXTURE_FIELDS = (
-    "capacity",
-    "blur_speed",
-    "texture_loss_rate",
-    "sudden_loss_rate",
-    "birth_fraction",
-)
+_TEXTURE_FIELDS = tuple(GROUND_PRESETS["grass"])
 
 
 @dataclass

@@ -474,10 +474,12 @@ class World:
         tp = self.goal_params.target
         n_sub = self.dynamics.substeps
         h = dt / n_sub
-        # The swarm's centroid at each substep's start, where the target decides (linear
-        # between the period's ends): the UAVs have already flown the period, and their end
-        # positions had made it flee a period early.
-        c0, c1 = self.p_prev.mean(axis=1), self.p.mean(axis=1)
+        # The swarm's centroid at each substep's start, where the evasive target decides
+        # (linear between the period's ends): the UAVs have already flown the period, and
+        # their end positions had made it flee a period early.
+        if tp.trajectory == "evasive":
+            c0 = self.p_prev.mean(axis=1)
+            dc = self.p.mean(axis=1) - c0
         for s in range(n_sub):
             if tp.trajectory == "turning":
                 self._target_goal_heading = self.target_heading + tp.turn_rate * h
@@ -490,7 +492,7 @@ class World:
                     sign = np.where(self._rng.random(k) < 0.5, -1.0, 1.0)
                     self._target_goal_heading[fire] = self.target_heading[fire] + sign * size
                     self._next_evasion[fire] = self._rng.exponential(tp.evasive_period, k)
-                away = self.target_p - (c0 if s == 0 else c0 + (c1 - c0) * (s / n_sub))
+                away = self.target_p - (c0 + dc * (s / n_sub))
                 near = np.hypot(away[:, 0], away[:, 1]) < tp.flee_distance
                 if np.any(near):
                     self._target_goal_heading[near] = libm_atan2(away[near, 1], away[near, 0])

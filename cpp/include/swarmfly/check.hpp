@@ -104,6 +104,10 @@ constexpr double kMaxTime = 1e10;
 /// Relative tolerance of a bound on the difference of two stamps (max_velocity_lag,
 /// max_gap): of the bound and of the later stamp, for stamps built by adding periods.
 constexpr double kStampTolerance = 1e-9;
+/// The largest difference of stamps that `bound` admits next to the stamp `t`.
+inline double stamp_bound(double bound, double t) {
+  return bound + kStampTolerance * (bound + std::abs(t));
+}
 
 /// Largest standard deviation a parameter may claim: its square is at most kMaxVariance.
 constexpr double kMaxSigma = 1e15;
