@@ -109,7 +109,8 @@ class StackParams:
         Standard deviation [m/s] claimed for a communicated velocity (h_v update), > 0
         and at most 1e15.
     velocity_estimator : bool
-        Without communication, run Algorithm 1 and feed its estimates to the bank.
+        Without communication, run Algorithm 1 and feed its continued estimates to the
+        bank (a restarted one is the bank's own velocity: not fused).
         ``False``: no velocity measurements at all without communication.
     fuse_vio : bool
         Fuse VIO with the MRSE. ``False``: the self state is the MRSE alone (lambda = 0).

@@ -194,6 +194,9 @@ class VelocityEstimates:
         The observer itself was in ``N^i``.
     restarted : ndarray (m,) bool
         eq:ve (re)started this step from the bank's velocity (new or long-absent oUAV).
+        Such a ``v`` is the bank's own estimate with the bank's own covariance (when
+        ``v_cov`` was given): the onboard stack does not fuse it, which would count that
+        information twice.
     """
 
     v: NDArray[np.float64]

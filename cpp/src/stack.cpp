@@ -596,9 +596,15 @@ void step_agent(AgentState& s, StackScratch& w, std::size_t a, const StepContext
     // agents' indices, never velocity.self_id (the constructor rejects one in that range).
     const std::vector<VelocityMeasurement>& ms =
         s.velest.step_unchecked(t, w.rel, v_self, goal_rel, goal_is_target, &w.v_cov);
-    for (const VelocityMeasurement& m : ms)
+    // A restarted estimate is the bank's own velocity with the bank's own covariance: no
+    // new information, and fusing it would count that information twice (P_vv halved).
+    bool updated = false;
+    for (const VelocityMeasurement& m : ms) {
+      if (m.restarted) continue;
       s.bank.update_unchecked(m.id, t, Observed::Velocity, m.v, m.R, s.bank.find(m.id));
-    if (!ms.empty()) build_rel(false);
+      updated = true;
+    }
+    if (updated) build_rel(false);
   }
 
   // --- 7. selection + controller, 8. acceleration limit ---

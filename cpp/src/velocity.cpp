@@ -561,6 +561,12 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
       s.v_e = obs[i].v + v_self;  // the bank's (relative) estimate made absolute
       s.P = v_cov ? (*v_cov)[i]
                   : Mat2(Mat2::Identity() * (params_.initial_sigma * params_.initial_sigma));
+      // i's last command is unknown: its velocity stands for it, as every stack limits its
+      // own first command from its velocity, over one period of the model (unlimited, the
+      // first estimated commands of a flight from rest ran ahead of the UAVs' own by up to
+      // 5 m/s).
+      if (params_.limit_acceleration)
+        vd = limit_acceleration_unchecked(params_.flocking, s.v_e, vd, params_.dt_model);
       m.restarted = true;
     }
     s.Pd = Pd;

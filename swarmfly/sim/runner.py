@@ -269,7 +269,8 @@ class Simulation:
 
     def _track_rows(self, out: Any) -> list[tuple[Any, ...]]:
         """One row per live neighbour track: (t, world, agent, id, state, P or None,
-        true relative position and velocity, the agent's own estimated position)."""
+        true relative position and velocity, the agent's own estimated position and
+        velocity)."""
         st = self.stack
         if not hasattr(st, "track_ids") or not hasattr(st, "track_state"):
             raise ValueError("log.tracks: the stack has no track_ids/track_state to record")
@@ -284,7 +285,10 @@ class Simulation:
                     x = np.asarray(st.track_state(b, i, j), dtype=float)
                     P = None if cov_fn is None else np.asarray(cov_fn(b, i, j), dtype=float)
                     rel = np.concatenate([w_.p[b, j] - w_.p[b, i], w_.v[b, j] - w_.v[b, i]])
-                    rows.append((w_.t, b, i, j, x, P, rel, np.asarray(out.p_est[b, i])))
+                    rows.append(
+                        (w_.t, b, i, j, x, P, rel, np.asarray(out.p_est[b, i]),
+                         np.asarray(out.v_est[b, i]))
+                    )  # fmt: skip
         return rows
 
     # ------------------------------------------------------------------ running
@@ -444,30 +448,61 @@ class SimLog:
         self._metrics = out
         return out
 
-    def neighbour_nees(self) -> NDArray[np.float64]:
-        """Mean position NEES of the neighbour tracks per world, ``(B,)`` (needs ``log.tracks``
-        and a stack that exposes track covariances).
+    def track_errors(self) -> dict[str, NDArray[Any]]:
+        """The error of every recorded neighbour track (needs ``log.tracks`` and a stack that
+        exposes track covariances), one row per track and recorded instant.
 
-        The error is relative, as the controller uses it: ``(track position - own estimated
-        position) - (true neighbour position - true own position)``, against the track's
-        position covariance; a consistent filter gives 2 (chi-square, 2 dof). NaN for a world
-        with no track at the recorded instants (no error to average).
+        The errors are relative, as the controller uses them: ``(track position - own
+        estimated position) - (true neighbour position - true own position)``, and the same
+        for velocities (own estimated velocity), each against the track's own covariance
+        block (a consistent filter gives 2, chi-square with 2 dof).
+
+        Returns a dict of ``t``, ``world``, ``agent``, ``id`` ``(K,)``, ``p_error`` and
+        ``v_error`` ``(K, 2)`` [m, m/s], ``p_nees`` and ``v_nees`` ``(K,)``; ``v_error`` and
+        ``v_nees`` are NaN when the log lacks the own velocities (a log saved before they were
+        recorded) or the covariances hold positions only.
         """
+        return self._track_errors("track_errors")
+
+    def _track_errors(self, what: str) -> dict[str, NDArray[Any]]:
         a = self.arrays
         if "trk_x" not in a:
             raise ValueError(
-                "neighbour_nees: the log has no tracks: run with log.tracks = true "
-                "(--set log.tracks=true)"
+                f"{what}: the log has no tracks: run with log.tracks = true (--set log.tracks=true)"
             )
         if "trk_P" not in a:
             raise ValueError(
-                "neighbour_nees: the log has tracks but no track covariances: the stack "
+                f"{what}: the log has tracks but no track covariances: the stack "
                 "has no track_covariance(world, agent, uav_id) to record them from"
             )
-        e = (a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2]
-        P = a["trk_P"]
-        P2 = P[:, :2, :2] if P.shape[-1] > 2 else P
-        n = M.nees(e, P2)
+        x, P, rel = a["trk_x"], a["trk_P"], a["trk_true_rel"]
+        e_p = (x[:, :2] - a["trk_p_est"]) - rel[:, :2]
+        P_p = P[:, :2, :2] if P.shape[-1] > 2 else P
+        K = x.shape[0]
+        if "trk_v_est" in a and P.shape[-1] >= 4:
+            e_v = (x[:, 2:4] - a["trk_v_est"]) - rel[:, 2:4]
+            n_v = M.nees(e_v, P[:, 2:4, 2:4])
+        else:
+            e_v, n_v = np.full((K, 2), np.nan), np.full(K, np.nan)
+        return {
+            "t": a["trk_t"],
+            "world": a["trk_world"],
+            "agent": a["trk_agent"],
+            "id": a["trk_id"],
+            "p_error": e_p,
+            "v_error": e_v,
+            "p_nees": M.nees(e_p, P_p),
+            "v_nees": n_v,
+        }
+
+    def neighbour_nees(self) -> NDArray[np.float64]:
+        """Mean position NEES of the neighbour tracks per world, ``(B,)``: the mean of
+        :meth:`track_errors`' ``p_nees`` over each world's rows (2 for a consistent filter).
+        NaN for a world with no track at the recorded instants (no error to average).
+        """
+        te = self._track_errors("neighbour_nees")
+        n = te["p_nees"]
+        a = self.arrays
         B = self.config.n_worlds
         sums = np.bincount(a["trk_world"], weights=n, minlength=B)
         cnt = np.bincount(a["trk_world"], minlength=B)
@@ -618,6 +653,7 @@ def _pack_tracks(rows: list[tuple[Any, ...]]) -> dict[str, NDArray[Any]]:
         "trk_x": np.array([r[4] for r in rows], dtype=float).reshape(K, 6),
         "trk_true_rel": np.array([r[6] for r in rows], dtype=float).reshape(K, 4),
         "trk_p_est": np.array([r[7] for r in rows], dtype=float).reshape(K, 2),
+        "trk_v_est": np.array([r[8] for r in rows], dtype=float).reshape(K, 2),
     }
     if K and rows[0][5] is not None:
         out["trk_P"] = np.array([r[5] for r in rows], dtype=float)

@@ -229,7 +229,7 @@ struct ByHand {
       for (const Track& tr : bank.tracks()) vc.push_back(tr.P.block<2, 2>(2, 2));
       for (const VelocityMeasurement& m :
            velest.step(f.t, rel, fused.v, goal - fused.p, false, &vc))
-        bank.update_velocity(m.id, f.t, m.v, m.R);
+        if (!m.restarted) bank.update_velocity(m.id, f.t, m.v, m.R);
       rel = relative();
     }
     const FlockingOutput fo = flocking_command(P.flocking, rel, goal - fused.p, false);
@@ -295,6 +295,49 @@ TEST(Stack, MessagesBeforeAtAndBetweenUvdarStampsKeepTheOrderOfEvents) {
   // stamps, those at a UVDAR stamp after its rows (and after the MRSE's priors are read),
   // and the rest after the last one: the by-hand composition walks one sorted list.
   expect_equals_by_hand(true, true);
+}
+
+TEST(Stack, ARestartedVelocityEstimateIsNotFusedIntoTheBank) {
+  // A restarted eq:ve estimate is the bank's own velocity with the bank's own covariance:
+  // fusing it would halve P_vv with no new information. A track's first period restarts its
+  // estimate, so it is that of a stack without Algorithm 1, bit for bit (in the first period
+  // every track; the commands, and so the self-estimates, are the same until then); in its
+  // second period the continued estimate is fused and its velocity covariance shrinks.
+  const int B = 1, N = 4;
+  StackParams with = test_params(), without = test_params();
+  without.velocity_estimator = false;
+  OnboardStack a(B, N, with, false, 1), b(B, N, without, false, 1);
+  Scenario sa{B, N}, sb{B, N};
+  sa.comm = sb.comm = false;
+  std::vector<std::vector<std::int64_t>> seen(N);  // ids tracked in the first period
+  int fresh = 0, continued = 0;
+  for (int k = 0; k < 2; ++k) {
+    const Frame fa = sa.frame(k), fb = sb.frame(k);
+    a.step(fa.view());
+    b.step(fb.view());
+    for (int i = 0; i < N; ++i) {
+      const std::vector<Track>& ta = a.bank(0, i).tracks();
+      const std::vector<Track>& tb = b.bank(0, i).tracks();
+      ASSERT_EQ(ta.size(), tb.size());
+      for (std::size_t j = 0; j < ta.size(); ++j) {
+        ASSERT_EQ(ta[j].id, tb[j].id);
+        const bool old = std::count(seen[i].begin(), seen[i].end(), ta[j].id) > 0;
+        if (!old) {
+          ++fresh;
+          EXPECT_EQ(ta[j].x, tb[j].x) << "k " << k << " agent " << i << " id " << ta[j].id;
+          EXPECT_EQ(ta[j].P, tb[j].P) << "k " << k << " agent " << i << " id " << ta[j].id;
+        } else {
+          ++continued;
+          const double pa = ta[j].P.block<2, 2>(2, 2).trace();
+          const double pb = tb[j].P.block<2, 2>(2, 2).trace();
+          EXPECT_LT(pa, 0.9 * pb) << "agent " << i << " id " << ta[j].id;
+        }
+        if (k == 0) seen[i].push_back(ta[j].id);
+      }
+    }
+  }
+  EXPECT_GT(fresh, 0);
+  EXPECT_GT(continued, 0);
 }
 
 TEST(Stack, ThreadCountDoesNotChangeABit) {

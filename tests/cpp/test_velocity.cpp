@@ -221,12 +221,14 @@ TEST(VelocityEstimator, ClosedLoopWithExactStatesTracksTrueVelocitiesExactly) {
       worst = std::max(worst, (out[i].v - truth).norm());
       EXPECT_EQ(out[i].restarted, k == 0);
     }
-    // Every UAV commands (its first command unlimited, like a restarted estimate), moves.
+    // Every UAV commands and moves. Its first command is limited from its velocity, as
+    // every stack limits its own first command and a restarted estimate is limited from the
+    // bank's velocity (unlimited, the estimates of the first periods were 3 m/s off here).
     for (std::size_t a = 0; a < x.size(); ++a) {
       const Vec2 raw =
           flocking_command(prm.flocking, seen_by(static_cast<int>(a), x, v), goal - x[a], false)
               .v_d;
-      const Vec2 c = k == 0 ? raw : limit_acceleration(prm.flocking, cmd[a], raw, dt);
+      const Vec2 c = limit_acceleration(prm.flocking, k == 0 ? v[a] : cmd[a], raw, dt);
       limited += (c - raw).norm() > 1e-6;
       cmd[a] = c;
     }
@@ -342,13 +344,13 @@ TEST(VelocityEstimator, StepsMatchTheReferenceLawAndBookkeepingIgnoresObsOrder) 
       int nn = -1;
       const Vec2 ref =
           VelocityEstimator::desired_velocity(prm, obs, nf, j, v_self, goal, false, &fa, &nn);
-      // Continued: the command limited from the previous one, as each UAV limits its own.
+      // Continued: the command limited from the previous one, as each UAV limits its own;
+      // restarted: from the bank's velocity (relative + v_self) over one period of the model.
       const std::size_t sj =
           static_cast<std::size_t>(std::find(ids.begin(), ids.end(), a[j].id) - ids.begin());
       const Vec2 expect =
-          !a[j].restarted && prm.limit_acceleration
-              ? limit_acceleration(prm.flocking, prev_vd[sj], ref, t - last_seen[sj])
-              : ref;
+          a[j].restarted ? limit_acceleration(prm.flocking, obs[j].v + v_self, ref, prm.dt_model)
+                         : limit_acceleration(prm.flocking, prev_vd[sj], ref, t - last_seen[sj]);
       EXPECT_EQ(a[j].v_d, expect) << "step " << k;
       prev_vd[sj] = a[j].v_d;
       EXPECT_EQ(a[j].n_neighbourhood, nn) << "step " << k;

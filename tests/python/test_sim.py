@@ -713,22 +713,46 @@ def _track_errors(over: dict) -> tuple[float, float, float]:
         "paper-static-goal", {"n_worlds": 2, "log.tracks": True, "log.tracks_every": 5, **over}
     )
     log = sim.Simulation(cfg, seed=0).run()
-    a, late = log.arrays, log["trk_t"] > 5.0
-    e = ((a["trk_x"][:, :2] - a["trk_p_est"]) - a["trk_true_rel"][:, :2])[late]
-    P = a["trk_P"][late][:, :2, :2]
-    u = a["trk_true_rel"][late][:, :2]
+    te = log.track_errors()
+    late = te["t"] > 5.0
+    e = te["p_error"][late]
+    P = log["trk_P"][late][:, :2, :2]
+    u = log["trk_true_rel"][late][:, :2]
     u /= np.linalg.norm(u, axis=1)[:, None]
     radial = np.sqrt(np.mean(np.einsum("ki,ki->k", e, u) ** 2))
     claimed = np.sqrt(np.mean(np.einsum("ki,kij,kj->k", u, P, u)))
-    return float(np.mean(M.nees(e, P))), float(radial), float(claimed)
+    return float(np.mean(te["p_nees"][late])), float(radial), float(claimed)
+
+
+def test_algorithm_1_starts_from_rest_without_running_ahead_of_the_uavs():
+    # Every estimate restarts at take-off from the bank's velocity. Its first estimated
+    # command had not been acceleration-limited while every UAV limits its own, and the
+    # restarted estimate (the bank's own velocity and covariance) was fused into the bank
+    # again: over the first 2 s the tracks' velocities were 0.99 m/s RMS per axis off (3.6x
+    # the steady flight's) with a velocity NEES of 12.3 over (1, 2] s (seed 0, 2 worlds;
+    # experiments/track_errors.py has the table). Now 0.42 m/s (1.4x) and 0.97.
+    cfg = sim.load_config(
+        "paper-static-goal",
+        {"comm.enabled": False, "n_worlds": 2, "log.tracks": True, "log.tracks_every": 1},
+    )
+    te = sim.Simulation(cfg, seed=0).run().track_errors()
+    t, e, n = te["t"], te["v_error"], te["v_nees"]
+
+    def rms(m):
+        return float(np.sqrt(np.mean(e[m] ** 2)))
+
+    start, steady = rms(t <= 2.0), rms(t > 5.0)
+    assert start < 2.0 * steady, (start, steady)
+    settling = float(np.mean(n[(t > 1.0) & (t <= 2.0)]))
+    assert settling < 4.0, settling
 
 
 def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     # The stack's own covariances, not a stand-in's: Algorithm 1's velocity estimates enter
     # the bank as independent measurements of a claimed sigma (model_sigma) while their
     # errors persist, so the tracks claim too small a position covariance without
-    # communication (these 2 worlds: NEES 10.6 at model_sigma 0.3, radial error 0.94 m
-    # against a claimed 0.35 m; 3.4 and 0.59 m at 1.5; with communication NEES 9.3). A
+    # communication (these 2 worlds: NEES 11.8 at model_sigma 0.3, radial error 0.94 m
+    # against a claimed 0.35 m; 3.3 and 0.57 m at 1.5; with communication NEES 8.4). A
     # larger model_sigma must raise the claim and lower the NEES while the error itself
     # stays: were track_covariance another track's, a stale or a constant matrix, NEES and
     # claim would not follow model_sigma.
@@ -737,8 +761,8 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
         {"comm.enabled": False, "stack.velocity.model_sigma": 1.5}
     )
     # With communication every message now enters the bank (late ones retrodicted): its
-    # tracks are as accurate as Algorithm 1's and over-confident alike (NEES 9.3 at the
-    # default comm_velocity_sigma 0.3, 4.2 at 1.0), the claim following the message's sigma.
+    # tracks are as accurate as Algorithm 1's and over-confident alike (NEES 8.4 at the
+    # default comm_velocity_sigma 0.3, 4.1 at 1.0), the claim following the message's sigma.
     nees_comm, err_comm, claim_comm = _track_errors({"comm.enabled": True})
     nees_c10, _, claim_c10 = _track_errors({"comm.enabled": True, "stack.comm_velocity_sigma": 1.0})
     # the bank alone (no Algorithm 1, velocities from the UVDAR positions only) is nearly

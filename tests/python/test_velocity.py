@@ -308,7 +308,7 @@ def closed_loop_rms(
     Every UAV: noisy relative positions of all others (sigma 0.3 m + 2 % of the distance,
     isotropic, claimed honestly) at 10 Hz into its own NeighbourBank (own position and
     velocity known: its VIO); eq:control from the bank; Algorithm 1 on the bank's tracks,
-    whose estimates go back into the bank as velocity measurements (h_v = 1). Plant:
+    whose continued estimates go back into the bank as velocity measurements (h_v = 1). Plant:
     first-order response tau = 0.5 s after the acceleration limit, with a velocity
     disturbance. The goal turns by ~90 deg at half time (acceleration phases). Errors are
     collected after a 5 s warm-up.
@@ -357,14 +357,17 @@ def closed_loop_rms(
         if use_estimator:
             ve = est.step(t, agent, ids, p_rel, v_rel, cov[:, :2, :2], v, goal[None, :] - x)
             for r, (a, j) in enumerate(rows):
-                banks[a].update_velocity(j, t, ve.v[r], ve.R[r])
+                if not ve.restarted[r]:  # a restart is the bank's own velocity, as the stack
+                    banks[a].update_velocity(j, t, ve.v[r], ve.R[r])
             if t >= 5.0:
                 e_est.append(ve.v - v[ids])
         if t >= 5.0:
             e_bank.append(np.array([banks[a].state(j)[2:4] for a, j in rows]) - v[ids])
             speed.append(np.linalg.norm(v, axis=1).mean())
         raw = out.v_d
-        cmd = raw if k == 0 else swarmfly.limit_acceleration(fp, cmd_prev, raw, dt)
+        # The first command limited from rest too, as every stack limits its own (and
+        # Algorithm 1 a restarted estimate from the bank's velocity).
+        cmd = swarmfly.limit_acceleration(fp, cmd_prev, raw, dt)
         x += dt * v
         v = ed * v + (1 - ed) * cmd + rng.normal(0.0, 0.02, size=v.shape)
         cmd_prev = cmd

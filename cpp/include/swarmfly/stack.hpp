@@ -59,8 +59,9 @@ struct StackParams {
     v.flocking = flocking;
     return v;
   }
-  /// Without communication: run Algorithm 1 and feed its estimates to the bank as
-  /// velocity measurements. False: no velocity measurements at all without comm.
+  /// Without communication: run Algorithm 1 and feed its continued estimates to the bank
+  /// as velocity measurements (a restarted one is the bank's own velocity: not fused).
+  /// False: no velocity measurements at all without comm.
   bool velocity_estimator = true;
   /// Fuse VIO with MRSE (eq:lambda, eq:fusion). False: the self state is the MRSE alone.
   bool fuse_vio = true;
@@ -150,7 +151,8 @@ class OnboardStack {
   ///  3. VIO fusion: lambda_e (eq:lambdat), lambda (eq:lambda), p_F, v_F, a_F (eq:fusion).
   ///  4. Bank predicted to t; goal (goal_L - p_F) or target track (updated at t) - p_F.
   ///  5. Relative states: track minus fused self state.
-  ///  6. Without comm: Algorithm 1 (eq:ve) on them -> bank velocity updates -> rebuilt.
+  ///  6. Without comm: Algorithm 1 (eq:ve) on them -> bank velocity updates (continued
+  ///     estimates) -> rebuilt.
   ///  7. Neighbour selection + flocking law (eq:control) -> v_d, heading; acceleration
   ///     limit against the previous command. The limited command is the output and the
   ///     next period's MRSE input. (docs/model/stack.md gives the reasons.)
