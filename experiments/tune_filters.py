@@ -22,7 +22,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,7 +80,7 @@ class StandInUvdar:
         radial = np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
         lateral = np.stack([-radial[:, 1], radial[:, 0]], axis=1)
         z = rel + radial * (sr * t[:, 0])[:, None] + lateral * (sl * t[:, 1])[:, None]
-        false = g.random(m) < p.p_false
+        false = np.asarray(g.random(m) < p.p_false)
         z[false] = rel[false] + g.normal(0.0, 3.0, (int(false.sum()), 2))
         # Claimed covariance: the three-marker model at the measured distance.
         dm = np.linalg.norm(z, axis=1)
@@ -96,7 +96,7 @@ class StandInUvdar:
 def make_sensor(rng: np.random.Generator) -> tuple[Any, str]:
     """The simulation's UVDAR model when available (contract C2), else the stand-in."""
     try:
-        from swarmfly.sim.sensors import Uvdar, UvdarParams  # type: ignore[import-not-found]
+        from swarmfly.sim.sensors import Uvdar, UvdarParams
     except ImportError:
         return StandInUvdar(StandInUvdarParams(), rng), "stand-in (swarmfly.sim.sensors missing)"
     # The simulation's defaults with its heavy-tailed option on: distance-dependent,
@@ -191,7 +191,9 @@ class UvdarStudy:
             self.train[0], truth, self.wrong, mode=mode, **(self.options | changes)
         )
 
-    def evaluate(self, params: sf.NoiseParams, r_model: str = "scaled") -> sf.ConsistencyStats:
+    def evaluate(
+        self, params: sf.NoiseParams, r_model: Literal["diagonal", "scaled"] = "scaled"
+    ) -> sf.ConsistencyStats:
         """Held-out statistics of ``params`` with the bank's gate and timeout."""
         o = self.options
         return sf.evaluate_consistency(
@@ -278,10 +280,10 @@ def run(quick: bool = False, out: Path | str = "results", seed: int = 2024) -> d
             f"{val(res_nis.params):10.4g}"
         )
     for nm, r, dt_s in (("NEES", res_nees, t1 - t0), ("NIS", res_nis, t2 - t1)):
-        s = r.summary
+        summ = r.summary
         print(
-            f"Ceres ({nm} mode): {s.termination}, {s.iterations} iterations, cost "
-            f"{s.initial_cost:.4g} -> {s.final_cost:.4g}, {dt_s:.1f} s"
+            f"Ceres ({nm} mode): {summ.termination}, {summ.iterations} iterations, cost "
+            f"{summ.initial_cost:.4g} -> {summ.final_cost:.4g}, {dt_s:.1f} s"
             + (f"; at a bound of the search: {', '.join(r.at_bounds)}" if r.at_bounds else "")
         )
     path = _plot(rows, Path(out), burn_in)

@@ -205,7 +205,7 @@ def figure_4(quick: bool) -> None:
             f"{tuned.nees_mean:.2f} [{time.perf_counter() - t0:.0f} s; {st.sensor}]"
         )
     name = "--quick data" if quick else "full data"
-    others = [
+    others: list[tuple[str, dict[str, Any]]] = [
         ("Cauchy loss per run (loss_scale 2, the default)", {"loss": "cauchy"}),
         ("Cauchy loss per run (loss_scale 1)", {"loss": "cauchy", "loss_scale": 1.0}),
         ("log-ratio residuals", {"statistic": "log_ratio"}),

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+from typing import Any
 
 import numpy as np
 
 import swarmfly.sim as sim
 
-SCENARIOS = [
+SCENARIOS: list[tuple[str, str, dict[str, Any]]] = [
     ("static comm off", "paper-static-goal", {"comm.enabled": False}),
     ("static comm on ", "paper-static-goal", {"comm.enabled": True, "comm.max_range": 60.0}),
     ("interception   ", "paper-interception", {}),
