@@ -18,7 +18,8 @@ must produce its sensor rows in the same sense; see ``docs/model/stack.md``):
 2. MRSE predicted to ``t``; IMU acceleration update (h_a).
 3. VIO fusion: lambda_e (eq:lambdat), lambda (eq:lambda), fused p, v, a (eq:fusion).
 4. Bank predicted to ``t``; target track updated (if the goal is a target); without
-   communication, Algorithm 1 estimates update the tracks' velocities.
+   communication, Algorithm 1's continued estimates update the tracks' velocities (a
+   restarted one is the bank's own velocity: not fused).
 5. Relative states (track minus fused self state) -> neighbour selection -> flocking
    command ``v_d`` and heading; acceleration limit against the previous command.
 

@@ -93,7 +93,9 @@ class VelocityEstimatorParams:
         one more candidate of i's neighbour selection).
     limit_acceleration : bool
         Apply the controller's acceleration limit to ``v_d^i`` as every UAV does to its own
-        command.
+        command: from the previous ``v_d^i``, or at a restart from the bank's velocity over
+        the time since the estimator's first step plus ``dt_model`` (the swarm taken to start
+        with the observer, from hover).
     model_sigma : float
         Std per axis [m/s] of the homogeneity assumption's own error (hidden neighbours),
         added to the covariance of ``v_d^i``; at least :data:`MODEL_SIGMA_MIN` (1e-9: at 0

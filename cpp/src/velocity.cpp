@@ -378,7 +378,9 @@ void VelocityEstimator::coefficients(double dt, double& a, double& b) {
 }
 
 VelocityEstimator::VelocityEstimator(const VelocityEstimatorParams& params)
-    : params_(params), time_(-std::numeric_limits<double>::infinity()) {
+    : params_(params),
+      time_(-std::numeric_limits<double>::infinity()),
+      t_start_(std::numeric_limits<double>::quiet_NaN()) {
   params_.validate();
 }
 
@@ -392,6 +394,7 @@ std::vector<std::int64_t> VelocityEstimator::ids() const {
 void VelocityEstimator::reset() {
   states_.clear();
   time_ = -std::numeric_limits<double>::infinity();
+  t_start_ = std::numeric_limits<double>::quiet_NaN();
 }
 
 void VelocityEstimator::check_inputs(double t, const std::vector<NeighbourEstimate>& obs,
@@ -445,6 +448,7 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
     bool goal_is_target, const std::vector<Mat2>* v_cov) {
   // N^f: the focal UAV's own neighbourhood, by the same rule its controller uses.
   Scratch& sc = scratch_;
+  if (std::isnan(t_start_)) t_start_ = t;
   select_neighbours_unchecked(params_.flocking, obs, sc.focal_ws, sc.nf);
   pair_geometry(obs);
   const Mat2 model_cov = Mat2::Identity() * (params_.model_sigma * params_.model_sigma);
@@ -561,12 +565,22 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
       s.v_e = obs[i].v + v_self;  // the bank's (relative) estimate made absolute
       s.P = v_cov ? (*v_cov)[i]
                   : Mat2(Mat2::Identity() * (params_.initial_sigma * params_.initial_sigma));
-      // i's last command is unknown: its velocity stands for it, as every stack limits its
-      // own first command from its velocity, over one period of the model (unlimited, the
-      // first estimated commands of a flight from rest ran ahead of the UAVs' own by up to
-      // 5 m/s).
-      if (params_.limit_acceleration)
-        vd = limit_acceleration_unchecked(params_.flocking, s.v_e, vd, params_.dt_model);
+      // i's last command is unknown. The swarm started with f (its stacks all at once, from
+      // the velocities the bank's tracks begin with, hover: the tracks' initial velocity
+      // 0), each stack limiting its first command from its velocity: so i's command is
+      // within a_max (t - t_start + dt_model) of that velocity, held to v_max as the stacks
+      // hold it. At f's start that is i's own first limit, exactly (unlimited, the first
+      // estimated commands of a flight from rest had run ahead of the UAVs' own by up to
+      // 5 m/s); from 2 v_max / a_max after it the bound is wider than any change of command
+      // and the restart takes the law's command as the paper's Algorithm 1 does (an oUAV
+      // met in flight: limited from its track's initial velocity, its estimate had ramped
+      // up from 0).
+      if (params_.limit_acceleration) {
+        Vec2 v0 = s.v_e;
+        clip_speed(v0, params_.flocking.v_max);
+        vd = limit_acceleration_unchecked(params_.flocking, v0, vd,
+                                          (t - t_start_) + params_.dt_model);
+      }
       m.restarted = true;
     }
     s.Pd = Pd;

@@ -171,7 +171,11 @@ class LogParams:
     tracks : bool
         Also record the neighbour tracks of every agent's filter bank (state and, when the
         stack exposes it, as the packaged one does, covariance) beside the true relative states, every
-        ``tracks_every`` periods, for the neighbour-filter NEES. Needs a stack with
+        ``tracks_every`` periods, for the neighbour-filter NEES and ``SimLog.track_errors``:
+        the log's arrays ``trk_t``, ``trk_world``, ``trk_agent``, ``trk_id``, ``trk_x``
+        (the track's state), ``trk_P`` (its covariance), ``trk_true_rel`` (true relative
+        position and velocity), ``trk_p_est`` and ``trk_v_est`` (the agent's own estimated
+        position and velocity), one row per track and record. Needs a stack with
         ``track_ids``/``track_state``; slow (a Python loop over agents). Default false.
     tracks_every : int
         Period of the track records. Default 10 (1 Hz).
@@ -303,8 +307,10 @@ class SimConfig:
             want = nested[name].default_factory
             if not isinstance(getattr(self, name), want):  # type: ignore[arg-type]
                 raise ValueError(f"{name}: must be a table, got {getattr(self, name)!r}")
-        self._check_mode_tables()
+        # The budget first: a runaway dt or duration is named as such, not by a value the
+        # stack would refuse at that period (stack.velocity.max_gap below dt).
         self._check_budget()
+        self._check_mode_tables()
 
     def _check_name(self) -> None:
         """``name`` becomes the file-name stem of saved logs (``<name>-seed<k>.npz``): refuse
@@ -385,6 +391,14 @@ class SimConfig:
             raise ValueError(
                 "stack.velocity.self_id: must not be an agent index in "
                 f"[0, {self.n_agents}) (the tracks' ids), got {vel['self_id']}"
+            )
+        period = self.stack.get("nominal_period", self.dt)
+        if not self.comm.enabled and self.stack["velocity_estimator"] and vel["max_gap"] < period:
+            raise ValueError(
+                f"stack.velocity.max_gap: must be >= the control period ({period:g} s, dt or "
+                "stack.nominal_period) when Algorithm 1 runs: over a longer gap eq:ve "
+                "restarts, and a restarted estimate is not fused, so no track would ever be "
+                f"updated; got {vel['max_gap']:g}"
             )
 
     def _controller_params(self) -> Any:

@@ -470,6 +470,11 @@ class SimLog:
             raise ValueError(
                 f"{what}: the log has no tracks: run with log.tracks = true (--set log.tracks=true)"
             )
+        if a["trk_x"].shape[0] == 0:  # recorded, but no track at any record: no errors
+            empty: dict[str, NDArray[Any]] = {k: np.zeros((0, 2)) for k in ("p_error", "v_error")}
+            empty.update({k: np.zeros(0) for k in ("p_nees", "v_nees")})
+            return {"t": a["trk_t"], "world": a["trk_world"], "agent": a["trk_agent"],
+                    "id": a["trk_id"], **empty}  # fmt: skip
         if "trk_P" not in a:
             raise ValueError(
                 f"{what}: the log has tracks but no track covariances: the stack "

@@ -470,6 +470,25 @@ void expect_field_error(OnboardStack& s, const SensorFrameView& f, const std::st
   }
 }
 
+TEST(Stack, AlgorithmOneRefusesAPeriodLongerThanItsMaxGap) {
+  // Over max_gap every eq:ve state restarts every period, and a restart is not fused: no
+  // track would ever get a velocity. Only where Algorithm 1 runs (without communication).
+  StackParams P = test_params();
+  P.nominal_period = 0.6;  // > velocity.max_gap 0.5
+  try {
+    OnboardStack s(1, 3, P, false, 1);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("velocity.max_gap", 0), 0u) << e.what();
+  }
+  EXPECT_NO_THROW(OnboardStack(1, 3, P, true, 1));
+  P.velocity_estimator = false;
+  EXPECT_NO_THROW(OnboardStack(1, 3, P, false, 1));
+  P.velocity_estimator = true;
+  P.velocity.max_gap = 0.6;
+  EXPECT_NO_THROW(OnboardStack(1, 3, P, false, 1));
+}
+
 TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {
   const int B = 2, N = 3;
   OnboardStack stack(B, N, test_params(), true, 2);

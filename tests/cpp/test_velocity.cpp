@@ -302,10 +302,11 @@ TEST(VelocityEstimator, StepsMatchTheReferenceLawAndBookkeepingIgnoresObsOrder) 
   std::vector<double> last_seen(ids.size(), -1e9);
   std::vector<Vec2> prev_vd(ids.size(), Vec2::Zero());
   const double dts[] = {0.1, 0.1, 0.07, 0.13, 0.35, 0.6};
-  double t = 0.0;
-  int restarts = 0, continued = 0;
+  double t = 0.0, t_start = 0.0;
+  int restarts = 0, continued = 0, limited_restarts = 0;
   for (int k = 0; k < 300; ++k) {
     t += dts[rng() % 6];
+    if (k == 0) t_start = t;
     std::vector<NeighbourEstimate> obs;
     std::vector<Mat2> vc;
     for (std::size_t j = 0; j < ids.size(); ++j) {
@@ -345,12 +346,16 @@ TEST(VelocityEstimator, StepsMatchTheReferenceLawAndBookkeepingIgnoresObsOrder) 
       const Vec2 ref =
           VelocityEstimator::desired_velocity(prm, obs, nf, j, v_self, goal, false, &fa, &nn);
       // Continued: the command limited from the previous one, as each UAV limits its own;
-      // restarted: from the bank's velocity (relative + v_self) over one period of the model.
+      // restarted: from the bank's velocity (relative + v_self, held to v_max) over the time
+      // since the estimator's first step plus one period of the model.
       const std::size_t sj =
           static_cast<std::size_t>(std::find(ids.begin(), ids.end(), a[j].id) - ids.begin());
+      Vec2 v0 = obs[j].v + v_self;
+      clip_speed(v0, prm.flocking.v_max);
       const Vec2 expect =
-          a[j].restarted ? limit_acceleration(prm.flocking, obs[j].v + v_self, ref, prm.dt_model)
+          a[j].restarted ? limit_acceleration(prm.flocking, v0, ref, (t - t_start) + prm.dt_model)
                          : limit_acceleration(prm.flocking, prev_vd[sj], ref, t - last_seen[sj]);
+      if (a[j].restarted) limited_restarts += (expect - ref).norm() > 1e-9;
       EXPECT_EQ(a[j].v_d, expect) << "step " << k;
       prev_vd[sj] = a[j].v_d;
       EXPECT_EQ(a[j].n_neighbourhood, nn) << "step " << k;
@@ -382,6 +387,7 @@ TEST(VelocityEstimator, StepsMatchTheReferenceLawAndBookkeepingIgnoresObsOrder) 
   }
   EXPECT_GT(restarts, 50);  // both branches of the bookkeeping were exercised
   EXPECT_GT(continued, 500);
+  EXPECT_GT(limited_restarts, 0);  // the restart's limit acted (the first steps)
 }
 
 }  // namespace

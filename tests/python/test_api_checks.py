@@ -361,6 +361,10 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
         ("table2_sensitivity.py", ["--seeds", "x"], "--seeds: expected"),
         ("table2_sensitivity.py", ["--worlds", "0"], "--worlds: must be"),
         ("table2_sensitivity.py", ["--workers", "0"], "--workers: must be"),
+        ("track_errors.py", ["--out", "a_file"], "--out: "),
+        ("track_errors.py", ["--seeds", "x"], "--seeds: expected"),
+        ("track_errors.py", ["--worlds", "0"], "--worlds: must be"),
+        ("track_errors.py", ["--preset", "nosuch"], "--preset: preset 'nosuch': unknown"),
     ],
 )
 def test_experiment_options_are_checked_by_argparse(

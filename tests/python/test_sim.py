@@ -726,11 +726,13 @@ def _track_errors(over: dict) -> tuple[float, float, float]:
 
 def test_algorithm_1_starts_from_rest_without_running_ahead_of_the_uavs():
     # Every estimate restarts at take-off from the bank's velocity. Its first estimated
-    # command had not been acceleration-limited while every UAV limits its own, and the
-    # restarted estimate (the bank's own velocity and covariance) was fused into the bank
-    # again: over the first 2 s the tracks' velocities were 0.99 m/s RMS per axis off (3.6x
-    # the steady flight's) with a velocity NEES of 12.3 over (1, 2] s (seed 0, 2 worlds;
-    # experiments/track_errors.py has the table). Now 0.42 m/s (1.4x) and 0.97.
+    # command had not been acceleration-limited while every UAV limits its own: over the
+    # first 2 s the tracks' velocities were 0.99 m/s RMS per axis off (3.6x the steady
+    # flight's) with a velocity NEES of 12.3 over (1, 2] s (seed 0, 2 worlds;
+    # experiments/track_errors.py has the table). Now 0.42 m/s (1.5x) and 0.97. This guards
+    # the limit; that a restarted estimate is not fused again (which leaves these figures
+    # alone) is the C++ tests' Stack.ARestartedVelocityEstimateIsNotFusedIntoTheBank and
+    # StackByHand.
     cfg = sim.load_config(
         "paper-static-goal",
         {"comm.enabled": False, "n_worlds": 2, "log.tracks": True, "log.tracks_every": 1},
@@ -832,6 +834,54 @@ def test_neighbour_nees_says_what_the_log_lacks():
     log = s.run()
     with pytest.raises(ValueError, match=r"^neighbour_nees: the log has tracks but no track"):
         log.neighbour_nees()
+
+
+def test_track_errors_survive_the_saved_log_and_say_what_they_lack(tmp_path):
+    cfg = sim.load_config(
+        "paper-static-goal", {"duration": 3.0, "log.tracks": True, "log.tracks_every": 1}
+    )
+    log = sim.Simulation(cfg, seed=0).run()
+    te = log.track_errors()
+    # The velocity error is the controller's: (track - own estimate) - true relative. The
+    # own estimate is off the truth by its own error, so swapping in the true own velocity
+    # must change the error by exactly that.
+    k = np.searchsorted(log["t"], te["t"] - 1e-9)
+    own_err = log["v_est"][te["world"], k, te["agent"]] - log["v"][te["world"], k, te["agent"]]
+    truth_based = (log["trk_x"][:, 2:4] - log["v"][te["world"], k, te["agent"]]) - log[
+        "trk_true_rel"
+    ][:, 2:4]
+    assert np.allclose(te["v_error"], truth_based - own_err, atol=1e-12)
+    assert np.isfinite(te["v_nees"]).all() and 0.1 < te["v_nees"].mean() < 50.0
+    back = sim.SimLog.load(log.save(tmp_path / "run")[0])
+    for key, v in te.items():
+        assert np.array_equal(back.track_errors()[key], v, equal_nan=True), key
+    # A log saved before the own velocities were recorded: positions still, velocities NaN.
+    old = sim.SimLog(config=cfg, seed=0, arrays=dict(log.arrays), n_steps=cfg.n_steps)
+    del old.arrays["trk_v_est"]
+    te_old = old.track_errors()
+    assert np.array_equal(te_old["p_nees"], te["p_nees"]) and np.isnan(te_old["v_nees"]).all()
+    # Recorded but no track at any record (nothing in range): empty, not an error.
+    none = sim.load_config(
+        "paper-static-goal", {"duration": 1.0, "log.tracks": True, "uvdar.max_range": 1.5}
+    )
+    te_none = sim.Simulation(none, seed=0).run().track_errors()
+    assert te_none["t"].shape == (0,) and te_none["v_error"].shape == (0, 2)
+
+
+def test_track_errors_experiment_quick_mode_writes_its_table_and_plot(tmp_path):
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "experiments" / "track_errors.py"
+    r = subprocess.run(
+        [sys.executable, str(script), "--quick", "--no-progress", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "(0, 1] s" in r.stdout and "(5, end] s" in r.stdout
+    table = __import__("pandas").read_csv(tmp_path / "track_errors.csv")
+    assert len(table) == 8 and set(table["comm"]) == {True, False}
+    assert (tmp_path / "track_errors.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(

@@ -462,7 +462,8 @@ def test_the_log_always_ends_with_the_last_period_whatever_log_every_is():
 
 def test_trajectory_length_starts_at_the_start_positions() -> None:
     # The log begins after the first period: one period of 10 s had a length of 0.
-    log = sim.run("paper-static-goal", seed=0, overrides={"duration": 10.0, "dt": 10.0})
+    over = {"duration": 10.0, "dt": 10.0, "stack.velocity.max_gap": 10.0}  # Algorithm 1 runs
+    log = sim.run("paper-static-goal", seed=0, overrides=over)
     a = log.arrays
     moved = np.linalg.norm(a["p"][:, 0] - a["start"], axis=-1).mean(axis=1)
     assert moved[0] > 0.5
@@ -588,11 +589,21 @@ def test_a_sweep_task_fn_must_be_callable():
         # named as the stack's own field (velocity.self_id) only once the stack was built
         ({"stack.velocity.self_id": 2}, r"^stack\.velocity\.self_id: must not be an agent"),
         ({"target_sensor.sigma0": 1e-160}, r"^target_sensor\.sigma0: "),
+        # a period over max_gap restarts eq:ve every period and nothing is ever fused: the
+        # flights with and without Algorithm 1 had been the same bit for bit at dt = 0.6
+        ({"dt": 0.6, "duration": 6.0}, r"^stack\.velocity\.max_gap: must be >= the control"),
+        ({"stack.velocity.max_gap": 0.05}, r"^stack\.velocity\.max_gap: must be >= the control"),
     ],
 )
 def test_values_the_flight_would_refuse_are_named_at_load(over, match):
     with pytest.raises(ValueError, match=match):
         sim.load_config("paper-static-goal", over)
+
+
+def test_a_long_period_is_fine_where_algorithm_1_does_not_run():
+    for over in ({"comm.enabled": True}, {"stack.velocity_estimator": False}):
+        cfg = sim.load_config("paper-static-goal", {"dt": 0.6, "duration": 6.0, **over})
+        assert cfg.dt == 0.6
 
 
 def test_a_vio_that_cannot_reach_c_f_may_allow_more_features():

@@ -52,7 +52,8 @@ struct VelocityEstimatorParams {
   double dt_model = 0.1;
   FocalRule focal_rule = FocalRule::Paper;
   /// Apply the controller's limit_acceleration to v_d^i (as every UAV's stack does to its
-  /// own command), keeping the previous v_d^i per oUAV.
+  /// own command), keeping the previous v_d^i per oUAV; a restarted one is limited from the
+  /// bank's velocity over the time since the first step plus dt_model (docs/model.md).
   bool limit_acceleration = true;
   /// Standard deviation per axis of the error of the homogeneity assumption itself (hidden
   /// neighbours of i, its own estimation errors) [m/s], >= kModelSigmaMin; added to the
@@ -201,6 +202,9 @@ class VelocityEstimator {
 
   VelocityEstimatorParams params_;
   double time_;
+  /// The time of the first step since construction or reset(): f's start, which the
+  /// restart's acceleration limit takes for the swarm's (see step_unchecked).
+  double t_start_;
   std::vector<State> states_;  ///< sorted by id
   /// The eq:ve coefficients of the last step length other than dt_model (pow is not re-run
   /// while the step length repeats bit for bit).
