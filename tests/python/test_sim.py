@@ -527,7 +527,7 @@ def test_velocity_disturbance_makes_the_swarm_less_regular(comm):
     # The claim experiments/table2_sensitivity.py and docs/model/sim.md rest on: the gusts
     # (velocity-tracking error) are what spreads the neighbour distances, and more so
     # without communication, where no UAV can know its neighbours' disturbance (32 runs:
-    # sigma_d 1.12 -> 2.45 m with comm, 1.20 -> 3.33 m without, from gust 0 to 1 m/s).
+    # sigma_d 1.12 -> 2.45 m with comm, 1.19 -> 3.39 m without, from gust 0 to 1 m/s).
     calm = _flagship_mean("sigma_d", comm, {"dynamics.gust_sigma": 0.0})
     gusty = _flagship_mean("sigma_d", comm, {"dynamics.gust_sigma": 1.0})
     assert gusty > calm + (0.6 if comm else 1.2), (calm, gusty)
@@ -537,7 +537,7 @@ def test_velocity_disturbance_makes_the_swarm_less_regular(comm):
 def test_a_uvdar_range_under_estimate_widens_the_swarm(comm):
     # The paper blames UVDAR ranging for d_n > d_des: a UAV that measures its neighbours
     # 10 % nearer than they are holds them about 10 % (1.3 m at 13 m) further away
-    # (32 runs: d_n 12.44 -> 13.51 m with comm, 12.32 -> 13.18 m without); a sign error
+    # (32 runs: d_n 12.44 -> 13.51 m with comm, 12.32 -> 13.17 m without); a sign error
     # in the bias would narrow it.
     unbiased = _flagship_mean("d_n", comm, {"uvdar.radial_bias_rel": 0.0})
     short = _flagship_mean("d_n", comm, {"uvdar.radial_bias_rel": -0.1})
@@ -754,7 +754,7 @@ def test_the_packaged_stack_logs_the_covariance_of_each_track_it_logs():
     # the bank as independent measurements of a claimed sigma (model_sigma) while their
     # errors persist, so the tracks claim too small a position covariance without
     # communication (these 2 worlds: NEES 11.8 at model_sigma 0.3, radial error 0.94 m
-    # against a claimed 0.35 m; 3.3 and 0.57 m at 1.5; with communication NEES 8.4). A
+    # against a claimed 0.34 m; 3.3 and 0.57 m at 1.5; with communication NEES 8.4). A
     # larger model_sigma must raise the claim and lower the NEES while the error itself
     # stays: were track_covariance another track's, a stale or a constant matrix, NEES and
     # claim would not follow model_sigma.

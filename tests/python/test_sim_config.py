@@ -645,7 +645,7 @@ def test_thin_or_near_sensors_fly(over):
 def test_a_gate_turned_off_survives_the_saved_file(tmp_path):
     # TOML has no null: None had been left out and read back as the default 0.9999 gate, so
     # `swarmfly run` on the saved file flew another run (d_n 21.9 m against 13.4 m then;
-    # 17.1 against 13.5 m on 2026-12-24).
+    # 17.0 against 13.5 m on 2026-12-24).
     over = {"duration": 4.0, "uvdar.p_false": 0.3, "stack.bank.gate_probability": None}
     cfg = sim.load_config("paper-static-goal", {**over, "stack.mrse.gate_probability": None})
     log = sim.Simulation(cfg, seed=3).run()
