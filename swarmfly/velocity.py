@@ -184,7 +184,7 @@ class VelocityEstimates:
     v : ndarray (m, 2)
         Estimated velocity of each oUAV in its observer's frame L (absolute, not relative)
         [m/s]: eq:ve applied to ``v_d``. Feed it to the observer's neighbour bank as a
-        velocity measurement (``h_v = 1``) with covariance ``R``.
+        velocity measurement (``h_v = 1``) with covariance ``R``, unless ``restarted``.
     R : ndarray (m, 2, 2)
         Covariance of ``v``.
     v_d : ndarray (m, 2)
@@ -259,7 +259,8 @@ class VelocityEstimator(BuiltFromParams[VelocityEstimatorParams]):
         return list(self._core.ids(a))
 
     def reset(self) -> None:
-        """Forget every eq:ve state."""
+        """Forget every eq:ve state and the time of the first step (the next step is a
+        start again)."""
         self._core.reset()
 
     def step(

@@ -169,14 +169,6 @@ OnboardStack::OnboardStack(int n_worlds, int n_agents, const StackParams& params
       params_.velocity.self_id < n_agents)
     fail("velocity.self_id", "must not be an agent index in [0, " + std::to_string(n_agents) +
                                  "), got " + std::to_string(params_.velocity.self_id));
-  // A period longer than max_gap restarts every eq:ve state every period, and a restarted
-  // estimate is not fused: Algorithm 1 would run and never update a track.
-  if (!comm && params_.velocity_estimator && params_.velocity.max_gap < params_.nominal_period)
-    fail("velocity.max_gap",
-         "must be >= nominal_period " + fmt(params_.nominal_period) +
-             " (the control period) when Algorithm 1 runs: over a longer gap eq:ve restarts, "
-             "and a restarted estimate is not fused, so no track would ever be updated; got " +
-             fmt(params_.velocity.max_gap));
   set_threads(threads);
   const std::size_t total = static_cast<std::size_t>(n_worlds) * n_agents;
   agents_.reserve(total);

@@ -569,12 +569,14 @@ const std::vector<VelocityMeasurement>& VelocityEstimator::step_unchecked(
       // the velocities the bank's tracks begin with, hover: the tracks' initial velocity
       // 0), each stack limiting its first command from its velocity: so i's command is
       // within a_max (t - t_start + dt_model) of that velocity, held to v_max as the stacks
-      // hold it. At f's start that is i's own first limit, exactly (unlimited, the first
-      // estimated commands of a flight from rest had run ahead of the UAVs' own by up to
-      // 5 m/s); from 2 v_max / a_max after it the bound is wider than any change of command
-      // and the restart takes the law's command as the paper's Algorithm 1 does (an oUAV
-      // met in flight: limited from its track's initial velocity, its estimate had ramped
-      // up from 0).
+      // hold it (derived around i's starting velocity, which the bank's is for a track born
+      // since the start; around a followed track's current velocity, a heuristic). At f's
+      // start that is i's own first limit, exact when the bank's velocity is and the period
+      // is dt_model (unlimited, the first estimated commands of a flight from rest had run
+      // ahead of the UAVs' own by up to 5 m/s); from 2 v_max / a_max after it the bound is
+      // wider than any change of command and the restart takes the law's command as the
+      // paper's Algorithm 1 does (an oUAV met in flight: limited from its track's initial
+      // velocity over one period, its estimate had ramped up from 0).
       if (params_.limit_acceleration) {
         Vec2 v0 = s.v_e;
         clip_speed(v0, params_.flocking.v_max);

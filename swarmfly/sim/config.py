@@ -392,13 +392,13 @@ class SimConfig:
                 "stack.velocity.self_id: must not be an agent index in "
                 f"[0, {self.n_agents}) (the tracks' ids), got {vel['self_id']}"
             )
-        period = self.stack.get("nominal_period", self.dt)
-        if not self.comm.enabled and self.stack["velocity_estimator"] and vel["max_gap"] < period:
+        if not self.comm.enabled and self.stack["velocity_estimator"] and vel["max_gap"] < self.dt:
             raise ValueError(
-                f"stack.velocity.max_gap: must be >= the control period ({period:g} s, dt or "
-                "stack.nominal_period) when Algorithm 1 runs: over a longer gap eq:ve "
-                "restarts, and a restarted estimate is not fused, so no track would ever be "
-                f"updated; got {vel['max_gap']:g}"
+                f"stack.velocity.max_gap: must be >= dt = {self.dt!r} s (the control period) "
+                "when Algorithm 1 runs: over a longer gap eq:ve restarts every period, and a "
+                "restarted estimate is not fused, so no track would ever be updated; got "
+                f"{vel['max_gap']!r} (raise it, or fly with comm.enabled = true or "
+                "stack.velocity_estimator = false)"
             )
 
     def _controller_params(self) -> Any:

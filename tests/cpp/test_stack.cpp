@@ -470,23 +470,31 @@ void expect_field_error(OnboardStack& s, const SensorFrameView& f, const std::st
   }
 }
 
-TEST(Stack, AlgorithmOneRefusesAPeriodLongerThanItsMaxGap) {
-  // Over max_gap every eq:ve state restarts every period, and a restart is not fused: no
-  // track would ever get a velocity. Only where Algorithm 1 runs (without communication).
-  StackParams P = test_params();
-  P.nominal_period = 0.6;  // > velocity.max_gap 0.5
-  try {
-    OnboardStack s(1, 3, P, false, 1);
-    ADD_FAILURE() << "no exception";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_EQ(std::string(e.what()).rfind("velocity.max_gap", 0), 0u) << e.what();
+TEST(Stack, PeriodsLongerThanMaxGapLeaveAlgorithmOneNothingToFuse) {
+  // Over max_gap every eq:ve state restarts, every period, and a restart is not fused: the
+  // banks are those of a stack without Algorithm 1, bit for bit (why the simulation refuses
+  // dt > stack.velocity.max_gap at load). At periods within max_gap they differ.
+  const int B = 1, N = 4;
+  StackParams with = test_params(), without = test_params();
+  without.velocity_estimator = false;
+  for (int spacing : {6, 1}) {  // frames 0.6 s apart (> max_gap 0.5), then 0.1 s
+    OnboardStack a(B, N, with, false, 1), b(B, N, without, false, 1);
+    Scenario sa{B, N}, sb{B, N};
+    sa.comm = sb.comm = false;
+    bool differ = false;
+    for (int k = 0; k < 4; ++k) {
+      const Frame fa = sa.frame(spacing * k), fb = sb.frame(spacing * k);
+      a.step(fa.view());
+      b.step(fb.view());
+      for (int i = 0; i < N; ++i) {
+        const std::vector<Track>& ta = a.bank(0, i).tracks();
+        const std::vector<Track>& tb = b.bank(0, i).tracks();
+        ASSERT_EQ(ta.size(), tb.size());
+        for (std::size_t j = 0; j < ta.size(); ++j) differ |= !(ta[j].P == tb[j].P);
+      }
+    }
+    EXPECT_EQ(differ, spacing == 1) << "frames " << spacing << " periods apart";
   }
-  EXPECT_NO_THROW(OnboardStack(1, 3, P, true, 1));
-  P.velocity_estimator = false;
-  EXPECT_NO_THROW(OnboardStack(1, 3, P, false, 1));
-  P.velocity_estimator = true;
-  P.velocity.max_gap = 0.6;
-  EXPECT_NO_THROW(OnboardStack(1, 3, P, false, 1));
 }
 
 TEST(Stack, BadInputNamesTheFieldAndLeavesStateUntouched) {

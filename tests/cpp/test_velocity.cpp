@@ -241,6 +241,42 @@ TEST(VelocityEstimator, ClosedLoopWithExactStatesTracksTrueVelocitiesExactly) {
   EXPECT_GT(limited, 0);  // the acceleration limit was exercised
 }
 
+// A restart is limited from the bank's velocity held to v_max (as each stack holds its own
+// first command), over the time since the estimator's first step; reset() starts that clock
+// again.
+TEST(VelocityEstimator, RestartLimitHoldsTheStartToVmaxAndRestartsWithReset) {
+  VelocityEstimatorParams prm;
+  const double r1 = prm.flocking.a_max * prm.dt_model;  // the radius at the first step
+  auto one = [](std::int64_t id, const Vec2& v_rel) {
+    NeighbourEstimate e;
+    e.id = id;
+    e.p = Vec2(13.0, 0.0);
+    e.v = v_rel;
+    e.p_cov = Mat2::Identity() * 0.1;
+    return std::vector<NeighbourEstimate>{e};
+  };
+  const Vec2 goal(200.0, 0.0);
+  {  // a bank velocity of 20 m/s starts from v_max, 8 m/s
+    VelocityEstimator est(prm);
+    const auto out = est.step(0.0, one(1, Vec2(20.0, 0.0)), Vec2::Zero(), goal, false);
+    ASSERT_TRUE(out[0].restarted);
+    EXPECT_LE((out[0].v_d - Vec2(prm.flocking.v_max, 0.0)).norm(), r1 * (1 + 1e-12));
+  }
+  VelocityEstimator est(prm);
+  est.step(0.0, one(1, Vec2::Zero()), Vec2::Zero(), goal, false);
+  est.step(10.0, one(1, Vec2::Zero()), Vec2::Zero(), goal, false);
+  est.reset();
+  const std::vector<NeighbourEstimate> obs = one(2, Vec2::Zero());
+  const Vec2 law = VelocityEstimator::desired_velocity(
+      prm, obs, select_neighbours(prm.flocking, obs), 0, Vec2::Zero(), goal, false);
+  ASSERT_GT(law.norm(), 3.0 * r1);  // the limit has something to act on
+  const auto out = est.step(10.0, obs, Vec2::Zero(), goal, false);
+  ASSERT_TRUE(out[0].restarted);
+  // 10 s after the first step the radius would be 30 m/s: the law unlimited. After reset()
+  // this is a first step again.
+  EXPECT_LE(out[0].v_d.norm(), r1 * (1 + 1e-12));
+}
+
 TEST(VelocityEstimator, BadInputThrows) {
   VelocityEstimatorParams prm;
   prm.q1 = 1.0;

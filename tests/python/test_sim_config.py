@@ -591,8 +591,13 @@ def test_a_sweep_task_fn_must_be_callable():
         ({"target_sensor.sigma0": 1e-160}, r"^target_sensor\.sigma0: "),
         # a period over max_gap restarts eq:ve every period and nothing is ever fused: the
         # flights with and without Algorithm 1 had been the same bit for bit at dt = 0.6
-        ({"dt": 0.6, "duration": 6.0}, r"^stack\.velocity\.max_gap: must be >= the control"),
-        ({"stack.velocity.max_gap": 0.05}, r"^stack\.velocity\.max_gap: must be >= the control"),
+        ({"dt": 0.6, "duration": 6.0}, r"^stack\.velocity\.max_gap: must be >= dt = 0\.6 s"),
+        ({"stack.velocity.max_gap": 0.05}, r"^stack\.velocity\.max_gap: must be >= dt = 0\.1 s"),
+        # the first period's assumed length is not the period: dt is
+        (
+            {"dt": 0.6, "duration": 6.0, "stack.nominal_period": 0.1},
+            r"^stack\.velocity\.max_gap: must be >= dt",
+        ),
     ],
 )
 def test_values_the_flight_would_refuse_are_named_at_load(over, match):
@@ -600,10 +605,16 @@ def test_values_the_flight_would_refuse_are_named_at_load(over, match):
         sim.load_config("paper-static-goal", over)
 
 
-def test_a_long_period_is_fine_where_algorithm_1_does_not_run():
-    for over in ({"comm.enabled": True}, {"stack.velocity_estimator": False}):
-        cfg = sim.load_config("paper-static-goal", {"dt": 0.6, "duration": 6.0, **over})
-        assert cfg.dt == 0.6
+def test_a_long_period_is_fine_where_algorithm_1_does_not_run_or_max_gap_covers_it():
+    for over in (
+        {"dt": 0.6, "comm.enabled": True},
+        {"dt": 0.6, "stack.velocity_estimator": False},
+        {"dt": 0.6, "stack.velocity.max_gap": 0.6},
+        {"dt": 0.5},  # max_gap 0.5 itself
+        {"stack.nominal_period": 0.6},  # the first period's length only; dt = 0.1
+    ):
+        cfg = sim.load_config("paper-static-goal", {"duration": 6.0, **over})
+        assert cfg.dt == over.get("dt", 0.1)
 
 
 def test_a_vio_that_cannot_reach_c_f_may_allow_more_features():

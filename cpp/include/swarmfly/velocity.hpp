@@ -53,7 +53,8 @@ struct VelocityEstimatorParams {
   FocalRule focal_rule = FocalRule::Paper;
   /// Apply the controller's limit_acceleration to v_d^i (as every UAV's stack does to its
   /// own command), keeping the previous v_d^i per oUAV; a restarted one is limited from the
-  /// bank's velocity over the time since the first step plus dt_model (docs/model.md).
+  /// bank's velocity, held to v_max, over the time since the first step plus dt_model
+  /// (docs/model.md).
   bool limit_acceleration = true;
   /// Standard deviation per axis of the error of the homogeneity assumption itself (hidden
   /// neighbours of i, its own estimation errors) [m/s], >= kModelSigmaMin; added to the
@@ -77,7 +78,7 @@ struct VelocityEstimatorParams {
   void validate() const;
 };
 
-/// One estimated velocity, ready for NeighbourBank::update_velocity (h_v = 1).
+/// One estimated velocity, ready for NeighbourBank::update_velocity (h_v = 1) unless restarted.
 struct VelocityMeasurement {
   std::int64_t id;
   Vec2 v;               ///< estimated velocity of the oUAV at t, in L (absolute) [m/s]
