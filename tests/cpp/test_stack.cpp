@@ -297,27 +297,42 @@ TEST(Stack, MessagesBeforeAtAndBetweenUvdarStampsKeepTheOrderOfEvents) {
   expect_equals_by_hand(true, true);
 }
 
+/// Two stacks without communication on the same frames, with Algorithm 1 (a) and without
+/// it (b), so that their banks can be compared.
+struct WithAndWithoutAlgorithmOne {
+  static StackParams without_it() {
+    StackParams p = test_params();
+    p.velocity_estimator = false;
+    return p;
+  }
+  WithAndWithoutAlgorithmOne(int B, int N)
+      : a(B, N, test_params(), false, 1), b(B, N, without_it(), false, 1), sa{B, N}, sb{B, N} {
+    sa.comm = sb.comm = false;
+  }
+  void step(int k) {
+    const Frame fa = sa.frame(k), fb = sb.frame(k);
+    a.step(fa.view());
+    b.step(fb.view());
+  }
+  OnboardStack a, b;
+  Scenario sa, sb;
+};
+
 TEST(Stack, ARestartedVelocityEstimateIsNotFusedIntoTheBank) {
   // A restarted eq:ve estimate is the bank's own velocity with the bank's own covariance:
   // fusing it would halve P_vv with no new information. A track's first period restarts its
   // estimate, so it is that of a stack without Algorithm 1, bit for bit (in the first period
   // every track; the commands, and so the self-estimates, are the same until then); in its
   // second period the continued estimate is fused and its velocity covariance shrinks.
-  const int B = 1, N = 4;
-  StackParams with = test_params(), without = test_params();
-  without.velocity_estimator = false;
-  OnboardStack a(B, N, with, false, 1), b(B, N, without, false, 1);
-  Scenario sa{B, N}, sb{B, N};
-  sa.comm = sb.comm = false;
+  const int N = 4;
+  WithAndWithoutAlgorithmOne s(1, N);
   std::vector<std::vector<std::int64_t>> seen(N);  // ids tracked in the first period
   int fresh = 0, continued = 0;
   for (int k = 0; k < 2; ++k) {
-    const Frame fa = sa.frame(k), fb = sb.frame(k);
-    a.step(fa.view());
-    b.step(fb.view());
+    s.step(k);
     for (int i = 0; i < N; ++i) {
-      const std::vector<Track>& ta = a.bank(0, i).tracks();
-      const std::vector<Track>& tb = b.bank(0, i).tracks();
+      const std::vector<Track>& ta = s.a.bank(0, i).tracks();
+      const std::vector<Track>& tb = s.b.bank(0, i).tracks();
       ASSERT_EQ(ta.size(), tb.size());
       for (std::size_t j = 0; j < ta.size(); ++j) {
         ASSERT_EQ(ta[j].id, tb[j].id);
@@ -474,21 +489,15 @@ TEST(Stack, PeriodsLongerThanMaxGapLeaveAlgorithmOneNothingToFuse) {
   // Over max_gap every eq:ve state restarts, every period, and a restart is not fused: the
   // banks are those of a stack without Algorithm 1, bit for bit (why the simulation refuses
   // dt > stack.velocity.max_gap at load). At periods within max_gap they differ.
-  const int B = 1, N = 4;
-  StackParams with = test_params(), without = test_params();
-  without.velocity_estimator = false;
+  const int N = 4;
   for (int spacing : {6, 1}) {  // frames 0.6 s apart (> max_gap 0.5), then 0.1 s
-    OnboardStack a(B, N, with, false, 1), b(B, N, without, false, 1);
-    Scenario sa{B, N}, sb{B, N};
-    sa.comm = sb.comm = false;
+    WithAndWithoutAlgorithmOne s(1, N);
     bool differ = false;
     for (int k = 0; k < 4; ++k) {
-      const Frame fa = sa.frame(spacing * k), fb = sb.frame(spacing * k);
-      a.step(fa.view());
-      b.step(fb.view());
+      s.step(spacing * k);
       for (int i = 0; i < N; ++i) {
-        const std::vector<Track>& ta = a.bank(0, i).tracks();
-        const std::vector<Track>& tb = b.bank(0, i).tracks();
+        const std::vector<Track>& ta = s.a.bank(0, i).tracks();
+        const std::vector<Track>& tb = s.b.bank(0, i).tracks();
         ASSERT_EQ(ta.size(), tb.size());
         for (std::size_t j = 0; j < ta.size(); ++j) differ |= !(ta[j].P == tb[j].P);
       }

@@ -868,17 +868,18 @@ def test_track_errors_survive_the_saved_log_and_say_what_they_lack(tmp_path):
     assert te_none["t"].shape == (0,) and te_none["v_error"].shape == (0, 2)
 
 
-def test_track_errors_experiment_quick_mode_writes_its_table_and_plot(tmp_path):
+def _run_quick(script: str, out) -> str:
+    """stdout of ``experiments/<script> --quick --no-progress --out <out>`` (must succeed)."""
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[2] / "experiments" / "track_errors.py"
-    r = subprocess.run(
-        [sys.executable, str(script), "--quick", "--no-progress", "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "(0, 1] s" in r.stdout and "(5, end] s" in r.stdout
+    path = Path(__file__).resolve().parents[2] / "experiments" / script
+    args = [sys.executable, str(path), "--quick", "--no-progress", "--out", str(out)]
+    return subprocess.run(args, capture_output=True, text=True, check=True).stdout
+
+
+def test_track_errors_experiment_quick_mode_writes_its_table_and_plot(tmp_path):
+    stdout = _run_quick("track_errors.py", tmp_path)
+    assert "(0, 1] s" in stdout and "(5, end] s" in stdout
     table = __import__("pandas").read_csv(tmp_path / "track_errors.csv")
     assert len(table) == 8 and set(table["comm"]) == {True, False}
     assert (tmp_path / "track_errors.png").stat().st_size > 10_000
@@ -908,19 +909,11 @@ def test_stack_table_reaches_the_stack_params():
 
 
 def test_flagship_experiment_quick_mode_writes_its_plots(tmp_path):
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[2] / "experiments" / "flagship.py"
-    r = subprocess.run(
-        [sys.executable, str(script), "--quick", "--no-progress", "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "paper T.II" in r.stdout and "sigma_d" in r.stdout
+    stdout = _run_quick("flagship.py", tmp_path)
+    assert "paper T.II" in stdout and "sigma_d" in stdout
     for name in ("flagship_trajectories.png", "flagship_cvr.png"):
         assert (tmp_path / name).stat().st_size > 10_000
-        assert str(tmp_path / name) in r.stdout
+        assert str(tmp_path / name) in stdout
 
 
 @pytest.mark.parametrize(
