@@ -32,7 +32,6 @@ from swarmfly.sweep import check_out_path
 
 # Time windows (start, end] [s]: the take-off from rest, its settling, the steady flight.
 WINDOWS: tuple[tuple[float, float], ...] = ((0.0, 1.0), (1.0, 2.0), (2.0, 5.0), (5.0, np.inf))
-COLUMNS = ("p_rms", "v_rms", "p_nees", "v_nees")
 
 
 def window_table(
@@ -45,13 +44,20 @@ def window_table(
     for lo, hi in windows:
         m = (te["t"] > lo) & (te["t"] <= hi)
         n = int(m.sum())
-        row: dict[str, Any] = {"window": f"({lo:g}, {'end' if np.isinf(hi) else f'{hi:g}'}] s"}
-        row["n"] = n
-        row["p_rms"] = float(np.sqrt(np.mean(te["p_error"][m] ** 2))) if n else np.nan
-        row["v_rms"] = float(np.sqrt(np.mean(te["v_error"][m] ** 2))) if n else np.nan
-        row["p_nees"] = float(np.mean(te["p_nees"][m])) if n else np.nan
-        row["v_nees"] = float(np.mean(te["v_nees"][m])) if n else np.nan
-        rows.append(row)
+
+        def mean(x: np.ndarray, m: np.ndarray = m, n: int = n) -> float:
+            return float(np.mean(x[m])) if n else np.nan
+
+        rows.append(
+            {
+                "window": f"({lo:g}, {'end' if np.isinf(hi) else f'{hi:g}'}] s",
+                "n": n,
+                "p_rms": np.sqrt(mean(te["p_error"] ** 2)),
+                "v_rms": np.sqrt(mean(te["v_error"] ** 2)),
+                "p_nees": mean(te["p_nees"]),
+                "v_nees": mean(te["v_nees"]),
+            }
+        )
     return rows
 
 

@@ -15,6 +15,12 @@ from ..filters import NeighbourFilterParams, UpdateStatus
 STAMP_TOLERANCE = 1e-9
 
 
+def stamp_bound(bound: float, t: float) -> float:
+    """The largest difference of stamps ``bound`` admits next to the stamp ``t`` (the core's
+    ``stamp_bound``): stamps built by adding periods round."""
+    return bound + STAMP_TOLERANCE * (bound + abs(t))
+
+
 def A_matrix(dt: float) -> NDArray[np.float64]:
     """State matrix A of eq:model_info."""
     A = np.eye(6)
@@ -85,8 +91,7 @@ class ReferenceBank:
             return UpdateStatus.CREATED, np.nan
         if t < tr.t:
             lag = tr.t - t
-            max_lag = self.params.max_velocity_lag
-            if kind == 0 or lag > max_lag + STAMP_TOLERANCE * (max_lag + abs(tr.t)):
+            if kind == 0 or lag > stamp_bound(self.params.max_velocity_lag, tr.t):
                 return UpdateStatus.OUT_OF_ORDER, np.nan
             # A late velocity, v(t) = v(tr.t) - lag a(tr.t) - w_v + lag w_a (eq:model_info
             # backward, w ~ N(0, diag(q) lag)): the interval's noise added to R.

@@ -470,20 +470,16 @@ class SimLog:
             raise ValueError(
                 f"{what}: the log has no tracks: run with log.tracks = true (--set log.tracks=true)"
             )
-        if a["trk_x"].shape[0] == 0:  # recorded, but no track at any record: no errors
-            empty: dict[str, NDArray[Any]] = {k: np.zeros((0, 2)) for k in ("p_error", "v_error")}
-            empty.update({k: np.zeros(0) for k in ("p_nees", "v_nees")})
-            return {"t": a["trk_t"], "world": a["trk_world"], "agent": a["trk_agent"],
-                    "id": a["trk_id"], **empty}  # fmt: skip
-        if "trk_P" not in a:
+        x, rel = a["trk_x"], a["trk_true_rel"]
+        K = x.shape[0]
+        if "trk_P" not in a and K:  # with no record at all there is nothing to lack
             raise ValueError(
                 f"{what}: the log has tracks but no track covariances: the stack "
                 "has no track_covariance(world, agent, uav_id) to record them from"
             )
-        x, P, rel = a["trk_x"], a["trk_P"], a["trk_true_rel"]
+        P = a.get("trk_P", np.zeros((0, 6, 6)))
         e_p = (x[:, :2] - a["trk_p_est"]) - rel[:, :2]
         P_p = P[:, :2, :2] if P.shape[-1] > 2 else P
-        K = x.shape[0]
         if "trk_v_est" in a and P.shape[-1] >= 4:
             e_v = (x[:, 2:4] - a["trk_v_est"]) - rel[:, 2:4]
             n_v = M.nees(e_v, P[:, 2:4, 2:4])
@@ -506,11 +502,9 @@ class SimLog:
         NaN for a world with no track at the recorded instants (no error to average).
         """
         te = self._track_errors("neighbour_nees")
-        n = te["p_nees"]
-        a = self.arrays
         B = self.config.n_worlds
-        sums = np.bincount(a["trk_world"], weights=n, minlength=B)
-        cnt = np.bincount(a["trk_world"], minlength=B)
+        sums = np.bincount(te["world"], weights=te["p_nees"], minlength=B)
+        cnt = np.bincount(te["world"], minlength=B)
         with np.errstate(invalid="ignore", divide="ignore"):
             return sums / cnt
 
